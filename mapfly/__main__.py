@@ -1,0 +1,7 @@
+"""`python -m mapfly` runs the command line."""
+
+import sys
+
+from mapfly.cli import main
+
+sys.exit(main())
