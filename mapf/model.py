@@ -206,15 +206,29 @@ class Agent:
             raise ModelError(f"agent {self.name}: expected obstacle radius >= 0, got {self.obstacle_radius}")
 
 
+@dataclass(frozen=True)
+class Limits:
+    """Dynamic limits a compiled trajectory must respect: speed (m/s) and acceleration (m/s²) norms."""
+
+    vmax: float = 1.0
+    amax: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not (self.vmax > 0 and self.amax > 0):
+            raise ModelError(f"limits: expected vmax > 0 and amax > 0, got {self.vmax}, {self.amax}")
+
+
 @dataclass(frozen=True, eq=False)
 class Problem:
     """A MAPF^R instance: roadmap, agents and (optionally) the scene it lives in.
 
-    Without a scene (a bare `.mapR`), the free space is unknown: missing vertices and edges may stand for obstacles."""
+    Without a scene (a bare `.mapR`), the free space is unknown: missing vertices and edges may stand for obstacles.
+    `limits` is None unless the scene file sets them (the compiler then uses its defaults)."""
 
     roadmap: Roadmap
     agents: tuple[Agent, ...]
     scene: Scene | None = None
+    limits: Limits | None = None
 
     def __post_init__(self) -> None:
         agents = tuple(self.agents)
