@@ -1,1 +1,5 @@
-"""analysis."""
+"""Flight metrics, plots and animations of runs and bundles (issue 7)."""
+
+import logging
+
+logging.getLogger(__name__).addHandler(logging.NullHandler())

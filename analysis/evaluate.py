@@ -1,0 +1,214 @@
+"""How well a swarm flew: per drone tracking error, path deviation, arrival, clearance; per run separation.
+
+The evaluation window is flight time [0, duration] (the synchronised start to the end of the plan); the flown
+tracks are compared with their intent at the logged instants and resampled on a common grid for separation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from analysis.metrics import (
+    ErrorStats,
+    HoverStats,
+    Separation,
+    deviations,
+    error_stats,
+    hover_stats,
+    min_separation,
+    obstacle_distance,
+    peak_acceleration,
+    polyline_distance,
+)
+from analysis.reference import Intent
+from mapf.errors import ModelError
+from mapf.model import Box
+
+#: Common time grid step (s) for inter-drone separation: 100 Hz, the firmware planner's rate.
+GRID_DT = 0.01
+#: A drone has arrived once it stays within this distance (m) of its goal.
+SETTLE_RADIUS = 0.1
+
+
+@dataclass(frozen=True, eq=False)
+class Flight:
+    """One drone's flown track: times t (n,) in seconds since the synchronised start, positions and velocities."""
+
+    name: str
+    t: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.t, dtype=float).reshape(-1)
+        p = np.asarray(self.position, dtype=float).reshape(-1, 3)
+        if len(t) != len(p) or (self.velocity is not None and np.shape(self.velocity) != p.shape):
+            raise ModelError(f"flight {self.name}: expected as many times, positions and velocities")
+        if len(t) < 2 or np.any(np.diff(t) <= 0):
+            raise ModelError(f"flight {self.name}: expected ≥ 2 samples with increasing times")
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "position", p)
+        if self.velocity is not None:
+            object.__setattr__(self, "velocity", np.asarray(self.velocity, dtype=float))
+
+    def at(self, t: np.ndarray) -> np.ndarray:
+        """Positions (n, 3) linearly interpolated at times t (held at the ends)."""
+        return np.stack([np.interp(t, self.t, self.position[:, a]) for a in range(3)], axis=-1)
+
+
+@dataclass(frozen=True, eq=False)
+class Mission:
+    """What one drone was meant to do: its intent over time, scheduled path (polyline), goal and bodies."""
+
+    name: str
+    intent: Intent
+    path: np.ndarray
+    goal: np.ndarray
+    body_radii: np.ndarray
+    obstacle_radius: float
+
+
+@dataclass(frozen=True)
+class DroneMetrics:
+    """One drone's figures (metres, seconds); `hover` only for a drone whose plan never moves."""
+
+    name: str
+    tracking: ErrorStats
+    path_deviation: ErrorStats
+    arrival_error: float
+    settle_time: float | None
+    min_clearance: float
+    peak_acceleration: float
+    hover: HoverStats | None
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "name": self.name,
+            **{k: v for k, v in self.tracking.to_json().items() if k != "samples"},
+            "samples": self.tracking.samples,
+            "path_deviation": self.path_deviation.to_json(),
+            "arrival_error": _num(self.arrival_error),
+            "settle_time": None if self.settle_time is None else _num(self.settle_time),
+            "min_clearance": _num(self.min_clearance),
+            "peak_acceleration": _num(self.peak_acceleration),
+            "hover": None if self.hover is None else self.hover.to_json(),
+        }
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """A whole flight: per drone figures, pooled tracking error, closest drone pair and obstacle approach."""
+
+    drones: tuple[DroneMetrics, ...]
+    tracking: ErrorStats
+    min_separation: float
+    separation_pair: tuple[str, str] | None
+    separation_time: float | None
+    min_clearance: float
+    duration: float
+
+    @property
+    def safe(self) -> bool:
+        """No two bodies overlapped and no drone's obstacle sphere touched a box."""
+        return self.min_separation >= 1.0 and self.min_clearance >= 0.0
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "drones": [d.to_json() for d in self.drones],
+            **{k: v for k, v in self.tracking.to_json().items() if k != "samples"},
+            "min_separation": _num(self.min_separation),
+            "separation_pair": None if self.separation_pair is None else list(self.separation_pair),
+            "separation_time": None if self.separation_time is None else _num(self.separation_time),
+            "min_clearance": _num(self.min_clearance),
+            "duration": _num(self.duration),
+            "safe": self.safe,
+        }
+
+
+def _num(x: float) -> float | None:
+    """JSON-safe rounded number (None for inf/NaN: no pair, no obstacle)."""
+    return round(float(x), 6) if np.isfinite(x) else None
+
+
+def settle_time(flight: Flight, goal: np.ndarray, radius: float = SETTLE_RADIUS) -> float | None:
+    """First time ≥ 0 from which the flight stays within `radius` of `goal` to the end of its log (None: never)."""
+    keep = flight.t >= 0
+    t, far = flight.t[keep], np.linalg.norm(flight.position[keep] - goal, axis=1) > radius
+    if len(t) == 0 or far[-1]:
+        return None
+    last_far = np.flatnonzero(far)
+    return float(t[last_far[-1] + 1]) if len(last_far) else float(t[0])
+
+
+def evaluate_flights(
+    flights: Sequence[Flight], missions: Sequence[Mission], obstacles: Sequence[Box], duration: float
+) -> RunMetrics:
+    """Compare each flight with its mission over [0, duration]; flights and missions are matched by name."""
+    by_name = {f.name: f for f in flights}
+    missing = [m.name for m in missions if m.name not in by_name]
+    if missing:
+        raise ModelError(f"evaluation: no flight log for drone(s) {', '.join(missing)}")
+    boxes = tuple(obstacles)
+    drones, pooled = [], []
+    for m in missions:
+        f = by_name[m.name]
+        w = (f.t >= 0) & (f.t <= duration)
+        t, p = f.t[w], f.position[w]
+        err = deviations(p, m.intent.position(t))
+        pooled.append(err)
+        still = bool(np.all(np.ptp(np.asarray(m.path).reshape(-1, 3), axis=0) == 0))
+        if f.velocity is not None:
+            accel = peak_acceleration(t, f.velocity[w])
+        else:
+            accel = peak_acceleration(t, np.gradient(p, t, axis=0)) if len(t) > 1 else 0.0
+        drones.append(
+            DroneMetrics(
+                name=m.name,
+                tracking=error_stats(err),
+                path_deviation=error_stats(polyline_distance(p, m.path)),
+                arrival_error=float(np.linalg.norm(f.at(np.array([duration]))[0] - m.goal)),
+                settle_time=settle_time(f, m.goal),
+                min_clearance=float(np.min(obstacle_distance(p, boxes), initial=np.inf)) - m.obstacle_radius,
+                peak_acceleration=accel,
+                hover=hover_stats(p) if still else None,
+            )
+        )
+    grid = np.append(np.arange(0.0, duration, GRID_DT), duration)
+    sep: Separation = min_separation(
+        grid, np.stack([by_name[m.name].at(grid) for m in missions]), np.array([m.body_radii for m in missions])
+    )
+    pair = None if sep.pair is None else (missions[sep.pair[0]].name, missions[sep.pair[1]].name)
+    return RunMetrics(
+        drones=tuple(drones),
+        tracking=error_stats(np.concatenate(pooled) if pooled else np.zeros(0)),
+        min_separation=sep.value,
+        separation_pair=pair,
+        separation_time=sep.time,
+        min_clearance=min((d.min_clearance for d in drones), default=float("inf")),
+        duration=float(duration),
+    )
+
+
+@dataclass(frozen=True)
+class Ranked:
+    """One flight (run label, drone) with its tracking error, for best/worst tables across runs."""
+
+    run: str
+    drone: str
+    tracking: ErrorStats
+
+
+def best_and_worst(runs: Sequence[tuple[str, RunMetrics]]) -> dict[str, Ranked]:
+    """The seed's experiment summary: best and worst flight by AVG and by MSE across all runs' drones."""
+    flights = [Ranked(label, d.name, d.tracking) for label, rm in runs for d in rm.drones if d.tracking.samples]
+    if not flights:
+        return {}
+    return {
+        "best_avg": min(flights, key=lambda r: r.tracking.avg),
+        "worst_avg": max(flights, key=lambda r: r.tracking.avg),
+        "best_mse": min(flights, key=lambda r: r.tracking.mse),
+        "worst_mse": max(flights, key=lambda r: r.tracking.mse),
+    }

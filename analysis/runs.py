@@ -1,0 +1,136 @@
+"""Reading run folders (ARCHITECTURE.md: run.json, per-drone CSV logs, bundle/) and turning bundles into missions."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from analysis.evaluate import Flight, Mission, RunMetrics, evaluate_flights
+from analysis.reference import ScheduleIntent, TimeWarp, TrajectoryIntent
+from mapf.errors import InputError
+
+LOG_HEADER = ("t", "x", "y", "z", "vx", "vy", "vz")
+
+Reference = Literal["schedule", "trajectory"]
+
+
+def read_log(path: Path, name: str | None = None) -> Flight:
+    """One drone's log CSV (header t,x,y,z,vx,vy,vz); a malformed line is an InputError naming file and line."""
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise InputError(f"cannot read flight log ({exc.strerror})", str(path)) from exc
+    lines = text.splitlines()
+    header = tuple(c.strip() for c in lines[0].split(",")) if lines else ()
+    if header != LOG_HEADER:
+        raise InputError(f"expected the header {','.join(LOG_HEADER)}", str(path), 1)
+    rows = [ln for ln in lines[1:] if ln.strip()]
+    try:
+        data = np.array([ln.split(",") for ln in rows], dtype=float).reshape(-1, 7)
+    except ValueError:
+        data = np.zeros((0, 7))
+        for number, ln in enumerate(lines[1:], start=2):
+            cells = ln.split(",")
+            try:
+                ok = len(cells) == 7 and np.all(np.isfinite(np.array(cells, dtype=float)))
+            except ValueError:
+                ok = False
+            if ln.strip() and not ok:
+                raise InputError("expected 7 numbers t,x,y,z,vx,vy,vz", str(path), number) from None
+    bad = np.flatnonzero(~np.all(np.isfinite(data), axis=1))
+    if len(bad):
+        raise InputError("expected finite numbers", str(path), _line_of(lines, int(bad[0])))
+    back = np.flatnonzero(np.diff(data[:, 0]) <= 0)
+    if len(back):
+        raise InputError("expected increasing times", str(path), _line_of(lines, int(back[0]) + 1))
+    if len(data) < 2:
+        raise InputError("expected at least 2 samples", str(path))
+    return Flight(name or path.stem, data[:, 0], data[:, 1:4], data[:, 4:7])
+
+
+def _line_of(lines: list[str], row: int) -> int:
+    """File line number (1-based) of data row `row` (0-based, blank lines skipped)."""
+    seen = -1
+    for number, ln in enumerate(lines[1:], start=2):
+        seen += bool(ln.strip())
+        if seen == row:
+            return number
+    return len(lines)
+
+
+def _bundle(path: Path) -> Any:
+    """The compiler's Bundle read from `path` (any MapflyError it raises is passed on)."""
+    from compiler.bundle import read_bundle
+
+    return read_bundle(path)
+
+
+def missions(bundle: Any, reference: Reference) -> tuple[Mission, ...]:
+    """Per drone of a bundle what it was meant to fly: its schedule through the time warp, or its trajectory."""
+    warp = TimeWarp(np.asarray(bundle.time_warp, dtype=float))
+    out = []
+    for d in bundle.drones:
+        sched = ScheduleIntent(np.asarray(d.schedule, dtype=float), warp)
+        intent = sched if reference == "schedule" else TrajectoryIntent(d.trajectory)
+        out.append(Mission(d.name, intent, sched.path, np.asarray(d.goal, float), np.asarray(d.body_radii, float),
+                           float(d.obstacle_radius)))
+    return tuple(out)
+
+
+def default_reference(bundle: Any) -> Reference:
+    """A smooth bundle is judged against its trajectory, a linear one against the schedule's motion."""
+    return "trajectory" if bundle.mode == "smooth" else "schedule"
+
+
+@dataclass(frozen=True, eq=False)
+class Run:
+    """A run folder read in: its metadata (run.json), the bundle flown and each logged drone's flight."""
+
+    path: Path
+    meta: dict[str, Any]
+    bundle: Any
+    flights: tuple[Flight, ...]
+
+    def evaluate(self, reference: Reference | None = None) -> RunMetrics:
+        """Metrics of the logged drones against the bundle's schedule or trajectories (default: by bundle mode)."""
+        logged = {f.name for f in self.flights}
+        ms = tuple(m for m in missions(self.bundle, reference or default_reference(self.bundle)) if m.name in logged)
+        if not ms:
+            raise InputError("no drone of the bundle has a flight log", str(self.path))
+        scene = self.bundle.scene
+        return evaluate_flights(self.flights, ms, scene.obstacles if scene is not None else (), self.bundle.duration)
+
+
+def load_run(run_dir: str | Path) -> Run:
+    """Read RUN/run.json, RUN/bundle/ and every drone's log; bad content is an InputError naming the file."""
+    root = Path(run_dir)
+    meta_path = root / "run.json"
+    try:
+        meta = json.loads(meta_path.read_text())
+    except OSError as exc:
+        raise InputError(f"not a run folder ({exc.strerror})", str(meta_path)) from exc
+    except json.JSONDecodeError as exc:
+        raise InputError(f"invalid JSON: {exc.msg}", str(meta_path), exc.lineno) from exc
+    if not isinstance(meta, dict) or not isinstance(meta.get("drones"), list):
+        raise InputError('expected an object with a "drones" list', str(meta_path))
+    flights = []
+    for i, d in enumerate(meta["drones"]):
+        if not (isinstance(d, dict) and isinstance(d.get("name"), str)):
+            raise InputError(f'drones[{i}]: expected an object with a "name"', str(meta_path))
+        log = root / str(d.get("log") or f"{d['name']}.csv")
+        if log.exists():
+            flights.append(read_log(log, d["name"]))
+    try:
+        bundle = _bundle(root / "bundle")
+    except OSError as exc:
+        raise InputError(f"cannot read the run's bundle ({exc.strerror})", str(root / "bundle")) from exc
+    return Run(root, meta, bundle, tuple(flights))
+
+
+def evaluate_run(run_dir: str | Path, reference: Reference | None = None) -> RunMetrics:
+    """Metrics of one run folder (the lead's `demo` and `mapfly eval` call this)."""
+    return load_run(run_dir).evaluate(reference)
