@@ -1,0 +1,410 @@
+"""YAML scene files: arena, obstacle boxes, a roadmap (inline, a `.mapR` file, or a lattice), limits and agents.
+
+```yaml
+name: demo                                   # optional
+arena: {lo: [0, 0, 0], hi: [1.8, 1.8, 2]}    # or {size: [1.8, 1.8, 2]} (lo = 0); optional without a lattice
+obstacles: [{lo: [..], hi: [..]}, {center: [..], size: [..]}]
+roadmap:                                     # exactly one of:
+  vertices: [[x, y, z], ...]                 #   inline, with edges: [[i, j], ...]
+  mapR: file.mapR                            #   boOX map, path relative to this file; z: height of 2D lines
+  lattice: {spacing: 0.6, connectivity: 6, inset: 0.4, heights: [1.0], obstacle_radius: 0.15}
+limits: {vmax: 1.0, amax: 2.0}               # optional
+defaults: {speed: 0.5, body: crazyflie | {radius: r} | {ellipsoid: [rx, ry, rz]}, obstacle_radius: 0.15}
+agents: [{name: cf1, start: 0 | [x, y, z], goal: ..., speed?, body?, obstacle_radius?, uri?}]
+agents_file: agents.kruR                     # instead of agents: boOX kruhobots on this roadmap
+```
+Without defaults an agent is a Crazyflie (mapf.model.CRAZYFLIE_BODY) at DEFAULT_SPEED (0.5 m/s); its obstacle
+radius is its own, else the defaults', else a sphere body's radius (CRAZYFLIE_OBSTACLE_RADIUS for an ellipsoid).
+A start or goal given as a position snaps to the nearest vertex, which must lie within SNAP_TOL (1 cm).
+A lattice's obstacle radius defaults to the largest of the agents' (with `agents_file` it must be given).
+Every error names the file and the line (from the YAML node marks) and what was expected.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Collection
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from yaml.constructor import SafeConstructor
+from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
+
+from mapf.boox import DEFAULT_Z, atomic_write_text, parse_agents, parse_map, read_text
+from mapf.errors import InputError, ModelError
+from mapf.lattice import lattice_roadmap
+from mapf.model import (
+    CRAZYFLIE_BODY,
+    CRAZYFLIE_OBSTACLE_RADIUS,
+    Agent,
+    Body,
+    Box,
+    Limits,
+    Problem,
+    Roadmap,
+    Scene,
+)
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+#: Speed (m/s) of agents whose scene sets none: slow enough for a Crazyflie indoors.
+DEFAULT_SPEED = 0.5
+#: Largest distance (m) from a start/goal position to the vertex it snaps to.
+SNAP_TOL = 0.01
+
+
+@dataclass(frozen=True)
+class _Ctx:
+    """Where the YAML came from: file name for errors and folder for relative paths."""
+
+    file: str
+    folder: Path
+
+    def error(self, node: Node, message: str) -> InputError:
+        return InputError(message, self.file, node.start_mark.line + 1)
+
+
+def _value(node: Node) -> Any:
+    """The plain Python value of a YAML node (safe types only)."""
+    return SafeConstructor().construct_object(node, deep=True)
+
+
+def _mapping(ctx: _Ctx, node: Node, what: str, allowed: set[str], required: Collection[str] = ()) -> dict[str, Node]:
+    """A mapping node's entries by key; unknown or missing keys are errors on their lines."""
+    if not isinstance(node, MappingNode):
+        raise ctx.error(node, f"{what}: expected a mapping with keys {sorted(allowed)}")
+    out: dict[str, Node] = {}
+    for k, v in node.value:
+        key = _value(k)
+        if key not in allowed:
+            raise ctx.error(k, f"{what}: unknown key {key!r} (expected one of {sorted(allowed)})")
+        if key in out:
+            raise ctx.error(k, f"{what}: key {key!r} given twice")
+        out[key] = v
+    missing = sorted(set(required) - out.keys())
+    if missing:
+        raise ctx.error(node, f"{what}: missing key(s) {', '.join(missing)}")
+    return out
+
+
+def _number(ctx: _Ctx, node: Node, what: str, positive: bool = False) -> float:
+    v = _value(node) if isinstance(node, ScalarNode) else None
+    if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v) or (positive and v <= 0):
+        raise ctx.error(node, f"{what}: expected a {'positive ' if positive else ''}number")
+    return float(v)
+
+
+def _integer(ctx: _Ctx, node: Node, what: str) -> int:
+    v = _value(node) if isinstance(node, ScalarNode) else None
+    if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+        raise ctx.error(node, f"{what}: expected an integer >= 0")
+    return v
+
+
+def _string(ctx: _Ctx, node: Node, what: str) -> str:
+    v = _value(node) if isinstance(node, ScalarNode) else None
+    if v is None or isinstance(v, list | dict) or str(v) == "":
+        raise ctx.error(node, f"{what}: expected a non-empty string")
+    return str(v)
+
+
+def _list(ctx: _Ctx, node: Node, what: str) -> list[Node]:
+    if not isinstance(node, SequenceNode):
+        raise ctx.error(node, f"{what}: expected a list")
+    return list(node.value)
+
+
+def _vector(ctx: _Ctx, node: Node, what: str, n: int = 3, positive: bool = False) -> np.ndarray:
+    items = _list(ctx, node, what)
+    if len(items) != n:
+        raise ctx.error(node, f"{what}: expected a list of {n} numbers, got {len(items)} items")
+    return np.array([_number(ctx, x, what, positive) for x in items])
+
+
+def _model(ctx: _Ctx, node: Node, build: Callable[[], Any]) -> Any:
+    """Build a model object, turning its ModelError into an InputError at this node's line."""
+    try:
+        return build()
+    except ModelError as exc:
+        raise ctx.error(node, exc.reason) from None
+
+
+def _box(ctx: _Ctx, node: Node, what: str) -> Box:
+    m = _mapping(ctx, node, what, {"lo", "hi", "center", "size"})
+    if set(m) == {"lo", "hi"}:
+        lo, hi = _vector(ctx, m["lo"], f"{what} lo"), _vector(ctx, m["hi"], f"{what} hi")
+    elif set(m) == {"center", "size"}:
+        c, s = _vector(ctx, m["center"], f"{what} center"), _vector(ctx, m["size"], f"{what} size", positive=True)
+        lo, hi = c - s / 2, c + s / 2
+    elif set(m) == {"size"}:
+        lo, hi = np.zeros(3), _vector(ctx, m["size"], f"{what} size", positive=True)
+    else:
+        raise ctx.error(node, f"{what}: expected {{lo, hi}}, {{center, size}} or {{size}}")
+    return _model(ctx, node, lambda: Box(lo, hi))
+
+
+def _body(ctx: _Ctx, node: Node, what: str) -> Body:
+    if isinstance(node, ScalarNode) and _value(node) == "crazyflie":
+        return CRAZYFLIE_BODY
+    m = _mapping(ctx, node, what, {"radius", "ellipsoid"})
+    if set(m) == {"radius"}:
+        return Body.sphere(_number(ctx, m["radius"], f"{what} radius", positive=True))
+    if set(m) == {"ellipsoid"}:
+        return Body(_vector(ctx, m["ellipsoid"], f"{what} ellipsoid", positive=True))
+    raise ctx.error(node, f"{what}: expected 'crazyflie', {{radius: r}} or {{ellipsoid: [rx, ry, rz]}}")
+
+
+@dataclass(frozen=True)
+class _AgentSpec:
+    """An agent as written, before its start and goal are resolved against the roadmap."""
+
+    node: Node
+    name: str
+    start: Node
+    goal: Node
+    speed: float
+    body: Body
+    obstacle_radius: float
+    uri: str | None
+
+
+def _defaults(ctx: _Ctx, node: Node | None) -> tuple[float, Body, float | None]:
+    """Default speed, body and obstacle radius (None = follow the body) of the scene's agents."""
+    if node is None:
+        return DEFAULT_SPEED, CRAZYFLIE_BODY, None
+    m = _mapping(ctx, node, "defaults", {"speed", "body", "obstacle_radius"})
+    speed = _number(ctx, m["speed"], "defaults speed", positive=True) if "speed" in m else DEFAULT_SPEED
+    body = _body(ctx, m["body"], "defaults body") if "body" in m else CRAZYFLIE_BODY
+    orad = _number(ctx, m["obstacle_radius"], "defaults obstacle_radius") if "obstacle_radius" in m else None
+    return speed, body, orad
+
+
+def _obstacle_radius_for(body: Body) -> float:
+    """A sphere's own radius; for an ellipsoid (a Crazyflie's downwash shape) the Crazyflie's obstacle radius."""
+    return float(body.radii[0]) if body.is_sphere else CRAZYFLIE_OBSTACLE_RADIUS
+
+
+def _agent_specs(ctx: _Ctx, node: Node, defaults: tuple[float, Body, float | None]) -> list[_AgentSpec]:
+    speed0, body0, orad0 = defaults
+    keys = {"name", "start", "goal", "speed", "body", "obstacle_radius", "uri"}
+    out = []
+    for k, item in enumerate(_list(ctx, node, "agents")):
+        what = f"agent {k + 1}"
+        m = _mapping(ctx, item, what, keys, {"start", "goal"})
+        name = _string(ctx, m["name"], f"{what} name") if "name" in m else str(k + 1)
+        speed = _number(ctx, m["speed"], f"agent {name} speed", positive=True) if "speed" in m else speed0
+        body = _body(ctx, m["body"], f"agent {name} body") if "body" in m else body0
+        if "obstacle_radius" in m:
+            orad = _number(ctx, m["obstacle_radius"], f"agent {name} obstacle_radius")
+        else:
+            orad = orad0 if orad0 is not None else _obstacle_radius_for(body)
+        if orad < 0:
+            raise ctx.error(m.get("obstacle_radius", item), f"agent {name}: expected obstacle_radius >= 0")
+        uri = _string(ctx, m["uri"], f"agent {name} uri") if "uri" in m else None
+        out.append(_AgentSpec(item, name, m["start"], m["goal"], speed, body, orad, uri))
+    return out
+
+
+def _vertex(ctx: _Ctx, node: Node, roadmap: Roadmap, what: str) -> int:
+    """A vertex id, or a position [x, y, z] snapped to the nearest vertex within SNAP_TOL."""
+    n = roadmap.n_vertices
+    if isinstance(node, SequenceNode):
+        p = _vector(ctx, node, f"{what} position")
+        if n == 0:
+            raise ctx.error(node, f"{what}: the roadmap has no vertices")
+        dist = np.linalg.norm(roadmap.positions - p, axis=1)
+        v = int(np.argmin(dist))
+        if dist[v] > SNAP_TOL:
+            near = roadmap.positions[v].round(3).tolist()
+            raise ctx.error(node, f"{what}: no vertex within {SNAP_TOL} m of {p.tolist()} (nearest {v} at {near})")
+        return v
+    v = _integer(ctx, node, f"{what} (a vertex id or [x, y, z])")
+    if v >= n:
+        raise ctx.error(node, f"{what}: unknown vertex {v} (expected 0..{n - 1})")
+    return v
+
+
+def _roadmap(ctx: _Ctx, node: Node, scene: Scene | None, radius: float | None) -> Roadmap:
+    m = _mapping(ctx, node, "roadmap", {"vertices", "edges", "mapR", "z", "lattice"})
+    kind = {"vertices", "mapR", "lattice"} & m.keys()
+    if len(kind) != 1:
+        raise ctx.error(node, "roadmap: expected exactly one of 'vertices' (with 'edges'), 'mapR' or 'lattice'")
+    if "vertices" in m:
+        if "z" in m:
+            raise ctx.error(m["z"], "roadmap: 'z' goes with 'mapR' only")
+        pos = [_vector(ctx, v, f"roadmap vertex {i}") for i, v in enumerate(_list(ctx, m["vertices"], "vertices"))]
+        edges = []
+        for e in _list(ctx, m["edges"], "roadmap edges") if "edges" in m else []:
+            ij = _list(ctx, e, "roadmap edge")
+            if len(ij) != 2:
+                raise ctx.error(e, "roadmap edge: expected [i, j]")
+            i, j = (_integer(ctx, x, "roadmap edge vertex") for x in ij)
+            if max(i, j) >= len(pos) or i == j:
+                raise ctx.error(e, f"roadmap edge [{i}, {j}]: expected two different vertices in 0..{len(pos) - 1}")
+            edges.append((i, j))
+        return _model(ctx, node, lambda: Roadmap(np.array(pos).reshape(-1, 3), np.array(edges).reshape(-1, 2)))
+    if "edges" in m:
+        raise ctx.error(m["edges"], "roadmap: 'edges' goes with 'vertices' only")
+    if "mapR" in m:
+        path = ctx.folder / _string(ctx, m["mapR"], "roadmap mapR")
+        z = _number(ctx, m["z"], "roadmap z") if "z" in m else DEFAULT_Z
+        return parse_map(read_text(path), str(path), z)
+    if "z" in m:
+        raise ctx.error(m["z"], "roadmap: 'z' goes with 'mapR' only (a lattice takes 'heights')")
+    lat_node = m["lattice"]
+    lat = _mapping(ctx, lat_node, "lattice", {"spacing", "connectivity", "inset", "heights", "obstacle_radius"},
+                   {"spacing"})
+    if scene is None:
+        raise ctx.error(lat_node, "lattice: needs the scene's 'arena'")
+    sp = lat["spacing"]
+    spacing = _vector(ctx, sp, "lattice spacing", positive=True) if isinstance(sp, SequenceNode) else _number(
+        ctx, sp, "lattice spacing", positive=True)
+    conn = _integer(ctx, lat["connectivity"], "lattice connectivity") if "connectivity" in lat else 6
+    if conn not in (6, 18, 26):
+        raise ctx.error(lat["connectivity"], f"lattice connectivity: expected 6, 18 or 26, got {conn}")
+    inset = None
+    if "inset" in lat:
+        ins = lat["inset"]
+        inset = _vector(ctx, ins, "lattice inset") if isinstance(ins, SequenceNode) else _number(
+            ctx, ins, "lattice inset")
+    heights = None
+    if "heights" in lat:
+        heights = [_number(ctx, h, "lattice heights") for h in _list(ctx, lat["heights"], "lattice heights")]
+    if "obstacle_radius" in lat:
+        orad = _number(ctx, lat["obstacle_radius"], "lattice obstacle_radius")
+    elif radius is None:
+        raise ctx.error(lat_node, "lattice: with 'agents_file', expected an 'obstacle_radius'")
+    else:
+        orad = radius
+    return _model(ctx, lat_node, lambda: lattice_roadmap(scene, spacing, conn, orad, inset, heights))
+
+
+def _unique_ends(ctx: _Ctx, agents: list[tuple[Node, Agent]]) -> None:
+    """MAPF needs distinct starts and distinct goals."""
+    for what in ("start", "goal"):
+        seen: dict[int, str] = {}
+        for node, a in agents:
+            v = getattr(a, what)
+            if v in seen:
+                raise ctx.error(node, f"agent {a.name}: {what} vertex {v} is also the {what} of agent {seen[v]}")
+            seen[v] = a.name
+
+
+def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str] = ".") -> Problem:
+    """A problem from YAML scene text (see the module docstring); relative paths are taken from `folder`."""
+    ctx = _Ctx(file, Path(folder))
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise InputError(f"not valid YAML: {getattr(exc, 'problem', None) or exc}", file,
+                         mark.line + 1 if mark is not None else None) from None
+    if root is None:
+        raise InputError("empty scene file: expected a mapping with 'roadmap' and 'agents'", file, 1)
+    keys = {"name", "arena", "obstacles", "roadmap", "limits", "defaults", "agents", "agents_file"}
+    m = _mapping(ctx, root, "scene", keys, {"roadmap"})
+    name = _string(ctx, m["name"], "name") if "name" in m else Path(file).stem
+    obstacles = tuple(_box(ctx, b, f"obstacle {k + 1}") for k, b in enumerate(_list(ctx, m["obstacles"], "obstacles"))
+                      ) if "obstacles" in m else ()
+    scene = None
+    if "arena" in m:
+        arena = _box(ctx, m["arena"], "arena")
+        scene = Scene(arena, obstacles, name)
+    elif obstacles:
+        raise ctx.error(m["obstacles"], "obstacles: need the scene's 'arena'")
+    limits = None
+    if "limits" in m:
+        lm = _mapping(ctx, m["limits"], "limits", {"vmax", "amax"})
+        kw = {k: _number(ctx, v, f"limits {k}", positive=True) for k, v in lm.items()}
+        limits = Limits(**kw)
+    if ("agents" in m) == ("agents_file" in m):
+        raise ctx.error(root, "scene: expected exactly one of 'agents' or 'agents_file'")
+    specs = _agent_specs(ctx, m["agents"], _defaults(ctx, m.get("defaults"))) if "agents" in m else []
+    if "agents_file" in m and "defaults" in m:
+        raise ctx.error(m["defaults"], "defaults: do not apply to 'agents_file' (a .kruR sets every agent)")
+    radius = max((s.obstacle_radius for s in specs), default=0.0) if "agents" in m else None
+    roadmap = _roadmap(ctx, m["roadmap"], scene, radius)
+    if "agents_file" in m:
+        path = ctx.folder / _string(ctx, m["agents_file"], "agents_file")
+        agents = parse_agents(read_text(path), roadmap, str(path))
+        return Problem(roadmap, agents, scene, limits)
+    built: list[tuple[Node, Agent]] = []
+    for s in specs:
+        start = _vertex(ctx, s.start, roadmap, f"agent {s.name} start")
+        goal = _vertex(ctx, s.goal, roadmap, f"agent {s.name} goal")
+        agent = _model(ctx, s.node, lambda s=s, start=start, goal=goal: Agent(
+            s.name, start, goal, s.speed, s.body, s.obstacle_radius, s.uri))
+        built.append((s.node, agent))
+    names: dict[str, Node] = {}
+    for node, a in built:
+        if a.name in names:
+            raise ctx.error(node, f"agent name {a.name!r} used twice")
+        names[a.name] = node
+    _unique_ends(ctx, built)
+    return Problem(roadmap, tuple(a for _, a in built), scene, limits)
+
+
+def load_scene(path: str | os.PathLike[str]) -> Problem:
+    """The problem of a YAML scene file, with `problem.scene` (when it has an arena) and `problem.limits` set."""
+    p = Path(path)
+    return parse_scene(read_text(p), str(p), p.parent)
+
+
+def _num(x: float) -> float | int:
+    """A YAML number that reads back exactly: whole numbers as ints, others as Python floats (shortest repr)."""
+    v = float(x)
+    return int(v) if v.is_integer() else v
+
+
+def scene_dict(problem: Problem) -> dict[str, Any]:
+    """Everything the problem holds as plain data in the scene layout (inline roadmap, explicit agents)."""
+    out: dict[str, Any] = {}
+    sc = problem.scene
+    if sc is not None:
+        if sc.name:
+            out["name"] = sc.name
+        out["arena"] = {"lo": [_num(c) for c in sc.arena.lo], "hi": [_num(c) for c in sc.arena.hi]}
+        if sc.obstacles:
+            out["obstacles"] = [{"lo": [_num(c) for c in b.lo], "hi": [_num(c) for c in b.hi]} for b in sc.obstacles]
+    rm = problem.roadmap
+    out["roadmap"] = {"vertices": [[_num(c) for c in p] for p in rm.positions.tolist()], "edges": rm.edges.tolist()}
+    if problem.limits is not None:
+        out["limits"] = {"vmax": _num(problem.limits.vmax), "amax": _num(problem.limits.amax)}
+    agents = []
+    for a in problem.agents:
+        body = {"radius": _num(a.body.radii[0])} if a.body.is_sphere else {
+            "ellipsoid": [_num(r) for r in a.body.radii]}
+        item: dict[str, Any] = {"name": a.name, "start": a.start, "goal": a.goal, "speed": _num(a.speed),
+                                "body": body, "obstacle_radius": _num(a.obstacle_radius)}
+        if a.uri is not None:
+            item["uri"] = a.uri
+        agents.append(item)
+    out["agents"] = agents
+    return out
+
+
+class _FlowListDumper(yaml.SafeDumper):
+    """Writes lists of scalars inline ([x, y, z]) and everything else in block style."""
+
+
+def _represent_list(dumper: yaml.SafeDumper, data: list[Any]) -> yaml.Node:
+    flow = all(not isinstance(x, list | dict) for x in data)
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flow)
+
+
+_FlowListDumper.add_representer(list, _represent_list)
+
+
+def format_scene(problem: Problem) -> str:
+    """YAML scene text that load_scene reads back to the same problem."""
+    return yaml.dump(scene_dict(problem), Dumper=_FlowListDumper, sort_keys=False, width=120)
+
+
+def dump_scene(problem: Problem, path: str | os.PathLike[str]) -> None:
+    """Write the problem as a YAML scene file, atomically."""
+    atomic_write_text(path, format_scene(problem))

@@ -1,0 +1,14 @@
+"""Exit codes of every `mapfly` command, and the `--help` epilog that documents them."""
+
+from __future__ import annotations
+
+OK = 0  #: success; for checks: the input passed
+INVALID = 1  #: the work ran but its verdict is negative (e.g. a schedule with collisions)
+BAD_INPUT = 2  #: a user's mistake: missing or malformed file, bad option (one line on stderr)
+INTERRUPTED = 130  #: stopped by Ctrl-C
+
+EPILOG = """exit codes:
+  0    success (for checks: passed)
+  1    checked and failed (e.g. the schedule has collisions)
+  2    bad input: missing or malformed file, bad option
+  130  interrupted"""
