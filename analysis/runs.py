@@ -62,7 +62,7 @@ def _line_of(lines: list[str], row: int) -> int:
     return len(lines)
 
 
-def _bundle(path: Path) -> Any:
+def read_bundle_dir(path: Path) -> Any:
     """The compiler's Bundle read from `path` (any MapflyError it raises is passed on)."""
     from compiler.bundle import read_bundle
 
@@ -125,7 +125,7 @@ def load_run(run_dir: str | Path) -> Run:
         if log.exists():
             flights.append(read_log(log, d["name"]))
     try:
-        bundle = _bundle(root / "bundle")
+        bundle = read_bundle_dir(root / "bundle")
     except OSError as exc:
         raise InputError(f"cannot read the run's bundle ({exc.strerror})", str(root / "bundle")) from exc
     return Run(root, meta, bundle, tuple(flights))

@@ -1,0 +1,78 @@
+"""Pictures of run folders and bundles: `plot_run`, `plot_bundle`, `animate` (what `mapfly plot` and the demo call)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analysis.evaluate import Flight
+from analysis.metrics import deviations
+from analysis.plots import Track, animate_tracks, flight_figure, save_figure
+from analysis.runs import Reference, default_reference, load_run, missions, read_bundle_dir
+from mapf.errors import InputError
+
+#: Samples per second when drawing planned motion.
+DRAW_RATE = 50.0
+
+
+def _planned_tracks(bundle: Any, flights: dict[str, Flight], reference: Reference) -> list[Track]:
+    """One Track per bundle drone: schedule polyline, the reference sampled over [0, duration], flight if logged."""
+    t = np.linspace(0.0, float(bundle.duration), max(2, int(bundle.duration * DRAW_RATE) + 1))
+    out = []
+    for m in missions(bundle, reference):
+        f = flights.get(m.name)
+        err = None
+        if f is not None:
+            w = (f.t >= 0) & (f.t <= t[-1])
+            err = deviations(f.position[w], m.intent.position(f.t[w]))
+        out.append(Track(m.name, m.path, t, m.intent.position(t), f, err))
+    return out
+
+
+def is_run(folder: str | Path) -> bool:
+    """A run folder has run.json; a bundle has manifest.json."""
+    return (Path(folder) / "run.json").is_file()
+
+
+def run_tracks(run_dir: str | Path, reference: Reference | None = None) -> tuple[Any, list[Track], str]:
+    """Scene, tracks and a title for a run folder."""
+    run = load_run(run_dir)
+    ref = reference or default_reference(run.bundle)
+    tracks = _planned_tracks(run.bundle, {f.name: f for f in run.flights}, ref)
+    m = run.evaluate(ref)
+    sep = "—" if not np.isfinite(m.min_separation) else f"{m.min_separation:.2f}"
+    title = (f"run {Path(run_dir).resolve().name} ({run.bundle.mode}): mean error {m.tracking.avg:.3f} m vs {ref}, "
+             f"min separation {sep}, outcome {run.meta.get('outcome', '?')}")
+    return run.bundle.scene, tracks, title
+
+
+def bundle_tracks(bundle_dir: str | Path) -> tuple[Any, list[Track], str]:
+    """Scene, tracks (compiled trajectories over the schedule's path) and a title for a bundle folder."""
+    bundle = read_bundle_dir(Path(bundle_dir))
+    tracks = _planned_tracks(bundle, {}, "trajectory")
+    title = (f"bundle {Path(bundle_dir).resolve().name} ({bundle.mode}): {len(tracks)} drones, "
+             f"{bundle.duration:.1f} s flight")
+    return bundle.scene, tracks, title
+
+
+def plot_run(run_dir: str | Path, out_png: str | Path, reference: Reference | None = None) -> Path:
+    """PNG of a run: 3D and top views with planned and flown paths, and tracking error over time."""
+    scene, tracks, title = run_tracks(run_dir, reference)
+    return save_figure(flight_figure(scene, tracks, title), out_png)
+
+
+def plot_bundle(bundle_dir: str | Path, out_png: str | Path) -> Path:
+    """PNG of a bundle: 3D and top views of each drone's trajectory and scheduled path, and planned speed."""
+    scene, tracks, title = bundle_tracks(bundle_dir)
+    return save_figure(flight_figure(scene, tracks, title), out_png)
+
+
+def animate(folder: str | Path, out_gif: str | Path, fps: int = 10, max_frames: int = 120) -> Path:
+    """GIF of a run (flown positions) or a bundle (planned positions) over the flight."""
+    path = Path(folder)
+    if not path.is_dir():
+        raise InputError("expected a run folder or a bundle folder", str(path))
+    scene, tracks, title = run_tracks(path) if is_run(path) else bundle_tracks(path)
+    return animate_tracks(scene, tracks, out_gif, title.split(":")[0], fps=fps, max_frames=max_frames)

@@ -1,0 +1,95 @@
+"""`mapfly eval`: how well runs flew — tracking error (AVG, MSE, max), separation and clearance actually flown."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import Progress
+from rich.table import Table
+
+from analysis.evaluate import RunMetrics, best_and_worst
+from analysis.runs import evaluate_run
+from mapfly import exitcodes
+
+EPILOG = exitcodes.EPILOG.replace(
+    "(e.g. the schedule has collisions)", "(a run flew too close: separation < 1 or clearance < 0)"
+)
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "eval",
+        help="measure run folders: tracking error, separation and clearance flown, arrival, hover",
+        description="Compare each drone's logged flight with what it was meant to fly, over flight time\n"
+        "[0, duration] (t = 0 at the synchronised start). AVG = mean distance, MSE = mean squared distance, max =\n"
+        "worst sample (the seed's definitions). Also: time-free deviation from the scheduled path, arrival error\n"
+        "at the goal, minimum inter-drone separation (ellipsoid-normalised, 1.0 = bodies touching), minimum\n"
+        "clearance (obstacle sphere to nearest box, m; < 0 = touching), hover statistics of still drones, and over\n"
+        "several runs the best and worst flights.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("runs", metavar="RUN", nargs="+", help="run folder(s) written by `mapfly fly` / `simulate`")
+    parser.add_argument(
+        "--reference", choices=("schedule", "trajectory"), default=None,
+        help="compare with the schedule's constant-velocity motion (through the time warp) or the compiled "
+        "trajectory (default: trajectory for smooth bundles, schedule for linear ones)",
+    )
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON on stdout")
+    parser.set_defaults(run=run)
+
+
+def _fmt(x: float | None, digits: int = 3) -> str:
+    return "—" if x is None or x != x or x in (float("inf"), float("-inf")) else f"{x:.{digits}f}"
+
+
+def _table(label: str, m: RunMetrics) -> Table:
+    table = Table(
+        title=f"{label}: AVG {_fmt(m.tracking.avg)} m, min separation {_fmt(m.min_separation, 2)}, "
+        f"min clearance {_fmt(m.min_clearance)} m{'' if m.safe else '  [red]UNSAFE[/red]'}",
+        title_justify="left",
+    )
+    for col in ("drone", "AVG m", "MSE m²", "max m", "path dev m", "arrival m", "settled s", "clearance m",
+                "peak acc m/s²", "hover AVG m"):
+        table.add_column(col, justify="right")
+    for d in m.drones:
+        table.add_row(d.name, _fmt(d.tracking.avg), _fmt(d.tracking.mse, 4), _fmt(d.tracking.max),
+                      _fmt(d.path_deviation.avg), _fmt(d.arrival_error), _fmt(d.settle_time, 1),
+                      _fmt(d.min_clearance), _fmt(d.peak_acceleration, 2),
+                      "" if d.hover is None else _fmt(d.hover.stats.avg))
+    return table
+
+
+def run(args: argparse.Namespace) -> int:
+    results: list[tuple[str, RunMetrics]] = []
+    err = Console(stderr=True)
+    with Progress(console=err, transient=True, disable=len(args.runs) < 2) as progress:
+        task = progress.add_task("evaluating runs", total=len(args.runs))
+        for folder in args.runs:
+            results.append((folder, evaluate_run(Path(folder), args.reference)))
+            progress.advance(task)
+    ranked = best_and_worst(results)
+    if args.json:
+        out = {
+            "runs": [{"run": label, **m.to_json()} for label, m in results],
+            "best_and_worst": {k: {"run": r.run, "drone": r.drone, **r.tracking.to_json()} for k, r in ranked.items()},
+        }
+        json.dump(out, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        console = Console()
+        for label, m in results:
+            console.print(_table(label, m))
+        if len(results) > 1 and ranked:
+            table = Table(title="best and worst flights", title_justify="left")
+            for col in ("", "run", "drone", "AVG m", "MSE m²", "max m"):
+                table.add_column(col)
+            for key, r in ranked.items():
+                table.add_row(key.replace("_", " "), r.run, r.drone, _fmt(r.tracking.avg), _fmt(r.tracking.mse, 4),
+                              _fmt(r.tracking.max))
+            console.print(table)
+    return exitcodes.OK if all(m.safe for _, m in results) else exitcodes.INVALID
