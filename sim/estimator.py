@@ -1,0 +1,44 @@
+"""LPS-like state estimate: the true state plus seeded Gaussian noise and a slowly wandering bias.
+
+Position error = white noise (σ = `noise` m per axis) + a bias following an Ornstein–Uhlenbeck walk (stationary
+σ = `noise` / 2, correlation time 5 s); velocity error is white with σ = `noise` m/s. `noise = 0` gives the exact
+state. The seed's Loco measurements (2–5 cm mean deviation when still) give the default σ of 3 cm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+DEFAULT_NOISE = 0.03  # m
+BIAS_FRACTION = 0.5
+BIAS_CORRELATION_TIME = 5.0  # s
+
+
+class NoisyEstimator:
+    """Noise generator for n drones; one seeded `numpy.random.Generator` drives everything."""
+
+    def __init__(self, n: int, noise: float, rng: np.random.Generator) -> None:
+        if noise < 0:
+            raise ValueError(f"noise must be ≥ 0 m, got {noise}")
+        self.noise = noise
+        self.rng = rng
+        self.bias = rng.normal(0.0, noise * BIAS_FRACTION, size=(n, 3)) if noise > 0 else np.zeros((n, 3))
+
+    def reset(self, which: np.ndarray) -> None:
+        """Forget the bias of the selected drones (kalman.resetEstimation)."""
+        self.bias[which] = 0.0
+
+    def estimate(self, dt: float, pos: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Estimated position and velocity (n, 3) after a step of `dt` s."""
+        if self.noise == 0:
+            return pos.copy(), vel.copy()
+        decay = np.exp(-dt / BIAS_CORRELATION_TIME)
+        sigma_b = self.noise * BIAS_FRACTION
+        noise = self.rng.standard_normal((3, *pos.shape))
+        self.bias = self.bias * decay + sigma_b * np.sqrt(1.0 - decay**2) * noise[0]
+        return pos + self.bias + self.noise * noise[1], vel + self.noise * noise[2]
+
+    @property
+    def variance(self) -> float:
+        """Position variance (m²) the estimator reports as kalman.varPX/Y/Z."""
+        return self.noise**2 * (1.0 + BIAS_FRACTION**2)

@@ -1,0 +1,281 @@
+"""The CRTP-over-UDP server: n simulated Crazyflies, one UDP port each, answering the real cflib in real time.
+
+`SimSwarm` is a context manager; it runs two daemon threads, one receiving and answering datagrams for every
+drone (selectors), one stepping the simulation at wall-clock pace and streaming log blocks. Simulation time
+(log timestamps, fault times) is seconds since `start()`.
+"""
+
+from __future__ import annotations
+
+import logging
+import selectors
+import socket
+import struct
+import threading
+import time
+from dataclasses import dataclass
+from types import TracebackType
+
+import numpy as np
+
+from sim import commands
+from sim.crtp import Packet, Port
+from sim.estimator import DEFAULT_NOISE
+from sim.faults import Faults
+from sim.logblocks import LogService
+from sim.memory import MemoryService
+from sim.params import CRAZYFLIE_21, Vehicle
+from sim.paramservice import ParamService
+from sim.planner import State
+from sim.swarm import Swarm
+from sim.toc import LOG_VARIABLES
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_BASE_PORT = 19850
+PROTOCOL_VERSION = 12
+_LINK_SOURCE, _LINK_ECHO, _LINK_NULL = 1, 0, 3
+_PLATFORM_VERSION, _GET_PROTOCOL = 1, 0
+_MAGIC = b"Bitcraze Crazyflie".ljust(30, b"\0")
+_RPYT = struct.Struct("<fffH")
+_MAX_LAG = 0.25  # s behind wall-clock after which the simulation stops trying to catch up
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """The swarm at one instant: time (s), true and estimated position (n, 3) m, motors, planner states."""
+
+    t: float
+    pos: np.ndarray
+    vel: np.ndarray
+    est_pos: np.ndarray
+    setpoint: np.ndarray
+    motors_on: np.ndarray
+    states: tuple[State, ...]
+
+
+class _Drone:
+    """The CRTP services of one drone and the address of the client that talks to it."""
+
+    def __init__(self, swarm: Swarm, index: int, sock: socket.socket) -> None:
+        self.index = index
+        self.sock = sock
+        self.client: tuple[str, int] | None = None
+        self.params = ParamService(swarm, index)
+        self.logs = LogService()
+        self.memory = MemoryService(swarm.memories[index])
+
+
+def find_free_base_port(n: int, *, host: str = "127.0.0.1", low: int = 20000, high: int = 40000) -> int:
+    """A random base port in [low, high) such that n consecutive UDP ports are free right now."""
+    rng = np.random.default_rng()
+    for _ in range(200):
+        base = int(rng.integers(low, high - n))
+        probes: list[socket.socket] = []
+        try:
+            for i in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                probes.append(s)
+                s.bind((host, base + i))
+        except OSError:
+            continue
+        finally:
+            for s in probes:
+                s.close()
+        return base
+    raise OSError(f"no {n} consecutive free UDP ports in [{low}, {high})")
+
+
+class SimSwarm:
+    """n simulated Crazyflies on udp://host:base_port+i, i = 0..n-1.
+
+    Give `n` (drones in a row 0.5 m apart on the floor) or `positions` (n, 3) m. `noise` is the estimate's
+    position σ (m, 0 = exact), `seed` seeds every random draw, `faults` injects failures.
+    """
+
+    def __init__(
+        self,
+        n: int | None = None,
+        *,
+        positions: np.ndarray | None = None,
+        base_port: int = DEFAULT_BASE_PORT,
+        host: str = "127.0.0.1",
+        noise: float = DEFAULT_NOISE,
+        seed: int = 0,
+        faults: Faults | None = None,
+        vehicle: Vehicle = CRAZYFLIE_21,
+    ) -> None:
+        if positions is None:
+            if n is None or n < 1:
+                raise ValueError("give n ≥ 1 drones or their positions")
+            positions = np.column_stack([0.5 * np.arange(n), np.zeros(n), np.zeros(n)])
+        positions = np.asarray(positions, dtype=float)
+        if n is not None and n != len(positions):
+            raise ValueError(f"n = {n} but {len(positions)} positions given")
+        self.faults = faults or Faults()
+        self.swarm = Swarm(positions, noise=noise, seed=seed, vehicle=vehicle, faults=self.faults)
+        self.host = host
+        self.base_port = base_port
+        self.uris = [f"udp://{host}:{base_port + i}" for i in range(self.swarm.n)]
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._loss_rng = np.random.default_rng(seed + 1)
+        self._drones: list[_Drone] = []
+        self._threads: list[threading.Thread] = []
+        self._t0 = 0.0
+
+    def __enter__(self) -> SimSwarm:
+        self.start()
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        """Bind every drone's port and start serving; raises OSError if a port is taken."""
+        try:
+            for i in range(self.swarm.n):
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                self._drones.append(_Drone(self.swarm, i, sock))
+                sock.bind((self.host, self.base_port + i))
+                sock.setblocking(False)
+        except OSError as exc:
+            self._close_sockets()
+            raise OSError(f"cannot bind UDP port {self.base_port + len(self._drones) - 1}: {exc}") from exc
+        self._t0 = time.monotonic()
+        self._threads = [
+            threading.Thread(target=self._receive_loop, name="sim-rx", daemon=True),
+            threading.Thread(target=self._simulation_loop, name="sim-step", daemon=True),
+        ]
+        for thread in self._threads:
+            thread.start()
+        logger.info("simulating %d drones on %s..%s", self.swarm.n, self.uris[0], self.uris[-1])
+
+    def stop(self) -> None:
+        """Stop the threads and release the ports (idempotent)."""
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(timeout=2.0)
+        self._threads = []
+        self._close_sockets()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until `stop()` is called or `timeout` s pass; True if stopped."""
+        return self._stop.wait(timeout)
+
+    def clock(self) -> float:
+        """Simulation time now (s since start), the time stamped on received commands."""
+        return time.monotonic() - self._t0
+
+    def snapshot(self) -> Snapshot:
+        """A consistent copy of the swarm's state."""
+        with self._lock:
+            s = self.swarm
+            return Snapshot(
+                t=s.t,
+                pos=s.dynamics.pos.copy(),
+                vel=s.dynamics.vel.copy(),
+                est_pos=s.est_pos.copy(),
+                setpoint=s.sp_pos.copy(),
+                motors_on=s.motors_on.copy(),
+                states=tuple(s.states()),
+            )
+
+    def _close_sockets(self) -> None:
+        for drone in self._drones:
+            drone.sock.close()
+        self._drones = []
+
+    def _dropped(self) -> bool:
+        return self.faults.packet_loss > 0 and self._loss_rng.random() < self.faults.packet_loss
+
+    def _receive_loop(self) -> None:
+        selector = selectors.DefaultSelector()
+        for drone in self._drones:
+            selector.register(drone.sock, selectors.EVENT_READ, drone)
+        try:
+            while not self._stop.is_set():
+                for key, _ in selector.select(timeout=0.05):
+                    drone: _Drone = key.data
+                    try:
+                        datagram, address = drone.sock.recvfrom(64)
+                    except (BlockingIOError, ConnectionError):
+                        continue
+                    self._serve(drone, datagram, address)
+        except (OSError, ValueError):
+            if not self._stop.is_set():
+                raise
+        finally:
+            selector.close()
+
+    def _serve(self, drone: _Drone, datagram: bytes, address: tuple[str, int]) -> None:
+        t = self.clock()
+        if self.faults.is_silent(drone.index, t) or self._dropped() or not datagram:
+            return
+        packet = Packet.parse(datagram)
+        with self._lock:
+            drone.client = address
+            reply = self._handle(drone, packet, t)
+        if reply is not None and not self._dropped():
+            drone.sock.sendto(reply.encode(), address)
+
+    def _handle(self, drone: _Drone, packet: Packet, t: float) -> Packet | None:
+        port = packet.port
+        if port == Port.LINK:
+            if packet.channel == _LINK_SOURCE:
+                return packet.reply(_MAGIC)
+            return packet  # echo (channel 0) and the scan's null packet (0xFF) are answered in kind
+        if port == Port.PLATFORM:
+            if packet.channel == _PLATFORM_VERSION and packet.data[:1] == bytes([_GET_PROTOCOL]):
+                return packet.reply(bytes([_GET_PROTOCOL, PROTOCOL_VERSION, 0, 0, 0]))
+            return None
+        if port == Port.PARAM:
+            return drone.params.handle(packet)
+        if port == Port.LOG:
+            return drone.logs.handle(packet, t)
+        if port == Port.MEM:
+            return drone.memory.handle(packet)
+        if port == Port.SETPOINT_HL and packet.channel == 0:
+            try:
+                command = commands.decode(packet.data, t)
+            except commands.CommandFormatError as exc:
+                logger.warning("drone %d: %s", drone.index, exc)
+                return None
+            self.swarm.apply(drone.index, command)
+            return None
+        if port == Port.COMMANDER and packet.channel == 0 and len(packet.data) >= _RPYT.size:
+            if _RPYT.unpack_from(packet.data)[3] == 0:  # zero thrust: the firmware cuts the motors
+                self.swarm.apply(drone.index, commands.Stop(t))
+            return None
+        return None
+
+    def _simulation_loop(self) -> None:
+        while not self._stop.is_set():
+            with self._lock:
+                due = self._t0 + self.swarm.t
+            lag = time.monotonic() - due
+            if lag < 0:
+                self._stop.wait(-lag)
+                continue
+            if lag > _MAX_LAG:
+                logger.warning("simulation %.2f s behind real time; skipping ahead", lag)
+                self._t0 += lag
+            with self._lock:
+                self.swarm.tick()
+                outgoing = self._log_packets()
+            for drone, packet in outgoing:
+                if drone.client is not None and not self._dropped():
+                    try:
+                        drone.sock.sendto(packet.encode(), drone.client)
+                    except OSError:
+                        return
+
+    def _log_packets(self) -> list[tuple[_Drone, Packet]]:
+        t = self.swarm.t
+        sending = [d for d in self._drones if d.logs.due(t) and not self.faults.is_silent(d.index, t)]
+        if not sending:
+            return []
+        values = np.stack([v.column(self.swarm) for v in LOG_VARIABLES], axis=1)
+        return [(d, p) for d in sending for p in d.logs.packets(t, values[d.index])]
