@@ -17,6 +17,8 @@ Without defaults an agent is a Crazyflie (mapf.model.CRAZYFLIE_BODY) at DEFAULT_
 radius is its own, else the defaults', else a sphere body's radius (CRAZYFLIE_OBSTACLE_RADIUS for an ellipsoid).
 A start or goal given as a position snaps to the nearest vertex, which must lie within SNAP_TOL (1 cm).
 A lattice's obstacle radius defaults to the largest of the agents' (with `agents_file` it must be given).
+With an arena, every edge must be clear for the widest agent and each start and goal for its agent (edgeless
+vertices may lie in obstacles, as in the thesis).
 Every error names the file and the line (from the YAML node marks) and what was expected.
 """
 
@@ -36,7 +38,7 @@ from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
 from mapf.boox import DEFAULT_Z, atomic_write_text, parse_agents, parse_map, read_text
 from mapf.errors import InputError, ModelError
-from mapf.lattice import lattice_roadmap
+from mapf.lattice import CLEARANCE_EPS, lattice_roadmap, segments_clear
 from mapf.model import (
     CRAZYFLIE_BODY,
     CRAZYFLIE_OBSTACLE_RADIUS,
@@ -295,6 +297,28 @@ def _unique_ends(ctx: _Ctx, agents: list[tuple[Node, Agent]]) -> None:
             seen[v] = a.name
 
 
+def _check_clear(ctx: _Ctx, scene: Scene | None, roadmap: Roadmap, agents: list[tuple[Node, Agent]],
+                 roadmap_node: Node) -> None:
+    """Every edge must be flyable by the widest agent, and every start and goal must be clear for its agent.
+
+    Vertices without edges may sit inside obstacles (the thesis models an obstacle that way)."""
+    if scene is None or not agents:
+        return
+    radius = max(a.obstacle_radius for _, a in agents)
+    e = roadmap.edges
+    ok = segments_clear(scene, roadmap.positions[e[:, 0]], roadmap.positions[e[:, 1]], radius)
+    if not ok.all():
+        u, v = e[np.flatnonzero(~ok)[0]].tolist()
+        raise ctx.error(roadmap_node, f"roadmap: {int((~ok).sum())} edge(s), e.g. {{{u},{v}}}, pass within the "
+                        f"obstacle radius {radius} m of an obstacle or outside the arena")
+    for node, a in agents:
+        for what in ("start", "goal"):
+            v = getattr(a, what)
+            if scene.clearance(roadmap.positions[v]) < a.obstacle_radius - CLEARANCE_EPS:
+                raise ctx.error(node, f"agent {a.name}: {what} vertex {v} is within its obstacle radius "
+                                f"{a.obstacle_radius} m of an obstacle or outside the arena")
+
+
 def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str] = ".") -> Problem:
     """A problem from YAML scene text (see the module docstring); relative paths are taken from `folder`."""
     ctx = _Ctx(file, Path(folder))
@@ -332,6 +356,7 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
     if "agents_file" in m:
         path = ctx.folder / _string(ctx, m["agents_file"], "agents_file")
         agents = parse_agents(read_text(path), roadmap, str(path))
+        _check_clear(ctx, scene, roadmap, [(m["agents_file"], a) for a in agents], m["roadmap"])
         return Problem(roadmap, agents, scene, limits)
     built: list[tuple[Node, Agent]] = []
     for s in specs:
@@ -346,6 +371,7 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
             raise ctx.error(node, f"agent name {a.name!r} used twice")
         names[a.name] = node
     _unique_ends(ctx, built)
+    _check_clear(ctx, scene, roadmap, built, m["roadmap"])
     return Problem(roadmap, tuple(a for _, a in built), scene, limits)
 
 
