@@ -165,7 +165,7 @@ def animate_tracks(
 
     Shows the flown positions when there are flights, else the planned ones; at most `max_frames` frames."""
     end = max(float(tr.t[-1]) for tr in tracks)
-    frames = np.linspace(0.0, end, int(min(max_frames, max(2, end * fps)) ))
+    frames = np.linspace(0.0, end, int(min(max_frames, max(2, end * fps))))
     def where(tr: Track, t: np.ndarray) -> np.ndarray:
         if tr.flown is not None:
             return tr.flown.at(t)

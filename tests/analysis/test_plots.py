@@ -1,0 +1,51 @@
+"""Figures and animations render from known tracks and are written atomically."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from analysis.evaluate import Flight
+from analysis.plots import Track, animate_tracks, drone_colours, flight_figure, save_figure
+from mapf.model import Box, Scene
+
+SCENE = Scene(Box(np.zeros(3), np.array([2.0, 2.0, 2.0])), (Box(np.array([0.5, 0.5, 0.9]), np.array([1.5, 1.5, 1.0])),))
+
+
+def _tracks(flown: bool) -> list[Track]:
+    out = []
+    t = np.linspace(0, 4, 81)
+    for k in range(3):
+        path = np.array([[0.4, 0.4 + 0.5 * k, 0.5], [1.6, 0.4 + 0.5 * k, 0.5], [1.6, 0.4 + 0.5 * k, 1.5]])
+        planned = np.stack([np.interp(t, [0, 2, 4], path[:, a]) for a in range(3)], axis=1)
+        f = Flight(str(k), t, planned + 0.03) if flown else None
+        out.append(Track(str(k), path, t, planned, f, np.full(len(t), np.sqrt(3) * 0.03) if flown else None))
+    return out
+
+
+def test_run_and_bundle_figures_are_written(tmp_path: Path) -> None:
+    for flown in (True, False):
+        fig = flight_figure(SCENE, _tracks(flown), "test")
+        out = save_figure(fig, tmp_path / f"f{flown}.png")
+        with Image.open(out) as im:
+            assert im.size == (1600, 850)
+            # Not blank: the obstacle box colour and drone colours are drawn.
+            assert len(im.convert("RGB").getcolors(maxcolors=1 << 20) or ()) > 50
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fFalse.png", "fTrue.png"]  # no temp files left
+
+
+def test_figure_without_scene_uses_data_bounds(tmp_path: Path) -> None:
+    out = save_figure(flight_figure(None, _tracks(True), "no scene"), tmp_path / "n.png")
+    assert out.stat().st_size > 10_000
+
+
+def test_animation_has_the_requested_frames(tmp_path: Path) -> None:
+    out = animate_tracks(SCENE, _tracks(True), tmp_path / "a.gif", "swarm", fps=5, max_frames=6)
+    with Image.open(out) as im:
+        assert im.n_frames == 6
+
+
+def test_colours_are_distinct_for_twenty_drones() -> None:
+    assert len(set(drone_colours(20))) == 20
