@@ -5,6 +5,8 @@ from __future__ import annotations
 OK = 0  #: success; for checks: the input passed
 INVALID = 1  #: the work ran but its verdict is negative (e.g. a schedule with collisions)
 BAD_INPUT = 2  #: a user's mistake: missing or malformed file, bad option (one line on stderr)
+PREFLIGHT_FAILED = 6  #: `go`: refused before take-off (unreachable drone, preflight check, upload); nothing flew
+FLIGHT_FAILED = 7  #: `go`: a drone failed in flight; the others were landed
 INTERRUPTED = 130  #: stopped by Ctrl-C
 
 EPILOG = """exit codes:
