@@ -94,9 +94,12 @@ def find_collisions(schedule: Schedule, tol: float = DIST_TOL) -> tuple[tuple[Co
     horizon = schedule.makespan + 1.0
     # Every agent holds its last vertex from the end of its plan to beyond the makespan (a virtual wait).
     counts = np.diff(a.offsets)
-    last = np.where(counts > 0, a.offsets[1:] - 1, -1)
-    rest_pos = np.where((counts > 0)[:, None], a.p1[np.maximum(last, 0)], pb.start_positions())
-    rest_t0 = np.where(counts > 0, a.t1[np.maximum(last, 0)], 0.0)
+    has = counts > 0
+    last = a.offsets[1:][has] - 1
+    rest_pos = pb.start_positions().copy()
+    rest_pos[has] = a.p1[last]
+    rest_t0 = np.zeros(n)
+    rest_t0[has] = a.t1[last]
     agent = np.concatenate([a.agent, np.arange(n)])
     index = np.concatenate([np.arange(len(a.agent)) - a.offsets[a.agent], counts])  # virtual wait: index = len(plan)
     t0 = np.concatenate([a.t0, rest_t0])
