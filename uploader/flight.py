@@ -1,0 +1,571 @@
+"""Fly a bundle: connect, preflight, upload and verify, take off, move to start, start in sync, wait, land.
+
+`Flight` is the sequence as steps for scripts; `fly()` runs all of them with a run folder and returns a
+`RunResult`. Every wait is bounded. A drone that drops out or fails in flight makes the others land (or hold
+with on_fault="hover"); Ctrl-C lands every drone (a second Ctrl-C during the landing stops the motors).
+
+Clock: every time here is PC `time.monotonic()`. The synchronised start is planned at take-off for a fixed
+moment T0 (after the take-off and the move to start); logs give t = sample time − T0, where the sample time is
+the drone's log timestamp mapped to the PC clock (`DroneClock`).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor, wait
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
+
+import numpy as np
+from cflib.crazyflie.high_level_commander import HighLevelCommander
+
+from uploader import preflight
+from uploader.errors import FlightError, LinkError, PreflightError
+from uploader.link import HEALTH_WINDOW, CrazyflieLink
+from uploader.runlog import RunFolder, StateLog
+from uploader.timing import sleep_until
+
+logger = logging.getLogger(__name__)
+
+#: Per-drone outcomes in RunResult and run.json.
+OK, DRY_RUN, REFUSED, FAILED, LANDED, INTERRUPTED = "ok", "dry-run", "refused", "failed", "landed early", "interrupted"
+PENDING = "pending"  # in the run.json written while the run is under way
+
+_FORMATS = {"poly4d": HighLevelCommander.TRAJECTORY_TYPE_POLY4D,
+            "compressed": HighLevelCommander.TRAJECTORY_TYPE_POLY4D_COMPRESSED}
+_WATCH_PERIOD = 0.02  # s between two looks at every drone while flying
+_LANDED_Z = 0.1  # m: a drone below this after landing is down
+
+
+class TrajectoryLike(Protocol):
+    """What the uploader needs of a compiled trajectory (compiler.trajectory.Trajectory)."""
+
+    def eval(self, t: float | np.ndarray, order: int = 0) -> np.ndarray: ...
+
+
+class DroneLike(Protocol):
+    """One drone of a bundle (compiler.bundle's drone record)."""
+
+    name: str
+    start: np.ndarray
+    format: str
+    n_pieces: int
+    data: bytes
+    trajectory: TrajectoryLike
+
+
+class BundleLike(Protocol):
+    """What the uploader needs of a bundle (compiler.bundle.Bundle)."""
+
+    @property
+    def drones(self) -> Sequence[DroneLike]: ...
+
+    @property
+    def duration(self) -> float: ...
+
+
+class Observer(Protocol):
+    """Receives progress: a status line per drone and upload progress in bytes (the CLI draws them)."""
+
+    def status(self, name: str, text: str) -> None: ...
+
+    def upload(self, name: str, done: int, total: int) -> None: ...
+
+
+class Quiet:
+    """An observer that only logs."""
+
+    def status(self, name: str, text: str) -> None:
+        logger.info("drone %s: %s", name, text)
+
+    def upload(self, name: str, done: int, total: int) -> None:
+        logger.debug("drone %s: uploaded %d/%d bytes", name, done, total)
+
+
+#: After the start, the receipt moment (s, any clock shared by all drones) of the start command per drone in
+#: bundle order, when the link can tell (the simulator can; a real radio cannot: then send times are used).
+StartReceipts = Callable[[], Sequence[float | None]]
+
+
+@dataclass(frozen=True)
+class FlightOptions:
+    """How to fly: fault policy, log rate, timing and the checks' limits."""
+
+    on_fault: Literal["land", "hover"] = "land"
+    log_rate: float = 50.0  # Hz, 1..100, state samples per second in the logs
+    goto_start: bool = False  # fly each drone to its start instead of refusing one that is not there
+    dry_run: bool = False  # everything up to (not including) take-off
+    limits: preflight.Limits = field(default_factory=preflight.Limits)
+    timeout: float = 5.0  # s, the longest wait for any one answer from a drone
+    connect_timeout: float = 10.0  # s, to connect (TOC and parameter download)
+    converge_timeout: float = 10.0  # s, for the position estimate to settle
+    reset_estimator: bool = True  # kalman.resetEstimation before the convergence check
+    takeoff_speed: float = 0.4  # m/s average climb
+    move_speed: float = 0.3  # m/s average speed of the move to start
+    land_speed: float = 0.3  # m/s average descent
+    settle: float = 0.5  # s of rest after the take-off and after the move to start
+    hover_time: float = 10.0  # s the others hold on a fault with on_fault="hover" before landing
+    start_mode: Literal["sequential", "barrier"] = "sequential"  # one thread back to back, or a thread per link
+    group: int = 1  # group bit mask the swarm is put in and started with
+    trajectory_id: int = 1
+
+    def __post_init__(self) -> None:
+        if not 1.0 <= self.log_rate <= 100.0:
+            raise ValueError(f"log rate must be 1..100 Hz, got {self.log_rate:g}")
+        if self.on_fault not in ("land", "hover"):
+            raise ValueError(f"on_fault must be 'land' or 'hover', got {self.on_fault!r}")
+        if self.start_mode not in ("sequential", "barrier"):
+            raise ValueError(f"start_mode must be 'sequential' or 'barrier', got {self.start_mode!r}")
+        if not 1 <= self.group <= 255 or not 0 <= self.trajectory_id <= 30:
+            raise ValueError("group must be a mask 1..255 and trajectory_id 0..30")
+
+    @property
+    def log_period_ms(self) -> int:
+        """The log period in the firmware's 10 ms steps."""
+        return int(max(1, round(100.0 / self.log_rate)) * 10)
+
+
+@dataclass(frozen=True)
+class DroneResult:
+    """What happened to one drone: outcome (ok, dry-run, refused, failed, landed early, interrupted) and why."""
+
+    name: str
+    uri: str
+    outcome: str
+    reason: str | None = None
+    log: str | None = None
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """The outcome of a run; `stage` says where it ended: done, preflight, flight or interrupted."""
+
+    ok: bool
+    stage: str
+    reason: str | None
+    drones: tuple[DroneResult, ...]
+    start_skew_ms: float | None = None
+    skew_source: str | None = None
+    started_at: float | None = None
+    run_dir: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The `mapfly go --json` record."""
+        return {"ok": self.ok, "run_dir": self.run_dir, "start_skew_ms": self.start_skew_ms, "reason": self.reason,
+                "drones": [{"name": d.name, "uri": d.uri, "outcome": d.outcome, "reason": d.reason}
+                           for d in self.drones]}
+
+
+@dataclass
+class _Drone:
+    """Mutable per-drone state of a flight."""
+
+    plan: DroneLike
+    uri: str
+    link: CrazyflieLink | None = None
+    log: StateLog | None = None
+    outcome: str | None = None
+    reason: str | None = None
+    sent_start: float | None = None
+    received_start: float | None = None
+
+    @property
+    def name(self) -> str:
+        return self.plan.name
+
+
+class Flight:
+    """A bundle flown by a set of Crazyflies, step by step; use as a context manager so links always close.
+
+    `uris` maps each drone name of the bundle to a URI (or lists URIs in bundle order). Steps, in order:
+    connect, preflight, upload, takeoff, move_to_start, start, wait, land, disconnect. A step raises
+    PreflightError (before take-off: nothing was flown) or FlightError (the swarm was landed or held)."""
+
+    def __init__(self, bundle: BundleLike, uris: Mapping[str, str] | Sequence[str],
+                 options: FlightOptions | None = None, *, observer: Observer | None = None,
+                 run: RunFolder | None = None, start_receipts: StartReceipts | None = None) -> None:
+        self.bundle = bundle
+        self.options = options or FlightOptions()
+        self.observer: Observer = observer or Quiet()
+        self.run = run
+        self._receipts = start_receipts
+        names = [d.name for d in bundle.drones]
+        mapping = dict(uris) if isinstance(uris, Mapping) else dict(zip(names, uris, strict=True))
+        missing = [n for n in names if n not in mapping]
+        if missing:
+            raise ValueError(f"no URI for drone(s) {', '.join(missing)}")
+        self.drones = [_Drone(d, mapping[d.name]) for d in bundle.drones]
+        self.t0: float | None = None  # planned synchronised start, PC monotonic s
+        self.started_at: float | None = None  # the same moment, unix s
+        self.start_skew_ms: float | None = None
+        self.skew_source: str | None = None
+        self._airborne = False
+        self._moves: tuple[float, float] | None = None  # (end of take-off, end of move to start)
+
+    def __enter__(self) -> Flight:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.disconnect()
+
+    # steps before take-off --------------------------------------------------------------------------------------
+    def connect(self) -> None:
+        """Connect every drone in parallel and start its state and health logs."""
+        opts = self.options
+
+        def one(d: _Drone) -> None:
+            self.observer.status(d.name, f"connecting {d.uri}")
+            link = CrazyflieLink(d.uri, timeout=opts.connect_timeout)
+            link.connect()
+            link.timeout = opts.timeout
+            d.link = link
+            link.start_logging(opts.log_period_ms)
+            self.observer.status(d.name, "connected")
+
+        self._each(one, "connecting", PreflightError)
+
+    def preflight(self) -> None:
+        """Check every drone: estimate converged, battery, at its start (unless goto_start), trajectory fits."""
+        opts, lim = self.options, self.options.limits
+
+        def one(d: _Drone) -> None:
+            link = self._link(d)
+            problem = preflight.memory_problem(len(d.plan.data), d.plan.n_pieces, d.plan.format,
+                                               link.trajectory_memory_size)
+            if problem is None and d.plan.format not in _FORMATS:
+                problem = f"unknown trajectory format {d.plan.format!r}"
+            if problem is not None:
+                raise _Refused(problem)
+            if opts.reset_estimator:
+                self.observer.status(d.name, "resetting the position estimate")
+                link.set_param("kalman.resetEstimation", 1)
+                link.set_param("kalman.resetEstimation", 0)
+                time.sleep(HEALTH_WINDOW * 0.1)  # a fresh window of variances after the reset
+            self.observer.status(d.name, "waiting for the position estimate")
+            deadline = time.monotonic() + opts.converge_timeout
+            while (problem := preflight.estimate_problem(link.health, HEALTH_WINDOW, lim)) is not None:
+                if time.monotonic() > deadline:
+                    raise _Refused(f"{problem} after {opts.converge_timeout:g} s")
+                if link.lost:
+                    raise LinkError(link.uri, f"link lost: {link.lost}")
+                time.sleep(0.05)
+            if not np.all(np.isfinite(link.state[1])):
+                raise _Refused("no state estimate received")
+            problem = preflight.battery_problem(link.health, lim)
+            if problem is None and not opts.goto_start:
+                problem = preflight.start_problem(link.state[1][:3], np.asarray(d.plan.start, float), lim)
+            if problem is not None:
+                raise _Refused(problem)
+            self.observer.status(d.name, "preflight passed")
+
+        self._each(one, "preflight", PreflightError)
+
+    def upload(self) -> None:
+        """Upload each trajectory, read it back and compare, define it and put the drone in the start group."""
+        opts = self.options
+
+        def one(d: _Drone) -> None:
+            link, data = self._link(d), bytes(d.plan.data)
+            self.observer.status(d.name, f"uploading {len(data)} bytes")
+            link.write_trajectory(data, lambda done: self.observer.upload(d.name, done, len(data)))
+            self.observer.status(d.name, "verifying")
+            back = link.read_trajectory(len(data))
+            if back != data:
+                first = next((i for i, (a, b) in enumerate(zip(back, data, strict=False)) if a != b),
+                             min(len(back), len(data)))
+                raise _Refused(f"read-back differs from the upload at byte {first} of {len(data)}")
+            link.hl.define_trajectory(opts.trajectory_id, 0, d.plan.n_pieces, type=_FORMATS[d.plan.format])
+            if link.has_param("hlCommander.groupmask"):
+                link.set_param("hlCommander.groupmask", opts.group)  # confirmed by the drone's echo
+            else:
+                link.hl.set_group_mask(opts.group)
+            self.observer.status(d.name, f"uploaded and verified ({len(data)} bytes)")
+
+        self._each(one, "uploading", PreflightError)
+
+    # flight ---------------------------------------------------------------------------------------------------------
+    def takeoff(self) -> None:
+        """Plan the timeline (take-off, move to start, start at T0), open the logs, take off to each start height."""
+        if self.options.dry_run:
+            raise RuntimeError("a dry run does not take off")
+        opts = self.options
+        states = [self._link(d).state[1] for d in self.drones]
+        climb = max(float(d.plan.start[2] - s[2]) for d, s in zip(self.drones, states, strict=True))
+        t_up = max(1.0, climb / opts.takeoff_speed)
+        reach = max(float(np.linalg.norm(np.asarray(d.plan.start[:2]) - s[:2]))
+                    for d, s in zip(self.drones, states, strict=True))
+        t_move = max(1.0, reach / opts.move_speed)
+        now = time.monotonic()
+        up_end = now + t_up + opts.settle
+        move_end = up_end + t_move + opts.settle
+        self._moves = (up_end, t_move)
+        self.t0 = move_end
+        self.started_at = time.time() + (move_end - now)
+        self._open_logs()
+        self._airborne = True
+        for d in self.drones:
+            self._link(d).hl.takeoff(float(d.plan.start[2]), t_up, group_mask=0, yaw=0.0)
+            self.observer.status(d.name, f"taking off to {d.plan.start[2]:.2f} m")
+        self._watch(up_end)
+        self._check_reached([np.array([s[0], s[1], d.plan.start[2]]) for d, s in zip(self.drones, states, strict=True)],
+                            "did not reach its take-off height")
+
+    def move_to_start(self) -> None:
+        """Fly every drone to the first point of its trajectory and hold there until the synchronised start."""
+        if self._moves is None or self.t0 is None:
+            raise RuntimeError("take off first")
+        _, t_move = self._moves
+        for d in self.drones:
+            x, y, z = (float(v) for v in d.plan.start[:3])
+            self._link(d).hl.go_to(x, y, z, 0.0, t_move, group_mask=0)
+            self.observer.status(d.name, "moving to start")
+        self._watch(self.t0 - 0.05)
+        self._check_reached([np.asarray(d.plan.start[:3], float) for d in self.drones], "did not reach its start")
+
+    def start(self) -> None:
+        """At T0 send start-trajectory (with the group mask) to every link; measure the start skew."""
+        if self.t0 is None:
+            raise RuntimeError("take off first")
+        opts = self.options
+        sends = [self._link(d).hl for d in self.drones]
+
+        def go(hl: HighLevelCommander) -> float:
+            hl.start_trajectory(opts.trajectory_id, time_scale=1.0, group_mask=opts.group)
+            return time.monotonic()
+
+        if opts.start_mode == "sequential":
+            sleep_until(self.t0)
+            times = [go(hl) for hl in sends]
+        else:
+            times = _start_with_barrier(sends, go, self.t0)
+        for d, t in zip(self.drones, times, strict=True):
+            d.sent_start = t
+            self.observer.status(d.name, "flying")
+        receipts = list(self._receipts()) if self._receipts is not None else []
+        if receipts and all(r is not None for r in receipts):
+            for d, r in zip(self.drones, receipts, strict=True):
+                d.received_start = r
+            self.start_skew_ms, self.skew_source = 1e3 * float(np.ptp(np.array(receipts, float))), "receipt"
+        else:
+            self.start_skew_ms, self.skew_source = 1e3 * float(np.ptp(times)), "send"
+        logger.info("start skew %.3f ms (%s times)", self.start_skew_ms, self.skew_source)
+
+    def wait(self) -> None:
+        """Watch every drone until the trajectories end (plus the settle time): silence, battery, tracking."""
+        if self.t0 is None:
+            raise RuntimeError("start first")
+        self._watch(self.t0 + self.bundle.duration + self.options.settle, tracking=True)
+
+    def land(self) -> None:
+        """Land every drone where it is, wait, check each is down, then stop the motors."""
+        _pause(self._send_land() + self.options.settle)
+        problems: dict[str, str] = {}
+        for d in self.drones:
+            z = self._link(d).state[1][2]
+            if d.outcome is None and not z < _LANDED_Z:
+                problems[d.name] = f"did not land (z = {z:.2f} m)"
+        self._stop_all()
+        self._airborne = False
+        for d in self.drones:
+            if d.outcome is None:
+                d.outcome, d.reason = (FAILED, problems[d.name]) if d.name in problems else (OK, None)
+                self.observer.status(d.name, "landed" if d.outcome == OK else d.reason or d.outcome)
+        if problems:
+            raise FlightError(problems)
+
+    def disconnect(self) -> None:
+        """Close the logs and the links, in parallel (cflib takes up to a second per link); idempotent."""
+        links = [d.link for d in self.drones if d.link is not None]
+        for d in self.drones:
+            d.link = None
+            if d.log is not None:
+                d.log.close()
+        closers = [threading.Thread(target=link.close, name="mapfly-close") for link in links]
+        for th in closers:
+            th.start()
+        for th in closers:
+            th.join()
+
+    # faults ---------------------------------------------------------------------------------------------------------
+    def abort(self, reasons: Mapping[str, str], outcome: str = FAILED) -> None:
+        """Handle a failure in flight: mark the drones named in `reasons`, land or hold the rest, then land all.
+
+        A second KeyboardInterrupt while landing stops every motor at once."""
+        for d in self.drones:
+            if d.name in reasons:
+                d.outcome, d.reason = outcome, reasons[d.name]
+                self.observer.status(d.name, f"{outcome}: {d.reason}")
+        if not self._airborne:
+            return
+        try:
+            try:
+                if self.options.on_fault == "hover" and outcome == FAILED:
+                    self._hold_others(reasons)
+            except KeyboardInterrupt:
+                logger.warning("interrupted while holding: landing")
+            t_land = self._send_land()
+            _pause(t_land + self.options.settle)
+        except KeyboardInterrupt:
+            logger.warning("interrupted while landing: stopping every motor")
+        finally:
+            self._stop_all()
+            self._airborne = False
+        for d in self.drones:
+            if d.outcome is None:
+                d.outcome = LANDED if outcome == FAILED else outcome
+                d.reason = d.reason or ("landed because another drone failed" if outcome == FAILED else None)
+                self.observer.status(d.name, d.outcome)
+
+    def _hold_others(self, reasons: Mapping[str, str]) -> None:
+        """Hold the healthy drones where they are for hover_time s (land the failed ones), then return."""
+        for d in self.drones:
+            link = self._link(d)
+            if d.name in reasons:
+                continue
+            x, y, z = (float(v) for v in link.state[1][:3])
+            link.hl.go_to(x, y, z, 0.0, 1.0, group_mask=0)
+            self.observer.status(d.name, f"holding for {self.options.hover_time:g} s")
+        for d in self.drones:
+            if d.name in reasons:
+                self._link(d).hl.land(0.0, 2.0, group_mask=0, yaw=0.0)
+        _pause(self.options.hover_time)
+
+    # results --------------------------------------------------------------------------------------------------------
+    def result(self, stage: str, reason: str | None) -> RunResult:
+        """The RunResult of the flight as it stands; drones without an outcome get `default`."""
+        default = {"done": DRY_RUN if self.options.dry_run else OK, "preflight": REFUSED,
+                   "running": PENDING}.get(stage, FAILED)
+        drones = tuple(DroneResult(d.name, d.uri, d.outcome or default, d.reason,
+                                   d.log.path.name if d.log is not None else None) for d in self.drones)
+        ok = stage == "done" and all(r.outcome in (OK, DRY_RUN) for r in drones)
+        return RunResult(ok, stage, reason, drones, self.start_skew_ms, self.skew_source, self.started_at,
+                         str(self.run.path) if self.run is not None else None)
+
+    # helpers --------------------------------------------------------------------------------------------------------
+    def _link(self, d: _Drone) -> CrazyflieLink:
+        if d.link is None:
+            raise RuntimeError(f"drone {d.name} is not connected")
+        return d.link
+
+    def _each(self, fn: Callable[[_Drone], None], step: str, error: type[PreflightError]) -> None:
+        """Run `fn` for every drone in parallel; collect each drone's failure into one `error`."""
+        reasons: dict[str, str] = {}
+        with ThreadPoolExecutor(max_workers=len(self.drones), thread_name_prefix=f"mapfly-{step}") as pool:
+            futures = {pool.submit(fn, d): d for d in self.drones}
+            pending = set(futures)
+            while pending:  # short waits, so Ctrl-C is seen at once
+                _, pending = wait(pending, timeout=0.1)
+            for fut, d in futures.items():
+                exc = fut.exception()
+                if isinstance(exc, _Refused | LinkError):
+                    reasons[d.name] = f"{d.uri}: {exc.reason}" if isinstance(exc, LinkError) else str(exc)
+                elif exc is not None:
+                    raise exc
+        for d in self.drones:
+            if d.name in reasons:
+                d.outcome, d.reason = REFUSED, reasons[d.name]
+                self.observer.status(d.name, f"refused: {d.reason}")
+        if reasons:
+            raise error(reasons)
+
+    def _open_logs(self) -> None:
+        if self.run is None or self.t0 is None:
+            return
+        t0 = self.t0
+        for d in self.drones:
+            log = self.run.open_log(d.name)
+            d.log = log
+            self._link(d).set_sink(lambda t, s, log=log: log.write(t - t0, s))
+
+    def _watch(self, until: float, tracking: bool = False) -> None:
+        """Look at every drone until `until` (monotonic s); on a failure abort the flight and raise FlightError."""
+        lim = self.options.limits
+        duration = float(self.bundle.duration)
+        while (now := time.monotonic()) < until:
+            reasons: dict[str, str] = {}
+            for d in self.drones:
+                link = self._link(d)
+                if link.lost:
+                    reasons[d.name] = f"link lost: {link.lost}"
+                    continue
+                t_sample, state = link.state
+                health = link.health
+                battery = float(health[-1, 3]) if len(health) else float("nan")
+                if tracking and self.t0 is not None:
+                    tau = min(max(t_sample - self.t0, 0.0), duration)
+                    planned = np.asarray(d.plan.trajectory.eval(tau))[..., :3].reshape(3)
+                else:
+                    planned = state[:3]
+                problem = preflight.flight_problem(state, planned, battery, link.silent_for, lim)
+                if problem is not None:
+                    reasons[d.name] = problem
+            if reasons:
+                self.abort(reasons)
+                raise FlightError(reasons)
+            time.sleep(min(_WATCH_PERIOD, max(0.0, until - now)))
+
+    def _check_reached(self, targets: Sequence[np.ndarray], what: str) -> None:
+        tol = self.options.limits.start_tolerance
+        reasons = {}
+        for d, target in zip(self.drones, targets, strict=True):
+            pos = self._link(d).state[1][:3]
+            off = float(np.linalg.norm(pos - target))
+            if not off <= tol:
+                reasons[d.name] = f"{what} ({off:.2f} m away, tolerance {tol:g} m)"
+        if reasons:
+            self.abort(reasons)
+            raise FlightError(reasons)
+
+    def _send_land(self) -> float:
+        """Send land to every drone; returns the landing duration used."""
+        heights = [self._link(d).state[1][2] for d in self.drones if d.link is not None]
+        top = max([float(h) for h in heights if np.isfinite(h)], default=1.0)
+        t_land = max(1.0, top / self.options.land_speed)
+        for d in self.drones:
+            if d.link is None:
+                continue
+            try:
+                d.link.hl.land(0.0, t_land, group_mask=0, yaw=0.0)
+            except Exception:  # cflib raises bare Exception on a dead link; fall back to stopping
+                logger.exception("drone %s: land failed, stopping its motors", d.name)
+                d.link.hl.stop(group_mask=0)
+            self.observer.status(d.name, "landing")
+        return t_land
+
+    def _stop_all(self) -> None:
+        for d in self.drones:
+            if d.link is not None:
+                d.link.hl.stop(group_mask=0)
+
+
+def _pause(seconds: float) -> None:
+    """Sleep in short slices, so Ctrl-C is seen at once."""
+    deadline = time.monotonic() + seconds
+    while (left := deadline - time.monotonic()) > 0:
+        time.sleep(min(_WATCH_PERIOD, left))
+
+
+class _Refused(Exception):
+    """One drone's reason to refuse the flight, inside `Flight._each`."""
+
+
+def _start_with_barrier(commanders: Sequence[HighLevelCommander], go: Callable[[HighLevelCommander], float],
+                        t0: float) -> list[float]:
+    """Send the start from one thread per link, all released together at `t0`; returns each send time."""
+    times = [0.0] * len(commanders)
+    barrier = threading.Barrier(len(commanders))
+
+    def run(i: int) -> None:
+        barrier.wait()
+        sleep_until(t0)
+        times[i] = go(commanders[i])
+
+    threads = [threading.Thread(target=run, args=(i,), name=f"mapfly-start-{i}") for i in range(len(commanders))]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    return times

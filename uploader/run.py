@@ -1,0 +1,95 @@
+"""`fly()`: the whole sequence on a bundle folder, with its run folder (run.json, bundle copy, logs)."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from uploader.errors import FlightError, PreflightError
+from uploader.flight import INTERRUPTED, Flight, FlightOptions, Observer, RunResult, StartReceipts
+from uploader.runlog import RunFolder
+
+logger = logging.getLogger(__name__)
+
+
+def read_bundle(path: str | Path) -> Any:
+    """The compiler's Bundle at `path` (its InputError on a bad bundle passes through)."""
+    from compiler.bundle import read_bundle as read
+
+    return read(path)
+
+
+def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options: FlightOptions | None = None, *,
+        run_dir: str | Path | None = None, observer: Observer | None = None,
+        start_receipts: StartReceipts | None = None) -> RunResult:
+    """Fly the bundle at `bundle_dir` with the Crazyflies at `uris` and record the run folder.
+
+    Never raises for a refused or failed flight: the RunResult says what happened (stage preflight, flight or
+    interrupted) and run.json records it. SIGTERM is handled like Ctrl-C (every drone lands)."""
+    options = options or FlightOptions()
+    bundle = read_bundle(bundle_dir)
+    run = RunFolder.create(run_dir, bundle_dir)
+    flight = Flight(bundle, uris, options, observer=observer, run=run, start_receipts=start_receipts)
+    _record(run, bundle, flight.result("running", "the run did not finish"))
+    result = _sequence(flight)
+    _record(run, bundle, result)
+    return result
+
+
+def _sequence(flight: Flight) -> RunResult:
+    """The steps, each failure turned into a RunResult; links always closed."""
+    with flight, _sigterm_as_interrupt():
+        try:
+            flight.connect()
+            flight.preflight()
+            flight.upload()
+            if flight.options.dry_run:
+                return flight.result("done", None)
+            flight.takeoff()
+            flight.move_to_start()
+            flight.start()
+            flight.wait()
+            flight.land()
+        except PreflightError as exc:
+            return flight.result("preflight", f"refused before take-off: {exc}")
+        except FlightError as exc:
+            return flight.result("flight", f"flight failed: {exc}")
+        except KeyboardInterrupt:
+            flight.abort({}, outcome=INTERRUPTED)
+            return flight.result("interrupted", "interrupted: every drone was landed")
+        return flight.result("done", None)
+
+
+def _record(run: RunFolder, bundle: Any, result: RunResult) -> None:
+    """Write run.json (ARCHITECTURE.md) for the result as it stands."""
+    run.write_run({
+        "bundle_sha256": bundle.sha256,
+        "mode": bundle.manifest.get("mode"),
+        "drones": [{"name": d.name, "uri": d.uri, "outcome": d.outcome, "log": d.log, "reason": d.reason}
+                   for d in result.drones],
+        "started_at": result.started_at,
+        "start_skew_ms": result.start_skew_ms,
+        "skew_source": result.skew_source,
+        "outcome": "ok" if result.ok else "failed",
+        "stage": result.stage,
+        "reason": result.reason,
+        "log_time": "drone log timestamp mapped to the PC monotonic clock; t = 0 at the planned synchronised start",
+    })
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block SIGTERM raises KeyboardInterrupt (only possible from the main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -1,0 +1,107 @@
+"""The run folder (ARCHITECTURE.md): run.json written atomically, a copy of the bundle, one state CSV per drone.
+
+CSV rows are `t,x,y,z,vx,vy,vz`: t in seconds since the synchronised start on the PC clock, from the drone's log
+timestamp mapped to the PC clock (`uploader.timing.DroneClock`); flushed at least every FLUSH_S so a crash of the
+program loses less than a second of log."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from threading import Lock
+from typing import Any
+
+import numpy as np
+
+from mapf.errors import InputError
+
+LOG_HEADER = "t,x,y,z,vx,vy,vz"
+#: Longest time a received row stays in the program's buffer before it is flushed to the file.
+FLUSH_S = 0.25
+
+
+def default_run_dir(root: str | Path = "runs") -> Path:
+    """runs/<UTC timestamp>/, with a -2, -3… suffix if that folder exists already."""
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+    base = Path(root) / stamp
+    path, k = base, 1
+    while path.exists():
+        k += 1
+        path = base.with_name(f"{stamp}-{k}")
+    return path
+
+
+def write_json_atomic(path: Path, record: dict[str, Any]) -> None:
+    """Write JSON to a temporary file beside `path`, then rename it over `path`."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(record, f, indent=2)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+class StateLog:
+    """One drone's CSV log, appended from cflib's receive thread; rows with a time not after the last are dropped."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._lock = Lock()
+        self._file = path.open("w", buffering=1 << 16)
+        self._file.write(LOG_HEADER + "\n")
+        self._file.flush()
+        self._last_t = -np.inf
+        self._last_flush = time.monotonic()
+        self.rows = 0
+
+    def write(self, t: float, state: np.ndarray) -> None:
+        """Append a row for time t (s since the synchronised start) and state [x, y, z, vx, vy, vz]."""
+        with self._lock:
+            if self._file.closed or not t > self._last_t or not np.all(np.isfinite(state)):
+                return
+            self._last_t = t
+            self._file.write(f"{t:.4f}," + ",".join(f"{v:.4f}" for v in state[:6]) + "\n")
+            self.rows += 1
+            now = time.monotonic()
+            if now - self._last_flush >= FLUSH_S:
+                self._file.flush()
+                self._last_flush = now
+
+    def close(self) -> None:
+        """Flush and close (idempotent)."""
+        with self._lock:
+            if not self._file.closed:
+                self._file.close()
+
+
+class RunFolder:
+    """A run folder being written: `bundle/` copied at creation, logs opened per drone, run.json rewritten."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    @classmethod
+    def create(cls, path: str | Path | None, bundle_dir: str | Path) -> RunFolder:
+        """Make the folder (default: runs/<UTC timestamp>/) and copy the bundle into it; refuse a non-empty one."""
+        root = Path(path) if path is not None else default_run_dir()
+        if root.exists() and any(root.iterdir()):
+            raise InputError("run folder exists and is not empty; choose another --run-dir", str(root))
+        root.mkdir(parents=True, exist_ok=True)
+        shutil.copytree(bundle_dir, root / "bundle")
+        return cls(root)
+
+    def open_log(self, name: str) -> StateLog:
+        """A fresh CSV log for drone `name` (<name>.csv)."""
+        return StateLog(self.path / f"{name}.csv")
+
+    def write_run(self, record: dict[str, Any]) -> None:
+        """(Re)write run.json atomically."""
+        write_json_atomic(self.path / "run.json", record)
