@@ -1,0 +1,231 @@
+"""compile_schedule: a validated schedule → per-drone verified, memory-fitting trajectories (smooth or linear)."""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from compiler import linear
+from compiler.budget import pack
+from compiler.errors import InfeasibleError
+from compiler.grid import StepGrid, step_grid
+from compiler.timewarp import quantise_ms
+from compiler.trajectory import Trajectory
+from compiler.verify import Tube, Verification, verify
+from mapf.model import Limits, Scene, Schedule
+
+log = logging.getLogger(__name__)
+
+#: Default tube radius (m) around the scheduled segments when the scene has no obstacle boxes.
+DEFAULT_TUBE = 0.1
+
+Progress = Callable[[str, float], None]
+
+
+@dataclass(frozen=True, eq=False)
+class DroneResult:
+    """One drone's compiled output: what goes into the bundle for it."""
+
+    name: str
+    uri: str | None
+    body_radii: np.ndarray
+    obstacle_radius: float
+    start: np.ndarray
+    goal: np.ndarray
+    format: str
+    n_pieces: int
+    data: bytes
+    trajectory: Trajectory  # decoded from `data`: exactly what the drone will fly
+    schedule: np.ndarray  # (k, 8) [t0, t1, x0, y0, z0, x1, y1, z1] in schedule time
+
+
+@dataclass(frozen=True, eq=False)
+class CompileResult:
+    """The compiled plan: drones, shared duration and time warp, limits, margins and what it cost to compute.
+
+    `uniform_duration` is the flight time a uniform stretch of the schedule-timed smoothing would need to meet the
+    limits; `optimal_duration` the joint time-optimal flight time toppra found for the smoothed path (smooth mode)."""
+
+    mode: str
+    drones: tuple[DroneResult, ...]
+    makespan: float
+    duration: float
+    time_warp: np.ndarray  # (m, 2) knots [schedule time, flight time]
+    limits: Limits
+    scene: Scene | None
+    tube: float | None
+    verification: Verification
+    schedule_sha256: str
+    seconds: float
+    uniform_duration: float | None = None
+    optimal_duration: float | None = None
+    iterations: int = 0
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, object]:
+        """The `mapfly compile --json` object."""
+        v = self.verification
+        return {
+            "drones": len(self.drones),
+            "mode": self.mode,
+            "makespan": round(self.makespan, 6),
+            "duration": round(self.duration, 6),
+            "uniform_duration": _round(self.uniform_duration),
+            "optimal_duration": _round(self.optimal_duration),
+            "min_separation": _round(v.min_separation),
+            "min_clearance": _round(v.min_clearance),
+            "max_tube": _round(v.max_tube),
+            "max_speed": _round(v.max_speed),
+            "max_accel": _round(v.max_accel),
+            "pieces": [d.n_pieces for d in self.drones],
+            "bytes": [len(d.data) for d in self.drones],
+            "format": [d.format for d in self.drones],
+            "seconds": round(self.seconds, 4),
+            "timings": {k: round(t, 4) for k, t in self.timings.items()},
+        }
+
+
+def _round(x: float | None) -> float | None:
+    return None if x is None or not np.isfinite(x) else round(float(x), 6)
+
+
+def schedule_text(schedule: Schedule) -> str:
+    """A canonical boOX-style text of the schedule (what its hash is taken of when no file text is given)."""
+    lines = ["Kruhobot schedules ["]
+    for agent, plan in zip(schedule.problem.agents, schedule.plans, strict=True):
+        lines.append(f"    schedule [{agent.name}]: {{")
+        lines += [f"        {a.u} --> {a.v} [{a.t0:.3f}, {a.t1:.3f}]" for a in plan]
+        lines.append("    }")
+    lines.append("]")
+    return "\n".join(lines) + "\n"
+
+
+def compile_schedule(
+    schedule: Schedule,
+    mode: str = "smooth",
+    limits: Limits | None = None,
+    fastest: bool = False,
+    tube: float | None = None,
+    iterations: int = 0,
+    workers: int | None = None,
+    progress: Progress | None = None,
+) -> CompileResult:
+    """Compile a (validated) schedule into verified per-drone trajectories that fit the drones' memory.
+
+    mode "smooth": QP smoothing in Bézier control points + shared toppra time warp; "linear": the schedule itself.
+    `limits` default to the problem's, else Limits(); without a scene (free space unknown) every piece stays in a
+    tube of radius `tube` (default 0.1 m) around its scheduled segment, and with a scene only if `tube` is given;
+    `iterations` re-separates and re-solves; `workers` caps QP processes (None = automatic).
+    Raises InfeasibleError naming the drone and step when nothing verifiable exists."""
+    t_start = time.perf_counter()
+    if mode not in ("smooth", "linear"):
+        raise ValueError(f"mode must be 'smooth' or 'linear', got {mode!r}")
+    if tube is not None and not tube > 0:
+        raise ValueError(f"tube must be positive, got {tube}")
+    pb = schedule.problem
+    lim = limits or pb.limits or Limits()
+    scene = pb.scene
+    tube_r = tube if tube is not None else (DEFAULT_TUBE if scene is None else None)
+    timings: dict[str, float] = {}
+    report = progress or (lambda stage, frac: None)
+
+    t0 = time.perf_counter()
+    grid = step_grid(schedule)
+    timings["grid"] = time.perf_counter() - t0
+    report("grid", 1.0)
+    extra: dict[str, object] = {}
+    if mode == "linear":
+        alpha = max(1.0, linear.schedule_speed(grid) / lim.vmax)
+        flight = quantise_ms(grid.times * alpha)
+        trajs = linear.linear_trajectories(grid, flight)
+    else:
+        from compiler.smooth import smooth_trajectories
+
+        trajs, flight, extra = smooth_trajectories(
+            grid, schedule, lim, scene, tube_r, fastest, iterations, workers, timings, report
+        )
+    t0 = time.perf_counter()
+    drones = _pack_all(schedule, trajs)
+    timings["pack"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ver = _verify(drones, schedule, grid, flight, lim, scene, tube_r, mode == "smooth")
+    timings["verify"] = time.perf_counter() - t0
+    report("verify", 1.0)
+    if not ver.ok:
+        f = ver.failures[0]
+        step = int(np.clip(np.searchsorted(flight, f.time, side="right") - 1, 0, grid.n_steps - 1))
+        more = f" (and {len(ver.failures) - 1} more failed checks)" if len(ver.failures) > 1 else ""
+        raise InfeasibleError(f"verification failed at t = {f.time:.3f} s: {f.what}{more}", drones[f.drone].name, step)
+    warp = np.stack([grid.times, flight], axis=1)
+    return CompileResult(
+        mode=mode,
+        drones=tuple(drones),
+        makespan=schedule.makespan,
+        duration=float(max(d.trajectory.duration for d in drones)),
+        time_warp=warp,
+        limits=lim,
+        scene=scene,
+        tube=tube_r,
+        verification=ver,
+        schedule_sha256=hashlib.sha256(schedule_text(schedule).encode()).hexdigest(),
+        seconds=time.perf_counter() - t_start,
+        uniform_duration=extra.get("uniform_duration"),  # type: ignore[arg-type]
+        optimal_duration=extra.get("optimal_duration"),  # type: ignore[arg-type]
+        iterations=iterations if mode == "smooth" else 0,
+        timings=timings,
+    )
+
+
+def _pack_all(schedule: Schedule, trajs: list[Trajectory]) -> list[DroneResult]:
+    pb = schedule.problem
+    a = schedule.arrays
+    out = []
+    for i, (agent, traj) in enumerate(zip(pb.agents, trajs, strict=True)):
+        packed = pack(traj, agent.name)
+        sl = slice(a.offsets[i], a.offsets[i + 1])
+        rows = np.concatenate([a.t0[sl, None], a.t1[sl, None], a.p0[sl], a.p1[sl]], axis=1).reshape(-1, 8)
+        out.append(
+            DroneResult(
+                name=agent.name,
+                uri=agent.uri,
+                body_radii=agent.body.radii,
+                obstacle_radius=agent.obstacle_radius,
+                start=pb.roadmap.positions[agent.start].copy(),
+                goal=pb.roadmap.positions[agent.goal].copy(),
+                format=packed.format,
+                n_pieces=packed.n_pieces,
+                data=packed.data,
+                trajectory=packed.trajectory,
+                schedule=rows,
+            )
+        )
+    return out
+
+
+def _verify(
+    drones: list[DroneResult],
+    schedule: Schedule,
+    grid: StepGrid,
+    flight: np.ndarray,
+    lim: Limits,
+    scene: Scene | None,
+    tube_r: float | None,
+    smooth: bool,
+) -> Verification:
+    tube = Tube(tube_r, flight, grid.seg0, grid.seg1) if tube_r is not None else None
+    return verify(
+        [d.trajectory for d in drones],
+        np.array([d.body_radii for d in drones]),
+        np.array([d.obstacle_radius for d in drones]),
+        np.array([d.start for d in drones]),
+        np.array([d.goal for d in drones]),
+        lim,
+        scene,
+        tube,
+        smooth=smooth,
+    )

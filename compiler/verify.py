@@ -1,0 +1,228 @@
+"""Verification of what is emitted: the trajectories parsed back from the uploaded bytes, sampled densely.
+
+Checks every pair's ellipsoidal separation, every drone's clearance to every box and the arena (or its tube around
+the scheduled segments when there are no boxes), |v| and |a| against the limits, continuity at joints, and start
+and end at the scheduled start and goal. Failures are values (drone, time, what), never silently dropped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from compiler.trajectory import Trajectory
+from mapf.model import Limits, Scene
+from mapf.validate import separation_radii
+
+#: Sampling period (s): the firmware's planner runs at 100 Hz.
+SAMPLE_DT = 0.01
+#: Allowed shortfall of the normalised separation (1.0 = touching): ~1 mm on the 0.24 m horizontal radius.
+SEP_TOL = 5e-3
+#: Position tolerance (m) for clearance, tube, start/goal and joints (int16 mm quantisation is ±0.5 mm).
+POS_TOL = 1e-3
+#: Relative tolerance on the speed and acceleration limits.
+LIMIT_TOL = 1e-3
+#: Velocity jump (m/s) above which a joint of a smoothed trajectory counts as discontinuous.
+VEL_TOL = 2e-2
+#: The firmware planner's tick (s): a velocity step of Δv there is a set-point acceleration of Δv / tick.
+PLANNER_TICK = 0.01
+
+
+@dataclass(frozen=True)
+class Failure:
+    """One violated check: which drone (index), when (flight time, s) and what."""
+
+    drone: int
+    time: float
+    what: str
+
+
+@dataclass(frozen=True)
+class Verification:
+    """Margins of the emitted plan and every failed check (empty = safe to fly).
+
+    min_separation: smallest ellipsoid-normalised distance of any pair (1.0 = touching; inf for one drone);
+    min_clearance: smallest gap between an obstacle sphere and a box or arena wall (m; None without a scene);
+    max_tube: largest distance from a scheduled segment (m; None unless in tube mode);
+    max_speed, max_accel: largest |v|, |a| (m/s, m/s²); for unsmoothed plans max_accel is the largest velocity step
+    over one 10 ms planner tick; max_jump: largest velocity jump at a joint (m/s)."""
+
+    min_separation: float
+    min_clearance: float | None
+    max_tube: float | None
+    max_speed: float
+    max_accel: float
+    max_jump: float
+    failures: tuple[Failure, ...]
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+
+@dataclass(frozen=True, eq=False)
+class Tube:
+    """Keep-within-tube data: radius (m), step boundaries in flight time (m + 1,), segments seg0, seg1 (n, m, 3)."""
+
+    radius: float
+    times: np.ndarray
+    seg0: np.ndarray
+    seg1: np.ndarray
+
+
+def sample_times(trajectories: Sequence[Trajectory], dt: float = SAMPLE_DT) -> np.ndarray:
+    """A dense common time grid: every piece boundary of every drone plus a uniform grid of period ≤ dt."""
+    end = max(t.duration for t in trajectories)
+    uniform = np.linspace(0.0, end, int(np.ceil(end / dt)) + 1)
+    return np.unique(np.concatenate([uniform, *(t.starts for t in trajectories)]))
+
+
+def verify(
+    trajectories: Sequence[Trajectory],
+    radii: np.ndarray,
+    obstacle_radius: np.ndarray,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    limits: Limits,
+    scene: Scene | None,
+    tube: Tube | None = None,
+    smooth: bool = True,
+    dt: float = SAMPLE_DT,
+) -> Verification:
+    """Check emitted trajectories (one per drone, in problem order); `smooth=False` skips |a| and rest checks."""
+    n = len(trajectories)
+    ts = sample_times(trajectories, dt)
+    pos = np.stack([t.eval(ts, 0)[:, :3] for t in trajectories])  # (n, T, 3)
+    vel = np.stack([t.eval(ts, 1)[:, :3] for t in trajectories])
+    acc = np.stack([t.eval(ts, 2)[:, :3] for t in trajectories]) if smooth else None
+    fails: list[Failure] = []
+
+    speed = np.linalg.norm(vel, axis=2)
+    max_speed = float(speed.max())
+    _limit(fails, speed, limits.vmax, ts, "speed", "m/s")
+    jumps = np.array([_joint_jump(t) for t in trajectories])  # (n, 2): position, velocity
+    max_jump = float(jumps[:, 1].max())
+    if smooth:
+        accel = np.linalg.norm(acc, axis=2)
+        max_accel = float(accel.max())
+        _limit(fails, accel, limits.amax, ts, "acceleration", "m/s²")
+        for i in np.flatnonzero(jumps[:, 1] > VEL_TOL).tolist():
+            fails.append(Failure(i, 0.0, f"velocity jumps by {jumps[i, 1]:.3f} m/s at a joint"))
+    else:
+        max_accel = max(max_jump, _end_step(trajectories)) / PLANNER_TICK
+    for i in np.flatnonzero(jumps[:, 0] > POS_TOL).tolist():
+        fails.append(Failure(i, 0.0, f"position jumps by {jumps[i, 0]:.4f} m at a joint"))
+    _ends(fails, trajectories, starts, goals, smooth)
+
+    min_sep = _separation(fails, pos, np.asarray(radii, dtype=float), ts)
+    min_clear = None
+    if scene is not None:
+        min_clear = _clearance(fails, pos, np.asarray(obstacle_radius, dtype=float), scene, ts)
+    max_tube = _tube(fails, pos, ts, tube) if tube is not None else None
+    fails.sort(key=lambda f: (f.time, f.drone))
+    return Verification(min_sep, min_clear, max_tube, max_speed, max_accel, max_jump, tuple(fails[: 20 * max(n, 1)]))
+
+
+def _limit(fails: list[Failure], norm: np.ndarray, bound: float, ts: np.ndarray, what: str, unit: str) -> None:
+    over = norm > bound * (1 + LIMIT_TOL)
+    for i in np.flatnonzero(over.any(axis=1)).tolist():
+        k = int(np.argmax(norm[i]))
+        fails.append(Failure(i, float(ts[k]), f"{what} {norm[i, k]:.3f} {unit} exceeds the limit {bound:g} {unit}"))
+
+
+def _joint_jump(traj: Trajectory) -> tuple[float, float]:
+    """Largest position and velocity jump (m, m/s) between consecutive pieces."""
+    if traj.n_pieces < 2:
+        return 0.0, 0.0
+    out = []
+    for order in (0, 1):
+        left = np.einsum("kaj,kj->ka", traj.coeffs[:-1, :3], _basis(traj.durations[:-1], order))
+        right = traj.coeffs[1:, :3, order]
+        out.append(float(np.linalg.norm(left - right, axis=1).max()))
+    return out[0], out[1]
+
+
+def _basis(tau: np.ndarray, order: int) -> np.ndarray:
+    """Per piece (k, 8) the power basis row for the `order`-th derivative at local time tau (k,)."""
+    j = np.arange(8)
+    if order == 0:
+        return tau[:, None] ** j
+    return np.where(j >= 1, j * tau[:, None] ** np.maximum(j - 1, 0), 0.0)
+
+
+def _end_step(trajectories: Sequence[Trajectory]) -> float:
+    """Largest velocity step at the start and the end of any trajectory (from and to rest)."""
+    v0 = max(float(np.linalg.norm(t.coeffs[0, :3, 1])) for t in trajectories)
+    v1 = max(float(np.linalg.norm(t.eval(np.array([t.duration]), 1)[0, :3])) for t in trajectories)
+    return max(v0, v1)
+
+
+def _ends(
+    fails: list[Failure], trajs: Sequence[Trajectory], starts: np.ndarray, goals: np.ndarray, smooth: bool
+) -> None:
+    for i, t in enumerate(trajs):
+        p0 = t.eval(np.array([0.0]))[0, :3]
+        p1 = t.eval(np.array([t.duration]))[0, :3]
+        if np.linalg.norm(p0 - starts[i]) > POS_TOL:
+            fails.append(Failure(i, 0.0, f"starts at {np.round(p0, 4).tolist()}, not at {starts[i].tolist()}"))
+        if np.linalg.norm(p1 - goals[i]) > POS_TOL:
+            fails.append(Failure(i, t.duration, f"ends at {np.round(p1, 4).tolist()}, not at {goals[i].tolist()}"))
+        if smooth:
+            ends = np.array([0.0, t.duration])
+            v = np.linalg.norm(t.eval(ends, 1)[:, :3], axis=1).max()
+            a = np.linalg.norm(t.eval(ends, 2)[:, :3], axis=1).max()
+            if v > 1e-3 or a > 1e-2:
+                fails.append(Failure(i, 0.0, f"not at rest at its ends (|v| {v:.4f} m/s, |a| {a:.4f} m/s²)"))
+
+
+def _separation(fails: list[Failure], pos: np.ndarray, radii: np.ndarray, ts: np.ndarray, chunk: int = 256) -> float:
+    """Smallest normalised distance over all pairs and samples (drones hold their last point after the end)."""
+    n = len(pos)
+    if n < 2:
+        return float("inf")
+    ii, jj = np.triu_indices(n, 1)
+    c = separation_radii(radii[ii], radii[jj])  # (p, 3)
+    best = np.full(len(ii), np.inf)
+    when = np.zeros(len(ii), dtype=np.int64)
+    for lo in range(0, pos.shape[1], chunk):
+        d = (pos[ii, lo : lo + chunk] - pos[jj, lo : lo + chunk]) / c[:, None, :]
+        dist = np.sqrt(np.einsum("ptk,ptk->pt", d, d))
+        k = dist.argmin(axis=1)
+        m = dist[np.arange(len(ii)), k]
+        better = m < best
+        best[better] = m[better]
+        when[better] = lo + k[better]
+    for p in np.flatnonzero(best < 1 - SEP_TOL).tolist():
+        fails.append(Failure(int(ii[p]), float(ts[when[p]]), f"separation {best[p]:.3f} from drone #{int(jj[p])}"))
+    return float(best.min())
+
+
+def _clearance(fails: list[Failure], pos: np.ndarray, r: np.ndarray, scene: Scene, ts: np.ndarray) -> float:
+    gaps = np.stack([scene.clearance(p) for p in pos]) - r[:, None]  # (n, T)
+    for i in np.flatnonzero(gaps.min(axis=1) < -POS_TOL).tolist():
+        k = int(np.argmin(gaps[i]))
+        fails.append(Failure(i, float(ts[k]), f"obstacle sphere {-gaps[i, k]:.3f} m into a box or the arena wall"))
+    return float(gaps.min())
+
+
+def _tube(fails: list[Failure], pos: np.ndarray, ts: np.ndarray, tube: Tube) -> float:
+    """Largest distance of a sample from the segment of its step (either step at a boundary)."""
+    m = len(tube.times) - 1
+    kr = np.clip(np.searchsorted(tube.times, ts, side="right") - 1, 0, m - 1)
+    kl = np.clip(np.searchsorted(tube.times, ts, side="left") - 1, 0, m - 1)
+    right = _seg_dist(pos, tube.seg0[:, kr], tube.seg1[:, kr])
+    dist = np.minimum(right, _seg_dist(pos, tube.seg0[:, kl], tube.seg1[:, kl]))
+    for i in np.flatnonzero(dist.max(axis=1) > tube.radius + POS_TOL).tolist():
+        k = int(np.argmax(dist[i]))
+        fails.append(Failure(i, float(ts[k]), f"{dist[i, k]:.3f} m from its scheduled segment (tube {tube.radius} m)"))
+    return float(dist.max())
+
+
+def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points p (…, 3) to segments [a, b] (…, 3)."""
+    ab = b - a
+    ll = np.einsum("...k,...k->...", ab, ab)
+    s = np.clip(np.divide(np.einsum("...k,...k->...", p - a, ab), ll, out=np.zeros_like(ll), where=ll > 0), 0.0, 1.0)
+    return np.linalg.norm(p - a - s[..., None] * ab, axis=-1)
