@@ -1,0 +1,162 @@
+"""The simulator against the real cflib over UDP: connection, params, trajectory memory, flight, group masks."""
+
+from __future__ import annotations
+
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import _sim_figure8 as figure8
+import numpy as np
+import pytest
+from _sim_helpers import WAIT, wait_for, within
+from cflib.crazyflie.log import LogConfig
+from cflib.crazyflie.mem import MemoryElement, Poly4D
+
+from sim.planner import State
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def _trajectory_memory(scf):
+    mems = scf.cf.mem.get_mems(MemoryElement.TYPE_TRAJ)
+    assert len(mems) == 1 and mems[0].size == 4096
+    return mems[0]
+
+
+def _read_memory(scf, mem, length: int) -> bytes:
+    done = threading.Event()
+    got: list[bytes] = []
+
+    def on_read(memory, addr, data) -> None:
+        if memory.id == mem.id:
+            got.append(bytes(data))
+            done.set()
+
+    scf.cf.mem.mem_read_cb.add_callback(on_read)
+    scf.cf.mem.read(mem, 0, length)
+    wait_for(done, "the memory read-back")
+    return got[0]
+
+
+def _pieces(n: int) -> list[Poly4D]:
+    rng = np.random.default_rng(n)
+    return [
+        Poly4D(0.5 + i, *(Poly4D.Poly(list(rng.uniform(-1, 1, 8))) for _ in range(4)))
+        for i in range(n)
+    ]
+
+
+def test_eight_drones_reach_fully_connected(make_swarm, connect) -> None:
+    swarm = make_swarm(8, noise=0.0)
+    with ThreadPoolExecutor(8) as pool:
+        links = list(pool.map(connect, swarm.uris))
+    assert all(scf.is_params_updated() for scf in links)
+    for scf in links:
+        assert scf.cf.platform.get_protocol_version() == 12
+        assert scf.cf.log.toc.get_element_by_complete_name("stateEstimate.x") is not None
+
+
+def test_params_set_and_read_back(make_swarm, connect) -> None:
+    swarm = make_swarm(1)
+    scf = connect(swarm.uris[0])
+    updated = threading.Event()
+    scf.cf.param.add_update_callback(group="ring", name="effect", cb=lambda name, value: updated.set())
+    scf.cf.param.set_value("ring.effect", 13)
+    scf.cf.param.set_value("hlCommander.vtoff", 0.75)
+    wait_for(updated, "the write echo of ring.effect")
+    within(WAIT, scf.close_link)
+    again = connect(swarm.uris[0])  # a fresh connection reads every value from the simulator
+    assert int(again.cf.param.get_value("ring.effect")) == 13
+    assert float(again.cf.param.get_value("hlCommander.vtoff")) == pytest.approx(0.75)
+    assert int(again.cf.param.get_value("deck.bcLoco")) == 1
+
+
+def test_trajectory_memory_reads_back_byte_exact(make_swarm, connect) -> None:
+    scf = connect(make_swarm(1).uris[0])
+    mem = _trajectory_memory(scf)
+    mem.trajectory = _pieces(31)
+    expected = b"".join(bytes(p.pack()) for p in mem.trajectory)
+    assert len(expected) == 31 * 132
+    assert within(WAIT, mem.write_data_sync)
+    assert _read_memory(scf, mem, len(expected)) == expected
+
+
+def test_upload_larger_than_memory_fails(make_swarm, connect) -> None:
+    scf = connect(make_swarm(1).uris[0])
+    mem = _trajectory_memory(scf)
+    mem.trajectory = _pieces(32)  # 4224 bytes > 4096
+    assert not within(WAIT, mem.write_data_sync)
+
+
+def test_figure8_logged_estimate_follows_the_polynomial(make_swarm, connect) -> None:
+    swarm = make_swarm(1, noise=0.0)
+    scf = connect(swarm.uris[0])
+    cf = scf.cf
+    mem = _trajectory_memory(scf)
+    written = threading.Event()
+    cf.mem.mem_write_cb.add_callback(lambda memory, addr: written.set())
+    cf.mem.write(mem, 0, figure8.poly4d_bytes())
+    wait_for(written, "the trajectory upload")
+
+    samples: list[tuple[int, float, float, float, float]] = []
+    config = LogConfig("flight", period_in_ms=10)
+    for name in ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "motor.m1"):
+        config.add_variable(name)
+    cf.log.add_config(config)
+    config.data_received_cb.add_callback(
+        lambda ts, d, _: samples.append(
+            (ts, d["stateEstimate.x"], d["stateEstimate.y"], d["stateEstimate.z"], d["motor.m1"])
+        )
+    )
+    config.start()
+    hlc = cf.high_level_commander
+    hlc.define_trajectory(1, 0, figure8.PIECES)
+    hlc.takeoff(figure8.HEIGHT, 2.0)
+    time.sleep(2.5)
+    t_start = swarm.clock()
+    hlc.start_trajectory(1)
+    time.sleep(figure8.DURATION + 0.3)
+    hlc.land(0.0, 1.5)
+    time.sleep(2.0)
+    config.stop()
+
+    log = np.array(samples)
+    tau = log[:, 0] / 1000.0 - t_start
+    flying = (tau >= 0) & (tau <= figure8.DURATION)
+    assert flying.sum() > 0.8 * figure8.DURATION * 100
+    error = np.linalg.norm(log[flying, 1:4] - figure8.position(tau[flying]), axis=1)
+    assert error.mean() < 0.02
+    assert log[-1, 3] == pytest.approx(0.0, abs=0.01)  # landed
+    assert np.all(log[-10:, 4] == 0)  # motors off
+    assert swarm.snapshot().states == (State.IDLE,)
+
+
+def test_group_masks_select_drones(make_swarm, connect) -> None:
+    swarm = make_swarm(3, noise=0.0)
+    links = [connect(uri) for uri in swarm.uris]
+    for scf, mask in zip(links, (0b01, 0b10, 0b11), strict=True):
+        scf.cf.high_level_commander.set_group_mask(mask)
+    for scf in links:
+        scf.cf.high_level_commander.takeoff(0.5, 1.0, group_mask=0b10)
+    time.sleep(1.5)
+    heights = swarm.snapshot().pos[:, 2]
+    assert heights[0] == 0.0
+    assert heights[1] == pytest.approx(0.5, abs=0.03)
+    assert heights[2] == pytest.approx(0.5, abs=0.03)
+    assert int(links[1].cf.param.get_value("hlCommander.groupmask")) in (0, 0b10)  # cached at connect
+    for scf in links:
+        scf.cf.high_level_commander.stop(group_mask=0b01)
+    time.sleep(0.2)
+    assert swarm.snapshot().motors_on.tolist() == [False, True, False]
+
+
+def test_zero_setpoint_on_close_cuts_motors(make_swarm, connect) -> None:
+    swarm = make_swarm(1, noise=0.0)
+    scf = connect(swarm.uris[0])
+    scf.cf.high_level_commander.takeoff(0.5, 1.0)
+    time.sleep(0.5)
+    assert swarm.snapshot().motors_on[0]
+    scf.cf.commander.send_setpoint(0, 0, 0, 0)
+    time.sleep(0.1)
+    assert not swarm.snapshot().motors_on[0]
