@@ -1,0 +1,68 @@
+"""Closed-form proximity of agents moving linearly in time, and how long one of them must delay to stay clear.
+
+A motion is a segment p(t) = p0 + v·(t − t0) on [t0, t1] (a wait when v = 0; t1 may be inf for staying at a goal).
+Distances are normalised by the pair's separation radii (1.0 = touching), as in `mapf.validate`.
+These are the primitives both planners use to turn collisions into delays (wait times, safe departure times).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Stand-in for an unbounded common time (a goal held forever), s.
+_LONG = 1.0e9
+#: Bisection steps for the end of a conflict interval: 2⁻⁴⁸ of the bracket, far below the 1 ms of printed times.
+_BISECT_STEPS = 48
+
+
+def min_separation(
+    pa: np.ndarray, va: np.ndarray, ta0: np.ndarray, ta1: np.ndarray,
+    pb: np.ndarray, vb: np.ndarray, tb0: np.ndarray, tb1: np.ndarray, c: np.ndarray,
+) -> np.ndarray:
+    """Smallest normalised distance (…,) between motions a and b over their common time; inf when they do not overlap.
+
+    pa, pb (…, 3) are positions at ta0, tb0; va, vb (…, 3) velocities; c (…, 3) the pair's separation radii."""
+    ts = np.maximum(ta0, tb0)
+    span = np.minimum(np.minimum(ta1, tb1) - ts, _LONG)
+    d0 = (pb + vb * (ts - tb0)[..., None] - pa - va * (ts - ta0)[..., None]) / c
+    w = (vb - va) / c
+    ww = np.einsum("...i,...i->...", w, w)
+    dw = np.einsum("...i,...i->...", d0, w)
+    dd = np.einsum("...i,...i->...", d0, d0)
+    tau = np.clip(np.divide(-dw, ww, out=np.zeros_like(dw), where=ww > 0), 0.0, np.maximum(span, 0.0))
+    dmin = np.sqrt(np.maximum(dd + 2 * dw * tau + ww * tau**2, 0.0))
+    return np.where(span > 0, dmin, np.inf)
+
+
+def clear_departure(
+    p0: np.ndarray, v: np.ndarray, duration: float, t_from: float,
+    qb: np.ndarray, vb: np.ndarray, tb0: np.ndarray, tb1: np.ndarray, c: np.ndarray,
+) -> np.ndarray:
+    """Per motion b (k,), the earliest departure τ ≥ t_from at which moving p0 → p0 + v·duration avoids b.
+
+    Returns t_from where it already avoids b, inf where no delay helps (b stays forever). The set of colliding
+    departure times is an interval (the projection of a convex set), so bisection on its upper end is exact.
+    Clear means not closer than touching (normalised 1.0): the validator's slack stays free for printed rounding."""
+    lim = 1.0
+    t_from_a = np.full(len(tb0), float(t_from))
+    dur = float(duration)
+
+    def bad(tau: np.ndarray) -> np.ndarray:
+        return min_separation(np.broadcast_to(p0, qb.shape), v, tau, tau + dur, qb, vb, tb0, tb1, c) < lim
+
+    out = t_from_a.copy()
+    hit = bad(t_from_a)
+    finite = np.isfinite(tb1)
+    out[hit & ~finite] = np.inf
+    idx = np.flatnonzero(hit & finite)
+    if idx.size:
+        lo = t_from_a[idx]
+        hi = np.maximum(tb1[idx], lo)  # departing when b's motion ends leaves no common time: clear
+        pa = np.broadcast_to(p0, (idx.size, 3))
+        for _ in range(_BISECT_STEPS):
+            mid = (lo + hi) / 2
+            b_mid = min_separation(pa, v, mid, mid + dur, qb[idx], vb[idx], tb0[idx], tb1[idx], c[idx]) < lim
+            lo = np.where(b_mid, mid, lo)
+            hi = np.where(b_mid, hi, mid)
+        out[idx] = hi
+    return out

@@ -1,0 +1,369 @@
+"""SMT-CBS^R (Surynek 2019, boOX's `smtcbsR*`) in 3D: makespan-optimal plans by lazy SAT over decision diagrams.
+
+For a makespan bound μ each agent gets a decision diagram (`mapf.mdd`); one Boolean per node, arc and goal stay.
+The formula says each agent leaves its start node and follows arcs until it stays at its goal. A model is decoded
+and checked exactly (`mapf.validate.find_collisions`); each collision becomes a clause forbidding the pair of actions
+and the ends of its conflict intervals become wait times. While the formula stays satisfiable the incremental
+solver keeps its learnt clauses; on UNSAT, new wait times rebuild the diagrams at the same bound, and without any,
+μ rises to the smallest next reachable time of any diagram. Optimal over waits at conflict-interval ends, as boOX.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from pysat.solvers import Solver
+
+from mapf.mdd import BOUND_EPS, DecisionDiagram, RoadmapGraph, build_diagram, node_keys
+from mapf.model import Action, Problem, Schedule
+from mapf.motion import clear_departure
+from mapf.validate import Collision, find_collisions, separation_radii
+
+log = logging.getLogger(__name__)
+log.addHandler(logging.NullHandler())
+
+#: Distance slack (m) of the collision check inside the loop: planned plans keep (almost) the full validator
+#: slack free, so schedules printed with 3-decimal times still validate when read back.
+PLAN_TOL = 1.0e-6
+#: SAT solver (pysat name); chosen by measurement on empty-16-16 (see benchmarks/mapf_scaling.py).
+DEFAULT_SAT = "cadical195"
+
+Progress = Callable[[dict[str, float]], None]
+
+
+@dataclass
+class SearchStats:
+    """Counters of one SMT-CBS^R run."""
+
+    bounds: list[float] = field(default_factory=list)
+    builds: int = 0
+    iterations: int = 0
+    conflicts: int = 0
+    clauses: int = 0
+    variables: int = 0
+    nodes: int = 0
+    arcs: int = 0
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "bounds_tried": [round(b, 6) for b in self.bounds], "builds": self.builds, "iterations": self.iterations,
+            "conflicts": self.conflicts, "clauses": self.clauses, "variables": self.variables,
+            "nodes": self.nodes, "arcs": self.arcs,
+        }
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """What the search ended with: "solved" (with a schedule), "timeout" or "unsolvable"."""
+
+    status: str
+    schedule: Schedule | None
+    stats: SearchStats
+
+
+# Identity of an action across rebuilds: (agent, tail node key, head node key); head -1 for staying at the goal.
+ActionKey = tuple[int, int, int]
+
+
+@dataclass(frozen=True, eq=False)
+class _Formula:
+    """Variable layout of one build: per agent the first variable of its nodes, arcs and stays."""
+
+    diagrams: tuple[DecisionDiagram, ...]
+    node_base: np.ndarray
+    arc_base: np.ndarray
+    stay_base: np.ndarray
+    stay_of_node: tuple[np.ndarray, ...]  # per agent (n,) stay index of each node, -1 if not at the goal
+    n_vars: int
+
+    def var(self, key: ActionKey) -> int:
+        """Variable of an action in this build, or 0 when the diagrams do not contain it."""
+        a, tk, hk = key
+        d = self.diagrams[a]
+        tail = d.find_node(tk)
+        if tail < 0:
+            return 0
+        if hk < 0:
+            s = int(self.stay_of_node[a][tail])
+            return int(self.stay_base[a]) + s if s >= 0 else 0
+        head = d.find_node(hk)
+        arc = d.find_arc(tail, head) if head >= 0 else -1
+        return int(self.arc_base[a]) + arc if arc >= 0 else 0
+
+
+def _encode(diagrams: tuple[DecisionDiagram, ...]) -> tuple[_Formula, list[list[int]]]:
+    """Variables and clauses saying: each agent starts at its start node and follows arcs until it stays at its goal."""
+    clauses: list[list[int]] = []
+    node_base, arc_base, stay_base, stay_of = [], [], [], []
+    nxt = 1
+    for d in diagrams:
+        n, m, g = d.n_nodes, d.n_arcs, len(d.goal_nodes)
+        xb, eb, sb = nxt, nxt + n, nxt + n + m
+        nxt += n + m + g
+        node_base.append(xb)
+        arc_base.append(eb)
+        stay_base.append(sb)
+        stay = np.full(n, -1, dtype=np.int64)
+        stay[d.goal_nodes] = np.arange(g)
+        stay_of.append(stay)
+        x = xb + np.arange(n)
+        e = eb + np.arange(m)
+        s = sb + np.arange(g)
+        clauses.append([int(x[d.start])])
+        # An arc (or stay) implies its end nodes.
+        imp = np.concatenate([
+            np.stack([-e, x[d.head]], axis=1), np.stack([-e, x[d.tail]], axis=1),
+            np.stack([-s, x[d.goal_nodes]], axis=1),
+        ])
+        clauses.extend(imp.tolist())
+        # A node in the plan is left by one of its arcs, or is the goal where the agent stays.
+        owner = np.concatenate([np.arange(n), d.tail, d.goal_nodes])
+        lits = np.concatenate([-x, e, s])
+        rank = np.concatenate([np.zeros(n, np.int64), np.ones(m, np.int64), np.full(g, 2, np.int64)])
+        order = np.lexsort((rank, owner))
+        flat = lits[order].tolist()
+        ends = np.cumsum(np.bincount(owner, minlength=n)).tolist()
+        begin = 0
+        for end in ends:
+            clauses.append(flat[begin:end])
+            begin = end
+    formula = _Formula(
+        diagrams, np.array(node_base), np.array(arc_base), np.array(stay_base), tuple(stay_of), nxt - 1
+    )
+    return formula, clauses
+
+
+@dataclass(frozen=True)
+class _Decoded:
+    """One agent's decoded plan: actions, their identity keys, and the stay's key."""
+
+    actions: tuple[Action, ...]
+    keys: tuple[ActionKey, ...]  # len(actions) + 1: the last is the stay at the goal
+
+
+def _decode(formula: _Formula, model: np.ndarray, a: int) -> _Decoded:
+    """Follow agent a's true arcs from its start node until a true stay."""
+    d = formula.diagrams[a]
+    xb, eb, sb = int(formula.node_base[a]), int(formula.arc_base[a]), int(formula.stay_base[a])
+    stay_of = formula.stay_of_node[a]
+    node = d.start
+    actions: list[Action] = []
+    keys: list[ActionKey] = []
+    while True:
+        s = int(stay_of[node])
+        if s >= 0 and model[sb + s]:
+            keys.append((a, int(d.key[node]), -1))
+            return _Decoded(tuple(actions), tuple(keys))
+        lo, hi = int(d.out_ptr[node]), int(d.out_ptr[node + 1])
+        true_arcs = np.flatnonzero(model[eb + lo: eb + hi])
+        if not true_arcs.size or not model[xb + node]:
+            raise RuntimeError(f"SAT model breaks the diagram formula at agent {a}, node {node}")
+        head = int(d.head[lo + int(true_arcs[0])])
+        actions.append(Action(int(d.vertex[node]), int(d.vertex[head]), float(d.time[node]), float(d.time[head])))
+        keys.append((a, int(d.key[node]), int(d.key[head])))
+        node = head
+
+
+def _merge_waits(plan: tuple[Action, ...], end: float) -> tuple[Action, ...]:
+    """Consecutive waits joined into one, and a final wait at the goal up to `end` (boOX pads to the makespan)."""
+    out: list[Action] = []
+    for act in plan:
+        if out and act.is_wait and out[-1].is_wait:
+            out[-1] = Action(act.u, act.v, out[-1].t0, act.t1)
+        else:
+            out.append(act)
+    if out and out[-1].t1 < end:
+        if out[-1].is_wait:
+            out[-1] = Action(out[-1].u, out[-1].v, out[-1].t0, end)
+        else:
+            out.append(Action(out[-1].v, out[-1].v, out[-1].t1, end))
+    return tuple(out)
+
+
+class _Conflicts:
+    """Collisions seen so far, as forbidden action pairs, and the wait times they give each agent."""
+
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
+        self.pairs: list[tuple[ActionKey, ActionKey]] = []
+        self._seen_pairs: set[tuple[ActionKey, ActionKey]] = set()
+        self.waits: list[dict[int, tuple[int, float]]] = [{} for _ in problem.agents]  # node key -> (vertex, t)
+        self.pending: list[tuple[int, int, float]] = []  # (agent, vertex, t) not yet in the diagrams
+        radii = np.array([ag.body.radii for ag in problem.agents])
+        self._radii = radii
+
+    def add(self, col: Collision, decoded: list[_Decoded]) -> tuple[ActionKey, ActionKey] | None:
+        """Record a collision: the pair of actions (None if already known) and the wait times it suggests."""
+        ka = decoded[col.agent_a].keys[col.action_a]
+        kb = decoded[col.agent_b].keys[col.action_b]
+        pair = (ka, kb)
+        for me, k_me, other, k_other in ((col.agent_a, col.action_a, col.agent_b, col.action_b),
+                                         (col.agent_b, col.action_b, col.agent_a, col.action_a)):
+            self._suggest_wait(me, decoded[me].actions, k_me, decoded[other].actions, k_other, col)
+        if pair in self._seen_pairs:
+            return None
+        self._seen_pairs.add(pair)
+        self.pairs.append(pair)
+        return pair
+
+    def _motion(self, agent: int, plan: tuple[Action, ...], k: int) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """Position at start, velocity, start and end time of action k of a plan (k == len: staying forever)."""
+        pos = self.problem.roadmap.positions
+        if k >= len(plan):
+            v = plan[-1].v if plan else self.problem.agents[agent].start
+            t0 = plan[-1].t1 if plan else 0.0
+            return pos[v], np.zeros(3), t0, np.inf
+        act = plan[k]
+        dur = act.t1 - act.t0
+        vel = (pos[act.v] - pos[act.u]) / dur if dur > 0 and not act.is_wait else np.zeros(3)
+        return pos[act.u], vel, act.t0, act.t1
+
+    def _suggest_wait(
+        self, me: int, plan: tuple[Action, ...], k: int, other_plan: tuple[Action, ...], k_other: int, col: Collision,
+    ) -> None:
+        """Wait times for `me` ending the conflict interval: depart later from the move's (or previous move's) tail."""
+        other = col.agent_b if me == col.agent_a else col.agent_a
+        qb, vb, tb0, tb1 = self._motion(other, other_plan, k_other)
+        c = separation_radii(self._radii[me], self._radii[other])[None, :]
+        pos = self.problem.roadmap.positions
+        if k < len(plan) and not plan[k].is_wait:
+            act = plan[k]
+            dur = act.t1 - act.t0
+            vel = (pos[act.v] - pos[act.u]) / dur
+            t = clear_departure(pos[act.u], vel, dur, act.t0, qb[None], vb[None], np.array([tb0]), np.array([tb1]), c)
+            self._add_wait(me, act.u, float(t[0]), act.t0)
+            return
+        # Stationary (a wait, or the stay at the goal): arrive when the other has passed — delay the move in.
+        if not np.isfinite(tb1):
+            return
+        j = k - 1
+        while j >= 0 and plan[j].is_wait:
+            j -= 1
+        if j < 0:
+            return
+        act = plan[j]
+        self._add_wait(me, act.u, col.t_exit - (act.t1 - act.t0), act.t0)
+
+    def _add_wait(self, agent: int, vertex: int, t: float, after: float) -> None:
+        if not (np.isfinite(t) and t > after):
+            return
+        key = int(node_keys(np.array([vertex]), np.array([t]))[0])
+        if key not in self.waits[agent]:
+            self.waits[agent][key] = (vertex, t)
+            self.pending.append((agent, vertex, t))
+
+    def wait_array(self, agent: int) -> np.ndarray:
+        w = self.waits[agent]
+        return np.array(list(w.values()), dtype=float).reshape(-1, 2)
+
+
+class _Deadline:
+    """Wall-clock budget, checked between SAT calls of a bounded number of conflicts (CaDiCaL cannot interrupt)."""
+
+    #: Conflicts per SAT call between two looks at the clock.
+    CONFLICTS_PER_CALL = 20_000
+
+    def __init__(self, timeout: float | None) -> None:
+        self.end = None if timeout is None else time.monotonic() + timeout
+
+    def expired(self) -> bool:
+        return self.end is not None and time.monotonic() >= self.end
+
+    def solve(self, solver: Solver) -> bool | None:
+        """solver.solve(), or None when the budget runs out first."""
+        if self.end is None:
+            return solver.solve()
+        while not self.expired():
+            solver.conf_budget(self.CONFLICTS_PER_CALL)
+            res = solver.solve_limited()
+            if res is not None:
+                return res
+        return None
+
+
+def search(
+    problem: Problem, timeout: float | None = None, progress: Progress | None = None, sat: str = DEFAULT_SAT,
+) -> SearchResult:
+    """Makespan-optimal schedule by SMT-CBS^R; "unsolvable" only when no bound can ever be satisfied."""
+    deadline = _Deadline(timeout)
+    stats = SearchStats()
+    graph = RoadmapGraph.of(problem.roadmap)
+    agents = problem.agents
+    verts = np.unique([v for ag in agents for v in (ag.start, ag.goal)])
+    dist = graph.distances(verts)
+    row = {int(v): i for i, v in enumerate(verts.tolist())}
+    to_goal = [dist[row[ag.goal]] / ag.speed for ag in agents]
+    from_start = [dist[row[ag.start]] / ag.speed for ag in agents]
+    if not agents:
+        return SearchResult("solved", Schedule(problem, ()), stats)
+    bound = max(float(tg[ag.start]) for tg, ag in zip(to_goal, agents, strict=True))
+    conflicts = _Conflicts(problem)
+
+    while True:
+        stats.bounds.append(bound)
+        conflicts.pending.clear()
+        diagrams = tuple(
+            build_diagram(graph, ag.speed, ag.start, ag.goal, to_goal[i], from_start[i], bound,
+                          conflicts.wait_array(i))
+            for i, ag in enumerate(agents)
+        )
+        formula, clauses = _encode(diagrams)
+        stats.builds += 1
+        stats.nodes = sum(d.n_nodes for d in diagrams)
+        stats.arcs = sum(d.n_arcs for d in diagrams)
+        stats.variables = formula.n_vars
+        for a_key, b_key in conflicts.pairs:
+            va, vb = formula.var(a_key), formula.var(b_key)
+            if va and vb:
+                clauses.append([-va, -vb])
+        stats.clauses = len(clauses)
+        log.debug("bound %.3f: %d nodes, %d arcs, %d clauses", bound, stats.nodes, stats.arcs, stats.clauses)
+        if deadline.expired():
+            return SearchResult("timeout", None, stats)
+        with Solver(name=sat, bootstrap_with=clauses) as solver:
+            del clauses
+            while True:
+                if progress is not None:
+                    progress({"bound": bound, "clauses": stats.clauses, "conflicts": stats.conflicts,
+                              "iterations": stats.iterations})
+                res = deadline.solve(solver)
+                stats.iterations += 1
+                if res is None:
+                    return SearchResult("timeout", None, stats)
+                if not res:
+                    break
+                model = np.zeros(formula.n_vars + 1, dtype=bool)
+                lits = np.array(solver.get_model(), dtype=np.int64)
+                model[lits[lits > 0]] = True
+                decoded = [_decode(formula, model, a) for a in range(len(agents))]
+                schedule = Schedule(problem, tuple(d.actions for d in decoded))
+                collisions, _ = find_collisions(schedule, PLAN_TOL)
+                if not collisions:
+                    makespan = schedule.makespan
+                    final = Schedule(problem, tuple(_merge_waits(d.actions, makespan) for d in decoded))
+                    return SearchResult("solved", final, stats)
+                added = 0
+                for col in collisions:
+                    pair = conflicts.add(col, decoded)
+                    if pair is None:
+                        continue
+                    va, vb = formula.var(pair[0]), formula.var(pair[1])
+                    solver.add_clause([-va, -vb])
+                    added += 1
+                stats.conflicts += added
+                stats.clauses += added
+                if added == 0:
+                    raise RuntimeError("SMT-CBS^R: a collision repeats an already forbidden pair of actions")
+        grow = [(a, v, t) for a, v, t in conflicts.pending
+                if t >= from_start[a][v] - BOUND_EPS and t + to_goal[a][v] <= bound + BOUND_EPS]
+        if grow:
+            continue
+        pending_bounds = [t + to_goal[a][v] for a, v, t in conflicts.pending if t >= from_start[a][v] - BOUND_EPS]
+        nxt = min([d.next_bound for d in diagrams] + [b for b in pending_bounds if b > bound + BOUND_EPS])
+        if not np.isfinite(nxt):
+            return SearchResult("unsolvable", None, stats)
+        bound = float(nxt)
