@@ -55,12 +55,10 @@ def read_text(path: str | os.PathLike[str]) -> str:
 
 
 def fmt_num(x: float) -> str:
-    """A number as boOX prints it (3 decimals) when that is exact to 1e-9, else the shortest exact repr."""
-    x = float(x)
+    """A number as boOX prints it (3 decimals) when that reads back exactly, else the shortest exact repr."""
+    x = float(x) + 0.0  # -0.0 -> 0.0
     short = f"{x:.3f}"
-    if abs(float(short) - x) <= 1e-9:
-        return "0.000" if short == "-0.000" else short
-    return repr(x)
+    return short if float(short) == x else repr(x)
 
 
 @dataclass

@@ -113,8 +113,8 @@ def lattice_roadmap(
 
     Grid lines start at arena lo + `inset` (m, one or per axis) and go up to arena hi; without an inset they are
     centred in the span a body of `obstacle_radius` can reach. `heights` fixes the z layers (one layer = a 2D
-    lattice at that height). Vertices are numbered with z fastest, then y, then x; only clear vertices and edges
-    (see the module docstring) are kept."""
+    lattice at that height). Vertices are numbered with z fastest, then y, then x, coordinates rounded to 1 nm;
+    only clear vertices and edges (see the module docstring) are kept."""
     if connectivity not in _OFFSETS:
         raise ModelError(f"lattice: connectivity must be 6, 18 or 26, got {connectivity}")
     sp = np.broadcast_to(np.asarray(spacing, dtype=float), (3,))
@@ -132,7 +132,8 @@ def lattice_roadmap(
     if heights is not None:
         axes[2] = np.asarray(heights, dtype=float).reshape(-1)
     shape = tuple(len(ax) for ax in axes)
-    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    # Rounded to 1 nm so that float noise (0.4 + 2 * 0.6 = 1.5999999999999999) does not reach the files.
+    grid = np.round(np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3), 9)
     clear = scene.clearance(grid) >= obstacle_radius - CLEARANCE_EPS
     idx = np.arange(len(grid)).reshape(shape)
     pairs = []
