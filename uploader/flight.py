@@ -85,8 +85,8 @@ class Quiet:
         logger.debug("drone %s: uploaded %d/%d bytes", name, done, total)
 
 
-#: After the start, the receipt moment (s, any clock shared by all drones) of the start command per drone in
-#: bundle order, when the link can tell (the simulator can; a real radio cannot: then send times are used).
+#: The PC monotonic moment (s) each drone, in bundle order, received its latest trajectory-starting command, when
+#: the link can tell (the simulator can; a real radio cannot: then the skew is the spread of the send times).
 StartReceipts = Callable[[], Sequence[float | None]]
 
 
@@ -344,14 +344,27 @@ class Flight:
         for d, t in zip(self.drones, times, strict=True):
             d.sent_start = t
             self.observer.status(d.name, "flying")
-        receipts = list(self._receipts()) if self._receipts is not None else []
-        if receipts and all(r is not None for r in receipts):
+        receipts = self._await_receipts(self._receipts, min(times)) if self._receipts is not None else None
+        if receipts is not None:
             for d, r in zip(self.drones, receipts, strict=True):
                 d.received_start = r
-            self.start_skew_ms, self.skew_source = 1e3 * float(np.ptp(np.array(receipts, float))), "receipt"
+            self.start_skew_ms, self.skew_source = 1e3 * float(np.ptp(receipts)), "receipt"
         else:
             self.start_skew_ms, self.skew_source = 1e3 * float(np.ptp(times)), "send"
         logger.info("start skew %.3f ms (%s times)", self.start_skew_ms, self.skew_source)
+
+    @staticmethod
+    def _await_receipts(receipts: StartReceipts, first_send: float, patience: float = 0.1) -> list[float] | None:
+        """Receipt times of this start (none earlier than its first send), waiting up to `patience` s for them;
+        None if some drone's receipt is unknown."""
+        deadline = time.monotonic() + patience
+        while True:
+            got = list(receipts())
+            if all(r is not None and r >= first_send - 1e-3 for r in got):
+                return [float(r) for r in got if r is not None]
+            if time.monotonic() > deadline:
+                return None
+            time.sleep(0.005)
 
     def wait(self) -> None:
         """Watch every drone until the trajectories end (plus the settle time): silence, battery, tracking."""

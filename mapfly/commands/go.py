@@ -1,0 +1,139 @@
+"""`mapfly go`: upload a bundle's trajectories to Crazyflies (or the simulator), start them in sync, log, land."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import sys
+
+from rich.console import Console
+from rich.progress import BarColumn, DownloadColumn, Progress, TaskID, TextColumn
+from rich.table import Table
+
+from mapf.errors import InputError
+from mapfly import exitcodes
+from uploader import FlightOptions, RunResult, fly, map_by_name, map_by_order, read_bundle
+from uploader.flight import StartReceipts
+
+EPILOG = exitcodes.EPILOG.replace(
+    "  1    checked and failed (e.g. the schedule has collisions)\n", ""
+).replace(
+    "  130  interrupted",
+    "  6    refused before take-off (unreachable drone, failed preflight, upload mismatch): nothing flew\n"
+    "  7    a drone failed or dropped out in flight: the others were landed (or held, then landed)\n"
+    "  130  interrupted (Ctrl-C or SIGTERM): every drone was landed",
+)
+_EXIT = {"preflight": exitcodes.PREFLIGHT_FAILED, "flight": exitcodes.FLIGHT_FAILED,
+         "interrupted": exitcodes.INTERRUPTED}
+
+
+def _log_rate(text: str) -> float:
+    try:
+        rate = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of Hz, got {text!r}") from None
+    if not 1.0 <= rate <= 100.0:
+        raise argparse.ArgumentTypeError(f"expected 1..100 Hz, got {text}")
+    return rate
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "go",
+        help="upload a bundle to Crazyflies (or the simulator) and fly it, started in sync",
+        description="Connect every drone in parallel; preflight (position estimate converged, battery, each drone\n"
+        "within 0.25 m of its start unless --goto-start, trajectory fits the memory); upload, read back and\n"
+        "compare; define; take off; move to start; start all drones at one planned moment (group mask);\n"
+        "wait; land. Per drone a CSV log t,x,y,z,vx,vy,vz (t = s since the start) and run.json go to the run\n"
+        "folder. A drone that drops out or fails makes the others land (or hover with --on-fault hover).\n"
+        "Drones map to the bundle's drones in bundle order (--uris), by name (--crazyflies: robot NAME or\n"
+        "cfNAME), or --sim starts simulated drones on the floor below the bundle's start positions.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("bundle", metavar="BUNDLE", help="bundle folder written by `mapfly compile`")
+    who = parser.add_mutually_exclusive_group(required=True)
+    who.add_argument("--uris", nargs="+", metavar="URI", help="one cflib URI per drone, in bundle order")
+    who.add_argument("--crazyflies", metavar="crazyflies.yaml", help="Crazyswarm2 robot file: drones by name")
+    who.add_argument("--sim", action="store_true", help="start simulated drones at the bundle's start positions")
+    parser.add_argument("--on-fault", choices=("land", "hover"), default="land",
+                        help="what the other drones do when one fails (default %(default)s; hover holds "
+                        "--hover-time s, then lands)")
+    parser.add_argument("--hover-time", type=float, default=10.0, metavar="S",
+                        help="seconds to hold with --on-fault hover before landing (default %(default)s)")
+    parser.add_argument("--log-rate", type=_log_rate, default=50.0, metavar="HZ",
+                        help="state log rate, 1..100 Hz (default %(default)s)")
+    parser.add_argument("--goto-start", action="store_true",
+                        help="fly each drone to its start instead of refusing one that is not there "
+                        "(the moves are not collision-checked)")
+    parser.add_argument("--dry-run", action="store_true", help="everything but take off: connect, check, upload")
+    parser.add_argument("--run-dir", metavar="DIR", help="run folder (default runs/<UTC timestamp>/)")
+    parser.add_argument("--sim-noise", type=float, default=None, metavar="M",
+                        help="with --sim: position estimate σ in m (default: the simulator's 0.03)")
+    parser.add_argument("--json", action="store_true",
+                        help='print {"ok", "run_dir", "start_skew_ms", "drones": [{name, uri, outcome}]} on stdout')
+    parser.set_defaults(run=run)
+
+
+class _Board:
+    """The CLI's observer: a status line and an upload bar per drone (rich, on stderr)."""
+
+    def __init__(self, progress: Progress, names: list[str], sizes: list[int]) -> None:
+        self._progress = progress
+        self._tasks: dict[str, TaskID] = {
+            name: progress.add_task(name, total=size, status="waiting", name=name)
+            for name, size in zip(names, sizes, strict=True)
+        }
+
+    def status(self, name: str, text: str) -> None:
+        self._progress.update(self._tasks[name], status=text)
+
+    def upload(self, name: str, done: int, total: int) -> None:
+        self._progress.update(self._tasks[name], completed=done, total=total)
+
+
+def _report(result: RunResult, console: Console) -> None:
+    table = Table(title_justify="left", title=f"run folder {result.run_dir}")
+    for col in ("drone", "uri", "outcome", "reason"):
+        table.add_column(col)
+    for d in result.drones:
+        style = "green" if d.outcome in ("ok", "dry-run") else "red"
+        table.add_row(d.name, d.uri, f"[{style}]{d.outcome}[/{style}]", d.reason or "")
+    console.print(table)
+    if result.start_skew_ms is not None:
+        how = "receipt times" if result.skew_source == "receipt" else "send times (receipt unknown on this link)"
+        console.print(f"start skew {result.start_skew_ms:.3f} ms, from {how}")
+    console.print("[green]ok[/green]" if result.ok else f"[red]{result.reason}[/red]")
+
+
+def run(args: argparse.Namespace) -> int:
+    bundle = read_bundle(args.bundle)
+    names = [d.name for d in bundle.drones]
+    if args.hover_time < 0:
+        raise InputError(f"--hover-time: expected seconds >= 0, got {args.hover_time}")
+    options = FlightOptions(on_fault=args.on_fault, log_rate=args.log_rate, goto_start=args.goto_start,
+                            dry_run=args.dry_run, hover_time=args.hover_time)
+    err = Console(stderr=True)
+    with contextlib.ExitStack() as stack:
+        receipts: StartReceipts | None = None
+        if args.sim:
+            from uploader.simlink import simulate
+
+            drones = stack.enter_context(simulate(bundle, noise=args.sim_noise))
+            uris, receipts = dict(zip(names, drones.uris, strict=True)), drones.start_receipts
+        elif args.crazyflies:
+            uris = map_by_name(names, args.crazyflies)
+        else:
+            uris = map_by_order(names, args.uris)
+        progress = stack.enter_context(Progress(
+            TextColumn("drone {task.fields[name]:>4}"), BarColumn(bar_width=20), DownloadColumn(),
+            TextColumn("{task.fields[status]}"), console=err, transient=False))
+        board = _Board(progress, names, [len(d.data) for d in bundle.drones])
+        result = fly(args.bundle, uris, options, run_dir=args.run_dir, observer=board, start_receipts=receipts)
+    if args.json:
+        json.dump(result.to_json(), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        _report(result, Console())
+    return exitcodes.OK if result.ok else _EXIT.get(result.stage, exitcodes.FLIGHT_FAILED)
