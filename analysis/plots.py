@@ -40,6 +40,7 @@ class Track:
     planned: np.ndarray
     flown: Flight | None = None
     error: np.ndarray | None = None  # deviation (n,) at the flight's samples inside [0, t[-1]]
+    speed: np.ndarray | None = None  # planned speed (n,) at `t`, m/s (else from chords of `planned`)
 
 
 def drone_colours(n: int) -> list[tuple[float, float, float, float]]:
@@ -126,8 +127,11 @@ def flight_figure(scene: Scene | None, tracks: Sequence[Track], title: str) -> F
             if tr.error is not None:
                 low.plot(tr.flown.t[w], tr.error, color=c, lw=1.3, label=tr.name)
         else:
-            speed = np.linalg.norm(np.gradient(tr.planned, tr.t, axis=0), axis=1)
-            low.plot(tr.t, speed, color=c, lw=1.3, label=tr.name)
+            if tr.speed is not None:
+                low.plot(tr.t, tr.speed, color=c, lw=1.3, label=tr.name)
+            else:
+                low.step(tr.t[1:], np.linalg.norm(np.diff(tr.planned, axis=0), axis=1) / np.diff(tr.t), color=c,
+                         lw=1.3, label=tr.name)
     low.set_xlabel("flight time (s)")
     low.set_ylabel("tracking error (m)" if flown_any else "planned speed (m/s)")
     low.set_ylim(bottom=0)
@@ -136,7 +140,7 @@ def flight_figure(scene: Scene | None, tracks: Sequence[Track], title: str) -> F
     ax3.set_title("start ●   goal ★   schedule ⋯   plan ‒ ‒   flown ━" if flown_any else
                   "start ●   goal ★   schedule ⋯   trajectory ━", fontsize=10)
     ncol = 1 if len(tracks) <= 6 else 2 if len(tracks) <= 12 else 3
-    low.legend(title="drone", fontsize=8, ncol=ncol, loc="upper right", framealpha=0.8)
+    low.legend(title="drone", fontsize=8, ncol=ncol, loc="upper left", bbox_to_anchor=(1.01, 1.0), framealpha=0.8)
     fig.suptitle(title, fontsize=14, weight="bold")
     return fig
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from analysis.evaluate import Flight, Mission, RunMetrics, evaluate_flights
 from analysis.reference import ScheduleIntent, TimeWarp, TrajectoryIntent
+from compiler.bundle import Bundle, read_bundle
 from mapf.errors import InputError
 
 LOG_HEADER = ("t", "x", "y", "z", "vx", "vy", "vz")
@@ -62,15 +63,9 @@ def _line_of(lines: list[str], row: int) -> int:
     return len(lines)
 
 
-def read_bundle_dir(path: Path) -> Any:
-    """The compiler's Bundle read from `path` (any MapflyError it raises is passed on)."""
-    from compiler.bundle import read_bundle
-
-    return read_bundle(path)
-
-
 def missions(bundle: Any, reference: Reference) -> tuple[Mission, ...]:
-    """Per drone of a bundle what it was meant to fly: its schedule through the time warp, or its trajectory."""
+    """Per drone of a Bundle (or a CompileResult: same drone fields) what it was meant to fly: its schedule through
+    the time warp, or its trajectory."""
     warp = TimeWarp(np.asarray(bundle.time_warp, dtype=float))
     out = []
     for d in bundle.drones:
@@ -81,9 +76,9 @@ def missions(bundle: Any, reference: Reference) -> tuple[Mission, ...]:
     return tuple(out)
 
 
-def default_reference(bundle: Any) -> Reference:
+def default_reference(bundle: Bundle) -> Reference:
     """A smooth bundle is judged against its trajectory, a linear one against the schedule's motion."""
-    return "trajectory" if bundle.mode == "smooth" else "schedule"
+    return "trajectory" if bundle.manifest["mode"] == "smooth" else "schedule"
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,7 +87,7 @@ class Run:
 
     path: Path
     meta: dict[str, Any]
-    bundle: Any
+    bundle: Bundle
     flights: tuple[Flight, ...]
 
     def evaluate(self, reference: Reference | None = None) -> RunMetrics:
@@ -124,11 +119,7 @@ def load_run(run_dir: str | Path) -> Run:
         log = root / str(d.get("log") or f"{d['name']}.csv")
         if log.exists():
             flights.append(read_log(log, d["name"]))
-    try:
-        bundle = read_bundle_dir(root / "bundle")
-    except OSError as exc:
-        raise InputError(f"cannot read the run's bundle ({exc.strerror})", str(root / "bundle")) from exc
-    return Run(root, meta, bundle, tuple(flights))
+    return Run(root, meta, read_bundle(root / "bundle"), tuple(flights))
 
 
 def evaluate_run(run_dir: str | Path, reference: Reference | None = None) -> RunMetrics:

@@ -3,31 +3,33 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from analysis.evaluate import Flight
 from analysis.metrics import deviations
 from analysis.plots import Track, animate_tracks, flight_figure, save_figure
-from analysis.runs import Reference, default_reference, load_run, missions, read_bundle_dir
+from analysis.runs import Reference, default_reference, load_run, missions
+from compiler.bundle import Bundle, read_bundle
 from mapf.errors import InputError
+from mapf.model import Scene
 
 #: Samples per second when drawing planned motion.
 DRAW_RATE = 50.0
 
 
-def _planned_tracks(bundle: Any, flights: dict[str, Flight], reference: Reference) -> list[Track]:
+def _planned_tracks(bundle: Bundle, flights: dict[str, Flight], reference: Reference) -> list[Track]:
     """One Track per bundle drone: schedule polyline, the reference sampled over [0, duration], flight if logged."""
     t = np.linspace(0.0, float(bundle.duration), max(2, int(bundle.duration * DRAW_RATE) + 1))
     out = []
-    for m in missions(bundle, reference):
+    for m, d in zip(missions(bundle, reference), bundle.drones, strict=True):
         f = flights.get(m.name)
         err = None
         if f is not None:
             w = (f.t >= 0) & (f.t <= t[-1])
             err = deviations(f.position[w], m.intent.position(f.t[w]))
-        out.append(Track(m.name, m.path, t, m.intent.position(t), f, err))
+        speed = np.linalg.norm(d.trajectory.eval(t, 1)[:, :3], axis=1) if reference == "trajectory" else None
+        out.append(Track(m.name, m.path, t, m.intent.position(t), f, err, speed))
     return out
 
 
@@ -36,23 +38,25 @@ def is_run(folder: str | Path) -> bool:
     return (Path(folder) / "run.json").is_file()
 
 
-def run_tracks(run_dir: str | Path, reference: Reference | None = None) -> tuple[Any, list[Track], str]:
+def run_tracks(run_dir: str | Path, reference: Reference | None = None) -> tuple[Scene | None, list[Track], str]:
     """Scene, tracks and a title for a run folder."""
     run = load_run(run_dir)
     ref = reference or default_reference(run.bundle)
     tracks = _planned_tracks(run.bundle, {f.name: f for f in run.flights}, ref)
     m = run.evaluate(ref)
     sep = "—" if not np.isfinite(m.min_separation) else f"{m.min_separation:.2f}"
-    title = (f"run {Path(run_dir).resolve().name} ({run.bundle.mode}): mean error {m.tracking.avg:.3f} m vs {ref}, "
+    mode = run.bundle.manifest["mode"]
+    title = (f"run {Path(run_dir).resolve().name} ({mode}): mean error {m.tracking.avg:.3f} m vs {ref}, "
              f"min separation {sep}, outcome {run.meta.get('outcome', '?')}")
     return run.bundle.scene, tracks, title
 
 
-def bundle_tracks(bundle_dir: str | Path) -> tuple[Any, list[Track], str]:
+def bundle_tracks(bundle_dir: str | Path) -> tuple[Scene | None, list[Track], str]:
     """Scene, tracks (compiled trajectories over the schedule's path) and a title for a bundle folder."""
-    bundle = read_bundle_dir(Path(bundle_dir))
+    bundle = read_bundle(bundle_dir)
     tracks = _planned_tracks(bundle, {}, "trajectory")
-    title = (f"bundle {Path(bundle_dir).resolve().name} ({bundle.mode}): {len(tracks)} drones, "
+    mode = bundle.manifest["mode"]
+    title = (f"bundle {Path(bundle_dir).resolve().name} ({mode}): {len(tracks)} drones, "
              f"{bundle.duration:.1f} s flight")
     return bundle.scene, tracks, title
 
