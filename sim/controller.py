@@ -17,12 +17,15 @@ _I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross products of (n, 3) arrays (np.cross is several times slower for small n)."""
-    return a[:, _I1] * b[:, _I2] - a[:, _I2] * b[:, _I1]
+    out = np.empty_like(a)
+    a0, a1, a2, b0, b1, b2 = a[:, 0], a[:, 1], a[:, 2], b[:, 0], b[:, 1], b[:, 2]
+    out[:, 0], out[:, 1], out[:, 2] = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+    return out
 
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise dot products (n,) of (n, 3) arrays."""
-    return np.einsum("ij,ij->i", a, b)
+    return (a * b).sum(axis=1)
 
 
 def normalize(v: np.ndarray) -> np.ndarray:
@@ -88,6 +91,6 @@ class Mellinger:
         rot_des = np.empty_like(rot)
         rot_des[:, :, 0], rot_des[:, :, 1], rot_des[:, :, 2] = cross(y_des, z_des), y_des, z_des
         m = np.transpose(rot_des, (0, 2, 1)) @ rot  # R_desᵀ R; Rᵀ R_des is its transpose
-        err_r = 0.5 * np.stack([m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]], axis=1)
+        err_r = 0.5 * (m[:, _I2, _I1] - m[:, _I1, _I2])  # vee(m - mᵀ)
         err_w = omega - np.einsum("nji,nj->ni", m, self.omega_des)
         return thrust, self.inertia * (-self.kr * err_r - self.kw * err_w)

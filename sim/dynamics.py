@@ -12,14 +12,44 @@ from sim.controller import cross, dot
 from sim.params import GRAVITY, Quadrotor
 
 
+def _quadratic_forms() -> tuple[np.ndarray, np.ndarray]:
+    """Constant maps from the outer product q ⊗ p (16 entries) to R(q) (9) and to the product q p (4)."""
+    to_rot = np.zeros((4, 4, 9))
+    for (i, j), (a, b), sign in (
+        ((0, 0), (0, 0), 1), ((0, 0), (1, 1), 1), ((0, 0), (2, 2), -1), ((0, 0), (3, 3), -1),
+        ((1, 1), (0, 0), 1), ((1, 1), (1, 1), -1), ((1, 1), (2, 2), 1), ((1, 1), (3, 3), -1),
+        ((2, 2), (0, 0), 1), ((2, 2), (1, 1), -1), ((2, 2), (2, 2), -1), ((2, 2), (3, 3), 1),
+        ((0, 1), (1, 2), 2), ((0, 1), (0, 3), -2), ((0, 2), (1, 3), 2), ((0, 2), (0, 2), 2),
+        ((1, 0), (1, 2), 2), ((1, 0), (0, 3), 2), ((1, 2), (2, 3), 2), ((1, 2), (0, 1), -2),
+        ((2, 0), (1, 3), 2), ((2, 0), (0, 2), -2), ((2, 1), (2, 3), 2), ((2, 1), (0, 1), 2),
+    ):
+        to_rot[a, b, 3 * i + j] += sign
+    to_product = np.zeros((4, 4, 4))  # Hamilton product, (w, x, y, z)
+    for a, b, k, sign in (
+        (0, 0, 0, 1), (1, 1, 0, -1), (2, 2, 0, -1), (3, 3, 0, -1),
+        (0, 1, 1, 1), (1, 0, 1, 1), (2, 3, 1, 1), (3, 2, 1, -1),
+        (0, 2, 2, 1), (1, 3, 2, -1), (2, 0, 2, 1), (3, 1, 2, 1),
+        (0, 3, 3, 1), (1, 2, 3, 1), (2, 1, 3, -1), (3, 0, 3, 1),
+    ):
+        to_product[a, b, k] = sign
+    return to_rot.reshape(16, 9), to_product.reshape(16, 4)
+
+
+_TO_ROT, _TO_PRODUCT = _quadratic_forms()
+
+
+def _outer(q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return (q[:, :, None] * p[:, None, :]).reshape(len(q), 16)
+
+
 def quat_to_rot(q: np.ndarray) -> np.ndarray:
     """Rotation matrices (n, 3, 3) of unit quaternions (n, 4) in (w, x, y, z) order."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    r = np.empty((len(q), 3, 3))
-    r[:, 0, 0], r[:, 0, 1], r[:, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-    r[:, 1, 0], r[:, 1, 1], r[:, 1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-    r[:, 2, 0], r[:, 2, 1], r[:, 2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-    return r
+    return (_outer(q, q) @ _TO_ROT).reshape(len(q), 3, 3)
+
+
+def quat_multiply(q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Hamilton products q p of quaternion rows (n, 4)."""
+    return _outer(q, p) @ _TO_PRODUCT
 
 
 def yaw_of(q: np.ndarray) -> np.ndarray:
@@ -92,11 +122,10 @@ class Dynamics:
         half = 0.5 * rate * dt
         w2 = np.cos(half)
         v2 = self.omega * (np.sin(half) / np.maximum(rate, 1e-12))[:, None]
-        w1, v1 = self.quat[:, 0], self.quat[:, 1:]
-        q = np.empty_like(self.quat)
-        q[:, 0] = w1 * w2 - dot(v1, v2)
-        q[:, 1:] = w1[:, None] * v2 + w2[:, None] * v1 + cross(v1, v2)
-        self.quat = q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
+        dq = np.empty_like(self.quat)
+        dq[:, 0], dq[:, 1:] = w2, v2
+        q = quat_multiply(self.quat, dq)
+        self.quat = q / np.sqrt((q * q).sum(axis=1))[:, None]
         self.rot = quat_to_rot(self.quat)
 
     def _ground_contact(self) -> None:

@@ -98,7 +98,7 @@ def _settled(swarm: Swarm, t: float, end: float) -> bool:
     for planner in swarm.planners:
         if planner.state is not State.IDLE and planner.trajectory is not None:
             end = max(end, planner.trajectory.t_begin + planner.trajectory.duration)
-    return t >= end + SETTLE
+    return t > end + SETTLE + 1e-9
 
 
 def _record_state(records: dict[str, list[np.ndarray]], swarm: Swarm) -> None:

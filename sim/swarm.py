@@ -54,6 +54,8 @@ class Swarm:
         self.sp_yaw = np.zeros(self.n)
         self.motors_on = np.zeros(self.n, dtype=bool)
         self.flight_time = np.zeros(self.n)
+        for i, planner in enumerate(self.planners):  # idle planners track the estimate from the start
+            planner.remember(self.est_pos[i].copy(), self.est_vel[i].copy(), 0.0)
 
     @property
     def t(self) -> float:
