@@ -231,12 +231,13 @@ def read_agents(path: str | os.PathLike[str], roadmap: Roadmap) -> tuple[Agent, 
     return parse_agents(read_text(path), roadmap, str(path))
 
 
-def _kruhobot_ids(problem: Problem) -> list[str]:
+def _kruhobot_ids(problem: Problem, warn: bool = True) -> list[str]:
     """The agents' names when they are distinct positive integers (boOX ids), else 1..n in problem order."""
     names = [a.name for a in problem.agents]
     if all(re.fullmatch(r"[1-9]\d*", s) for s in names):
         return names
-    logger.warning("agent names %s are not kruhobot ids: numbering them 1..%d", names, len(names))
+    if warn:
+        logger.warning("agent names %s are not kruhobot ids: numbering them 1..%d", names, len(names))
     return [str(i + 1) for i in range(len(names))]
 
 
@@ -334,20 +335,21 @@ def _check_actions(cur: _Lines, agent: Agent, roadmap: Roadmap,
 
 
 def parse_schedule(text: str, problem: Problem, file: str = "<string>") -> Schedule:
-    """A schedule from boOX's output text; blocks are matched to agents by name (kruhobot id), one per agent."""
+    """A schedule from boOX's output text, one block per agent, matched by kruhobot id: the agent's name, or its
+    1-based position when the names are not all kruhobot ids (as format_schedule writes them)."""
     cur = _Lines.of(text, file)
-    by_name = {a.name: i for i, a in enumerate(problem.agents)}
+    by_name = {kid: i for i, kid in enumerate(_kruhobot_ids(problem, warn=False))}
     plans: list[list[Action] | None] = [None] * problem.n_agents
     for line, kid, actions in _blocks(cur):
         if kid not in by_name:
-            raise cur.error(f"schedule for unknown kruhobot {kid} (expected one of {list(by_name)})", line)
+            raise cur.error(f"schedule for unknown kruhobot {kid} (expected one of {', '.join(by_name)})", line)
         i = by_name[kid]
         if plans[i] is not None:
             raise cur.error(f"second schedule for kruhobot {kid}", line)
         _check_actions(cur, problem.agents[i], problem.roadmap, actions, line)
         plans[i] = [Action(u, v, t0, t1) for _, u, v, t0, t1 in actions]
     cur.end()
-    missing = [problem.agents[i].name for i, p in enumerate(plans) if p is None]
+    missing = [kid for kid, i in by_name.items() if plans[i] is None]
     if missing:
         raise cur.error(f"no schedule for kruhobot(s) {', '.join(missing)}", max(cur.last_line, 1))
     try:

@@ -26,7 +26,7 @@ from mapf.boox import (
     write_schedule,
 )
 from mapf.errors import InputError, ModelError
-from mapf.model import Agent, Body, Problem, Roadmap, Schedule
+from mapf.model import Action, Agent, Body, Problem, Roadmap, Schedule
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "boox"
 MAPS = Path(__file__).resolve().parents[2] / "maps"
@@ -219,3 +219,13 @@ def test_missing_schedule_block_is_an_error() -> None:
 def test_missing_file_is_one_line(tmp_path: Path) -> None:
     e = _err(read_map, tmp_path / "nope.mapR")
     assert str(e) == f"{tmp_path / 'nope.mapR'}: no such file"
+
+
+def test_schedule_of_named_agents_uses_their_positions_as_ids() -> None:
+    """Scene agents named cf1, cf2 are kruhobots 1, 2 in boOX files, and read back to the same agents."""
+    rm = Roadmap(np.array([[0, 0, 1.0], [1, 0, 1.0], [2, 0, 1.0]]), np.array([[0, 1], [1, 2]]))
+    agents = (Agent("cf1", 0, 1, 1.0, Body.sphere(0.1), 0.1), Agent("cf2", 2, 2, 1.0, Body.sphere(0.1), 0.1))
+    s = Schedule(Problem(rm, agents), ((Action(0, 1, 0.0, 1.0),), ()))
+    text = format_schedule(s)
+    assert "schedule [1]: {" in text and "schedule [2]: {" in text
+    assert parse_schedule(text, s.problem).plans == s.plans
