@@ -104,13 +104,16 @@ class DecisionDiagram:
 
 def build_diagram(
     graph: RoadmapGraph, speed: float, start: int, goal: int, to_goal: np.ndarray, from_start: np.ndarray,
-    bound: float, waits: np.ndarray,
+    bound: float, waits: np.ndarray, max_delay: float = np.inf,
 ) -> DecisionDiagram:
     """The decision diagram of one agent within `bound` (s).
 
     to_goal, from_start (n,) are shortest times (s) to the goal and from the start; waits (k, 2) rows of
-    (vertex, time) where the agent may end a wait (conflict interval ends)."""
+    (vertex, time) where the agent may end a wait (conflict interval ends). With a finite `max_delay` (s) only
+    nodes at most that late against the earliest arrival at their vertex are kept (a smaller, partial diagram;
+    `next_bound` then only counts what the full diagram would)."""
     limit = bound + BOUND_EPS
+    late = max_delay + BOUND_EPS
     next_bound = np.inf
     wv = waits[:, 0].astype(np.int64) if len(waits) else np.zeros(0, np.int64)
     wt = waits[:, 1] if len(waits) else np.zeros(0)
@@ -119,7 +122,8 @@ def build_diagram(
     slack = wt + to_goal[wv]
     if np.any(slack > limit):
         next_bound = float(slack[slack > limit].min())
-    wv, wt = wv[slack <= limit], wt[slack <= limit]
+    keep = (slack <= limit) & (wt - from_start[wv] <= late)
+    wv, wt = wv[keep], wt[keep]
 
     fv = np.concatenate([[start], wv]).astype(np.int64)
     ft = np.concatenate([[0.0], wt])
@@ -134,7 +138,8 @@ def build_diagram(
         over = slack > limit
         if np.any(over):
             next_bound = min(next_bound, float(slack[over].min()))
-        nv, nt = nv[~over], nt[~over]
+        keep = ~over & (nt - from_start[nv] <= late)
+        nv, nt = nv[keep], nt[keep]
         nk, first = np.unique(node_keys(nv, nt), return_index=True)
         fresh = ~np.isin(nk, known, assume_unique=True)
         fk, fv, ft = nk[fresh], nv[first][fresh], nt[first][fresh]

@@ -35,33 +35,35 @@ def min_separation(
 
 
 def clear_departure(
-    p0: np.ndarray, v: np.ndarray, duration: float, t_from: float,
+    p0: np.ndarray, v: np.ndarray, duration: np.ndarray | float, t_from: np.ndarray | float,
     qb: np.ndarray, vb: np.ndarray, tb0: np.ndarray, tb1: np.ndarray, c: np.ndarray,
 ) -> np.ndarray:
-    """Per motion b (k,), the earliest departure τ ≥ t_from at which moving p0 → p0 + v·duration avoids b.
+    """Per pair (k,), the earliest departure τ ≥ t_from at which moving p0 → p0 + v·duration avoids motion b.
 
-    Returns t_from where it already avoids b, inf where no delay helps (b stays forever). The set of colliding
-    departure times is an interval (the projection of a convex set), so bisection on its upper end is exact.
-    Clear means not closer than touching (normalised 1.0): the validator's slack stays free for printed rounding."""
-    lim = 1.0
-    t_from_a = np.full(len(tb0), float(t_from))
-    dur = float(duration)
+    p0, v (k, 3) or (3,), duration and t_from (k,) or scalars. Returns t_from where the move already avoids b,
+    inf where no delay helps (b stays forever). The colliding departure times form an interval (the projection
+    of a convex set), so bisection on its upper end is exact. Clear means not closer than touching (normalised
+    1.0): the validator's slack stays free for the rounding of printed times."""
+    k = len(tb0)
+    pa = np.broadcast_to(np.asarray(p0, dtype=float), (k, 3))
+    va = np.broadcast_to(np.asarray(v, dtype=float), (k, 3))
+    dur = np.broadcast_to(np.asarray(duration, dtype=float), (k,))
+    start = np.broadcast_to(np.asarray(t_from, dtype=float), (k,)).copy()
 
-    def bad(tau: np.ndarray) -> np.ndarray:
-        return min_separation(np.broadcast_to(p0, qb.shape), v, tau, tau + dur, qb, vb, tb0, tb1, c) < lim
+    def bad(tau: np.ndarray, sel: np.ndarray | slice) -> np.ndarray:
+        return min_separation(pa[sel], va[sel], tau, tau + dur[sel], qb[sel], vb[sel], tb0[sel], tb1[sel], c[sel]) < 1
 
-    out = t_from_a.copy()
-    hit = bad(t_from_a)
+    out = start.copy()
+    hit = bad(start, slice(None))
     finite = np.isfinite(tb1)
     out[hit & ~finite] = np.inf
     idx = np.flatnonzero(hit & finite)
     if idx.size:
-        lo = t_from_a[idx]
+        lo = start[idx]
         hi = np.maximum(tb1[idx], lo)  # departing when b's motion ends leaves no common time: clear
-        pa = np.broadcast_to(p0, (idx.size, 3))
         for _ in range(_BISECT_STEPS):
             mid = (lo + hi) / 2
-            b_mid = min_separation(pa, v, mid, mid + dur, qb[idx], vb[idx], tb0[idx], tb1[idx], c[idx]) < lim
+            b_mid = bad(mid, idx)
             lo = np.where(b_mid, mid, lo)
             hi = np.where(b_mid, hi, mid)
         out[idx] = hi

@@ -32,6 +32,10 @@ PLAN_TOL = 1.0e-6
 #: SAT solver (pysat name); chosen by measurement on empty-16-16 (see benchmarks/mapf_scaling.py).
 DEFAULT_SAT = "cadical195"
 
+#: Partial diagrams tried first at each bound: nodes at most this many (median) edge times late, then all.
+#: A model of a partial diagram is a model of the full one, so optimality is kept; UNSAT is only concluded in full.
+DELAY_STEPS = (3.0, 8.0)
+
 Progress = Callable[[dict[str, float]], None]
 
 
@@ -137,6 +141,23 @@ def _encode(diagrams: tuple[DecisionDiagram, ...]) -> tuple[_Formula, list[list[
     return formula, clauses
 
 
+def _phases(formula: _Formula, to_goal: list[np.ndarray], from_start: list[np.ndarray]) -> list[int]:
+    """Preferred polarity of every variable: true on one family of delay-free shortest paths, false elsewhere.
+
+    Started there, the solver repairs conflicts near direct routes instead of wandering (plans without detours)."""
+    phases = -np.arange(1, formula.n_vars + 1)
+    for a, d in enumerate(formula.diagrams):
+        fs, tg = from_start[a], to_goal[a]
+        direct = tg[d.vertex[d.start]]
+        on = (np.abs(d.time - fs[d.vertex]) < 1e-6) & (np.abs(d.time + tg[d.vertex] - direct) < 1e-6)
+        arcs = on[d.tail] & on[d.head] & (d.vertex[d.tail] != d.vertex[d.head])
+        xb, eb, sb = int(formula.node_base[a]), int(formula.arc_base[a]), int(formula.stay_base[a])
+        phases[xb - 1 + np.flatnonzero(on)] *= -1
+        phases[eb - 1 + np.flatnonzero(arcs)] *= -1
+        phases[sb - 1 + np.flatnonzero(on[d.goal_nodes])] *= -1
+    return phases.tolist()
+
+
 @dataclass(frozen=True)
 class _Decoded:
     """One agent's decoded plan: actions, their identity keys, and the stay's key."""
@@ -185,29 +206,33 @@ def _merge_waits(plan: tuple[Action, ...], end: float) -> tuple[Action, ...]:
 
 
 class _Conflicts:
-    """Collisions seen so far, as forbidden action pairs, and the wait times they give each agent."""
+    """Collisions seen so far, as forbidden action pairs, and the wait times they give each agent.
+
+    Wait times matter only once the formula is UNSAT, so they are worked out then, for all new collisions at once."""
 
     def __init__(self, problem: Problem) -> None:
         self.problem = problem
         self.pairs: list[tuple[ActionKey, ActionKey]] = []
         self._seen_pairs: set[tuple[ActionKey, ActionKey]] = set()
         self.waits: list[dict[int, tuple[int, float]]] = [{} for _ in problem.agents]  # node key -> (vertex, t)
-        self.pending: list[tuple[int, int, float]] = []  # (agent, vertex, t) not yet in the diagrams
-        radii = np.array([ag.body.radii for ag in problem.agents])
-        self._radii = radii
+        self._radii = np.array([ag.body.radii for ag in problem.agents])
+        # Delay requests (agent, other agent, vertex, p0, velocity, duration, t_from, other's p0, velocity, t0, t1).
+        self._moves: list[tuple[int, int, int, np.ndarray, np.ndarray, float, float, np.ndarray, np.ndarray, float,
+                                float]] = []
+        self._direct: list[tuple[int, int, float, float]] = []  # (agent, vertex, t, after)
 
     def add(self, col: Collision, decoded: list[_Decoded]) -> tuple[ActionKey, ActionKey] | None:
-        """Record a collision: the pair of actions (None if already known) and the wait times it suggests."""
+        """Record a collision: the pair of actions (None if already known) and the delays it asks for."""
         ka = decoded[col.agent_a].keys[col.action_a]
         kb = decoded[col.agent_b].keys[col.action_b]
         pair = (ka, kb)
-        for me, k_me, other, k_other in ((col.agent_a, col.action_a, col.agent_b, col.action_b),
-                                         (col.agent_b, col.action_b, col.agent_a, col.action_a)):
-            self._suggest_wait(me, decoded[me].actions, k_me, decoded[other].actions, k_other, col)
         if pair in self._seen_pairs:
             return None
         self._seen_pairs.add(pair)
         self.pairs.append(pair)
+        for me, k_me, other, k_other in ((col.agent_a, col.action_a, col.agent_b, col.action_b),
+                                         (col.agent_b, col.action_b, col.agent_a, col.action_a)):
+            self._request(me, decoded[me].actions, k_me, other, decoded[other].actions, k_other, col)
         return pair
 
     def _motion(self, agent: int, plan: tuple[Action, ...], k: int) -> tuple[np.ndarray, np.ndarray, float, float]:
@@ -222,39 +247,46 @@ class _Conflicts:
         vel = (pos[act.v] - pos[act.u]) / dur if dur > 0 and not act.is_wait else np.zeros(3)
         return pos[act.u], vel, act.t0, act.t1
 
-    def _suggest_wait(
-        self, me: int, plan: tuple[Action, ...], k: int, other_plan: tuple[Action, ...], k_other: int, col: Collision,
+    def _request(
+        self, me: int, plan: tuple[Action, ...], k: int, other: int, other_plan: tuple[Action, ...], k_other: int,
+        col: Collision,
     ) -> None:
-        """Wait times for `me` ending the conflict interval: depart later from the move's (or previous move's) tail."""
-        other = col.agent_b if me == col.agent_a else col.agent_a
+        """Ask for the end of `me`'s conflict interval: a later departure of its move (or of the move before)."""
         qb, vb, tb0, tb1 = self._motion(other, other_plan, k_other)
-        c = separation_radii(self._radii[me], self._radii[other])[None, :]
-        pos = self.problem.roadmap.positions
         if k < len(plan) and not plan[k].is_wait:
-            act = plan[k]
-            dur = act.t1 - act.t0
-            vel = (pos[act.v] - pos[act.u]) / dur
-            t = clear_departure(pos[act.u], vel, dur, act.t0, qb[None], vb[None], np.array([tb0]), np.array([tb1]), c)
-            self._add_wait(me, act.u, float(t[0]), act.t0)
+            p0, vel, t0, t1 = self._motion(me, plan, k)
+            self._moves.append((me, other, plan[k].u, p0, vel, t1 - t0, t0, qb, vb, tb0, tb1))
             return
-        # Stationary (a wait, or the stay at the goal): arrive when the other has passed — delay the move in.
+        # Stationary (a wait, or the stay at the goal): arrive once the other has passed — delay the move in.
         if not np.isfinite(tb1):
             return
         j = k - 1
         while j >= 0 and plan[j].is_wait:
             j -= 1
-        if j < 0:
-            return
-        act = plan[j]
-        self._add_wait(me, act.u, col.t_exit - (act.t1 - act.t0), act.t0)
+        if j >= 0:
+            act = plan[j]
+            self._direct.append((me, act.u, col.t_exit - (act.t1 - act.t0), act.t0))
 
-    def _add_wait(self, agent: int, vertex: int, t: float, after: float) -> None:
-        if not (np.isfinite(t) and t > after):
-            return
-        key = int(node_keys(np.array([vertex]), np.array([t]))[0])
-        if key not in self.waits[agent]:
-            self.waits[agent][key] = (vertex, t)
-            self.pending.append((agent, vertex, t))
+    def new_waits(self) -> list[tuple[int, int, float]]:
+        """Wait times (agent, vertex, t) from the requests since the last call that no diagram has yet."""
+        found = list(self._direct)
+        if self._moves:
+            me, other, vert, p0, vel, dur, t0, qb, vb, tb0, tb1 = (
+                np.array(col) for col in zip(*self._moves, strict=True))
+            c = separation_radii(self._radii[me], self._radii[other])
+            t = clear_departure(p0, vel, dur, t0, qb, vb, tb0, tb1, c)
+            found += list(zip(me.tolist(), vert.tolist(), t.tolist(), t0.tolist(), strict=True))
+        self._moves.clear()
+        self._direct.clear()
+        out = []
+        for agent, vertex, t, after in found:
+            if not (np.isfinite(t) and t > after):
+                continue
+            key = int(node_keys(np.array([vertex]), np.array([t]))[0])
+            if key not in self.waits[agent]:
+                self.waits[agent][key] = (vertex, t)
+                out.append((agent, vertex, t))
+        return out
 
     def wait_array(self, agent: int) -> np.ndarray:
         w = self.waits[agent]
@@ -302,13 +334,17 @@ def search(
         return SearchResult("solved", Schedule(problem, ()), stats)
     bound = max(float(tg[ag.start]) for tg, ag in zip(to_goal, agents, strict=True))
     conflicts = _Conflicts(problem)
+    step = float(np.median(problem.roadmap.edge_lengths)) / min(ag.speed for ag in agents) if len(
+        problem.roadmap.edges) else 1.0
+    delays = [f * step for f in DELAY_STEPS] + [np.inf]
+    level = 0
 
     while True:
-        stats.bounds.append(bound)
-        conflicts.pending.clear()
+        if not stats.bounds or stats.bounds[-1] != bound:
+            stats.bounds.append(bound)
         diagrams = tuple(
             build_diagram(graph, ag.speed, ag.start, ag.goal, to_goal[i], from_start[i], bound,
-                          conflicts.wait_array(i))
+                          conflicts.wait_array(i), delays[level])
             for i, ag in enumerate(agents)
         )
         formula, clauses = _encode(diagrams)
@@ -326,6 +362,7 @@ def search(
             return SearchResult("timeout", None, stats)
         with Solver(name=sat, bootstrap_with=clauses) as solver:
             del clauses
+            solver.set_phases(_phases(formula, to_goal, from_start))
             while True:
                 if progress is not None:
                     progress({"bound": bound, "clauses": stats.clauses, "conflicts": stats.conflicts,
@@ -358,12 +395,15 @@ def search(
                 stats.clauses += added
                 if added == 0:
                     raise RuntimeError("SMT-CBS^R: a collision repeats an already forbidden pair of actions")
-        grow = [(a, v, t) for a, v, t in conflicts.pending
-                if t >= from_start[a][v] - BOUND_EPS and t + to_goal[a][v] <= bound + BOUND_EPS]
-        if grow:
+        if level + 1 < len(delays):
+            level += 1  # the partial diagrams are UNSAT: allow later nodes before any conclusion
             continue
-        pending_bounds = [t + to_goal[a][v] for a, v, t in conflicts.pending if t >= from_start[a][v] - BOUND_EPS]
-        nxt = min([d.next_bound for d in diagrams] + [b for b in pending_bounds if b > bound + BOUND_EPS])
+        fresh = conflicts.new_waits()
+        if any(t >= from_start[a][v] - BOUND_EPS and t + to_goal[a][v] <= bound + BOUND_EPS for a, v, t in fresh):
+            continue
+        above = [t + to_goal[a][v] for a, v, t in fresh if t >= from_start[a][v] - BOUND_EPS]
+        nxt = min([d.next_bound for d in diagrams] + above)
         if not np.isfinite(nxt):
             return SearchResult("unsolvable", None, stats)
         bound = float(nxt)
+        level = 0
