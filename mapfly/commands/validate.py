@@ -45,9 +45,10 @@ def _table(result: Validation, names: tuple[str, ...]) -> Table:
 
 
 def run(args: argparse.Namespace) -> int:
-    problem = load_problem_from_args(args)
-    schedule = read_schedule(args.schedule, problem)
-    result = validate(schedule)
+    with Console(stderr=True).status("validating…"):  # shown on a terminal only; large schedules take a second
+        problem = load_problem_from_args(args)
+        schedule = read_schedule(args.schedule, problem)
+        result = validate(schedule)
     names = tuple(a.name for a in problem.agents)
     if args.json:
         json.dump(result.to_json(names), sys.stdout, indent=2)
