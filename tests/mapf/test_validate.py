@@ -145,3 +145,16 @@ def test_regression_agents_with_empty_plans_rest_at_their_starts() -> None:
     result = validate(Schedule(Problem(rm, agents), ((), ())))
     assert not result.valid and result.collisions[0].distance == pytest.approx(0.3)
     assert result.makespan == 0.0 and result.sum_of_costs == 0.0
+
+
+def test_agents_stay_at_their_goals_after_their_last_action() -> None:
+    """Agent 1 arrives at vertex 1 at t = 1 and stops there; agent 2 flies through vertex 1 at t = 3."""
+    rm = Roadmap(np.array([[0, 0, 1.0], [1, 0, 1.0], [1, 1, 1.0], [1, -1, 1.0]]), np.array([[0, 1], [1, 2], [1, 3]]))
+    agents = (Agent("1", 0, 1, 1.0, Body.sphere(0.2), 0.2), Agent("2", 2, 3, 1.0, Body.sphere(0.2), 0.2))
+    plans = ((Action(0, 1, 0.0, 1.0),), (Action(2, 2, 0.0, 2.0), Action(2, 1, 2.0, 3.0), Action(1, 3, 3.0, 4.0)))
+    result = validate(Schedule(Problem(rm, agents), plans))
+    assert not result.valid
+    c = result.collisions[0]
+    assert (c.agent_a, c.agent_b, c.action_a) == (0, 1, 1)  # action index 1 = agent 1's rest after its plan
+    assert c.time == pytest.approx(3.0) and c.distance == pytest.approx(0.0)
+    assert result.sum_of_costs == pytest.approx(1.0 + 4.0) and result.makespan == 4.0
