@@ -95,11 +95,14 @@ def test_identical_ellipsoids_use_summed_radii_per_axis() -> None:
 
 
 def test_mixed_ellipsoid_bound_contains_the_true_minkowski_sum() -> None:
-    """The outer-ellipsoid radii must be at least ra + rb on every axis (so it contains the sum's extreme points)."""
+    """Support functions: the bound's h_c(u) = |c∘u| must dominate the sum's |ra∘u| + |rb∘u| in every direction."""
     rng = np.random.default_rng(7)
-    ra, rb = rng.uniform(0.05, 0.5, (500, 3)), rng.uniform(0.05, 0.5, (500, 3))
-    assert np.all(separation_radii(ra, rb) >= ra + rb - 1e-12)
-    np.testing.assert_allclose(separation_radii(ra, 2 * ra), 3 * ra)
+    ra, rb = rng.uniform(0.05, 0.5, (300, 1, 3)), rng.uniform(0.05, 0.5, (300, 1, 3))
+    u = rng.normal(size=(1, 2000, 3))
+    c = separation_radii(ra, rb)
+    h_sum = np.linalg.norm(ra * u, axis=-1) + np.linalg.norm(rb * u, axis=-1)
+    assert np.all(np.linalg.norm(c * u, axis=-1) >= h_sum * (1 - 1e-12))
+    np.testing.assert_allclose(separation_radii(ra, 2 * ra), 3 * ra)  # exact for proportional shapes
 
 
 def _sampled(schedule: Schedule, n: int = 20001) -> tuple[np.ndarray, np.ndarray]:
