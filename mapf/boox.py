@@ -281,14 +281,14 @@ def _blocks(cur: _Lines) -> Iterator[tuple[int, str, list[tuple[int, int, int, f
     cur.match(r"Kruhobot\s+schedules\s*\[", "'Kruhobot schedules ['")
     while True:
         nxt = cur.peek()
-        if nxt is not None and re.fullmatch(r"\]", nxt):
+        if nxt == "]":
             cur.next("']'")
             return
         line, m = cur.match(rf"schedule\s*\[\s*({_INT})\s*\]\s*:\s*\{{", "'schedule [<id>]: {' or the closing ']'")
         actions = []
         while True:
             nxt = cur.peek()
-            if nxt is not None and nxt == "}":
+            if nxt == "}":
                 cur.next("'}'")
                 break
             aline, am = cur.match(_ACTION, "action '<u> --> <v> [<t0>, <t1>]' or '}'")
