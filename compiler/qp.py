@@ -1,0 +1,80 @@
+"""The canonical QP form and its solver: min ½ xᵀPx + qᵀx  s.t.  l ≤ Ax ≤ u  (l = u for equalities).
+
+Shapes: P (n, n) sparse symmetric, q (n,), A (r, n) sparse, l and u (r,) with ±inf for absent sides. Only
+`solve` knows the solver (Clarabel, native API, sparse): measured in the spec at 6.8 ms for 240 variables against
+17 ms through cvxpy, and it needs no dense matrix ever.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass(frozen=True, eq=False)
+class QP:
+    """One quadratic program in canonical form (see the module docstring for shapes)."""
+
+    P: sp.csc_matrix
+    q: np.ndarray
+    A: sp.csc_matrix
+    l: np.ndarray  # noqa: E741 - the canonical name
+    u: np.ndarray
+
+    @property
+    def n_vars(self) -> int:
+        return self.P.shape[0]
+
+
+@dataclass(frozen=True, eq=False)
+class QPSolution:
+    """Solver outcome: status string ("solved" or the solver's reason), x (n,) when solved, iterations, seconds."""
+
+    status: str
+    x: np.ndarray | None
+    iterations: int
+    seconds: float
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "solved"
+
+
+def solve(qp: QP) -> QPSolution:
+    """Solve with Clarabel: equality rows → zero cone, each finite side of the others → non-negative cone."""
+    t0 = time.perf_counter()
+    eq = qp.l == qp.u
+    up = ~eq & np.isfinite(qp.u)
+    lo = ~eq & np.isfinite(qp.l)
+    A = qp.A.tocsr()
+    Ac = sp.vstack([A[eq], A[up], -A[lo]]).tocsc()
+    b = np.concatenate([qp.u[eq], qp.u[up], -qp.l[lo]])
+    cones = [clarabel.ZeroConeT(int(eq.sum())), clarabel.NonnegativeConeT(int(up.sum() + lo.sum()))]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.max_threads = 1
+    solver = clarabel.DefaultSolver(sp.triu(qp.P).tocsc(), qp.q, Ac, b, cones, settings)
+    sol = solver.solve()
+    status = str(sol.status)
+    ok = status.endswith("Solved") and not status.endswith("AlmostSolved")
+    x = np.array(sol.x) if ok else None
+    return QPSolution("solved" if ok else status.split(".")[-1], x, int(sol.iterations), time.perf_counter() - t0)
+
+
+def solve_many(qps: Sequence[QP], workers: int | None = None) -> list[QPSolution]:
+    """Solve independent QPs, in a process pool when it pays (workers None: 2 processes beyond ~20k variables)."""
+    total = sum(q.n_vars for q in qps)
+    if workers is None:
+        workers = min(os.cpu_count() or 1, 2) if total > 20_000 else 1
+    if workers <= 1 or len(qps) < 2:
+        return [solve(q) for q in qps]
+    chunk = max(1, len(qps) // (4 * workers))
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(solve, qps, chunksize=chunk))

@@ -1,0 +1,371 @@
+"""Smoothing: per drone a QP in Bézier control points over the global step grid, then the shared time warp.
+
+Variables: for each step of the drone's active window (first move to last move) one degree-7 piece, 8 control
+points × (x, y, z); yaw stays 0. Constraints: rest at both ends (velocity, acceleration and jerk zero at the
+scheduled start and goal), C³ continuity at every joint (position, velocity, acceleration, jerk: the natural
+maximum for degree 7 with free joints, and what the Mellinger controller's feed-forward uses), all control points
+in the step's corridor, and each step's sub-curves on the drone's side of its separating planes. Cost:
+∫‖a‖² + 5e-3 ∫‖snap‖² (Hönig et al. 2018). Before and after its window a drone holds exactly.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+
+import numpy as np
+import scipy.sparse as sp
+
+from compiler import bezier, qp, timewarp
+from compiler.corridor import Corridors, corridors
+from compiler.errors import InfeasibleError
+from compiler.grid import StepGrid
+from compiler.separation import Planes, reseparate, separating_planes
+from compiler.trajectory import Trajectory
+from mapf.model import Limits, Scene, Schedule
+
+log = logging.getLogger(__name__)
+
+ACCEL_WEIGHT = 1.0
+SNAP_WEIGHT = 5e-3
+#: Steps shorter than this (s) are weighted as if this long in the cost (constraints stay exact): keeps the
+#: 1/T⁷ snap term from swamping the problem's scaling on millisecond steps.
+COST_MIN_STEP = 0.1
+CONTINUITY = 3
+#: toppra re-timing rounds (each: toppra on the current curves, then the QPs re-solved at its step durations).
+RETIME_ROUNDS = 2
+#: Rounds of the final uniform stretch; it stops once the peaks reach this fraction of the limits.
+FIT_ROUNDS = 6
+FIT_TARGET = 0.97
+_P = bezier.SIZE
+
+
+class DroneQP:
+    """Everything about one drone's QP that does not depend on step durations: window, seeds, corridor, planes."""
+
+    def __init__(self, i: int, grid: StepGrid, corr: Corridors, planes: Planes, sel_hs: np.ndarray, sel_pl: np.ndarray):
+        act = np.flatnonzero(grid.active[i])
+        self.index = i
+        self.first = int(act[0])
+        self.steps = act
+        self.k = len(act)
+        self.start = grid.p0[i, self.first]
+        self.goal = grid.p1[i, act[-1]]
+        self.seed = bezier.elevate_linear(grid.p0[i, act], grid.p1[i, act])  # (K, 3, 8)
+        self.lo = np.repeat(corr.lo[i, act][:, None, :], _P, axis=1).reshape(-1)  # (K*8*3,)
+        self.hi = np.repeat(corr.hi[i, act][:, None, :], _P, axis=1).reshape(-1)
+        local = np.full(grid.n_steps, -1)
+        local[act] = np.arange(self.k)
+        sel_hs = sel_hs[local[corr.hs_step[sel_hs]] >= 0]  # halfspaces of the hold steps do not apply
+        self.hs_k = local[corr.hs_step[sel_hs]]
+        self.hs_n = corr.hs_normal[sel_hs]
+        self.hs_o = corr.hs_offset[sel_hs]
+        self.set_planes(planes, sel_pl, local)
+
+    def set_planes(self, planes: Planes, sel: np.ndarray, local: np.ndarray | None = None) -> None:
+        if local is None:
+            local = np.full(int(self.steps.max()) + 1, -1)
+            local[self.steps] = np.arange(self.k)
+        self.pl_k = local[planes.step[sel]]
+        self.pl_u0 = planes.u0[sel]
+        self.pl_u1 = planes.u1[sel]
+        self.pl_w = planes.w[sel]
+        self.pl_rhs = planes.rhs[sel]
+        self.pl_other = planes.other[sel]
+
+    def build(self, durations: np.ndarray) -> qp.QP:
+        """The canonical QP for step durations (K,) of this drone's window (flight time, s)."""
+        k, n = self.k, self.k * _P * 3
+        var = np.arange(n).reshape(k, _P, 3)
+        # cost: block-diagonal per piece, kron(H, I3)
+        t_cost = np.maximum(durations, COST_MIN_STEP)
+        h = (ACCEL_WEIGHT / t_cost[:, None, None] ** 3) * bezier.cost_hessian(2) + (
+            SNAP_WEIGHT / t_cost[:, None, None] ** 7
+        ) * bezier.cost_hessian(4)
+        scale = 1.0 / h.max()
+        h = h * scale
+        rows = var[:, :, None, :] + 0 * var[:, None, :, :]  # (k, 8, 8, 3): row index of (j, ax)
+        cols = var[:, None, :, :] + 0 * var[:, :, None, :]
+        vals = np.broadcast_to(h[..., None], rows.shape)
+        reg = 1e-6
+        P = sp.coo_matrix((vals.reshape(-1), (rows.reshape(-1), cols.reshape(-1))), shape=(n, n)).tocsc()
+        P = P + reg * sp.identity(n, format="csc")
+        seed = np.transpose(self.seed, (0, 2, 1)).reshape(-1)
+        q = -reg * seed
+        blocks = [self._equalities(var, durations), self._halfspaces(var), self._planes(var)]
+        r_i = [b[0] for b in blocks]
+        r_j = [b[1] for b in blocks]
+        r_v = [b[2] for b in blocks]
+        r_l = [b[3] for b in blocks]
+        r_u = [b[4] for b in blocks]
+        offs = np.cumsum([0] + [len(x) for x in r_l])
+        ri = np.concatenate([r + o for r, o in zip(r_i, offs[:-1], strict=True)])
+        m = int(offs[-1])
+        A = sp.coo_matrix((np.concatenate(r_v), (ri, np.concatenate(r_j))), shape=(m, n))
+        A = sp.vstack([A, sp.identity(n)]).tocsc()
+        lo = np.concatenate([*r_l, self.lo])
+        up = np.concatenate([*r_u, self.hi])
+        return qp.QP(P, q, A, lo, up)
+
+    def _equalities(self, var: np.ndarray, durations: np.ndarray) -> tuple[np.ndarray, ...]:
+        k = self.k
+        ri, rj, rv, rb = [], [], [], []
+        row = 0
+        # rest at both ends: first 4 and last 4 control points at the start / goal
+        for piece, points, where in ((0, range(4), self.start), (k - 1, range(4, 8), self.goal)):
+            for j in points:
+                for ax in range(3):
+                    ri.append(row)
+                    rj.append(var[piece, j, ax])
+                    rv.append(1.0)
+                    rb.append(where[ax])
+                    row += 1
+        ri_a, rj_a, rv_a, rb_a = (np.array(x, dtype=float) for x in (ri, rj, rv, rb))
+        if k < 2:
+            return ri_a.astype(np.int64), rj_a.astype(np.int64), rv_a, rb_a, rb_a
+        # C^CONTINUITY joints: (end row_d / T_k^d) P_k - (start row_d / T_{k+1}^d) P_{k+1} = 0, row-normalised
+        joints = np.arange(k - 1)
+        parts_i, parts_j, parts_v = [ri_a], [rj_a], [rv_a]
+        for d in range(CONTINUITY + 1):
+            s_row, e_row = bezier.end_derivative_rows(d)
+            left = e_row[None, :] / durations[joints, None] ** d  # (J, 8)
+            right = -s_row[None, :] / durations[joints + 1, None] ** d
+            coef = np.concatenate([left, right], axis=1)  # (J, 16)
+            coef /= np.abs(coef).max(axis=1, keepdims=True)
+            cols = np.concatenate([var[joints], var[joints + 1]], axis=1)  # (J, 16, 3)
+            nz = coef != 0
+            for ax in range(3):
+                rows = row + np.arange(len(joints))
+                row += len(joints)
+                parts_i.append(np.repeat(rows, nz.sum(axis=1)).astype(float))
+                parts_j.append(cols[..., ax][nz].astype(float))
+                parts_v.append(coef[nz])
+        rb_full = np.concatenate([rb_a, np.zeros(row - len(rb_a))])
+        return (np.concatenate(parts_i).astype(np.int64), np.concatenate(parts_j).astype(np.int64),
+                np.concatenate(parts_v), rb_full, rb_full)
+
+    def _halfspaces(self, var: np.ndarray) -> tuple[np.ndarray, ...]:
+        """nrm · P_j ≥ off for all 8 control points of the halfspace's piece."""
+        h = len(self.hs_k)
+        rows = np.arange(h * _P)
+        cols = var[self.hs_k]  # (h, 8, 3)
+        vals = np.broadcast_to(self.hs_n[:, None, :], cols.shape)
+        return (np.repeat(rows, 3), cols.reshape(-1), vals.reshape(-1), np.repeat(self.hs_o, _P),
+                np.full(h * _P, np.inf))
+
+    def _planes(self, var: np.ndarray) -> tuple[np.ndarray, ...]:
+        """w · (S P)_j ≤ rhs for the 8 control points of each plane's sub-curve."""
+        r = len(self.pl_k)
+        if r == 0:
+            z = np.zeros(0)
+            return z.astype(np.int64), z.astype(np.int64), z, z, z
+        split = np.stack([bezier.split_matrix(float(a), float(b)) for a, b in zip(self.pl_u0, self.pl_u1, strict=True)])
+        coef = split[:, :, :, None] * self.pl_w[:, None, None, :]  # (r, 8 rows, 8 points, 3)
+        rows = np.broadcast_to(np.arange(r * _P).reshape(r, _P)[:, :, None, None], coef.shape)
+        cols = np.broadcast_to(var[self.pl_k][:, None, :, :], coef.shape)
+        nz = np.abs(coef) > 1e-14
+        return (rows[nz], cols[nz], coef[nz], np.full(r * _P, -np.inf), np.repeat(self.pl_rhs, _P))
+
+    def to_ctrl(self, x: np.ndarray) -> np.ndarray:
+        """Solution → control points (K, 4, 8) (yaw 0)."""
+        out = np.zeros((self.k, 4, _P))
+        out[:, :3] = np.transpose(x.reshape(self.k, _P, 3), (0, 2, 1))
+        return out
+
+
+def smooth_trajectories(
+    grid: StepGrid,
+    schedule: Schedule,
+    limits: Limits,
+    scene: Scene | None,
+    tube: float | None,
+    fastest: bool,
+    iterations: int,
+    workers: int | None,
+    timings: dict[str, float],
+    report: Callable[[str, float], None],
+) -> tuple[list[Trajectory], np.ndarray, dict[str, float]]:
+    """Smoothed trajectories, the flight times of the grid's boundaries, and reference durations."""
+    pb = schedule.problem
+    radii = np.array([a.body.radii for a in pb.agents]).reshape(-1, 3)
+    r_obs = np.array([a.obstacle_radius for a in pb.agents])
+    t0 = time.perf_counter()
+    corr = corridors(grid, r_obs, scene, tube)
+    timings["corridors"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    planes = separating_planes(grid, corr, radii)
+    timings["planes"] = time.perf_counter() - t0
+    report("planes", 1.0)
+    t0 = time.perf_counter()
+    hs_groups = _groups(corr.hs_drone, pb.n_agents)
+    pl_groups = _groups(planes.drone, pb.n_agents)
+    movers = [i for i in range(pb.n_agents) if grid.active[i].any()]
+    dqps = {i: DroneQP(i, grid, corr, planes, hs_groups[i], pl_groups[i]) for i in movers}
+    timings["setup"] = time.perf_counter() - t0
+
+    names = [a.name for a in pb.agents]
+    sched_d = np.diff(timewarp.quantise_ms(grid.times))
+    ctrl = _solve_all(dqps, sched_d, names, workers, timings, report, "smooth")
+    extra: dict[str, float] = {}
+    vpk, apk = _peaks(dqps, ctrl, sched_d)
+    alpha0 = max(1.0, vpk / limits.vmax, np.sqrt(apk / limits.amax))
+    extra["uniform_duration"] = float(alpha0 * sched_d.sum())
+
+    floor = np.full_like(sched_d, 1e-3) if fastest else sched_d
+    durations = sched_d
+    for rnd in range(RETIME_ROUNDS):
+        t0 = time.perf_counter()
+        fast = timewarp.toppra_durations(full_ctrl(grid, dqps, ctrl), durations, limits)
+        timings["toppra"] = timings.get("toppra", 0.0) + time.perf_counter() - t0
+        report("toppra", 1.0)
+        if fast is None:
+            break
+        if rnd == 0:
+            extra["optimal_duration"] = float(fast.sum())
+        durations = _steps(np.maximum(fast, floor))
+        ctrl = _solve_all(dqps, durations, names, workers, timings, report, f"retime{rnd + 1}")
+    for it in range(iterations):
+        t0 = time.perf_counter()
+        planes = reseparate(planes, full_ctrl(grid, dqps, ctrl), radii)
+        pl_groups = _groups(planes.drone, pb.n_agents)
+        for i, d in dqps.items():
+            d.set_planes(planes, pl_groups[i])
+        timings[f"reseparate{it + 1}"] = time.perf_counter() - t0
+        ctrl = _solve_all(dqps, durations, names, workers, timings, report, f"iteration{it + 1}")
+    durations, ctrl = _fit_limits(dqps, ctrl, durations, floor, limits, names, workers, timings, report)
+    flight = np.concatenate([[0.0], np.cumsum(durations)])
+    return _trajectories(grid, dqps, ctrl, durations, flight), flight, extra
+
+
+def _steps(durations: np.ndarray) -> np.ndarray:
+    """Step durations whose boundaries are whole milliseconds (each step ≥ 1 ms)."""
+    return np.diff(timewarp.quantise_ms(np.concatenate([[0.0], np.cumsum(durations)])))
+
+
+def _fit_limits(
+    dqps: dict[int, DroneQP],
+    ctrl: dict[int, np.ndarray],
+    durations: np.ndarray,
+    floor: np.ndarray,
+    limits: Limits,
+    names: list[str],
+    workers: int | None,
+    timings: dict[str, float],
+    report: Callable[[str, float], None],
+) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+    """Uniformly stretch (or, where allowed, compress) all steps until the peaks just meet the limits.
+
+    A uniform factor keeps geometry and separation; the QP is re-solved at the new durations (whole ms)."""
+    best = None
+    for _ in range(FIT_ROUNDS):
+        vpk, apk = _peaks(dqps, ctrl, durations)
+        alpha = max(vpk / limits.vmax, np.sqrt(apk / limits.amax))
+        if alpha <= 1.0:
+            best = (durations, ctrl)
+            if alpha >= FIT_TARGET or not np.any(durations * alpha > floor + 1e-3):
+                break
+        new = _steps(np.maximum(durations * alpha * 1.002, floor))
+        if np.array_equal(new, durations):
+            new = _steps(durations * 1.01)
+        durations = new
+        ctrl = _solve_all(dqps, durations, names, workers, timings, report, "fit")
+    if best is None:
+        vpk, apk = _peaks(dqps, ctrl, durations)
+        if max(vpk / limits.vmax, apk / limits.amax) > 1.0:
+            raise InfeasibleError(f"cannot meet the limits by stretching time (|v| {vpk:.3f}, |a| {apk:.3f})")
+        best = (durations, ctrl)
+    return best
+
+
+def full_ctrl(grid: StepGrid, dqps: dict[int, DroneQP], ctrl: dict[int, np.ndarray]) -> np.ndarray:
+    """Control points (n, m, 3, 8) of every drone in every step: its pieces in its window, holds elsewhere."""
+    out = np.repeat(grid.p0[..., None], _P, axis=3)
+    for i, d in dqps.items():
+        out[i, d.steps] = ctrl[i][:, :3]
+    return out
+
+
+def _groups(owner: np.ndarray, n: int) -> list[np.ndarray]:
+    order = np.argsort(owner, kind="stable")
+    bounds = np.searchsorted(owner[order], np.arange(n + 1))
+    return [order[bounds[i] : bounds[i + 1]] for i in range(n)]
+
+
+def _solve_all(
+    dqps: dict[int, DroneQP],
+    durations: np.ndarray,
+    names: list[str],
+    workers: int | None,
+    timings: dict[str, float],
+    report: Callable[[str, float], None],
+    stage: str,
+) -> dict[int, np.ndarray]:
+    t0 = time.perf_counter()
+    ids = list(dqps)
+    problems = [dqps[i].build(durations[dqps[i].steps]) for i in ids]
+    timings[f"{stage}_build"] = timings.get(f"{stage}_build", 0.0) + time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sols = qp.solve_many(problems, workers)
+    timings[f"{stage}_solve"] = timings.get(f"{stage}_solve", 0.0) + time.perf_counter() - t0
+    report(stage, 1.0)
+    out = {}
+    for i, sol in zip(ids, sols, strict=True):
+        if not sol.ok:
+            d = dqps[i]
+            raise InfeasibleError(
+                f"smoothing QP {sol.status} (window steps {d.steps[0]}–{d.steps[-1]}, "
+                f"{len(d.pl_k)} separating planes, {len(d.hs_k)} obstacle halfspaces)",
+                names[i],
+                int(d.steps[0]),
+            )
+        out[i] = dqps[i].to_ctrl(sol.x)
+    return out
+
+
+def _peaks(dqps: dict[int, DroneQP], ctrl: dict[int, np.ndarray], durations: np.ndarray) -> tuple[float, float]:
+    """Largest sampled |v| and |a| of all drones' windows (16 samples per piece plus its ends)."""
+    u = np.linspace(0, 1, 17)
+    vmax = amax = 0.0
+    basis1 = _bern_deriv(u, 1)
+    basis2 = _bern_deriv(u, 2)
+    for i, d in dqps.items():
+        t = durations[d.steps][:, None, None]
+        pts = ctrl[i][:, :3]  # (K, 3, 8)
+        v = np.einsum("kaj,uj->kua", pts, basis1) / t
+        a = np.einsum("kaj,uj->kua", pts, basis2) / t**2
+        vmax = max(vmax, float(np.linalg.norm(v, axis=2).max()))
+        amax = max(amax, float(np.linalg.norm(a, axis=2).max()))
+    return vmax, amax
+
+
+def _bern_deriv(u: np.ndarray, order: int) -> np.ndarray:
+    """(len(u), 8): the `order`-th u-derivative of the Bernstein basis at u."""
+    mono = np.zeros((len(u), _P))
+    for j in range(order, _P):
+        mono[:, j] = np.prod(np.arange(j - order + 1, j + 1)) * u ** (j - order)
+    return mono @ bezier.BERNSTEIN_TO_MONOMIAL
+
+
+def _trajectories(
+    grid: StepGrid, dqps: dict[int, DroneQP], ctrl: dict[int, np.ndarray], durations: np.ndarray, flight: np.ndarray
+) -> list[Trajectory]:
+    """Per drone: a hold before its window, its pieces, nothing after (the firmware holds the last point)."""
+    n = grid.active.shape[0]
+    out = []
+    for i in range(n):
+        if i not in dqps:
+            c = np.zeros((1, 4, _P))
+            c[0, :3] = grid.p0[i, 0][:, None]
+            out.append(Trajectory.from_bezier(c, np.array([flight[-1]])))
+            continue
+        d = dqps[i]
+        pieces = [ctrl[i]]
+        times = [durations[d.steps]]
+        if d.first > 0:
+            c = np.zeros((1, 4, _P))
+            c[0, :3] = d.start[:, None]
+            pieces.insert(0, c)
+            times.insert(0, np.array([flight[d.first]]))
+        out.append(Trajectory.from_bezier(np.concatenate(pieces), np.concatenate(times)))
+    return out
