@@ -1,0 +1,56 @@
+"""Bundles for the uploader's flights, planned and compiled by the real planner and compiler at session start.
+
+- thesis4: the thesis' aviary (Fig. 4.1b, obstacle over vertices 3 and 4), four drones at the first four vertices
+  of its path 0-1-2-5-8-7-6, each moving two vertices on (the map is a path, so order must be kept).
+- thesis8: the full 3 x 3 grid of Fig. 4.1a, eight drones on its ring, each moving one vertex on.
+- aviary8: the 3D mission maps/aviary_3d.yaml with eight drones (tests/uploader/data), its stored smtcbsr schedule.
+- aviary4: maps/aviary_3d.yaml with its first four drones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from compiler import compile_schedule
+from compiler.bundle import write_bundle
+from mapf.boox import read_schedule
+from mapf.model import Problem
+from mapf.planning import plan
+from mapf.scene_file import load_scene
+
+ROOT = Path(__file__).resolve().parents[2]
+MAPS = ROOT / "maps"
+DATA = Path(__file__).resolve().parent / "data"
+
+
+def _compile(problem: Problem, folder: Path) -> Path:
+    result = plan(problem)
+    assert result.schedule is not None, result.status
+    return write_bundle(compile_schedule(result.schedule, mode="linear"), folder)
+
+
+def _shifted(problem: Problem, ring: list[int], n: int, step: int) -> Problem:
+    """n drones at ring[0..n-1], each going `step` vertices further along `ring` (wrapping)."""
+    a0 = problem.agents[0]
+    agents = tuple(dataclasses.replace(a0, name=str(i + 1), start=ring[i], goal=ring[(i + step) % len(ring)], uri=None)
+                   for i in range(n))
+    return Problem(problem.roadmap, agents, problem.scene, problem.limits)
+
+
+@pytest.fixture(scope="session")
+def bundles(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    out = tmp_path_factory.mktemp("bundles")
+    thesis_b = load_scene(MAPS / "aviary_4_1b.yaml")
+    thesis_a = load_scene(MAPS / "aviary_4_1a.yaml")
+    aviary = load_scene(MAPS / "aviary_3d.yaml")
+    aviary8 = load_scene(DATA / "aviary_3d_8.yaml")
+    return {
+        "thesis4": _compile(_shifted(thesis_b, [0, 1, 2, 5, 8, 7, 6], 4, 2), out / "thesis4"),
+        "thesis8": _compile(_shifted(thesis_a, [0, 1, 2, 5, 8, 7, 6, 3], 8, 1), out / "thesis8"),
+        "aviary4": _compile(Problem(aviary.roadmap, aviary.agents[:4], aviary.scene, aviary.limits), out / "aviary4"),
+        "aviary8": write_bundle(compile_schedule(read_schedule(DATA / "aviary_3d_8.schedule", aviary8), mode="linear"),
+                                out / "aviary8"),
+    }

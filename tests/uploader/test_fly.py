@@ -1,0 +1,177 @@
+"""End to end against the simulator over cflib/UDP: whole flights, a drone silenced mid-flight, refusals."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from compiler.bundle import read_bundle
+from compiler.trajectory import Trajectory
+from mapfly import exitcodes
+from mapfly.cli import main
+from sim.faults import Faults
+from uploader import Flight, FlightOptions, PreflightError, fly
+from uploader.simlink import simulate
+
+#: Fast take-off and landing keep each flight short; the trajectory part is flown as compiled.
+QUICK = FlightOptions(takeoff_speed=0.8, land_speed=0.8, settle=0.3, log_rate=50)
+
+
+def _log(path: Path) -> np.ndarray:
+    """A run's CSV log as an array (k, 7); also checks the header and that t increases."""
+    lines = path.read_text().splitlines()
+    assert lines[0] == "t,x,y,z,vx,vy,vz"
+    data = np.array([ln.split(",") for ln in lines[1:]], dtype=float)
+    assert np.all(np.diff(data[:, 0]) > 0)
+    return data
+
+
+def _tracking_errors(run_dir: Path, bundle_dir: Path) -> dict[str, float]:
+    """Per drone the mean distance (m) between the logged estimate and the bundle trajectory while flying it."""
+    bundle = read_bundle(bundle_dir)
+    out = {}
+    for d in bundle.drones:
+        log = _log(run_dir / f"{d.name}.csv")
+        during = (log[:, 0] >= 0) & (log[:, 0] <= bundle.duration)
+        assert during.sum() > 0.9 * 50 * bundle.duration  # the log kept up with 50 Hz
+        planned = d.trajectory.eval(log[during, 0])[:, :3]
+        out[d.name] = float(np.linalg.norm(log[during, 1:4] - planned, axis=1).mean())
+    return out
+
+
+def _check_ok_run(run_dir: Path, bundle_dir: Path, n: int) -> dict:
+    meta = json.loads((run_dir / "run.json").read_text())
+    assert meta["outcome"] == "ok" and meta["reason"] is None
+    assert meta["bundle_sha256"] == read_bundle(bundle_dir).sha256
+    assert [d["outcome"] for d in meta["drones"]] == ["ok"] * n
+    assert (run_dir / "bundle" / "manifest.json").read_bytes() == (bundle_dir / "manifest.json").read_bytes()
+    errors = _tracking_errors(run_dir, bundle_dir)
+    assert max(errors.values()) < 0.05, errors
+    for d in meta["drones"]:
+        assert _log(run_dir / d["log"])[-1, 3] < 0.1  # landed
+    return meta
+
+
+def test_cli_flies_the_thesis_scenario_with_4_drones(bundles, tmp_path, capsys) -> None:
+    run_dir = tmp_path / "run"
+    code = main(["go", str(bundles["thesis4"]), "--sim", "--sim-noise", "0", "--json", "--run-dir", str(run_dir)])
+    out = json.loads(capsys.readouterr().out)
+    assert code == exitcodes.OK
+    assert out["ok"] is True and out["run_dir"] == str(run_dir)
+    assert [d["name"] for d in out["drones"]] == ["1", "2", "3", "4"]
+    assert all(d["outcome"] == "ok" and d["uri"].startswith("udp://") for d in out["drones"])
+    assert 0 <= out["start_skew_ms"] < 10
+    meta = _check_ok_run(run_dir, bundles["thesis4"], 4)
+    assert meta["skew_source"] == "receipt" and meta["start_skew_ms"] == out["start_skew_ms"]
+
+
+@pytest.mark.parametrize("name", ["thesis8", "aviary8", "aviary4"])
+def test_fly_follows_the_bundle_and_starts_in_sync(name, bundles, tmp_path) -> None:
+    """Noise-free flights track the bundle to < 5 cm and start within 10 ms. The 4-drone 3D mission also has its
+    first drone placed 0.3 m off its start and flies it there (--goto-start)."""
+    bundle = read_bundle(bundles[name])
+    faults, options = Faults(), QUICK
+    if name == "aviary4":
+        faults, options = Faults(start_offset={0: (-0.3, 0.0, 0.0)}), dataclasses.replace(QUICK, goto_start=True)
+    with simulate(bundle, noise=0.0, faults=faults) as sim:
+        result = fly(bundles[name], sim.uris, options, run_dir=tmp_path / "run", start_receipts=sim.start_receipts)
+    assert result.ok, result.reason
+    assert result.skew_source == "receipt" and result.start_skew_ms is not None and result.start_skew_ms < 10.0
+    _check_ok_run(tmp_path / "run", bundles[name], len(bundle.drones))
+
+
+def test_a_drone_silenced_mid_flight_lands_the_others(bundles, tmp_path, capsys) -> None:
+    """Drone 2 goes silent ~2 s into its trajectory: the others land, every log is intact, exit 7."""
+    bundle = read_bundle(bundles["thesis4"])
+    run_dir = tmp_path / "run"
+    # Sim clock: ~1 s connect and preflight, then take-off (1.25 s), move to start (1 s), settles: start at ≈ 4.5 s.
+    with simulate(bundle, noise=0.0, faults=Faults(silence={1: 6.5})) as sim:
+        code = main(["go", str(bundles["thesis4"]), "--uris", *sim.uris, "--json", "--run-dir", str(run_dir)])
+    out = json.loads(capsys.readouterr().out)
+    assert code == exitcodes.FLIGHT_FAILED
+    assert out["ok"] is False
+    assert "drone 2" in out["reason"] and "dropped out" in out["reason"]
+    outcomes = {d["name"]: d["outcome"] for d in out["drones"]}
+    assert outcomes == {"1": "landed early", "2": "failed", "3": "landed early", "4": "landed early"}
+    meta = json.loads((run_dir / "run.json").read_text())
+    assert meta["outcome"] == "failed" and meta["stage"] == "flight"
+    logs = {d["name"]: _log(run_dir / d["log"]) for d in meta["drones"]}
+    silent_end = logs["2"][-1, 0]
+    assert 0 < silent_end < bundle.duration  # it flew part of its trajectory, then its log stops
+    for name in ("1", "3", "4"):
+        log = logs[name]
+        assert log[-1, 0] > silent_end + 1.0 and log[-1, 3] < 0.1  # logged on through the landing, down
+
+
+def test_far_from_start_is_refused_before_take_off(bundles, tmp_path, capsys) -> None:
+    bundle = read_bundle(bundles["thesis4"])
+    with simulate(bundle, noise=0.0, faults=Faults(start_offset={2: (0.6, 0.0, 0.0)})) as sim:
+        code = main(["go", str(bundles["thesis4"]), "--uris", *sim.uris, "--run-dir", str(tmp_path / "run")])
+        assert not any(sim.swarm.snapshot().motors_on)
+    captured = capsys.readouterr()
+    assert code == exitcodes.PREFLIGHT_FAILED
+    assert "drone 3" in captured.out and "from its start" in captured.out
+    meta = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert meta["stage"] == "preflight" and meta["drones"][2]["outcome"] == "refused"
+    assert "0.60 m from its start" in meta["drones"][2]["reason"]
+
+
+def test_unreachable_uri_is_refused_with_one_line(bundles, tmp_path, capsys) -> None:
+    bundle = read_bundle(bundles["thesis4"])
+    with simulate(bundle, noise=0.0) as sim:
+        dead = f"udp://127.0.0.1:{sim.swarm.base_port + 10}"
+        uris = [*sim.uris[:3], dead]
+        code = main(["go", str(bundles["thesis4"]), "--uris", *uris, "--json", "--run-dir", str(tmp_path / "r")])
+    out = json.loads(capsys.readouterr().out)
+    assert code == exitcodes.PREFLIGHT_FAILED
+    assert out["reason"].count("\n") == 0 and "drone 4" in out["reason"] and dead in out["reason"]
+    assert [d["outcome"] for d in out["drones"]] == ["refused"] * 4
+
+
+def test_oversize_trajectory_is_refused_before_upload(bundles) -> None:
+    """A trajectory larger than the drone's 4096-byte memory never reaches it (the compiler refuses to write such
+    a bundle, so it is built here from a real one)."""
+    bundle = read_bundle(bundles["thesis4"])
+    d0 = bundle.drones[0]
+    long = Trajectory(np.repeat(d0.trajectory.coeffs[:1], 32, axis=0), np.full(32, 0.5))
+    big = dataclasses.replace(d0, data=long.poly4d_bytes(), n_pieces=32, trajectory=long)
+    oversize = dataclasses.replace(bundle, drones=(big, *bundle.drones[1:]))
+    with simulate(bundle, noise=0.0) as sim, Flight(oversize, sim.uris, QUICK) as flight:
+        flight.connect()
+        with pytest.raises(PreflightError, match="drone 1: trajectory of 4224 bytes does not fit") as info:
+            flight.preflight()
+        assert set(info.value.reasons) == {"1"}
+        assert not any(sim.swarm.swarm.memories[0])  # nothing was written
+
+
+def test_oversize_bundle_on_the_command_line_is_one_line(bundles, tmp_path, capsys) -> None:
+    folder = tmp_path / "big"
+    folder.mkdir()
+    for f in bundles["thesis4"].iterdir():
+        (folder / f.name).write_bytes(f.read_bytes())
+    manifest = json.loads((folder / "manifest.json").read_text())
+    first = manifest["drones"][0]
+    (folder / first["bin"]).write_bytes(bytes(132 * 32))
+    first["bytes"], first["pieces"] = 132 * 32, 32
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    code = main(["go", str(folder), "--sim", "--run-dir", str(tmp_path / "run")])
+    err = capsys.readouterr().err.strip()
+    assert code == exitcodes.BAD_INPUT
+    assert len(err.splitlines()) == 1 and "4224 bytes" in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_dry_run_uploads_and_verifies_without_taking_off(bundles, tmp_path) -> None:
+    bundle = read_bundle(bundles["aviary4"])
+    with simulate(bundle, noise=0.02) as sim:
+        result = fly(bundles["aviary4"], sim.uris, dataclasses.replace(QUICK, dry_run=True), run_dir=tmp_path / "r")
+        assert not any(sim.swarm.snapshot().motors_on)
+        for i, d in enumerate(bundle.drones):
+            assert bytes(sim.swarm.swarm.memories[i][: len(d.data)]) == d.data
+    assert result.ok and result.stage == "done"
+    assert [d.outcome for d in result.drones] == ["dry-run"] * 4
+    assert result.start_skew_ms is None
