@@ -123,6 +123,8 @@ class SimSwarm:
         self._drones: list[_Drone] = []
         self._threads: list[threading.Thread] = []
         self._t0 = 0.0
+        self._started = 0.0
+        self._busy = 0.0
 
     def __enter__(self) -> SimSwarm:
         self.start()
@@ -144,7 +146,7 @@ class SimSwarm:
         except OSError as exc:
             self._close_sockets()
             raise OSError(f"cannot bind UDP port {self.base_port + len(self._drones) - 1}: {exc}") from exc
-        self._t0 = time.monotonic()
+        self._t0 = self._started = time.monotonic()
         self._threads = [
             threading.Thread(target=self._receive_loop, name="sim-rx", daemon=True),
             threading.Thread(target=self._simulation_loop, name="sim-step", daemon=True),
@@ -168,6 +170,11 @@ class SimSwarm:
     def clock(self) -> float:
         """Simulation time now (s since start), the time stamped on received commands."""
         return time.monotonic() - self._t0
+
+    def load(self) -> tuple[float, float, float]:
+        """(simulated s, wall s, s spent stepping) since start: keeping up when the first two agree."""
+        with self._lock:
+            return self.swarm.t, time.monotonic() - self._started, self._busy
 
     def snapshot(self) -> Snapshot:
         """A consistent copy of the swarm's state."""
@@ -263,8 +270,10 @@ class SimSwarm:
                 logger.warning("simulation %.2f s behind real time; skipping ahead", lag)
                 self._t0 += lag
             with self._lock:
+                began = time.perf_counter()
                 self.swarm.tick()
                 outgoing = self._log_packets()
+                self._busy += time.perf_counter() - began
             for drone, packet in outgoing:
                 if drone.client is not None and not self._dropped():
                     try:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from mapf.scene_file import load_scene
 from sim.server import find_free_base_port
 
 pytestmark = pytest.mark.timeout(60)
@@ -63,10 +64,6 @@ def test_bad_input_exits_2(args: list[str]) -> None:
 
 def test_scene_gives_the_start_positions() -> None:
     scene = ROOT / "maps" / "aviary_4_1a.yaml"
-    if not scene.exists():
-        pytest.skip("example scene not in this checkout")
-    from mapf.scene_file import load_scene
-
     n = len(load_scene(scene).start_positions())
     base = find_free_base_port(n)
     proc = _start("--scene", str(scene), "--port", str(base), "--json")
