@@ -17,7 +17,10 @@ from compiler.grid import StepGrid, step_grid
 from compiler.timewarp import quantise_ms
 from compiler.trajectory import Trajectory
 from compiler.verify import Tube, Verification, verify
+from mapf.boox import format_schedule
+from mapf.errors import InputError
 from mapf.model import Limits, Scene, Schedule
+from mapf.validate import validate
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +52,8 @@ class CompileResult:
     """The compiled plan: drones, shared duration and time warp, limits, margins and what it cost to compute.
 
     `uniform_duration` is the flight time a uniform stretch of the schedule-timed smoothing would need to meet the
-    limits; `optimal_duration` the joint time-optimal flight time toppra found for the smoothed path (smooth mode)."""
+    limits; `optimal_duration` the joint time-optimal flight time toppra found for the schedule-timed smoothed path;
+    `schedule_sha256` hashes boOX's text of the schedule (the CLI replaces it by the hash of the file it read)."""
 
     mode: str
     drones: tuple[DroneResult, ...]
@@ -94,17 +98,6 @@ def _round(x: float | None) -> float | None:
     return None if x is None or not np.isfinite(x) else round(float(x), 6)
 
 
-def schedule_text(schedule: Schedule) -> str:
-    """A canonical boOX-style text of the schedule (what its hash is taken of when no file text is given)."""
-    lines = ["Kruhobot schedules ["]
-    for agent, plan in zip(schedule.problem.agents, schedule.plans, strict=True):
-        lines.append(f"    schedule [{agent.name}]: {{")
-        lines += [f"        {a.u} --> {a.v} [{a.t0:.3f}, {a.t1:.3f}]" for a in plan]
-        lines.append("    }")
-    lines.append("]")
-    return "\n".join(lines) + "\n"
-
-
 def compile_schedule(
     schedule: Schedule,
     mode: str = "smooth",
@@ -115,7 +108,9 @@ def compile_schedule(
     workers: int | None = None,
     progress: Progress | None = None,
 ) -> CompileResult:
-    """Compile a (validated) schedule into verified per-drone trajectories that fit the drones' memory.
+    """Compile a schedule into verified per-drone trajectories that fit the drones' memory.
+
+    The schedule is checked first (a colliding one raises InputError).
 
     mode "smooth": QP smoothing in Bézier control points + shared toppra time warp; "linear": the schedule itself.
     `limits` default to the problem's, else Limits(); without a scene (free space unknown) every piece stays in a
@@ -134,6 +129,16 @@ def compile_schedule(
     timings: dict[str, float] = {}
     report = progress or (lambda stage, frac: None)
 
+    t0 = time.perf_counter()
+    check = validate(schedule)
+    if not check.valid:
+        c = check.collisions[0]
+        names = [a.name for a in pb.agents]
+        raise InputError(
+            f"schedule has {len(check.collisions)} collision(s), first agents {names[c.agent_a]} and "
+            f"{names[c.agent_b]} at t = {c.time:.3f} s (separation {c.separation:.3f}); compile a validated schedule"
+        )
+    timings["validate"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     grid = step_grid(schedule)
     timings["grid"] = time.perf_counter() - t0
@@ -172,7 +177,7 @@ def compile_schedule(
         scene=scene,
         tube=tube_r,
         verification=ver,
-        schedule_sha256=hashlib.sha256(schedule_text(schedule).encode()).hexdigest(),
+        schedule_sha256=hashlib.sha256(format_schedule(schedule).encode()).hexdigest(),
         seconds=time.perf_counter() - t_start,
         uniform_duration=extra.get("uniform_duration"),  # type: ignore[arg-type]
         optimal_duration=extra.get("optimal_duration"),  # type: ignore[arg-type]

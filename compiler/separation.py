@@ -143,7 +143,7 @@ def closest_points(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarra
     t = np.clip(t, 0.0, 1.0)
     s_lo = np.where(aa > eps, np.clip(-cc / np.where(aa > eps, aa, 1.0), 0.0, 1.0), 0.0)
     s_hi = np.where(aa > eps, np.clip((bb - cc) / np.where(aa > eps, aa, 1.0), 0.0, 1.0), 0.0)
-    s = np.where(t_lo, s_lo, np.where(t_hi, s_hi, s))
+    s = np.where(t_lo | (ee <= eps), s_lo, np.where(t_hi, s_hi, s))
     return a0 + s[..., None] * d1, b0 + t[..., None] * d2
 
 

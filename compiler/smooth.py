@@ -1,7 +1,7 @@
 """Smoothing: per drone a QP in Bézier control points over the global step grid, then the shared time warp.
 
 Variables: for each step of the drone's active window (first move to last move) one degree-7 piece, 8 control
-points × (x, y, z); yaw stays 0. Constraints: rest at both ends (velocity, acceleration and jerk zero at the
+points × (x, y, z); yaw stays 0. Constraints: rest at both ends (velocity and acceleration zero at the
 scheduled start and goal), C³ continuity at every joint (position, velocity, acceleration, jerk: the natural
 maximum for degree 7 with free joints, and what the Mellinger controller's feed-forward uses), all control points
 in the step's corridor, and each step's sub-curves on the drone's side of its separating planes. Cost:
@@ -33,6 +33,8 @@ SNAP_WEIGHT = 5e-3
 #: 1/T⁷ snap term from swamping the problem's scaling on millisecond steps.
 COST_MIN_STEP = 0.1
 CONTINUITY = 3
+#: Derivatives held at zero at both ends (velocity and acceleration: a hovering drone; its jerk may start at once).
+REST = 2
 #: toppra re-timing rounds (each: toppra on the current curves, then the QPs re-solved at its step durations).
 RETIME_ROUNDS = 2
 #: Rounds of the final uniform stretch; it stops once the peaks reach this fraction of the limits.
@@ -112,8 +114,8 @@ class DroneQP:
         k = self.k
         ri, rj, rv, rb = [], [], [], []
         row = 0
-        # rest at both ends: first 4 and last 4 control points at the start / goal
-        for piece, points, where in ((0, range(4), self.start), (k - 1, range(4, 8), self.goal)):
+        # rest at both ends: the first and last REST + 1 control points at the start / goal
+        for piece, points, where in ((0, range(REST + 1), self.start), (k - 1, range(7 - REST, 8), self.goal)):
             for j in points:
                 for ax in range(3):
                     ri.append(row)

@@ -1,0 +1,113 @@
+"""`mapfly compile`: a schedule → a bundle of smooth (or linear) Crazyflie trajectories, verified and memory-fitted."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import sys
+
+from rich.console import Console
+
+from compiler import InfeasibleError, compile_schedule
+from compiler.bundle import write_bundle
+from compiler.pipeline import DEFAULT_TUBE
+from mapf.boox import parse_schedule, read_text
+from mapf.errors import InputError, ModelError
+from mapf.model import Limits
+from mapfly import exitcodes
+from mapfly.commands._problem import add_problem_args, load_problem_from_args
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "compile",
+        help="compile a schedule into verified Crazyflie trajectories (a bundle folder)",
+        description="Smooth every drone's scheduled path into degree-7 polynomial pieces (a QP in Bézier control\n"
+        "points: obstacle-free corridors, separating planes against nearby drones, rest at both ends), give all\n"
+        "drones one shared time warp (toppra) within |v| <= vmax and |a| <= amax, fit every trajectory into the\n"
+        "drone's 4096-byte memory (poly4d, or the compressed format), and verify what is emitted. Without a scene\n"
+        f"(a bare .mapR) every piece stays within a tube around its scheduled segment (default {DEFAULT_TUBE} m).\n"
+        "--mode linear writes the schedule itself as constant-velocity pieces (the unsmoothed baseline).",
+        epilog=exitcodes.EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_problem_args(parser)
+    parser.add_argument("schedule", metavar="SCHEDULE", help="boOX schedule file (e.g. from mapfly plan)")
+    parser.add_argument("-o", "--output", metavar="BUNDLE", required=True, help="bundle folder to write")
+    parser.add_argument("--mode", choices=("smooth", "linear"), default="smooth", help="default: smooth")
+    parser.add_argument("--fastest", action="store_true",
+                        help="let the time warp fly steps faster than the schedule (joint time-optimal)")
+    parser.add_argument("--tube", type=float, metavar="M",
+                        help=f"tube radius around scheduled segments (default {DEFAULT_TUBE} m without a scene)")
+    parser.add_argument("--iterations", type=int, default=0, metavar="N",
+                        help="refinement rounds: re-separate the smoothed pieces and re-solve (default 0)")
+    parser.add_argument("--vmax", type=float, metavar="M/S", help="speed limit (default: the scene's, else 1.0)")
+    parser.add_argument("--amax", type=float, metavar="M/S2", help="acceleration limit (default: scene's, else 2.0)")
+    parser.add_argument("--workers", type=int, metavar="N", help="QP processes (default: automatic, at most 2)")
+    parser.add_argument("--json", action="store_true",
+                        help='print {"drones", "duration", "min_separation", "min_clearance", "max_speed", '
+                        '"max_accel", "pieces", "bytes", "format", "seconds", …} on stdout')
+    parser.set_defaults(run=run)
+
+
+def _limits(args: argparse.Namespace, default: Limits | None) -> Limits | None:
+    if args.vmax is None and args.amax is None:
+        return None
+    base = default or Limits()
+    try:
+        vmax = args.vmax if args.vmax is not None else base.vmax
+        return Limits(vmax, args.amax if args.amax is not None else base.amax)
+    except ModelError as exc:
+        raise InputError(f"--vmax/--amax: {exc.reason}") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.tube is not None and not args.tube > 0:
+        raise InputError(f"--tube: expected a positive radius in metres, got {args.tube}")
+    if args.iterations < 0:
+        raise InputError(f"--iterations: expected 0 or more, got {args.iterations}")
+    err = Console(stderr=True)
+    with err.status("loading…") as status:
+        problem = load_problem_from_args(args)
+        text = read_text(args.schedule)
+        schedule = parse_schedule(text, problem, args.schedule)
+        status.update("compiling…")
+        try:
+            result = compile_schedule(
+                schedule,
+                mode=args.mode,
+                limits=_limits(args, problem.limits),
+                fastest=args.fastest,
+                tube=args.tube,
+                iterations=args.iterations,
+                workers=args.workers,
+                progress=lambda stage, frac: status.update(f"compiling: {stage}…"),
+            )
+        except InfeasibleError as exc:
+            print(f"mapfly compile: infeasible: {exc}", file=sys.stderr)
+            return exitcodes.INFEASIBLE
+        result = dataclasses.replace(result, schedule_sha256=hashlib.sha256(text.encode()).hexdigest())
+        status.update("writing the bundle…")
+        write_bundle(result, args.output)
+    summary = result.summary()
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return exitcodes.OK
+    v = result.verification
+    out = Console(soft_wrap=True)
+    formats = ", ".join(f"{result.drones[i].name}: {f}" for i, f in enumerate(summary["format"]) if f != "poly4d")
+    clearance = "n/a" if v.min_clearance is None else f"{v.min_clearance:.3f} m"
+    out.print(f"{args.output}: {len(result.drones)} drones, mode {result.mode}, duration {result.duration:.3f} s "
+              f"(makespan {result.makespan:.3f} s" + (f", uniform stretch {result.uniform_duration:.3f} s"
+                                                       if result.uniform_duration else "")
+              + (f", time-optimal {result.optimal_duration:.3f} s" if result.optimal_duration else "") + ")")
+    out.print(f"margins: separation {v.min_separation:.3f} (1.0 = touching), clearance {clearance}, "
+              f"|v| {v.max_speed:.3f} / {result.limits.vmax:g} m/s, |a| {v.max_accel:.3f} / {result.limits.amax:g} m/s²"
+              + (" (unsmoothed: velocity steps)" if result.mode == "linear" else ""))
+    out.print(f"pieces {min(summary['pieces'])}–{max(summary['pieces'])}, bytes {max(summary['bytes'])} max of 4096"
+              + (f"; compressed: {formats}" if formats else "") + (f"; tube {result.tube} m" if result.tube else "")
+              + f"; {result.seconds:.2f} s")
+    return exitcodes.OK
