@@ -131,10 +131,33 @@ def plan(problem: Problem) -> Schedule:
 
 
 def compile_modes(schedule: Schedule) -> dict[str, Any]:
-    """The linear baseline and the smoothed compilation of one schedule (compiler.compile_schedule results)."""
+    """The linear baseline and the smoothed compilation of one schedule (compiler.compile_schedule results), or
+    for a mode the compiler cannot do, its error message (reported as a failed method, not flown)."""
     from compiler.pipeline import compile_schedule
+    from mapf.errors import MapflyError
 
-    return {mode: compile_schedule(schedule, mode=mode) for mode in ("linear", "smooth")}
+    out: dict[str, Any] = {}
+    for mode in ("linear", "smooth"):
+        try:
+            out[mode] = compile_schedule(schedule, mode=mode)
+        except MapflyError as exc:
+            out[mode] = f"compile {mode}: {exc}"
+    return out
+
+
+@dataclass(frozen=True)
+class Failed:
+    """A method that could not fly a scenario (its bundle did not compile)."""
+
+    scenario: str
+    method: str
+    noise: float
+    reason: str
+
+    def row(self) -> dict[str, object]:
+        return {"scenario": self.scenario, "method": self.method, "noise": self.noise, "failed": self.reason,
+                **dict.fromkeys(("mean_error", "max_error", "path_deviation", "min_separation", "min_clearance",
+                                 "duration"))}
 
 
 def _takeoff(starts: np.ndarray) -> tuple[list[list[object]], float]:
@@ -267,10 +290,10 @@ def summary_figure(rows: list[dict[str, object]]) -> object:
     width = 0.27
     x = np.arange(len(scen))
     for k, method in enumerate(METHODS):
-        vals = [next((float(r["mean_error"]) for r in rows if r["scenario"] == s and r["method"] == method), np.nan)
-                for s in scen]
+        vals = [next((float(r["mean_error"]) for r in rows if r["scenario"] == s and r["method"] == method  # type: ignore[arg-type]
+                      and r["mean_error"] is not None), np.nan) for s in scen]
         bars = ax.bar(x + (k - 1) * width, vals, width, color=METHOD_COLOURS[method], label=method)
-        ax.bar_label(bars, labels=[f"{v:.3f}" for v in vals], fontsize=8, padding=2)
+        ax.bar_label(bars, labels=["failed" if np.isnan(v) else f"{v:.3f}" for v in vals], fontsize=8, padding=2)
     ax.set_xticks(x, scen, rotation=12)
     ax.set_yscale("log")
     ax.set_ylabel("mean tracking error (m, log scale)")
@@ -280,7 +303,7 @@ def summary_figure(rows: list[dict[str, object]]) -> object:
     return fig
 
 
-def run_scenario(s: Scenario, noises: tuple[float, ...], boarded: dict[str, Schedule]) -> list[Flown]:
+def run_scenario(s: Scenario, noises: tuple[float, ...], boarded: dict[str, Schedule]) -> list[Flown | Failed]:
     """Plan (or reuse the boarded variant's schedule, as the seed flew the same sequence), compile, fly, measure."""
     pb = load(s)
     if not s.board and s.scene in boarded:
@@ -289,7 +312,15 @@ def run_scenario(s: Scenario, noises: tuple[float, ...], boarded: dict[str, Sche
         schedule = plan(pb)
         boarded[s.scene] = schedule
     bundles = compile_modes(schedule)
-    return [evaluate_method(m, s.name, bundles, noise, pb.scene) for noise in noises for m in METHODS]
+    out: list[Flown | Failed] = []
+    for noise in noises:
+        for m in METHODS:
+            bundle = bundles["linear" if m == "goto" else m]
+            if isinstance(bundle, str):
+                out.append(Failed(s.name, m, noise, bundle))
+            else:
+                out.append(evaluate_method(m, s.name, bundles, noise, pb.scene))
+    return out
 
 
 def markdown(rows: list[dict[str, object]], noises: tuple[float, ...], elapsed: float) -> str:
@@ -314,14 +345,19 @@ def markdown(rows: list[dict[str, object]], noises: tuple[float, ...], elapsed: 
                 "|---|---|---|---|---|---|---|---|"]
         for scen in dict.fromkeys(str(r["scenario"]) for r in sub):
             by = {r["method"]: r for r in sub if r["scenario"] == scen}
-            g, li, sm = (float(by[m]["mean_error"]) for m in METHODS)  # type: ignore[arg-type]
-            out.append(f"| {scen} | {by['smooth']['drones']} | {g:.3f} | {li:.3f} | {sm:.3f} | {sm / li:.2f} | "
-                       f"{sm / g:.2f} | {'yes' if by['smooth']['safe'] else '**no**'} |")
+            g, li, sm = (by[m]["mean_error"] for m in METHODS)
+            ratio = [f"{sm / x:.2f}" if sm is not None and x else "—" for x in (li, g)]  # type: ignore[operator]
+            safe = "failed" if "failed" in by["smooth"] else "yes" if by["smooth"]["safe"] else "**no**"
+            out.append(f"| {scen} | {by['goto'].get('drones', '—')} | {f(g)} | {f(li)} | {f(sm)} | {ratio[0]} | "
+                       f"{ratio[1]} | {safe} |")
         out += ["", f"## All figures, position noise {noise * 100:g} cm", "",
                 "| scenario | method | mean err | MSE | max err | path dev | max path dev | arrival | min sep | "
                 "min clear | duration s | plan s | peak acc m/s² |",
                 "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in sub:
+            if "failed" in r:
+                out.append(f"| {r['scenario']} | {r['method']} | failed: {r['failed']} |" + " |" * 11)
+                continue
             out.append(f"| {r['scenario']} | {r['method']} | {f(r['mean_error'])} | {f(r['mse'], 4)} | "
                        f"{f(r['max_error'])} | {f(r['path_deviation'])} | {f(r['max_path_deviation'])} | "
                        f"{f(r['arrival_error'])} | {f(r['min_separation'], 2)} | {f(r['min_clearance'])} | "
@@ -339,18 +375,18 @@ def _atomic_text(path: Path, text: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true", help="default noise only, fewer drones in the 3D missions")
+    parser.add_argument("--quick", action="store_true", help="default noise only (the full run adds noise 0)")
     parser.add_argument("--json", action="store_true", help='print {"runs": [...]} as JSON on stdout')
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results"), help="folder for md, json, png")
     args = parser.parse_args(argv)
     from sim.estimator import DEFAULT_NOISE
 
     noises = (DEFAULT_NOISE,) if args.quick else (DEFAULT_NOISE, 0.0)
-    scenarios = [replace(s, drones=8) if args.quick and s.drones is None and "3D" in s.name else s for s in SCENARIOS]
+    scenarios = list(SCENARIOS)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     err = Console(stderr=True)
-    flown: list[Flown] = []
+    flown: list[Flown | Failed] = []
     started = time.perf_counter()
     with Progress(console=err, transient=True) as bar:
         task = bar.add_task("flying scenarios", total=len(scenarios))
@@ -359,10 +395,11 @@ def main(argv: list[str] | None = None) -> int:
             bar.update(task, description=f"flying {s.name}")
             runs = run_scenario(s, noises, boarded)
             flown += runs
-            first = [r for r in runs if r.noise == noises[0]]
+            first = [r for r in runs if r.noise == noises[0] and isinstance(r, Flown)]
             slug = s.name.replace(" ", "_").replace(",", "")
-            save_figure(scenario_figure(first, load(s).scene, f"{s.name}: {len(first[0].missions)} drones, "
-                                        f"noise {noises[0] * 100:g} cm"), out / f"tracking_{slug}.png")
+            if first:
+                save_figure(scenario_figure(first, load(s).scene, f"{s.name}: {len(first[0].missions)} drones, "
+                                            f"noise {noises[0] * 100:g} cm"), out / f"tracking_{slug}.png")
             bar.advance(task)
     elapsed = time.perf_counter() - started
     rows = [r.row() for r in flown]
@@ -373,7 +410,7 @@ def main(argv: list[str] | None = None) -> int:
         json.dump({"runs": rows}, sys.stdout, indent=1)
         sys.stdout.write("\n")
     else:
-        Console().print(markdown(rows, noises, elapsed))
+        sys.stdout.write(markdown(rows, noises, elapsed) + "\n")
     return 0
 
 
