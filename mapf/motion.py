@@ -11,8 +11,6 @@ import numpy as np
 
 #: Stand-in for an unbounded common time (a goal held forever), s.
 _LONG = 1.0e9
-#: Bisection steps for the end of a conflict interval: 2⁻⁴⁸ of the bracket, far below the 1 ms of printed times.
-_BISECT_STEPS = 48
 
 
 def min_separation(
@@ -34,6 +32,15 @@ def min_separation(
     return np.where(span > 0, dmin, np.inf)
 
 
+def _larger_root(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Per row, the larger τ with |x + y·τ| = 1 (nan where there is none)."""
+    a = np.einsum("ij,ij->i", y, y)
+    b = np.einsum("ij,ij->i", x, y)
+    disc = b * b - a * (np.einsum("ij,ij->i", x, x) - 1.0)
+    ok = (a > 0) & (disc >= 0)
+    return np.where(ok, (-b + np.sqrt(np.maximum(disc, 0.0))) / np.where(a > 0, a, 1.0), np.nan)
+
+
 def clear_departure(
     p0: np.ndarray, v: np.ndarray, duration: np.ndarray | float, t_from: np.ndarray | float,
     qb: np.ndarray, vb: np.ndarray, tb0: np.ndarray, tb1: np.ndarray, c: np.ndarray,
@@ -41,30 +48,53 @@ def clear_departure(
     """Per pair (k,), the earliest departure τ ≥ t_from at which moving p0 → p0 + v·duration avoids motion b.
 
     p0, v (k, 3) or (3,), duration and t_from (k,) or scalars. Returns t_from where the move already avoids b,
-    inf where no delay helps (b stays forever). The colliding departure times form an interval (the projection
-    of a convex set), so bisection on its upper end is exact. Clear means not closer than touching (normalised
-    1.0): the validator's slack stays free for the rounding of printed times."""
+    inf where no delay helps (b stays forever). Clear means not closer than touching (normalised 1.0): the
+    validator's slack stays free for the rounding of printed times.
+
+    In (t, τ) the colliding set {|A + B·t + C·τ| < 1, τ ≤ t ≤ τ + D, tb0 ≤ t ≤ tb1} is convex, so the colliding
+    departures form an interval; its upper end is where the set's boundary is highest in τ: on the ellipse and
+    one of the four lines, on the ellipse where it is tangent to the t direction, or at a corner of the lines.
+    Closed form, no search."""
     k = len(tb0)
     pa = np.broadcast_to(np.asarray(p0, dtype=float), (k, 3))
     va = np.broadcast_to(np.asarray(v, dtype=float), (k, 3))
     dur = np.broadcast_to(np.asarray(duration, dtype=float), (k,))
     start = np.broadcast_to(np.asarray(t_from, dtype=float), (k,)).copy()
-
-    def bad(tau: np.ndarray, sel: np.ndarray | slice) -> np.ndarray:
-        return min_separation(pa[sel], va[sel], tau, tau + dur[sel], qb[sel], vb[sel], tb0[sel], tb1[sel], c[sel]) < 1
-
     out = start.copy()
-    hit = bad(start, slice(None))
+    hit = min_separation(pa, va, start, start + dur, qb, vb, tb0, tb1, c) < 1.0
     finite = np.isfinite(tb1)
     out[hit & ~finite] = np.inf
     idx = np.flatnonzero(hit & finite)
-    if idx.size:
-        lo = start[idx]
-        hi = np.maximum(tb1[idx], lo)  # departing when b's motion ends leaves no common time: clear
-        for _ in range(_BISECT_STEPS):
-            mid = (lo + hi) / 2
-            b_mid = bad(mid, idx)
-            lo = np.where(b_mid, mid, lo)
-            hi = np.where(b_mid, hi, mid)
-        out[idx] = hi
+    if not idx.size:
+        return out
+    cc = c[idx]
+    s0, s1, d = tb0[idx], tb1[idx], dur[idx]
+    big_a = (qb[idx] - vb[idx] * s0[:, None] - pa[idx]) / cc
+    big_b = (vb[idx] - va[idx]) / cc
+    big_c = va[idx] / cc
+    eps = 1e-9
+    cands = []
+    tau = _larger_root(big_a, big_b + big_c)  # touching as the move starts (t = τ)
+    cands.append(np.where((tau >= s0 - eps) & (tau <= s1 + eps), tau, np.nan))
+    tau = _larger_root(big_a + big_b * d[:, None], big_b + big_c)  # as the move ends (t = τ + D)
+    cands.append(np.where((tau + d >= s0 - eps) & (tau + d <= s1 + eps), tau, np.nan))
+    for edge in (s0, s1):  # as b's motion starts or ends
+        tau = _larger_root(big_a + big_b * edge[:, None], big_c)
+        cands.append(np.where((tau <= edge + eps) & (tau + d >= edge - eps), tau, np.nan))
+    bb = np.einsum("ij,ij->i", big_b, big_b)
+    moving = bb > 0
+    safe_bb = np.where(moving, bb, 1.0)[:, None]
+    proj_a = big_a - np.einsum("ij,ij->i", big_a, big_b)[:, None] * big_b / safe_bb
+    proj_c = big_c - np.einsum("ij,ij->i", big_c, big_b)[:, None] * big_b / safe_bb
+    tau = _larger_root(proj_a, proj_c)  # tangent: closest approach inside both motions
+    t_star = -np.einsum("ij,ij->i", big_a + big_c * tau[:, None], big_b) / safe_bb[:, 0]
+    inside = moving & (t_star >= np.maximum(tau, s0) - eps) & (t_star <= np.minimum(tau + d, s1) + eps)
+    cands.append(np.where(inside, tau, np.nan))
+    for t_c, tau_c in ((s0, s0), (s1, s1), (s0, s0 - d), (s1, s1 - d)):  # corners of the time constraints
+        gap = big_a + big_b * t_c[:, None] + big_c * tau_c[:, None]
+        cands.append(np.where(np.einsum("ij,ij->i", gap, gap) <= 1.0, tau_c, np.nan))
+    best = np.stack(cands, axis=1)
+    has = np.any(np.isfinite(best), axis=1)
+    end = np.where(has, np.nanmax(np.where(np.isfinite(best), best, -np.inf), axis=1), s1)
+    out[idx] = np.maximum(end, start[idx])
     return out

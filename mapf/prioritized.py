@@ -114,18 +114,27 @@ class _AgentSearch:
         self.radii = self.agent.body.radii
         self.h = to_goal / self.agent.speed
         self._safe: dict[int, list[tuple[float, float]]] = {}
+        self._near: dict[int, np.ndarray] = {}
         self.expansions = 0
+        # The reservations are fixed while this agent plans: its separation from each motion once, up front.
+        self.p0, self.vel, self.t0, self.t1, radii, _ = res.arrays()
+        self.c = separation_radii(np.broadcast_to(self.radii, radii.shape), radii)
+
+    def near(self, v: int) -> np.ndarray:
+        got = self._near.get(v)
+        if got is None:
+            got = self._near[v] = self.res.around(v)
+        return got
 
     def safe_intervals(self, v: int) -> list[tuple[float, float]]:
         """Disjoint, sorted time intervals [lo, hi) in which the agent may sit at v."""
         got = self._safe.get(v)
         if got is not None:
             return got
-        idx = self.res.around(v)
+        idx = self.near(v)
         intervals: list[tuple[float, float]] = []
         if idx.size:
-            p0, vel, t0, t1, radii, _ = self.res.arrays()
-            c = separation_radii(self.radii[None, :], radii[idx])
+            p0, vel, t0, t1, c = self.p0, self.vel, self.t0, self.t1, self.c[idx]
             x = self.res.pos[v]
             d0 = (p0[idx] - x) / c
             w = vel[idx] / c
@@ -156,19 +165,18 @@ class _AgentSearch:
 
     def departure(self, u: int, w: int, dur: float, lo: float, hi: float) -> float | None:
         """Earliest τ in [lo, hi) to move u → w (taking dur) without coming too close to any reserved motion."""
-        idx = self.res.around(u, w)
+        idx = np.concatenate([self.near(u), self.near(w)])
+        idx = idx[(self.t0[idx] < hi + dur) & (self.t1[idx] > lo)]
         if not idx.size:
             return lo
-        p0, vel, t0, t1, radii, _ = self.res.arrays()
         pos = self.res.pos
         v = (pos[w] - pos[u]) / dur
-        c = separation_radii(np.broadcast_to(self.radii, (len(idx), 3)), radii[idx])
-        q, qv, s0, s1 = p0[idx], vel[idx], t0[idx], t1[idx]
+        c, q, qv, s0, s1 = self.c[idx], self.p0[idx], self.vel[idx], self.t0[idx], self.t1[idx]
+        n = len(idx)
+        pu, vv = np.broadcast_to(pos[u], (n, 3)), np.broadcast_to(v, (n, 3))
         tau = lo
         while tau < hi:
-            n = len(idx)
-            sep = min_separation(np.broadcast_to(pos[u], (n, 3)), np.broadcast_to(v, (n, 3)), np.full(n, tau),
-                                 np.full(n, tau + dur), q, qv, s0, s1, c)
+            sep = min_separation(pu, vv, np.full(n, tau), np.full(n, tau + dur), q, qv, s0, s1, c)
             bad = np.flatnonzero(sep < 1.0)
             if not bad.size:
                 return tau
@@ -186,10 +194,29 @@ class _AgentSearch:
         pos = self.pb.roadmap.positions
         best: dict[tuple[int, int], float] = {(ag.start, k0): 0.0}
         parent: dict[tuple[int, int], tuple[tuple[int, int], float, float] | None] = {(ag.start, k0): None}
-        heap = [(float(self.h[ag.start]), 0.0, ag.start, k0)]
+        # Heap entries (f, arrival, vertex, interval, move): move = None for an exact state, else a pending move
+        # (from state, departure window lo, hi, duration) whose exact departure is only worked out when popped —
+        # its optimistic arrival is a lower bound, so A* stays exact while most moves are never checked.
+        heap: list[tuple[float, float, int, int, int, tuple | None]] = [
+            (float(self.h[ag.start]), 0.0, 0, ag.start, k0, None)]
+        tie = 0
         g_ptr, idx_, len_ = self.graph.indptr, self.graph.indices, self.graph.length
         while heap:
-            _, g, u, k = heapq.heappop(heap)
+            _, g, _, u, k, move = heapq.heappop(heap)
+            if move is not None:
+                (pu, pk), lo, hi, dur = move
+                if best.get((u, k), np.inf) <= g:
+                    continue
+                tau = self.departure(pu, u, dur, lo, hi)
+                if tau is None:
+                    continue
+                arr = tau + dur
+                if arr < best.get((u, k), np.inf):
+                    best[(u, k)] = arr
+                    parent[(u, k)] = ((pu, pk), tau, arr)
+                    tie += 1
+                    heapq.heappush(heap, (arr + float(self.h[u]), arr, tie, u, k, None))
+                continue
             if g > best.get((u, k), np.inf):
                 continue
             self.expansions += 1
@@ -209,14 +236,9 @@ class _AgentSearch:
                     dep_lo, dep_hi = max(g, w_lo - dur), min(u_hi, w_hi - dur)
                     if dep_lo >= dep_hi or best.get((w, j), np.inf) <= dep_lo + dur:
                         continue
-                    tau = self.departure(u, w, dur, dep_lo, dep_hi)
-                    if tau is None:
-                        continue
-                    arr = tau + dur
-                    if arr < best.get((w, j), np.inf):
-                        best[(w, j)] = arr
-                        parent[(w, j)] = ((u, k), tau, arr)
-                        heapq.heappush(heap, (arr + float(self.h[w]), arr, w, j))
+                    arr = dep_lo + dur
+                    tie += 1
+                    heapq.heappush(heap, (arr + float(self.h[w]), arr, tie, w, j, ((u, k), dep_lo, dep_hi, dur)))
         return None
 
     @staticmethod

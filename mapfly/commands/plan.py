@@ -1,0 +1,93 @@
+"""`mapfly plan`: plan a collision-free schedule (SMT-CBS^R or prioritized) and write it in boOX's schedule format."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from rich.console import Console
+
+from mapf.boox import write_schedule
+from mapf.planning import ALGORITHMS, GUARANTEES, PlanResult, plan
+from mapfly import exitcodes
+from mapfly.commands._problem import add_problem_args, load_problem_from_args
+
+#: Seconds of work before the progress line appears.
+PROGRESS_AFTER = 1.0
+
+_EXIT = {"solved": exitcodes.OK, "timeout": exitcodes.TIMEOUT, "unsolvable": exitcodes.UNSOLVABLE}
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    algos = "\n".join(f"  {name:<12} {GUARANTEES[name]}" for name in ALGORITHMS)
+    parser = subparsers.add_parser(
+        "plan",
+        help="plan collision-free schedules (makespan-optimal SMT-CBS^R, or prioritized for large swarms)",
+        description="Plan a schedule for every agent of the problem and write it in boOX's schedule format\n"
+        "(3D coordinates stay in the map or scene, so 2D boOX users read it unchanged). Every schedule is\n"
+        f"checked exactly for collisions before it is written.\n\nalgorithms:\n{algos}",
+        epilog=exitcodes.EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_problem_args(parser)
+    parser.add_argument("-o", "--output", metavar="SCHEDULE", required=True, help="schedule file to write")
+    parser.add_argument("--algorithm", choices=ALGORITHMS, default="smtcbsr", help="planner (default: smtcbsr)")
+    parser.add_argument("--timeout", type=float, metavar="S", help="give up after S seconds of wall time (exit 3)")
+    parser.add_argument("--json", action="store_true",
+                        help='print {"solved", "optimal", "makespan", "sum_of_costs", "seconds", …} on stdout')
+    parser.set_defaults(run=run)
+
+
+class _ProgressLine:
+    """A one-line status on stderr (bound, clauses, conflicts), shown once planning takes over a second."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        self.t0 = time.monotonic()
+        self.status = None
+
+    def __call__(self, info: dict[str, float]) -> None:
+        if time.monotonic() - self.t0 < PROGRESS_AFTER:
+            return
+        if "bound" in info:
+            text = (f"bound {info['bound']:.3f} s  clauses {int(info['clauses'])}  conflicts {int(info['conflicts'])}"
+                    f"  SAT calls {int(info['iterations'])}")
+        else:
+            text = f"round {int(info['round'])}: planned {int(info['planned'])}/{int(info['agents'])} agents"
+        if self.status is None:
+            self.status = self.console.status(text)
+            self.status.start()
+        else:
+            self.status.update(text)
+
+    def stop(self) -> None:
+        if self.status is not None:
+            self.status.stop()
+
+
+def _summary(result: PlanResult) -> str:
+    if result.solved:
+        return (f"solved in {result.seconds:.2f} s: makespan {result.makespan:.3f}, sum of costs "
+                f"{result.sum_of_costs:.3f} — {result.guarantee}")
+    why = result.stats.get("reason")
+    return f"{result.status} after {result.seconds:.2f} s" + (f": {why}" if why else "")
+
+
+def run(args: argparse.Namespace) -> int:
+    problem = load_problem_from_args(args)
+    err = Console(stderr=True, soft_wrap=True)
+    line = _ProgressLine(err)
+    try:
+        result = plan(problem, args.algorithm, timeout=args.timeout, progress=line)
+    finally:
+        line.stop()
+    if result.schedule is not None:
+        write_schedule(result.schedule, args.output)
+    if args.json:
+        json.dump(result.to_json(), sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        err.print(f"mapfly plan: {_summary(result)}" + (f" → {args.output}" if result.solved else ""))
+    return _EXIT[result.status]
