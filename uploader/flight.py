@@ -12,6 +12,7 @@ the drone's log timestamp mapped to the PC clock (`DroneClock`).
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -38,6 +39,7 @@ _FORMATS = {"poly4d": HighLevelCommander.TRAJECTORY_TYPE_POLY4D,
             "compressed": HighLevelCommander.TRAJECTORY_TYPE_POLY4D_COMPRESSED}
 _WATCH_PERIOD = 0.02  # s between two looks at every drone while flying
 _LANDED_Z = 0.1  # m: a drone below this after landing is down
+_START_SWITCH_INTERVAL = 5e-5  # s, GIL switch interval while the start packets go out
 
 
 class TrajectoryLike(Protocol):
@@ -330,17 +332,8 @@ class Flight:
         if self.t0 is None:
             raise RuntimeError("take off first")
         opts = self.options
-        sends = [self._link(d).hl for d in self.drones]
-
-        def go(hl: HighLevelCommander) -> float:
-            hl.start_trajectory(opts.trajectory_id, time_scale=1.0, group_mask=opts.group)
-            return time.monotonic()
-
-        if opts.start_mode == "sequential":
-            sleep_until(self.t0)
-            times = [go(hl) for hl in sends]
-        else:
-            times = _start_with_barrier(sends, go, self.t0)
+        times = send_start([self._link(d).hl for d in self.drones], self.t0, opts.start_mode, opts.trajectory_id,
+                           opts.group)
         for d, t in zip(self.drones, times, strict=True):
             d.sent_start = t
             self.observer.status(d.name, "flying")
@@ -565,9 +558,29 @@ class _Refused(Exception):
     """One drone's reason to refuse the flight, inside `Flight._each`."""
 
 
-def _start_with_barrier(commanders: Sequence[HighLevelCommander], go: Callable[[HighLevelCommander], float],
-                        t0: float) -> list[float]:
-    """Send the start from one thread per link, all released together at `t0`; returns each send time."""
+def send_start(commanders: Sequence[HighLevelCommander], t0: float, mode: Literal["sequential", "barrier"],
+               trajectory_id: int, group: int) -> list[float]:
+    """Send start-trajectory (time scale 1, addressed to `group`) on every link at PC monotonic time `t0`:
+    back to back from this thread ("sequential") or from one thread per link released together ("barrier").
+    Returns each link's send time. Python's GIL switch interval is cut to 50 µs meanwhile: every send releases
+    the GIL, and a cflib thread that takes it would otherwise keep it for up to 5 ms."""
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(_START_SWITCH_INTERVAL)
+    try:
+        return _send_start(commanders, t0, mode, trajectory_id, group)
+    finally:
+        sys.setswitchinterval(interval)
+
+
+def _send_start(commanders: Sequence[HighLevelCommander], t0: float, mode: Literal["sequential", "barrier"],
+                trajectory_id: int, group: int) -> list[float]:
+    def go(hl: HighLevelCommander) -> float:
+        hl.start_trajectory(trajectory_id, time_scale=1.0, group_mask=group)
+        return time.monotonic()
+
+    if mode == "sequential":
+        sleep_until(t0)
+        return [go(hl) for hl in commanders]
     times = [0.0] * len(commanders)
     barrier = threading.Barrier(len(commanders))
 
