@@ -183,8 +183,10 @@ def animate_tracks(
     _draw_scene_top(top, scene, lo, hi)
     colours = drone_colours(len(tracks))
     for tr, c in zip(tracks, colours, strict=True):
-        ax3.plot(*tr.path.T, color=c, lw=0.7, ls=":", alpha=0.6)
-        top.plot(tr.path[:, 0], tr.path[:, 1], color=c, lw=0.7, ls=":", alpha=0.6)
+        ax3.plot(*tr.path.T, color=c, lw=1.0, ls="--", alpha=0.45)
+        top.plot(tr.path[:, 0], tr.path[:, 1], color=c, lw=1.0, ls="--", alpha=0.45)
+        ax3.scatter(*tr.path[-1], color=c, marker="*", s=90, edgecolor="k", lw=0.5)
+        top.scatter(*tr.path[-1, :2], color=c, marker="*", s=110, edgecolor="k", lw=0.5, zorder=5)
     dots3 = [ax3.plot([], [], [], "o", color=c, ms=7, mec="k", mew=0.5)[0] for c in colours]
     tails3 = [ax3.plot([], [], [], color=c, lw=2)[0] for c in colours]
     dots = [top.plot([], [], "o", color=c, ms=8, mec="k", mew=0.5)[0] for c in colours]

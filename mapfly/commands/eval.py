@@ -52,9 +52,12 @@ def _table(label: str, m: RunMetrics) -> Table:
         title=f"{label}: AVG {_fmt(m.tracking.avg)} m, min separation {_fmt(m.min_separation, 2)}, "
         f"min clearance {_fmt(m.min_clearance)} m{'' if m.safe else '  [red]UNSAFE[/red]'}",
         title_justify="left",
+        caption="metres (MSE m²): AVG/MSE/max tracking error, path = mean deviation from the scheduled path, arrive =\n"
+        "distance to the goal at the end, settle = s until within 0.1 m of it for good, clear = closest obstacle\n"
+        "approach (sphere to box), acc = peak acceleration m/s², hover = AVG around the centre of a still drone",
+        caption_justify="left",
     )
-    for col in ("drone", "AVG m", "MSE m²", "max m", "path dev m", "arrival m", "settled s", "clearance m",
-                "peak acc m/s²", "hover AVG m"):
+    for col in ("drone", "AVG", "MSE", "max", "path", "arrive", "settle", "clear", "acc", "hover"):
         table.add_column(col, justify="right")
     for d in m.drones:
         table.add_row(d.name, _fmt(d.tracking.avg), _fmt(d.tracking.mse, 4), _fmt(d.tracking.max),

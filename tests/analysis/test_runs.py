@@ -108,3 +108,12 @@ def test_missing_log_is_skipped_and_all_missing_is_an_error(run_dir: Path, tmp_p
     (part / "1.csv").unlink()
     with pytest.raises(Exception, match="no drone of the bundle has a flight log"):
         load_run(part).evaluate()
+
+
+def test_package_exports_the_demo_api(run_dir: Path) -> None:
+    import analysis
+
+    assert analysis.evaluate_run(run_dir).tracking.avg == pytest.approx(0.04, abs=1e-5)
+    assert callable(analysis.plot_run) and callable(analysis.plot_bundle) and callable(analysis.animate)
+    with pytest.raises(AttributeError):
+        _ = analysis.no_such_name
