@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +20,8 @@ from mapfly.cli import main
 from sim.faults import Faults
 from uploader import Flight, FlightOptions, PreflightError, fly
 from uploader.simlink import simulate
+
+ROOT = Path(__file__).resolve().parents[2]
 
 #: Fast take-off and landing keep each flight short; the trajectory part is flown as compiled.
 QUICK = FlightOptions(takeoff_speed=0.8, land_speed=0.8, settle=0.3, log_rate=50)
@@ -175,3 +181,51 @@ def test_dry_run_uploads_and_verifies_without_taking_off(bundles, tmp_path) -> N
     assert result.ok and result.stage == "done"
     assert [d.outcome for d in result.drones] == ["dry-run"] * 4
     assert result.start_skew_ms is None
+
+
+def test_hover_on_fault_holds_the_others_then_lands_them(bundles, tmp_path) -> None:
+    bundle = read_bundle(bundles["thesis4"])
+    options = dataclasses.replace(QUICK, on_fault="hover", hover_time=1.5)
+    with simulate(bundle, noise=0.0, faults=Faults(silence={1: 6.0})) as sim:
+        result = fly(bundles["thesis4"], sim.uris, options, run_dir=tmp_path / "run")
+    assert not result.ok and result.stage == "flight"
+    assert [d.outcome for d in result.drones] == ["landed early", "failed", "landed early", "landed early"]
+    silent_end = _log(tmp_path / "run" / "2.csv")[-1, 0]
+    for name in ("1", "3", "4"):
+        log = _log(tmp_path / "run" / f"{name}.csv")
+        held = (log[:, 0] > silent_end + 0.7) & (log[:, 0] < silent_end + 0.5 + 1.5)
+        assert held.sum() > 30 and np.all(log[held, 3] > 0.9)  # held at flight height (1 m) ...
+        assert log[-1, 3] < 0.1  # ... then landed
+
+
+def test_low_battery_is_refused(bundles, tmp_path) -> None:
+    bundle = read_bundle(bundles["thesis4"])
+    with simulate(bundle, noise=0.0, faults=Faults(vbat={3: 3.5})) as sim:
+        result = fly(bundles["thesis4"], sim.uris, QUICK, run_dir=tmp_path / "run")
+        assert not any(sim.swarm.snapshot().motors_on)
+    assert result.stage == "preflight"
+    assert result.reason == "refused before take-off: drone 4: battery 3.50 V below 3.80 V"
+
+
+def test_sigterm_in_flight_lands_every_drone(bundles, tmp_path) -> None:
+    run_dir = tmp_path / "run"
+    cmd = [sys.executable, "-m", "mapfly", "go", str(bundles["thesis4"]), "--sim", "--sim-noise", "0", "--json",
+           "--run-dir", str(run_dir)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not (run_dir / "1.csv").exists():  # the logs open at take-off
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == exitcodes.INTERRUPTED
+    assert json.loads(out)["ok"] is False
+    meta = json.loads((run_dir / "run.json").read_text())
+    assert meta["stage"] == "interrupted" and [d["outcome"] for d in meta["drones"]] == ["interrupted"] * 4
+    for d in meta["drones"]:
+        log = _log(run_dir / d["log"])
+        assert log[:, 3].max() > 0.3 and log[-1, 3] < 0.1  # it was up, and it came down
