@@ -18,6 +18,7 @@ class Port(IntEnum):
     MEM = 4
     LOG = 5
     SETPOINT_HL = 8
+    SUPERVISOR = 9
     PLATFORM = 13
     LINK = 15
 

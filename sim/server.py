@@ -27,6 +27,7 @@ from sim.memory import MemoryService
 from sim.params import CRAZYFLIE_21, Vehicle
 from sim.paramservice import ParamService
 from sim.planner import State
+from sim.supervisor import SupervisorService
 from sim.swarm import Swarm
 from sim.toc import LOG_VARIABLES
 
@@ -64,6 +65,7 @@ class _Drone:
         self.params = ParamService(swarm, index)
         self.logs = LogService()
         self.memory = MemoryService(swarm.memories[index])
+        self.supervisor = SupervisorService(swarm, index)
 
 
 def find_free_base_port(n: int, *, host: str = "127.0.0.1", low: int = 20000, high: int = 40000) -> int:
@@ -244,6 +246,8 @@ class SimSwarm:
             return drone.logs.handle(packet, t)
         if port == Port.MEM:
             return drone.memory.handle(packet)
+        if port == Port.SUPERVISOR:
+            return drone.supervisor.handle(packet, t)
         if port == Port.SETPOINT_HL and packet.channel == 0:
             try:
                 command = commands.decode(packet.data, t)

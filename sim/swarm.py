@@ -97,13 +97,15 @@ class Swarm:
         t = self.t
         yaw = self.yaw
         segments = [p.tick(t, self.est_pos[i], self.est_vel[i], float(yaw[i])) for i, p in enumerate(self.planners)]
-        active = np.array([s is not None for s in segments])
+        chosen = [(i, s) for i, s in enumerate(segments) if s is not None]
+        active = np.zeros(self.n, dtype=bool)
         sp_jerk = np.zeros((self.n, 3))
         sp_yaw_rate = np.zeros(self.n)
-        if active.any():
-            index = np.flatnonzero(active)
-            chosen: list[pptraj.Segment] = [segments[i] for i in index]  # type: ignore[misc]
-            flat = pptraj.evaluate(np.stack([s.coeffs for s in chosen]), t - np.array([s.origin for s in chosen]))
+        if chosen:
+            index = np.array([i for i, _ in chosen])
+            active[index] = True
+            coeffs = np.stack([s.coeffs for _, s in chosen])
+            flat = pptraj.evaluate(coeffs, t - np.array([s.origin for _, s in chosen]))
             self.sp_pos[index], self.sp_vel[index], self.sp_acc[index] = flat.pos, flat.vel, flat.acc
             self.sp_yaw[index], sp_jerk[index], sp_yaw_rate[index] = flat.yaw, flat.jerk, flat.yaw_rate
             for k, i in enumerate(index):

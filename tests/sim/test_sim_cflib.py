@@ -160,3 +160,19 @@ def test_zero_setpoint_on_close_cuts_motors(make_swarm, connect) -> None:
     scf.cf.commander.send_setpoint(0, 0, 0, 0)
     time.sleep(0.1)
     assert not swarm.snapshot().motors_on[0]
+
+
+def test_supervisor_reports_flight_and_disarm_cuts_motors(make_swarm, connect) -> None:
+    swarm = make_swarm(1, noise=0.0)
+    cf = connect(swarm.uris[0]).cf
+    assert within(WAIT, lambda: cf.supervisor.is_armed) and not within(WAIT, lambda: cf.supervisor.is_flying)
+    cf.high_level_commander.takeoff(0.5, 1.0)
+    time.sleep(0.3)
+    assert within(WAIT, lambda: cf.supervisor.is_flying)
+    assert within(WAIT, lambda: cf.supervisor.hl_control_active)
+    time.sleep(1.0)
+    assert within(WAIT, lambda: cf.supervisor.hl_traj_finished)
+    cf.supervisor.send_arming_request(False)
+    time.sleep(0.3)
+    assert not within(WAIT, lambda: cf.supervisor.is_armed)
+    assert not swarm.snapshot().motors_on[0]
