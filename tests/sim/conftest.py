@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 from collections.abc import Callable, Iterator
 
@@ -26,8 +27,14 @@ def make_swarm() -> Iterator[Callable[..., SimSwarm]]:
     started: list[SimSwarm] = []
 
     def make(n: int, **kwargs: object) -> SimSwarm:
-        swarm = SimSwarm(n, base_port=find_free_base_port(n), **kwargs)  # type: ignore[arg-type]
-        swarm.start()
+        for attempt in itertools.count():  # another run may take the ports between the check and the bind
+            swarm = SimSwarm(n, base_port=find_free_base_port(n), **kwargs)  # type: ignore[arg-type]
+            try:
+                swarm.start()
+                break
+            except OSError:
+                if attempt >= 4:
+                    raise
         started.append(swarm)
         return swarm
 
