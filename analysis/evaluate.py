@@ -19,18 +19,21 @@ from analysis.metrics import (
     error_stats,
     hover_stats,
     min_separation,
-    obstacle_distance,
     peak_acceleration,
     polyline_distance,
 )
 from analysis.reference import Intent
 from mapf.errors import ModelError
-from mapf.model import Box
+from mapf.model import Scene
 
 #: Common time grid step (s) for inter-drone separation: 100 Hz, the firmware planner's rate.
 GRID_DT = 0.01
 #: A drone has arrived once it stays within this distance (m) of its goal.
 SETTLE_RADIUS = 0.1
+#: Shortfalls not counted as violations, the compiler's verification tolerances: normalised separation (≈ 1 mm on
+#: the 0.24 m horizontal radius) and clearance (m; a plan may touch the limit exactly, quantised to 1 mm).
+SEPARATION_TOL = 5e-3
+CLEARANCE_TOL = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,8 +115,8 @@ class RunMetrics:
 
     @property
     def safe(self) -> bool:
-        """No two bodies overlapped and no drone's obstacle sphere touched a box."""
-        return self.min_separation >= 1.0 and self.min_clearance >= 0.0
+        """No two bodies overlapped and no obstacle sphere entered a box or a wall (within the tolerances)."""
+        return self.min_separation >= 1.0 - SEPARATION_TOL and self.min_clearance >= -CLEARANCE_TOL
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -144,14 +147,15 @@ def settle_time(flight: Flight, goal: np.ndarray, radius: float = SETTLE_RADIUS)
 
 
 def evaluate_flights(
-    flights: Sequence[Flight], missions: Sequence[Mission], obstacles: Sequence[Box], duration: float
+    flights: Sequence[Flight], missions: Sequence[Mission], scene: Scene | None, duration: float
 ) -> RunMetrics:
-    """Compare each flight with its mission over [0, duration]; flights and missions are matched by name."""
+    """Compare each flight with its mission over [0, duration]; flights and missions are matched by name.
+
+    Clearance is the compiler's: gap between a drone's obstacle sphere and the nearest box or arena wall (m)."""
     by_name = {f.name: f for f in flights}
     missing = [m.name for m in missions if m.name not in by_name]
     if missing:
         raise ModelError(f"evaluation: no flight log for drone(s) {', '.join(missing)}")
-    boxes = tuple(obstacles)
     drones, pooled = [], []
     for m in missions:
         f = by_name[m.name]
@@ -171,7 +175,8 @@ def evaluate_flights(
                 path_deviation=error_stats(polyline_distance(p, m.path)),
                 arrival_error=float(np.linalg.norm(f.at(np.array([duration]))[0] - m.goal)),
                 settle_time=settle_time(f, m.goal),
-                min_clearance=float(np.min(obstacle_distance(p, boxes), initial=np.inf)) - m.obstacle_radius,
+                min_clearance=float(np.min(scene.clearance(p), initial=np.inf)) - m.obstacle_radius
+                if scene is not None else float("inf"),
                 peak_acceleration=accel,
                 hover=hover_stats(p) if still else None,
             )

@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mapf.model import Box
 from mapf.validate import separation_radii
 
 #: Points × segments handled per block in `polyline_distance`, to bound memory on long logs.
@@ -87,17 +86,6 @@ def min_separation(t: np.ndarray, positions: np.ndarray, radii: np.ndarray) -> S
         if d[j, n] < best.value:
             best = Separation(float(d[j, n]), (i, i + 1 + int(j)), float(t[n]))
     return best
-
-
-def obstacle_distance(points: np.ndarray, obstacles: tuple[Box, ...]) -> np.ndarray:
-    """Distance (n,) from each point (n, 3) to the nearest obstacle box surface (0 inside; inf with no boxes)."""
-    pts = np.asarray(points, dtype=float).reshape(-1, 3)
-    if not obstacles:
-        return np.full(len(pts), np.inf)
-    lo = np.array([b.lo for b in obstacles])
-    hi = np.array([b.hi for b in obstacles])
-    gap = np.maximum(np.maximum(lo[None] - pts[:, None], pts[:, None] - hi[None]), 0.0)  # (n, b, 3)
-    return np.linalg.norm(gap, axis=2).min(axis=1)
 
 
 @dataclass(frozen=True)

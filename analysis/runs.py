@@ -96,8 +96,7 @@ class Run:
         ms = tuple(m for m in missions(self.bundle, reference or default_reference(self.bundle)) if m.name in logged)
         if not ms:
             raise InputError("no drone of the bundle has a flight log", str(self.path))
-        scene = self.bundle.scene
-        return evaluate_flights(self.flights, ms, scene.obstacles if scene is not None else (), self.bundle.duration)
+        return evaluate_flights(self.flights, ms, self.bundle.scene, self.bundle.duration)
 
 
 def load_run(run_dir: str | Path) -> Run:

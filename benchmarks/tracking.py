@@ -209,8 +209,7 @@ def evaluate_method(method: str, scenario: str, bundles: dict[str, Any], noise: 
     step_starts = np.unique(np.concatenate([np.asarray(d.schedule)[:, 0] for d in bundle.drones]))
     steps = step_starts if method == "goto" else TimeWarp(np.asarray(bundle.time_warp)).flight_time(step_starts)
     flights = tuple(Flight(m.name, t, states.pos[i], states.vel[i]) for i, m in enumerate(ms))
-    obstacles = scene.obstacles if scene is not None else ()
-    metrics = evaluate_flights(flights, ms, obstacles, end)
+    metrics = evaluate_flights(flights, ms, scene, end)
     w = (t >= 0) & (t <= end)
     peak = max(peak_acceleration(t[w], states.vel[i][w]) for i in range(len(ms)))
     return Flown(scenario, method, noise, metrics, peak, flights, ms, steps)
@@ -269,9 +268,11 @@ def scenario_figure(runs: list[Flown], scene: Scene | None, title: str) -> objec
         c = METHOD_COLOURS[fl.method]
         err_ax.plot(t[w], err.mean(axis=0), color=c, lw=1.8, label=f"{fl.method} (mean over drones)")
         err_ax.fill_between(t[w], err.min(axis=0), err.max(axis=0), color=c, alpha=0.15)
-        for s in fl.step_times:
-            err_ax.axvline(s, color=c, lw=0.5, alpha=0.25)
-    err_ax.set_xlabel("flight time since start (s); faint lines: schedule step starts (corners, waits)")
+        if len(fl.missions) <= 4:  # with many drones the step starts fill the axis
+            for s in fl.step_times:
+                err_ax.axvline(s, color=c, lw=0.5, alpha=0.25)
+    err_ax.set_xlabel("flight time since start (s)" + ("; faint lines: schedule step starts (corners, waits)"
+                                                       if len(runs[0].missions) <= 4 else ""))
     err_ax.set_ylabel("tracking error (m)")
     err_ax.set_ylim(bottom=0)
     err_ax.grid(alpha=0.3)
@@ -280,26 +281,31 @@ def scenario_figure(runs: list[Flown], scene: Scene | None, title: str) -> objec
     return fig
 
 
-def summary_figure(rows: list[dict[str, object]]) -> object:
-    """Mean tracking error per scenario and method (log scale), annotated."""
+def summary_figure(rows: list[dict[str, object]], noises: tuple[float, ...]) -> object:
+    """Mean tracking error per scenario and method, one panel per noise level, annotated; failures marked."""
     from matplotlib.figure import Figure
 
     scen = list(dict.fromkeys(str(r["scenario"]) for r in rows))
-    fig = Figure(figsize=(13, 5.5), dpi=100, layout="constrained")
-    ax = fig.add_subplot()
+    fig = Figure(figsize=(13, 4.5 * len(noises)), dpi=100, layout="constrained")
     width = 0.27
     x = np.arange(len(scen))
-    for k, method in enumerate(METHODS):
-        vals = [next((float(r["mean_error"]) for r in rows if r["scenario"] == s and r["method"] == method  # type: ignore[arg-type]
-                      and r["mean_error"] is not None), np.nan) for s in scen]
-        bars = ax.bar(x + (k - 1) * width, vals, width, color=METHOD_COLOURS[method], label=method)
-        ax.bar_label(bars, labels=["failed" if np.isnan(v) else f"{v:.3f}" for v in vals], fontsize=8, padding=2)
-    ax.set_xticks(x, scen, rotation=12)
-    ax.set_yscale("log")
-    ax.set_ylabel("mean tracking error (m, log scale)")
-    ax.set_title("Tracking error in the simulator: the seed's go_to steps vs linear vs smoothed bundles", fontsize=13)
-    ax.legend()
-    ax.grid(axis="y", alpha=0.3, which="both")
+    for p, noise in enumerate(noises):
+        ax = fig.add_subplot(len(noises), 1, p + 1)
+        for k, method in enumerate(METHODS):
+            found = {str(r["scenario"]): r["mean_error"] for r in rows if r["method"] == method and r["noise"] == noise}
+            vals = np.array([np.nan if found.get(s) is None else float(found[s]) for s in scen])  # type: ignore[arg-type]
+            bars = ax.bar(x + (k - 1) * width, np.nan_to_num(vals), width, color=METHOD_COLOURS[method], label=method)
+            ax.bar_label(bars, labels=["not\ncompiled" if np.isnan(v) else f"{v:.3f}" for v in vals], fontsize=8,
+                         padding=2)
+        ax.set_xticks(x, scen)
+        ax.set_ylabel("mean tracking error (m)")
+        ax.set_ylim(0, None)
+        ax.margins(y=0.15)
+        ax.set_title(f"position noise {noise * 100:g} cm", fontsize=11)
+        ax.legend(loc="upper left")
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle("Tracking error in the simulator: the seed's go_to steps vs the linear and the smoothed bundle",
+                 fontsize=13, weight="bold")
     return fig
 
 
@@ -335,7 +341,7 @@ def markdown(rows: list[dict[str, object]], noises: tuple[float, ...], elapsed: 
            "seed). Errors in metres against each method's own intent at the same instant (schedule at constant",
            "velocity for goto and linear, the compiled trajectory for smooth); path deviation is time-free (distance",
            "to the scheduled polyline); separation ellipsoid-normalised (≥ 1 safe); clearance = obstacle sphere to",
-           "nearest box (≥ 0 safe); duration = time until every drone stays within 0.1 m of its goal.", "",
+           "nearest box or wall (≥ 0 safe); duration = time until every drone stays within 0.1 m of its goal.", "",
            f"Total run time {elapsed:.0f} s.", ""]
     for noise in noises:
         sub = [r for r in rows if r["noise"] == noise]
@@ -403,7 +409,7 @@ def main(argv: list[str] | None = None) -> int:
             bar.advance(task)
     elapsed = time.perf_counter() - started
     rows = [r.row() for r in flown]
-    save_figure(summary_figure([r for r in rows if r["noise"] == noises[0]]), out / "tracking_summary.png")
+    save_figure(summary_figure(rows, noises), out / "tracking_summary.png")
     _atomic_text(out / "tracking.md", markdown(rows, noises, elapsed))
     _atomic_text(out / "tracking.json", json.dumps({"runs": rows}, indent=1) + "\n")
     if args.json:

@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from rich import box
 from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
@@ -28,8 +29,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "[0, duration] (t = 0 at the synchronised start). AVG = mean distance, MSE = mean squared distance, max =\n"
         "worst sample (the seed's definitions). Also: time-free deviation from the scheduled path, arrival error\n"
         "at the goal, minimum inter-drone separation (ellipsoid-normalised, 1.0 = bodies touching), minimum\n"
-        "clearance (obstacle sphere to nearest box, m; < 0 = touching), hover statistics of still drones, and over\n"
-        "several runs the best and worst flights.",
+        "clearance (obstacle sphere to nearest box or wall, m; < 0 = inside), hover statistics of still drones,\n"
+        "and over several runs the best and worst flights. Measured on the logged (estimated) positions.",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -49,21 +50,26 @@ def _fmt(x: float | None, digits: int = 3) -> str:
 
 def _table(label: str, m: RunMetrics) -> Table:
     table = Table(
+        box=box.SIMPLE_HEAD,
         title=f"{label}: AVG {_fmt(m.tracking.avg)} m, min separation {_fmt(m.min_separation, 2)}, "
         f"min clearance {_fmt(m.min_clearance)} m{'' if m.safe else '  [red]UNSAFE[/red]'}",
         title_justify="left",
-        caption="metres (MSE m²): AVG/MSE/max tracking error, path = mean deviation from the scheduled path, arrive =\n"
-        "distance to the goal at the end, settle = s until within 0.1 m of it for good, clear = closest obstacle\n"
-        "approach (sphere to box), acc = peak acceleration m/s², hover = AVG around the centre of a still drone",
+        caption="metres (MSE m²): AVG/MSE/max tracking error, path = mean deviation from the scheduled path, goal = "
+        "distance to the goal at the end, settle = s until within 0.1 m of it for good, clear = closest obstacle "
+        "approach (sphere to box or wall), acc = peak acceleration m/s², hover = AVG around the centre of a still "
+        "drone",
         caption_justify="left",
     )
-    for col in ("drone", "AVG", "MSE", "max", "path", "arrive", "settle", "clear", "acc", "hover"):
-        table.add_column(col, justify="right")
+    hover = any(d.hover is not None for d in m.drones)
+    for col in ("drone", "AVG", "MSE", "max", "path", "goal", "settle", "clear", "acc", *(("hover",) if hover else ())):
+        table.add_column(col, justify="right", no_wrap=True)
     for d in m.drones:
-        table.add_row(d.name, _fmt(d.tracking.avg), _fmt(d.tracking.mse, 4), _fmt(d.tracking.max),
-                      _fmt(d.path_deviation.avg), _fmt(d.arrival_error), _fmt(d.settle_time, 1),
-                      _fmt(d.min_clearance), _fmt(d.peak_acceleration, 2),
-                      "" if d.hover is None else _fmt(d.hover.stats.avg))
+        cells = [d.name, _fmt(d.tracking.avg), f"{d.tracking.mse:.1e}", _fmt(d.tracking.max),
+                 _fmt(d.path_deviation.avg), _fmt(d.arrival_error), _fmt(d.settle_time, 1), _fmt(d.min_clearance),
+                 _fmt(d.peak_acceleration, 2)]
+        if hover:
+            cells.append("" if d.hover is None else _fmt(d.hover.stats.avg))
+        table.add_row(*cells)
     return table
 
 

@@ -11,7 +11,7 @@ from analysis.evaluate import Flight, Mission, best_and_worst, evaluate_flights,
 from analysis.reference import ScheduleIntent, TimeWarp
 from analysis.runs import read_log
 from mapf.errors import InputError, ModelError
-from mapf.model import Box
+from mapf.model import Box, Scene
 
 BODY = np.array([0.12, 0.12, 0.3])
 
@@ -39,7 +39,8 @@ def _flights() -> tuple[Flight, Flight]:
 
 def test_metrics_of_known_flights() -> None:
     board = Box(np.array([0.0, -1.0, 0.0]), np.array([2.0, -0.5, 0.5]))  # 0.4 m to the side of A, 0.5 m below
-    m = evaluate_flights(_flights(), _missions(), (board,), duration=4.0)
+    hall = Scene(Box(np.full(3, -10.0), np.full(3, 10.0)), (board,))  # walls far away
+    m = evaluate_flights(_flights(), _missions(), hall, duration=4.0)
     a, b = m.drones
     assert a.tracking.avg == pytest.approx(0.1) and a.tracking.max == pytest.approx(0.1)
     assert a.tracking.mse == pytest.approx(0.01)
@@ -58,10 +59,10 @@ def test_metrics_of_known_flights() -> None:
 
 
 def test_pooled_tracking_and_json() -> None:
-    m = evaluate_flights(_flights(), _missions(), (), duration=4.0)
+    m = evaluate_flights(_flights(), _missions(), None, duration=4.0)
     assert m.tracking.avg == pytest.approx(0.075)
     j = m.to_json()
-    assert j["min_clearance"] is None  # no boxes
+    assert j["min_clearance"] is None  # no scene
     assert [d["name"] for d in j["drones"]] == ["A", "B"]
     assert j["drones"][0]["avg"] == pytest.approx(0.1)
 
@@ -69,14 +70,14 @@ def test_pooled_tracking_and_json() -> None:
 def test_a_collision_is_reported_unsafe() -> None:
     fa, fb = _flights()
     fb = Flight("B", fa.t, fa.position + np.array([0, 0.1, 0.2]))
-    m = evaluate_flights((fa, fb), _missions(), (), duration=4.0)
+    m = evaluate_flights((fa, fb), _missions(), None, duration=4.0)
     assert m.min_separation == pytest.approx(np.linalg.norm([0, 0.1 / 0.24, 0.2 / 0.6]))
     assert not m.safe
 
 
 def test_missing_flight_is_an_error() -> None:
     with pytest.raises(ModelError, match="no flight log for drone"):
-        evaluate_flights(_flights()[:1], _missions(), (), duration=4.0)
+        evaluate_flights(_flights()[:1], _missions(), None, duration=4.0)
 
 
 def test_settle_time() -> None:
@@ -87,9 +88,9 @@ def test_settle_time() -> None:
 
 
 def test_best_and_worst_across_runs() -> None:
-    m1 = evaluate_flights(_flights(), _missions(), (), duration=4.0)
+    m1 = evaluate_flights(_flights(), _missions(), None, duration=4.0)
     fa, fb = _flights()
-    m2 = evaluate_flights((Flight("A", fa.t, fa.position - np.array([0, 0.2, 0])), fb), _missions(), (), duration=4.0)
+    m2 = evaluate_flights((Flight("A", fa.t, fa.position - np.array([0, 0.2, 0])), fb), _missions(), None, duration=4.0)
     bw = best_and_worst([("run1", m1), ("run2", m2)])
     assert (bw["best_avg"].run, bw["best_avg"].drone) in {("run1", "B"), ("run2", "B")}
     assert (bw["worst_avg"].run, bw["worst_avg"].drone) == ("run2", "A")
@@ -122,3 +123,11 @@ def test_bad_log_names_file_and_line(tmp_path: Path, text: str, line: int, what:
     with pytest.raises(InputError, match=what) as info:
         read_log(path)
     assert info.value.file == str(path) and info.value.line == line
+
+
+def test_clearance_counts_arena_walls() -> None:
+    room = Scene(Box(np.array([-0.5, -0.5, 0.0]), np.array([2.5, 2.5, 3.0])))
+    m = evaluate_flights(_flights(), _missions(), room, duration=4.0)
+    # A flies at y = −0.1, 0.4 m from the y = −0.5 wall; its obstacle sphere is 0.15 m.
+    assert m.drones[0].min_clearance == pytest.approx(0.4 - 0.15)
+    assert m.min_clearance == pytest.approx(0.25)

@@ -11,12 +11,10 @@ from analysis.metrics import (
     error_stats,
     hover_stats,
     min_separation,
-    obstacle_distance,
     peak_acceleration,
     polyline_distance,
 )
 from analysis.reference import ScheduleIntent, TimeWarp
-from mapf.model import Box
 
 
 def test_error_stats_are_the_seeds_avg_mse_max() -> None:
@@ -73,13 +71,6 @@ def test_min_separation_is_ellipsoid_normalised() -> None:
 def test_min_separation_of_one_drone_is_infinite() -> None:
     sep = min_separation(np.arange(3.0), np.zeros((1, 3, 3)), np.ones((1, 3)))
     assert sep.value == np.inf and sep.pair is None
-
-
-def test_obstacle_distance() -> None:
-    box = Box(np.array([0, 0, 0.0]), np.array([1, 1, 1.0]))
-    pts = np.array([[0.5, 0.5, 1.5], [2, 2, 0.5], [0.5, 0.5, 0.5]])
-    assert obstacle_distance(pts, (box,)) == pytest.approx([0.5, np.sqrt(2), 0.0])
-    assert np.all(np.isinf(obstacle_distance(pts, ())))
 
 
 def test_hover_stats_centre_and_spread() -> None:
