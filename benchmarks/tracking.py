@@ -227,15 +227,17 @@ def _projection(flown: Flown) -> tuple[int, int]:
 
 
 def scenario_figure(runs: list[Flown], scene: Scene | None, title: str) -> object:
-    """Per method the flown paths over the schedule's (projected), and tracking error over time with the
-    schedule's step starts marked: where the go_to and linear methods lag, linger and cut corners."""
+    """Per method the flown paths over the schedule's (projected; a ring marks the worst error), tracking error
+    over time, and one drone's speed against its intended speed: where go_to lingers (speed falls to zero at each
+    vertex) and the linear baseline overshoots corners (speed steps the drone cannot follow)."""
     from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle
 
-    fig = Figure(figsize=(16, 9), dpi=100, layout="constrained")
-    grid = fig.add_gridspec(2, len(runs), height_ratios=(1.6, 1))
+    fig = Figure(figsize=(16, 12), dpi=100, layout="constrained")
+    grid = fig.add_gridspec(3, len(runs), height_ratios=(1.6, 0.8, 0.8))
     ax_i, ax_j = _projection(runs[0])
     names = "xyz"
+    focus = int(np.argmax([len(m.path) for m in runs[0].missions]))  # the drone with the most schedule steps
     for k, fl in enumerate(runs):
         ax = fig.add_subplot(grid[0, k])
         if scene is not None:
@@ -243,15 +245,22 @@ def scenario_figure(runs: list[Flown], scene: Scene | None, title: str) -> objec
                 ax.add_patch(Rectangle((b.lo[ax_i], b.lo[ax_j]), b.size[ax_i], b.size[ax_j], facecolor="#d9822b",
                                        edgecolor="#8a4b0f", alpha=0.35))
         colours = drone_colours(len(fl.missions))
+        worst = (-1.0, np.zeros(3))
         for m, f, c in zip(fl.missions, fl.flights, colours, strict=True):
-            w = (f.t >= 0) & (f.t <= fl.metrics.duration + SETTLE_AFTER)
+            w = (f.t >= 0) & (f.t <= fl.metrics.duration)
             ax.plot(m.path[:, ax_i], m.path[:, ax_j], color="k", lw=0.8, ls=":", alpha=0.7)
             ax.plot(f.position[w, ax_i], f.position[w, ax_j], color=c, lw=1.4)
             ax.scatter(m.path[:, ax_i], m.path[:, ax_j], color="k", s=6, zorder=4)
+            err = np.linalg.norm(f.position[w] - m.intent.position(f.t[w]), axis=1)
+            if len(err) and err.max() > worst[0]:
+                worst = (float(err.max()), f.position[w][int(err.argmax())])
+        ax.scatter(worst[1][ax_i], worst[1][ax_j], s=260, facecolor="none", edgecolor="red", lw=2, zorder=6,
+                   label=f"worst error {worst[0]:.2f} m")
+        ax.legend(loc="lower right", fontsize=8)
         d = fl.metrics
-        ax.set_title(f"{fl.method}: mean {d.tracking.avg:.3f} m, max {d.tracking.max:.2f} m, "
-                     f"path dev {np.mean([x.path_deviation.avg for x in d.drones]):.3f} m", fontsize=10,
-                     color=METHOD_COLOURS[fl.method])
+        ax.set_title(f"{fl.method}: mean {d.tracking.avg:.3f} m, path dev "
+                     f"{np.mean([x.path_deviation.avg for x in d.drones]):.3f} m, min sep {d.min_separation:.2f}",
+                     fontsize=10, color=METHOD_COLOURS[fl.method])
         ax.set_aspect("equal")
         ax.set_xlabel(f"{names[ax_i]} (m)")
         ax.set_ylabel(f"{names[ax_j]} (m)")
@@ -260,23 +269,34 @@ def scenario_figure(runs: list[Flown], scene: Scene | None, title: str) -> objec
             ax.set_xlim(scene.arena.lo[ax_i], scene.arena.hi[ax_i])
             ax.set_ylim(scene.arena.lo[ax_j], scene.arena.hi[ax_j])
     err_ax = fig.add_subplot(grid[1, :])
+    speed_ax = fig.add_subplot(grid[2, :], sharex=err_ax)
+    few = len(runs[0].missions) <= 4  # with many drones the step starts would fill the axis
     for fl in runs:
         t = fl.flights[0].t
         w = (t >= 0) & (t <= fl.metrics.duration)
         err = np.stack([np.linalg.norm(f.position[w] - m.intent.position(t[w]), axis=1)
                         for f, m in zip(fl.flights, fl.missions, strict=True)])
         c = METHOD_COLOURS[fl.method]
-        err_ax.plot(t[w], err.mean(axis=0), color=c, lw=1.8, label=f"{fl.method} (mean over drones)")
+        err_ax.plot(t[w], err.mean(axis=0), color=c, lw=1.8, label=f"{fl.method} (mean over drones; band: min–max)")
         err_ax.fill_between(t[w], err.min(axis=0), err.max(axis=0), color=c, alpha=0.15)
-        if len(fl.missions) <= 4:  # with many drones the step starts fill the axis
+        f, m = fl.flights[focus], fl.missions[focus]
+        intended = np.linalg.norm(np.gradient(m.intent.position(t[w]), t[w], axis=0), axis=1)
+        speed_ax.plot(t[w], np.linalg.norm(f.velocity[w], axis=1), color=c, lw=1.6, label=f"{fl.method} flown")
+        speed_ax.plot(t[w], intended, color=c, lw=1.0, ls="--", alpha=0.8, label=f"{fl.method} intended")
+        if few:
             for s in fl.step_times:
-                err_ax.axvline(s, color=c, lw=0.5, alpha=0.25)
-    err_ax.set_xlabel("flight time since start (s)" + ("; faint lines: schedule step starts (corners, waits)"
-                                                       if len(runs[0].missions) <= 4 else ""))
+                for ax in (err_ax, speed_ax):
+                    ax.axvline(s, color=c, lw=0.5, alpha=0.25)
     err_ax.set_ylabel("tracking error (m)")
     err_ax.set_ylim(bottom=0)
     err_ax.grid(alpha=0.3)
-    err_ax.legend(loc="upper right")
+    err_ax.legend(loc="upper right", fontsize=9)
+    speed_ax.set_xlabel("flight time since start (s)" + ("; faint lines: schedule step starts (corners, waits)"
+                                                         if few else ""))
+    speed_ax.set_ylabel(f"speed of drone {runs[0].missions[focus].name} (m/s)")
+    speed_ax.set_ylim(bottom=0)
+    speed_ax.grid(alpha=0.3)
+    speed_ax.legend(loc="upper right", fontsize=8, ncol=3)
     fig.suptitle(title, fontsize=14, weight="bold")
     return fig
 
