@@ -306,11 +306,11 @@ def summary_figure(rows: list[dict[str, object]], noises: tuple[float, ...]) -> 
     from matplotlib.figure import Figure
 
     scen = list(dict.fromkeys(str(r["scenario"]) for r in rows))
-    fig = Figure(figsize=(13, 4.5 * len(noises)), dpi=100, layout="constrained")
+    fig = Figure(figsize=(13, 4.2 * (len(noises) + 1)), dpi=100, layout="constrained")
     width = 0.27
     x = np.arange(len(scen))
     for p, noise in enumerate(noises):
-        ax = fig.add_subplot(len(noises), 1, p + 1)
+        ax = fig.add_subplot(len(noises) + 1, 1, p + 1)
         for k, method in enumerate(METHODS):
             found = {str(r["scenario"]): r["mean_error"] for r in rows if r["method"] == method and r["noise"] == noise}
             vals = np.array([np.nan if found.get(s) is None else float(found[s]) for s in scen])  # type: ignore[arg-type]
@@ -324,6 +324,23 @@ def summary_figure(rows: list[dict[str, object]], noises: tuple[float, ...]) -> 
         ax.set_title(f"position noise {noise * 100:g} cm", fontsize=11)
         ax.legend(loc="upper left")
         ax.grid(axis="y", alpha=0.3)
+    ax = fig.add_subplot(len(noises) + 1, 1, len(noises) + 1)
+    for k, method in enumerate(METHODS):
+        found = {str(r["scenario"]): r["min_separation"] for r in rows
+                 if r["method"] == method and r["noise"] == noises[0]}
+        vals = np.array([np.nan if found.get(s) is None else float(found[s]) for s in scen])  # type: ignore[arg-type]
+        bars = ax.bar(x + (k - 1) * width, np.nan_to_num(vals), width, color=METHOD_COLOURS[method], label=method)
+        ax.bar_label(bars, labels=["" if np.isnan(v) else f"{v:.2f}" for v in vals], fontsize=8, padding=2)
+    ax.axhline(1.0, color="red", lw=1.2, ls="--", label="bodies touch (1.0)")
+    ax.set_yscale("log")
+    ticks = [0.125, 0.25, 0.5, 1, 2, 4, 8]
+    ax.set_yticks(ticks, [f"{v:g}" for v in ticks])
+    ax.minorticks_off()
+    ax.set_xticks(x, scen)
+    ax.set_ylabel("min separation flown (log)")
+    ax.set_title(f"closest approach of two drones, ellipsoid-normalised (noise {noises[0] * 100:g} cm)", fontsize=11)
+    ax.legend(loc="upper right", fontsize=9)
+    ax.grid(axis="y", alpha=0.3, which="both")
     fig.suptitle("Tracking error in the simulator: the seed's go_to steps vs the linear and the smoothed bundle",
                  fontsize=13, weight="bold")
     return fig
