@@ -125,10 +125,15 @@ class Planner:
             self._segment_from = t
         return cached
 
-    def _fly(self, trajectory: pptraj.Trajectory, state: State) -> None:
+    def _fly(self, trajectory: pptraj.Trajectory, state: State) -> bool:
+        """Switch to a new trajectory, unless it is not finite (a zero duration linear go_to, NaN inputs)."""
+        if not all(np.isfinite(p.coeffs).all() and np.isfinite(p.duration) for p in trajectory.pieces):
+            logger.warning("refused a command that plans a non-finite trajectory")
+            return False
         self.trajectory = trajectory
         self.state = state
         self._segment = None
+        return True
 
     def _define(self, command: DefineTrajectory) -> bool:
         if not 0 <= command.trajectory_id < N_TRAJECTORY_DEFINITIONS:
@@ -153,10 +158,11 @@ class Planner:
         zero = np.zeros(4)
         coeffs = pptraj.poly7_nojerk(command.duration, (start, zero, zero), (end, zero, zero))
         piece = pptraj.Piece(coeffs=coeffs, duration=command.duration)
-        self._fly(pptraj.Trajectory(pieces=(piece,), t_begin=command.t), State.LANDING if landing else State.FLYING)
-        return True
+        return self._fly(pptraj.Trajectory((piece,), t_begin=command.t), State.LANDING if landing else State.FLYING)
 
     def _go_to(self, command: GoTo) -> bool:
+        if command.linear and not command.duration > 0:
+            return False  # constant velocity over no time: the firmware would divide by zero
         goal = self.current_goal(command.t)
         if goal is None:
             pos, vel, acc, yaw, yaw_rate = self.last_pos, self.last_vel, np.zeros(3), self.last_yaw, 0.0
@@ -180,8 +186,7 @@ class Planner:
             end = (end_value, np.zeros(4), np.zeros(4))
         coeffs = pptraj.poly7_nojerk(command.duration, start, end)
         piece = pptraj.Piece(coeffs=coeffs, duration=command.duration)
-        self._fly(pptraj.Trajectory(pieces=(piece,), t_begin=command.t), State.FLYING)
-        return True
+        return self._fly(pptraj.Trajectory(pieces=(piece,), t_begin=command.t), State.FLYING)
 
     def _start_trajectory(self, command: StartTrajectory) -> bool:
         definition = self.definitions.get(command.trajectory_id)
@@ -216,5 +221,4 @@ class Planner:
                 shift_yaw=shift_yaw,
                 reversed=command.reversed,
             )
-        self._fly(trajectory, State.FLYING)
-        return True
+        return self._fly(trajectory, State.FLYING)

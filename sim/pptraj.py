@@ -9,6 +9,7 @@ turns into set-points for many drones at once.
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from math import factorial
 
@@ -167,6 +168,12 @@ def bezier_to_poly(points: np.ndarray, duration: float) -> np.ndarray:
         total = sum((-1) ** (j - i) * points[i] / (factorial(i) * factorial(j - i)) for i in range(j + 1))
         out[j] = total * factorial(n) / factorial(n - j)
     return out * (1.0 / duration) ** _POWERS
+
+
+def pack_poly4d(pieces: Sequence[Piece]) -> bytes:
+    """Trajectory-memory bytes of poly4d pieces: 33 little-endian float32 each (cflib Poly4D.pack layout)."""
+    rows = [np.append(np.asarray(p.coeffs, dtype=float).reshape(AXES * SIZE), p.duration) for p in pieces]
+    return np.asarray(rows, dtype="<f4").tobytes()
 
 
 def parse_poly4d(memory: bytes, offset: int, n_pieces: int) -> tuple[Piece, ...]:

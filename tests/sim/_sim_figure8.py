@@ -40,5 +40,4 @@ def pieces() -> list[pptraj.Piece]:
 
 def poly4d_bytes() -> bytes:
     """The pieces in trajectory memory layout (33 float32 each)."""
-    rows = [np.append(p.coeffs.ravel(), p.duration) for p in pieces()]
-    return np.asarray(rows, dtype="<f4").tobytes()
+    return pptraj.pack_poly4d(pieces())

@@ -147,6 +147,19 @@ def test_go_to_linear_has_constant_velocity_and_stop_idles() -> None:
     assert planner.tick(4.2, np.zeros(3), np.zeros(3), 0.0) is None
 
 
+def test_non_finite_plans_are_refused() -> None:
+    planner = _planner(pos=(0.0, 0.0, 1.0))
+    assert not planner.apply(GoTo(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, linear=True))  # zero-duration linear: ∞ speed
+    assert not planner.apply(Takeoff(0.0, float("nan"), 1.0))
+    assert planner.state is State.IDLE
+
+
+def test_pack_poly4d_matches_cflib() -> None:
+    data, pieces = _curve_bytes()
+    assert pptraj.pack_poly4d(pptraj.parse_poly4d(data, 0, 2)) == data
+    assert len(pieces) == 2
+
+
 def test_go_to_while_flying_starts_from_the_plan_state() -> None:
     planner = _planner()
     assert planner.apply(Takeoff(0.0, 1.0, 2.0))
