@@ -17,9 +17,9 @@ from sim.estimator import DEFAULT_NOISE
 from sim.faults import Faults
 from sim.server import DEFAULT_BASE_PORT, SimSwarm
 
-EPILOG = exitcodes.EPILOG.replace(
-    "  0    success (for checks: passed)", "  0    clean exit (Ctrl-C or SIGTERM)"
-)
+EPILOG = f"""exit codes:
+  {exitcodes.OK}    clean exit (stopped by Ctrl-C or SIGTERM)
+  {exitcodes.BAD_INPUT}    bad input: malformed option, unreadable positions or scene file, port in use"""
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
