@@ -38,7 +38,8 @@ def run(args: argparse.Namespace) -> int:
     run_folder = is_run(folder)
     if not run_folder and not (folder / "manifest.json").is_file():
         raise InputError("expected a run folder (run.json) or a bundle folder (manifest.json)", str(folder))
-    out = Path(args.output) if args.output else folder.resolve().with_suffix(".png")
+    here = folder.resolve()
+    out = Path(args.output) if args.output else here.parent / f"{here.name}.png"
     if out.suffix.lower() != ".png":
         raise InputError("expected a .png file name for -o", str(out))
     if args.animate and Path(args.animate).suffix.lower() != ".gif":

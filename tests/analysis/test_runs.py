@@ -117,3 +117,18 @@ def test_package_exports_the_demo_api(run_dir: Path) -> None:
     assert callable(analysis.plot_run) and callable(analysis.plot_bundle) and callable(analysis.animate)
     with pytest.raises(AttributeError):
         _ = analysis.no_such_name
+
+
+def test_plot_cli_default_output_sits_beside_the_folder(tmp_path: Path, run_dir: Path) -> None:
+    import shutil
+
+    folder = tmp_path / "run.2026-12-13T22.00"
+    shutil.copytree(run_dir / "bundle", folder)
+    assert main(["plot", str(folder)]) == 0
+    assert (tmp_path / "run.2026-12-13T22.00.png").is_file()
+
+
+def test_plot_cli_rejects_a_non_folder_and_bad_suffix(tmp_path: Path, run_dir: Path) -> None:
+    assert main(["plot", str(tmp_path)]) == 2
+    assert main(["plot", str(run_dir), "-o", str(tmp_path / "x.jpg")]) == 2
+    assert main(["plot", str(run_dir), "--animate", str(tmp_path / "x.mp4")]) == 2
