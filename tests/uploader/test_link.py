@@ -15,9 +15,9 @@ from uploader.link import CrazyflieLink
 
 @pytest.fixture
 def swarm():
-    """Two simulated drones; drone 1 stops answering 1.5 s after start."""
+    """Two simulated drones; drone 1 stops answering 1 s after start."""
     with SimSwarm(positions=np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]]), base_port=find_free_base_port(2),
-                  noise=0.0, faults=Faults(silence={1: 1.5})) as sim:
+                  noise=0.0, faults=Faults(silence={1: 1.0})) as sim:
         yield sim
 
 
@@ -35,7 +35,7 @@ def test_unreachable_port_fails_fast() -> None:
     assert time.monotonic() - t0 < 6.0  # the timeout plus closing the link (cflib joins its threads)
 
 
-def test_a_silent_drone_times_out_instead_of_hanging(swarm) -> None:
+def test_a_drone_that_never_answers_times_out() -> None:
     with SimSwarm(positions=np.zeros((1, 3)), base_port=find_free_base_port(1),
                   faults=Faults(silence={0: 0.0})) as mute:
         link = CrazyflieLink(mute.uris[0], timeout=0.5)
@@ -43,14 +43,20 @@ def test_a_silent_drone_times_out_instead_of_hanging(swarm) -> None:
         with pytest.raises(LinkError, match=r"no answer within 0\.5 s"):
             link.connect()
         assert time.monotonic() - t0 < 4.0  # the timeout plus closing the link
+
+
+def test_a_drone_that_falls_silent_times_out_instead_of_hanging(swarm) -> None:
     link = _connected(swarm.uris[1])
     try:
-        time.sleep(max(0.0, 1.6 - swarm.clock()))
+        link.start_logging(100)
+        time.sleep(0.1)
+        assert link.silent_for < 0.1
+        time.sleep(max(0.0, 1.1 - swarm.clock()))
         with pytest.raises(LinkError, match=r"no answer within 1 s while setting hlCommander\.groupmask"):
             link.set_param("hlCommander.groupmask", 3)
         with pytest.raises(LinkError, match="trajectory upload stalled for 1 s"):
             link.write_trajectory(bytes(100))
-        assert link.silent_for > 0.3
+        assert link.silent_for > 1.0  # no log packet since it fell silent
     finally:
         link.close()
 
