@@ -117,12 +117,15 @@ def test_figure8_logged_estimate_follows_the_polynomial(make_swarm, connect) -> 
     t_start = swarm.clock()
     hlc.start_trajectory(1)
     time.sleep(figure8.DURATION + 0.3)
+    flown = swarm.swarm.planners[0].trajectory  # started when the drone received the command
+    assert flown is not None and len(flown.pieces) == figure8.PIECES and abs(flown.t_begin - t_start) < 0.05
+    t_begin = flown.t_begin
     hlc.land(0.0, 1.5)
     time.sleep(2.0)
     config.stop()
 
     log = np.array(samples)
-    tau = log[:, 0] / 1000.0 - t_start
+    tau = log[:, 0] / 1000.0 - t_begin
     flying = (tau >= 0) & (tau <= figure8.DURATION)
     assert flying.sum() > 0.8 * figure8.DURATION * 100
     error = np.linalg.norm(log[flying, 1:4] - figure8.position(tau[flying]), axis=1)
