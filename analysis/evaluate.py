@@ -28,8 +28,10 @@ from mapf.model import Scene
 
 #: Common time grid step (s) for inter-drone separation: 100 Hz, the firmware planner's rate.
 GRID_DT = 0.01
-#: A drone has arrived once it stays within this distance (m) of its goal.
+#: A drone has arrived once it stays within this distance (m) of its goal until ARRIVAL_HOLD s after the plan's
+#: end (the uploader holds 0.5 s, then lands).
 SETTLE_RADIUS = 0.1
+ARRIVAL_HOLD = 0.5
 #: Shortfalls not counted as violations, the compiler's verification tolerances: normalised separation (≈ 1 mm on
 #: the 0.24 m horizontal radius) and clearance (m; a plan may touch the limit exactly, quantised to 1 mm).
 SEPARATION_TOL = 5e-3
@@ -136,9 +138,10 @@ def _num(x: float) -> float | None:
     return round(float(x), 6) if np.isfinite(x) else None
 
 
-def settle_time(flight: Flight, goal: np.ndarray, radius: float = SETTLE_RADIUS) -> float | None:
-    """First time ≥ 0 from which the flight stays within `radius` of `goal` to the end of its log (None: never)."""
-    keep = flight.t >= 0
+def settle_time(flight: Flight, goal: np.ndarray, until: float, radius: float = SETTLE_RADIUS) -> float | None:
+    """First time ≥ 0 from which the flight stays within `radius` of `goal` up to time `until` (or the end of its
+    log); None when it is not there by then."""
+    keep = (flight.t >= 0) & (flight.t <= until)
     t, far = flight.t[keep], np.linalg.norm(flight.position[keep] - goal, axis=1) > radius
     if len(t) == 0 or far[-1]:
         return None
@@ -174,7 +177,7 @@ def evaluate_flights(
                 tracking=error_stats(err),
                 path_deviation=error_stats(polyline_distance(p, m.path)),
                 arrival_error=float(np.linalg.norm(f.at(np.array([duration]))[0] - m.goal)),
-                settle_time=settle_time(f, m.goal),
+                settle_time=settle_time(f, m.goal, duration + ARRIVAL_HOLD),
                 min_clearance=float(np.min(scene.clearance(p), initial=np.inf)) - m.obstacle_radius
                 if scene is not None else float("inf"),
                 peak_acceleration=accel,

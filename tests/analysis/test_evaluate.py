@@ -83,8 +83,13 @@ def test_missing_flight_is_an_error() -> None:
 def test_settle_time() -> None:
     fa, _ = _flights()
     # Within 0.15 m of (2, 0, 1) once 2 − x ≤ √(0.15² − 0.1²), x = t / 2.
-    assert settle_time(fa, np.array([2, 0, 1.0]), 0.15) == pytest.approx(4 - 2 * np.sqrt(0.15**2 - 0.01), abs=0.011)
-    assert settle_time(fa, np.array([9, 9, 9.0])) is None
+    goal = np.array([2, 0, 1.0])
+    assert settle_time(fa, goal, 4.5, 0.15) == pytest.approx(4 - 2 * np.sqrt(0.15**2 - 0.01), abs=0.011)
+    assert settle_time(fa, np.array([9, 9, 9.0]), 4.5) is None
+    # Landing after the horizon does not count; leaving the goal before it does.
+    landing = Flight("A", fa.t, np.where((fa.t > 4.6)[:, None], fa.position - np.array([0, 0, 0.5]), fa.position))
+    assert settle_time(landing, goal, 4.5, 0.15) == pytest.approx(3.78, abs=0.011)
+    assert settle_time(landing, goal, 4.8, 0.15) is None
 
 
 def test_best_and_worst_across_runs() -> None:
