@@ -12,7 +12,6 @@ _LINK_BITS = 0x0C  # bits 2–3, set by cflib and by the firmware; ignored when 
 class Port(IntEnum):
     """CRTP ports the simulator answers."""
 
-    CONSOLE = 0
     PARAM = 2
     COMMANDER = 3
     MEM = 4

@@ -21,11 +21,6 @@ class Quadrotor:
     torque_per_thrust: float = 0.005964  # m, yaw drag torque / thrust of one propeller (Förster 2015)
     drag: tuple[float, float, float] = (0.5e-2, 0.5e-2, 1.0e-2)  # N/(m/s)², parasitic drag (rotorpy)
 
-    @property
-    def weight(self) -> float:
-        """Gravity force on the vehicle (N)."""
-        return self.mass * GRAVITY
-
     def allocation(self) -> np.ndarray:
         """Matrix (4, 4) mapping motor thrusts (M1..M4, N) to [thrust (N), roll, pitch, yaw torque (N·m)].
 
@@ -69,7 +64,7 @@ class Battery:
     full: float = 4.15  # V at rest, freshly charged 250 mAh cell
     drain_per_second: float = 0.0016  # V per second of flight (≈ 7 min from full to 3.4 V)
     sag_at_full_thrust: float = 0.35  # V drop when every motor runs at its maximum thrust
-    empty: float = 3.0  # V, the firmware's critical level
+    empty: float = 3.0  # V, the firmware's critical level; the model never reports less
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ logger = logging.getLogger(__name__)
 
 DEFAULT_BASE_PORT = 19850
 PROTOCOL_VERSION = 12
-_LINK_SOURCE, _LINK_ECHO, _LINK_NULL = 1, 0, 3
+_LINK_SOURCE = 1
 _PLATFORM_VERSION, _GET_PROTOCOL = 1, 0
 _MAGIC = b"Bitcraze Crazyflie".ljust(30, b"\0")
 _RPYT = struct.Struct("<fffH")

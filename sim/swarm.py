@@ -74,13 +74,14 @@ class Swarm:
 
     @property
     def vbat(self) -> np.ndarray:
-        """Battery voltage (n,) V: discharge with flight time, sag under load, or the fault's fixed value."""
+        """Battery voltage (n,) V: discharge with flight time, sag under load (≥ empty), or the fault's value."""
         battery = self.vehicle.battery
         load = self.dynamics.motors.sum(axis=1) / (4 * self.vehicle.quad.max_motor_thrust)
         volts = battery.full - battery.drain_per_second * self.flight_time - battery.sag_at_full_thrust * load
+        volts = np.maximum(volts, battery.empty)
         for i, value in self.faults.vbat.items():
             volts[i] = value
-        return np.maximum(volts, 0.0)
+        return volts
 
     def apply(self, drone: int, command: Command) -> bool:
         """Give one drone a high-level command (executed at `command.t`); False if it is refused or ignored."""

@@ -26,7 +26,7 @@ MAX_LOG_OPERATIONS = 128
 
 # Log variable types (LogTocElement.types): id → struct format.
 LOG_FORMATS = {1: "<B", 2: "<H", 3: "<I", 4: "<b", 5: "<h", 6: "<i", 7: "<f", 8: "<e"}
-LOG_UINT8, LOG_UINT16, LOG_FLOAT = 1, 2, 7
+LOG_UINT16, LOG_FLOAT = 2, 7
 
 # Parameter types (ParamTocElement.types, low nibble): id → struct format; flag 0x40 = read-only.
 PARAM_FORMATS = {0x08: "<B", 0x09: "<H", 0x0A: "<I", 0x00: "<b", 0x01: "<h", 0x02: "<i", 0x06: "<f"}
