@@ -442,8 +442,8 @@ class Flight:
     # results --------------------------------------------------------------------------------------------------------
     def result(self, stage: str, reason: str | None) -> RunResult:
         """The RunResult of the flight as it stands; drones without an outcome get `default`."""
-        default = {"done": DRY_RUN if self.options.dry_run else OK, "preflight": REFUSED,
-                   "running": PENDING}.get(stage, FAILED)
+        default = {"done": DRY_RUN if self.options.dry_run else OK, "preflight": REFUSED, "running": PENDING,
+                   "interrupted": INTERRUPTED}.get(stage, FAILED)
         drones = tuple(DroneResult(d.name, d.uri, d.outcome or default, d.reason,
                                    d.log.path.name if d.log is not None else None) for d in self.drones)
         ok = stage == "done" and all(r.outcome in (OK, DRY_RUN) for r in drones)

@@ -113,17 +113,22 @@ def test_a_drone_silenced_mid_flight_lands_the_others(bundles, tmp_path, capsys)
         assert log[-1, 0] > silent_end + 1.0 and log[-1, 3] < 0.1  # logged on through the landing, down
 
 
-def test_far_from_start_is_refused_before_take_off(bundles, tmp_path, capsys) -> None:
+def test_far_from_start_and_low_battery_are_refused_before_take_off(bundles, tmp_path, capsys) -> None:
     bundle = read_bundle(bundles["thesis4"])
-    with simulate(bundle, noise=0.0, faults=Faults(start_offset={2: (0.6, 0.0, 0.0)})) as sim:
+    faults = Faults(start_offset={2: (0.6, 0.0, 0.0)}, vbat={3: 3.5})
+    with simulate(bundle, noise=0.0, faults=faults) as sim:
         code = main(["go", str(bundles["thesis4"]), "--uris", *sim.uris, "--run-dir", str(tmp_path / "run")])
         assert not any(sim.swarm.snapshot().motors_on)
+        assert not any(any(m) for m in sim.swarm.swarm.memories)  # nothing uploaded either
     captured = capsys.readouterr()
     assert code == exitcodes.PREFLIGHT_FAILED
     assert "drone 3" in captured.out and "from its start" in captured.out
     meta = json.loads((tmp_path / "run" / "run.json").read_text())
-    assert meta["stage"] == "preflight" and meta["drones"][2]["outcome"] == "refused"
-    assert "0.60 m from its start" in meta["drones"][2]["reason"]
+    assert meta["stage"] == "preflight" and [d["outcome"] for d in meta["drones"]] == ["refused"] * 4
+    assert meta["reason"] == ("refused before take-off: drone 3: 0.60 m from its start (1.00, 1.60, 0.00) vs "
+                              "(0.40, 1.60, ·), tolerance 0.25 m; place it there or pass --goto-start; "
+                              "drone 4: battery 3.50 V below 3.80 V")
+    assert [d["reason"] is None for d in meta["drones"]] == [True, True, False, False]
 
 
 def test_unreachable_uri_is_refused_with_one_line(bundles, tmp_path, capsys) -> None:
@@ -171,6 +176,22 @@ def test_oversize_bundle_on_the_command_line_is_one_line(bundles, tmp_path, caps
     assert not (tmp_path / "run").exists()
 
 
+def test_crazyflies_yaml_maps_by_name_in_a_dry_run(bundles, tmp_path, capsys) -> None:
+    """Robots listed in reverse order in crazyflies.yaml: each drone's trajectory still lands on its own robot."""
+    bundle = read_bundle(bundles["thesis4"])
+    with simulate(bundle, noise=0.0) as sim:
+        robots = "".join(f"  cf{d.name}:\n    enabled: true\n    uri: {uri}\n"
+                         for d, uri in reversed(list(zip(bundle.drones, sim.uris, strict=True))))
+        (tmp_path / "crazyflies.yaml").write_text("robots:\n" + robots)
+        code = main(["go", str(bundles["thesis4"]), "--crazyflies", str(tmp_path / "crazyflies.yaml"), "--dry-run",
+                     "--json", "--run-dir", str(tmp_path / "run")])
+        for i, d in enumerate(bundle.drones):
+            assert bytes(sim.swarm.swarm.memories[i][: len(d.data)]) == d.data
+    out = json.loads(capsys.readouterr().out)
+    assert code == exitcodes.OK and out["ok"] and out["start_skew_ms"] is None
+    assert [d["uri"] for d in out["drones"]] == list(sim.uris)
+
+
 def test_dry_run_uploads_and_verifies_without_taking_off(bundles, tmp_path) -> None:
     bundle = read_bundle(bundles["aviary4"])
     with simulate(bundle, noise=0.02) as sim:
@@ -196,15 +217,6 @@ def test_hover_on_fault_holds_the_others_then_lands_them(bundles, tmp_path) -> N
         held = (log[:, 0] > silent_end + 0.7) & (log[:, 0] < silent_end + 0.5 + 1.5)
         assert held.sum() > 30 and np.all(log[held, 3] > 0.9)  # held at flight height (1 m) ...
         assert log[-1, 3] < 0.1  # ... then landed
-
-
-def test_low_battery_is_refused(bundles, tmp_path) -> None:
-    bundle = read_bundle(bundles["thesis4"])
-    with simulate(bundle, noise=0.0, faults=Faults(vbat={3: 3.5})) as sim:
-        result = fly(bundles["thesis4"], sim.uris, QUICK, run_dir=tmp_path / "run")
-        assert not any(sim.swarm.snapshot().motors_on)
-    assert result.stage == "preflight"
-    assert result.reason == "refused before take-off: drone 4: battery 3.50 V below 3.80 V"
 
 
 def test_sigterm_in_flight_lands_every_drone(bundles, tmp_path) -> None:
