@@ -2,14 +2,15 @@
 
 Position error = white noise (σ = `noise` m per axis) + a bias following an Ornstein–Uhlenbeck walk (stationary
 σ = `noise` / 2, correlation time 5 s); velocity error is white with σ = `noise` m/s. `noise = 0` gives the exact
-state. The seed's Loco measurements (2–5 cm mean deviation when still) give the default σ of 3 cm.
+state. The default σ = 2.2 cm makes a hovering drone's logged estimate deviate from its 10 s centre by AVG ≈
+3.6 cm, MSE ≈ 0.0015 m², as the seed's Loco measurements (thesis §5.1: AVG 3.1–4.1 cm, MSE 0.0013–0.0024 m²).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-DEFAULT_NOISE = 0.03  # m
+DEFAULT_NOISE = 0.022  # m, σ of the white part, calibrated on the seed's hover measurements
 BIAS_FRACTION = 0.5
 BIAS_CORRELATION_TIME = 5.0  # s
 
