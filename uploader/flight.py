@@ -110,7 +110,8 @@ class FlightOptions:
     land_speed: float = 0.3  # m/s average descent
     settle: float = 0.5  # s of rest after the take-off and after the move to start
     hover_time: float = 10.0  # s the others hold on a fault with on_fault="hover" before landing
-    start_mode: Literal["sequential", "barrier"] = "sequential"  # one thread back to back, or a thread per link
+    #: one thread back to back, or a thread per link; sequential measured less skew (tests/uploader/bench_start_skew.py)
+    start_mode: Literal["sequential", "barrier"] = "sequential"
     group: int = 1  # group bit mask the swarm is put in and started with
     trajectory_id: int = 1
 
@@ -205,7 +206,8 @@ class Flight:
         self.start_skew_ms: float | None = None
         self.skew_source: str | None = None
         self._airborne = False
-        self._moves: tuple[float, float] | None = None  # (end of take-off, end of move to start)
+        self._passed: set[str] = set()  # steps done: "preflight", "upload"
+        self._moves: tuple[float, float] | None = None  # (end of take-off, duration of the move to start)
 
     def __enter__(self) -> Flight:
         return self
@@ -264,9 +266,12 @@ class Flight:
             self.observer.status(d.name, "preflight passed")
 
         self._each(one, "preflight", PreflightError)
+        self._passed.add("preflight")
 
     def upload(self) -> None:
         """Upload each trajectory, read it back and compare, define it and put the drone in the start group."""
+        if "preflight" not in self._passed:
+            raise RuntimeError("nothing is uploaded before the preflight has passed")
         opts = self.options
 
         def one(d: _Drone) -> None:
@@ -287,12 +292,15 @@ class Flight:
             self.observer.status(d.name, f"uploaded and verified ({len(data)} bytes)")
 
         self._each(one, "uploading", PreflightError)
+        self._passed.add("upload")
 
     # flight ---------------------------------------------------------------------------------------------------------
     def takeoff(self) -> None:
         """Plan the timeline (take-off, move to start, start at T0), open the logs, take off to each start height."""
         if self.options.dry_run:
             raise RuntimeError("a dry run does not take off")
+        if "upload" not in self._passed:
+            raise RuntimeError("take off only after the preflight and a verified upload")
         opts = self.options
         states = [self._link(d).state[1] for d in self.drones]
         climb = max(float(d.plan.start[2] - s[2]) for d, s in zip(self.drones, states, strict=True))

@@ -241,3 +241,12 @@ def test_sigterm_in_flight_lands_every_drone(bundles, tmp_path) -> None:
     for d in meta["drones"]:
         log = _log(run_dir / d["log"])
         assert log[:, 3].max() > 0.3 and log[-1, 3] < 0.1  # it was up, and it came down
+
+
+def test_steps_out_of_order_are_refused(bundles) -> None:
+    bundle = read_bundle(bundles["thesis4"])
+    with Flight(bundle, [f"udp://127.0.0.1:{9 + i}" for i in range(4)], QUICK) as flight:
+        with pytest.raises(RuntimeError, match="before the preflight has passed"):
+            flight.upload()
+        with pytest.raises(RuntimeError, match="only after the preflight and a verified upload"):
+            flight.takeoff()
