@@ -116,6 +116,21 @@ def test_relative_start_shifts_to_the_current_setpoint() -> None:
         assert _at(planner, 2.0 + tau).pos[0] == pytest.approx(_reference(tau) + shift, abs=1e-5)
 
 
+def test_relative_yaw_rotates_about_the_origin_like_the_firmware() -> None:
+    planner = _planner(pos=(0.0, 0.0, 1.0), yaw=np.pi / 2)
+    assert planner.apply(GoTo(0.0, 0.0, 0.0, 1.0, np.pi / 2, 0.5))
+    _at(planner, 1.0)  # hovering at (0, 0, 1), yaw 90°
+    _started(planner, 2.0, relative=True, relative_yaw=True)
+    angle = np.pi / 2 - 0.2  # from the trajectory's start yaw (0.2 rad) to the drone's
+    c, s = np.cos(angle), np.sin(angle)
+    rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    shift = np.array([0.0, 0.0, 1.0]) - _reference(0.0)  # computed before rotating (traj_eval_transform)
+    for tau in (0.0, 1.0, 3.0):
+        flat = _at(planner, 2.0 + tau)
+        assert flat.pos[0] == pytest.approx(rotation @ _reference(tau) + shift, abs=1e-5)
+    assert _at(planner, 2.0).yaw[0] == pytest.approx(np.pi / 2, abs=1e-6)
+
+
 def test_reversed_walks_the_pieces_backwards() -> None:
     planner = _planner()
     _started(planner, 0.0, reversed=True)
