@@ -1,0 +1,146 @@
+"""`mapfly demo`: the main job end to end — the thesis scenario and a 3D mission planned, compiled, flown on the
+embedded simulated swarm through the real cflib, evaluated and plotted into one folder."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from mapfly import exitcodes
+
+#: The repository's maps/ folder (the demo's inputs), found beside the installed source.
+MAPS = Path(__file__).resolve().parents[2] / "maps"
+
+
+@dataclass(frozen=True)
+class Mission:
+    """One demo mission: a scene to plan and fly, and optionally a boOX schedule from the thesis to validate."""
+
+    name: str
+    scene: str
+    thesis_map: str | None = None
+    thesis_agents: str | None = None
+    thesis_schedule: str | None = None
+
+
+MISSIONS = (
+    Mission("thesis", "aviary_4_1b.yaml", "aviary_4_1b.mapR", "thesis_4_1b.kruR", "thesis_4_1b.schedule"),
+    Mission("aviary_3d", "aviary_3d.yaml"),
+)
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "demo",
+        help="plan, compile, fly (simulated swarm), evaluate and plot the thesis scenario and a 3D mission",
+        description="The main job: validate the thesis' own boOX schedule, then for the thesis scenario\n"
+        "(aviary graph 4.1b, two drones) and a 3D aviary mission: plan (SMT-CBS^R), compile (smooth and\n"
+        "linear bundles), fly the smooth bundle on simulated Crazyflies through cflib over UDP, evaluate the\n"
+        "logs and draw the flight. Everything goes to --out; a summary table is printed.",
+        epilog=exitcodes.EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default %(default)s)")
+    parser.add_argument("--maps", default=str(MAPS), metavar="DIR", help="folder with the demo's maps")
+    parser.add_argument("--noise", type=float, default=None, metavar="M",
+                        help="simulated position-estimate noise σ in m (default: the simulator's)")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    parser.set_defaults(run=run)
+
+
+def _thesis_check(m: Mission, maps: Path, console: Console) -> dict[str, object]:
+    """Validate the schedule boOX returned in the thesis, on the thesis' own map and agents."""
+    from mapf.boox import load_problem, read_schedule
+    from mapf.validate import validate
+
+    problem = load_problem(maps / str(m.thesis_map), maps / str(m.thesis_agents))
+    check = validate(read_schedule(maps / str(m.thesis_schedule), problem))
+    names = tuple(a.name for a in problem.agents)
+    console.print(f"[bold]thesis schedule[/bold] ({m.thesis_schedule}): "
+                  f"{'[green]valid[/green]' if check.valid else '[red]collisions[/red]'}, makespan "
+                  f"{check.makespan:.3f} s, sum of costs {check.sum_of_costs:.3f} s, closest approach "
+                  f"{check.min_separation:.2f} × the summed radii")
+    return check.to_json(names)
+
+
+def _mission(m: Mission, maps: Path, out: Path, noise: float | None, console: Console) -> dict[str, object]:
+    """Plan, compile, fly, evaluate and plot one mission; returns its summary row."""
+    import mapfly
+    from analysis import plot_run
+
+    folder = out / m.name
+    folder.mkdir(parents=True, exist_ok=True)
+    row: dict[str, object] = {"mission": m.name}
+    if m.thesis_schedule:
+        row["thesis_schedule"] = _thesis_check(m, maps, console)
+    problem = mapfly.load(scene=maps / m.scene)
+    with console.status(f"{m.name}: planning {problem.n_agents} drones (SMT-CBS^R)"):
+        planned = mapfly.plan(problem, timeout=60)
+    if not planned.solved:
+        console.print(f"[red]{m.name}: planning ended {planned.status}[/red]")
+        return {**row, "ok": False, "stage": "plan", "status": planned.status}
+    from mapf.boox import write_schedule
+
+    write_schedule(planned.schedule, folder / "plan.schedule")
+    console.print(f"[bold]{m.name}[/bold]: planned {problem.n_agents} drones in {planned.seconds:.2f} s, "
+                  f"makespan {planned.makespan:.3f} s ({planned.guarantee})")
+    from compiler import InfeasibleError
+
+    with console.status(f"{m.name}: compiling smooth and linear bundles"):
+        t0 = time.perf_counter()
+        try:
+            smooth = mapfly.compile(planned.schedule, folder / "bundle-smooth", mode="smooth")
+            mapfly.compile(planned.schedule, folder / "bundle-linear", mode="linear")
+        except InfeasibleError as exc:
+            console.print(f"[red]{m.name}: compile refused: {exc}[/red]")
+            return {**row, "ok": False, "stage": "compile", "reason": str(exc)}
+        compile_s = time.perf_counter() - t0
+    manifest = json.loads((smooth / "manifest.json").read_text())
+    console.print(f"  compiled in {compile_s:.2f} s: flight {manifest['duration']:.2f} s, min separation "
+                  f"{manifest['margins']['min_separation']:.2f}, peak |a| {manifest['margins']['max_accel']:.2f} m/s²")
+    console.print(f"  flying {problem.n_agents} simulated Crazyflies through cflib (real time)…")
+    run = mapfly.fly(smooth, sim=True, run_dir=folder / "run", sim_noise=noise)
+    row.update(ok=run.ok, stage=run.stage, reason=run.reason, drones=problem.n_agents,
+               makespan=planned.makespan, duration=manifest["duration"], start_skew_ms=run.start_skew_ms)
+    if not run.ok:
+        console.print(f"[red]  flight {run.stage}: {run.reason}[/red]")
+        return row
+    metrics = mapfly.evaluate(run.run_dir)
+    plot_run(run.run_dir, folder / "flight.png")
+    row.update(mean_error=metrics.tracking.avg, max_error=metrics.tracking.max,
+               min_separation=metrics.min_separation, min_clearance=metrics.min_clearance, safe=metrics.safe)
+    console.print(f"  flown: mean tracking error {metrics.tracking.avg * 100:.1f} cm, min separation "
+                  f"{metrics.min_separation:.2f}, start skew {run.start_skew_ms:.2f} ms → {folder / 'flight.png'}")
+    return row
+
+
+def _table(rows: list[dict[str, object]]) -> Table:
+    table = Table(title="mapfly demo")
+    cols = ("mission", "drones", "makespan", "duration", "mean_error", "max_error", "min_separation",
+            "start_skew_ms", "ok")
+    for c in cols:
+        table.add_column(c.replace("_", " "), justify="right")
+    for r in rows:
+        table.add_row(*(f"{v:.3f}" if isinstance(v, float) else str(v) for v in (r.get(c, "") for c in cols)))
+    return table
+
+
+def run(args: argparse.Namespace) -> int:
+    maps, out = Path(args.maps), Path(args.out)
+    console = Console(stderr=True)
+    rows = [_mission(m, maps, out, args.noise, console) for m in MISSIONS]
+    (out / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
+    if args.json:
+        json.dump(rows, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        Console().print(_table(rows))
+        Console().print(f"pictures, bundles, run logs: {out}/")
+    return exitcodes.OK if all(r.get("ok") for r in rows) else exitcodes.FLIGHT_FAILED
