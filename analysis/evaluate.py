@@ -150,9 +150,11 @@ def settle_time(flight: Flight, goal: np.ndarray, until: float, radius: float = 
 
 
 def evaluate_flights(
-    flights: Sequence[Flight], missions: Sequence[Mission], scene: Scene | None, duration: float
+    flights: Sequence[Flight], missions: Sequence[Mission], scene: Scene | None, duration: float,
+    arrival_hold: float = ARRIVAL_HOLD,
 ) -> RunMetrics:
     """Compare each flight with its mission over [0, duration]; flights and missions are matched by name.
+    A drone's settle time counts if it stays at its goal until `arrival_hold` s after the end.
 
     Clearance is the compiler's: gap between a drone's obstacle sphere and the nearest box or arena wall (m)."""
     by_name = {f.name: f for f in flights}
@@ -177,7 +179,7 @@ def evaluate_flights(
                 tracking=error_stats(err),
                 path_deviation=error_stats(polyline_distance(p, m.path)),
                 arrival_error=float(np.linalg.norm(f.at(np.array([duration]))[0] - m.goal)),
-                settle_time=settle_time(f, m.goal, duration + ARRIVAL_HOLD),
+                settle_time=settle_time(f, m.goal, duration + arrival_hold),
                 min_clearance=float(np.min(scene.clearance(p), initial=np.inf)) - m.obstacle_radius
                 if scene is not None else float("inf"),
                 peak_acceleration=accel,

@@ -209,7 +209,7 @@ def evaluate_method(method: str, scenario: str, bundles: dict[str, Any], noise: 
     step_starts = np.unique(np.concatenate([np.asarray(d.schedule)[:, 0] for d in bundle.drones]))
     steps = step_starts if method == "goto" else TimeWarp(np.asarray(bundle.time_warp)).flight_time(step_starts)
     flights = tuple(Flight(m.name, t, states.pos[i], states.vel[i]) for i, m in enumerate(ms))
-    metrics = evaluate_flights(flights, ms, scene, end)
+    metrics = evaluate_flights(flights, ms, scene, end, arrival_hold=SETTLE_AFTER)
     w = (t >= 0) & (t <= end)
     peak = max(peak_acceleration(t[w], states.vel[i][w]) for i in range(len(ms)))
     return Flown(scenario, method, noise, metrics, peak, flights, ms, steps)
