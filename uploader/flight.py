@@ -355,7 +355,7 @@ class Flight:
         logger.info("start skew %.3f ms (%s times)", self.start_skew_ms, self.skew_source)
 
     @staticmethod
-    def _await_receipts(receipts: StartReceipts, first_send: float, patience: float = 0.1) -> list[float] | None:
+    def _await_receipts(receipts: StartReceipts, first_send: float, patience: float = 0.5) -> list[float] | None:
         """Receipt times of this start (none earlier than its first send), waiting up to `patience` s for them;
         None if some drone's receipt is unknown."""
         deadline = time.monotonic() + patience
@@ -364,6 +364,8 @@ class Flight:
             if all(r is not None and r >= first_send - 1e-3 for r in got):
                 return [float(r) for r in got if r is not None]
             if time.monotonic() > deadline:
+                logger.warning("start receipts unknown (got %s for a first send at %.4f); skew from send times",
+                               got, first_send)
                 return None
             time.sleep(0.005)
 
