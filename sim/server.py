@@ -178,6 +178,12 @@ class SimSwarm:
         with self._lock:
             return self.swarm.t, time.monotonic() - self._started, self._busy
 
+    def plan_starts(self) -> list[float | None]:
+        """Per drone, the simulation time (s) its current plan began: when it received the last takeoff, land,
+        go_to or start_trajectory that it accepted (None before the first)."""
+        with self._lock:
+            return [None if p.trajectory is None else p.trajectory.t_begin for p in self.swarm.planners]
+
     def snapshot(self) -> Snapshot:
         """A consistent copy of the swarm's state."""
         with self._lock:

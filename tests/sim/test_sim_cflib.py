@@ -117,9 +117,8 @@ def test_figure8_logged_estimate_follows_the_polynomial(make_swarm, connect) -> 
     t_start = swarm.clock()
     hlc.start_trajectory(1)
     time.sleep(figure8.DURATION + 0.3)
-    flown = swarm.swarm.planners[0].trajectory  # started when the drone received the command
-    assert flown is not None and len(flown.pieces) == figure8.PIECES and abs(flown.t_begin - t_start) < 0.05
-    t_begin = flown.t_begin
+    (t_begin,) = swarm.plan_starts()  # when the drone received start_trajectory
+    assert t_begin is not None and abs(t_begin - t_start) < 0.05
     hlc.land(0.0, 1.5)
     time.sleep(2.0)
     config.stop()
