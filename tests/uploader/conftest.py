@@ -2,7 +2,8 @@
 
 - thesis4: the thesis' aviary (Fig. 4.1b, obstacle over vertices 3 and 4), four drones at the first four vertices
   of its path 0-1-2-5-8-7-6, each moving two vertices on (the map is a path, so order must be kept).
-- thesis8: the full 3 x 3 grid of Fig. 4.1a, eight drones on its ring, each moving one vertex on.
+- thesis8: the full 3 x 3 grid of Fig. 4.1a, eight drones on its ring, each moving one vertex on; its trajectories
+  re-encoded by the compiler in the firmware's compressed format, so one flight exercises that path too.
 - aviary8: the 3D mission maps/aviary_3d.yaml with eight drones (tests/uploader/data), its stored smtcbsr schedule.
 - aviary4: maps/aviary_3d.yaml with its first four drones.
 """
@@ -10,12 +11,14 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import pytest
 
 from compiler import compile_schedule
 from compiler.bundle import write_bundle
+from compiler.trajectory import Trajectory
 from mapf.boox import read_schedule
 from mapf.model import Problem
 from mapf.planning import plan
@@ -30,6 +33,18 @@ def _compile(problem: Problem, folder: Path) -> Path:
     result = plan(problem)
     assert result.schedule is not None, result.status
     return write_bundle(compile_schedule(result.schedule, mode="linear"), folder)
+
+
+def _compressed(bundle: Path) -> Path:
+    """Rewrite a poly4d bundle's .bin files in the compressed format (same trajectories, whole-ms durations)."""
+    path = bundle / "manifest.json"
+    manifest = json.loads(path.read_text())
+    for d in manifest["drones"]:
+        data = Trajectory.from_poly4d_bytes((bundle / d["bin"]).read_bytes(), d["pieces"]).compressed_bytes()
+        (bundle / d["bin"]).write_bytes(data)
+        d["format"], d["bytes"] = "compressed", len(data)
+    path.write_text(json.dumps(manifest, indent=1))
+    return bundle
 
 
 def _shifted(problem: Problem, ring: list[int], n: int, step: int) -> Problem:
@@ -49,7 +64,7 @@ def bundles(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     aviary8 = load_scene(DATA / "aviary_3d_8.yaml")
     return {
         "thesis4": _compile(_shifted(thesis_b, [0, 1, 2, 5, 8, 7, 6], 4, 2), out / "thesis4"),
-        "thesis8": _compile(_shifted(thesis_a, [0, 1, 2, 5, 8, 7, 6, 3], 8, 1), out / "thesis8"),
+        "thesis8": _compressed(_compile(_shifted(thesis_a, [0, 1, 2, 5, 8, 7, 6, 3], 8, 1), out / "thesis8")),
         "aviary4": _compile(Problem(aviary.roadmap, aviary.agents[:4], aviary.scene, aviary.limits), out / "aviary4"),
         "aviary8": write_bundle(compile_schedule(read_schedule(DATA / "aviary_3d_8.schedule", aviary8), mode="linear"),
                                 out / "aviary8"),

@@ -80,6 +80,7 @@ def test_fly_follows_the_bundle_and_starts_in_sync(name, bundles, tmp_path) -> N
     """Noise-free flights track the bundle to < 5 cm and start within 10 ms. The 4-drone 3D mission also has its
     first drone placed 0.3 m off its start and flies it there (--goto-start)."""
     bundle = read_bundle(bundles[name])
+    assert {d.format for d in bundle.drones} == {"compressed" if name == "thesis8" else "poly4d"}
     faults, options = Faults(), QUICK
     if name == "aviary4":
         faults, options = Faults(start_offset={0: (-0.3, 0.0, 0.0)}), dataclasses.replace(QUICK, goto_start=True)
