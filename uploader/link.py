@@ -99,7 +99,8 @@ class CrazyflieLink:
         return self._why if self._lost.is_set() else None
 
     def _on_failed(self, _uri: str, message: str) -> None:
-        self._why = " ".join(str(message).split()[:12]) or "link error"
+        first = str(message).strip().split("\n")[0]  # cflib appends a traceback
+        self._why = " ".join(first.split())[:160] or "link error"
         self._lost.set()
 
     # parameters -----------------------------------------------------------------------------------------------

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import logging
 import sys
 
 from rich.console import Console
@@ -108,6 +109,7 @@ def _report(result: RunResult, console: Console) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    logging.getLogger("cflib").addHandler(logging.NullHandler())  # its tracebacks become our one-line reasons
     bundle = read_bundle(args.bundle)
     names = [d.name for d in bundle.drones]
     if args.hover_time < 0:
@@ -135,5 +137,5 @@ def run(args: argparse.Namespace) -> int:
         json.dump(result.to_json(), sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        _report(result, Console())
+        _report(result, Console(soft_wrap=True))
     return exitcodes.OK if result.ok else _EXIT.get(result.stage, exitcodes.FLIGHT_FAILED)
