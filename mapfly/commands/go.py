@@ -9,6 +9,7 @@ import logging
 import sys
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, DownloadColumn, Progress, TaskID, TextColumn
 from rich.table import Table
 
@@ -100,12 +101,12 @@ def _report(result: RunResult, console: Console) -> None:
         table.add_column(col)
     for d in result.drones:
         style = "green" if d.outcome in ("ok", "dry-run") else "red"
-        table.add_row(d.name, d.uri, f"[{style}]{d.outcome}[/{style}]", d.reason or "")
+        table.add_row(escape(d.name), escape(d.uri), f"[{style}]{d.outcome}[/{style}]", escape(d.reason or ""))
     console.print(table)
     if result.start_skew_ms is not None:
         how = "receipt times" if result.skew_source == "receipt" else "send times (receipt unknown on this link)"
         console.print(f"start skew {result.start_skew_ms:.3f} ms, from {how}")
-    console.print("[green]ok[/green]" if result.ok else f"[red]{result.reason}[/red]")
+    console.print("[green]ok[/green]" if result.ok else f"[red]{escape(result.reason or 'failed')}[/red]")
 
 
 def run(args: argparse.Namespace) -> int:
