@@ -57,6 +57,19 @@ def split_matrix(u0: float, u1: float) -> np.ndarray:
     return out
 
 
+_BINOM = np.array([[comb(j, k) for j in range(SIZE)] for k in range(SIZE)], dtype=float)  # [k, j] = C(j, k)
+_KJ = np.arange(SIZE)[None, :] - np.arange(SIZE)[:, None]  # [k, j] = j - k
+
+
+def split_matrices(u0: np.ndarray, u1: np.ndarray) -> np.ndarray:
+    """Vectorised split_matrix: (r, 8, 8) for sub-intervals [u0, u1] (r,) ⊂ [0, 1]."""
+    u0 = np.asarray(u0, dtype=float).reshape(-1)
+    h = np.asarray(u1, dtype=float).reshape(-1) - u0
+    k = np.arange(SIZE)
+    sub = _BINOM * np.where(_KJ >= 0, u0[:, None, None] ** np.maximum(_KJ, 0), 0.0) * h[:, None, None] ** k[:, None]
+    return MONOMIAL_TO_BERNSTEIN @ sub @ BERNSTEIN_TO_MONOMIAL
+
+
 @cache
 def end_derivative_rows(order: int) -> tuple[np.ndarray, np.ndarray]:
     """Rows (8,) giving the `order`-th derivative in u at u = 0 and at u = 1 from the control points."""

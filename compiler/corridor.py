@@ -1,10 +1,10 @@
 """Obstacle-free convex corridors, one per drone and step, around the scheduled straight segment.
 
-A corridor is the box (segment's bounding box grown by `margin`) ∩ the arena shrunk by the obstacle radius ∩ one
-halfspace per inflated obstacle box that reaches into that box (the supporting plane at the closest points of
-the segment and the inflated box) ∩, in tube mode, a segment-aligned box whose every point lies within the tube
-radius of the segment. All 8 control points of a piece inside its corridor keep the whole piece inside (convex
-hull property).
+A corridor is a segment-aligned box whose every point lies within `margin` (in tube mode: the tube radius) of the
+segment ∩ the arena shrunk by the obstacle radius ∩ one halfspace per inflated obstacle box that reaches near
+(the supporting plane at the closest points of the segment and the inflated box). Being near its segment also
+tells which drones can meet at all (separation.nearby_pairs). All 8 control points of a piece inside its
+corridor keep the whole piece inside (convex hull property).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from compiler.grid import StepGrid
 from mapf.model import Scene
 
 #: How far (m) a piece may leave its segment's bounding box when obstacles allow.
-MARGIN = 0.3
+MARGIN = 0.15
 #: Extra clearance (m) asked of obstacle halfspaces when the segment has room for it.
 OBSTACLE_SLACK = 5e-3
 
@@ -32,6 +32,7 @@ class Corridors:
     hs_step: np.ndarray  # (h,) int
     hs_normal: np.ndarray  # (h, 3)
     hs_offset: np.ndarray  # (h,)
+    radius: float  # every point of a corridor is within this distance (m) of its segment
 
 
 def corridors(
@@ -48,13 +49,9 @@ def corridors(
         lo = np.minimum(np.maximum(lo, scene.arena.lo + r), seg_lo)
         hi = np.maximum(np.minimum(hi, scene.arena.hi - r), seg_hi)
     parts = [_obstacle_halfspaces(a, b, lo, hi, r[:, 0, 0], scene)] if scene is not None and scene.obstacles else []
-    if tube is not None:
-        parts.append(_tube_halfspaces(a, b, tube))
-    if parts:
-        hd, hs, hn, ho = (np.concatenate(x) for x in zip(*parts, strict=True))
-    else:
-        hd, hs, hn, ho = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
-    return Corridors(lo, hi, hd, hs, hn, ho)
+    parts.append(_tube_halfspaces(a, b, grow))
+    hd, hs, hn, ho = (np.concatenate(x) for x in zip(*parts, strict=True))
+    return Corridors(lo, hi, hd, hs, hn, ho, grow)
 
 
 def _obstacle_halfspaces(
@@ -129,10 +126,8 @@ def _tube_halfspaces(
     e3 = np.cross(e1, e2)
     centre = (a + b) / 2
     half = np.stack([length / 2 + h, np.full_like(length, h), np.full_like(length, h)], axis=2)  # (n, m, 3)
-    axes = np.stack([e1, e2, e3], axis=2)  # (n, m, 3 xyz, 3 axes)
     normals, offsets = [], []
-    for k in range(3):
-        e = axes[..., k]
+    for k, e in enumerate((e1, e2, e3)):
         c = np.einsum("nmj,nmj->nm", e, centre)
         normals += [e, -e]  # e·x ≥ c - half and -e·x ≥ -(c + half)
         offsets += [c - half[..., k], -(c + half[..., k])]

@@ -4,7 +4,9 @@ Variables: for each step of the drone's active window (first move to last move) 
 points × (x, y, z); yaw stays 0. Constraints: rest at both ends (velocity and acceleration zero at the
 scheduled start and goal), C³ continuity at every joint (position, velocity, acceleration, jerk: the natural
 maximum for degree 7 with free joints, and what the Mellinger controller's feed-forward uses), all control points
-in the step's corridor, and each step's sub-curves on the drone's side of its separating planes. Cost:
+in the step's corridor, and each step's sub-curves on the drone's side of its separating planes (steps where a
+pair cannot be separated by planes are pinned to the seed, the schedule flown rest-to-rest per step). The seed
+satisfies every constraint for any step durations, so no QP is infeasible by construction. Cost:
 ∫‖a‖² + 5e-3 ∫‖snap‖² (Hönig et al. 2018). Before and after its window a drone holds exactly.
 """
 
@@ -21,8 +23,8 @@ from compiler import bezier, qp, timewarp
 from compiler.corridor import Corridors, corridors
 from compiler.errors import InfeasibleError
 from compiler.grid import StepGrid
-from compiler.separation import Planes, reseparate, separating_planes
-from compiler.trajectory import Trajectory
+from compiler.separation import SEED, Planes, reseparate, separating_planes
+from compiler.trajectory import MAX_POLY4D_PIECES, Trajectory
 from mapf.model import Limits, Scene, Schedule
 
 log = logging.getLogger(__name__)
@@ -36,78 +38,135 @@ CONTINUITY = 3
 #: Derivatives held at zero at both ends (velocity and acceleration: a hovering drone; its jerk may start at once).
 REST = 2
 #: toppra re-timing rounds (each: toppra on the current curves, then the QPs re-solved at its step durations).
-RETIME_ROUNDS = 2
-#: Rounds of the final uniform stretch; it stops once the peaks reach this fraction of the limits.
-FIT_ROUNDS = 6
-FIT_TARGET = 0.97
+RETIME_ROUNDS = 1
+#: Shortest step (s) when some drone's trajectory goes into the compressed format.
+MIN_STEP_COMPRESSED = 0.3
+COMPRESSED_HEADROOM = 0.95
+#: Scaled slack of a plane above which a merged piece is expected to find room (merge level 2).
+LOOSE = 1.0
 _P = bezier.SIZE
 
 
 class DroneQP:
-    """Everything about one drone's QP that does not depend on step durations: window, seeds, corridor, planes."""
+    """One drone's QP: its window of steps, pieces (runs of steps), seeds, corridor and planes.
 
-    def __init__(self, i: int, grid: StepGrid, corr: Corridors, planes: Planes, sel_hs: np.ndarray, sel_pl: np.ndarray):
+    Pieces: consecutive steps of one action (or one wait) share a piece (those boundaries exist only because other
+    drones change action there); every constraint of a step applies to the exact sub-curve of its piece over that
+    step's time. Should that QP be infeasible, runs are merged only where no other drone is near: then the seed —
+    each piece flown rest-to-rest along its scheduled segment — satisfies every constraint for any step durations."""
+
+    def __init__(
+        self,
+        i: int,
+        grid: StepGrid,
+        corr: Corridors,
+        planes: Planes,
+        pinned: np.ndarray,
+        sel_hs: np.ndarray,
+        sel_pl: np.ndarray,
+        merged: int = 3,
+    ):
         act = np.flatnonzero(grid.active[i])
         self.index = i
         self.first = int(act[0])
         self.steps = act
-        self.k = len(act)
+        self.n_steps = len(act)
         self.start = grid.p0[i, self.first]
         self.goal = grid.p1[i, act[-1]]
-        self.seed = bezier.elevate_linear(grid.p0[i, act], grid.p1[i, act])  # (K, 3, 8)
-        self.lo = np.repeat(corr.lo[i, act][:, None, :], _P, axis=1).reshape(-1)  # (K*8*3,)
-        self.hi = np.repeat(corr.hi[i, act][:, None, :], _P, axis=1).reshape(-1)
-        local = np.full(grid.n_steps, -1)
-        local[act] = np.arange(self.k)
-        sel_hs = sel_hs[local[corr.hs_step[sel_hs]] >= 0]  # halfspaces of the hold steps do not apply
-        self.hs_k = local[corr.hs_step[sel_hs]]
-        self.hs_n = corr.hs_normal[sel_hs]
-        self.hs_o = corr.hs_offset[sel_hs]
-        self.set_planes(planes, sel_pl, local)
+        p0, p1 = grid.p0[i, act], grid.p1[i, act]
+        self.step_seed = p0[:, :, None] + (p1 - p0)[:, :, None] * SEED  # (S, 3, 8): rest-to-rest in every step
+        self.step_pinned = pinned[i, act]
+        self.action = grid.action[i, act]
+        self.step_lo, self.step_hi = corr.lo[i, act], corr.hi[i, act]
+        self.local = np.full(grid.n_steps, -1)
+        self.local[act] = np.arange(self.n_steps)
+        sel_hs = sel_hs[self.local[corr.hs_step[sel_hs]] >= 0]  # halfspaces of the hold steps do not apply
+        self.hs_step = self.local[corr.hs_step[sel_hs]]
+        self.hs_n_all = corr.hs_normal[sel_hs]
+        self.hs_o_all = corr.hs_offset[sel_hs]
+        self.set_planes(planes, sel_pl)
+        self.set_merged(merged)
 
-    def set_planes(self, planes: Planes, sel: np.ndarray, local: np.ndarray | None = None) -> None:
-        if local is None:
-            local = np.full(int(self.steps.max()) + 1, -1)
-            local[self.steps] = np.arange(self.k)
-        self.pl_k = local[planes.step[sel]]
+    def set_merged(self, merged: int) -> None:
+        """Group the window's steps into pieces: runs of one action (pinned steps alone) over 3 = all steps, 2 = steps
+        whose planes leave room (slack ≥ LOOSE), 1 = steps with no other drone near (the seed stays feasible: a
+        merged run flies rest-to-rest as a whole); 0 = one piece per step."""
+        self.merged = merged
+        if merged and self.n_steps > 1:
+            free = ~self.step_pinned
+            if merged <= 2:
+                tight = self.pl_slack < (LOOSE if merged == 2 else np.inf)
+                free &= np.bincount(self.pl_step[tight], minlength=self.n_steps) == 0
+            same = (self.action[1:] == self.action[:-1]) & free[1:] & free[:-1]
+            self.piece_of = np.concatenate([[0], np.cumsum(~same)])
+        else:
+            self.piece_of = np.arange(self.n_steps)
+        self.k = int(self.piece_of[-1]) + 1
+        first = np.searchsorted(self.piece_of, np.arange(self.k))
+        self.first_step = first
+        last = np.concatenate([first[1:] - 1, [self.n_steps - 1]])
+        self.seed = self.step_seed[first, :, 0][:, :, None] + (
+            self.step_seed[last, :, -1] - self.step_seed[first, :, 0]
+        )[:, :, None] * SEED  # (K, 3, 8) rest-to-rest per piece: a feasible point
+        self.pinned = np.flatnonzero(self.step_pinned[first] & (first == last))
+        self.lo = np.repeat(self.step_lo[first][:, None, :], _P, axis=1).reshape(-1)
+        self.hi = np.repeat(self.step_hi[first][:, None, :], _P, axis=1).reshape(-1)
+        # a merged piece follows one segment: its first step's corridor is every step's corridor
+        keep = np.isin(self.hs_step, first)
+        self.hs_k = self.piece_of[self.hs_step[keep]]
+        self.hs_n = self.hs_n_all[keep]
+        self.hs_o = self.hs_o_all[keep]
+
+    def set_planes(self, planes: Planes, sel: np.ndarray) -> None:
+        self.pl_step = self.local[planes.step[sel]]
         self.pl_u0 = planes.u0[sel]
         self.pl_u1 = planes.u1[sel]
         self.pl_w = planes.w[sel]
         self.pl_rhs = planes.rhs[sel]
+        self.pl_slack = planes.slack[sel]
         self.pl_other = planes.other[sel]
 
-    def build(self, durations: np.ndarray) -> qp.QP:
-        """The canonical QP for step durations (K,) of this drone's window (flight time, s)."""
+    def piece_durations(self, step_durations: np.ndarray) -> np.ndarray:
+        return np.bincount(self.piece_of, weights=step_durations, minlength=self.k)
+
+    def step_fractions(self, step_durations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each window step's [φ0, φ1] inside its piece (fractions of the piece's duration)."""
+        pd = self.piece_durations(step_durations)
+        ends = np.cumsum(step_durations)
+        piece_start = (ends - step_durations)[self.first_step]
+        t0 = ends - step_durations - piece_start[self.piece_of]
+        return t0 / pd[self.piece_of], (t0 + step_durations) / pd[self.piece_of]
+
+    def step_ctrl(self, ctrl: np.ndarray, step_durations: np.ndarray) -> np.ndarray:
+        """Control points (S, 3, 8) of the solution's sub-curve over every window step."""
+        f0, f1 = self.step_fractions(step_durations)
+        split = bezier.split_matrices(f0, f1)
+        return np.einsum("sjl,sal->saj", split, ctrl[self.piece_of, :3])
+
+    def build(self, step_durations: np.ndarray) -> qp.QP:
+        """The canonical QP for the window's step durations (S,) in flight time (s)."""
+        durations = self.piece_durations(step_durations)
         k, n = self.k, self.k * _P * 3
         var = np.arange(n).reshape(k, _P, 3)
-        # cost: block-diagonal per piece, kron(H, I3)
-        t_cost = np.maximum(durations, COST_MIN_STEP)
-        h = (ACCEL_WEIGHT / t_cost[:, None, None] ** 3) * bezier.cost_hessian(2) + (
-            SNAP_WEIGHT / t_cost[:, None, None] ** 7
-        ) * bezier.cost_hessian(4)
-        scale = 1.0 / h.max()
-        h = h * scale
-        rows = var[:, :, None, :] + 0 * var[:, None, :, :]  # (k, 8, 8, 3): row index of (j, ax)
-        cols = var[:, None, :, :] + 0 * var[:, :, None, :]
-        vals = np.broadcast_to(h[..., None], rows.shape)
+        # cost: block-diagonal per piece, kron(H, I3), scaled to a unit largest entry
+        t_cost = np.maximum(durations, COST_MIN_STEP)[:, None, None]
+        h = (ACCEL_WEIGHT / t_cost**3) * bezier.cost_hessian(2) + (SNAP_WEIGHT / t_cost**7) * bezier.cost_hessian(4)
+        h = h / h.max()
+        rows = np.broadcast_to(var[:, :, None, :], (k, _P, _P, 3))
+        cols = np.broadcast_to(var[:, None, :, :], (k, _P, _P, 3))
+        vals = np.broadcast_to(h[..., None], (k, _P, _P, 3))
         reg = 1e-6
         P = sp.coo_matrix((vals.reshape(-1), (rows.reshape(-1), cols.reshape(-1))), shape=(n, n)).tocsc()
         P = P + reg * sp.identity(n, format="csc")
-        seed = np.transpose(self.seed, (0, 2, 1)).reshape(-1)
-        q = -reg * seed
-        blocks = [self._equalities(var, durations), self._halfspaces(var), self._planes(var)]
-        r_i = [b[0] for b in blocks]
-        r_j = [b[1] for b in blocks]
-        r_v = [b[2] for b in blocks]
-        r_l = [b[3] for b in blocks]
-        r_u = [b[4] for b in blocks]
-        offs = np.cumsum([0] + [len(x) for x in r_l])
-        ri = np.concatenate([r + o for r, o in zip(r_i, offs[:-1], strict=True)])
-        m = int(offs[-1])
-        A = sp.coo_matrix((np.concatenate(r_v), (ri, np.concatenate(r_j))), shape=(m, n))
+        q = -reg * np.transpose(self.seed, (0, 2, 1)).reshape(-1)
+        blocks = [self._equalities(var, durations), self._halfspaces(var), self._planes(var, step_durations)]
+        offs = np.cumsum([0] + [len(b[3]) for b in blocks])
+        ri = np.concatenate([b[0] + o for b, o in zip(blocks, offs[:-1], strict=True)])
+        cj = np.concatenate([b[1] for b in blocks])
+        A = sp.coo_matrix((np.concatenate([b[2] for b in blocks]), (ri, cj)), shape=(int(offs[-1]), n))
         A = sp.vstack([A, sp.identity(n)]).tocsc()
-        lo = np.concatenate([*r_l, self.lo])
-        up = np.concatenate([*r_u, self.hi])
+        lo = np.concatenate([*(b[3] for b in blocks), self.lo])
+        up = np.concatenate([*(b[4] for b in blocks), self.hi])
         return qp.QP(P, q, A, lo, up)
 
     def _equalities(self, var: np.ndarray, durations: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -122,6 +181,14 @@ class DroneQP:
                     rj.append(var[piece, j, ax])
                     rv.append(1.0)
                     rb.append(where[ax])
+                    row += 1
+        for piece in self.pinned.tolist():
+            for j in range(_P):
+                for ax in range(3):
+                    ri.append(row)
+                    rj.append(var[piece, j, ax])
+                    rv.append(1.0)
+                    rb.append(self.step_seed[self.first_step[piece], ax, j])
                     row += 1
         ri_a, rj_a, rv_a, rb_a = (np.array(x, dtype=float) for x in (ri, rj, rv, rb))
         if k < 2:
@@ -156,16 +223,18 @@ class DroneQP:
         return (np.repeat(rows, 3), cols.reshape(-1), vals.reshape(-1), np.repeat(self.hs_o, _P),
                 np.full(h * _P, np.inf))
 
-    def _planes(self, var: np.ndarray) -> tuple[np.ndarray, ...]:
-        """w · (S P)_j ≤ rhs for the 8 control points of each plane's sub-curve."""
-        r = len(self.pl_k)
+    def _planes(self, var: np.ndarray, step_durations: np.ndarray) -> tuple[np.ndarray, ...]:
+        """w · (S P)_j ≤ rhs for the 8 control points of each plane's sub-curve (its step's sub-interval)."""
+        r = len(self.pl_step)
         if r == 0:
             z = np.zeros(0)
             return z.astype(np.int64), z.astype(np.int64), z, z, z
-        split = np.stack([bezier.split_matrix(float(a), float(b)) for a, b in zip(self.pl_u0, self.pl_u1, strict=True)])
+        f0, f1 = self.step_fractions(step_durations)
+        span = f1[self.pl_step] - f0[self.pl_step]
+        split = bezier.split_matrices(f0[self.pl_step] + self.pl_u0 * span, f0[self.pl_step] + self.pl_u1 * span)
         coef = split[:, :, :, None] * self.pl_w[:, None, None, :]  # (r, 8 rows, 8 points, 3)
         rows = np.broadcast_to(np.arange(r * _P).reshape(r, _P)[:, :, None, None], coef.shape)
-        cols = np.broadcast_to(var[self.pl_k][:, None, :, :], coef.shape)
+        cols = np.broadcast_to(var[self.piece_of[self.pl_step]][:, None, :, :], coef.shape)
         nz = np.abs(coef) > 1e-14
         return (rows[nz], cols[nz], coef[nz], np.full(r * _P, -np.inf), np.repeat(self.pl_rhs, _P))
 
@@ -196,29 +265,37 @@ def smooth_trajectories(
     corr = corridors(grid, r_obs, scene, tube)
     timings["corridors"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    planes = separating_planes(grid, corr, radii)
+    planes, pinned = separating_planes(grid, corr, radii)
     timings["planes"] = time.perf_counter() - t0
     report("planes", 1.0)
     t0 = time.perf_counter()
     hs_groups = _groups(corr.hs_drone, pb.n_agents)
     pl_groups = _groups(planes.drone, pb.n_agents)
     movers = [i for i in range(pb.n_agents) if grid.active[i].any()]
-    dqps = {i: DroneQP(i, grid, corr, planes, hs_groups[i], pl_groups[i]) for i in movers}
+    dqps = {i: DroneQP(i, grid, corr, planes, pinned, hs_groups[i], pl_groups[i]) for i in movers}
+    timings["pinned_steps"] = float(pinned.sum())
     timings["setup"] = time.perf_counter() - t0
 
     names = [a.name for a in pb.agents]
-    sched_d = np.diff(timewarp.quantise_ms(grid.times))
+    sched_d = _steps(np.diff(grid.times), up=True)
     ctrl = _solve_all(dqps, sched_d, names, workers, timings, report, "smooth")
+    # Compressed drones store int16 mm control points: on short pieces that rounding shows in |v| and |a|
+    # (7·0.5 mm/T, 42·1 mm/T²), so when any drone needs that format no step is flown faster than MIN_STEP.
+    compressed = any(d.k + (d.first > 0) > MAX_POLY4D_PIECES for d in dqps.values())
+    min_step = MIN_STEP_COMPRESSED if compressed else 0.0
+    if compressed and np.any(sched_d < min_step):
+        sched_d = _steps(np.maximum(sched_d, min_step), up=True)
+        ctrl = _solve_all(dqps, sched_d, names, workers, timings, report, "smooth")
     extra: dict[str, float] = {}
     vpk, apk = _peaks(dqps, ctrl, sched_d)
     alpha0 = max(1.0, vpk / limits.vmax, np.sqrt(apk / limits.amax))
     extra["uniform_duration"] = float(alpha0 * sched_d.sum())
 
-    floor = np.full_like(sched_d, 1e-3) if fastest else sched_d
+    floor = np.full_like(sched_d, max(1e-3, min_step)) if fastest else sched_d
     durations = sched_d
     for rnd in range(RETIME_ROUNDS):
         t0 = time.perf_counter()
-        fast = timewarp.toppra_durations(full_ctrl(grid, dqps, ctrl), durations, limits)
+        fast = timewarp.toppra_durations(full_ctrl(grid, dqps, ctrl, durations), durations, limits)
         timings["toppra"] = timings.get("toppra", 0.0) + time.perf_counter() - t0
         report("toppra", 1.0)
         if fast is None:
@@ -229,62 +306,45 @@ def smooth_trajectories(
         ctrl = _solve_all(dqps, durations, names, workers, timings, report, f"retime{rnd + 1}")
     for it in range(iterations):
         t0 = time.perf_counter()
-        planes = reseparate(planes, full_ctrl(grid, dqps, ctrl), radii)
+        planes = reseparate(planes, full_ctrl(grid, dqps, ctrl, durations), radii)
         pl_groups = _groups(planes.drone, pb.n_agents)
         for i, d in dqps.items():
             d.set_planes(planes, pl_groups[i])
         timings[f"reseparate{it + 1}"] = time.perf_counter() - t0
         ctrl = _solve_all(dqps, durations, names, workers, timings, report, f"iteration{it + 1}")
-    durations, ctrl = _fit_limits(dqps, ctrl, durations, floor, limits, names, workers, timings, report)
+    # Headroom for the compressed format's rounding, which the verifier sees in |v| and |a|.
+    fit = Limits(limits.vmax * COMPRESSED_HEADROOM, limits.amax * COMPRESSED_HEADROOM) if compressed else limits
+    durations = _fit_limits(dqps, ctrl, durations, floor, fit)
     flight = np.concatenate([[0.0], np.cumsum(durations)])
     return _trajectories(grid, dqps, ctrl, durations, flight), flight, extra
 
 
-def _steps(durations: np.ndarray) -> np.ndarray:
-    """Step durations whose boundaries are whole milliseconds (each step ≥ 1 ms)."""
-    return np.diff(timewarp.quantise_ms(np.concatenate([[0.0], np.cumsum(durations)])))
+def _steps(durations: np.ndarray, up: bool = False) -> np.ndarray:
+    """Step durations whose boundaries are whole milliseconds (each step ≥ 1 ms; `up`: none gets shorter)."""
+    return np.diff(timewarp.quantise_ms(np.concatenate([[0.0], np.cumsum(durations)]), up=up))
 
 
 def _fit_limits(
-    dqps: dict[int, DroneQP],
-    ctrl: dict[int, np.ndarray],
-    durations: np.ndarray,
-    floor: np.ndarray,
-    limits: Limits,
-    names: list[str],
-    workers: int | None,
-    timings: dict[str, float],
-    report: Callable[[str, float], None],
-) -> tuple[np.ndarray, dict[int, np.ndarray]]:
-    """Uniformly stretch (or, where allowed, compress) all steps until the peaks just meet the limits.
+    dqps: dict[int, DroneQP], ctrl: dict[int, np.ndarray], durations: np.ndarray, floor: np.ndarray, limits: Limits
+) -> np.ndarray:
+    """One uniform stretch (or, where allowed, compression) of all steps so the peaks just meet the limits.
 
-    A uniform factor keeps geometry and separation; the QP is re-solved at the new durations (whole ms)."""
-    best = None
-    for _ in range(FIT_ROUNDS):
-        vpk, apk = _peaks(dqps, ctrl, durations)
-        alpha = max(vpk / limits.vmax, np.sqrt(apk / limits.amax))
-        if alpha <= 1.0:
-            best = (durations, ctrl)
-            if alpha >= FIT_TARGET or not np.any(durations * alpha > floor + 1e-3):
-                break
-        new = _steps(np.maximum(durations * alpha * 1.002, floor))
-        if np.array_equal(new, durations):
-            new = _steps(durations * 1.01)
-        durations = new
-        ctrl = _solve_all(dqps, durations, names, workers, timings, report, "fit")
-    if best is None:
-        vpk, apk = _peaks(dqps, ctrl, durations)
-        if max(vpk / limits.vmax, apk / limits.amax) > 1.0:
-            raise InfeasibleError(f"cannot meet the limits by stretching time (|v| {vpk:.3f}, |a| {apk:.3f})")
-        best = (durations, ctrl)
-    return best
+    The control points stay: |v| scales by 1/α and |a| by 1/α² exactly, geometry and separation are unchanged.
+    Steps are rounded up to whole ms, which moves joints by under 1 ms (a velocity mismatch of v·δ/T, verified)."""
+    vpk, apk = _peaks(dqps, ctrl, durations)
+    alpha = max(vpk / limits.vmax, np.sqrt(apk / limits.amax)) * 1.001
+    alpha = max(alpha, float(np.max(floor / durations)))
+    return _steps(durations * alpha, up=True)
 
 
-def full_ctrl(grid: StepGrid, dqps: dict[int, DroneQP], ctrl: dict[int, np.ndarray]) -> np.ndarray:
-    """Control points (n, m, 3, 8) of every drone in every step: its pieces in its window, holds elsewhere."""
+def full_ctrl(
+    grid: StepGrid, dqps: dict[int, DroneQP], ctrl: dict[int, np.ndarray], durations: np.ndarray
+) -> np.ndarray:
+    """Control points (n, m, 3, 8) of every drone in every step: sub-curves of its pieces in its window, holds
+    elsewhere."""
     out = np.repeat(grid.p0[..., None], _P, axis=3)
     for i, d in dqps.items():
-        out[i, d.steps] = ctrl[i][:, :3]
+        out[i, d.steps] = d.step_ctrl(ctrl[i], durations[d.steps])
     return out
 
 
@@ -313,15 +373,20 @@ def _solve_all(
     report(stage, 1.0)
     out = {}
     for i, sol in zip(ids, sols, strict=True):
+        d = dqps[i]
+        while not sol.ok and d.merged:  # fewer merges: level 1 has a feasible point by construction
+            log.info("drone %s: QP %s with merge level %d, retrying finer", names[i], sol.status, d.merged)
+            d.set_merged(d.merged - 1)
+            sol = qp.solve(d.build(durations[d.steps]))
+            timings["remerged"] = timings.get("remerged", 0.0) + 1
         if not sol.ok:
-            d = dqps[i]
             raise InfeasibleError(
                 f"smoothing QP {sol.status} (window steps {d.steps[0]}–{d.steps[-1]}, "
-                f"{len(d.pl_k)} separating planes, {len(d.hs_k)} obstacle halfspaces)",
+                f"{len(d.pl_step)} separating planes, {len(d.hs_k)} obstacle halfspaces)",
                 names[i],
                 int(d.steps[0]),
             )
-        out[i] = dqps[i].to_ctrl(sol.x)
+        out[i] = d.to_ctrl(sol.x)
     return out
 
 
@@ -332,7 +397,7 @@ def _peaks(dqps: dict[int, DroneQP], ctrl: dict[int, np.ndarray], durations: np.
     basis1 = _bern_deriv(u, 1)
     basis2 = _bern_deriv(u, 2)
     for i, d in dqps.items():
-        t = durations[d.steps][:, None, None]
+        t = d.piece_durations(durations[d.steps])[:, None, None]
         pts = ctrl[i][:, :3]  # (K, 3, 8)
         v = np.einsum("kaj,uj->kua", pts, basis1) / t
         a = np.einsum("kaj,uj->kua", pts, basis2) / t**2
@@ -363,7 +428,7 @@ def _trajectories(
             continue
         d = dqps[i]
         pieces = [ctrl[i]]
-        times = [durations[d.steps]]
+        times = [d.piece_durations(durations[d.steps])]
         if d.first > 0:
             c = np.zeros((1, 4, _P))
             c[0, :3] = d.start[:, None]

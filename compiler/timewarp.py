@@ -26,9 +26,13 @@ GRID_PER_STEP = 8
 MAX_PATH_SPEED2 = 1e6
 
 
-def quantise_ms(times: np.ndarray) -> np.ndarray:
-    """Boundaries (m + 1,) rounded to whole ms, strictly increasing by at least 1 ms, starting at 0."""
-    ms = np.rint(np.asarray(times, dtype=float) * 1000.0)
+def quantise_ms(times: np.ndarray, up: bool = False) -> np.ndarray:
+    """Boundaries (m + 1,) rounded (`up`: each step rounded up) to whole ms, each step ≥ 1 ms, starting at 0."""
+    t = np.asarray(times, dtype=float)
+    if up:
+        steps = np.maximum(np.ceil(np.diff(t) * 1000.0 - 1e-6), 1.0)
+        return np.concatenate([[0.0], np.cumsum(steps)]) / 1000.0
+    ms = np.rint(t * 1000.0)
     steps = np.maximum(np.diff(ms), 1.0)
     return np.concatenate([[0.0], np.cumsum(steps)]) / 1000.0
 

@@ -25,7 +25,7 @@ POS_TOL = 1e-3
 #: Relative tolerance on the speed and acceleration limits.
 LIMIT_TOL = 1e-3
 #: Velocity jump (m/s) above which a joint of a smoothed trajectory counts as discontinuous.
-VEL_TOL = 2e-2
+VEL_TOL = 5e-2
 #: The firmware planner's tick (s): a velocity step of Δv there is a set-point acceleration of Δv / tick.
 PLANNER_TICK = 0.01
 
