@@ -9,6 +9,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -21,6 +22,7 @@ import numpy as np
 from mapf.errors import InputError
 
 LOG_HEADER = "t,x,y,z,vx,vy,vz"
+_UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
 #: Longest time a received row stays in the program's buffer before it is flushed to the file.
 FLUSH_S = 0.25
 
@@ -99,8 +101,8 @@ class RunFolder:
         return cls(root)
 
     def open_log(self, name: str) -> StateLog:
-        """A fresh CSV log for drone `name` (<name>.csv)."""
-        return StateLog(self.path / f"{name}.csv")
+        """A fresh CSV log for drone `name`: <name>.csv, characters other than letters, digits, . _ - as _."""
+        return StateLog(self.path / f"{_UNSAFE.sub('_', name)}.csv")
 
     def write_run(self, record: dict[str, Any]) -> None:
         """(Re)write run.json atomically."""

@@ -119,6 +119,9 @@ def test_run_folder_copies_the_bundle_and_refuses_a_used_folder(tmp_path) -> Non
     run.write_run({"outcome": "failed"})
     assert json.loads((run.path / "run.json").read_text()) == {"outcome": "failed"}
     assert sorted(p.name for p in run.path.iterdir()) == ["bundle", "run.json"]  # no temp files left
+    log = run.open_log("../a b")
+    log.close()
+    assert log.path == run.path / ".._a_b.csv"
     with pytest.raises(InputError, match="not empty"):
         RunFolder.create(tmp_path / "run", bundle)
 

@@ -74,7 +74,7 @@ def test_upload_read_back_params_and_logs(swarm) -> None:
         with pytest.raises(LinkError, match="refused the trajectory write"):
             link.write_trajectory(bytes(4100))  # past the end of the memory: the drone answers EIO
         link.set_param("hlCommander.groupmask", 5)
-        assert swarm.swarm.planners[0].group_mask == 5
+        assert swarm.swarm.planners[0].group_mask == 5 and link.param("hlCommander.groupmask") == "5"
         with pytest.raises(LinkError, match="not in the drone's TOC"):
             link.set_param("nosuch.param", 1)
         assert link.has_param("kalman.resetEstimation") and not link.has_param("nosuch.param")
