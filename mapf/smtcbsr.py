@@ -20,7 +20,7 @@ from pysat.solvers import Solver
 
 from mapf.mdd import BOUND_EPS, DecisionDiagram, RoadmapGraph, build_diagram, node_keys
 from mapf.model import Action, Problem, Schedule
-from mapf.motion import clear_departure
+from mapf.motion import clear_departure, min_separation
 from mapf.validate import Collision, find_collisions, separation_radii
 
 log = logging.getLogger(__name__)
@@ -29,6 +29,8 @@ log.addHandler(logging.NullHandler())
 #: Distance slack (m) of the collision check inside the loop: planned plans keep (almost) the full validator
 #: slack free, so schedules printed with 3-decimal times still validate when read back.
 PLAN_TOL = 1.0e-6
+#: Wait times are rounded up to a multiple of this (s); well below the 1 ms of printed times.
+WAIT_QUANTUM = 1.0e-4
 #: SAT solver (pysat name); chosen by measurement on empty-16-16 (see benchmarks/mapf_scaling.py).
 DEFAULT_SAT = "cadical195"
 
@@ -83,6 +85,69 @@ class _Formula:
     stay_base: np.ndarray
     stay_of_node: tuple[np.ndarray, ...]  # per agent (n,) stay index of each node, -1 if not at the goal
     n_vars: int
+    positions: np.ndarray  # roadmap vertex positions (n, 3)
+    _by_edge: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+    def _arcs_on(self, a: int, u: int, v: int) -> np.ndarray:
+        """Indices of agent a's arcs from vertex u to vertex v (moves along one edge, or waits when u == v)."""
+        d = self.diagrams[a]
+        got = self._by_edge.get(a)
+        if got is None:
+            code = d.vertex[d.tail] * len(self.positions) + d.vertex[d.head]
+            order = np.argsort(code, kind="stable")
+            got = self._by_edge[a] = (code[order], order)
+        code, order = got
+        want = u * len(self.positions) + v
+        return order[np.searchsorted(code, want, "left"): np.searchsorted(code, want, "right")]
+
+    def vars_of(self, keys: np.ndarray) -> np.ndarray:
+        """Variables of many actions (k, 3) rows of (agent, tail key, head key or -1); 0 where not in the build."""
+        out = np.zeros(len(keys), dtype=np.int64)
+        for a, d in enumerate(self.diagrams):
+            rows = np.flatnonzero(keys[:, 0] == a)
+            if not rows.size or not d.n_nodes:
+                continue
+            tk, hk = keys[rows, 1], keys[rows, 2]
+            tail = np.minimum(np.searchsorted(d.key, tk), d.n_nodes - 1)
+            ok = d.key[tail] == tk
+            stay = hk < 0
+            s = self.stay_of_node[a][tail]
+            out[rows[ok & stay & (s >= 0)]] = self.stay_base[a] + s[ok & stay & (s >= 0)]
+            head = np.minimum(np.searchsorted(d.key, hk), d.n_nodes - 1)
+            ok &= ~stay & (d.key[head] == hk)
+            code = d.tail * d.n_nodes + d.head  # arcs are sorted by (tail, head)
+            want = tail * d.n_nodes + head
+            arc = np.minimum(np.searchsorted(code, want), max(d.n_arcs - 1, 0))
+            ok &= (d.n_arcs > 0) & (code[arc] == want) if d.n_arcs else np.zeros_like(ok)
+            out[rows[ok]] = self.arc_base[a] + arc[ok]
+        return out
+
+    def variants(self, key: ActionKey, other: tuple[np.ndarray, np.ndarray, float, float], c: np.ndarray,
+                 limit: float) -> list[ActionKey]:
+        """Actions of key's agent along the same edge (or waits, or stays at the same vertex) at any time of the
+        diagram that collide with the other's motion (p0, velocity, t0, t1): one collision forbids them all."""
+        a, tk, hk = key
+        d = self.diagrams[a]
+        tail = d.find_node(tk)
+        u = int(d.vertex[tail])
+        if hk < 0:
+            nodes = d.goal_nodes
+            t0, t1 = d.time[nodes], np.full(len(nodes), np.inf)
+            vel = np.zeros((len(nodes), 3))
+            keys = [(a, int(k), -1) for k in d.key[nodes].tolist()]
+        else:
+            v = int(d.vertex[d.find_node(hk)])
+            arcs = self._arcs_on(a, u, v)
+            t0, t1 = d.time[d.tail[arcs]], d.time[d.head[arcs]]
+            step = self.positions[v] - self.positions[u]
+            vel = step[None, :] / (t1 - t0)[:, None]
+            keys = list(zip([a] * len(arcs), d.key[d.tail[arcs]].tolist(), d.key[d.head[arcs]].tolist(), strict=True))
+        k = len(t0)
+        qb, vb, tb0, tb1 = other
+        sep = min_separation(np.broadcast_to(self.positions[u], (k, 3)), vel, t0, t1, np.broadcast_to(qb, (k, 3)),
+                             np.broadcast_to(vb, (k, 3)), np.full(k, tb0), np.full(k, tb1),
+                             np.broadcast_to(c, (k, 3)))
+        return [keys[i] for i in np.flatnonzero(sep < limit).tolist()]
 
     def var(self, key: ActionKey) -> int:
         """Variable of an action in this build, or 0 when the diagrams do not contain it."""
@@ -99,7 +164,7 @@ class _Formula:
         return int(self.arc_base[a]) + arc if arc >= 0 else 0
 
 
-def _encode(diagrams: tuple[DecisionDiagram, ...]) -> tuple[_Formula, list[list[int]]]:
+def _encode(diagrams: tuple[DecisionDiagram, ...], positions: np.ndarray) -> tuple[_Formula, list[list[int]]]:
     """Variables and clauses saying: each agent starts at its start node and follows arcs until it stays at its goal."""
     clauses: list[list[int]] = []
     node_base, arc_base, stay_base, stay_of = [], [], [], []
@@ -136,7 +201,7 @@ def _encode(diagrams: tuple[DecisionDiagram, ...]) -> tuple[_Formula, list[list[
             clauses.append(flat[begin:end])
             begin = end
     formula = _Formula(
-        diagrams, np.array(node_base), np.array(arc_base), np.array(stay_base), tuple(stay_of), nxt - 1
+        diagrams, np.array(node_base), np.array(arc_base), np.array(stay_base), tuple(stay_of), nxt - 1, positions
     )
     return formula, clauses
 
@@ -235,6 +300,31 @@ class _Conflicts:
             self._request(me, decoded[me].actions, k_me, other, decoded[other].actions, k_other, col)
         return pair
 
+    def generalise(
+        self, formula: _Formula, col: Collision, decoded: list[_Decoded], pair: tuple[ActionKey, ActionKey],
+    ) -> list[tuple[int, int]]:
+        """Variable pairs to forbid for a new collision: the pair itself, and each side's same-edge variants at
+        other times against the other side's action (recorded for rebuilds too)."""
+        ka, kb = pair
+        c = separation_radii(self._radii[col.agent_a], self._radii[col.agent_b])
+        limit = 1.0 - PLAN_TOL / float(c.min())
+        motion_a = self._motion(col.agent_a, decoded[col.agent_a].actions, col.action_a)
+        motion_b = self._motion(col.agent_b, decoded[col.agent_b].actions, col.action_b)
+        found = [pair]
+        found += [(x, kb) for x in formula.variants(ka, motion_b, c, limit) if x != ka]
+        found += [(ka, y) for y in formula.variants(kb, motion_a, c, limit) if y != kb]
+        out = []
+        for p in found:
+            if p is not pair:
+                if p in self._seen_pairs:
+                    continue
+                self._seen_pairs.add(p)
+                self.pairs.append(p)
+            va, vb = formula.var(p[0]), formula.var(p[1])
+            if va and vb:
+                out.append((va, vb))
+        return out
+
     def _motion(self, agent: int, plan: tuple[Action, ...], k: int) -> tuple[np.ndarray, np.ndarray, float, float]:
         """Position at start, velocity, start and end time of action k of a plan (k == len: staying forever)."""
         pos = self.problem.roadmap.positions
@@ -279,9 +369,12 @@ class _Conflicts:
         self._moves.clear()
         self._direct.clear()
         out = []
-        for agent, vertex, t, after in found:
-            if not (np.isfinite(t) and t > after):
+        for agent, vertex, t_exact, after in found:
+            if not (np.isfinite(t_exact) and t_exact > after):
                 continue
+            # Later by under WAIT_QUANTUM, never earlier: conflict ends found from both sides of a pair (or with
+            # float noise) fall on one time, instead of near-duplicate nodes that would multiply without end.
+            t = float(np.ceil(t_exact / WAIT_QUANTUM - 1e-3) * WAIT_QUANTUM)
             key = int(node_keys(np.array([vertex]), np.array([t]))[0])
             if key not in self.waits[agent]:
                 self.waits[agent][key] = (vertex, t)
@@ -347,15 +440,16 @@ def search(
                           conflicts.wait_array(i), delays[level])
             for i, ag in enumerate(agents)
         )
-        formula, clauses = _encode(diagrams)
+        formula, clauses = _encode(diagrams, problem.roadmap.positions)
         stats.builds += 1
         stats.nodes = sum(d.n_nodes for d in diagrams)
         stats.arcs = sum(d.n_arcs for d in diagrams)
         stats.variables = formula.n_vars
-        for a_key, b_key in conflicts.pairs:
-            va, vb = formula.var(a_key), formula.var(b_key)
-            if va and vb:
-                clauses.append([-va, -vb])
+        if conflicts.pairs:
+            keys = np.array(conflicts.pairs, dtype=np.int64).reshape(-1, 6)
+            va, vb = formula.vars_of(keys[:, :3]), formula.vars_of(keys[:, 3:])
+            both = (va > 0) & (vb > 0)
+            clauses.extend(np.stack([-va[both], -vb[both]], axis=1).tolist())
         stats.clauses = len(clauses)
         log.debug("bound %.3f: %d nodes, %d arcs, %d clauses", bound, stats.nodes, stats.arcs, stats.clauses)
         if deadline.expired():
@@ -383,16 +477,17 @@ def search(
                     makespan = schedule.makespan
                     final = Schedule(problem, tuple(_merge_waits(d.actions, makespan) for d in decoded))
                     return SearchResult("solved", final, stats)
-                added = 0
+                added = new_clauses = 0
                 for col in collisions:
                     pair = conflicts.add(col, decoded)
                     if pair is None:
                         continue
-                    va, vb = formula.var(pair[0]), formula.var(pair[1])
-                    solver.add_clause([-va, -vb])
                     added += 1
+                    for va, vb in conflicts.generalise(formula, col, decoded, pair):
+                        solver.add_clause([-va, -vb])
+                        new_clauses += 1
                 stats.conflicts += added
-                stats.clauses += added
+                stats.clauses += new_clauses
                 if added == 0:
                     raise RuntimeError("SMT-CBS^R: a collision repeats an already forbidden pair of actions")
         if level + 1 < len(delays):
