@@ -376,13 +376,15 @@ class Flight:
         self._watch(self.t0 + self.bundle.duration + self.options.settle, tracking=True)
 
     def land(self) -> None:
-        """Land every drone where it is, wait, check each is down, then stop the motors."""
-        _pause(self._send_land() + self.options.settle)
-        problems: dict[str, str] = {}
-        for d in self.drones:
-            z = self._link(d).state[1][2]
-            if d.outcome is None and not z < _LANDED_Z:
-                problems[d.name] = f"did not land (z = {z:.2f} m)"
+        """Land every drone where it is and check each is down (a drone still up gets the land command once more,
+        a lost packet being the likely cause), then stop the motors."""
+        pending = [d for d in self.drones if d.outcome is None]
+        for _attempt in range(2):
+            _pause(self._send_land(pending) + self.options.settle)
+            pending = [d for d in pending if not self._link(d).state[1][2] < _LANDED_Z]
+            if not pending:
+                break
+        problems = {d.name: f"did not land (z = {self._link(d).state[1][2]:.2f} m)" for d in pending}
         self._stop_all()
         self._airborne = False
         for d in self.drones:
@@ -535,12 +537,13 @@ class Flight:
             self.abort(reasons)
             raise FlightError(reasons)
 
-    def _send_land(self) -> float:
-        """Send land to every drone; returns the landing duration used."""
-        heights = [self._link(d).state[1][2] for d in self.drones if d.link is not None]
-        top = max([float(h) for h in heights if np.isfinite(h)], default=1.0)
+    def _send_land(self, drones: Sequence[_Drone] | None = None) -> float:
+        """Send land to the drones (default: all connected); returns the landing duration used."""
+        targets = [d for d in (self.drones if drones is None else drones) if d.link is not None]
+        heights = [float(d.link.state[1][2]) for d in targets if d.link is not None]
+        top = max([h for h in heights if np.isfinite(h)], default=1.0)
         t_land = max(1.0, top / self.options.land_speed)
-        for d in self.drones:
+        for d in targets:
             if d.link is None:
                 continue
             try:
