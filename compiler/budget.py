@@ -14,6 +14,7 @@ import numpy as np
 
 from compiler.errors import InfeasibleError
 from compiler.trajectory import MAX_POLY4D_PIECES, MEMORY_BYTES, Trajectory
+from mapf.errors import ModelError
 
 #: Longest compressed segment (u16 milliseconds).
 MAX_SEGMENT_S = 65.535
@@ -70,7 +71,10 @@ def pack(traj: Trajectory, name: str) -> Packed:
     if np.any(merged.durations > MAX_SEGMENT_S):
         longest = merged.durations.max()
         raise InfeasibleError(f"a moving piece lasts {longest:.3f} s, more than a compressed segment (65.535 s)", name)
-    data = merged.compressed_bytes()
+    try:
+        data = merged.compressed_bytes()
+    except ModelError as exc:
+        raise InfeasibleError(f"cannot be stored compressed: {exc.reason}", name) from None
     if len(data) > MEMORY_BYTES:
         raise InfeasibleError(
             f"trajectory needs {len(data)} bytes in the compressed format ({merged.n_pieces} segments); "

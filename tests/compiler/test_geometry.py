@@ -1,0 +1,42 @@
+"""Geometric primitives of the compiler against brute force: segment distances, segment–box closest points."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from compiler.corridor import segment_box_closest
+from compiler.separation import closest_points
+
+coords = st.lists(st.floats(-2, 2, allow_nan=False), min_size=12, max_size=12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(coords, st.booleans())
+def test_segment_segment_distance_matches_dense_sampling(v: list[float], degenerate: bool) -> None:
+    a0, a1, b0, b1 = (np.array(v[k : k + 3]) for k in range(0, 12, 3))
+    if degenerate:
+        b1 = b0.copy()  # a point, the case that once returned the wrong end
+    pa, pb = closest_points(a0[None], a1[None], b0[None], b1[None])
+    d = float(np.linalg.norm(pb - pa))
+    s = np.linspace(0, 1, 401)
+    pts_a = a0 + s[:, None] * (a1 - a0)
+    pts_b = b0 + s[:, None] * (b1 - b0)
+    brute = np.linalg.norm(pts_a[:, None] - pts_b[None], axis=2).min()
+    assert d <= brute + 1e-6  # segments shorter than 1e-6 count as points
+    assert d >= brute - 2e-2 * (np.linalg.norm(a1 - a0) + np.linalg.norm(b1 - b0)) - 1e-9
+
+
+@settings(max_examples=100, deadline=None)
+@given(coords)
+def test_segment_box_closest_points(v: list[float]) -> None:
+    a, b = np.array(v[:3]), np.array(v[3:6])
+    lo = np.minimum(v[6:9], v[9:12])
+    hi = lo + 0.1 + np.abs(np.array(v[9:12]) - np.array(v[6:9]))
+    p, q = segment_box_closest(a[None], b[None], lo[None], hi[None])
+    s = np.linspace(0, 1, 2001)
+    pts = a + s[:, None] * (b - a)
+    brute = np.linalg.norm(pts - np.clip(pts, lo, hi), axis=1).min()
+    assert abs(np.linalg.norm(p - q) - brute) <= 1e-3
+    assert np.all(q >= lo - 1e-12) and np.all(q <= hi + 1e-12)
