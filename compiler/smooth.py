@@ -37,11 +37,11 @@ COST_MIN_STEP = 0.1
 CONTINUITY = 3
 #: Derivatives held at zero at both ends (velocity and acceleration: a hovering drone; its jerk may start at once).
 REST = 2
-#: toppra re-timing rounds (each: toppra on the current curves, then the QPs re-solved at its step durations).
-RETIME_ROUNDS = 1
 #: Shortest step (s) when some drone's trajectory goes into the compressed format.
 MIN_STEP_COMPRESSED = 0.3
 COMPRESSED_HEADROOM = 0.95
+#: The final stretch aims this much below the limits (the verifier samples more densely than the fit).
+FIT_MARGIN = 1.005
 #: Scaled slack of a plane above which a merged piece is expected to find room (merge level 2).
 LOOSE = 1.0
 _P = bezier.SIZE
@@ -292,29 +292,35 @@ def smooth_trajectories(
     extra["uniform_duration"] = float(alpha0 * sched_d.sum())
 
     floor = np.full_like(sched_d, max(1e-3, min_step)) if fastest else sched_d
-    durations = sched_d
-    for rnd in range(RETIME_ROUNDS):
-        t0 = time.perf_counter()
-        fast = timewarp.toppra_durations(full_ctrl(grid, dqps, ctrl, durations), durations, limits)
-        timings["toppra"] = timings.get("toppra", 0.0) + time.perf_counter() - t0
-        report("toppra", 1.0)
-        if fast is None:
-            break
-        if rnd == 0:
-            extra["optimal_duration"] = float(fast.sum())
-        durations = _steps(np.maximum(fast, floor))
-        ctrl = _solve_all(dqps, durations, names, workers, timings, report, f"retime{rnd + 1}")
-    for it in range(iterations):
-        t0 = time.perf_counter()
-        planes = reseparate(planes, full_ctrl(grid, dqps, ctrl, durations), radii)
-        pl_groups = _groups(planes.drone, pb.n_agents)
-        for i, d in dqps.items():
-            d.set_planes(planes, pl_groups[i])
-        timings[f"reseparate{it + 1}"] = time.perf_counter() - t0
-        ctrl = _solve_all(dqps, durations, names, workers, timings, report, f"iteration{it + 1}")
     # Headroom for the compressed format's rounding, which the verifier sees in |v| and |a|.
     fit = Limits(limits.vmax * COMPRESSED_HEADROOM, limits.amax * COMPRESSED_HEADROOM) if compressed else limits
-    durations = _fit_limits(dqps, ctrl, durations, floor, fit)
+    # Candidates: the schedule-timed solution stretched uniformly, and the solutions re-solved at toppra's step
+    # durations (never faster than the schedule; with `fastest` also toppra's own). The fastest one is flown.
+    candidates = [(ctrl, _fit_limits(dqps, ctrl, sched_d, floor, fit), {i: d.merged for i, d in dqps.items()})]
+    t0 = time.perf_counter()
+    fast = timewarp.toppra_durations(full_ctrl(grid, dqps, ctrl, sched_d), sched_d, limits)
+    timings["toppra"] = time.perf_counter() - t0
+    report("toppra", 1.0)
+    if fast is not None:
+        extra["optimal_duration"] = float(fast.sum())
+        retimes = [np.maximum(fast, sched_d)] + ([np.maximum(fast, floor)] if fastest else [])
+        for k, target in enumerate(retimes):
+            durations = _steps(target)
+            ctrl = _solve_all(dqps, durations, names, workers, timings, report, f"retime{k + 1}")
+            for it in range(iterations):
+                t0 = time.perf_counter()
+                planes = reseparate(planes, full_ctrl(grid, dqps, ctrl, durations), radii)
+                pl_groups = _groups(planes.drone, pb.n_agents)
+                for i, d in dqps.items():
+                    d.set_planes(planes, pl_groups[i])
+                timings[f"reseparate{it + 1}"] = time.perf_counter() - t0
+                ctrl = _solve_all(dqps, durations, names, workers, timings, report, f"iteration{it + 1}")
+            fitted = _fit_limits(dqps, ctrl, durations, floor, fit)
+            candidates.append((ctrl, fitted, {i: d.merged for i, d in dqps.items()}))
+    ctrl, durations, levels = min(candidates, key=lambda c: float(c[1].sum()))
+    for i, d in dqps.items():
+        if d.merged != levels[i]:
+            d.set_merged(levels[i])
     flight = np.concatenate([[0.0], np.cumsum(durations)])
     return _trajectories(grid, dqps, ctrl, durations, flight), flight, extra
 
@@ -332,7 +338,7 @@ def _fit_limits(
     The control points stay: |v| scales by 1/α and |a| by 1/α² exactly, geometry and separation are unchanged.
     Steps are rounded up to whole ms, which moves joints by under 1 ms (a velocity mismatch of v·δ/T, verified)."""
     vpk, apk = _peaks(dqps, ctrl, durations)
-    alpha = max(vpk / limits.vmax, np.sqrt(apk / limits.amax)) * 1.001
+    alpha = max(vpk / limits.vmax, np.sqrt(apk / limits.amax)) * FIT_MARGIN
     alpha = max(alpha, float(np.max(floor / durations)))
     return _steps(durations * alpha, up=True)
 
@@ -391,8 +397,8 @@ def _solve_all(
 
 
 def _peaks(dqps: dict[int, DroneQP], ctrl: dict[int, np.ndarray], durations: np.ndarray) -> tuple[float, float]:
-    """Largest sampled |v| and |a| of all drones' windows (16 samples per piece plus its ends)."""
-    u = np.linspace(0, 1, 17)
+    """Largest sampled |v| and |a| of all drones' windows (32 samples per piece plus its ends)."""
+    u = np.linspace(0, 1, 33)
     vmax = amax = 0.0
     basis1 = _bern_deriv(u, 1)
     basis2 = _bern_deriv(u, 2)

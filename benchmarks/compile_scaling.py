@@ -1,0 +1,146 @@
+"""How fast does the compiler smooth and verify swarms, and what does it buy? 3D lattice missions of 2…100 drones.
+
+Each mission: a 3D lattice (6-connected, 0.6 m in x, y and 1.0 m in z, so stacked drones clear the downwash
+ellipsoid) in an arena with a central pillar; drones go from random distinct vertices to random distinct vertices,
+planned by the prioritized planner (mapf.planning, the scalable mode). For every mission the schedule is compiled
+three ways — linear baseline, smooth (default: the warp only stretches) and smooth --fastest — and the compile
+time, flight duration (beside the makespan, the uniform stretch and toppra's joint time-optimum), peak |a|, pieces
+and bytes are printed and written to benchmarks/results/compile_scaling.{json,md}.
+
+Run: .venv/bin/python benchmarks/compile_scaling.py [--sizes 2 8 20 50 100] [--quick] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from compiler import InfeasibleError, compile_schedule
+from mapf.lattice import lattice_roadmap
+from mapf.model import CRAZYFLIE_BODY, CRAZYFLIE_OBSTACLE_RADIUS, Agent, Box, Problem, Scene
+from mapf.planning import plan
+
+ROOT = Path(__file__).resolve().parents[1]
+SPACING = (0.6, 0.6, 1.0)
+
+
+def mission(n: int, seed: int) -> Problem:
+    """A lattice with about 8 vertices per drone (3 layers), a pillar in the middle, random starts and goals."""
+    side = int(np.ceil(np.sqrt(8 * n / 3))) + 1
+    hi = np.array([side * SPACING[0], side * SPACING[1], 3.0])
+    mid = hi / 2
+    pillar = Box([mid[0] - 0.35, mid[1] - 0.35, 0.0], [mid[0] + 0.35, mid[1] + 0.35, 3.0])
+    scene = Scene(Box([0, 0, 0], hi), (pillar,) if side >= 4 else (), name=f"lattice_{n}")
+    rm = lattice_roadmap(scene, SPACING, connectivity=6, obstacle_radius=CRAZYFLIE_OBSTACLE_RADIUS)
+    rng = np.random.default_rng(seed)
+    starts = rng.choice(rm.n_vertices, n, replace=False)
+    goals = rng.choice(rm.n_vertices, n, replace=False)
+    agents = tuple(
+        Agent(str(i + 1), int(s), int(g), 0.5, CRAZYFLIE_BODY, CRAZYFLIE_OBSTACLE_RADIUS)
+        for i, (s, g) in enumerate(zip(starts, goals, strict=True))
+    )
+    return Problem(rm, agents, scene)
+
+
+def run(sizes: list[int], seed: int) -> list[dict]:
+    rows = []
+    for n in sizes:
+        pb = mission(n, seed)
+        t0 = time.perf_counter()
+        res = plan(pb, algorithm="prioritized", timeout=120)
+        t_plan = time.perf_counter() - t0
+        if res.schedule is None:
+            print(f"{n:4d} drones: planner {res.status} after {t_plan:.1f} s", file=sys.stderr)
+            rows.append({"drones": n, "plan_status": res.status})
+            continue
+        sch = res.schedule
+        row: dict = {"drones": n, "vertices": pb.roadmap.n_vertices, "plan_seconds": round(t_plan, 3),
+                     "makespan": round(sch.makespan, 3), "actions_max": max(len(p) for p in sch.plans)}
+        for label, kw in (("linear", {"mode": "linear"}), ("smooth", {}), ("fastest", {"fastest": True})):
+            try:
+                r = compile_schedule(sch, **kw)
+            except InfeasibleError as exc:
+                row[label] = {"error": str(exc)}
+                continue
+            v = r.verification
+            row[label] = {
+                "seconds": round(r.seconds, 3),
+                "duration": round(r.duration, 3),
+                "uniform_duration": None if r.uniform_duration is None else round(r.uniform_duration, 3),
+                "optimal_duration": None if r.optimal_duration is None else round(r.optimal_duration, 3),
+                "max_accel": round(v.max_accel, 3),
+                "max_speed": round(v.max_speed, 3),
+                "min_separation": round(v.min_separation, 4),
+                "pieces_max": max(d.n_pieces for d in r.drones),
+                "bytes_max": max(len(d.data) for d in r.drones),
+                "compressed": sum(d.format == "compressed" for d in r.drones),
+                "solve_seconds": round(sum(t for k, t in r.timings.items() if k.endswith("_solve")), 3),
+                "verify_seconds": round(r.timings.get("verify", 0.0), 3),
+            }
+        rows.append(row)
+        print(_line(row), file=sys.stderr)
+    return rows
+
+
+def _line(row: dict) -> str:
+    out = [f"{row['drones']:4d} drones  makespan {row['makespan']:7.2f} s"]
+    for label in ("linear", "smooth", "fastest"):
+        r = row.get(label, {})
+        if "error" in r:
+            out.append(f"{label}: ERROR {r['error'][:80]}")
+        elif r:
+            out.append(f"{label}: {r['seconds']:6.2f} s compile, flight {r['duration']:7.2f} s, "
+                       f"|a| {r['max_accel']:7.2f}")
+    return " | ".join(out)
+
+
+def markdown(rows: list[dict]) -> str:
+    head = (
+        "| drones | makespan s | linear: compile s / peak a | smooth: compile s / flight s / peak a / pieces / "
+        "bytes | fastest: compile s / flight s / toppra optimum s / ratio | uniform stretch s |\n"
+        "|---|---|---|---|---|---|\n"
+    )
+    lines = []
+    for r in rows:
+        if "linear" not in r:
+            lines.append(f"| {r['drones']} | planner: {r.get('plan_status')} | | | | |")
+            continue
+        lin, sm, fa = r["linear"], r["smooth"], r["fastest"]
+
+        def cell(x: dict, keys: tuple[str, ...]) -> str:
+            return "error: " + x["error"][:60] if "error" in x else " / ".join(str(x[k]) for k in keys)
+
+        ratio = ""
+        if "error" not in fa and fa.get("optimal_duration"):
+            ratio = f"{fa['duration'] / fa['optimal_duration']:.2f}"
+        lines.append(
+            f"| {r['drones']} | {r['makespan']} | {cell(lin, ('seconds', 'max_accel'))} | "
+            f"{cell(sm, ('seconds', 'duration', 'max_accel', 'pieces_max', 'bytes_max'))} | "
+            f"{cell(fa, ('seconds', 'duration', 'optimal_duration'))} / {ratio} | "
+            f"{'' if 'error' in sm else sm['uniform_duration']} |"
+        )
+    return head + "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[2, 8, 20, 50, 100])
+    ap.add_argument("--quick", action="store_true", help="2, 8 and 20 drones only")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    sizes = [2, 8, 20] if args.quick else args.sizes
+    rows = run(sizes, args.seed)
+    out = ROOT / "benchmarks" / "results"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "compile_scaling.json").write_text(json.dumps(rows, indent=1) + "\n")
+    (out / "compile_scaling.md").write_text("# compile_scaling (2-core machine, shared)\n\n" + markdown(rows))
+    print(markdown(rows))
+
+
+if __name__ == "__main__":
+    main()
