@@ -1,27 +1,21 @@
-"""`fly()`: the whole sequence on a bundle folder, with its run folder (run.json, bundle copy, logs)."""
+"""`fly()`: the whole sequence on a bundle folder, with its run folder (run.json, bundle copy, logs).
+
+`read_bundle` is the compiler's, re-exported for the uploader's users."""
 
 from __future__ import annotations
 
-import logging
 import signal
 import threading
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
 
+from compiler.bundle import Bundle, read_bundle
 from uploader.errors import FlightError, PreflightError
 from uploader.flight import INTERRUPTED, Flight, FlightOptions, Observer, RunResult, StartReceipts
 from uploader.runlog import RunFolder
 
-logger = logging.getLogger(__name__)
-
-
-def read_bundle(path: str | Path) -> Any:
-    """The compiler's Bundle at `path` (its InputError on a bad bundle passes through)."""
-    from compiler.bundle import read_bundle as read
-
-    return read(path)
+__all__ = ["fly", "read_bundle"]
 
 
 def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options: FlightOptions | None = None, *,
@@ -65,7 +59,7 @@ def _sequence(flight: Flight) -> RunResult:
         return flight.result("done", None)
 
 
-def _record(run: RunFolder, bundle: Any, result: RunResult) -> None:
+def _record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
     """Write run.json (ARCHITECTURE.md) for the result as it stands."""
     run.write_run({
         "bundle_sha256": bundle.sha256,
