@@ -232,7 +232,11 @@ class SimSwarm:
         packet = Packet.parse(datagram)
         with self._lock:
             drone.client = address
-            reply = self._handle(drone, packet, t)
+            try:
+                reply = self._handle(drone, packet, t)
+            except (ValueError, IndexError, struct.error) as exc:  # a malformed packet must not stop the server
+                logger.warning("drone %d: ignored malformed packet %s: %s", drone.index, datagram.hex(), exc)
+                return
         if reply is not None and not self._dropped():
             drone.sock.sendto(reply.encode(), address)
 
