@@ -5,6 +5,19 @@ Library API (the `mapfly go` command is a thin layer over it):
 - `Flight(bundle, uris, options)`: the same steps one by one (connect, preflight, upload, takeoff,
   move_to_start, start, wait, land, disconnect) for lab scripts.
 - `map_by_order(names, uris)`, `map_by_name(names, crazyflies_yaml)`: which URI flies which drone.
+
+A lab script, step by step (each step raises PreflightError before take-off, FlightError after):
+
+    from uploader import Flight, FlightOptions, read_bundle
+    from uploader.runlog import RunFolder
+
+    bundle = read_bundle("out/bundle")
+    run = RunFolder.create("runs/today", bundle.path)
+    with Flight(bundle, ["radio://0/80/2M/E7E7E7E701", "radio://0/80/2M/E7E7E7E702"],
+                FlightOptions(log_rate=100), run=run) as flight:
+        flight.connect(); flight.preflight(); flight.upload()
+        flight.takeoff(); flight.move_to_start(); flight.start(); flight.wait(); flight.land()
+    print(flight.result("done", None))
 """
 
 import logging
