@@ -8,7 +8,7 @@ Library API (the `mapfly go` command is a thin layer over it):
 
 A lab script, step by step (each step raises PreflightError before take-off, FlightError after):
 
-    from uploader import Flight, FlightOptions, read_bundle
+    from uploader import Flight, FlightOptions, read_bundle, record
     from uploader.runlog import RunFolder
 
     bundle = read_bundle("out/bundle")
@@ -17,7 +17,7 @@ A lab script, step by step (each step raises PreflightError before take-off, Fli
                 FlightOptions(log_rate=100), run=run) as flight:
         flight.connect(); flight.preflight(); flight.upload()
         flight.takeoff(); flight.move_to_start(); flight.start(); flight.wait(); flight.land()
-    print(flight.result("done", None))
+    record(run, bundle, flight.result("done", None))  # run.json
 """
 
 import logging
@@ -27,7 +27,7 @@ from uploader.flight import DroneResult, Flight, FlightOptions, Observer, RunRes
 from uploader.link import CrazyflieLink
 from uploader.mapping import load_crazyflies, map_by_name, map_by_order
 from uploader.preflight import Limits
-from uploader.run import fly, read_bundle
+from uploader.run import fly, read_bundle, record
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 
@@ -47,4 +47,5 @@ __all__ = [
     "map_by_name",
     "map_by_order",
     "read_bundle",
+    "record",
 ]

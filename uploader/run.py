@@ -15,7 +15,7 @@ from uploader.errors import FlightError, PreflightError
 from uploader.flight import INTERRUPTED, Flight, FlightOptions, Observer, RunResult, StartReceipts
 from uploader.runlog import RunFolder
 
-__all__ = ["fly", "read_bundle"]
+__all__ = ["fly", "read_bundle", "record"]
 
 
 def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options: FlightOptions | None = None, *,
@@ -29,9 +29,9 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     bundle = read_bundle(bundle_dir)
     run = RunFolder.create(run_dir, bundle_dir)
     flight = Flight(bundle, uris, options, observer=observer, run=run, start_receipts=start_receipts)
-    _record(run, bundle, flight.result("running", "the run did not finish"))
+    record(run, bundle, flight.result("running", "the run did not finish"))
     result = _sequence(flight)
-    _record(run, bundle, result)
+    record(run, bundle, result)
     return result
 
 
@@ -59,7 +59,7 @@ def _sequence(flight: Flight) -> RunResult:
         return flight.result("done", None)
 
 
-def _record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
+def record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
     """Write run.json (ARCHITECTURE.md) for the result as it stands."""
     run.write_run({
         "bundle_sha256": bundle.sha256,
