@@ -14,7 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from compiler.trajectory import hold
+from compiler.trajectory import Trajectory
 from sim.server import SimSwarm, find_free_base_port
 from uploader.flight import Flight, send_start
 from uploader.link import CrazyflieLink
@@ -27,7 +27,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=30)
     args = parser.parse_args()
     n = args.drones
-    data = hold(np.array([0.0, 0.0, 1.0]), 1.0).poly4d_bytes()
+    coeffs = np.zeros((1, 4, 8))
+    coeffs[0, 2, 0] = 1.0  # hold (0, 0, 1) for a second
+    data = Trajectory(coeffs, np.array([1.0])).poly4d_bytes()
     with SimSwarm(positions=np.column_stack([0.5 * np.arange(n), np.zeros((n, 2))]),
                   base_port=find_free_base_port(n), noise=0.0) as swarm:
         sim = SimDrones(tuple(swarm.uris), swarm)
