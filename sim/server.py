@@ -170,7 +170,8 @@ class SimSwarm:
         return self._stop.wait(timeout)
 
     def clock(self) -> float:
-        """Simulation time now (s since start), the time stamped on received commands."""
+        """Simulation time now (s since start); received commands are stamped with it (or with the simulated
+        time, if the simulation lags behind)."""
         return time.monotonic() - self._t0
 
     def load(self) -> tuple[float, float, float]:
@@ -226,11 +227,11 @@ class SimSwarm:
             selector.close()
 
     def _serve(self, drone: _Drone, datagram: bytes, address: tuple[str, int]) -> None:
-        t = self.clock()
-        if self.faults.is_silent(drone.index, t) or self._dropped() or not datagram:
+        if self.faults.is_silent(drone.index, self.clock()) or self._dropped() or not datagram:
             return
         packet = Packet.parse(datagram)
         with self._lock:
+            t = min(self.clock(), self.swarm.t)  # a lagging simulation has not reached wall-clock time yet
             drone.client = address
             try:
                 reply = self._handle(drone, packet, t)

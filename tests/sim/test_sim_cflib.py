@@ -118,7 +118,7 @@ def test_figure8_logged_estimate_follows_the_polynomial(make_swarm, connect) -> 
     hlc.start_trajectory(1)
     time.sleep(figure8.DURATION + 0.3)
     (t_begin,) = swarm.plan_starts()  # when the drone received start_trajectory
-    assert t_begin is not None and abs(t_begin - t_start) < 0.05
+    assert t_begin is not None and abs(t_begin - t_start) < 0.3
     hlc.land(0.0, 1.5)
     time.sleep(2.0)
     config.stop()
