@@ -86,21 +86,6 @@ def end_derivative_rows(order: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @cache
-def derivative_hull(order: int) -> np.ndarray:
-    """D (8 - order, 8): control points of the `order`-th u-derivative curve (degree 7 - order) are D @ P."""
-    d = np.eye(SIZE)
-    for r in range(order):
-        n = DEGREE - r
-        step = np.zeros((n, n + 1))
-        idx = np.arange(n)
-        step[idx, idx] = -n
-        step[idx, idx + 1] = n
-        d = step @ d
-    d.setflags(write=False)
-    return d
-
-
-@cache
 def cost_hessian(order: int) -> np.ndarray:
     """H (8, 8) with ∫₀¹ |d^order p / du^order|² du = Pᵀ H P for one axis of control points P."""
     q = np.zeros((SIZE, SIZE))

@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
-
 import numpy as np
 
 from mapf.errors import InputError
@@ -42,16 +38,3 @@ def parse_rows(text: str, file: str) -> np.ndarray:
     if not rows:
         raise InputError("expected at least one piece", file, len(lines))
     return np.array(rows)
-
-
-def write_text_atomic(path: Path, data: str | bytes) -> None:
-    """Write a file through a temporary sibling and os.replace, so readers never see half a file."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data.encode() if isinstance(data, str) else data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

@@ -181,7 +181,7 @@ def reseparate(planes: Planes, ctrl: np.ndarray, radii: np.ndarray) -> Planes:
     from the same data, so they agree; where the polygons are not 1 apart that way, the row is kept."""
     if len(planes.drone) == 0:
         return planes
-    split = np.stack([bezier.split_matrix(float(a), float(b)) for a, b in zip(planes.u0, planes.u1, strict=True)])
+    split = bezier.split_matrices(planes.u0, planes.u1)
     lo = np.minimum(planes.drone, planes.other)
     hi = np.maximum(planes.drone, planes.other)
     c = separation_radii(radii[lo], radii[hi])[:, None, :]

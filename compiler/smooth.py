@@ -377,14 +377,21 @@ def _solve_all(
     sols = qp.solve_many(problems, workers)
     timings[f"{stage}_solve"] = timings.get(f"{stage}_solve", 0.0) + time.perf_counter() - t0
     report(stage, 1.0)
+    sol_of = dict(zip(ids, sols, strict=True))
+    retry = [i for i in ids if not sol_of[i].ok and dqps[i].merged]
+    while retry:  # fewer merges: level 1 has a feasible point by construction
+        for i in retry:
+            log.info("drone %s: QP %s with merge level %d, retrying finer", names[i], sol_of[i].status, dqps[i].merged)
+            dqps[i].set_merged(dqps[i].merged - 1)
+        t0 = time.perf_counter()
+        again = qp.solve_many([dqps[i].build(durations[dqps[i].steps]) for i in retry], workers)
+        timings[f"{stage}_solve"] += time.perf_counter() - t0
+        timings["remerged"] = timings.get("remerged", 0.0) + len(retry)
+        sol_of.update(zip(retry, again, strict=True))
+        retry = [i for i in retry if not sol_of[i].ok and dqps[i].merged]
     out = {}
-    for i, sol in zip(ids, sols, strict=True):
-        d = dqps[i]
-        while not sol.ok and d.merged:  # fewer merges: level 1 has a feasible point by construction
-            log.info("drone %s: QP %s with merge level %d, retrying finer", names[i], sol.status, d.merged)
-            d.set_merged(d.merged - 1)
-            sol = qp.solve(d.build(durations[d.steps]))
-            timings["remerged"] = timings.get("remerged", 0.0) + 1
+    for i in ids:
+        d, sol = dqps[i], sol_of[i]
         if not sol.ok:
             raise InfeasibleError(
                 f"smoothing QP {sol.status} (window steps {d.steps[0]}–{d.steps[-1]}, "

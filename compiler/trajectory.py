@@ -221,10 +221,3 @@ def _elevate(points: np.ndarray) -> np.ndarray:
             for i in range(j + 1)
         )
     return bezier.MONOMIAL_TO_BERNSTEIN @ mono
-
-
-def hold(position: np.ndarray, duration: float) -> Trajectory:
-    """A single piece that holds `position` (3,) at yaw 0 for `duration` s."""
-    c = np.zeros((1, 4, _SIZE))
-    c[0, :3, 0] = position
-    return Trajectory(c, np.array([duration]))

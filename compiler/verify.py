@@ -16,6 +16,8 @@ from compiler.trajectory import Trajectory
 from mapf.model import Limits, Scene
 from mapf.validate import separation_radii
 
+#: Pairs whose sample boxes are this far apart (normalised) are not sampled in detail.
+FAR = 2.0
 #: Sampling period (s): the firmware's planner runs at 100 Hz.
 SAMPLE_DT = 0.01
 #: Allowed shortfall of the normalised separation (1.0 = touching): ~1 mm on the 0.24 m horizontal radius.
@@ -177,8 +179,11 @@ def _ends(
                 fails.append(Failure(i, 0.0, f"not at rest at its ends (|v| {v:.4f} m/s, |a| {a:.4f} m/s²)"))
 
 
-def _separation(fails: list[Failure], pos: np.ndarray, radii: np.ndarray, ts: np.ndarray, chunk: int = 256) -> float:
-    """Smallest normalised distance over all pairs and samples (drones hold their last point after the end)."""
+def _separation(fails: list[Failure], pos: np.ndarray, radii: np.ndarray, ts: np.ndarray, chunk: int = 32) -> float:
+    """Smallest normalised distance over all pairs and samples (drones hold their last point after the end).
+
+    Per chunk of samples, pairs whose bounding boxes are at scaled distance ≥ FAR are not sampled: their
+    separation there is at least that bound (so a reported minimum of FAR or more is a lower bound)."""
     n = len(pos)
     if n < 2:
         return float("inf")
@@ -187,13 +192,22 @@ def _separation(fails: list[Failure], pos: np.ndarray, radii: np.ndarray, ts: np
     best = np.full(len(ii), np.inf)
     when = np.zeros(len(ii), dtype=np.int64)
     for lo in range(0, pos.shape[1], chunk):
-        d = (pos[ii, lo : lo + chunk] - pos[jj, lo : lo + chunk]) / c[:, None, :]
+        block = pos[:, lo : lo + chunk]
+        bmin, bmax = block.min(axis=1), block.max(axis=1)  # (n, 3)
+        gap = np.maximum(np.maximum(bmin[jj] - bmax[ii], bmin[ii] - bmax[jj]), 0.0) / c
+        bound = np.linalg.norm(gap, axis=1)
+        near = np.flatnonzero(bound < FAR)
+        far = np.flatnonzero(bound >= FAR)
+        best[far] = np.minimum(best[far], bound[far])
+        if len(near) == 0:
+            continue
+        d = (block[ii[near]] - block[jj[near]]) / c[near, None, :]
         dist = np.sqrt(np.einsum("ptk,ptk->pt", d, d))
         k = dist.argmin(axis=1)
-        m = dist[np.arange(len(ii)), k]
-        better = m < best
-        best[better] = m[better]
-        when[better] = lo + k[better]
+        m = dist[np.arange(len(near)), k]
+        better = m < best[near]
+        best[near[better]] = m[better]
+        when[near[better]] = lo + k[better]
     for p in np.flatnonzero(best < 1 - SEP_TOL).tolist():
         fails.append(Failure(int(ii[p]), float(ts[when[p]]), f"separation {best[p]:.3f} from drone #{int(jj[p])}"))
     return float(best.min())
