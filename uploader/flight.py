@@ -87,8 +87,9 @@ class Quiet:
         logger.debug("drone %s: uploaded %d/%d bytes", name, done, total)
 
 
-#: The PC monotonic moment (s) each drone, in bundle order, received its latest trajectory-starting command, when
-#: the link can tell (the simulator can; a real radio cannot: then the skew is the spread of the send times).
+#: The moment (s, one clock for all drones) each drone, in bundle order, received the latest command that began
+#: a plan, when the link can tell (the simulator can; a real radio cannot: then the skew is the spread of the
+#: send times). The start's receipts are those that changed when it was sent.
 StartReceipts = Callable[[], Sequence[float | None]]
 
 
@@ -340,12 +341,15 @@ class Flight:
         if self.t0 is None:
             raise RuntimeError("take off first")
         opts = self.options
+        before = list(self._receipts()) if self._receipts is not None else None
         times = send_start([self._link(d).hl for d in self.drones], self.t0, opts.start_mode, opts.trajectory_id,
                            opts.group)
         for d, t in zip(self.drones, times, strict=True):
             d.sent_start = t
             self.observer.status(d.name, "flying")
-        receipts = self._await_receipts(self._receipts, min(times)) if self._receipts is not None else None
+        receipts = None
+        if self._receipts is not None and before is not None:
+            receipts = self._await_receipts(self._receipts, before)
         if receipts is not None:
             for d, r in zip(self.drones, receipts, strict=True):
                 d.received_start = r
@@ -355,17 +359,17 @@ class Flight:
         logger.info("start skew %.3f ms (%s times)", self.start_skew_ms, self.skew_source)
 
     @staticmethod
-    def _await_receipts(receipts: StartReceipts, first_send: float, patience: float = 0.5) -> list[float] | None:
-        """Receipt times of this start (none earlier than its first send), waiting up to `patience` s for them;
-        None if some drone's receipt is unknown."""
+    def _await_receipts(receipts: StartReceipts, before: Sequence[float | None],
+                        patience: float = 0.5) -> list[float] | None:
+        """Receipt times of a start, told from older commands' by differing from `before` (read just before it
+        was sent); waits up to `patience` s for them; None if some drone's stays unknown (lost or refused)."""
         deadline = time.monotonic() + patience
         while True:
             got = list(receipts())
-            if all(r is not None and r >= first_send - 1e-3 for r in got):
+            if all(r is not None and r != b for r, b in zip(got, before, strict=True)):
                 return [float(r) for r in got if r is not None]
             if time.monotonic() > deadline:
-                logger.warning("start receipts unknown (got %s for a first send at %.4f); skew from send times",
-                               got, first_send)
+                logger.warning("start receipts unknown (before %s, after %s); skew from send times", before, got)
                 return None
             time.sleep(0.005)
 

@@ -3,7 +3,6 @@ moments they received their start command, read from the simulator's planners.""
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -23,11 +22,10 @@ class SimDrones:
     swarm: SimSwarm
 
     def start_receipts(self) -> Sequence[float | None]:
-        """PC monotonic time at which each drone's planner began its current trajectory (its receipt of the
-        last start/take-off/go-to command); the simulator's clock is monotonic seconds since it started."""
-        offset = time.monotonic() - self.swarm.clock()
-        planners = self.swarm.swarm.planners
-        return [None if p.trajectory is None else float(p.trajectory.t_begin) + offset for p in planners]
+        """Per drone, the simulated time (s) at which it received the command that began its current plan (the
+        last start/take-off/land/go-to it accepted): `SimSwarm.plan_starts()`. That is wall-clock time since
+        the simulator started, or the simulated time if the simulation lags behind."""
+        return self.swarm.plan_starts()
 
 
 def floor_positions(bundle: Any) -> np.ndarray:

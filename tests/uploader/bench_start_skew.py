@@ -45,8 +45,9 @@ def main() -> None:
         for mode in ("sequential", "barrier"):
             receipt, sent = [], []
             for _ in range(args.repeats):
+                before = sim.start_receipts()
                 times = send_start(commanders, time.monotonic() + 0.02, mode, 1, 1)
-                got = Flight._await_receipts(sim.start_receipts, min(times), patience=0.2)
+                got = Flight._await_receipts(sim.start_receipts, before, patience=0.2)
                 if got is None:
                     raise SystemExit("a start was not received")
                 receipt.append(1e3 * np.ptp(got))
