@@ -182,8 +182,8 @@ def _ends(
 def _separation(fails: list[Failure], pos: np.ndarray, radii: np.ndarray, ts: np.ndarray, chunk: int = 32) -> float:
     """Smallest normalised distance over all pairs and samples (drones hold their last point after the end).
 
-    Per chunk of samples, pairs whose bounding boxes are at scaled distance ≥ FAR are not sampled: their
-    separation there is at least that bound (so a reported minimum of FAR or more is a lower bound)."""
+    Per chunk of samples, pairs whose bounding boxes are at scaled distance ≥ FAR are first skipped (their
+    separation there is at least that bound); pairs whose bound could still be the minimum are sampled after."""
     n = len(pos)
     if n < 2:
         return float("inf")
@@ -191,6 +191,7 @@ def _separation(fails: list[Failure], pos: np.ndarray, radii: np.ndarray, ts: np
     c = separation_radii(radii[ii], radii[jj])  # (p, 3)
     best = np.full(len(ii), np.inf)
     when = np.zeros(len(ii), dtype=np.int64)
+    skipped = np.zeros(len(ii), dtype=bool)
     for lo in range(0, pos.shape[1], chunk):
         block = pos[:, lo : lo + chunk]
         bmin, bmax = block.min(axis=1), block.max(axis=1)  # (n, 3)
@@ -199,6 +200,7 @@ def _separation(fails: list[Failure], pos: np.ndarray, radii: np.ndarray, ts: np
         near = np.flatnonzero(bound < FAR)
         far = np.flatnonzero(bound >= FAR)
         best[far] = np.minimum(best[far], bound[far])
+        skipped[far] = True
         if len(near) == 0:
             continue
         d = (block[ii[near]] - block[jj[near]]) / c[near, None, :]
@@ -208,6 +210,11 @@ def _separation(fails: list[Failure], pos: np.ndarray, radii: np.ndarray, ts: np
         better = m < best[near]
         best[near[better]] = m[better]
         when[near[better]] = lo + k[better]
+    exact = best[~skipped].min() if np.any(~skipped) else np.inf
+    for p in np.flatnonzero(skipped & (best < exact)).tolist():  # a bound might be the minimum: sample it
+        d = (pos[ii[p]] - pos[jj[p]]) / c[p]
+        dist = np.sqrt(np.einsum("tk,tk->t", d, d))
+        best[p], when[p] = dist.min(), int(dist.argmin())
     for p in np.flatnonzero(best < 1 - SEP_TOL).tolist():
         fails.append(Failure(int(ii[p]), float(ts[when[p]]), f"separation {best[p]:.3f} from drone #{int(jj[p])}"))
     return float(best.min())
