@@ -115,6 +115,8 @@ def run(args: argparse.Namespace) -> int:
     names = [d.name for d in bundle.drones]
     if args.hover_time < 0:
         raise InputError(f"--hover-time: expected seconds >= 0, got {args.hover_time}")
+    if args.sim_noise is not None and (not args.sim or not args.sim_noise >= 0):
+        raise InputError("--sim-noise: expected metres >= 0, together with --sim")
     options = FlightOptions(on_fault=args.on_fault, log_rate=args.log_rate, goto_start=args.goto_start,
                             dry_run=args.dry_run, hover_time=args.hover_time)
     err = Console(stderr=True)

@@ -45,3 +45,9 @@ def test_wrong_number_of_uris_is_one_line(bundles, capsys) -> None:
     err = capsys.readouterr().err.strip()
     assert code == exitcodes.BAD_INPUT
     assert err == "mapfly go: expected 4 URIs (one per drone of the bundle, in bundle order), got 1"
+
+
+def test_sim_noise_needs_sim_and_a_sane_value(bundles, capsys) -> None:
+    for extra in (["--uris", "udp://127.0.0.1:1", "--sim-noise", "0.1"], ["--sim", "--sim-noise", "-1"]):
+        assert main(["go", str(bundles["thesis4"]), *extra]) == exitcodes.BAD_INPUT
+        assert capsys.readouterr().err.strip() == "mapfly go: --sim-noise: expected metres >= 0, together with --sim"
