@@ -56,13 +56,14 @@ class Scenario:
     scene: str
     board: bool = True
     drones: int | None = None  # keep the first n agents of the scene (None: all)
+    view: tuple[int, int] | None = None  # axes of the path panels (None: drop the flattest axis)
 
 
 SCENARIOS = (
     Scenario("horizontal, board", "maps/foam_board_horizontal.yaml"),
     Scenario("horizontal, no board", "maps/foam_board_horizontal.yaml", board=False),
-    Scenario("vertical, board", "maps/foam_board_vertical.yaml"),
-    Scenario("vertical, no board", "maps/foam_board_vertical.yaml", board=False),
+    Scenario("vertical, board", "maps/foam_board_vertical.yaml", view=(1, 2)),  # side view: under or over the wall
+    Scenario("vertical, no board", "maps/foam_board_vertical.yaml", board=False, view=(1, 2)),
     Scenario("aviary 3D", "maps/aviary_3d.yaml"),
     Scenario("hall 3D", "maps/hall_3d.yaml"),
 )
@@ -226,7 +227,7 @@ def _projection(flown: Flown) -> tuple[int, int]:
     return (0, 1) if flat == 2 else (0, 2) if flat == 1 else (1, 2)
 
 
-def scenario_figure(runs: list[Flown], scene: Scene | None, title: str) -> object:
+def scenario_figure(runs: list[Flown], scene: Scene | None, title: str, view: tuple[int, int] | None = None) -> object:
     """Per method the flown paths over the schedule's (projected; a ring marks the worst error), tracking error
     over time, and one drone's speed against its intended speed: where go_to lingers (speed falls to zero at each
     vertex) and the linear baseline overshoots corners (speed steps the drone cannot follow)."""
@@ -235,7 +236,7 @@ def scenario_figure(runs: list[Flown], scene: Scene | None, title: str) -> objec
 
     fig = Figure(figsize=(16, 12), dpi=100, layout="constrained")
     grid = fig.add_gridspec(3, len(runs), height_ratios=(1.6, 0.8, 0.8))
-    ax_i, ax_j = _projection(runs[0])
+    ax_i, ax_j = view or _projection(runs[0])
     names = "xyz"
     focus = int(np.argmax([len(m.path) for m in runs[0].missions]))  # the drone with the most schedule steps
     for k, fl in enumerate(runs):
@@ -441,8 +442,8 @@ def main(argv: list[str] | None = None) -> int:
             first = [r for r in runs if r.noise == noises[0] and isinstance(r, Flown)]
             slug = s.name.replace(" ", "_").replace(",", "")
             if first:
-                save_figure(scenario_figure(first, load(s).scene, f"{s.name}: {len(first[0].missions)} drones, "
-                                            f"noise {noises[0] * 100:g} cm"), out / f"tracking_{slug}.png")
+                title = f"{s.name}: {len(first[0].missions)} drones, noise {noises[0] * 100:g} cm"
+                save_figure(scenario_figure(first, load(s).scene, title, s.view), out / f"tracking_{slug}.png")
             bar.advance(task)
     elapsed = time.perf_counter() - started
     rows = [r.row() for r in flown]
