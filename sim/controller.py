@@ -13,14 +13,16 @@ from sim.params import GRAVITY, MellingerGains, Quadrotor
 
 _E3 = np.array([0.0, 0.0, 1.0])
 _I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+    _LEVI_CIVITA[_i, _j, _k], _LEVI_CIVITA[_j, _i, _k] = 1.0, -1.0
+_CROSS = _LEVI_CIVITA.reshape(9, 3)  # (a ⊗ b) flattened @ _CROSS = a × b
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross products of (n, 3) arrays (np.cross is several times slower for small n)."""
-    out = np.empty_like(a)
-    a0, a1, a2, b0, b1, b2 = a[:, 0], a[:, 1], a[:, 2], b[:, 0], b[:, 1], b[:, 2]
-    out[:, 0], out[:, 1], out[:, 2] = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
-    return out
+    """Row-wise cross products of (n, 3) arrays, as one outer product and one matrix product (np.cross and
+    component-wise formulas cost several times more numpy calls for the small n of a swarm)."""
+    return (a[:, :, None] * b[:, None, :]).reshape(len(a), 9) @ _CROSS
 
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -82,7 +84,8 @@ class Mellinger:
         self.integral = np.minimum(np.maximum(self.integral + err_p * dt, -self.i_range), self.i_range)
         acc = self.sp_acc + self.kp * err_p + self.kd * (self.sp_vel - vel) + self.ki * self.integral
         horizontal = np.sqrt(acc[:, 0] ** 2 + acc[:, 1] ** 2)
-        acc[:, :2] *= np.minimum(1.0, self.max_horizontal / np.maximum(horizontal, 1e-9))[:, None]
+        if horizontal.max() > self.max_horizontal:  # tilt limit, rarely active
+            acc[:, :2] *= np.minimum(1.0, self.max_horizontal / horizontal)[:, None]
         acc[:, 2] = np.maximum(acc[:, 2] + GRAVITY, 0.1 * GRAVITY)
         thrust = self.mass * dot(acc, rot[:, :, 2])
 

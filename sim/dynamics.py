@@ -87,7 +87,8 @@ class Dynamics:
         self.pos[:, 2] = np.maximum(self.pos[:, 2], 0.0)
         self.rot = quat_to_rot(self.quat)  # body-to-world matrices (n, 3, 3), kept in step with `quat`
         self.inertia = np.array(quad.inertia)
-        self.drag = np.array(quad.drag)
+        self.inv_inertia = 1.0 / self.inertia
+        self.drag_per_mass = np.array(quad.drag) / quad.mass
         self.allocation = quad.allocation()
         self.mixer = np.linalg.inv(self.allocation)
         self.alpha = 0.0
@@ -106,9 +107,9 @@ class Dynamics:
         wrench = self.motors @ self.allocation.T
         thrust, torque = wrench[:, 0], wrench[:, 1:]
         speed = np.sqrt(dot(self.vel, self.vel))[:, None]
-        acc = self.rot[:, :, 2] * (thrust / self.quad.mass)[:, None] - self.drag * speed * self.vel / self.quad.mass
+        acc = self.rot[:, :, 2] * (thrust / self.quad.mass)[:, None] - self.drag_per_mass * speed * self.vel
         acc[:, 2] -= GRAVITY
-        ang_acc = (torque - cross(self.omega, self.inertia * self.omega)) / self.inertia
+        ang_acc = (torque - cross(self.omega, self.inertia * self.omega)) * self.inv_inertia
 
         self.vel += acc * dt
         self.pos += self.vel * dt
@@ -117,13 +118,10 @@ class Dynamics:
         self._ground_contact()
 
     def _rotate(self, dt: float) -> None:
-        """q ← q ⊗ exp(ω dt / 2) with ω in the body frame, then renormalise."""
-        rate = np.sqrt(dot(self.omega, self.omega))
-        half = 0.5 * rate * dt
-        w2 = np.cos(half)
-        v2 = self.omega * (np.sin(half) / np.maximum(rate, 1e-12))[:, None]
+        """q ← q ⊗ (1, ω dt / 2), renormalised: first order in the step angle (≤ 0.02 rad at 10 rad/s, 500 Hz)."""
         dq = np.empty_like(self.quat)
-        dq[:, 0], dq[:, 1:] = w2, v2
+        dq[:, 0] = 1.0
+        dq[:, 1:] = self.omega * (0.5 * dt)
         q = quat_multiply(self.quat, dq)
         self.quat = q / np.sqrt((q * q).sum(axis=1))[:, None]
         self.rot = quat_to_rot(self.quat)
