@@ -64,15 +64,15 @@ def udp(n: int, seconds: float) -> tuple[float, float, float]:
     return (sim1 - sim0) / wall, (busy1 - busy0) / wall, (count1 - count0) / wall
 
 
-def fast_forward(n: int, seconds: float) -> float:
-    """Sim seconds per wall second of the fast-forward API for n drones flying `seconds`."""
+def fast_forward(n: int, seconds: float) -> tuple[float, float]:
+    """Sim seconds per wall second and per CPU second of the fast-forward API for n drones flying `seconds`."""
     rng = np.random.default_rng(0)
     starts = np.column_stack([rng.uniform(0, 5, n), rng.uniform(0, 5, n), np.zeros(n)])
     plan = [[Takeoff(0.0, 1.0, 2.0), GoTo(3.0, 1.0, 1.0, 1.0, 0.0, 4.0, relative=True),
              Land(seconds - 3.0, 0.0, 2.0)] for _ in range(n)]
-    began = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     fly(plan, starts, duration=seconds)
-    return seconds / (time.perf_counter() - began)
+    return seconds / (time.perf_counter() - wall), seconds / (time.process_time() - cpu)
 
 
 def main() -> None:
@@ -80,11 +80,11 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="wall seconds per UDP measurement")
     args = parser.parse_args()
     cflib.crtp.init_drivers()
-    print("drones  UDP sim s/wall s  busy   log pkt/s   fast-forward sim s/wall s (60 s flight)")
+    print("drones  UDP sim s/wall s  busy   log pkt/s   fast-forward (60 s flight): sim s/wall s  sim s/CPU s")
     for n in (1, 8, 20):
         pace, busy, packets = udp(n, args.seconds)
-        speedup = fast_forward(n, 60.0)
-        print(f"{n:6d}  {pace:16.2f}  {busy:5.0%}  {packets:10.0f}   {speedup:8.1f}")
+        per_wall, per_cpu = fast_forward(n, 60.0)
+        print(f"{n:6d}  {pace:16.2f}  {busy:5.0%}  {packets:10.0f}   {per_wall:38.1f}  {per_cpu:11.1f}")
 
 
 if __name__ == "__main__":
