@@ -18,14 +18,12 @@ from mapfly import exitcodes
 from uploader import FlightOptions, RunResult, fly, map_by_name, map_by_order, read_bundle
 from uploader.flight import StartReceipts
 
-EPILOG = exitcodes.EPILOG.replace(
-    "  1    checked and failed (e.g. the schedule has collisions)\n", ""
-).replace(
-    "  130  interrupted",
-    "  6    refused before take-off (unreachable drone, failed preflight, upload mismatch): nothing flew\n"
-    "  7    a drone failed or dropped out in flight: the others were landed (or held, then landed)\n"
-    "  130  interrupted (Ctrl-C or SIGTERM): every drone was landed",
-)
+EPILOG = f"""exit codes:
+  {exitcodes.OK:<4} every drone flew its whole trajectory and landed (dry run: every check and upload passed)
+  {exitcodes.BAD_INPUT:<4} bad input: missing or malformed file, bad option
+  {exitcodes.PREFLIGHT_FAILED:<4} refused before take-off (drone unreachable, check failed, upload mismatch): none flew
+  {exitcodes.FLIGHT_FAILED:<4} a drone failed or dropped out in flight: the others were landed (or held, then landed)
+  {exitcodes.INTERRUPTED:<4} interrupted (Ctrl-C or SIGTERM): every drone was landed"""
 _EXIT = {"preflight": exitcodes.PREFLIGHT_FAILED, "flight": exitcodes.FLIGHT_FAILED,
          "interrupted": exitcodes.INTERRUPTED}
 
