@@ -37,7 +37,7 @@ COST_MIN_STEP = 0.1
 CONTINUITY = 3
 #: Derivatives held at zero at both ends (velocity and acceleration: a hovering drone; its jerk may start at once).
 REST = 2
-#: Shortest step (s) when some drone's trajectory goes into the compressed format.
+#: Shortest piece (s) of a drone whose trajectory goes into the compressed format.
 MIN_STEP_COMPRESSED = 0.3
 COMPRESSED_HEADROOM = 0.95
 #: The final stretch aims this much below the limits (the verifier samples more densely than the fit).
@@ -280,18 +280,18 @@ def smooth_trajectories(
     sched_d = _steps(np.diff(grid.times), up=True)
     ctrl = _solve_all(dqps, sched_d, names, workers, timings, report, "smooth")
     # Compressed drones store int16 mm control points: on short pieces that rounding shows in |v| and |a|
-    # (7·0.5 mm/T, 42·1 mm/T²), so when any drone needs that format no step is flown faster than MIN_STEP.
+    # (7·0.5 mm/T, 42·1 mm/T²), so the steps of such drones' short pieces are stretched to MIN_STEP_COMPRESSED.
     compressed = any(d.k + (d.first > 0) > MAX_POLY4D_PIECES for d in dqps.values())
-    min_step = MIN_STEP_COMPRESSED if compressed else 0.0
-    if compressed and np.any(sched_d < min_step):
-        sched_d = _steps(np.maximum(sched_d, min_step), up=True)
+    step_floor = _short_piece_floor(dqps, sched_d) if compressed else np.zeros_like(sched_d)
+    if np.any(sched_d < step_floor):
+        sched_d = _steps(np.maximum(sched_d, step_floor), up=True)
         ctrl = _solve_all(dqps, sched_d, names, workers, timings, report, "smooth")
     extra: dict[str, float] = {}
     vpk, apk = _peaks(dqps, ctrl, sched_d)
     alpha0 = max(1.0, vpk / limits.vmax, np.sqrt(apk / limits.amax))
     extra["uniform_duration"] = float(alpha0 * sched_d.sum())
 
-    floor = np.full_like(sched_d, max(1e-3, min_step)) if fastest else sched_d
+    floor = np.maximum(step_floor, 1e-3) if fastest else sched_d
     # Headroom for the compressed format's rounding, which the verifier sees in |v| and |a|.
     fit = Limits(limits.vmax * COMPRESSED_HEADROOM, limits.amax * COMPRESSED_HEADROOM) if compressed else limits
     # Candidates: the schedule-timed solution stretched uniformly, and the solutions re-solved at toppra's step
@@ -323,6 +323,18 @@ def smooth_trajectories(
             d.set_merged(levels[i])
     flight = np.concatenate([[0.0], np.cumsum(durations)])
     return _trajectories(grid, dqps, ctrl, durations, flight), flight, extra
+
+
+def _short_piece_floor(dqps: dict[int, DroneQP], durations: np.ndarray) -> np.ndarray:
+    """Per step the duration that makes every piece of a compressed drone last at least MIN_STEP_COMPRESSED."""
+    floor = np.zeros_like(durations)
+    for d in dqps.values():
+        if d.k + (d.first > 0) <= MAX_POLY4D_PIECES:
+            continue
+        sd = durations[d.steps]
+        scale = np.maximum(MIN_STEP_COMPRESSED / d.piece_durations(sd), 1.0)[d.piece_of]
+        floor[d.steps] = np.maximum(floor[d.steps], sd * scale)
+    return floor
 
 
 def _steps(durations: np.ndarray, up: bool = False) -> np.ndarray:

@@ -179,44 +179,54 @@ def _ends(
                 fails.append(Failure(i, 0.0, f"not at rest at its ends (|v| {v:.4f} m/s, |a| {a:.4f} m/s²)"))
 
 
-def _separation(fails: list[Failure], pos: np.ndarray, radii: np.ndarray, ts: np.ndarray, chunk: int = 32) -> float:
+def _separation(
+    fails: list[Failure], pos: np.ndarray, radii: np.ndarray, ts: np.ndarray, chunk: int = 32, batch: int = 1024
+) -> float:
     """Smallest normalised distance over all pairs and samples (drones hold their last point after the end).
 
-    Per chunk of samples, pairs whose bounding boxes are at scaled distance ≥ FAR are first skipped (their
-    separation there is at least that bound); pairs whose bound could still be the minimum are sampled after."""
-    n = len(pos)
+    Samples are grouped in chunks; a pair's chunk whose bounding boxes are at scaled distance ≥ FAR is skipped
+    (its separation there is at least that bound), every other pair-chunk is sampled in full, and a pair whose
+    bound could still be the overall minimum is then sampled everywhere — so the minimum is exact."""
+    n, t_len, _ = pos.shape
     if n < 2:
         return float("inf")
+    n_chunks = -(-t_len // chunk)
+    padded = np.concatenate([pos, np.repeat(pos[:, -1:], n_chunks * chunk - t_len, axis=1)], axis=1)
+    blocks = padded.reshape(n, n_chunks, chunk, 3)
+    bmin, bmax = blocks.min(axis=2), blocks.max(axis=2)  # (n, C, 3)
     ii, jj = np.triu_indices(n, 1)
     c = separation_radii(radii[ii], radii[jj])  # (p, 3)
     best = np.full(len(ii), np.inf)
     when = np.zeros(len(ii), dtype=np.int64)
     skipped = np.zeros(len(ii), dtype=bool)
-    for lo in range(0, pos.shape[1], chunk):
-        block = pos[:, lo : lo + chunk]
-        bmin, bmax = block.min(axis=1), block.max(axis=1)  # (n, 3)
-        gap = np.maximum(np.maximum(bmin[jj] - bmax[ii], bmin[ii] - bmax[jj]), 0.0) / c
-        bound = np.linalg.norm(gap, axis=1)
-        near = np.flatnonzero(bound < FAR)
-        far = np.flatnonzero(bound >= FAR)
-        best[far] = np.minimum(best[far], bound[far])
-        skipped[far] = True
-        if len(near) == 0:
+    for lo in range(0, len(ii), batch):
+        p = np.arange(lo, min(lo + batch, len(ii)))
+        a, b = ii[p], jj[p]
+        gap = np.maximum(np.maximum(bmin[b] - bmax[a], bmin[a] - bmax[b]), 0.0) / c[p, None, :]
+        bound = np.linalg.norm(gap, axis=2)  # (batch, C)
+        far = bound >= FAR
+        skipped[p] = far.any(axis=1)
+        best[p] = np.where(far, bound, np.inf).min(axis=1)
+        pk, ck = np.nonzero(~far)
+        if len(pk) == 0:
             continue
-        d = (block[ii[near]] - block[jj[near]]) / c[near, None, :]
-        dist = np.sqrt(np.einsum("ptk,ptk->pt", d, d))
+        d = (blocks[a[pk], ck] - blocks[b[pk], ck]) / c[p[pk], None, :]  # (N, chunk, 3)
+        dist = np.sqrt(np.einsum("ntk,ntk->nt", d, d))
         k = dist.argmin(axis=1)
-        m = dist[np.arange(len(near)), k]
-        better = m < best[near]
-        best[near[better]] = m[better]
-        when[near[better]] = lo + k[better]
+        m = dist[np.arange(len(pk)), k]
+        order = np.lexsort((m, pk))  # per pair its smallest chunk minimum first
+        first = order[np.concatenate([[True], pk[order][1:] != pk[order][:-1]])]
+        sel = p[pk[first]]
+        better = m[first] < best[sel]
+        best[sel[better]] = m[first][better]
+        when[sel[better]] = np.minimum(ck[first][better] * chunk + k[first][better], t_len - 1)
     exact = best[~skipped].min() if np.any(~skipped) else np.inf
-    for p in np.flatnonzero(skipped & (best < exact)).tolist():  # a bound might be the minimum: sample it
-        d = (pos[ii[p]] - pos[jj[p]]) / c[p]
+    for q in np.flatnonzero(skipped & (best < exact)).tolist():  # a bound might be the minimum: sample it all
+        d = (pos[ii[q]] - pos[jj[q]]) / c[q]
         dist = np.sqrt(np.einsum("tk,tk->t", d, d))
-        best[p], when[p] = dist.min(), int(dist.argmin())
-    for p in np.flatnonzero(best < 1 - SEP_TOL).tolist():
-        fails.append(Failure(int(ii[p]), float(ts[when[p]]), f"separation {best[p]:.3f} from drone #{int(jj[p])}"))
+        best[q], when[q] = dist.min(), int(dist.argmin())
+    for q in np.flatnonzero(best < 1 - SEP_TOL).tolist():
+        fails.append(Failure(int(ii[q]), float(ts[when[q]]), f"separation {best[q]:.3f} from drone #{int(jj[q])}"))
     return float(best.min())
 
 

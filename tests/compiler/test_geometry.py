@@ -40,3 +40,18 @@ def test_segment_box_closest_points(v: list[float]) -> None:
     brute = np.linalg.norm(pts - np.clip(pts, lo, hi), axis=1).min()
     assert abs(np.linalg.norm(p - q) - brute) <= 1e-3
     assert np.all(q >= lo - 1e-12) and np.all(q <= hi + 1e-12)
+
+
+def test_verifier_separation_is_exact_against_brute_force() -> None:
+    """The chunk screening must not change the minimum: compare with every pair at every sample."""
+    from compiler.verify import _separation
+    from mapf.validate import separation_radii
+
+    rng = np.random.default_rng(11)
+    n, t = 12, 1000
+    walk = np.cumsum(rng.normal(scale=0.02, size=(n, t, 3)), axis=1) + rng.uniform(0, 3, size=(n, 1, 3))
+    radii = np.tile([0.12, 0.12, 0.3], (n, 1))
+    got = _separation([], walk, radii, np.arange(t) * 0.01)
+    ii, jj = np.triu_indices(n, 1)
+    d = (walk[ii] - walk[jj]) / separation_radii(radii[ii], radii[jj])[:, None, :]
+    assert got == np.sqrt((d**2).sum(axis=2)).min()
