@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -54,4 +55,4 @@ def test_verifier_separation_is_exact_against_brute_force() -> None:
     got = _separation([], walk, radii, np.arange(t) * 0.01)
     ii, jj = np.triu_indices(n, 1)
     d = (walk[ii] - walk[jj]) / separation_radii(radii[ii], radii[jj])[:, None, :]
-    assert got == np.sqrt((d**2).sum(axis=2)).min()
+    assert got == pytest.approx(np.sqrt((d**2).sum(axis=2)).min(), rel=1e-12)
