@@ -37,6 +37,8 @@ DEFAULT_SAT = "cadical195"
 #: Partial diagrams tried first at each bound: nodes at most this many (median) edge times late, then all.
 #: A model of a partial diagram is a model of the full one, so optimality is kept; UNSAT is only concluded in full.
 DELAY_STEPS = (3.0, 8.0)
+#: Partial diagrams only pay off from this many (vertex, agent) pairs; smaller problems go straight to full ones.
+PARTIAL_FROM = 2000
 
 Progress = Callable[[dict[str, float]], None]
 
@@ -341,11 +343,16 @@ class _Conflicts:
         self, me: int, plan: tuple[Action, ...], k: int, other: int, other_plan: tuple[Action, ...], k_other: int,
         col: Collision,
     ) -> None:
-        """Ask for the end of `me`'s conflict interval: a later departure of its move (or of the move before)."""
+        """Ask for the end of `me`'s conflict interval: a later departure of its move (or of the move before).
+
+        Also: depart when the other's action ends. Those times are sums of move times, as a plan that lets the
+        other pass first has them; without them, conflict ends would creep up the bound in ever smaller steps."""
         qb, vb, tb0, tb1 = self._motion(other, other_plan, k_other)
         if k < len(plan) and not plan[k].is_wait:
             p0, vel, t0, t1 = self._motion(me, plan, k)
             self._moves.append((me, other, plan[k].u, p0, vel, t1 - t0, t0, qb, vb, tb0, tb1))
+            if np.isfinite(tb1):
+                self._direct.append((me, plan[k].u, tb1, t0))
             return
         # Stationary (a wait, or the stay at the goal): arrive once the other has passed — delay the move in.
         if not np.isfinite(tb1):
@@ -356,6 +363,7 @@ class _Conflicts:
         if j >= 0:
             act = plan[j]
             self._direct.append((me, act.u, col.t_exit - (act.t1 - act.t0), act.t0))
+            self._direct.append((me, act.u, tb1 - (act.t1 - act.t0), act.t0))
 
     def new_waits(self) -> list[tuple[int, int, float]]:
         """Wait times (agent, vertex, t) from the requests since the last call that no diagram has yet."""
@@ -429,7 +437,8 @@ def search(
     conflicts = _Conflicts(problem)
     step = float(np.median(problem.roadmap.edge_lengths)) / min(ag.speed for ag in agents) if len(
         problem.roadmap.edges) else 1.0
-    delays = [f * step for f in DELAY_STEPS] + [np.inf]
+    small = problem.roadmap.n_vertices * len(agents) < PARTIAL_FROM
+    delays = ([] if small else [f * step for f in DELAY_STEPS]) + [np.inf]
     level = 0
 
     while True:
