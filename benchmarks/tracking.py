@@ -385,15 +385,16 @@ def markdown(rows: list[dict[str, object]], noises: tuple[float, ...], elapsed: 
         sub = [r for r in rows if r["noise"] == noise]
         out += [f"## Headline, position noise {noise * 100:g} cm", "",
                 "| scenario | drones | goto mean | linear mean | smooth mean | smooth / linear | smooth / goto "
-                "| smooth safe |",
-                "|---|---|---|---|---|---|---|---|"]
+                "| min sep goto / linear / smooth | smooth min clear | smooth safe |",
+                "|---|---|---|---|---|---|---|---|---|---|"]
         for scen in dict.fromkeys(str(r["scenario"]) for r in sub):
             by = {r["method"]: r for r in sub if r["scenario"] == scen}
             g, li, sm = (by[m]["mean_error"] for m in METHODS)
             ratio = [f"{sm / x:.2f}" if sm is not None and x else "—" for x in (li, g)]  # type: ignore[operator]
             safe = "failed" if "failed" in by["smooth"] else "yes" if by["smooth"]["safe"] else "**no**"
+            seps = " / ".join(f(by[m]["min_separation"], 2) for m in METHODS)
             out.append(f"| {scen} | {by['goto'].get('drones', '—')} | {f(g)} | {f(li)} | {f(sm)} | {ratio[0]} | "
-                       f"{ratio[1]} | {safe} |")
+                       f"{ratio[1]} | {seps} | {f(by['smooth']['min_clearance'])} | {safe} |")
         out += ["", f"## All figures, position noise {noise * 100:g} cm", "",
                 "| scenario | method | mean err | MSE | max err | path dev | max path dev | arrival | min sep | "
                 "min clear | duration s | plan s | peak acc m/s² |",

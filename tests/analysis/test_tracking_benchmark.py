@@ -36,10 +36,10 @@ def _row(method: str, mean: float | None, **kw: object) -> dict[str, object]:
 def test_headline_ratios_and_failures(bench) -> None:
     rows = [_row("goto", 0.05), _row("linear", 0.02), _row("smooth", 0.004)]
     md = bench.markdown(rows, (0.03,), 1.0)
-    assert "| s | 2 | 0.050 | 0.020 | 0.004 | 0.20 | 0.08 | yes |" in md
+    assert "| s | 2 | 0.050 | 0.020 | 0.004 | 0.20 | 0.08 | 2.00 / 2.00 / 2.00 | 0.100 | yes |" in md
     failed = bench.Failed("s", "smooth", 0.03, "compile smooth: infeasible").row()
     md = bench.markdown([*rows[:2], failed], (0.03,), 1.0)
-    assert "| s | 2 | 0.050 | 0.020 | — | — | — | failed |" in md
+    assert "| s | 2 | 0.050 | 0.020 | — | — | — | 2.00 / 2.00 / — | — | failed |" in md
     assert "failed: compile smooth: infeasible" in md
 
 
