@@ -60,6 +60,7 @@ def solve(qp: QP) -> QPSolution:
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.max_threads = 1
+    settings.tol_gap_abs = settings.tol_gap_rel = 1e-6  # the objective need not be exact; feasibility stays 1e-8
     solver = clarabel.DefaultSolver(sp.triu(qp.P).tocsc(), qp.q, Ac, b, cones, settings)
     sol = solver.solve()
     status = str(sol.status)

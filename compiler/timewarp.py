@@ -20,8 +20,8 @@ from mapf.model import Limits
 
 log = logging.getLogger(__name__)
 
-#: toppra grid points per step.
-GRID_PER_STEP = 8
+#: toppra grid points per step, tried in turn.
+GRID_PER_STEP = (8, 4, 2)
 #: Cap on the squared path speed where nobody moves (keeps toppra's LPs bounded).
 MAX_PATH_SPEED2 = 1e6
 
@@ -89,25 +89,27 @@ class SpeedNormConstraint(constraint.LinearConstraint):
 
 
 def toppra_durations(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> np.ndarray | None:
-    """Time-optimal flight duration of every step for the stacked path (None if toppra fails).
+    """Time-optimal flight duration of every step for the stacked path (None if toppra fails at every grid).
 
     Speed is the exact per-drone norm; acceleration is bounded per axis by amax (a relaxation of the norm: the
-    result is a lower bound, the compiler's final uniform stretch restores |a| ≤ amax)."""
+    result is a lower bound, the compiler's final uniform stretch restores |a| ≤ amax). toppra's reachability
+    sets fail now and then on large stacked paths (FailUncontrollable); a coarser grid is then tried."""
     path = StackedPath(ctrl, durations)
-    t = path.boundaries
-    frac = np.arange(GRID_PER_STEP) / GRID_PER_STEP
-    grid = np.concatenate([(t[:-1, None] + durations[:, None] * frac[None, :]).reshape(-1), [t[-1]]])
     acc = constraint.JointAccelerationConstraint(
         np.full(path.dof, limits.amax), discretization_scheme=constraint.DiscretizationType.Collocation
     )
-    instance = algorithm.TOPPRA([SpeedNormConstraint(limits.vmax), acc], path, gridpoints=grid, solver_wrapper="seidel")
-    _, sd, _ = instance.compute_parameterization(0.0, 0.0)
-    if sd is None or np.any(~np.isfinite(sd)):
-        log.warning("toppra found no parametrisation (%s)", instance.problem_data.return_code)
-        return None
-    speed = np.maximum(sd[:-1] + sd[1:], 1e-12)
-    dt = 2 * np.diff(grid) / speed  # constant path acceleration between grid points
-    if not np.all(np.isfinite(dt)):
-        return None
-    return dt.reshape(-1, GRID_PER_STEP).sum(axis=1)
-
+    t = path.boundaries
+    for per_step in GRID_PER_STEP:
+        frac = np.arange(per_step) / per_step
+        grid = np.concatenate([(t[:-1, None] + durations[:, None] * frac[None, :]).reshape(-1), [t[-1]]])
+        instance = algorithm.TOPPRA([SpeedNormConstraint(limits.vmax), acc], path, gridpoints=grid,
+                                    solver_wrapper="seidel")
+        _, sd, _ = instance.compute_parameterization(0.0, 0.0)
+        if sd is None or np.any(~np.isfinite(sd)):
+            log.info("toppra: %s with %d grid points per step", instance.problem_data.return_code, per_step)
+            continue
+        dt = 2 * np.diff(grid) / np.maximum(sd[:-1] + sd[1:], 1e-12)  # constant path acceleration in between
+        if np.all(np.isfinite(dt)):
+            return dt.reshape(-1, per_step).sum(axis=1)
+    log.warning("toppra found no parametrisation; the plan keeps the uniform stretch")
+    return None
