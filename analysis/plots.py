@@ -122,16 +122,21 @@ def flight_figure(scene: Scene | None, tracks: Sequence[Track], title: str) -> F
         if tr.flown is not None:
             w = (tr.flown.t >= 0) & (tr.flown.t <= tr.t[-1])
             p = tr.flown.position[w]
-            ax3.plot(*p.T, color=c, lw=1.8)
-            top.plot(p[:, 0], p[:, 1], color=c, lw=1.8)
+            ax3.plot(*p.T, color=c, lw=1.4)
+            top.plot(p[:, 0], p[:, 1], color=c, lw=1.4)
             if tr.error is not None:
-                low.plot(tr.flown.t[w], tr.error, color=c, lw=1.3, label=tr.name)
+                low.plot(tr.flown.t[w], tr.error, color=c, lw=0.9, alpha=0.75, label=tr.name)
         else:
             if tr.speed is not None:
                 low.plot(tr.t, tr.speed, color=c, lw=1.3, label=tr.name)
             else:
                 low.step(tr.t[1:], np.linalg.norm(np.diff(tr.planned, axis=0), axis=1) / np.diff(tr.t), color=c,
                          lw=1.3, label=tr.name)
+    errs = [(tr.flown, tr.error) for tr in tracks if tr.flown is not None and tr.error is not None and len(tr.error)]
+    if len(errs) > 1:
+        grid = tracks[0].t
+        mean = np.mean([np.interp(grid, f.t[(f.t >= 0) & (f.t <= grid[-1])], e) for f, e in errs], axis=0)
+        low.plot(grid, mean, color="k", lw=2.2, label="mean")
     low.set_xlabel("flight time (s)")
     low.set_ylabel("tracking error (m)" if flown_any else "planned speed (m/s)")
     low.set_ylim(bottom=0)
