@@ -111,3 +111,24 @@ def test_agent_already_at_goal_and_single_agent() -> None:
     assert res.status == "solved"
     assert res.makespan == pytest.approx(4.0)
     assert res.schedule.arrival_times()[0] == 0.0
+
+
+@pytest.mark.parametrize("algorithm", ["smtcbsr", "prioritized"])
+def test_aviary_3d_scene_with_crazyflie_ellipsoids(algorithm: str) -> None:
+    """The 3D aviary mission (six Crazyflies, a pillar and a duct): both planners, exact validation."""
+    from mapf.scene_file import load_scene
+
+    pb = load_scene(MAPS / "aviary_3d.yaml")
+    res = plan(pb, algorithm, timeout=60)
+    assert res.status == "solved"
+    assert validate(res.schedule).valid
+    assert res.optimal == (algorithm == "smtcbsr")
+
+
+def test_prioritized_hall_twenty_drones() -> None:
+    from mapf.scene_file import load_scene
+
+    pb = load_scene(MAPS / "hall_3d.yaml")
+    res = plan(pb, "prioritized", timeout=60)
+    assert res.status == "solved" and validate(res.schedule).valid
+    assert res.guarantee == "feasible (prioritized, no optimality bound)"
