@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,8 +20,6 @@ from mapf.boox import format_schedule
 from mapf.errors import InputError
 from mapf.model import Limits, Scene, Schedule
 from mapf.validate import validate
-
-log = logging.getLogger(__name__)
 
 #: Default tube radius (m) around the scheduled segments when the scene has no obstacle boxes.
 DEFAULT_TUBE = 0.1

@@ -1,13 +1,18 @@
 """Smoothing: per drone a QP in Bézier control points over the global step grid, then the shared time warp.
 
-Variables: for each step of the drone's active window (first move to last move) one degree-7 piece, 8 control
-points × (x, y, z); yaw stays 0. Constraints: rest at both ends (velocity and acceleration zero at the
-scheduled start and goal), C³ continuity at every joint (position, velocity, acceleration, jerk: the natural
-maximum for degree 7 with free joints, and what the Mellinger controller's feed-forward uses), all control points
-in the step's corridor, and each step's sub-curves on the drone's side of its separating planes (steps where a
-pair cannot be separated by planes are pinned to the seed, the schedule flown rest-to-rest per step). The seed
-satisfies every constraint for any step durations, so no QP is infeasible by construction. Cost:
-∫‖a‖² + 5e-3 ∫‖snap‖² (Hönig et al. 2018). Before and after its window a drone holds exactly.
+Variables: degree-7 pieces over the drone's active window (first move to last move), 8 control points × (x, y, z)
+each; yaw stays 0. A piece covers a run of steps of one action (see DroneQP for the merge levels), and every
+step's constraints act on the exact sub-curve of its piece over that step. Constraints: rest at both ends
+(velocity and acceleration zero at the scheduled start and goal), C³ continuity at every joint (position,
+velocity, acceleration, jerk: the natural maximum for degree 7 with free joints, and what the Mellinger
+controller's feed-forward uses), all control points in the step's corridor, and each step's sub-curves on the
+drone's side of its separating planes (steps where a pair cannot be separated by planes are pinned to the seed,
+the schedule flown rest-to-rest per step). Cost: ∫‖a‖² + 5e-3 ∫‖snap‖² (Hönig et al. 2018). Before its window a
+drone holds its start exactly; after it, the firmware holds the goal.
+
+Time: the QPs are solved at the schedule's step durations, toppra finds the joint time-optimal step durations
+of that smoothed motion, the QPs are re-solved at those (never faster than the schedule unless `fastest`), and
+one exact uniform stretch meets the limits; the fastest verified candidate is flown.
 """
 
 from __future__ import annotations
@@ -393,7 +398,7 @@ def _solve_all(
     retry = [i for i in ids if not sol_of[i].ok and dqps[i].merged]
     while retry:  # fewer merges: level 1 has a feasible point by construction
         for i in retry:
-            log.info("drone %s: QP %s with merge level %d, retrying finer", names[i], sol_of[i].status, dqps[i].merged)
+            log.info("drone %s: QP %s at merge level %d, retrying finer", names[i], sol_of[i].status, dqps[i].merged)
             dqps[i].set_merged(dqps[i].merged - 1)
         t0 = time.perf_counter()
         again = qp.solve_many([dqps[i].build(durations[dqps[i].steps]) for i in retry], workers)
