@@ -83,6 +83,9 @@ class DroneQP:
         self.step_pinned = pinned[i, act]
         self.action = grid.action[i, act]
         self.step_lo, self.step_hi = corr.lo[i, act], corr.hi[i, act]
+        seg = np.stack([grid.seg0[i, act], grid.seg1[i, act]])
+        self.step_seg_lo, self.step_seg_hi = seg.min(axis=0), seg.max(axis=0)
+        self.grow = corr.radius
         self.local = np.full(grid.n_steps, -1)
         self.local[act] = np.arange(self.n_steps)
         sel_hs = sel_hs[self.local[corr.hs_step[sel_hs]] >= 0]  # halfspaces of the hold steps do not apply
@@ -116,6 +119,8 @@ class DroneQP:
         self.pinned = np.flatnonzero(self.step_pinned[first] & (first == last))
         self.lo = np.repeat(self.step_lo[first][:, None, :], _P, axis=1).reshape(-1)
         self.hi = np.repeat(self.step_hi[first][:, None, :], _P, axis=1).reshape(-1)
+        self.seg_lo = np.repeat(self.step_seg_lo[first][:, None, :], _P, axis=1).reshape(-1)
+        self.seg_hi = np.repeat(self.step_seg_hi[first][:, None, :], _P, axis=1).reshape(-1)
         # a merged piece follows one segment: its first step's corridor is every step's corridor
         keep = np.isin(self.hs_step, first)
         self.hs_k = self.piece_of[self.hs_step[keep]]
@@ -169,9 +174,13 @@ class DroneQP:
         ri = np.concatenate([b[0] + o for b, o in zip(blocks, offs[:-1], strict=True)])
         cj = np.concatenate([b[1] for b in blocks])
         A = sp.coo_matrix((np.concatenate([b[2] for b in blocks]), (ri, cj)), shape=(int(offs[-1]), n))
-        A = sp.vstack([A, sp.identity(n)]).tocsc()
-        lo = np.concatenate([*(b[3] for b in blocks), self.lo])
-        up = np.concatenate([*(b[4] for b in blocks), self.hi])
+        # Box rows only where the arena cuts the corridor: elsewhere the segment-aligned box is tighter already.
+        free_lo, free_hi = self.seg_lo - self.grow, self.seg_hi + self.grow
+        binding = (self.lo > free_lo + 1e-9) | (self.hi < free_hi - 1e-9)
+        box = sp.identity(n, format="csr")[binding]
+        A = sp.vstack([A, box]).tocsc()
+        lo = np.concatenate([*(b[3] for b in blocks), self.lo[binding]])
+        up = np.concatenate([*(b[4] for b in blocks), self.hi[binding]])
         return qp.QP(P, q, A, lo, up)
 
     def _equalities(self, var: np.ndarray, durations: np.ndarray) -> tuple[np.ndarray, ...]:
