@@ -7,7 +7,7 @@ three ways — linear baseline, smooth (default: the warp only stretches) and sm
 time, flight duration (beside the makespan, the uniform stretch and toppra's joint time-optimum), peak |a|, pieces
 and bytes are printed and written to benchmarks/results/compile_scaling.{json,md}.
 
-Run: .venv/bin/python benchmarks/compile_scaling.py [--sizes 2 8 20 50 100] [--quick] [--seed 0]
+Run: .venv/bin/python benchmarks/compile_scaling.py [--sizes 2 8 20 50 100] [--quick] [--seed 0] [--solvers]
 """
 
 from __future__ import annotations
@@ -87,6 +87,50 @@ def run(sizes: list[int], seed: int) -> list[dict]:
     return rows
 
 
+def solver_comparison(n: int, seed: int, count: int = 12) -> dict:
+    """Median seconds per drone QP of the n-drone mission: Clarabel native (what the compiler uses) vs cvxpy."""
+    import cvxpy as cp
+
+    from compiler import qp as qpmod
+
+    captured: list = []
+    original = qpmod.solve_many
+
+    def capture(qps, workers=None):
+        captured.extend(qps)
+        return original(qps, 1)
+
+    qpmod.solve_many = capture
+    try:
+        compile_schedule(plan(mission(n, seed), algorithm="prioritized", timeout=120).schedule)
+    finally:
+        qpmod.solve_many = original
+    sample = [q for q in captured if qpmod.solve(q).ok][:count]
+    native, via_cvxpy = [], []
+    for q in sample:
+        t0 = time.perf_counter()
+        qpmod.solve(q)
+        native.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        x = cp.Variable(q.n_vars)
+        eq = q.l == q.u
+        cons = [q.A[eq] @ x == q.u[eq]]
+        up = ~eq & np.isfinite(q.u)
+        lo = ~eq & np.isfinite(q.l)
+        cons += [q.A[up] @ x <= q.u[up], q.A[lo] @ x >= q.l[lo]]
+        prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(x, cp.psd_wrap(q.P)) + q.q @ x), cons)
+        prob.solve(solver=cp.CLARABEL)
+        via_cvxpy.append(time.perf_counter() - t0)
+    return {
+        "drones": n,
+        "qps": len(sample),
+        "variables_median": int(np.median([q.n_vars for q in sample])),
+        "rows_median": int(np.median([q.A.shape[0] for q in sample])),
+        "clarabel_native_ms": round(1000 * float(np.median(native)), 2),
+        "cvxpy_clarabel_ms": round(1000 * float(np.median(via_cvxpy)), 2),
+    }
+
+
 def _line(row: dict) -> str:
     out = [f"{row['drones']:4d} drones  makespan {row['makespan']:7.2f} s"]
     for label in ("linear", "smooth", "fastest"):
@@ -107,6 +151,12 @@ def markdown(rows: list[dict]) -> str:
     )
     lines = []
     for r in rows:
+        if "solvers" in r:
+            x = r["solvers"]
+            lines.append(f"\nSolvers, {x['drones']}-drone mission, median of {x['qps']} drone QPs "
+                         f"({x['variables_median']} variables, {x['rows_median']} rows): Clarabel native "
+                         f"{x['clarabel_native_ms']} ms, cvxpy + Clarabel {x['cvxpy_clarabel_ms']} ms.")
+            continue
         if "linear" not in r:
             lines.append(f"| {r['drones']} | planner: {r.get('plan_status')} | | | | |")
             continue
@@ -132,9 +182,14 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[2, 8, 20, 50, 100])
     ap.add_argument("--quick", action="store_true", help="2, 8 and 20 drones only")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--solvers", action="store_true", help="also time one mission's QPs: Clarabel native vs cvxpy")
     args = ap.parse_args()
     sizes = [2, 8, 20] if args.quick else args.sizes
     rows = run(sizes, args.seed)
+    if args.solvers:
+        cmp = solver_comparison(20, args.seed)
+        print(f"solvers (20-drone mission, median per drone QP): {cmp}", file=sys.stderr)
+        rows.append({"solvers": cmp})
     out = ROOT / "benchmarks" / "results"
     out.mkdir(parents=True, exist_ok=True)
     (out / "compile_scaling.json").write_text(json.dumps(rows, indent=1) + "\n")
