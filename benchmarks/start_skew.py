@@ -3,7 +3,7 @@
 Connects N simulated drones over cflib/UDP, uploads and defines a one-piece trajectory, then sends the
 synchronised start R times per mode (drones on the ground: start-trajectory has no state check) and prints
 the spread of the simulator's receipt times and of the send times. Usage:
-    .venv/bin/python tests/uploader/bench_start_skew.py [--drones 8] [--repeats 30]
+    .venv/bin/python benchmarks/start_skew.py [--drones 8] [--repeats 30]
 """
 
 from __future__ import annotations

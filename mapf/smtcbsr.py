@@ -287,6 +287,9 @@ class _Conflicts:
         self._moves: list[tuple[int, int, int, np.ndarray, np.ndarray, float, float, np.ndarray, np.ndarray, float,
                                 float]] = []
         self._direct: list[tuple[int, int, float, float]] = []  # (agent, vertex, t, after)
+        # The same moves, to be cleared of the other's whole plan: (agent, other, vertex, p0, v, duration, t_from,
+        # the other's actions).
+        self._whole: list[tuple[int, int, int, np.ndarray, np.ndarray, float, float, tuple[Action, ...]]] = []
 
     def add(self, col: Collision, decoded: list[_Decoded]) -> tuple[ActionKey, ActionKey] | None:
         """Record a collision: the pair of actions (None if already known) and the delays it asks for."""
@@ -351,6 +354,7 @@ class _Conflicts:
         if k < len(plan) and not plan[k].is_wait:
             p0, vel, t0, t1 = self._motion(me, plan, k)
             self._moves.append((me, other, plan[k].u, p0, vel, t1 - t0, t0, qb, vb, tb0, tb1))
+            self._whole.append((me, other, plan[k].u, p0, vel, t1 - t0, t0, other_plan))
             if np.isfinite(tb1):
                 self._direct.append((me, plan[k].u, tb1, t0))
             return
@@ -365,6 +369,29 @@ class _Conflicts:
             self._direct.append((me, act.u, col.t_exit - (act.t1 - act.t0), act.t0))
             self._direct.append((me, act.u, tb1 - (act.t1 - act.t0), act.t0))
 
+    def _clear_of_plan(self, me: int, other: int, p0: np.ndarray, vel: np.ndarray, dur: float, t: float,
+                       other_plan: tuple[Action, ...]) -> float:
+        """Earliest departure ≥ t of a move that avoids every action of the other agent's plan (and its stay):
+        a wait long enough to let the other pass for good, so the chase of one conflict end after another
+        (each a little later) is cut short."""
+        motions = [self._motion(other, other_plan, k) for k in range(len(other_plan) + 1)]
+        q = np.array([m[0] for m in motions])
+        qv = np.array([m[1] for m in motions])
+        s0 = np.array([m[2] for m in motions])
+        s1 = np.array([m[3] for m in motions])
+        c = np.broadcast_to(separation_radii(self._radii[me], self._radii[other]), q.shape)
+        n = len(motions)
+        pa, va = np.broadcast_to(p0, (n, 3)), np.broadcast_to(vel, (n, 3))
+        for _ in range(len(motions) + 1):
+            sep = min_separation(pa, va, np.full(n, t), np.full(n, t + dur), q, qv, s0, s1, c)
+            bad = np.flatnonzero(sep < 1.0 - 1e-9)
+            if not bad.size:
+                return t
+            t = float(clear_departure(p0, vel, dur, t, q[bad], qv[bad], s0[bad], s1[bad], c[bad]).max())
+            if not np.isfinite(t):
+                return t
+        return np.inf
+
     def new_waits(self) -> list[tuple[int, int, float]]:
         """Wait times (agent, vertex, t) from the requests since the last call that no diagram has yet."""
         found = list(self._direct)
@@ -374,8 +401,11 @@ class _Conflicts:
             c = separation_radii(self._radii[me], self._radii[other])
             t = clear_departure(p0, vel, dur, t0, qb, vb, tb0, tb1, c)
             found += list(zip(me.tolist(), vert.tolist(), t.tolist(), t0.tolist(), strict=True))
+        for me_, other_, vertex, p0_, vel_, dur_, t0_, other_plan in self._whole:
+            found.append((me_, vertex, self._clear_of_plan(me_, other_, p0_, vel_, dur_, t0_, other_plan), t0_))
         self._moves.clear()
         self._direct.clear()
+        self._whole.clear()
         out = []
         for agent, vertex, t_exact, after in found:
             if not (np.isfinite(t_exact) and t_exact > after):
