@@ -335,6 +335,15 @@ def smooth_trajectories(
     for i, d in dqps.items():
         if d.merged != levels[i]:
             d.set_merged(levels[i])
+    # Merge fallbacks may have left compressed drones with short pieces: stretch those steps and solve again.
+    for _ in range(2):
+        short = _short_piece_floor(dqps, durations)
+        if not np.any(durations < short - 1e-9):
+            break
+        durations = _steps(np.maximum(durations, short), up=True)
+        ctrl = _solve_all(dqps, durations, names, workers, timings, report, "short")
+        fit = Limits(limits.vmax * COMPRESSED_HEADROOM, limits.amax * COMPRESSED_HEADROOM)
+        durations = _fit_limits(dqps, ctrl, durations, np.maximum(floor, short), fit)
     flight = np.concatenate([[0.0], np.cumsum(durations)])
     return _trajectories(grid, dqps, ctrl, durations, flight), flight, extra
 

@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         return exitcodes.OK
     v = result.verification
     out = Console(soft_wrap=True)
-    formats = ", ".join(f"{result.drones[i].name}: {f}" for i, f in enumerate(summary["format"]) if f != "poly4d")
+    formats = ", ".join(d.name for d in result.drones if d.format == "compressed")
     clearance = "n/a" if v.min_clearance is None else f"{v.min_clearance:.3f} m"
     out.print(f"{args.output}: {len(result.drones)} drones, mode {result.mode}, duration {result.duration:.3f} s "
               f"(makespan {result.makespan:.3f} s" + (f", uniform stretch {result.uniform_duration:.3f} s"
@@ -108,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
               f"|v| {v.max_speed:.3f} / {result.limits.vmax:g} m/s, |a| {v.max_accel:.3f} / {result.limits.amax:g} m/s²"
               + (" (unsmoothed: velocity steps)" if result.mode == "linear" else ""))
     out.print(f"pieces {min(summary['pieces'])}–{max(summary['pieces'])}, bytes {max(summary['bytes'])} max of 4096"
-              + (f"; compressed: {formats}" if formats else "") + (f"; tube {result.tube} m" if result.tube else "")
+              + (f"; compressed format: drones {formats}" if formats else "")
+              + (f"; tube {result.tube} m" if result.tube else "")
               + f"; {result.seconds:.2f} s")
     return exitcodes.OK
