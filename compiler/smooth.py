@@ -229,28 +229,32 @@ class DroneQP:
                 np.concatenate(parts_v), rb_full, rb_full)
 
     def _halfspaces(self, var: np.ndarray) -> tuple[np.ndarray, ...]:
-        """nrm · P_j ≥ off for all 8 control points of the halfspace's piece."""
-        h = len(self.hs_k)
+        """nrm · P_j ≥ off for all 8 control points of the halfspace's piece (pinned pieces satisfy them)."""
+        keep = ~np.isin(self.hs_k, self.pinned)
+        h = int(keep.sum())
         rows = np.arange(h * _P)
-        cols = var[self.hs_k]  # (h, 8, 3)
-        vals = np.broadcast_to(self.hs_n[:, None, :], cols.shape)
-        return (np.repeat(rows, 3), cols.reshape(-1), vals.reshape(-1), np.repeat(self.hs_o, _P),
+        cols = var[self.hs_k[keep]]  # (h, 8, 3)
+        vals = np.broadcast_to(self.hs_n[keep][:, None, :], cols.shape)
+        return (np.repeat(rows, 3), cols.reshape(-1), vals.reshape(-1), np.repeat(self.hs_o[keep], _P),
                 np.full(h * _P, np.inf))
 
     def _planes(self, var: np.ndarray, step_durations: np.ndarray) -> tuple[np.ndarray, ...]:
-        """w · (S P)_j ≤ rhs for the 8 control points of each plane's sub-curve (its step's sub-interval)."""
-        r = len(self.pl_step)
+        """w · (S P)_j ≤ rhs for the 8 control points of each plane's sub-curve (its step's sub-interval);
+        pinned pieces are the seed, which satisfies every plane, so they get none."""
+        keep = np.flatnonzero(~np.isin(self.piece_of[self.pl_step], self.pinned))
+        r = len(keep)
         if r == 0:
             z = np.zeros(0)
             return z.astype(np.int64), z.astype(np.int64), z, z, z
+        step = self.pl_step[keep]
         f0, f1 = self.step_fractions(step_durations)
-        span = f1[self.pl_step] - f0[self.pl_step]
-        split = bezier.split_matrices(f0[self.pl_step] + self.pl_u0 * span, f0[self.pl_step] + self.pl_u1 * span)
-        coef = split[:, :, :, None] * self.pl_w[:, None, None, :]  # (r, 8 rows, 8 points, 3)
+        span = f1[step] - f0[step]
+        split = bezier.split_matrices(f0[step] + self.pl_u0[keep] * span, f0[step] + self.pl_u1[keep] * span)
+        coef = split[:, :, :, None] * self.pl_w[keep][:, None, None, :]  # (r, 8 rows, 8 points, 3)
         rows = np.broadcast_to(np.arange(r * _P).reshape(r, _P)[:, :, None, None], coef.shape)
-        cols = np.broadcast_to(var[self.piece_of[self.pl_step]][:, None, :, :], coef.shape)
+        cols = np.broadcast_to(var[self.piece_of[step]][:, None, :, :], coef.shape)
         nz = np.abs(coef) > 1e-14
-        return (rows[nz], cols[nz], coef[nz], np.full(r * _P, -np.inf), np.repeat(self.pl_rhs, _P))
+        return (rows[nz], cols[nz], coef[nz], np.full(r * _P, -np.inf), np.repeat(self.pl_rhs[keep], _P))
 
     def to_ctrl(self, x: np.ndarray) -> np.ndarray:
         """Solution → control points (K, 4, 8) (yaw 0)."""
