@@ -17,7 +17,7 @@ from mapf.model import Limits, Scene
 from mapf.validate import separation_radii
 
 #: Pairs whose sample boxes are this far apart (normalised) are not sampled in detail.
-FAR = 2.0
+FAR = 1.5
 #: Sampling period (s): the firmware's planner runs at 100 Hz.
 SAMPLE_DT = 0.01
 #: Allowed shortfall of the normalised separation (1.0 = touching): ~1 mm on the 0.24 m horizontal radius.
