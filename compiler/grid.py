@@ -80,3 +80,14 @@ def step_grid(schedule: Schedule) -> StepGrid:
             seg0[i] = starts[i]
             seg1[i] = starts[i]
     return StepGrid(times, pos[:, :-1].copy(), pos[:, 1:].copy(), seg0, seg1, action, active)
+
+
+def quantise_ms(times: np.ndarray, up: bool = False) -> np.ndarray:
+    """Boundaries (m + 1,) rounded (`up`: each step rounded up) to whole ms, each step ≥ 1 ms, starting at 0."""
+    t = np.asarray(times, dtype=float)
+    if up:
+        steps = np.maximum(np.ceil(np.diff(t) * 1000.0 - 1e-6), 1.0)
+        return np.concatenate([[0.0], np.cumsum(steps)]) / 1000.0
+    ms = np.rint(t * 1000.0)
+    steps = np.maximum(np.diff(ms), 1.0)
+    return np.concatenate([[0.0], np.cumsum(steps)]) / 1000.0

@@ -12,8 +12,7 @@ import numpy as np
 from compiler import linear
 from compiler.budget import pack
 from compiler.errors import InfeasibleError
-from compiler.grid import StepGrid, step_grid
-from compiler.timewarp import quantise_ms
+from compiler.grid import StepGrid, quantise_ms, step_grid
 from compiler.trajectory import Trajectory
 from compiler.verify import Tube, Verification, verify
 from mapf.boox import format_schedule

@@ -27,7 +27,7 @@ import scipy.sparse as sp
 from compiler import bezier, qp, timewarp
 from compiler.corridor import Corridors, corridors
 from compiler.errors import InfeasibleError
-from compiler.grid import StepGrid
+from compiler.grid import StepGrid, quantise_ms
 from compiler.separation import SEED, Planes, reseparate, separating_planes
 from compiler.trajectory import MAX_POLY4D_PIECES, Trajectory
 from mapf.model import Limits, Scene, Schedule
@@ -366,7 +366,7 @@ def _short_piece_floor(dqps: dict[int, DroneQP], durations: np.ndarray) -> np.nd
 
 def _steps(durations: np.ndarray, up: bool = False) -> np.ndarray:
     """Step durations whose boundaries are whole milliseconds (each step ≥ 1 ms; `up`: none gets shorter)."""
-    return np.diff(timewarp.quantise_ms(np.concatenate([[0.0], np.cumsum(durations)]), up=up))
+    return np.diff(quantise_ms(np.concatenate([[0.0], np.cumsum(durations)]), up=up))
 
 
 def _fit_limits(

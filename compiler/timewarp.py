@@ -26,17 +26,6 @@ GRID_PER_STEP = (8, 4, 2)
 MAX_PATH_SPEED2 = 1e6
 
 
-def quantise_ms(times: np.ndarray, up: bool = False) -> np.ndarray:
-    """Boundaries (m + 1,) rounded (`up`: each step rounded up) to whole ms, each step ≥ 1 ms, starting at 0."""
-    t = np.asarray(times, dtype=float)
-    if up:
-        steps = np.maximum(np.ceil(np.diff(t) * 1000.0 - 1e-6), 1.0)
-        return np.concatenate([[0.0], np.cumsum(steps)]) / 1000.0
-    ms = np.rint(t * 1000.0)
-    steps = np.maximum(np.diff(ms), 1.0)
-    return np.concatenate([[0.0], np.cumsum(steps)]) / 1000.0
-
-
 def _weights(u: np.ndarray, order: int) -> np.ndarray:
     """(len(u), 8): weights of the control points in the `order`-th u-derivative at u."""
     j = np.arange(bezier.SIZE)
