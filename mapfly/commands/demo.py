@@ -122,11 +122,13 @@ def _mission(m: Mission, maps: Path, out: Path, noise: float | None, console: Co
 
 
 def _table(rows: list[dict[str, object]]) -> Table:
-    table = Table(title="mapfly demo")
-    cols = ("mission", "drones", "makespan", "duration", "mean_error", "max_error", "min_separation",
-            "start_skew_ms", "ok")
-    for c in cols:
-        table.add_column(c.replace("_", " "), justify="right")
+    """The summary: one row per mission (metres and seconds; separation 1.0 = bodies touching)."""
+    table = Table(title="mapfly demo (flown on simulated Crazyflies; errors from the logged estimates)")
+    cols = {"mission": "mission", "drones": "drones", "makespan": "makespan s", "duration": "flight s",
+            "mean_error": "mean err m", "max_error": "max err m", "min_separation": "min sep",
+            "start_skew_ms": "skew ms", "stage": "ended"}
+    for label in cols.values():
+        table.add_column(label, justify="right")
     for r in rows:
         table.add_row(*(f"{v:.3f}" if isinstance(v, float) else str(v) for v in (r.get(c, "") for c in cols)))
     return table
@@ -141,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
         json.dump(rows, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        Console().print(_table(rows))
-        Console().print(f"pictures, bundles, run logs: {out}/")
+        console = Console(width=max(Console().width, 110))
+        console.print(_table(rows))
+        console.print(f"pictures, bundles, run logs: {out}/")
     return exitcodes.OK if all(r.get("ok") for r in rows) else exitcodes.FLIGHT_FAILED
