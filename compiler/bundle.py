@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from compiler import csvio
-from compiler.pipeline import CompileResult
+from compiler.pipeline import CompileResult, DroneResult
 from compiler.trajectory import MEMORY_BYTES, Trajectory
 from mapf.errors import InputError, MapflyError
 from mapf.model import Box, Scene
@@ -29,29 +29,12 @@ _SAFE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
 @dataclass(frozen=True, eq=False)
-class BundleDrone:
-    """One drone of a bundle: identity, bodies, ends, the uploaded bytes and the trajectory they decode to."""
-
-    name: str
-    uri: str | None
-    body_radii: np.ndarray
-    obstacle_radius: float
-    start: np.ndarray
-    goal: np.ndarray
-    format: str
-    n_pieces: int
-    data: bytes
-    trajectory: Trajectory
-    schedule: np.ndarray  # (k, 8) [t0, t1, x0, y0, z0, x1, y1, z1], schedule time
-
-
-@dataclass(frozen=True, eq=False)
 class Bundle:
     """A read bundle: its folder, manifest, drones, shared duration, time warp knots, hash and scene (or None)."""
 
     path: Path
     manifest: dict
-    drones: tuple[BundleDrone, ...]
+    drones: tuple[DroneResult, ...]  # as compiled: the same record the compiler wrote
     duration: float
     time_warp: np.ndarray
     sha256: str
@@ -217,7 +200,7 @@ def read_bundle(path: str | Path) -> Bundle:
                 raise
             raise InputError(str(exc), str(bpath)) from None
         drones.append(
-            BundleDrone(
+            DroneResult(
                 name=str(d["name"]),
                 uri=d["uri"] if isinstance(d["uri"], str) else None,
                 body_radii=_array(d["body_radii"], (3,), dw, "body_radii"),
