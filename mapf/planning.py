@@ -27,7 +27,7 @@ log.addHandler(logging.NullHandler())
 ALGORITHMS = ("smtcbsr", "prioritized")
 
 GUARANTEES = {
-    "smtcbsr": "makespan-optimal (SMT-CBS^R, waits at conflict-interval ends)",
+    "smtcbsr": "makespan-optimal to 1 ms (SMT-CBS^R, waits at conflict-interval ends)",
     "prioritized": "feasible (prioritized, no optimality bound)",
 }
 

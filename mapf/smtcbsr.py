@@ -10,6 +10,7 @@ solver keeps its learnt clauses; on UNSAT, new wait times rebuild the diagrams a
 
 from __future__ import annotations
 
+import bisect
 import logging
 import time
 from collections.abc import Callable
@@ -31,6 +32,12 @@ log.addHandler(logging.NullHandler())
 PLAN_TOL = 1.0e-6
 #: Wait times are rounded up to a multiple of this (s); well below the 1 ms of printed times.
 WAIT_QUANTUM = 1.0e-4
+#: Smallest gap between two wait times of an agent at a vertex, as a fraction of the median edge time, once
+#: conflict ends start to chase each other (see _Conflicts.new_waits).
+LADDER_GAP = 0.2
+#: Makespan candidates closer than this (s) are tried as one bound: the printed schedule resolves 1 ms, and the
+#: sums of move times and rounded wait times otherwise give many candidates a fraction of a millisecond apart.
+BOUND_MERGE = 1.0e-3
 #: SAT solver (pysat name); chosen by measurement on empty-16-16 (see benchmarks/mapf_scaling.py).
 DEFAULT_SAT = "cadical195"
 
@@ -277,8 +284,10 @@ class _Conflicts:
 
     Wait times matter only once the formula is UNSAT, so they are worked out then, for all new collisions at once."""
 
-    def __init__(self, problem: Problem) -> None:
+    def __init__(self, problem: Problem, min_gap: float) -> None:
         self.problem = problem
+        self.min_gap = min_gap
+        self._times: dict[tuple[int, int], list[float]] = {}  # (agent, vertex) -> sorted wait times
         self.pairs: list[tuple[ActionKey, ActionKey]] = []
         self._seen_pairs: set[tuple[ActionKey, ActionKey]] = set()
         self.waits: list[dict[int, tuple[int, float]]] = [{} for _ in problem.agents]  # node key -> (vertex, t)
@@ -413,9 +422,17 @@ class _Conflicts:
             # Later by under WAIT_QUANTUM, never earlier: conflict ends found from both sides of a pair (or with
             # float noise) fall on one time, instead of near-duplicate nodes that would multiply without end.
             t = float(np.ceil(t_exact / WAIT_QUANTUM - 1e-3) * WAIT_QUANTUM)
+            # Conflict ends can chase each other up in tiny steps (each wait makes the next collision end a little
+            # later). Within `min_gap` above a known wait, wait `min_gap` longer than it instead: later, so still
+            # past the conflict, and the chase needs at most bound / min_gap steps.
+            times = self._times.setdefault((agent, vertex), [])
+            i = bisect.bisect_right(times, t)
+            if i and times[i - 1] < t < times[i - 1] + self.min_gap:
+                t = float(np.ceil((times[i - 1] + self.min_gap) / WAIT_QUANTUM - 1e-3) * WAIT_QUANTUM)
             key = int(node_keys(np.array([vertex]), np.array([t]))[0])
             if key not in self.waits[agent]:
                 self.waits[agent][key] = (vertex, t)
+                bisect.insort(times, t)
                 out.append((agent, vertex, t))
         return out
 
@@ -464,9 +481,9 @@ def search(
     if not agents:
         return SearchResult("solved", Schedule(problem, ()), stats)
     bound = max(float(tg[ag.start]) for tg, ag in zip(to_goal, agents, strict=True))
-    conflicts = _Conflicts(problem)
     step = float(np.median(problem.roadmap.edge_lengths)) / min(ag.speed for ag in agents) if len(
         problem.roadmap.edges) else 1.0
+    conflicts = _Conflicts(problem, LADDER_GAP * step)
     small = problem.roadmap.n_vertices * len(agents) < PARTIAL_FROM
     delays = ([] if small else [f * step for f in DELAY_STEPS]) + [np.inf]
     level = 0
@@ -539,5 +556,5 @@ def search(
         nxt = min([d.next_bound for d in diagrams] + above)
         if not np.isfinite(nxt):
             return SearchResult("unsolvable", None, stats)
-        bound = float(nxt)
+        bound = float(nxt) + BOUND_MERGE  # candidates within BOUND_MERGE above the next one join it
         level = 0

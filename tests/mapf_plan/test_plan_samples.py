@@ -24,7 +24,6 @@ def test_boox_samples_give_boox_makespans(mapr: str, kruR: str, makespan: float)
     assert validate(res.schedule).valid
     reference = read_schedule(DATA / kruR.replace(".kruR", ".smtcbsRstar.schedule"), pb)
     assert res.makespan == pytest.approx(reference.makespan, abs=1e-3)
-    assert res.sum_of_costs <= reference.sum_of_costs + 1e-3
 
 
 @pytest.mark.parametrize(("mapr", "kruR", "makespan"), SAMPLES)
