@@ -124,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         fd, tmp = tempfile.mkstemp(dir=args.out, prefix=f".{name}.")
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, args.out / name)
     print("\n".join(md))
     return 0

@@ -5,7 +5,14 @@ The formula says each agent leaves its start node and follows arcs until it stay
 and checked exactly (`mapf.validate.find_collisions`); each collision becomes a clause forbidding the pair of actions
 and the ends of its conflict intervals become wait times. While the formula stays satisfiable the incremental
 solver keeps its learnt clauses; on UNSAT, new wait times rebuild the diagrams at the same bound, and without any,
-μ rises to the smallest next reachable time of any diagram. Optimal over waits at conflict-interval ends, as boOX.
+μ rises to the smallest next reachable time of any diagram. Optimal over waits at conflict-interval ends, as boOX,
+to 1 ms (wait times and bounds are rounded up by less).
+
+Beyond the paper, for speed in Python: partial diagrams (nodes only a few edge times late) are tried first at each
+bound — their models are models of the full formula, and UNSAT is only concluded in full; a collision also forbids
+the same-edge actions of each side at other times that hit the other's action; the SAT solver starts from
+polarities on the direct routes; and an agent's wait times at one vertex keep a minimum gap, which stops conflict
+ends from chasing each other up in ever smaller steps.
 """
 
 from __future__ import annotations
@@ -471,15 +478,15 @@ def search(
     """Makespan-optimal schedule by SMT-CBS^R; "unsolvable" only when no bound can ever be satisfied."""
     deadline = _Deadline(timeout)
     stats = SearchStats()
-    graph = RoadmapGraph.of(problem.roadmap)
     agents = problem.agents
+    if not agents:
+        return SearchResult("solved", Schedule(problem, ()), stats)
+    graph = RoadmapGraph.of(problem.roadmap)
     verts = np.unique([v for ag in agents for v in (ag.start, ag.goal)])
     dist = graph.distances(verts)
     row = {int(v): i for i, v in enumerate(verts.tolist())}
     to_goal = [dist[row[ag.goal]] / ag.speed for ag in agents]
     from_start = [dist[row[ag.start]] / ag.speed for ag in agents]
-    if not agents:
-        return SearchResult("solved", Schedule(problem, ()), stats)
     bound = max(float(tg[ag.start]) for tg, ag in zip(to_goal, agents, strict=True))
     step = float(np.median(problem.roadmap.edge_lengths)) / min(ag.speed for ag in agents) if len(
         problem.roadmap.edges) else 1.0
