@@ -64,7 +64,7 @@ SCENARIOS = (
     Scenario("horizontal, no board", "maps/foam_board_horizontal.yaml", board=False),
     Scenario("vertical, board", "maps/foam_board_vertical.yaml", view=(1, 2)),  # side view: under or over the wall
     Scenario("vertical, no board", "maps/foam_board_vertical.yaml", board=False, view=(1, 2)),
-    Scenario("aviary 3D", "maps/aviary_3d.yaml"),
+    Scenario("aviary 3D", "maps/aviary_3d_8.yaml"),
     Scenario("hall 3D", "maps/hall_3d.yaml"),
 )
 

@@ -63,7 +63,7 @@ def test_thesis_schedule_validates(source: str) -> None:
 
 
 def test_3d_missions_fly_crazyflies() -> None:
-    for name, n in (("aviary_3d", 6), ("hall_3d", 20)):
+    for name, n in (("aviary_3d", 6), ("aviary_3d_8", 8), ("hall_3d", 20)):
         p = load_scene(MAPS / f"{name}.yaml")
         assert p.n_agents == n
         assert all(a.body is CRAZYFLIE_BODY and a.obstacle_radius == 0.15 for a in p.agents)
