@@ -4,7 +4,7 @@
   of its path 0-1-2-5-8-7-6, each moving two vertices on (the map is a path, so order must be kept).
 - thesis8: the full 3 x 3 grid of Fig. 4.1a, eight drones on its ring, each moving one vertex on; its trajectories
   re-encoded by the compiler in the firmware's compressed format, so one flight exercises that path too.
-- aviary8: the 3D mission maps/aviary_3d.yaml with eight drones (tests/uploader/data), its stored smtcbsr schedule.
+- aviary8: the 3D mission maps/aviary_3d_8.yaml (eight drones) with its stored smtcbsr schedule (tests/uploader/data).
 - aviary4: maps/aviary_3d.yaml with its first four drones.
 """
 
@@ -61,7 +61,7 @@ def bundles(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     thesis_b = load_scene(MAPS / "aviary_4_1b.yaml")
     thesis_a = load_scene(MAPS / "aviary_4_1a.yaml")
     aviary = load_scene(MAPS / "aviary_3d.yaml")
-    aviary8 = load_scene(DATA / "aviary_3d_8.yaml")
+    aviary8 = load_scene(MAPS / "aviary_3d_8.yaml")
     return {
         "thesis4": _compile(_shifted(thesis_b, [0, 1, 2, 5, 8, 7, 6], 4, 2), out / "thesis4"),
         "thesis8": _compressed(_compile(_shifted(thesis_a, [0, 1, 2, 5, 8, 7, 6, 3], 8, 1), out / "thesis8")),
