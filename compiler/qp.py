@@ -69,13 +69,44 @@ def solve(qp: QP) -> QPSolution:
     return QPSolution("solved" if ok else status.split(".")[-1], x, int(sol.iterations), time.perf_counter() - t0)
 
 
+class Pool:
+    """Solves batches of independent QPs, largest first, in worker processes started once and reused until close.
+
+    workers None: 2 processes (at most the CPU count) for batches beyond ~20k variables, else in this process."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = workers
+        self._pool: ProcessPoolExecutor | None = None
+
+    def solve_many(self, qps: Sequence[QP]) -> list[QPSolution]:
+        """Solutions in the order of `qps`."""
+        workers = self.workers
+        if workers is None:
+            workers = min(os.cpu_count() or 1, 2) if sum(q.n_vars for q in qps) > 20_000 else 1
+        if workers <= 1 or len(qps) < 2:
+            return [solve(q) for q in qps]
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(max_workers=workers)
+        order = sorted(range(len(qps)), key=lambda i: -qps[i].n_vars)  # big ones first: the batch ends balanced
+        out: list[QPSolution | None] = [None] * len(qps)
+        for i, sol in zip(order, self._pool.map(solve, [qps[i] for i in order]), strict=True):
+            out[i] = sol
+        return out  # type: ignore[return-value]
+
+    def close(self) -> None:
+        """Stop the worker processes (if any were started)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    def __enter__(self) -> Pool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def solve_many(qps: Sequence[QP], workers: int | None = None) -> list[QPSolution]:
-    """Solve independent QPs, in a process pool when it pays (workers None: 2 processes beyond ~20k variables)."""
-    total = sum(q.n_vars for q in qps)
-    if workers is None:
-        workers = min(os.cpu_count() or 1, 2) if total > 20_000 else 1
-    if workers <= 1 or len(qps) < 2:
-        return [solve(q) for q in qps]
-    chunk = max(1, len(qps) // (4 * workers))
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(solve, qps, chunksize=chunk))
+    """Solve independent QPs, in a process pool when it pays (see Pool)."""
+    with Pool(workers) as pool:
+        return pool.solve_many(qps)

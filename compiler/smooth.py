@@ -49,6 +49,8 @@ COMPRESSED_HEADROOM = 0.95
 FIT_MARGIN = 1.005
 #: Scaled slack of a plane above which a merged piece is expected to find room (merge level 2).
 LOOSE = 1.0
+#: Rounds (with `fastest`) that stretch just the steps over the limits and solve again.
+REFINE = 2
 _P = bezier.SIZE
 
 
@@ -135,6 +137,11 @@ class DroneQP:
         self.pl_rhs = planes.rhs[sel]
         self.pl_slack = planes.slack[sel]
         self.pl_other = planes.other[sel]
+
+    @property
+    def compressed(self) -> bool:
+        """Whether its pieces (with a hold before the window) overflow poly4d: stored as int16 mm control points."""
+        return self.k + (self.first > 0) > MAX_POLY4D_PIECES
 
     def piece_durations(self, step_durations: np.ndarray) -> np.ndarray:
         return np.bincount(self.piece_of, weights=step_durations, minlength=self.k)
@@ -295,15 +302,53 @@ def smooth_trajectories(
     timings["setup"] = time.perf_counter() - t0
 
     names = [a.name for a in pb.agents]
-    sched_d = _steps(np.diff(grid.times), up=True)
-    ctrl = _solve_all(dqps, sched_d, names, workers, timings, report, "smooth")
+    with qp.Pool(workers) as pool:
+        solve = _Solver(dqps, names, pool, timings, report)
+        return _timed(grid, dqps, planes, radii, limits, fastest, iterations, solve, timings, report)
+
+
+class _Solver:
+    """Solves every drone's QP at given step durations (fewer merges where one is infeasible), timing each stage."""
+
+    def __init__(
+        self,
+        dqps: dict[int, DroneQP],
+        names: list[str],
+        pool: qp.Pool,
+        timings: dict[str, float],
+        report: Callable[[str, float], None],
+    ) -> None:
+        self.dqps, self.names, self.pool, self.timings, self.report = dqps, names, pool, timings, report
+
+    def __call__(self, durations: np.ndarray, stage: str) -> dict[int, np.ndarray]:
+        return _solve_all(self.dqps, durations, self.names, self.pool, self.timings, self.report, stage)
+
+
+def _timed(
+    grid: StepGrid,
+    dqps: dict[int, DroneQP],
+    planes: Planes,
+    radii: np.ndarray,
+    limits: Limits,
+    fastest: bool,
+    iterations: int,
+    solve: _Solver,
+    timings: dict[str, float],
+    report: Callable[[str, float], None],
+) -> tuple[list[Trajectory], np.ndarray, dict[str, float]]:
+    """The time pipeline (module docstring): schedule timing, toppra's retimings, step refinement, uniform fit."""
     # Compressed drones store int16 mm control points: on short pieces that rounding shows in |v| and |a|
-    # (7·0.5 mm/T, 42·1 mm/T²), so the steps of such drones' short pieces are stretched to MIN_STEP_COMPRESSED.
-    compressed = any(d.k + (d.first > 0) > MAX_POLY4D_PIECES for d in dqps.values())
-    step_floor = _short_piece_floor(dqps, sched_d) if compressed else np.zeros_like(sched_d)
-    if np.any(sched_d < step_floor):
+    # (7·0.5 mm/T, 42·1 mm/T²), so the steps of such drones' short pieces are stretched to MIN_STEP_COMPRESSED:
+    # predicted from the pieces before solving, and checked again after merge fallbacks.
+    sched_d = _steps(np.diff(grid.times), up=True)
+    step_floor = _short_piece_floor(dqps, sched_d)
+    sched_d = _steps(np.maximum(sched_d, step_floor), up=True)
+    ctrl = solve(sched_d, "smooth")
+    step_floor = _short_piece_floor(dqps, sched_d)
+    if np.any(sched_d < step_floor - 1e-9):
         sched_d = _steps(np.maximum(sched_d, step_floor), up=True)
-        ctrl = _solve_all(dqps, sched_d, names, workers, timings, report, "smooth")
+        ctrl = solve(sched_d, "smooth")
+    compressed = any(d.compressed for d in dqps.values())
     extra: dict[str, float] = {}
     vpk, apk = _peaks(dqps, ctrl, sched_d)
     alpha0 = max(1.0, vpk / limits.vmax, np.sqrt(apk / limits.amax))
@@ -313,8 +358,9 @@ def smooth_trajectories(
     # Headroom for the compressed format's rounding, which the verifier sees in |v| and |a|.
     fit = Limits(limits.vmax * COMPRESSED_HEADROOM, limits.amax * COMPRESSED_HEADROOM) if compressed else limits
     # Candidates: the schedule-timed solution stretched uniformly, and the solutions re-solved at toppra's step
-    # durations (never faster than the schedule; with `fastest` also toppra's own). The fastest one is flown.
-    candidates = [(ctrl, _fit_limits(dqps, ctrl, sched_d, floor, fit), {i: d.merged for i, d in dqps.items()})]
+    # durations (never faster than the schedule; with `fastest` also toppra's own), then refined. The fastest
+    # one is flown.
+    candidates = [(ctrl, _fit_limits(dqps, ctrl, sched_d, floor, fit), _levels(dqps))]
     t0 = time.perf_counter()
     fast = timewarp.toppra_durations(full_ctrl(grid, dqps, ctrl, sched_d), sched_d, limits)
     timings["toppra"] = time.perf_counter() - t0
@@ -324,17 +370,26 @@ def smooth_trajectories(
         retimes = [np.maximum(fast, sched_d)] + ([np.maximum(fast, floor)] if fastest else [])
         for k, target in enumerate(retimes):
             durations = _steps(target)
-            ctrl = _solve_all(dqps, durations, names, workers, timings, report, f"retime{k + 1}")
+            ctrl = solve(durations, f"retime{k + 1}")
             for it in range(iterations):
                 t0 = time.perf_counter()
                 planes = reseparate(planes, full_ctrl(grid, dqps, ctrl, durations), radii)
-                pl_groups = _groups(planes.drone, pb.n_agents)
+                pl_groups = _groups(planes.drone, len(grid.active))
                 for i, d in dqps.items():
                     d.set_planes(planes, pl_groups[i])
                 timings[f"reseparate{it + 1}"] = time.perf_counter() - t0
-                ctrl = _solve_all(dqps, durations, names, workers, timings, report, f"iteration{it + 1}")
+                ctrl = solve(durations, f"iteration{it + 1}")
             fitted = _fit_limits(dqps, ctrl, durations, floor, fit)
-            candidates.append((ctrl, fitted, {i: d.merged for i, d in dqps.items()}))
+            candidates.append((ctrl, fitted, _levels(dqps)))
+        # toppra's durations are its own continuous retiming's; the re-solved curves (and pinned steps, which fly
+        # the seed's fixed profile) exceed the limits at a few steps. Stretch just those by their peak ratio.
+        for k in range(REFINE if fastest else 0):
+            demand = _step_demand(grid, dqps, ctrl, durations, fit) * FIT_MARGIN
+            if not np.any(demand > 1.0):
+                break
+            durations = _steps(np.maximum(durations * np.maximum(demand, 1.0), floor))
+            ctrl = solve(durations, f"refine{k + 1}")
+            candidates.append((ctrl, _fit_limits(dqps, ctrl, durations, floor, fit), _levels(dqps)))
     ctrl, durations, levels = min(candidates, key=lambda c: float(c[1].sum()))
     for i, d in dqps.items():
         if d.merged != levels[i]:
@@ -345,7 +400,7 @@ def smooth_trajectories(
         if not np.any(durations < short - 1e-9):
             break
         durations = _steps(np.maximum(durations, short), up=True)
-        ctrl = _solve_all(dqps, durations, names, workers, timings, report, "short")
+        ctrl = solve(durations, "short")
         fit = Limits(limits.vmax * COMPRESSED_HEADROOM, limits.amax * COMPRESSED_HEADROOM)
         durations = _fit_limits(dqps, ctrl, durations, np.maximum(floor, short), fit)
     flight = np.concatenate([[0.0], np.cumsum(durations)])
@@ -356,7 +411,7 @@ def _short_piece_floor(dqps: dict[int, DroneQP], durations: np.ndarray) -> np.nd
     """Per step the duration that makes every piece of a compressed drone last at least MIN_STEP_COMPRESSED."""
     floor = np.zeros_like(durations)
     for d in dqps.values():
-        if d.k + (d.first > 0) <= MAX_POLY4D_PIECES:
+        if not d.compressed:
             continue
         sd = durations[d.steps]
         scale = np.maximum(MIN_STEP_COMPRESSED / d.piece_durations(sd), 1.0)[d.piece_of]
@@ -393,6 +448,11 @@ def full_ctrl(
     return out
 
 
+def _levels(dqps: dict[int, DroneQP]) -> dict[int, int]:
+    """Every drone's merge level (a candidate solution is only valid at the levels it was solved at)."""
+    return {i: d.merged for i, d in dqps.items()}
+
+
 def _groups(owner: np.ndarray, n: int) -> list[np.ndarray]:
     order = np.argsort(owner, kind="stable")
     bounds = np.searchsorted(owner[order], np.arange(n + 1))
@@ -403,7 +463,7 @@ def _solve_all(
     dqps: dict[int, DroneQP],
     durations: np.ndarray,
     names: list[str],
-    workers: int | None,
+    pool: qp.Pool,
     timings: dict[str, float],
     report: Callable[[str, float], None],
     stage: str,
@@ -413,7 +473,7 @@ def _solve_all(
     problems = [dqps[i].build(durations[dqps[i].steps]) for i in ids]
     timings[f"{stage}_build"] = timings.get(f"{stage}_build", 0.0) + time.perf_counter() - t0
     t0 = time.perf_counter()
-    sols = qp.solve_many(problems, workers)
+    sols = pool.solve_many(problems)
     timings[f"{stage}_solve"] = timings.get(f"{stage}_solve", 0.0) + time.perf_counter() - t0
     report(stage, 1.0)
     sol_of = dict(zip(ids, sols, strict=True))
@@ -423,7 +483,7 @@ def _solve_all(
             log.info("drone %s: QP %s at merge level %d, retrying finer", names[i], sol_of[i].status, dqps[i].merged)
             dqps[i].set_merged(dqps[i].merged - 1)
         t0 = time.perf_counter()
-        again = qp.solve_many([dqps[i].build(durations[dqps[i].steps]) for i in retry], workers)
+        again = pool.solve_many([dqps[i].build(durations[dqps[i].steps]) for i in retry])
         timings[f"{stage}_solve"] += time.perf_counter() - t0
         timings["remerged"] = timings.get("remerged", 0.0) + len(retry)
         sol_of.update(zip(retry, again, strict=True))
@@ -442,20 +502,41 @@ def _solve_all(
     return out
 
 
-def _peaks(dqps: dict[int, DroneQP], ctrl: dict[int, np.ndarray], durations: np.ndarray) -> tuple[float, float]:
-    """Largest sampled |v| and |a| of all drones' windows (32 samples per piece plus its ends)."""
-    u = np.linspace(0, 1, 33)
-    vmax = amax = 0.0
-    basis1 = _bern_deriv(u, 1)
-    basis2 = _bern_deriv(u, 2)
+def _piece_peaks(
+    dqps: dict[int, DroneQP], ctrl: dict[int, np.ndarray], durations: np.ndarray
+) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Per drone its pieces' largest sampled |v| and |a| (K,) each (32 samples per piece plus its ends).
+
+    Compressed drones are sampled as stored: control points rounded to whole mm, which shows in |a| on short
+    pieces (the rounding does not scale with a stretch, so a fit on it holds for the stored bytes)."""
+    out = {}
     for i, d in dqps.items():
         t = d.piece_durations(durations[d.steps])[:, None, None]
         pts = ctrl[i][:, :3]  # (K, 3, 8)
-        v = np.einsum("kaj,uj->kua", pts, basis1) / t
-        a = np.einsum("kaj,uj->kua", pts, basis2) / t**2
-        vmax = max(vmax, float(np.linalg.norm(v, axis=2).max()))
-        amax = max(amax, float(np.linalg.norm(a, axis=2).max()))
-    return vmax, amax
+        if d.compressed:
+            pts = np.rint(pts * 1000.0) / 1000.0
+        v = np.einsum("kaj,uj->kua", pts, _BASIS1) / t
+        a = np.einsum("kaj,uj->kua", pts, _BASIS2) / t**2
+        out[i] = np.linalg.norm(v, axis=2).max(axis=1), np.linalg.norm(a, axis=2).max(axis=1)
+    return out
+
+
+def _peaks(dqps: dict[int, DroneQP], ctrl: dict[int, np.ndarray], durations: np.ndarray) -> tuple[float, float]:
+    """Largest sampled |v| and |a| of all drones' windows."""
+    peaks = _piece_peaks(dqps, ctrl, durations).values()
+    return max((float(v.max()) for v, _ in peaks), default=0.0), max((float(a.max()) for _, a in peaks), default=0.0)
+
+
+def _step_demand(
+    grid: StepGrid, dqps: dict[int, DroneQP], ctrl: dict[int, np.ndarray], durations: np.ndarray, limits: Limits
+) -> np.ndarray:
+    """Per grid step the stretch its slowest piece needs to meet the limits: max(v / vmax, √(a / amax)) over drones."""
+    out = np.zeros(grid.n_steps)
+    for i, (v, a) in _piece_peaks(dqps, ctrl, durations).items():
+        d = dqps[i]
+        need = np.maximum(v / limits.vmax, np.sqrt(a / limits.amax))[d.piece_of]
+        out[d.steps] = np.maximum(out[d.steps], need)
+    return out
 
 
 def _bern_deriv(u: np.ndarray, order: int) -> np.ndarray:
@@ -465,6 +546,9 @@ def _bern_deriv(u: np.ndarray, order: int) -> np.ndarray:
         mono[:, j] = np.prod(np.arange(j - order + 1, j + 1)) * u ** (j - order)
     return mono @ bezier.BERNSTEIN_TO_MONOMIAL
 
+
+_BASIS1 = _bern_deriv(np.linspace(0, 1, 33), 1)
+_BASIS2 = _bern_deriv(np.linspace(0, 1, 33), 2)
 
 def _trajectories(
     grid: StepGrid, dqps: dict[int, DroneQP], ctrl: dict[int, np.ndarray], durations: np.ndarray, flight: np.ndarray

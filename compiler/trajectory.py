@@ -31,7 +31,6 @@ _SIZE = bezier.SIZE
 _POW = np.arange(_SIZE)
 # _FALL[d, k] = k! / (k - d)! for k >= d: factor of t^(k-d) in the d-th derivative of t^k.
 _FALL = np.array([[factorial(k) / factorial(k - d) if k >= d else 0.0 for k in range(_SIZE)] for d in range(5)])
-_EXP = np.maximum(_POW[None, :] - np.arange(5)[:, None], 0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,16 +81,28 @@ class Trajectory:
 
         Before 0 and after the end the trajectory holds its first / last point with zero derivatives; at exactly
         the end time the last piece is evaluated at its full duration."""
-        if not 0 <= order <= 4:
-            raise ValueError(f"order must be 0..4, got {order}")
+        return self.eval_orders(t, (order,))[0]
+
+    def eval_orders(self, t: float | np.ndarray, orders: tuple[int, ...], axes: int = 4) -> list[np.ndarray]:
+        """`eval` for several derivative orders at once, (len(t), axes) each (the first `axes` of x, y, z, yaw)."""
+        if not all(0 <= order <= 4 for order in orders):
+            raise ValueError(f"orders must be 0..4, got {orders}")
         ts = np.atleast_1d(np.asarray(t, dtype=float))
         starts = self.starts
         k = np.clip(np.searchsorted(starts, ts, side="right") - 1, 0, self.n_pieces - 1)
         tau = np.clip(ts - starts[k], 0.0, self.durations[k])
-        basis = _FALL[order] * tau[:, None] ** _EXP[order]  # (n, 8)
-        out = np.einsum("nak,nk->na", self.coeffs[k], basis)
-        if order > 0:
-            out[(ts < 0) | (ts > starts[-1])] = 0.0
+        powers = np.cumprod(np.concatenate([np.ones((len(ts), 1)), np.repeat(tau[:, None], _SIZE - 1, axis=1)],
+                                           axis=1), axis=1)  # (n, 8): tau^0 … tau^7
+        coeffs = self.coeffs[k, :axes]
+        outside = (ts < 0) | (ts > starts[-1])
+        out = []
+        for order in orders:
+            basis = np.zeros_like(powers)
+            basis[:, order:] = _FALL[order, order:] * powers[:, : _SIZE - order]
+            value = np.einsum("nak,nk->na", coeffs, basis)
+            if order > 0:
+                value[outside] = 0.0
+            out.append(value)
         return out
 
     # Bézier form -------------------------------------------------------------------------------------------

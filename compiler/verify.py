@@ -96,9 +96,10 @@ def verify(
     """Check emitted trajectories (one per drone, in problem order); `smooth=False` skips |a| and rest checks."""
     n = len(trajectories)
     ts = sample_times(trajectories, dt)
-    pos = np.stack([t.eval(ts, 0)[:, :3] for t in trajectories])  # (n, T, 3)
-    vel = np.stack([t.eval(ts, 1)[:, :3] for t in trajectories])
-    acc = np.stack([t.eval(ts, 2)[:, :3] for t in trajectories]) if smooth else None
+    samples = [t.eval_orders(ts, (0, 1, 2) if smooth else (0, 1), axes=3) for t in trajectories]
+    pos = np.stack([s[0] for s in samples])  # (n, T, 3)
+    vel = np.stack([s[1] for s in samples])
+    acc = np.stack([s[2] for s in samples]) if smooth else None
     fails: list[Failure] = []
 
     speed = np.linalg.norm(vel, axis=2)
@@ -186,7 +187,8 @@ def _separation(
 
     Samples are grouped in chunks; a pair's chunk whose bounding boxes are at scaled distance ≥ FAR is skipped
     (its separation there is at least that bound), every other pair-chunk is sampled in full, and a pair whose
-    bound could still be the overall minimum is then sampled everywhere — so the minimum is exact."""
+    skipped bound is below the smallest sampled distance of all pairs is then sampled everywhere — so the minimum
+    is exact."""
     n, t_len, _ = pos.shape
     if n < 2:
         return float("inf")
@@ -196,17 +198,16 @@ def _separation(
     bmin, bmax = blocks.min(axis=2), blocks.max(axis=2)  # (n, C, 3)
     ii, jj = np.triu_indices(n, 1)
     c = separation_radii(radii[ii], radii[jj])  # (p, 3)
-    best = np.full(len(ii), np.inf)
+    best = np.full(len(ii), np.inf)  # smallest sampled distance per pair
+    bound_far = np.full(len(ii), np.inf)  # smallest bound of its skipped chunks
     when = np.zeros(len(ii), dtype=np.int64)
-    skipped = np.zeros(len(ii), dtype=bool)
     for lo in range(0, len(ii), batch):
         p = np.arange(lo, min(lo + batch, len(ii)))
         a, b = ii[p], jj[p]
         gap = np.maximum(np.maximum(bmin[b] - bmax[a], bmin[a] - bmax[b]), 0.0) / c[p, None, :]
         bound = np.linalg.norm(gap, axis=2)  # (batch, C)
         far = bound >= FAR
-        skipped[p] = far.any(axis=1)
-        best[p] = np.where(far, bound, np.inf).min(axis=1)
+        bound_far[p] = np.where(far, bound, np.inf).min(axis=1)
         pk, ck = np.nonzero(~far)
         if len(pk) == 0:
             continue
@@ -220,8 +221,8 @@ def _separation(
         better = m[first] < best[sel]
         best[sel[better]] = m[first][better]
         when[sel[better]] = np.minimum(ck[first][better] * chunk + k[first][better], t_len - 1)
-    exact = best[~skipped].min() if np.any(~skipped) else np.inf
-    for q in np.flatnonzero(skipped & (best < exact)).tolist():  # a bound might be the minimum: sample it all
+    exact = best.min()
+    for q in np.flatnonzero(bound_far < exact).tolist():  # a bound might be the minimum: sample it all
         d = (pos[ii[q]] - pos[jj[q]]) / c[q]
         dist = np.sqrt(np.einsum("tk,tk->t", d, d))
         best[q], when[q] = dist.min(), int(dist.argmin())
