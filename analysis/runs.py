@@ -115,9 +115,10 @@ def load_run(run_dir: str | Path) -> Run:
     for i, d in enumerate(meta["drones"]):
         if not (isinstance(d, dict) and isinstance(d.get("name"), str)):
             raise InputError(f'drones[{i}]: expected an object with a "name"', str(meta_path))
-        log = root / str(d.get("log") or f"{d['name']}.csv")
-        if log.exists():
-            flights.append(read_log(log, d["name"]))
+        if d.get("log") is not None:  # run.json names the log: it must be there
+            flights.append(read_log(root / str(d["log"]), d["name"]))
+        elif (root / f"{d['name']}.csv").exists():
+            flights.append(read_log(root / f"{d['name']}.csv", d["name"]))
     return Run(root, meta, read_bundle(root / "bundle"), tuple(flights))
 
 

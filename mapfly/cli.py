@@ -8,8 +8,19 @@ import pkgutil
 import sys
 from collections.abc import Sequence
 
-from mapf.errors import InputError
+from compiler.errors import InfeasibleError
+from mapf.errors import InputError, MapflyError
 from mapfly import commands, exitcodes
+from uploader.errors import FlightError, LinkError, PreflightError
+
+#: Exit code of a MapflyError that escapes a command (most specific class first); any other one exits 1.
+_ERROR_CODES: tuple[tuple[type[MapflyError], int], ...] = (
+    (InputError, exitcodes.BAD_INPUT),
+    (InfeasibleError, exitcodes.INFEASIBLE),
+    (PreflightError, exitcodes.PREFLIGHT_FAILED),
+    (LinkError, exitcodes.PREFLIGHT_FAILED),
+    (FlightError, exitcodes.FLIGHT_FAILED),
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,13 +41,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run one subcommand; a user's mistake is one line on stderr and exit code 2, never a traceback."""
+    """Run one subcommand; a user's mistake is one line on stderr and exit code 2, any other MapflyError one line and
+    its code (see _ERROR_CODES), never a traceback."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.run(args))
-    except InputError as exc:
+    except MapflyError as exc:
         print(f"mapfly {args.command}: {exc}", file=sys.stderr)
-        return exitcodes.BAD_INPUT
+        return next((code for cls, code in _ERROR_CODES if isinstance(exc, cls)), exitcodes.INVALID)
     except KeyboardInterrupt:
         print(f"mapfly {args.command}: interrupted", file=sys.stderr)
         return exitcodes.INTERRUPTED

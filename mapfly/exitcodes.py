@@ -1,4 +1,4 @@
-"""Exit codes of every `mapfly` command, and the `--help` epilog that documents them."""
+"""Exit codes of every `mapfly` command, and the `--help` epilogs that document them."""
 
 from __future__ import annotations
 
@@ -12,11 +12,24 @@ PREFLIGHT_FAILED = 6  #: `go`: refused before take-off (unreachable drone, prefl
 FLIGHT_FAILED = 7  #: `go`: a drone failed in flight; the others were landed
 INTERRUPTED = 130  #: stopped by Ctrl-C or SIGTERM (drones in the air were told to land)
 
-EPILOG = """exit codes:
-  0    success (for checks: passed)
-  1    checked and failed (e.g. the schedule has collisions)
-  2    bad input: missing or malformed file, bad option
-  3    plan: timeout          4  plan: proven unsolvable
-  5    compile: infeasible or unverifiable (drone and step named)
-  6    go: refused before take-off       7  go: a drone failed in flight
-  130  interrupted"""
+#: What each code means in `--help`, unless a command says it more precisely.
+MEANING = {
+    OK: "success (for checks: passed)",
+    INVALID: "checked and failed (e.g. the schedule has collisions)",
+    BAD_INPUT: "bad input: missing or malformed file, bad option",
+    TIMEOUT: "plan: timeout",
+    UNSOLVABLE: "plan: proven unsolvable",
+    INFEASIBLE: "compile: infeasible or unverifiable (drone and step named)",
+    PREFLIGHT_FAILED: "go: refused before take-off",
+    FLIGHT_FAILED: "go: a drone failed in flight",
+    INTERRUPTED: "interrupted",
+}
+
+
+def epilog(*codes: int, **meaning: str) -> str:
+    """The `exit codes:` block of a command's --help for the codes it can return; `meaning` overrides by `c<code>`."""
+    lines = [f"  {code:<4} {meaning.get(f'c{code}', MEANING[code])}" for code in codes]
+    return "exit codes:\n" + "\n".join(lines)
+
+
+EPILOG = epilog(*MEANING)

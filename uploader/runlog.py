@@ -94,10 +94,15 @@ class RunFolder:
     def create(cls, path: str | Path | None, bundle_dir: str | Path) -> RunFolder:
         """Make the folder (default: runs/<UTC timestamp>/) and copy the bundle into it; refuse a non-empty one."""
         root = Path(path) if path is not None else default_run_dir()
+        if root.exists() and not root.is_dir():
+            raise InputError("exists and is not a folder; choose another --run-dir", str(root))
         if root.exists() and any(root.iterdir()):
             raise InputError("run folder exists and is not empty; choose another --run-dir", str(root))
-        root.mkdir(parents=True, exist_ok=True)
-        shutil.copytree(bundle_dir, root / "bundle")
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+            shutil.copytree(bundle_dir, root / "bundle")
+        except OSError as exc:
+            raise InputError(f"cannot create the run folder: {exc.strerror}", str(root)) from None
         return cls(root)
 
     def open_log(self, name: str) -> StateLog:

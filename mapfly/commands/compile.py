@@ -30,7 +30,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "drone's 4096-byte memory (poly4d, or the compressed format), and verify what is emitted. Without a scene\n"
         f"(a bare .mapR) every piece stays within a tube around its scheduled segment (default {DEFAULT_TUBE} m).\n"
         "--mode linear writes the schedule itself as constant-velocity pieces (the unsmoothed baseline).",
-        epilog=exitcodes.EPILOG,
+        epilog=exitcodes.epilog(exitcodes.OK, exitcodes.BAD_INPUT, exitcodes.INFEASIBLE, exitcodes.INTERRUPTED,
+                                c0="compiled and verified: the bundle was written"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_problem_args(parser)
@@ -68,6 +69,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--tube: expected a positive radius in metres, got {args.tube}")
     if args.iterations < 0:
         raise InputError(f"--iterations: expected 0 or more, got {args.iterations}")
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers: expected 1 or more processes, got {args.workers}")
     err = Console(stderr=True)
     with err.status("loading…") as status:
         problem = load_problem_from_args(args)

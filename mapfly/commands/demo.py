@@ -13,6 +13,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from mapf.errors import InputError
 from mapfly import exitcodes
 
 #: The repository's maps/ folder (the demo's inputs), found beside the installed source.
@@ -44,7 +45,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "(aviary graph 4.1b, two drones) and a 3D aviary mission: plan (SMT-CBS^R), compile (smooth and\n"
         "linear bundles), fly the smooth bundle on simulated Crazyflies through cflib over UDP, evaluate the\n"
         "logs and draw the flight. Everything goes to --out; a summary table is printed.",
-        epilog=exitcodes.EPILOG,
+        epilog=exitcodes.epilog(exitcodes.OK, exitcodes.BAD_INPUT, exitcodes.FLIGHT_FAILED, exitcodes.INTERRUPTED,
+                                c0="every mission planned, compiled, flew and landed",
+                                c7="a mission failed (planning, compiling or flying; see the table)"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default %(default)s)")
@@ -136,6 +139,12 @@ def _table(rows: list[dict[str, object]]) -> Table:
 
 def run(args: argparse.Namespace) -> int:
     maps, out = Path(args.maps), Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError("--out: exists and is not a folder", str(out))
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--out: cannot make the output folder: {exc.strerror}", str(out)) from None
     console = Console(stderr=True)
     rows = [_mission(m, maps, out, args.noise, console) for m in MISSIONS]
     (out / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")

@@ -16,9 +16,8 @@ from analysis.evaluate import RunMetrics, best_and_worst
 from analysis.runs import evaluate_run
 from mapfly import exitcodes
 
-EPILOG = exitcodes.EPILOG.replace(
-    "(e.g. the schedule has collisions)", "(a run flew too close: separation < 1 or clearance < 0)"
-)
+EPILOG = exitcodes.epilog(exitcodes.OK, exitcodes.INVALID, exitcodes.BAD_INPUT, exitcodes.INTERRUPTED,
+                         c0="every run flew safely", c1="a run flew too close: separation < 1 or clearance < 0")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

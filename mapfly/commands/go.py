@@ -18,12 +18,12 @@ from mapfly import exitcodes
 from uploader import FlightOptions, RunResult, fly, map_by_name, map_by_order, read_bundle
 from uploader.flight import StartReceipts
 
-EPILOG = f"""exit codes:
-  {exitcodes.OK:<4} every drone flew its whole trajectory and landed (dry run: every check and upload passed)
-  {exitcodes.BAD_INPUT:<4} bad input: missing or malformed file, bad option
-  {exitcodes.PREFLIGHT_FAILED:<4} refused before take-off (drone unreachable, check failed, upload mismatch): none flew
-  {exitcodes.FLIGHT_FAILED:<4} a drone failed or dropped out in flight: the others were landed (or held, then landed)
-  {exitcodes.INTERRUPTED:<4} interrupted (Ctrl-C or SIGTERM): every drone was landed"""
+EPILOG = exitcodes.epilog(
+    exitcodes.OK, exitcodes.BAD_INPUT, exitcodes.PREFLIGHT_FAILED, exitcodes.FLIGHT_FAILED, exitcodes.INTERRUPTED,
+    c0="every drone flew its whole trajectory and landed (dry run: every check and upload passed)",
+    c6="refused before take-off (drone unreachable, check failed, upload mismatch): none flew",
+    c7="a drone failed or dropped out in flight: the others were landed (or held, then landed)",
+    c130="interrupted (Ctrl-C or SIGTERM): every drone was landed")
 _EXIT = {"preflight": exitcodes.PREFLIGHT_FAILED, "flight": exitcodes.FLIGHT_FAILED,
          "interrupted": exitcodes.INTERRUPTED}
 

@@ -9,7 +9,8 @@ import time
 
 from rich.console import Console
 
-from mapf.boox import write_schedule
+from mapf.boox import check_output_file, write_schedule
+from mapf.errors import InputError
 from mapf.planning import ALGORITHMS, GUARANTEES, PlanResult, plan
 from mapfly import exitcodes
 from mapfly.commands._problem import add_problem_args, load_problem_from_args
@@ -28,7 +29,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description="Plan a schedule for every agent of the problem and write it in boOX's schedule format\n"
         "(3D coordinates stay in the map or scene, so 2D boOX users read it unchanged). Every schedule is\n"
         f"checked exactly for collisions before it is written.\n\nalgorithms:\n{algos}",
-        epilog=exitcodes.EPILOG,
+        epilog=exitcodes.epilog(exitcodes.OK, exitcodes.BAD_INPUT, exitcodes.TIMEOUT, exitcodes.UNSOLVABLE,
+                                exitcodes.INTERRUPTED, c0="solved: the schedule was written"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_problem_args(parser)
@@ -76,7 +78,10 @@ def _summary(result: PlanResult) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.timeout is not None and not args.timeout > 0:
+        raise InputError(f"--timeout: expected a positive number of seconds, got {args.timeout}")
     problem = load_problem_from_args(args)
+    check_output_file(args.output)  # before planning, which can take minutes
     err = Console(stderr=True, soft_wrap=True)
     line = _ProgressLine(err)
     try:

@@ -10,6 +10,7 @@ from pathlib import Path
 from rich.console import Console
 
 from analysis.show import animate, is_run, plot_bundle, plot_run
+from mapf.boox import check_output_file
 from mapf.errors import InputError
 from mapfly import exitcodes
 
@@ -21,7 +22,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description="Draw a run folder (planned and flown paths per drone, tracking error over time) or a bundle\n"
         "(compiled trajectories over the scheduled paths, planned speed over time) in a 3D view and a top view\n"
         "with the arena and the obstacle boxes. --animate also writes a GIF of the swarm.",
-        epilog=exitcodes.EPILOG,
+        epilog=exitcodes.epilog(exitcodes.OK, exitcodes.BAD_INPUT, exitcodes.INTERRUPTED,
+                                c0="the picture (and the GIF) was written"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("folder", metavar="RUN_OR_BUNDLE", help="a run folder (run.json) or a bundle (manifest.json)")
@@ -44,6 +46,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("expected a .png file name for -o", str(out))
     if args.animate and Path(args.animate).suffix.lower() != ".gif":
         raise InputError("expected a .gif file name for --animate", args.animate)
+    for path in (out, args.animate):
+        if path:
+            check_output_file(path)
     err = Console(stderr=True)
     with err.status(f"drawing {folder}"):
         png = plot_run(folder, out, args.reference) if run_folder else plot_bundle(folder, out)

@@ -17,9 +17,8 @@ from sim.estimator import DEFAULT_NOISE
 from sim.faults import Faults
 from sim.server import DEFAULT_BASE_PORT, SimSwarm
 
-EPILOG = f"""exit codes:
-  {exitcodes.OK}    clean exit (stopped by Ctrl-C or SIGTERM)
-  {exitcodes.BAD_INPUT}    bad input: malformed option, unreadable positions or scene file, port in use"""
+EPILOG = exitcodes.epilog(exitcodes.OK, exitcodes.BAD_INPUT, c0="clean exit (stopped by Ctrl-C or SIGTERM)",
+                         c2="bad input: malformed option, unreadable positions or scene file, port in use")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -113,6 +112,10 @@ def run(args: argparse.Namespace) -> int:
         positions = positions[: args.drones]
     if args.noise < 0:
         raise InputError(f"--noise must be ≥ 0, got {args.noise}")
+    if not 0 <= args.loss < 1:
+        raise InputError(f"--loss: expected a probability in [0, 1), got {args.loss}")
+    if not 1 <= args.port <= 65536 - len(positions):
+        raise InputError(f"--port: expected 1..{65536 - len(positions)} for {len(positions)} drones, got {args.port}")
     faults = _faults(args)
     try:
         faults.check(len(positions))

@@ -25,7 +25,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description="Check every pair of agents' time-overlapping actions in closed form: do two bodies come\n"
         "closer than their separation (spheres: r_a + r_b) allows? Agents stay at their goals after their plans.\n"
         f"Slack {DIST_TOL * 1000:g} mm for boOX's 3-decimal times. Separation is normalised: 1.0 = touching.",
-        epilog=exitcodes.EPILOG,
+        epilog=exitcodes.epilog(exitcodes.OK, exitcodes.INVALID, exitcodes.BAD_INPUT, exitcodes.INTERRUPTED,
+                                c0="valid: no collision", c1="collisions (listed)"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_problem_args(parser)

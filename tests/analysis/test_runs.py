@@ -98,15 +98,25 @@ def test_animate_run(run_dir: Path, tmp_path: Path) -> None:
         assert im.n_frames == 4
 
 
-def test_missing_log_is_skipped_and_all_missing_is_an_error(run_dir: Path, tmp_path: Path) -> None:
+def test_unlogged_drone_is_skipped_a_missing_named_log_and_all_missing_are_errors(run_dir: Path,
+                                                                                   tmp_path: Path) -> None:
     import shutil
+
+    from mapf.errors import InputError
 
     part = tmp_path / "partial"
     shutil.copytree(run_dir, part)
     (part / "2.csv").unlink()
+    with pytest.raises(InputError, match="cannot read flight log") as exc:
+        load_run(part)
+    assert exc.value.file == str(part / "2.csv")
+    meta = json.loads((part / "run.json").read_text())
+    for d in meta["drones"]:
+        d["log"] = None  # as a dry run writes it: no log named
+    (part / "run.json").write_text(json.dumps(meta))
     assert [d.name for d in load_run(part).evaluate().drones] == ["1"]
     (part / "1.csv").unlink()
-    with pytest.raises(Exception, match="no drone of the bundle has a flight log"):
+    with pytest.raises(InputError, match="no drone of the bundle has a flight log"):
         load_run(part).evaluate()
 
 
