@@ -71,6 +71,15 @@ class _Ctx:
         return InputError(message, self.file, node.start_mark.line + 1)
 
 
+def _read_named(ctx: _Ctx, node: Node, what: str) -> tuple[str, Path]:
+    """The text of the file a scene names at `node` (relative to the scene); unreadable: the scene's line says so."""
+    path = ctx.folder / _string(ctx, node, what)
+    try:
+        return read_text(path), path
+    except InputError as exc:
+        raise ctx.error(node, f"{what}: {path}: {exc.reason}") from None
+
+
 def _value(node: Node) -> Any:
     """The plain Python value of a YAML node (safe types only)."""
     return SafeConstructor().construct_object(node, deep=True)
@@ -253,9 +262,9 @@ def _roadmap(ctx: _Ctx, node: Node, scene: Scene | None, radius: float | None) -
     if "edges" in m:
         raise ctx.error(m["edges"], "roadmap: 'edges' goes with 'vertices' only")
     if "mapR" in m:
-        path = ctx.folder / _string(ctx, m["mapR"], "roadmap mapR")
+        text, path = _read_named(ctx, m["mapR"], "roadmap mapR")
         z = _number(ctx, m["z"], "roadmap z") if "z" in m else DEFAULT_Z
-        return parse_map(read_text(path), str(path), z)
+        return parse_map(text, str(path), z)
     if "z" in m:
         raise ctx.error(m["z"], "roadmap: 'z' goes with 'mapR' only (a lattice takes 'heights')")
     lat_node = m["lattice"]
@@ -354,8 +363,8 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
     radius = max((s.obstacle_radius for s in specs), default=0.0) if "agents" in m else None
     roadmap = _roadmap(ctx, m["roadmap"], scene, radius)
     if "agents_file" in m:
-        path = ctx.folder / _string(ctx, m["agents_file"], "agents_file")
-        agents = parse_agents(read_text(path), roadmap, str(path))
+        text, path = _read_named(ctx, m["agents_file"], "agents_file")
+        agents = parse_agents(text, roadmap, str(path))
         _check_clear(ctx, scene, roadmap, [(m["agents_file"], a) for a in agents], m["roadmap"])
         return Problem(roadmap, agents, scene, limits)
     built: list[tuple[Node, Agent]] = []

@@ -223,3 +223,18 @@ def test_demo_refuses_an_output_that_is_a_file(capsys: pytest.CaptureFixture[str
     rc, _, err = _run(capsys, "demo", "--out", str(afile))
     assert rc == exitcodes.BAD_INPUT
     _one_line(err, str(afile), "--out: exists and is not a folder")
+
+
+
+@pytest.mark.parametrize(("scene_text", "line", "named"), [
+    ("name: x\nroadmap: {mapR: gone.mapR}\nagents:\n  - {name: '1', start: 0, goal: 7}\n", 2, "gone.mapR"),
+    ("name: x\nroadmap: {mapR: m.mapR}\nagents_file: gone.kruR\n", 3, "gone.kruR"),
+])
+def test_a_missing_file_the_scene_names_points_at_the_scene_line(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                                                                  scene_text: str, line: int, named: str) -> None:
+    shutil.copy(MAPS / "aviary_4_1b.mapR", tmp_path / "m.mapR")
+    scene = tmp_path / "s.yaml"
+    scene.write_text(scene_text)
+    rc, _, err = _run(capsys, "validate", "--scene", str(scene), SCHEDULE)
+    assert rc == exitcodes.BAD_INPUT
+    _one_line(err, f"{scene}:{line}:", str(tmp_path / named), "no such file")
