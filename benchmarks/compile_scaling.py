@@ -94,17 +94,17 @@ def solver_comparison(n: int, seed: int, count: int = 12) -> dict:
     from compiler import qp as qpmod
 
     captured: list = []
-    original = qpmod.solve_many
+    original = qpmod.Pool.solve_many
 
-    def capture(qps, workers=None):
+    def capture(self: qpmod.Pool, qps: list) -> list:
         captured.extend(qps)
-        return original(qps, 1)
+        return [qpmod.solve(q) for q in qps]
 
-    qpmod.solve_many = capture
+    qpmod.Pool.solve_many = capture  # type: ignore[method-assign]
     try:
         compile_schedule(plan(mission(n, seed), algorithm="prioritized", timeout=120).schedule)
     finally:
-        qpmod.solve_many = original
+        qpmod.Pool.solve_many = original  # type: ignore[method-assign]
     sample = [q for q in captured if qpmod.solve(q).ok][:count]
     native, via_cvxpy = [], []
     for q in sample:

@@ -47,26 +47,54 @@ class QPSolution:
         return self.status == "solved"
 
 
+#: Feasibility tolerance (Clarabel's default) for rows left without free variables by the presolve.
+FEAS_TOL = 1e-8
+
+
 def solve(qp: QP) -> QPSolution:
-    """Solve with Clarabel: equality rows → zero cone, each finite side of the others → non-negative cone."""
+    """Solve with Clarabel: equality rows → zero cone, each finite side of the others → non-negative cone.
+
+    Presolve (exact): variables fixed by an equality row of one entry are substituted out, so Clarabel factors
+    only the free ones; a row left without free variables must hold at the fixed values (else infeasible)."""
     t0 = time.perf_counter()
-    eq = qp.l == qp.u
-    up = ~eq & np.isfinite(qp.u)
-    lo = ~eq & np.isfinite(qp.l)
     A = qp.A.tocsr()
+    A.eliminate_zeros()
+    eq = qp.l == qp.u
+    single = np.flatnonzero(eq & (np.diff(A.indptr) == 1))
+    x = np.zeros(qp.n_vars)
+    fixed = np.zeros(qp.n_vars, dtype=bool)
+    cols = A.indices[A.indptr[single]]
+    x[cols] = qp.u[single] / A.data[A.indptr[single]]
+    fixed[cols] = True
+    free = np.flatnonzero(~fixed)
+    shift = A @ x
+    lower, upper = qp.l - shift, qp.u - shift
+    A = A[:, free]
+    empty = np.diff(A.indptr) == 0
+    tol = FEAS_TOL * np.maximum(1.0, np.abs(shift[empty]))
+    if np.any((lower[empty] > tol) | (upper[empty] < -tol)):
+        return QPSolution("PrimalInfeasible", None, 0, time.perf_counter() - t0)
+    if len(free) == 0:
+        return QPSolution("solved", x, 0, time.perf_counter() - t0)
+    rows = ~empty
+    eq, up, lo = eq & rows, ~eq & rows & np.isfinite(upper), ~eq & rows & np.isfinite(lower)
     Ac = sp.vstack([A[eq], A[up], -A[lo]]).tocsc()
-    b = np.concatenate([qp.u[eq], qp.u[up], -qp.l[lo]])
+    b = np.concatenate([upper[eq], upper[up], -lower[lo]])
     cones = [clarabel.ZeroConeT(int(eq.sum())), clarabel.NonnegativeConeT(int(up.sum() + lo.sum()))]
+    P = qp.P.tocsc()
+    q = qp.q[free] + (P @ x)[free]
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.max_threads = 1
     settings.tol_gap_abs = settings.tol_gap_rel = 1e-6  # the objective need not be exact; feasibility stays 1e-8
-    solver = clarabel.DefaultSolver(sp.triu(qp.P).tocsc(), qp.q, Ac, b, cones, settings)
+    solver = clarabel.DefaultSolver(sp.triu(P[free][:, free]).tocsc(), q, Ac, b, cones, settings)
     sol = solver.solve()
     status = str(sol.status)
     ok = status.endswith("Solved") and not status.endswith("AlmostSolved")
-    x = np.array(sol.x) if ok else None
-    return QPSolution("solved" if ok else status.split(".")[-1], x, int(sol.iterations), time.perf_counter() - t0)
+    if ok:
+        x[free] = sol.x
+    return QPSolution("solved" if ok else status.split(".")[-1], x if ok else None, int(sol.iterations),
+                      time.perf_counter() - t0)
 
 
 class Pool:
