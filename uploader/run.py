@@ -30,7 +30,10 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     run = RunFolder.create(run_dir, bundle_dir)
     flight = Flight(bundle, uris, options, observer=observer, run=run, start_receipts=start_receipts)
     record(run, bundle, flight.result("running", "the run did not finish"))
-    result = _sequence(flight)
+    try:
+        result = _sequence(flight)
+    except KeyboardInterrupt:  # after the steps (their own Ctrl-C lands every drone), while the links closed
+        result = flight.result("interrupted", "interrupted while disconnecting")
     record(run, bundle, result)
     return result
 

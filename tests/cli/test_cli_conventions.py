@@ -238,3 +238,21 @@ def test_a_missing_file_the_scene_names_points_at_the_scene_line(capsys: pytest.
     rc, _, err = _run(capsys, "validate", "--scene", str(scene), SCHEDULE)
     assert rc == exitcodes.BAD_INPUT
     _one_line(err, f"{scene}:{line}:", str(tmp_path / named), "no such file")
+
+
+def test_go_interrupted_while_disconnecting_records_the_run(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                                                            bundle: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from uploader.flight import Flight
+
+    disconnect = Flight.disconnect
+
+    def interrupted(self: Flight) -> None:
+        disconnect(self)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Flight, "disconnect", interrupted)
+    rc, out, _ = _run(capsys, "go", str(bundle), "--sim", "--dry-run", "--run-dir", str(tmp_path / "run"), "--json")
+    assert rc == exitcodes.INTERRUPTED
+    meta = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert meta["stage"] == "interrupted" and json.loads(out)["ok"] is False
+    assert [d["outcome"] for d in meta["drones"]] == ["interrupted", "interrupted"]
