@@ -11,6 +11,7 @@ from types import FrameType
 
 import numpy as np
 
+from mapf.boox import read_text
 from mapf.errors import InputError
 from mapfly import exitcodes
 from sim.estimator import DEFAULT_NOISE
@@ -70,17 +71,21 @@ def _positions(args: argparse.Namespace) -> np.ndarray:
 
         return load_scene(args.scene).start_positions()
     if args.positions:
-        try:
-            with open(args.positions, encoding="utf-8") as f:
-                rows = [line.replace(",", " ").split() for line in f if line.strip() and not line.startswith("#")]
-            positions = np.array(rows, dtype=float)
-        except OSError as exc:
-            raise InputError(f"cannot read positions: {exc.strerror}", args.positions) from None
-        except ValueError:
-            raise InputError("expected one 'x y z' line per drone", args.positions) from None
-        if positions.ndim != 2 or positions.shape[1] != 3:
-            raise InputError("expected one 'x y z' line per drone", args.positions)
-        return positions
+        rows = []
+        for number, line in enumerate(read_text(args.positions).splitlines(), start=1):
+            if not line.strip() or line.startswith("#"):
+                continue
+            try:
+                row = [float(v) for v in line.replace(",", " ").split()]
+            except ValueError:
+                row = []
+            if len(row) != 3 or not np.all(np.isfinite(row)):
+                raise InputError(f"expected 'x y z' or 'x,y,z' in metres, got {line.strip()!r}", args.positions,
+                                 number)
+            rows.append(row)
+        if not rows:
+            raise InputError("expected one 'x y z' line per drone, found none", args.positions)
+        return np.array(rows)
     if args.drones is None:
         raise InputError("give --drones N, --positions FILE or --scene S.yaml")
     n = args.drones

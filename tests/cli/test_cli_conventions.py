@@ -256,3 +256,17 @@ def test_go_interrupted_while_disconnecting_records_the_run(capsys: pytest.Captu
     meta = json.loads((tmp_path / "run" / "run.json").read_text())
     assert meta["stage"] == "interrupted" and json.loads(out)["ok"] is False
     assert [d["outcome"] for d in meta["drones"]] == ["interrupted", "interrupted"]
+
+
+@pytest.mark.parametrize(("text", "expected"), [
+    ("0 0 0\n# a comment\n1,2\n", ":3: expected 'x y z' or 'x,y,z' in metres, got '1,2'"),
+    ("0 0 0\n1 1 nan\n", ":2: expected 'x y z'"),
+    ("\n", ": expected one 'x y z' line per drone, found none"),
+])
+def test_sim_names_the_bad_line_of_a_positions_file(capsys: pytest.CaptureFixture[str], tmp_path: Path, text: str,
+                                                    expected: str) -> None:
+    positions = tmp_path / "starts.txt"
+    positions.write_text(text)
+    rc, _, err = _run(capsys, "sim", "--positions", str(positions))
+    assert rc == exitcodes.BAD_INPUT
+    _one_line(err, f"{positions}{expected}")
