@@ -173,47 +173,39 @@ class DroneQP:
         cols = np.broadcast_to(var[:, None, :, :], (k, _P, _P, 3))
         vals = np.broadcast_to(h[..., None], (k, _P, _P, 3))
         reg = 1e-6
-        P = sp.coo_matrix((vals.reshape(-1), (rows.reshape(-1), cols.reshape(-1))), shape=(n, n)).tocsc()
-        P = P + reg * sp.identity(n, format="csc")
+        diag = np.arange(n)
+        P = sp.csc_matrix(
+            (np.concatenate([vals.reshape(-1), np.full(n, reg)]),
+             (np.concatenate([rows.reshape(-1), diag]), np.concatenate([cols.reshape(-1), diag]))),
+            shape=(n, n),
+        )
         q = -reg * np.transpose(self.seed, (0, 2, 1)).reshape(-1)
-        blocks = [self._equalities(var, durations), self._halfspaces(var), self._planes(var, step_durations)]
+        # Box rows only where the arena cuts the corridor: elsewhere the segment-aligned box is tighter already.
+        free_lo, free_hi = self.seg_lo - self.grow, self.seg_hi + self.grow
+        binding = np.flatnonzero((self.lo > free_lo + 1e-9) | (self.hi < free_hi - 1e-9))
+        box = (np.arange(len(binding)), binding, np.ones(len(binding)), self.lo[binding], self.hi[binding])
+        blocks = [self._equalities(var, durations), self._halfspaces(var), self._planes(var, step_durations), box]
         offs = np.cumsum([0] + [len(b[3]) for b in blocks])
         ri = np.concatenate([b[0] + o for b, o in zip(blocks, offs[:-1], strict=True)])
         cj = np.concatenate([b[1] for b in blocks])
-        A = sp.coo_matrix((np.concatenate([b[2] for b in blocks]), (ri, cj)), shape=(int(offs[-1]), n))
-        # Box rows only where the arena cuts the corridor: elsewhere the segment-aligned box is tighter already.
-        free_lo, free_hi = self.seg_lo - self.grow, self.seg_hi + self.grow
-        binding = (self.lo > free_lo + 1e-9) | (self.hi < free_hi - 1e-9)
-        box = sp.identity(n, format="csr")[binding]
-        A = sp.vstack([A, box]).tocsc()
-        lo = np.concatenate([*(b[3] for b in blocks), self.lo[binding]])
-        up = np.concatenate([*(b[4] for b in blocks), self.hi[binding]])
+        A = sp.csc_matrix((np.concatenate([b[2] for b in blocks]), (ri, cj)), shape=(int(offs[-1]), n))
+        lo = np.concatenate([b[3] for b in blocks])
+        up = np.concatenate([b[4] for b in blocks])
         return qp.QP(P, q, A, lo, up)
 
     def _equalities(self, var: np.ndarray, durations: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Rest at both ends, pinned pieces at their seed, C^CONTINUITY at every joint."""
         k = self.k
-        ri, rj, rv, rb = [], [], [], []
-        row = 0
-        # rest at both ends: the first and last REST + 1 control points at the start / goal
-        for piece, points, where in ((0, range(REST + 1), self.start), (k - 1, range(7 - REST, 8), self.goal)):
-            for j in points:
-                for ax in range(3):
-                    ri.append(row)
-                    rj.append(var[piece, j, ax])
-                    rv.append(1.0)
-                    rb.append(where[ax])
-                    row += 1
-        for piece in self.pinned.tolist():
-            for j in range(_P):
-                for ax in range(3):
-                    ri.append(row)
-                    rj.append(var[piece, j, ax])
-                    rv.append(1.0)
-                    rb.append(self.step_seed[self.first_step[piece], ax, j])
-                    row += 1
-        ri_a, rj_a, rv_a, rb_a = (np.array(x, dtype=float) for x in (ri, rj, rv, rb))
+        # rest at both ends: the first and last REST + 1 control points at the start / goal; pinned pieces: the seed
+        rj_a = np.concatenate([var[0, : REST + 1].reshape(-1), var[k - 1, _P - 1 - REST :].reshape(-1),
+                               var[self.pinned].reshape(-1)])
+        rb_a = np.concatenate([np.tile(self.start, REST + 1), np.tile(self.goal, REST + 1),
+                               np.transpose(self.step_seed[self.first_step[self.pinned]], (0, 2, 1)).reshape(-1)])
+        ri_a = np.arange(len(rj_a))
+        rv_a = np.ones(len(rj_a))
+        row = len(rj_a)
         if k < 2:
-            return ri_a.astype(np.int64), rj_a.astype(np.int64), rv_a, rb_a, rb_a
+            return ri_a, rj_a, rv_a, rb_a, rb_a
         # C^CONTINUITY joints: (end row_d / T_k^d) P_k - (start row_d / T_{k+1}^d) P_{k+1} = 0, row-normalised
         joints = np.arange(k - 1)
         parts_i, parts_j, parts_v = [ri_a], [rj_a], [rv_a]
@@ -228,8 +220,8 @@ class DroneQP:
             for ax in range(3):
                 rows = row + np.arange(len(joints))
                 row += len(joints)
-                parts_i.append(np.repeat(rows, nz.sum(axis=1)).astype(float))
-                parts_j.append(cols[..., ax][nz].astype(float))
+                parts_i.append(np.repeat(rows, nz.sum(axis=1)))
+                parts_j.append(cols[..., ax][nz])
                 parts_v.append(coef[nz])
         rb_full = np.concatenate([rb_a, np.zeros(row - len(rb_a))])
         return (np.concatenate(parts_i).astype(np.int64), np.concatenate(parts_j).astype(np.int64),
