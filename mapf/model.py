@@ -5,6 +5,7 @@ Units: metres, seconds, metres per second; world frame x, y, z with z up.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -214,8 +215,8 @@ class Limits:
     amax: float = 2.0
 
     def __post_init__(self) -> None:
-        if not (self.vmax > 0 and self.amax > 0):
-            raise ModelError(f"limits: expected vmax > 0 and amax > 0, got {self.vmax}, {self.amax}")
+        if not (0 < self.vmax < math.inf and 0 < self.amax < math.inf):
+            raise ModelError(f"limits: expected finite vmax > 0 and amax > 0, got {self.vmax}, {self.amax}")
 
 
 @dataclass(frozen=True, eq=False)

@@ -138,6 +138,8 @@ def _table(rows: list[dict[str, object]]) -> Table:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.noise is not None and not args.noise >= 0:
+        raise InputError(f"--noise: expected metres >= 0, got {args.noise}")
     maps, out = Path(args.maps), Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError("--out: exists and is not a folder", str(out))

@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     logging.getLogger("cflib").addHandler(logging.NullHandler())  # its tracebacks become our one-line reasons
     bundle = read_bundle(args.bundle)
     names = [d.name for d in bundle.drones]
-    if args.hover_time < 0:
+    if not args.hover_time >= 0:
         raise InputError(f"--hover-time: expected seconds >= 0, got {args.hover_time}")
     if args.sim_noise is not None and (not args.sim or not args.sim_noise >= 0):
         raise InputError("--sim-noise: expected metres >= 0, together with --sim")

@@ -111,12 +111,12 @@ def run(args: argparse.Namespace) -> int:
     positions = _positions(args)
     if args.drones is not None:
         if args.drones < 1:
-            raise InputError(f"--drones must be ≥ 1, got {args.drones}")
+            raise InputError(f"--drones: expected 1 or more, got {args.drones}")
         if args.drones > len(positions):
             raise InputError(f"--drones {args.drones} but only {len(positions)} start positions")
         positions = positions[: args.drones]
-    if args.noise < 0:
-        raise InputError(f"--noise must be ≥ 0, got {args.noise}")
+    if not args.noise >= 0:
+        raise InputError(f"--noise: expected metres >= 0, got {args.noise}")
     if not 0 <= args.loss < 1:
         raise InputError(f"--loss: expected a probability in [0, 1), got {args.loss}")
     if not 1 <= args.port <= 65536 - len(positions):

@@ -217,6 +217,13 @@ def test_sim_rejects_bad_options_before_binding(capsys: pytest.CaptureFixture[st
     _one_line(err, expected)
 
 
+def test_demo_rejects_negative_noise_before_any_work(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    rc, _, err = _run(capsys, "demo", "--noise", "-1", "--out", str(tmp_path / "out"))
+    assert rc == exitcodes.BAD_INPUT
+    _one_line(err, "--noise: expected metres >= 0, got -1.0")
+    assert not (tmp_path / "out").exists()
+
+
 def test_demo_refuses_an_output_that_is_a_file(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     afile = tmp_path / "out"
     afile.write_text("x")
@@ -270,3 +277,17 @@ def test_sim_names_the_bad_line_of_a_positions_file(capsys: pytest.CaptureFixtur
     rc, _, err = _run(capsys, "sim", "--positions", str(positions))
     assert rc == exitcodes.BAD_INPUT
     _one_line(err, f"{positions}{expected}")
+
+
+@pytest.mark.parametrize("argv", [
+    ["compile", *THESIS, SCHEDULE, "-o", "{tmp}/b", "--amax", "inf"],
+    ["compile", *THESIS, SCHEDULE, "-o", "{tmp}/b", "--vmax", "nan"],
+    ["go", "{bundle}", "--sim", "--dry-run", "--hover-time", "nan", "--run-dir", "{tmp}/run"],
+    ["sim", "--drones", "1", "--noise", "nan"],
+])
+def test_non_finite_option_values_are_bad_input(capsys: pytest.CaptureFixture[str], tmp_path: Path, bundle: Path,
+                                                argv: list[str]) -> None:
+    rc, _, err = _run(capsys, *(a.format(tmp=tmp_path, bundle=bundle) for a in argv))
+    assert rc == exitcodes.BAD_INPUT
+    _one_line(err, f"mapfly {argv[0]}: -", "expected")
+    assert list(tmp_path.iterdir()) == []
