@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,6 +59,8 @@ logger.addHandler(logging.NullHandler())
 DEFAULT_SPEED = 0.5
 #: Largest distance (m) from a start/goal position to the vertex it snaps to.
 SNAP_TOL = 0.01
+#: The link schemes cflib understands (uploader.mapping checks --uris and crazyflies.yaml the same way).
+_URI = re.compile(r"^(radio|usb|udp|prrt|tcp)://\S+$")
 
 
 @dataclass(frozen=True)
@@ -217,6 +220,9 @@ def _agent_specs(ctx: _Ctx, node: Node, defaults: tuple[float, Body, float | Non
         if orad < 0:
             raise ctx.error(m.get("obstacle_radius", item), f"agent {name}: expected obstacle_radius >= 0")
         uri = _string(ctx, m["uri"], f"agent {name} uri") if "uri" in m else None
+        if uri is not None and not _URI.match(uri):
+            raise ctx.error(m["uri"], f"agent {name} uri: expected a cflib URI (radio://, usb://, udp://, prrt:// or "
+                            f"tcp://…), got {uri!r}")
         out.append(_AgentSpec(item, name, m["start"], m["goal"], speed, body, orad, uri))
     return out
 

@@ -291,3 +291,13 @@ def test_non_finite_option_values_are_bad_input(capsys: pytest.CaptureFixture[st
     assert rc == exitcodes.BAD_INPUT
     _one_line(err, f"mapfly {argv[0]}: -", "expected")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_scene_agent_uri_must_be_a_cflib_uri(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    shutil.copy(MAPS / "aviary_4_1b.mapR", tmp_path / "m.mapR")
+    scene = tmp_path / "s.yaml"
+    scene.write_text("name: x\nroadmap: {mapR: m.mapR}\nagents:\n  - {name: '1', start: 0, goal: 7, uri: 42}\n"
+                     "  - {name: '2', start: 1, goal: 6}\n")
+    rc, _, err = _run(capsys, "validate", "--scene", str(scene), SCHEDULE)
+    assert rc == exitcodes.BAD_INPUT
+    _one_line(err, f"{scene}:4: agent 1 uri: expected a cflib URI", "got '42'")
