@@ -11,8 +11,9 @@ the schedule flown rest-to-rest per step). Cost: ∫‖a‖² + 5e-3 ∫‖snap�
 drone holds its start exactly; after it, the firmware holds the goal.
 
 Time: the QPs are solved at the schedule's step durations, toppra finds the joint time-optimal step durations
-of that smoothed motion, the QPs are re-solved at those (never faster than the schedule unless `fastest`), and
-one exact uniform stretch meets the limits; the fastest verified candidate is flown.
+of that smoothed motion, the QPs are re-solved at those (never faster than the schedule unless `fastest`; with
+`fastest`, the steps whose re-solved pieces still exceed the limits are then stretched by their own peak ratio
+and solved again), and one exact uniform stretch meets the limits; the fastest verified candidate is flown.
 """
 
 from __future__ import annotations
