@@ -33,7 +33,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("runs", metavar="RUN", nargs="+", help="run folder(s) written by `mapfly fly` / `simulate`")
+    parser.add_argument("runs", metavar="RUN", nargs="+", help="run folder(s) written by `mapfly go` (or mapfly.fly)")
     parser.add_argument(
         "--reference", choices=("schedule", "trajectory"), default=None,
         help="compare with the schedule's constant-velocity motion (through the time warp) or the compiled "
