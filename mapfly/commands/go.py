@@ -7,6 +7,7 @@ import contextlib
 import json
 import logging
 import sys
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.markup import escape
@@ -17,6 +18,9 @@ from mapf.errors import InputError
 from mapfly import exitcodes
 from uploader import FlightOptions, RunResult, fly, map_by_name, map_by_order, read_bundle
 from uploader.flight import StartReceipts
+
+if TYPE_CHECKING:
+    from compiler.bundle import Bundle
 
 EPILOG = exitcodes.epilog(
     exitcodes.OK, exitcodes.BAD_INPUT, exitcodes.PREFLIGHT_FAILED, exitcodes.FLIGHT_FAILED, exitcodes.INTERRUPTED,
@@ -48,12 +52,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "wait; land. Per drone a CSV log t,x,y,z,vx,vy,vz (t = s since the start) and run.json go to the run\n"
         "folder. A drone that drops out or fails makes the others land (or hover with --on-fault hover).\n"
         "Drones map to the bundle's drones in bundle order (--uris), by name (--crazyflies: robot NAME or\n"
-        "cfNAME), or --sim starts simulated drones on the floor below the bundle's start positions.",
+        "cfNAME), or --sim starts simulated drones on the floor below the bundle's start positions; with none\n"
+        "of these, each drone flies on the URI its scene gave it (carried in the bundle).",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("bundle", metavar="BUNDLE", help="bundle folder written by `mapfly compile`")
-    who = parser.add_mutually_exclusive_group(required=True)
+    who = parser.add_mutually_exclusive_group()
     who.add_argument("--uris", nargs="+", metavar="URI", help="one cflib URI per drone, in bundle order")
     who.add_argument("--crazyflies", metavar="crazyflies.yaml", help="Crazyswarm2 robot file: drones by name")
     who.add_argument("--sim", action="store_true", help="start simulated drones at the bundle's start positions")
@@ -107,6 +112,15 @@ def _report(result: RunResult, console: Console) -> None:
     console.print("[green]ok[/green]" if result.ok else f"[red]{escape(result.reason or 'failed')}[/red]")
 
 
+def _bundle_uris(bundle: Bundle) -> list[str]:
+    """The URIs the scene gave the drones (carried in the bundle), when no other source is named."""
+    missing = [d.name for d in bundle.drones if not d.uri]
+    if missing:
+        raise InputError(f"drone {missing[0]} has no URI in the bundle (its scene gave none): expected --uris, "
+                         "--crazyflies or --sim", str(bundle.path / "manifest.json"))
+    return [str(d.uri) for d in bundle.drones]
+
+
 def run(args: argparse.Namespace) -> int:
     logging.getLogger("cflib").addHandler(logging.NullHandler())  # its tracebacks become our one-line reasons
     bundle = read_bundle(args.bundle)
@@ -127,8 +141,10 @@ def run(args: argparse.Namespace) -> int:
             uris, receipts = dict(zip(names, drones.uris, strict=True)), drones.start_receipts
         elif args.crazyflies:
             uris = map_by_name(names, args.crazyflies)
-        else:
+        elif args.uris:
             uris = map_by_order(names, args.uris)
+        else:
+            uris = map_by_order(names, _bundle_uris(bundle))
         progress = stack.enter_context(Progress(
             TextColumn("drone {task.fields[name]:>4}"), BarColumn(bar_width=20), DownloadColumn(),
             TextColumn("{task.fields[status]}"), console=err, transient=False))

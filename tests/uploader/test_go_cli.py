@@ -1,11 +1,16 @@
-"""`mapfly go` without drones: help with exit codes, and bad input as one line with exit code 2."""
+"""`mapfly go` on the command line: help with exit codes, bad input as one line (exit 2), the bundle's own URIs."""
 
 from __future__ import annotations
 
+import json
+import shutil
+
 import pytest
 
+from compiler.bundle import read_bundle
 from mapfly import exitcodes
 from mapfly.cli import main
+from uploader.simlink import simulate
 
 
 def test_help_documents_the_exit_codes(capsys) -> None:
@@ -26,11 +31,26 @@ def test_log_rate_out_of_range_is_a_usage_error(capsys) -> None:
     assert "expected 1..100 Hz" in capsys.readouterr().err
 
 
-def test_one_drone_source_is_required(capsys) -> None:
-    with pytest.raises(SystemExit) as info:
-        main(["go", "B"])
-    assert info.value.code == exitcodes.BAD_INPUT
-    assert "one of the arguments --uris --crazyflies --sim is required" in capsys.readouterr().err
+def test_without_a_drone_source_a_bundle_lacking_uris_is_one_line(bundles, capsys) -> None:
+    code = main(["go", str(bundles["thesis4"])])
+    err = capsys.readouterr().err.strip()
+    assert code == exitcodes.BAD_INPUT
+    assert len(err.splitlines()) == 1 and "manifest.json" in err
+    assert "drone 1 has no URI in the bundle" in err and "--uris, --crazyflies or --sim" in err
+
+
+def test_without_a_drone_source_the_bundles_uris_are_flown(bundles, tmp_path, capsys) -> None:
+    bundle = tmp_path / "bundle"
+    shutil.copytree(bundles["thesis4"], bundle)
+    with simulate(read_bundle(bundle), noise=0.0) as sim:
+        manifest = json.loads((bundle / "manifest.json").read_text())
+        for drone, uri in zip(manifest["drones"], sim.uris, strict=True):
+            drone["uri"] = uri
+        (bundle / "manifest.json").write_text(json.dumps(manifest))
+        code = main(["go", str(bundle), "--dry-run", "--json", "--run-dir", str(tmp_path / "run")])
+    out = json.loads(capsys.readouterr().out)
+    assert code == exitcodes.OK and out["ok"]
+    assert [d["uri"] for d in out["drones"]] == list(sim.uris)
 
 
 def test_missing_bundle_is_one_line(tmp_path, capsys) -> None:
