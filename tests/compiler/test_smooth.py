@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import crossing, grid_roadmap
+from _compiler_cases import crossing, grid_roadmap
 
 from compiler import InfeasibleError, compile_schedule
 from compiler.budget import pack
