@@ -142,6 +142,9 @@ def bundle_sha256(manifest_bytes: bytes, files: dict[str, bytes]) -> str:
 def read_bundle(path: str | Path) -> Bundle:
     """Read and check a bundle folder; any defect raises InputError naming the file."""
     root = Path(path)
+    if not root.is_dir():
+        what = "a file" if root.exists() else "not there"
+        raise InputError(f"expected a bundle folder (written by mapfly compile), this is {what}", str(root))
     mpath = root / MANIFEST
     where = str(mpath)
     try:

@@ -68,5 +68,8 @@ def test_bad_bundles_name_the_file(crossing_schedule, tmp_path) -> None:
     (path / "manifest.json").write_text("{")
     with pytest.raises(InputError, match=r"manifest\.json"):
         read_bundle(path)
-    with pytest.raises(InputError, match="cannot read"):
+    with pytest.raises(InputError, match=r"expected a bundle folder .* not there"):
         read_bundle(tmp_path / "nothing")
+    (path / "manifest.json").unlink()
+    with pytest.raises(InputError, match=r"manifest\.json: cannot read"):
+        read_bundle(path)

@@ -54,10 +54,13 @@ def test_without_a_drone_source_the_bundles_uris_are_flown(bundles, tmp_path, ca
 
 
 def test_missing_bundle_is_one_line(tmp_path, capsys) -> None:
-    code = main(["go", str(tmp_path / "nope"), "--sim"])
-    err = capsys.readouterr().err.strip()
-    assert code == exitcodes.BAD_INPUT
-    assert len(err.splitlines()) == 1 and "manifest.json" in err and "cannot read" in err
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "empty").mkdir()
+    for folder, what in (("nope", "not there"), ("file", "a file"), ("empty", "cannot read the bundle manifest")):
+        code = main(["go", str(tmp_path / folder), "--sim"])
+        err = capsys.readouterr().err.strip()
+        assert code == exitcodes.BAD_INPUT
+        assert len(err.splitlines()) == 1 and str(tmp_path / folder) in err and what in err
 
 
 def test_wrong_number_of_uris_is_one_line(bundles, capsys) -> None:
