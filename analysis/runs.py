@@ -96,7 +96,18 @@ class Run:
         ms = tuple(m for m in missions(self.bundle, reference or default_reference(self.bundle)) if m.name in logged)
         if not ms:
             raise InputError("no drone of the bundle has a flight log", str(self.path))
-        return evaluate_flights(self.flights, ms, self.bundle.scene, self.bundle.duration)
+        return evaluate_flights(self.flights, ms, self.bundle.scene, self.flown_duration)
+
+    @property
+    def flown_duration(self) -> float:
+        """How much of the trajectory was flown: all of it, or up to the moment a failure or Ctrl-C cut it short."""
+        cut = self.meta.get("aborted_at")
+        if cut is None:
+            return self.bundle.duration
+        if not isinstance(cut, int | float) or not cut > 0:
+            raise InputError(f"aborted_at {cut!r}: the flight was cut before its start, nothing to evaluate",
+                             str(self.path / "run.json"))
+        return min(float(cut), self.bundle.duration)
 
 
 def load_run(run_dir: str | Path) -> Run:

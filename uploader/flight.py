@@ -155,6 +155,7 @@ class RunResult:
     skew_source: str | None = None
     started_at: float | None = None
     run_dir: str | None = None
+    aborted_at: float | None = None  # s since the planned synchronised start when a failure or Ctrl-C cut the flight
 
     def to_json(self) -> dict[str, Any]:
         """The `mapfly go --json` record."""
@@ -204,6 +205,7 @@ class Flight:
         self.drones = [_Drone(d, mapping[d.name]) for d in bundle.drones]
         self.t0: float | None = None  # planned synchronised start, PC monotonic s
         self.started_at: float | None = None  # the same moment, unix s
+        self.aborted_at: float | None = None  # s since t0 when the flight was cut short
         self.start_skew_ms: float | None = None
         self.skew_source: str | None = None
         self._airborne = False
@@ -422,6 +424,8 @@ class Flight:
                 self.observer.status(d.name, f"{outcome}: {d.reason}")
         if not self._airborne:
             return
+        if self.t0 is not None and self.aborted_at is None:
+            self.aborted_at = time.monotonic() - self.t0
         try:
             try:
                 if self.options.on_fault == "hover" and outcome == FAILED:
@@ -464,7 +468,7 @@ class Flight:
                                    d.log.path.name if d.log is not None else None) for d in self.drones)
         ok = stage == "done" and all(r.outcome in (OK, DRY_RUN) for r in drones)
         return RunResult(ok, stage, reason, drones, self.start_skew_ms, self.skew_source, self.started_at,
-                         str(self.run.path) if self.run is not None else None)
+                         str(self.run.path) if self.run is not None else None, self.aborted_at)
 
     # helpers --------------------------------------------------------------------------------------------------------
     def _link(self, d: _Drone) -> CrazyflieLink:

@@ -75,6 +75,7 @@ def record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
         "outcome": "ok" if result.ok else "failed",
         "stage": result.stage,
         "reason": result.reason,
+        "aborted_at": result.aborted_at,
         "log_time": "drone log timestamp mapped to the PC monotonic clock; t = 0 at the planned synchronised start",
     })
 

@@ -14,6 +14,7 @@ from analysis.show import animate, plot_bundle, plot_run
 from compiler.bundle import read_bundle, write_bundle
 from compiler.pipeline import compile_schedule
 from mapf.boox import read_schedule
+from mapf.errors import InputError
 from mapf.scene_file import load_scene
 from mapf.validate import validate
 from mapfly.cli import main
@@ -102,8 +103,6 @@ def test_unlogged_drone_is_skipped_a_missing_named_log_and_all_missing_are_error
                                                                                    tmp_path: Path) -> None:
     import shutil
 
-    from mapf.errors import InputError
-
     part = tmp_path / "partial"
     shutil.copytree(run_dir, part)
     (part / "2.csv").unlink()
@@ -142,3 +141,19 @@ def test_plot_cli_rejects_a_non_folder_and_bad_suffix(tmp_path: Path, run_dir: P
     assert main(["plot", str(tmp_path)]) == 2
     assert main(["plot", str(run_dir), "-o", str(tmp_path / "x.jpg")]) == 2
     assert main(["plot", str(run_dir), "--animate", str(tmp_path / "x.mp4")]) == 2
+
+
+def test_a_run_cut_short_is_judged_up_to_the_abort(run_dir: Path, tmp_path: Path) -> None:
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    for f in run_dir.iterdir():
+        (cut / f.name).symlink_to(f)
+    meta = json.loads((run_dir / "run.json").read_text())
+    (cut / "run.json").unlink()
+    (cut / "run.json").write_text(json.dumps({**meta, "outcome": "failed", "aborted_at": 4.0}))
+    assert load_run(cut).flown_duration == 4.0
+    assert evaluate_run(cut).duration == pytest.approx(4.0)
+    assert evaluate_run(run_dir).duration == pytest.approx(load_run(run_dir).bundle.duration)
+    (cut / "run.json").write_text(json.dumps({**meta, "aborted_at": -1.0}))
+    with pytest.raises(InputError, match="cut before its start"):
+        evaluate_run(cut)

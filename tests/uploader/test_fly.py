@@ -106,6 +106,7 @@ def test_a_drone_silenced_mid_flight_lands_the_others(bundles, tmp_path, capsys)
     assert outcomes == {"1": "landed early", "2": "failed", "3": "landed early", "4": "landed early"}
     meta = json.loads((run_dir / "run.json").read_text())
     assert meta["outcome"] == "failed" and meta["stage"] == "flight"
+    assert 0 < meta["aborted_at"] < bundle.duration  # eval judges the flight up to here
     logs = {d["name"]: _log(run_dir / d["log"]) for d in meta["drones"]}
     silent_end = logs["2"][-1, 0]
     assert 0 < silent_end < bundle.duration  # it flew part of its trajectory, then its log stops
