@@ -15,6 +15,7 @@ import time
 
 import cflib.crtp
 import numpy as np
+from _report import Report
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
 
@@ -76,15 +77,17 @@ def fast_forward(n: int, seconds: float) -> tuple[float, float]:
 
 
 def main() -> None:
+    report = Report("sim_speed")
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="wall seconds per UDP measurement")
     args = parser.parse_args()
     cflib.crtp.init_drivers()
-    print("drones  UDP sim s/wall s  busy   log pkt/s   fast-forward (60 s flight): sim s/wall s  sim s/CPU s")
+    report.line("drones  UDP sim s/wall s  busy   log pkt/s   fast-forward (60 s flight): sim s/wall s  sim s/CPU s")
     for n in (1, 8, 20):
         pace, busy, packets = udp(n, args.seconds)
         per_wall, per_cpu = fast_forward(n, 60.0)
-        print(f"{n:6d}  {pace:16.2f}  {busy:5.0%}  {packets:10.0f}   {per_wall:38.1f}  {per_cpu:11.1f}")
+        report.line(f"{n:6d}  {pace:16.2f}  {busy:5.0%}  {packets:10.0f}   {per_wall:38.1f}  {per_cpu:11.1f}")
+    report.save()
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+from _report import Report
 
 from compiler.trajectory import Trajectory
 from sim.server import SimSwarm, find_free_base_port
@@ -22,6 +23,7 @@ from uploader.simlink import SimDrones
 
 
 def main() -> None:
+    report = Report("start_skew")
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--drones", type=int, default=8)
     parser.add_argument("--repeats", type=int, default=30)
@@ -41,7 +43,7 @@ def main() -> None:
             link.hl.define_trajectory(1, 0, 1)
             link.set_param("hlCommander.groupmask", 1)
         commanders = [link.hl for link in links]
-        print(f"{n} drones, {args.repeats} starts per mode; spread in ms (median / p90 / max)")
+        report.line(f"{n} drones, {args.repeats} starts per mode; spread in ms (median / p90 / max)")
         for mode in ("sequential", "barrier"):
             receipt, sent = [], []
             for _ in range(args.repeats):
@@ -55,9 +57,11 @@ def main() -> None:
                 time.sleep(0.05)
             for what, values in (("receipt", receipt), ("send", sent)):
                 v = np.array(values)
-                print(f"  {mode:10s} {what:7s} {np.median(v):7.3f} / {np.percentile(v, 90):7.3f} / {v.max():7.3f}")
+                spread = f"{np.median(v):7.3f} / {np.percentile(v, 90):7.3f} / {v.max():7.3f}"
+                report.line(f"  {mode:10s} {what:7s} {spread}")
         for link in links:
             link.close()
+    report.save()
 
 
 if __name__ == "__main__":

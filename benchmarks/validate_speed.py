@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _report import Report
 
 from mapf.boox import read_map
 from mapf.lattice import lattice_roadmap
@@ -50,6 +51,7 @@ def timed(fn, repeat: int) -> list[float]:  # type: ignore[no-untyped-def]
 
 
 def main() -> None:
+    report = Report("validate_speed")
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--agents", type=int, default=30)
     ap.add_argument("--actions", type=int, default=30)
@@ -59,15 +61,16 @@ def main() -> None:
         schedule = random_schedule(args.agents, args.actions, radius)
         result = validate(schedule)
         times = timed(lambda s=schedule: validate(s), args.repeat)
-        print(f"validate: {args.agents} agents x {args.actions} actions, r = {radius} m, "
-              f"{len(result.collisions)} collisions, best {min(times) * 1000:.1f} ms, "
-              f"median {statistics.median(times) * 1000:.1f} ms")
+        report.line(f"validate: {args.agents} agents x {args.actions} actions, r = {radius} m, "
+                    f"{len(result.collisions)} collisions, best {min(times) * 1000:.1f} ms, "
+                    f"median {statistics.median(times) * 1000:.1f} ms")
     scene = load_scene(ROOT / "maps" / "hall_3d.yaml").scene
     assert scene is not None
     rm = lattice_roadmap(scene, 0.6, 26, 0.15)
     times = timed(lambda: lattice_roadmap(scene, 0.6, 26, 0.15), args.repeat)
-    print(f"lattice: hall_3d 0.6 m 26-connected, {rm.n_vertices} vertices, {len(rm.edges)} edges, "
-          f"best {min(times) * 1000:.1f} ms, median {statistics.median(times) * 1000:.1f} ms")
+    report.line(f"lattice: hall_3d 0.6 m 26-connected, {rm.n_vertices} vertices, {len(rm.edges)} edges, "
+                f"best {min(times) * 1000:.1f} ms, median {statistics.median(times) * 1000:.1f} ms")
+    report.save()
 
 
 if __name__ == "__main__":

@@ -85,7 +85,7 @@ class Mellinger:
         acc = self.sp_acc + self.kp * err_p + self.kd * (self.sp_vel - vel) + self.ki * self.integral
         horizontal = np.sqrt(acc[:, 0] ** 2 + acc[:, 1] ** 2)
         if horizontal.max() > self.max_horizontal:  # tilt limit, rarely active
-            acc[:, :2] *= np.minimum(1.0, self.max_horizontal / horizontal)[:, None]
+            acc[:, :2] *= (self.max_horizontal / np.maximum(horizontal, self.max_horizontal))[:, None]
         acc[:, 2] = np.maximum(acc[:, 2] + GRAVITY, 0.1 * GRAVITY)
         thrust = self.mass * dot(acc, rot[:, :, 2])
 
