@@ -4,7 +4,7 @@
     problem = mapfly.load(scene="maps/aviary_3d.yaml")
     result = mapfly.plan(problem)                       # PlanResult; result.schedule is validated
     bundle = mapfly.compile(result.schedule, "out/bundle")
-    run = mapfly.fly(bundle, sim=True)                  # or uris=[...] for real Crazyflies
+    run = mapfly.fly(bundle, sim=True)                  # or uris=[...], or the scene's URIs: fly(bundle)
     metrics = mapfly.evaluate(run.run_dir)
 
 Each stage's own package has the full options; these wrappers pick the defaults a lab would.
@@ -64,30 +64,33 @@ def compile(schedule: Schedule, out: str | Path, mode: str = "smooth", **options
 def fly(bundle_dir: str | Path, uris: Sequence[str] | Mapping[str, str] | None = None, *, sim: bool = False,
         options: FlightOptions | None = None, run_dir: str | Path | None = None,
         sim_noise: float | None = None) -> RunResult:
-    """Upload and fly a bundle on the drones at `uris` (bundle order, or a name → URI map), or on a simulated swarm
-    started at the bundle's start positions (`sim=True`); the run folder holds the logs."""
+    """Upload and fly a bundle on the drones at `uris` (bundle order, or a name → URI map), on a simulated swarm
+    started at the bundle's start positions (`sim=True`), or else on the URIs the scene gave; the run folder holds
+    the logs."""
     from uploader import fly as _fly
-    from uploader import read_bundle
+    from uploader import map_by_bundle, read_bundle
 
-    if sim == (uris is not None):
-        raise InputError("expected either uris or sim=True")
-    if uris is not None:
-        return _fly(bundle_dir, uris, options, run_dir=run_dir)
+    if sim and uris is not None:
+        raise InputError("expected uris or sim=True, not both")
+    bundle = read_bundle(bundle_dir)
+    if not sim:
+        return _fly(bundle_dir, map_by_bundle(bundle) if uris is None else uris, options, run_dir=run_dir)
     from uploader.simlink import simulate as _simulate
 
-    bundle = read_bundle(bundle_dir)
     with _simulate(bundle, noise=sim_noise) as drones:
         names = [d.name for d in bundle.drones]
         return _fly(bundle_dir, dict(zip(names, drones.uris, strict=True)), options, run_dir=run_dir,
                     start_receipts=drones.start_receipts)
 
 
-def simulate(bundle_dir: str | Path, noise: float = 0.03, seed: int = 0) -> tuple[FlownStates, float]:
+def simulate(bundle_dir: str | Path, noise: float | None = None, seed: int = 0) -> tuple[FlownStates, float]:
     """Fly a bundle in the fast-forward simulator (no UDP): take off below each start, start every trajectory at
-    once, hold, land. Returns the flown states and the moment (s) the trajectories started."""
+    once, hold, land. `noise` is the estimate's σ in m (default: the simulator's). Returns the flown states and
+    the moment (s) the trajectories started."""
     import numpy as np
 
     from sim.commands import DefineTrajectory, GoTo, Land, StartTrajectory, Takeoff, TrajectoryKind
+    from sim.estimator import DEFAULT_NOISE
     from sim.fastforward import fly as _ff
     from uploader import read_bundle
 
@@ -106,7 +109,7 @@ def simulate(bundle_dir: str | Path, noise: float = 0.03, seed: int = 0) -> tupl
             Land(t_land, height=0.0, duration=TAKEOFF_S),
         ])
     floor = starts * np.array([1.0, 1.0, 0.0])
-    return _ff(plan, floor, noise=noise, seed=seed), t_start
+    return _ff(plan, floor, noise=DEFAULT_NOISE if noise is None else noise, seed=seed), t_start
 
 
 def evaluate(run_dir: str | Path, reference: str | None = None) -> RunMetrics:

@@ -1,4 +1,5 @@
-"""Which Crazyflie flies which bundle drone: URIs in bundle order, or by name in Crazyswarm2's crazyflies.yaml."""
+"""Which Crazyflie flies which bundle drone: URIs in bundle order, by name in Crazyswarm2's crazyflies.yaml, or
+the URIs the scene gave (carried in the bundle)."""
 
 from __future__ import annotations
 
@@ -6,10 +7,14 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import yaml
 
 from mapf.errors import InputError
+
+if TYPE_CHECKING:
+    from compiler.bundle import Bundle
 
 #: URI schemes cflib has drivers for (radio, USB, UDP for simulators, PRRT, TCP).
 _URI = re.compile(r"^(radio|usb|udp|prrt|tcp)://\S+$")
@@ -40,6 +45,15 @@ def map_by_order(names: Sequence[str], uris: Sequence[str]) -> dict[str, str]:
     if len(set(uris)) != len(uris):
         raise InputError("expected distinct URIs, got a URI twice")
     return {name: check_uri(uri) for name, uri in zip(names, uris, strict=True)}
+
+
+def map_by_bundle(bundle: Bundle) -> dict[str, str]:
+    """Each drone on the URI its scene gave it (carried in the bundle), when no other source is named."""
+    missing = [d.name for d in bundle.drones if not d.uri]
+    if missing:
+        raise InputError(f"drone {missing[0]} has no URI in the bundle (its scene gave none): expected --uris, "
+                         "--crazyflies or --sim", str(bundle.path / "manifest.json"))
+    return map_by_order([d.name for d in bundle.drones], [str(d.uri) for d in bundle.drones])
 
 
 def load_crazyflies(path: str | Path) -> dict[str, Robot]:

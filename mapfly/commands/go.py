@@ -7,7 +7,6 @@ import contextlib
 import json
 import logging
 import sys
-from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.markup import escape
@@ -16,11 +15,8 @@ from rich.table import Table
 
 from mapf.errors import InputError
 from mapfly import exitcodes
-from uploader import FlightOptions, RunResult, fly, map_by_name, map_by_order, read_bundle
+from uploader import FlightOptions, RunResult, fly, map_by_bundle, map_by_name, map_by_order, read_bundle
 from uploader.flight import StartReceipts
-
-if TYPE_CHECKING:
-    from compiler.bundle import Bundle
 
 EPILOG = exitcodes.epilog(
     exitcodes.OK, exitcodes.BAD_INPUT, exitcodes.PREFLIGHT_FAILED, exitcodes.FLIGHT_FAILED, exitcodes.INTERRUPTED,
@@ -112,15 +108,6 @@ def _report(result: RunResult, console: Console) -> None:
     console.print("[green]ok[/green]" if result.ok else f"[red]{escape(result.reason or 'failed')}[/red]")
 
 
-def _bundle_uris(bundle: Bundle) -> list[str]:
-    """The URIs the scene gave the drones (carried in the bundle), when no other source is named."""
-    missing = [d.name for d in bundle.drones if not d.uri]
-    if missing:
-        raise InputError(f"drone {missing[0]} has no URI in the bundle (its scene gave none): expected --uris, "
-                         "--crazyflies or --sim", str(bundle.path / "manifest.json"))
-    return [str(d.uri) for d in bundle.drones]
-
-
 def run(args: argparse.Namespace) -> int:
     logging.getLogger("cflib").addHandler(logging.NullHandler())  # its tracebacks become our one-line reasons
     bundle = read_bundle(args.bundle)
@@ -144,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         elif args.uris:
             uris = map_by_order(names, args.uris)
         else:
-            uris = map_by_order(names, _bundle_uris(bundle))
+            uris = map_by_bundle(bundle)
         progress = stack.enter_context(Progress(
             TextColumn("drone {task.fields[name]:>4}"), BarColumn(bar_width=20), DownloadColumn(),
             TextColumn("{task.fields[status]}"), console=err, transient=False))

@@ -45,8 +45,10 @@ def test_load_needs_a_scene_or_a_boox_pair(kwargs: dict[str, str]) -> None:
         mapfly.load(**kwargs)
 
 
-def test_fly_needs_uris_or_the_simulator(tmp_path: Path) -> None:
-    with pytest.raises(InputError):
-        mapfly.fly(tmp_path)
-    with pytest.raises(InputError):
+def test_fly_refuses_two_drone_sources_and_a_bundle_without_uris(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="not both"):
         mapfly.fly(tmp_path, ["udp://127.0.0.1:1"], sim=True)
+    problem = mapfly.load(map_path=MAPS / "aviary_4_1b.mapR", agents_path=MAPS / "thesis_4_1b.kruR")  # no URIs
+    bundle = mapfly.compile(mapfly.plan(problem).schedule, tmp_path / "bundle", mode="linear")
+    with pytest.raises(InputError, match="drone 1 has no URI in the bundle"):
+        mapfly.fly(bundle)
