@@ -128,8 +128,8 @@ def _table(rows: list[dict[str, object]]) -> Table:
     """The summary: one row per mission (metres and seconds; separation 1.0 = bodies touching)."""
     table = Table(title="mapfly demo (flown on simulated Crazyflies; errors from the logged estimates)")
     cols = {"mission": "mission", "drones": "drones", "makespan": "makespan s", "duration": "flight s",
-            "mean_error": "mean err m", "max_error": "max err m", "min_separation": "min sep",
-            "start_skew_ms": "skew ms", "stage": "ended"}
+            "mean_error": "mean err m", "max_error": "max err m", "min_separation": "min sep (est.)",
+            "start_skew_ms": "skew ms", "stage": "ended"}  # separation of the noisy estimates, 1.0 = touching
     for label in cols.values():
         table.add_column(label, justify="right")
     for r in rows:
