@@ -129,7 +129,7 @@ def _table(rows: list[dict[str, object]]) -> Table:
     table = Table(title="mapfly demo (flown on simulated Crazyflies; errors from the logged estimates)")
     cols = {"mission": "mission", "drones": "drones", "makespan": "makespan s", "duration": "flight s",
             "mean_error": "mean err m", "max_error": "max err m", "min_separation": "min sep (est.)",
-            "start_skew_ms": "skew ms", "stage": "ended"}  # separation of the noisy estimates, 1.0 = touching
+            "start_skew_ms": "skew ms", "stage": "ended"}
     for label in cols.values():
         table.add_column(label, justify="right")
     for r in rows:
