@@ -48,7 +48,7 @@ MIN_STEP_COMPRESSED = 0.3
 COMPRESSED_HEADROOM = 0.95
 #: The final stretch aims this much below the limits (the verifier samples more densely than the fit).
 FIT_MARGIN = 1.005
-#: Scaled slack of a plane above which a merged piece is expected to find room (merge level 2).
+#: Scaled slack of a plane above which a merged piece is expected to find room (merge levels 4 to 2).
 LOOSE = 1.0
 #: Rounds (with `fastest`) that stretch just the steps over the limits and solve again.
 REFINE = 2
@@ -72,7 +72,7 @@ class DroneQP:
         pinned: np.ndarray,
         sel_hs: np.ndarray,
         sel_pl: np.ndarray,
-        merged: int = 3,
+        merged: int = 5,
     ):
         act = np.flatnonzero(grid.active[i])
         self.index = i
@@ -99,16 +99,26 @@ class DroneQP:
         self.set_merged(merged)
 
     def set_merged(self, merged: int) -> None:
-        """Group the window's steps into pieces: runs of one action (pinned steps alone) over 3 = all steps, 2 = steps
-        whose planes leave room (slack ≥ LOOSE), 1 = steps with no other drone near (the seed stays feasible: a
-        merged run flies rest-to-rest as a whole); 0 = one piece per step."""
+        """Group the window's steps into pieces: runs of one action (pinned steps alone) over 5 = all steps, 4 = runs
+        of steps alike in whether their planes leave room (slack ≥ LOOSE), 3 = the same with the crowded runs cut
+        into pairs of steps, 2 = only steps whose planes leave room (the others alone), 1 = steps with no other drone
+        near (the seed stays feasible: a merged run flies rest-to-rest as a whole); 0 = one piece per step. The
+        intermediate levels keep a crowded drone's piece count within its memory."""
         self.merged = merged
         if merged and self.n_steps > 1:
             free = ~self.step_pinned
-            if merged <= 2:
-                tight = self.pl_slack < (LOOSE if merged == 2 else np.inf)
-                free &= np.bincount(self.pl_step[tight], minlength=self.n_steps) == 0
             same = (self.action[1:] == self.action[:-1]) & free[1:] & free[:-1]
+            if merged <= 4:
+                tight = self.pl_slack < (LOOSE if merged >= 2 else np.inf)
+                near = np.bincount(self.pl_step[tight], minlength=self.n_steps) > 0
+                if merged >= 3:
+                    same &= near[1:] == near[:-1]
+                    if merged == 3:  # cut crowded runs into pairs: a break before every other crowded step
+                        run = np.concatenate([[0], np.cumsum(~same)])
+                        first = np.searchsorted(run, run)  # index of each step's run start
+                        same &= ~(near[1:] & ((np.arange(1, self.n_steps) - first[1:]) % 2 == 0))
+                else:
+                    same &= ~near[1:] & ~near[:-1]
             self.piece_of = np.concatenate([[0], np.cumsum(~same)])
         else:
             self.piece_of = np.arange(self.n_steps)
