@@ -27,8 +27,8 @@ class SetGroupMask:
 
 
 @dataclass(frozen=True)
-class Takeoff:
-    """Rest-to-rest climb to an absolute height (m) in `duration` s; refused unless the planner is idle."""
+class VerticalMove:
+    """What take-off and land share (one packet layout, `<BBff?f`): an absolute height (m) reached in `duration` s."""
 
     t: float
     height: float
@@ -39,15 +39,13 @@ class Takeoff:
 
 
 @dataclass(frozen=True)
-class Land:
-    """Rest-to-rest descent to an absolute height (m); the motors stop when it ends."""
+class Takeoff(VerticalMove):
+    """Rest-to-rest climb to an absolute height (m) in `duration` s; refused unless the planner is idle."""
 
-    t: float
-    height: float
-    duration: float
-    yaw: float = 0.0
-    use_current_yaw: bool = True
-    group: int = 0
+
+@dataclass(frozen=True)
+class Land(VerticalMove):
+    """Rest-to-rest descent to an absolute height (m); the motors stop when it ends."""
 
 
 @dataclass(frozen=True)
