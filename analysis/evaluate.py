@@ -23,8 +23,8 @@ from analysis.metrics import (
     polyline_distance,
 )
 from analysis.reference import Intent
-from mapf.errors import ModelError
-from mapf.model import Scene
+from core.errors import ModelError
+from core.model import Scene
 
 #: Common time grid step (s) for inter-drone separation: 100 Hz, the firmware planner's rate.
 GRID_DT = 0.01
@@ -39,7 +39,7 @@ CLEARANCE_TOL = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
-class Flight:
+class FlownTrack:
     """One drone's flown track: times t (n,) in seconds since the synchronised start, positions and velocities."""
 
     name: str
@@ -178,7 +178,7 @@ def _num(x: float) -> float | None:
     return round(float(x), 6) if np.isfinite(x) else None
 
 
-def settle_time(flight: Flight, goal: np.ndarray, until: float, radius: float = SETTLE_RADIUS) -> float | None:
+def settle_time(flight: FlownTrack, goal: np.ndarray, until: float, radius: float = SETTLE_RADIUS) -> float | None:
     """First time ≥ 0 from which the flight stays within `radius` of `goal` up to time `until` (or the end of its
     log); None when it is not there by then."""
     keep = (flight.t >= 0) & (flight.t <= until)
@@ -190,7 +190,7 @@ def settle_time(flight: Flight, goal: np.ndarray, until: float, radius: float = 
 
 
 def evaluate_flights(
-    flights: Sequence[Flight], missions: Sequence[Mission], scene: Scene | None, duration: float,
+    flights: Sequence[FlownTrack], missions: Sequence[Mission], scene: Scene | None, duration: float,
     arrival_hold: float = ARRIVAL_HOLD, uncertainty: float = 0.0,
 ) -> RunMetrics:
     """Compare each flight with its mission over [0, duration]; flights and missions are matched by name.

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mapf.validate import separation_radii
+from core.bodies import separation_radii
 
 #: Points × segments handled per block in `polyline_distance`, to bound memory on long logs.
 _BLOCK = 2_000_000

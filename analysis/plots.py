@@ -20,8 +20,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from analysis.evaluate import Flight
-from mapf.model import Box, Scene
+from analysis.evaluate import FlownTrack
+from core.model import Box, Scene
 
 log = logging.getLogger(__name__)
 
@@ -38,7 +38,7 @@ class Track:
     path: np.ndarray
     t: np.ndarray
     planned: np.ndarray
-    flown: Flight | None = None
+    flown: FlownTrack | None = None
     error: np.ndarray | None = None  # deviation (n,) at the flight's samples inside [0, t[-1]]
     speed: np.ndarray | None = None  # planned speed (n,) at `t`, m/s (else from chords of `planned`)
 

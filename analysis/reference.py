@@ -10,7 +10,7 @@ from typing import Protocol
 
 import numpy as np
 
-from mapf.errors import ModelError
+from core.errors import ModelError
 
 
 class Intent(Protocol):
@@ -82,7 +82,7 @@ class _Evaluable(Protocol):
 
 @dataclass(frozen=True, eq=False)
 class TrajectoryIntent:
-    """A compiled trajectory (anything with `eval(t, order) -> (n, 4)`, e.g. compiler.trajectory.Trajectory)."""
+    """A compiled trajectory (anything with `eval(t, order) -> (n, 4)`, e.g. core.trajectory.Trajectory)."""
 
     trajectory: _Evaluable
 

@@ -9,10 +9,11 @@ from typing import Any, Literal
 
 import numpy as np
 
-from analysis.evaluate import Flight, Mission, RunMetrics, evaluate_flights
+from analysis.evaluate import FlownTrack, Mission, RunMetrics, evaluate_flights
 from analysis.reference import ScheduleIntent, TimeWarp, TrajectoryIntent
-from compiler.bundle import Bundle, read_bundle
-from mapf.errors import InputError
+from core.errors import InputError
+from core.trajectory import Mode
+from formats.bundle import Bundle, read_bundle
 
 LOG_HEADER = ("t", "x", "y", "z", "vx", "vy", "vz")
 #: Subfolder of a simulated run holding the true states, one log per drone with the estimate log's file name.
@@ -24,7 +25,7 @@ DEFAULT_UNCERTAINTY = 0.05
 Reference = Literal["schedule", "trajectory"]
 
 
-def read_log(path: Path, name: str | None = None) -> Flight:
+def read_log(path: Path, name: str | None = None) -> FlownTrack:
     """One drone's log CSV (header t,x,y,z,vx,vy,vz); a malformed line is an InputError naming file and line."""
     try:
         text = path.read_text()
@@ -55,7 +56,7 @@ def read_log(path: Path, name: str | None = None) -> Flight:
         raise InputError("expected increasing times", str(path), _line_of(lines, int(back[0]) + 1))
     if len(data) < 2:
         raise InputError("expected at least 2 samples", str(path))
-    return Flight(name or path.stem, data[:, 0], data[:, 1:4], data[:, 4:7])
+    return FlownTrack(name or path.stem, data[:, 0], data[:, 1:4], data[:, 4:7])
 
 
 def _line_of(lines: list[str], row: int) -> int:
@@ -83,7 +84,7 @@ def missions(bundle: Any, reference: Reference) -> tuple[Mission, ...]:
 
 def default_reference(bundle: Bundle) -> Reference:
     """A smooth bundle is judged against its trajectory, a linear one against the schedule's motion."""
-    return "trajectory" if bundle.manifest["mode"] == "smooth" else "schedule"
+    return "trajectory" if bundle.mode is Mode.SMOOTH else "schedule"
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,8 +95,8 @@ class Run:
     path: Path
     meta: dict[str, Any]
     bundle: Bundle
-    flights: tuple[Flight, ...]
-    truth: tuple[Flight, ...] = ()
+    flights: tuple[FlownTrack, ...]
+    truth: tuple[FlownTrack, ...] = ()
 
     def evaluate(self, reference: Reference | None = None, *, truth: bool = False,
                  uncertainty: float = 0.0) -> RunMetrics:

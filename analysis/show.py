@@ -6,19 +6,19 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.evaluate import Flight
+from analysis.evaluate import FlownTrack
 from analysis.metrics import deviations
 from analysis.plots import Mark, Track, animate_tracks, flight_figure, save_figure
 from analysis.runs import Reference, default_reference, load_run, missions
-from compiler.bundle import Bundle, read_bundle
-from mapf.errors import InputError
-from mapf.model import Scene
+from core.errors import InputError
+from core.model import Scene
+from formats.bundle import Bundle, read_bundle
 
 #: Samples per second when drawing planned motion.
 DRAW_RATE = 50.0
 
 
-def _planned_tracks(bundle: Bundle, flights: dict[str, Flight], reference: Reference) -> list[Track]:
+def _planned_tracks(bundle: Bundle, flights: dict[str, FlownTrack], reference: Reference) -> list[Track]:
     """One Track per bundle drone: schedule polyline, the reference sampled over [0, duration], flight if logged."""
     t = np.linspace(0.0, float(bundle.duration), max(2, int(bundle.duration * DRAW_RATE) + 1))
     out = []
@@ -67,7 +67,7 @@ def run_picture(run_dir: str | Path, reference: Reference | None = None
         drone = a.what.split(" and ")[0]
         marks.append(Mark(f"closest to an obstacle ({source}): {a.what.split(' and ', 1)[1]}, clearance "
                           f"{a.distance:.2f} m at {a.time:.1f} s", flights[drone].at(np.array([a.time])), "purple"))
-    mode = run.bundle.manifest["mode"]
+    mode = run.bundle.mode
     truth = "" if judged.truth is None else f" (truth {judged.truth.tracking.avg:.3f} m)"
     verdict = f"{'SAFE' if judged.verdict.safe else 'UNSAFE'} judged on the {judged.verdict.judged}"
     title = (f"run {Path(run_dir).resolve().name} ({mode}): mean error {judged.estimate.tracking.avg:.3f} m vs "
@@ -79,7 +79,7 @@ def bundle_tracks(bundle_dir: str | Path) -> tuple[Scene | None, list[Track], st
     """Scene, tracks (compiled trajectories over the schedule's path) and a title for a bundle folder."""
     bundle = read_bundle(bundle_dir)
     tracks = _planned_tracks(bundle, {}, "trajectory")
-    mode = bundle.manifest["mode"]
+    mode = bundle.mode
     title = (f"bundle {Path(bundle_dir).resolve().name} ({mode}): {len(tracks)} drones, "
              f"{bundle.duration:.1f} s flight")
     return bundle.scene, tracks, title

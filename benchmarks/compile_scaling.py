@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from compiler import InfeasibleError, compile_schedule
+from core.model import CRAZYFLIE_BODY, CRAZYFLIE_OBSTACLE_RADIUS, Agent, Box, Problem, Scene
 from mapf.lattice import lattice_roadmap
-from mapf.model import CRAZYFLIE_BODY, CRAZYFLIE_OBSTACLE_RADIUS, Agent, Box, Problem, Scene
 from mapf.planning import plan
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,7 +96,7 @@ SCENES = ("aviary_4_1a", "aviary_4_1b", "aviary_4_1c", "foam_board_horizontal", 
 
 def scene_rows() -> list[dict]:
     """Every shipped scene planned (SMT-CBS^R, 120 s) and compiled both ways."""
-    from mapf.scene_file import load_scene
+    from formats.scene import load_scene
 
     rows = []
     for name in SCENES:

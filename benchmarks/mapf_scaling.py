@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mapf.boox import load_problem
-from mapf.model import Agent, Problem
+from core.bodies import separation_radii
+from core.model import Agent, Problem
+from formats.boox import load_problem
+from formats.scene import load_scene
 from mapf.planning import plan
-from mapf.scene_file import load_scene
-from mapf.validate import separation_radii
 
 ROOT = Path(__file__).resolve().parents[1]
 MAPS = ROOT / "maps"

@@ -19,7 +19,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from _report import Report
 
-from compiler.trajectory import Trajectory
+from core.trajectory import Trajectory
 from sim.faults import Faults
 from sim.server import SimSwarm, find_free_base_port
 from uploader.errors import LinkError

@@ -34,12 +34,12 @@ from rich.progress import Progress
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from analysis.evaluate import Flight, Mission, RunMetrics, evaluate_flights  # noqa: E402
+from analysis.evaluate import FlownTrack, Mission, RunMetrics, evaluate_flights  # noqa: E402
 from analysis.metrics import peak_acceleration  # noqa: E402
 from analysis.plots import drone_colours, save_figure  # noqa: E402
 from analysis.reference import ScheduleIntent, TimeWarp  # noqa: E402
 from analysis.runs import missions  # noqa: E402
-from mapf.model import Problem, Scene, Schedule  # noqa: E402
+from core.model import Problem, Scene, Schedule  # noqa: E402
 
 METHODS = ("goto", "linear", "smooth")
 #: Take-off (s, to the start height at ≤ 0.5 m/s), then a go_to onto the exact start, then the mission.
@@ -93,7 +93,7 @@ class Flown:
     peak_accel: float
     setpoint_error: float
     setpoint_deviation: float
-    flights: tuple[Flight, ...]
+    flights: tuple[FlownTrack, ...]
     missions: tuple[Mission, ...]
     step_times: np.ndarray  # flight times at which schedule steps begin (the corners)
 
@@ -129,7 +129,7 @@ def _r(x: float) -> float | None:
 
 def load(s: Scenario) -> Problem:
     """The scenario's problem: its scene file, optionally without boxes, optionally fewer agents."""
-    from mapf.scene_file import load_scene
+    from formats.scene import load_scene
 
     pb = load_scene(ROOT / s.scene)
     scene = pb.scene
@@ -153,7 +153,7 @@ def compile_modes(schedule: Schedule) -> dict[str, Any]:
     """The linear baseline and the smoothed compilation of one schedule (compiler.compile_schedule results), or
     for a mode the compiler cannot do, its error message (reported as a failed method, not flown)."""
     from compiler.pipeline import compile_schedule
-    from mapf.errors import MapflyError
+    from core.errors import MapflyError
 
     out: dict[str, Any] = {}
     for mode in ("linear", "smooth"):
@@ -267,7 +267,7 @@ def evaluate_method(method: str, timing: str, scenario: str, bundles: dict[str, 
                     scene: Scene | None) -> Flown:
     """Fly and measure one method at one timing on one scenario (true positions: what the drones really did)."""
     t, states, end, ms, steps = fly_method(method, timing, bundles, localisation)
-    flights = tuple(Flight(m.name, t, states.pos[i], states.vel[i]) for i, m in enumerate(ms))
+    flights = tuple(FlownTrack(m.name, t, states.pos[i], states.vel[i]) for i, m in enumerate(ms))
     metrics = evaluate_flights(flights, ms, scene, end, arrival_hold=SETTLE_AFTER)
     w = (t >= 0) & (t <= end)
     peak = max(peak_acceleration(t[w], states.vel[i][w]) for i in range(len(ms)))

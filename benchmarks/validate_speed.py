@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 from _report import Report
 
-from mapf.boox import read_map
+from core.model import Action, Agent, Body, Problem, Schedule
+from formats.boox import read_map
+from formats.scene import load_scene
 from mapf.lattice import lattice_roadmap
-from mapf.model import Action, Agent, Body, Problem, Schedule
-from mapf.scene_file import load_scene
 from mapf.validate import validate
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -3,9 +3,8 @@
 import logging
 
 from compiler.errors import InfeasibleError
-from compiler.pipeline import CompileResult, DroneResult, compile_schedule
-from compiler.trajectory import Trajectory
+from compiler.pipeline import CompileResult, compile_schedule
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 
-__all__ = ["CompileResult", "DroneResult", "InfeasibleError", "Trajectory", "compile_schedule"]
+__all__ = ["CompileResult", "InfeasibleError", "compile_schedule"]

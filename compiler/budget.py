@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from compiler.errors import InfeasibleError
-from compiler.trajectory import MAX_POLY4D_PIECES, MEMORY_BYTES, Trajectory
-from mapf.errors import ModelError
+from core.errors import ModelError
+from core.trajectory import MAX_POLY4D_PIECES, MEMORY_BYTES, POLY4D_BYTES, Trajectory, TrajectoryFormat
 
 #: Longest compressed segment (u16 milliseconds).
 MAX_SEGMENT_S = 65.535
@@ -24,7 +24,7 @@ MAX_SEGMENT_S = 65.535
 class Packed:
     """Upload-ready bytes of one drone, their format, piece count and the trajectory they decode to."""
 
-    format: str  # "poly4d" | "compressed"
+    format: TrajectoryFormat
     data: bytes
     n_pieces: int
     trajectory: Trajectory
@@ -66,7 +66,8 @@ def pack(traj: Trajectory, name: str) -> Packed:
     merged = merge_holds(traj)
     if merged.n_pieces <= MAX_POLY4D_PIECES:
         data = merged.poly4d_bytes()
-        return Packed("poly4d", data, merged.n_pieces, Trajectory.from_poly4d_bytes(data, merged.n_pieces))
+        decoded = Trajectory.from_poly4d_bytes(data, merged.n_pieces)
+        return Packed(TrajectoryFormat.POLY4D, data, merged.n_pieces, decoded)
     merged = _split_long_holds(merged)
     if np.any(merged.durations > MAX_SEGMENT_S):
         longest = merged.durations.max()
@@ -79,7 +80,7 @@ def pack(traj: Trajectory, name: str) -> Packed:
         raise InfeasibleError(
             f"trajectory needs {len(data)} bytes in the compressed format ({merged.n_pieces} segments); "
             f"the memory holds {MEMORY_BYTES}: over by {len(data) - MEMORY_BYTES} bytes (poly4d would need "
-            f"{merged.n_pieces * 132} bytes for {merged.n_pieces} pieces, at most {MAX_POLY4D_PIECES})",
+            f"{merged.n_pieces * POLY4D_BYTES} bytes for {merged.n_pieces} pieces, at most {MAX_POLY4D_PIECES})",
             name,
         )
-    return Packed("compressed", data, merged.n_pieces, Trajectory.from_compressed_bytes(data))
+    return Packed(TrajectoryFormat.COMPRESSED, data, merged.n_pieces, Trajectory.from_compressed_bytes(data))

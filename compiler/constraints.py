@@ -13,10 +13,10 @@ from typing import Protocol
 
 import numpy as np
 
-from compiler import bezier
 from compiler.corridor import Corridors
 from compiler.layout import Frame
 from compiler.relative import Units
+from core import bezier
 
 _P = bezier.SIZE
 #: Derivatives held at zero at both ends (velocity and acceleration: a hovering drone; its jerk may start at once).

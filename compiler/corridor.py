@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from compiler.grid import StepGrid
-from mapf.model import Scene
+from core.model import Scene
 
 #: How far (m) a piece may leave its segment's bounding box when obstacles allow.
 MARGIN = 0.15

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from mapf.errors import MapflyError
+from core.errors import MapflyError
 
 
 class InfeasibleError(MapflyError):

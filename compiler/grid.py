@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mapf.model import Schedule
+from core.model import Schedule
 
 #: Boundaries closer than this (s) are one boundary (boOX prints 3 decimals; floating noise is far below).
 SNAP = 1e-6

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from compiler import bezier
 from compiler.grid import StepGrid
 from compiler.relative import Units
+from core import bezier
 
 _P = bezier.SIZE
 #: The seed's profile in every piece: rest-to-rest degree 7 (35u⁴ − 84u⁵ + 70u⁶ − 20u⁷), zero velocity,

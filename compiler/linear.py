@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from compiler import bezier
 from compiler.grid import StepGrid
-from compiler.trajectory import Trajectory
+from core import bezier
+from core.trajectory import Trajectory
 
 
 def schedule_speed(grid: StepGrid) -> float:

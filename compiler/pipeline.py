@@ -6,6 +6,7 @@ import hashlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -13,34 +14,18 @@ from compiler import linear
 from compiler.budget import pack
 from compiler.errors import InfeasibleError
 from compiler.grid import StepGrid, quantise_ms, step_grid
-from compiler.trajectory import Trajectory
 from compiler.verify import Tube, Verification, verify
-from mapf.boox import format_schedule, parse_schedule
-from mapf.errors import InputError
-from mapf.model import MAX_MARGIN, Limits, Scene, Schedule
+from core.errors import InputError
+from core.model import MAX_MARGIN, Limits, Scene, Schedule
+from core.trajectory import Mode, Trajectory
+from formats.boox import format_schedule, parse_schedule
+from formats.bundle import BundleDrone, Manifest, Margins, Timing, write_bundle
 from mapf.validate import validate
 
 #: Default tube radius (m) around the scheduled segments when the scene has no obstacle boxes.
 DEFAULT_TUBE = 0.1
 
-Progress = Callable[[str, float], None]
-
-
-@dataclass(frozen=True, eq=False)
-class DroneResult:
-    """One drone's compiled output: what goes into the bundle for it."""
-
-    name: str
-    uri: str | None
-    body_radii: np.ndarray
-    obstacle_radius: float
-    start: np.ndarray
-    goal: np.ndarray
-    format: str
-    n_pieces: int
-    data: bytes
-    trajectory: Trajectory  # decoded from `data`: exactly what the drone will fly
-    schedule: np.ndarray  # (k, 8) [t0, t1, x0, y0, z0, x1, y1, z1] in schedule time
+CompileProgress = Callable[[str, float], None]
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,8 +36,8 @@ class CompileResult:
     limits; `optimal_duration` the joint time-optimal flight time toppra found for the schedule-timed smoothed path;
     `schedule_sha256` hashes boOX's text of the schedule (the CLI replaces it by the hash of the file it read)."""
 
-    mode: str
-    drones: tuple[DroneResult, ...]
+    mode: Mode
+    drones: tuple[BundleDrone, ...]
     makespan: float
     duration: float
     time_warp: np.ndarray  # (m, 2) knots [schedule time, flight time]
@@ -67,12 +52,34 @@ class CompileResult:
     iterations: int = 0
     timings: dict[str, float] = field(default_factory=dict)
 
+    def manifest(self) -> Manifest:
+        """The bundle's manifest of this result."""
+        v = self.verification
+        return Manifest(
+            mode=self.mode,
+            schedule_sha256=self.schedule_sha256,
+            makespan=self.makespan,
+            duration=self.duration,
+            limits=self.limits,
+            scene=self.scene,
+            tube=self.tube,
+            margins=Margins(v.margin, v.min_separation, v.separation_m, v.min_clearance, v.max_jump,
+                            v.max_accel_jump, v.max_speed, v.max_accel),
+            time_warp=self.time_warp,
+            drones=self.drones,
+            timing=Timing(self.uniform_duration, self.optimal_duration, self.iterations),
+        )
+
+    def write(self, path: str | Path) -> Path:
+        """Write the bundle folder atomically (see `formats.bundle.write_bundle`)."""
+        return write_bundle(self.manifest(), path)
+
     def summary(self) -> dict[str, object]:
         """The `mapfly compile --json` object."""
         v = self.verification
         return {
             "drones": len(self.drones),
-            "mode": self.mode,
+            "mode": str(self.mode),
             "makespan": round(self.makespan, 6),
             "duration": round(self.duration, 6),
             "uniform_duration": _round(self.uniform_duration),
@@ -100,13 +107,13 @@ def _round(x: float | None) -> float | None:
 
 def compile_schedule(
     schedule: Schedule,
-    mode: str = "smooth",
+    mode: Mode | str = Mode.SMOOTH,
     limits: Limits | None = None,
     fastest: bool = False,
     tube: float | None = None,
     iterations: int = 0,
     workers: int | None = None,
-    progress: Progress | None = None,
+    progress: CompileProgress | None = None,
     margin: float | None = None,
 ) -> CompileResult:
     """Compile a schedule into verified per-drone trajectories that fit the drones' memory.
@@ -121,10 +128,11 @@ def compile_schedule(
     motion does not keep it is refused (InfeasibleError) before any QP.
     Raises InfeasibleError naming the drone and step when nothing verifiable exists."""
     t_start = time.perf_counter()
-    if mode not in ("smooth", "linear"):
-        raise ValueError(f"mode must be 'smooth' or 'linear', got {mode!r}")
-    if tube is not None and not tube > 0:
-        raise ValueError(f"tube must be positive, got {tube}")
+    if mode not in set(Mode):
+        raise InputError(f"mode: expected 'smooth' or 'linear', got {mode!r}")
+    mode = Mode(mode)
+    if tube is not None and not (np.isfinite(tube) and tube > 0):
+        raise InputError(f"tube: expected a radius > 0 in m, got {tube}")
     # the schedule as its boOX file says it (whole ms): the library and `mapfly compile FILE` fly the same plan
     schedule = parse_schedule(format_schedule(schedule), schedule.problem, "<schedule>")
     pb = schedule.problem
@@ -152,7 +160,7 @@ def compile_schedule(
     timings["grid"] = time.perf_counter() - t0
     report("grid", 1.0)
     extra: dict[str, object] = {}
-    if mode == "linear":
+    if mode is Mode.LINEAR:
         alpha = max(1.0, linear.schedule_speed(grid) / lim.vmax)
         flight = quantise_ms(grid.times * alpha)
         trajs = linear.linear_trajectories(grid, flight)
@@ -166,7 +174,7 @@ def compile_schedule(
     drones = _pack_all(schedule, trajs)
     timings["pack"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    ver = _verify(drones, schedule, grid, flight, lim, scene, tube_r, mode == "smooth", margin_m)
+    ver = _verify(drones, schedule, grid, flight, lim, scene, tube_r, mode is Mode.SMOOTH, margin_m)
     timings["verify"] = time.perf_counter() - t0
     report("verify", 1.0)
     if not ver.ok:
@@ -189,12 +197,12 @@ def compile_schedule(
         seconds=time.perf_counter() - t_start,
         uniform_duration=extra.get("uniform_duration"),  # type: ignore[arg-type]
         optimal_duration=extra.get("optimal_duration"),  # type: ignore[arg-type]
-        iterations=iterations if mode == "smooth" else 0,
+        iterations=iterations if mode is Mode.SMOOTH else 0,
         timings=timings,
     )
 
 
-def _pack_all(schedule: Schedule, trajs: list[Trajectory]) -> list[DroneResult]:
+def _pack_all(schedule: Schedule, trajs: list[Trajectory]) -> list[BundleDrone]:
     pb = schedule.problem
     a = schedule.arrays
     out = []
@@ -203,7 +211,7 @@ def _pack_all(schedule: Schedule, trajs: list[Trajectory]) -> list[DroneResult]:
         sl = slice(a.offsets[i], a.offsets[i + 1])
         rows = np.concatenate([a.t0[sl, None], a.t1[sl, None], a.p0[sl], a.p1[sl]], axis=1).reshape(-1, 8)
         out.append(
-            DroneResult(
+            BundleDrone(
                 name=agent.name,
                 uri=agent.uri,
                 body_radii=agent.body.radii,
@@ -211,7 +219,6 @@ def _pack_all(schedule: Schedule, trajs: list[Trajectory]) -> list[DroneResult]:
                 start=pb.roadmap.positions[agent.start].copy(),
                 goal=pb.roadmap.positions[agent.goal].copy(),
                 format=packed.format,
-                n_pieces=packed.n_pieces,
                 data=packed.data,
                 trajectory=packed.trajectory,
                 schedule=rows,
@@ -221,7 +228,7 @@ def _pack_all(schedule: Schedule, trajs: list[Trajectory]) -> list[DroneResult]:
 
 
 def _verify(
-    drones: list[DroneResult],
+    drones: list[BundleDrone],
     schedule: Schedule,
     grid: StepGrid,
     flight: np.ndarray,

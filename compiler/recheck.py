@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from compiler.bundle import MANIFEST, Bundle, content_digests
 from compiler.verify import Tube, Verification, verify
-from mapf.errors import InputError, MapflyError
-from mapf.model import Limits
+from core.errors import InputError
+from core.trajectory import Mode, TrajectoryFormat
+from formats.bundle import MANIFEST, Bundle, content_digests
 
 #: Largest difference (s) between the manifest's duration and the longest trajectory (compressed pieces are
 #: whole milliseconds).
@@ -44,7 +44,7 @@ def _num(x: float | None) -> float | None:
 
 def recheck(bundle: Bundle) -> Recheck:
     """Digests, duration and the compiler's verification of a bundle; InputError (file, what) if any fails."""
-    man, root = bundle.manifest, bundle.path
+    man, root = bundle.raw, bundle.path
     where = str(root / MANIFEST)
     recorded = man.get("content_sha256")
     if not isinstance(recorded, dict) or "all" not in recorded:
@@ -63,22 +63,18 @@ def recheck(bundle: Bundle) -> Recheck:
     if abs(longest - bundle.duration) > DURATION_TOL:
         raise InputError(f"duration {bundle.duration:g} s, but the trajectories' pieces add up to {longest:.3f} s",
                          where)
-    try:
-        limits = Limits(float(man["limits"]["vmax"]), float(man["limits"]["amax"]))
-    except (KeyError, TypeError, ValueError, MapflyError) as exc:
-        raise InputError(f"limits: expected {{'vmax': m/s, 'amax': m/s²}} ({exc})", where) from None
     v = verify(
         [d.trajectory for d in bundle.drones],
         np.array([d.body_radii for d in bundle.drones]),
         np.array([d.obstacle_radius for d in bundle.drones]),
         np.array([d.start for d in bundle.drones]),
         np.array([d.goal for d in bundle.drones]),
-        limits,
+        bundle.manifest.limits,
         bundle.scene,
-        _tube(bundle, where),
-        smooth=man["mode"] == "smooth",
-        margin=_margin(man, where),
-        compressed=[d.format == "compressed" for d in bundle.drones],
+        _tube(bundle),
+        smooth=bundle.mode is Mode.SMOOTH,
+        margin=bundle.manifest.margins.margin,
+        compressed=[d.format is TrajectoryFormat.COMPRESSED for d in bundle.drones],
     )
     if not v.ok:
         f = v.failures[0]
@@ -89,23 +85,13 @@ def recheck(bundle: Bundle) -> Recheck:
     return Recheck(v, longest)
 
 
-def _margin(man: dict, where: str) -> float:
-    """The margin (m) the bundle was compiled to keep (0 for bundles that name none)."""
-    margin = (man.get("margins") or {}).get("margin", 0.0)
-    if not isinstance(margin, int | float) or not np.isfinite(margin) or margin < 0:
-        raise InputError(f"margins.margin: expected metres >= 0, got {margin!r}", where)
-    return float(margin)
-
-
-def _tube(bundle: Bundle, where: str) -> Tube | None:
+def _tube(bundle: Bundle) -> Tube | None:
     """The tube the compiler kept the pieces in (tube mode only), rebuilt from the drones' scheduled actions and
     the time warp: per step of the schedule's grid, the segment of the action each drone is in (its last
     position once done), as `compiler.grid.step_grid` defines it."""
-    radius = bundle.manifest["tube"]
+    radius = bundle.manifest.tube
     if radius is None:
         return None
-    if not isinstance(radius, int | float) or not radius > 0:
-        raise InputError(f"tube: expected a radius > 0 in m or null, got {radius!r}", where)
     times, flight = bundle.time_warp[:, 0], bundle.time_warp[:, 1]
     mid = (times[:-1] + times[1:]) / 2
     seg0 = np.empty((len(bundle.drones), len(mid), 3))
@@ -120,4 +106,4 @@ def _tube(bundle: Bundle, where: str) -> Tube | None:
         kk = np.minimum(k, len(rows) - 1)
         seg0[i] = np.where(inside, rows[kk, 2:5], rows[-1, 5:8])
         seg1[i] = np.where(inside, rows[kk, 5:8], rows[-1, 5:8])
-    return Tube(float(radius), flight, seg0, seg1)
+    return Tube(radius, flight, seg0, seg1)

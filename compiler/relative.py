@@ -18,7 +18,8 @@ import numpy as np
 
 from compiler.corridor import Corridors
 from compiler.grid import StepGrid
-from mapf.validate import DIST_TOL, separation_radii
+from core.bodies import separation_radii
+from mapf.validate import DIST_TOL
 
 
 @dataclass(frozen=True, eq=False)

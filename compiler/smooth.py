@@ -26,15 +26,16 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from compiler import bezier, qp, timewarp
+from compiler import qp, timewarp
 from compiler.constraints import Constraint, Continuity, Corridor, Halfspaces, Relative, Rest, Rows
 from compiler.corridor import corridors, segment_clearance
 from compiler.errors import InfeasibleError
 from compiler.grid import StepGrid, quantise_ms
 from compiler.layout import Frame, Layout, coarsest, frame, refine, to_ctrl
 from compiler.relative import Units, margin_metres, pair_radii, relative_units, too_close
-from compiler.trajectory import MAX_POLY4D_PIECES, Trajectory
-from mapf.model import Limits, Scene, Schedule
+from core import bezier
+from core.model import Limits, Scene, Schedule
+from core.trajectory import MAX_POLY4D_PIECES, Trajectory
 
 log = logging.getLogger(__name__)
 

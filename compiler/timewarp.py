@@ -15,8 +15,8 @@ import numpy as np
 from toppra import algorithm, constraint
 from toppra.interpolator import AbstractGeometricPath
 
-from compiler import bezier
-from mapf.model import Limits
+from core import bezier
+from core.model import Limits
 
 log = logging.getLogger(__name__)
 

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from compiler.relative import margin_metres
-from compiler.trajectory import Trajectory
-from mapf.model import Limits, Scene
-from mapf.validate import separation_radii
+from core.bodies import separation_radii
+from core.model import Limits, Scene
+from core.trajectory import Trajectory, power_basis
 
 #: Pairs whose sample boxes are this far apart (normalised) are not sampled in detail.
 FAR = 1.5
@@ -165,7 +165,7 @@ def _joint_jumps(traj: Trajectory) -> np.ndarray:
         return np.zeros((0, 3))
     out = []
     for order in (0, 1, 2):
-        left = np.einsum("kaj,kj->ka", traj.coeffs[:-1, :3], _basis(traj.durations[:-1], order))
+        left = np.einsum("kaj,kj->ka", traj.coeffs[:-1, :3], power_basis(traj.durations[:-1], order))
         right = traj.coeffs[1:, :3, order] * (2.0 if order == 2 else 1.0)
         out.append(np.linalg.norm(left - right, axis=1))
     return np.stack(out, axis=1)
@@ -194,15 +194,6 @@ def _continuity(fails: list[Failure], i: int, traj: Trajectory, j: np.ndarray, c
         t = traj.starts[1:-1]
         fails.append(Failure(i, float(t[k]), f"not smooth at a joint: velocity jumps {j[k, 1] * 1000:.1f} mm/s, "
                              f"acceleration {j[k, 2]:.3f} m/s² (allowed {vel[k] * 1000:.1f} mm/s, {acc[k]:.3f} m/s²)"))
-
-
-def _basis(tau: np.ndarray, order: int) -> np.ndarray:
-    """Per piece (k, 8) the power basis row for the `order`-th derivative at local time tau (k,)."""
-    j = np.arange(8)
-    fall = np.ones(8)
-    for q in range(order):
-        fall = fall * np.maximum(j - q, 0)
-    return fall * tau[:, None] ** np.maximum(j - order, 0)
 
 
 def _end_step(trajectories: Sequence[Trajectory]) -> float:

@@ -14,8 +14,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mapf.errors import ModelError
-from mapf.model import Roadmap, Scene
+from core.errors import ModelError
+from core.model import Roadmap, Scene
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())

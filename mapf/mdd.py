@@ -14,7 +14,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from mapf.model import Roadmap
+from core.model import Roadmap
 
 #: Times closer than this (s) are the same node; far below the 1 ms resolution of printed schedules.
 TIME_QUANTUM = 1.0e-6

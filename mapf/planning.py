@@ -15,11 +15,11 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from mapf.errors import InputError, MapflyError
+from core.errors import InputError, MapflyError
 
 if TYPE_CHECKING:
-    from mapf.model import Problem, Schedule
-    from mapf.smtcbsr import Progress
+    from core.model import Problem, Schedule
+    from mapf.smtcbsr import SearchProgress
 
 log = logging.getLogger(__name__)
 log.addHandler(logging.NullHandler())
@@ -71,8 +71,9 @@ def unsolvable_reason(problem: Problem) -> str | None:
     """Why no schedule can exist, when that is plain without search; else None."""
     import numpy as np
 
+    from core.bodies import separation_radii
     from mapf.mdd import RoadmapGraph
-    from mapf.validate import DIST_TOL, separation_radii
+    from mapf.validate import DIST_TOL
 
     agents = problem.agents
     if not agents:
@@ -149,7 +150,7 @@ def _line_order(problem: Problem) -> str | None:
 def with_margin(problem: Problem, margin: float) -> Problem:
     """The problem the planner searches: every body grown by half the margin plus PLAN_SLACK on each axis, so two
     equal bodies' envelope grows by margin + 2·PLAN_SLACK — room the compiler needs to round corners."""
-    from mapf.model import Body
+    from core.model import Body
 
     if margin <= 0:
         return problem
@@ -159,7 +160,7 @@ def with_margin(problem: Problem, margin: float) -> Problem:
 
 
 def plan(
-    problem: Problem, algorithm: str = "smtcbsr", timeout: float | None = None, progress: Progress | None = None,
+    problem: Problem, algorithm: str = "smtcbsr", timeout: float | None = None, progress: SearchProgress | None = None,
     margin: float | None = None,
 ) -> PlanResult:
     """Plan collision-free schedules; every returned schedule passes `mapf.validate.validate`.
@@ -168,8 +169,8 @@ def plan(
     with a dict of counters (bound, clauses, conflicts, iterations for smtcbsr; agents planned for prioritized).
     `margin` (m, default the problem's) is kept beyond every pair's envelope (see `with_margin`); the schedule
     returned belongs to `problem` itself."""
+    from core.model import MAX_MARGIN, Schedule
     from mapf import prioritized, smtcbsr
-    from mapf.model import MAX_MARGIN, Schedule
     from mapf.validate import validate
 
     margin = problem.margin if margin is None else margin

@@ -3,7 +3,7 @@
 Agents are planned one at a time (longest shortest path first); each plans against the exact motions of those
 before it, and — as in revised prioritized planning (Čáp et al. 2015) — avoids the start of every agent still to
 come, so no one is run over before it departs. Per vertex, the safe intervals are the times a body can sit there;
-a move is checked exactly against nearby motions and departs at the earliest collision-free time (`mapf.motion`).
+a move is checked exactly against nearby motions and departs at the earliest collision-free time (`core.motion`).
 An agent that finds no plan goes first and the round restarts. Feasible plans, no optimality bound.
 """
 
@@ -18,11 +18,11 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from core.bodies import separation_radii
+from core.model import Action, Problem, Schedule
+from core.motion import clear_departure, min_separation
 from mapf.mdd import RoadmapGraph
-from mapf.model import Action, Problem, Schedule
-from mapf.motion import clear_departure, min_separation
-from mapf.smtcbsr import Progress
-from mapf.validate import separation_radii
+from mapf.smtcbsr import SearchProgress
 
 log = logging.getLogger(__name__)
 log.addHandler(logging.NullHandler())
@@ -277,7 +277,7 @@ def _pad(plan: list[Action], end: float) -> tuple[Action, ...]:
 
 
 def plan_prioritized(
-    problem: Problem, timeout: float | None = None, progress: Progress | None = None,
+    problem: Problem, timeout: float | None = None, progress: SearchProgress | None = None,
 ) -> PrioritizedResult:
     """Plan agents one by one with SIPP; restart with a failed agent first until all fit or time runs out."""
     deadline = None if timeout is None else time.monotonic() + timeout

@@ -26,10 +26,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from pysat.solvers import Solver
 
+from core.bodies import separation_radii
+from core.model import Action, Problem, Schedule
+from core.motion import clear_departure, min_separation
 from mapf.mdd import BOUND_EPS, DecisionDiagram, RoadmapGraph, build_diagram, node_keys
-from mapf.model import Action, Problem, Schedule
-from mapf.motion import clear_departure, min_separation
-from mapf.validate import Collision, find_collisions, separation_radii
+from mapf.validate import Collision, find_collisions
 
 log = logging.getLogger(__name__)
 log.addHandler(logging.NullHandler())
@@ -54,7 +55,7 @@ DELAY_STEPS = (3.0, 8.0)
 #: Partial diagrams only pay off from this many (vertex, agent) pairs; smaller problems go straight to full ones.
 PARTIAL_FROM = 2000
 
-Progress = Callable[[dict[str, float]], None]
+SearchProgress = Callable[[dict[str, float]], None]
 
 
 @dataclass
@@ -476,7 +477,7 @@ class _Deadline:
 
 
 def search(
-    problem: Problem, timeout: float | None = None, progress: Progress | None = None, sat: str = DEFAULT_SAT,
+    problem: Problem, timeout: float | None = None, progress: SearchProgress | None = None, sat: str = DEFAULT_SAT,
 ) -> SearchResult:
     """Makespan-optimal schedule by SMT-CBS^R; "unsolvable" only when no bound can ever be satisfied."""
     stats = SearchStats()

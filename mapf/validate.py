@@ -3,11 +3,7 @@
 Positions are linear in time within an action, so the squared (scaled) distance of two agents during the overlap
 of two actions is a quadratic in t; its minimum and the interval where it is below the limit are exact.
 
-Separation limit of agents a, b with ellipsoid radii ra, rb (spheres: all three equal): their centres must stay
-outside the Minkowski sum of the two ellipsoids. For proportional shapes (spheres of any radii, identical
-ellipsoids) that sum is the ellipsoid with radii ra + rb, and the check is exact. For other (mixed) shapes we use
-the outer ellipsoid c² = (1 + 1/p)·ra² + (1 + p)·rb² with p = ‖ra‖/‖rb‖ (Kurzhanski's bound, trace-minimal), which
-contains the true sum: conservative, and equal to ra + rb whenever the shapes are proportional.
+The pair's envelope (the Minkowski sum of the two bodies) is `core.bodies.separation_radii`.
 """
 
 from __future__ import annotations
@@ -16,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mapf.model import Schedule
+from core.bodies import separation_radii
+from core.model import Schedule
+from core.motion import closest_approach
 
 #: Distance slack in metres. boOX prints times with 3 decimals (±0.5 ms per instant), which moves an agent at
 #: 1 m/s by up to 0.5 mm; two agents approaching each other may so appear up to ~1 mm closer than boOX computed.
@@ -72,12 +70,6 @@ class Validation:
         }
 
 
-def separation_radii(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
-    """Radii (…, 3) of an ellipsoid containing the Minkowski sum of axis-aligned ellipsoids ra and rb (…, 3)."""
-    p = np.linalg.norm(ra, axis=-1, keepdims=True) / np.linalg.norm(rb, axis=-1, keepdims=True)
-    return np.sqrt((1 + 1 / p) * ra**2 + (1 + p) * rb**2)
-
-
 def validate(schedule: Schedule, tol: float = DIST_TOL) -> Validation:
     """Check every pair of agents exactly; agents stay at their goals after their last action."""
     collisions, min_sep = find_collisions(schedule, tol)
@@ -119,12 +111,8 @@ def find_collisions(schedule: Schedule, tol: float = DIST_TOL) -> tuple[tuple[Co
     # Relative position in scaled coordinates: D(τ) = D0 + W τ for τ in [0, te - ts].
     d0 = ((p0[j] + vel[j] * (ts - t0[j])[:, None]) - (p0[i] + vel[i] * (ts - t0[i])[:, None])) / c
     w = (vel[j] - vel[i]) / c
-    ww = np.einsum("ij,ij->i", w, w)
-    dw = np.einsum("ij,ij->i", d0, w)
-    dd = np.einsum("ij,ij->i", d0, d0)
     span = te - ts
-    tau = np.clip(np.divide(-dw, ww, out=np.zeros_like(dw), where=ww > 0), 0.0, span)
-    dmin = np.sqrt(np.maximum(dd + 2 * dw * tau + ww * tau**2, 0.0))
+    tau, dmin, ww, dw, dd = closest_approach(d0, w, span)
     min_sep = float(dmin.min()) if len(dmin) else float("inf")
     limit = 1.0 - tol / c.min(axis=1)
     hit = np.flatnonzero(dmin < limit)

@@ -16,8 +16,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mapf.errors import InputError
-from mapf.model import Problem, Schedule
+from core.errors import InputError
+from core.model import Problem, Schedule
 
 if TYPE_CHECKING:
     from analysis.evaluate import RunMetrics
@@ -34,11 +34,11 @@ def load(scene: str | Path | None = None, *, map_path: str | Path | None = None,
          agents_path: str | Path | None = None) -> Problem:
     """A problem from a YAML scene, or from a boOX `.mapR` + `.kruR` pair."""
     if scene is not None and map_path is None and agents_path is None:
-        from mapf.scene_file import load_scene
+        from formats.scene import load_scene
 
         return load_scene(scene)
     if scene is None and map_path is not None and agents_path is not None:
-        from mapf.boox import load_problem
+        from formats.boox import load_problem
 
         return load_problem(map_path, agents_path)
     raise InputError("expected either scene=, or both map_path= and agents_path=")
@@ -58,9 +58,8 @@ def compile(schedule: Schedule, out: str | Path, mode: str = "smooth", **options
 
     `options` go to `compiler.compile_schedule` (limits, fastest, tube, iterations, workers, margin)."""
     from compiler import compile_schedule
-    from compiler.bundle import write_bundle
 
-    return write_bundle(compile_schedule(schedule, mode=mode, **options), out)
+    return compile_schedule(schedule, mode=mode, **options).write(out)
 
 
 def fly(bundle_dir: str | Path, uris: Sequence[str] | Mapping[str, str] | None = None, *, sim: bool = False,

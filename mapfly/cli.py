@@ -15,13 +15,13 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
-from mapf.errors import InputError, MapflyError
+from core.errors import InputError, MapflyError
 from mapfly import commands, exitcodes
 
 #: Exit code of a MapflyError that escapes a command (most specific class first, as "module:Class"); any other
 #: one exits 1. Looked up in sys.modules only: an error of a module never imported cannot have been raised.
 _ERROR_CODES: tuple[tuple[str, int], ...] = (
-    ("mapf.errors:InputError", exitcodes.BAD_INPUT),
+    ("core.errors:InputError", exitcodes.BAD_INPUT),
     ("compiler.errors:InfeasibleError", exitcodes.INFEASIBLE),
     ("uploader.errors:PreflightError", exitcodes.PREFLIGHT_FAILED),
     ("uploader.errors:LinkError", exitcodes.PREFLIGHT_FAILED),
@@ -30,7 +30,7 @@ _ERROR_CODES: tuple[tuple[str, int], ...] = (
 
 
 #: Packages whose warnings (a large lattice, a speed above vmax, …) a command prints as "mapfly CMD: warning: …".
-_WARNING_LOGGERS = ("mapf", "compiler", "uploader", "analysis", "mapfly")
+_WARNING_LOGGERS = ("core", "mapf", "formats", "compiler", "uploader", "analysis", "mapfly")
 
 
 def error_code(exc: MapflyError) -> int:

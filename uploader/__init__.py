@@ -32,7 +32,7 @@ from uploader.errors import FlightError, LinkError, PreflightError
 from uploader.flight import DroneResult, Flight, FlightOptions, Observer, Phase, RunResult
 from uploader.link import CrazyflieLink
 from uploader.mapping import load_crazyflies, map_by_bundle, map_by_name, map_by_order
-from uploader.preflight import Limits
+from uploader.preflight import PreflightLimits
 from uploader.run import fly, read_bundle, record
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
@@ -43,11 +43,11 @@ __all__ = [
     "Flight",
     "FlightError",
     "FlightOptions",
-    "Limits",
     "LinkError",
     "Observer",
     "Phase",
     "PreflightError",
+    "PreflightLimits",
     "RunResult",
     "fly",
     "load_crazyflies",

@@ -73,7 +73,7 @@ class Phase(enum.Enum):
 
 
 class TrajectoryLike(Protocol):
-    """What the uploader needs of a compiled trajectory (compiler.trajectory.Trajectory)."""
+    """What the uploader needs of a compiled trajectory (core.trajectory.Trajectory)."""
 
     @property
     def duration(self) -> float: ...
@@ -82,7 +82,7 @@ class TrajectoryLike(Protocol):
 
 
 class DroneLike(Protocol):
-    """One drone of a bundle (compiler.bundle's drone record)."""
+    """One drone of a bundle (formats.bundle's drone record)."""
 
     name: str
     start: np.ndarray
@@ -96,7 +96,7 @@ class DroneLike(Protocol):
 
 
 class BundleLike(Protocol):
-    """What the uploader needs of a bundle (compiler.bundle.Bundle)."""
+    """What the uploader needs of a bundle (formats.bundle.Bundle)."""
 
     @property
     def drones(self) -> Sequence[DroneLike]: ...
@@ -131,7 +131,7 @@ class FlightOptions:
     log_rate: float = 50.0  # Hz, 1..100, state samples per second in the logs
     goto_start: bool = False  # fly each drone to its start instead of refusing one that is not there
     dry_run: bool = False  # everything up to (not including) take-off
-    limits: preflight.Limits = field(default_factory=preflight.Limits)
+    limits: preflight.PreflightLimits = field(default_factory=preflight.PreflightLimits)
     timeout: float = 5.0  # s, the longest wait for any one answer from a drone
     connect_timeout: float = 10.0  # s, to connect (TOC and parameter download)
     converge_timeout: float = 10.0  # s, for the position estimate to settle

@@ -11,10 +11,10 @@ from typing import TYPE_CHECKING
 
 import yaml
 
-from mapf.errors import InputError
+from core.errors import InputError
 
 if TYPE_CHECKING:
-    from compiler.bundle import Bundle
+    from formats.bundle import Bundle
 
 #: URI schemes cflib has drivers for (radio, USB, UDP for simulators, PRRT, TCP).
 _URI = re.compile(r"^(radio|usb|udp|prrt|tcp)://\S+$")

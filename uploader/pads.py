@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mapf.model import Scene
+from core.model import Scene
 from uploader.verticals import stage_separation
 
 #: Grid step (m) of the candidate spots and the farthest (m) a spot may be from below the start or goal.
@@ -107,7 +107,7 @@ def plan_pads(starts: np.ndarray, goals: np.ndarray, radii: np.ndarray, obstacle
 
 
 def bundle_pads(bundle: object) -> Pads:
-    """`plan_pads` for a bundle's drones (compiler.bundle.Bundle or anything with the same drone records)."""
+    """`plan_pads` for a bundle's drones (formats.bundle.Bundle or anything with the same drone records)."""
     drones = bundle.drones  # type: ignore[attr-defined]
     return plan_pads(np.array([d.start for d in drones], float).reshape(-1, 3),
                      np.array([d.goal for d in drones], float).reshape(-1, 3),

@@ -8,13 +8,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Bytes of one poly4d piece (33 float32) and the most pieces a define-trajectory command can name (u8).
-POLY4D_PIECE_BYTES = 132
+from core.trajectory import POLY4D_BYTES
+
+#: The most pieces a define-trajectory command can name (u8).
 MAX_PIECES = 255
 
 
 @dataclass(frozen=True)
-class Limits:
+class PreflightLimits:
     """Thresholds of the checks; defaults follow Bitcraze's examples and the Crazyflie 2.1's battery."""
 
     variance_spread: float = 0.001  # m², max − min of each kalman.varP* over the window: the estimate has settled
@@ -31,7 +32,7 @@ class Limits:
             raise ValueError(f"preflight limits must be positive, got {self}")
 
 
-def estimate_problem(health: np.ndarray, window: int, limits: Limits) -> str | None:
+def estimate_problem(health: np.ndarray, window: int, limits: PreflightLimits) -> str | None:
     """Why the position estimate is not converged, from health samples (k, 4): varPX, varPY, varPZ, vbat."""
     if len(health) < window:
         return f"position estimate: {len(health)} of {window} variance samples received"
@@ -45,7 +46,7 @@ def estimate_problem(health: np.ndarray, window: int, limits: Limits) -> str | N
     return None
 
 
-def battery_problem(health: np.ndarray, limits: Limits) -> str | None:
+def battery_problem(health: np.ndarray, limits: PreflightLimits) -> str | None:
     """Why the battery is too low to take off (median over the samples, so one noisy reading does not count)."""
     if len(health) == 0:
         return "battery: no reading"
@@ -55,7 +56,7 @@ def battery_problem(health: np.ndarray, limits: Limits) -> str | None:
     return None
 
 
-def start_problem(position: np.ndarray, start: np.ndarray, limits: Limits, what: str = "start") -> str | None:
+def start_problem(position: np.ndarray, start: np.ndarray, limits: PreflightLimits, what: str = "start") -> str | None:
     """Why the drone is not on its pad: horizontal distance from it (`what` = "start" when the pad is below the
     start in the air, "pad" when it was put beside it)."""
     if not np.all(np.isfinite(position)):
@@ -73,15 +74,15 @@ def memory_problem(n_bytes: int, n_pieces: int, fmt: str, memory_size: int) -> s
     """Why the trajectory does not fit the drone's trajectory memory or the define command."""
     if n_bytes > memory_size:
         return f"trajectory of {n_bytes} bytes does not fit the drone's {memory_size}-byte trajectory memory"
-    if fmt == "poly4d" and n_bytes != n_pieces * POLY4D_PIECE_BYTES:
-        return f"poly4d trajectory of {n_bytes} bytes is not {n_pieces} pieces of {POLY4D_PIECE_BYTES} bytes"
+    if fmt == "poly4d" and n_bytes != n_pieces * POLY4D_BYTES:
+        return f"poly4d trajectory of {n_bytes} bytes is not {n_pieces} pieces of {POLY4D_BYTES} bytes"
     if not 0 < n_pieces <= MAX_PIECES:
         return f"{n_pieces} pieces: a trajectory has 1..{MAX_PIECES}"
     return None
 
 
 def flight_problem(position: np.ndarray, planned: np.ndarray, battery: float, silent_for: float,
-                   limits: Limits) -> str | None:
+                   limits: PreflightLimits) -> str | None:
     """Why a drone counts as failed while flying its trajectory: silent, off its plan, or the battery gave out."""
     if silent_for > limits.silence:
         return f"dropped out: no data for {silent_for:.1f} s"

@@ -11,8 +11,8 @@ from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-from compiler.bundle import Bundle, read_bundle
 from compiler.recheck import recheck
+from formats.bundle import Bundle, read_bundle
 from uploader.errors import FlightError, PreflightError
 from uploader.flight import FAILED, INTERRUPTED, Flight, FlightOptions, Observer, RunResult
 from uploader.link import CrazyflieLink
@@ -83,7 +83,7 @@ def record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
     """Write run.json (ARCHITECTURE.md) for the result as it stands."""
     run.write_run({
         "bundle_sha256": bundle.sha256,
-        "mode": bundle.manifest.get("mode"),
+        "mode": str(bundle.mode),
         "drones": [{"name": d.name, "uri": d.uri, "outcome": d.outcome, "log": d.log, "reason": d.reason}
                    for d in result.drones],
         "started_at": result.started_at,

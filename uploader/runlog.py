@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from mapf.errors import InputError
+from core.errors import InputError
 
 LOG_HEADER = "t,x,y,z,vx,vy,vz"
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]")

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mapf.validate import separation_radii
+from core.bodies import separation_radii
 
 #: Allowed shortfall of the normalised separation (1.0 = touching), as the compiler's verification allows.
 SEP_TOL = 5e-3

@@ -12,5 +12,5 @@ SIM_BASE_PORT = 19850
 COMPILE_TUBE = 0.1
 #: analysis.runs.DEFAULT_UNCERTAINTY: how far a logged estimate may be from the truth, for runs without truth, m.
 EVAL_UNCERTAINTY = 0.05
-#: mapf.model.MAX_MARGIN: the largest margin a plan or a flight may ask for, m.
+#: core.model.MAX_MARGIN: the largest margin a plan or a flight may ask for, m.
 MAX_MARGIN = 10.0

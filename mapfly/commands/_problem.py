@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
-from mapf.errors import InputError
+from core.errors import InputError
 
 if TYPE_CHECKING:
-    from mapf.model import Problem
+    from core.model import Problem
 
 
 def add_problem_args(parser: argparse.ArgumentParser) -> None:
@@ -22,8 +22,8 @@ def add_problem_args(parser: argparse.ArgumentParser) -> None:
 
 def load_problem_from_args(args: argparse.Namespace) -> Problem:
     """The problem the options name; InputError for a wrong combination or a bad file."""
-    from mapf.boox import load_problem
-    from mapf.scene_file import load_scene
+    from formats.boox import load_problem
+    from formats.scene import load_scene
 
     if args.scene is not None:
         if args.agents is not None:

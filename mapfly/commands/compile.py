@@ -10,14 +10,14 @@ import math
 import sys
 from typing import TYPE_CHECKING
 
-from mapf.errors import InputError
+from core.errors import InputError
 from mapfly import exitcodes
 from mapfly.commands._defaults import COMPILE_TUBE as DEFAULT_TUBE
 from mapfly.commands._defaults import MAX_MARGIN
 from mapfly.commands._problem import add_problem_args, load_problem_from_args
 
 if TYPE_CHECKING:
-    from mapf.model import Limits
+    from core.model import Limits
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -57,8 +57,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _limits(args: argparse.Namespace, default: Limits | None) -> Limits | None:
-    from mapf.errors import ModelError
-    from mapf.model import Limits
+    from core.errors import ModelError
+    from core.model import Limits
 
     if args.vmax is None and args.amax is None:
         return None
@@ -74,8 +74,9 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from compiler import InfeasibleError, compile_schedule
-    from compiler.bundle import MANIFEST, write_bundle
-    from mapf.boox import check_output_folder, parse_schedule, read_text
+    from core.files import check_output_folder, read_text
+    from formats.boox import parse_schedule
+    from formats.bundle import MANIFEST
 
     if args.tube is not None and not args.tube > 0:
         raise InputError(f"--tube: expected a positive radius in metres, got {args.tube}")
@@ -110,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         result = dataclasses.replace(result, schedule_sha256=hashlib.sha256(text.encode()).hexdigest())
         status.update("writing the bundle…")
         try:
-            write_bundle(result, args.output)
+            result.write(args.output)
         except OSError as exc:
             raise InputError(f"cannot write the bundle: {exc.strerror or exc}", args.output) from None
     summary = result.summary()

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mapf.errors import InputError
+from core.errors import InputError
 from mapfly import exitcodes
 from mapfly.commands._defaults import SIM_LOCALISATIONS
 
@@ -24,7 +24,7 @@ MAPS = Path(__file__).resolve().parents[2] / "maps"
 
 
 @dataclass(frozen=True)
-class Mission:
+class DemoMission:
     """One demo mission: a scene to plan and fly, and optionally a boOX schedule from the thesis to validate."""
 
     name: str
@@ -39,8 +39,8 @@ class Mission:
 DEMO_LOCALISATION = "mocap"
 
 MISSIONS = (
-    Mission("thesis", "aviary_4_1b.yaml", "aviary_4_1b.mapR", "thesis_4_1b.kruR", "thesis_4_1b.schedule"),
-    Mission("aviary_3d", "aviary_3d_margin.yaml", algorithm="prioritized"),
+    DemoMission("thesis", "aviary_4_1b.yaml", "aviary_4_1b.mapR", "thesis_4_1b.kruR", "thesis_4_1b.schedule"),
+    DemoMission("aviary_3d", "aviary_3d_margin.yaml", algorithm="prioritized"),
 )
 
 
@@ -69,9 +69,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run)
 
 
-def _thesis_check(m: Mission, maps: Path, console: Console) -> dict[str, object]:
+def _thesis_check(m: DemoMission, maps: Path, console: Console) -> dict[str, object]:
     """Validate the schedule boOX returned in the thesis, on the thesis' own map and agents."""
-    from mapf.boox import load_problem, read_schedule
+    from formats.boox import load_problem, read_schedule
     from mapf.validate import validate
 
     problem = load_problem(maps / str(m.thesis_map), maps / str(m.thesis_agents))
@@ -96,7 +96,7 @@ def _clear_previous_run(run: Path) -> None:
         raise InputError("exists and is not a demo run folder; move it away or choose another --out", str(run))
 
 
-def _mission(m: Mission, maps: Path, out: Path, noise: float | None, localisation: str,
+def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localisation: str,
              console: Console) -> dict[str, object]:
     """Plan, compile, fly, evaluate and plot one mission; returns its summary row."""
     import mapfly
@@ -114,7 +114,7 @@ def _mission(m: Mission, maps: Path, out: Path, noise: float | None, localisatio
     if not planned.solved:
         console.print(f"[red]{m.name}: planning ended {planned.status}[/red]")
         return {**row, "ok": False, "stage": "plan", "status": planned.status}
-    from mapf.boox import write_schedule
+    from formats.boox import write_schedule
 
     write_schedule(planned.schedule, folder / "plan.schedule")
     console.print(f"[bold]{m.name}[/bold]: planned {problem.n_agents} drones in {planned.seconds:.2f} s, "

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mapf.errors import InputError
+from core.errors import InputError
 from mapfly import exitcodes
 from mapfly.commands._defaults import EVAL_UNCERTAINTY as DEFAULT_UNCERTAINTY
 

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mapf.errors import InputError
+from core.errors import InputError
 from mapfly import exitcodes
 from mapfly.commands._defaults import SIM_LOCALISATION, SIM_LOCALISATIONS
 
@@ -37,7 +37,7 @@ MAX_HOVER = 300.0
 
 def _check_run_dir(run_dir: str | None) -> None:
     """The --run-dir rules of uploader.runlog.RunFolder, checked before any link opens or progress is drawn."""
-    from mapf.boox import check_output_file
+    from core.files import check_output_file
 
     if run_dir is None:
         return

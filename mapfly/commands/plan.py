@@ -9,7 +9,7 @@ import sys
 import time
 from typing import TYPE_CHECKING
 
-from mapf.errors import InputError
+from core.errors import InputError
 from mapf.planning import ALGORITHMS, GUARANTEES
 from mapfly import exitcodes
 from mapfly.commands._defaults import MAX_MARGIN
@@ -100,7 +100,8 @@ def _summary(result: PlanResult) -> str:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from mapf.boox import check_output_file, write_schedule
+    from core.files import check_output_file
+    from formats.boox import write_schedule
     from mapf.planning import plan
 
     if args.timeout is not None and not args.timeout > 0:

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from mapf.errors import InputError
+from core.errors import InputError
 from mapfly import exitcodes
 
 
@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from analysis.show import animate, is_run, plot_bundle, plot_run
-    from mapf.boox import check_output_file
+    from core.files import check_output_file
 
     folder = Path(args.folder)
     run_folder = is_run(folder)

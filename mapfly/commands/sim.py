@@ -11,7 +11,7 @@ import threading
 from types import FrameType
 from typing import TYPE_CHECKING
 
-from mapf.errors import InputError
+from core.errors import InputError
 from mapfly import exitcodes
 from mapfly.commands._defaults import SIM_BASE_PORT as DEFAULT_BASE_PORT
 from mapfly.commands._defaults import SIM_LOCALISATION as DEFAULT_LOCALISATION
@@ -105,18 +105,18 @@ def _positions(args: argparse.Namespace) -> tuple[np.ndarray, list[str]]:
     import numpy as np
 
     if args.bundle:
-        from compiler.bundle import read_bundle
+        from formats.bundle import read_bundle
         from uploader.pads import bundle_pads
 
         bundle = read_bundle(args.bundle)
         return bundle_pads(bundle).pads, [d.name for d in bundle.drones]  # where `mapfly go --sim` stands them
     if args.scene:
-        from mapf.scene_file import load_scene
+        from formats.scene import load_scene
 
         problem = load_scene(args.scene)
         return _floor(problem.start_positions()), [a.name for a in problem.agents]
     if args.positions:
-        from mapf.boox import read_text
+        from core.files import read_text
 
         rows = []
         for number, line in enumerate(read_text(args.positions).splitlines(), start=1):

@@ -53,7 +53,7 @@ def _table(result: Validation, names: tuple[str, ...]) -> Table:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from mapf.boox import read_schedule
+    from formats.boox import read_schedule
     from mapf.validate import validate
 
     with Console(stderr=True).status("validating…"):  # shown on a terminal only; large schedules take a second

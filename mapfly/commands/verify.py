@@ -36,8 +36,8 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from rich.console import Console
 
-    from compiler.bundle import read_bundle
     from compiler.recheck import recheck
+    from formats.bundle import read_bundle
     from uploader.pads import bundle_pads
 
     with Console(stderr=True).status("verifying…"):  # shown on a terminal only; large bundles take a second

@@ -1,4 +1,4 @@
-"""Flight evaluation on synthetic flights whose metrics are known in closed form."""
+"""FlownTrack evaluation on synthetic flights whose metrics are known in closed form."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.evaluate import Flight, Mission, best_and_worst, evaluate_flights, settle_time
+from analysis.evaluate import FlownTrack, Mission, best_and_worst, evaluate_flights, settle_time
 from analysis.reference import ScheduleIntent, TimeWarp
 from analysis.runs import read_log
-from mapf.errors import InputError, ModelError
-from mapf.model import Box, Scene
+from core.errors import InputError, ModelError
+from core.model import Box, Scene
 
 BODY = np.array([0.12, 0.12, 0.3])
 
@@ -27,14 +27,14 @@ def _missions() -> tuple[Mission, Mission]:
     )
 
 
-def _flights() -> tuple[Flight, Flight]:
+def _flights() -> tuple[FlownTrack, FlownTrack]:
     """A runs 0.1 m to the side (−y) of its line; B circles its point at 0.05 m radius."""
     t = np.linspace(-1, 5, 601)
     pa = np.stack([np.clip(t, 0, 4) / 2, np.full_like(t, -0.1), np.ones_like(t)], axis=1)
     va = np.stack([np.where((t > 0) & (t < 4), 0.5, 0.0), 0 * t, 0 * t], axis=1)
     ang = 2 * np.pi * t - np.pi / 2  # B is nearest A's line (y = 0.95) at t = 2, when A passes x = 1
     pb = np.stack([1 + 0.05 * np.cos(ang), 1 + 0.05 * np.sin(ang), np.ones_like(t)], axis=1)
-    return Flight("A", t, pa, va), Flight("B", t, pb)
+    return FlownTrack("A", t, pa, va), FlownTrack("B", t, pb)
 
 
 def test_metrics_of_known_flights() -> None:
@@ -69,7 +69,7 @@ def test_pooled_tracking_and_json() -> None:
 
 def test_a_collision_is_reported_unsafe() -> None:
     fa, fb = _flights()
-    fb = Flight("B", fa.t, fa.position + np.array([0, 0.1, 0.2]))
+    fb = FlownTrack("B", fa.t, fa.position + np.array([0, 0.1, 0.2]))
     m = evaluate_flights((fa, fb), _missions(), None, duration=4.0)
     assert m.min_separation == pytest.approx(np.linalg.norm([0, 0.1 / 0.24, 0.2 / 0.6]))
     assert not m.safe
@@ -87,7 +87,7 @@ def test_settle_time() -> None:
     assert settle_time(fa, goal, 4.5, 0.15) == pytest.approx(4 - 2 * np.sqrt(0.15**2 - 0.01), abs=0.011)
     assert settle_time(fa, np.array([9, 9, 9.0]), 4.5) is None
     # Landing after the horizon does not count; leaving the goal before it does.
-    landing = Flight("A", fa.t, np.where((fa.t > 4.6)[:, None], fa.position - np.array([0, 0, 0.5]), fa.position))
+    landing = FlownTrack("A", fa.t, np.where((fa.t > 4.6)[:, None], fa.position - np.array([0, 0, 0.5]), fa.position))
     assert settle_time(landing, goal, 4.5, 0.15) == pytest.approx(3.78, abs=0.011)
     assert settle_time(landing, goal, 4.8, 0.15) is None
 
@@ -95,7 +95,8 @@ def test_settle_time() -> None:
 def test_best_and_worst_across_runs() -> None:
     m1 = evaluate_flights(_flights(), _missions(), None, duration=4.0)
     fa, fb = _flights()
-    m2 = evaluate_flights((Flight("A", fa.t, fa.position - np.array([0, 0.2, 0])), fb), _missions(), None, duration=4.0)
+    shifted = FlownTrack("A", fa.t, fa.position - np.array([0, 0.2, 0]))
+    m2 = evaluate_flights((shifted, fb), _missions(), None, duration=4.0)
     bw = best_and_worst([("run1", m1), ("run2", m2)])
     assert (bw["best_avg"].run, bw["best_avg"].drone) in {("run1", "B"), ("run2", "B")}
     assert (bw["worst_avg"].run, bw["worst_avg"].drone) == ("run2", "A")

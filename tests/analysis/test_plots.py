@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from analysis.evaluate import Flight
+from analysis.evaluate import FlownTrack
 from analysis.plots import Track, animate_tracks, drone_colours, flight_figure, save_figure
-from mapf.model import Box, Scene
+from core.model import Box, Scene
 
 SCENE = Scene(Box(np.zeros(3), np.array([2.0, 2.0, 2.0])), (Box(np.array([0.5, 0.5, 0.9]), np.array([1.5, 1.5, 1.0])),))
 
@@ -20,7 +20,7 @@ def _tracks(flown: bool) -> list[Track]:
     for k in range(3):
         path = np.array([[0.4, 0.4 + 0.5 * k, 0.5], [1.6, 0.4 + 0.5 * k, 0.5], [1.6, 0.4 + 0.5 * k, 1.5]])
         planned = np.stack([np.interp(t, [0, 2, 4], path[:, a]) for a in range(3)], axis=1)
-        f = Flight(str(k), t, planned + 0.03) if flown else None
+        f = FlownTrack(str(k), t, planned + 0.03) if flown else None
         out.append(Track(str(k), path, t, planned, f, np.full(len(t), np.sqrt(3) * 0.03) if flown else None))
     return out
 

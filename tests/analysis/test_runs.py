@@ -11,11 +11,11 @@ from PIL import Image
 
 from analysis.runs import evaluate_run, load_run
 from analysis.show import animate, plot_bundle, plot_run
-from compiler.bundle import read_bundle, write_bundle
 from compiler.pipeline import compile_schedule
-from mapf.boox import read_schedule
-from mapf.errors import InputError
-from mapf.scene_file import load_scene
+from core.errors import InputError
+from formats.boox import read_schedule
+from formats.bundle import read_bundle
+from formats.scene import load_scene
 from mapf.validate import validate
 from mapfly.cli import main
 
@@ -34,7 +34,7 @@ def thesis():
 def run_dir(tmp_path_factory: pytest.TempPathFactory, thesis) -> Path:
     """A run folder: the linear bundle, and per drone a 50 Hz log of its trajectory shifted by OFFSET."""
     root = tmp_path_factory.mktemp("run")
-    write_bundle(compile_schedule(thesis, mode="linear"), root / "bundle")
+    compile_schedule(thesis, mode="linear").write(root / "bundle")
     bundle = read_bundle(root / "bundle")
     t = np.arange(-1.0, bundle.duration + 1.0, 0.02)
     drones = []

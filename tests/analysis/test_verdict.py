@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from analysis.verdict import judge_run
-from compiler.bundle import read_bundle, write_bundle
 from compiler.pipeline import compile_schedule
-from mapf.boox import read_schedule
-from mapf.scene_file import load_scene
+from formats.boox import read_schedule
+from formats.bundle import read_bundle
+from formats.scene import load_scene
 from mapfly.cli import main
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
@@ -23,7 +23,7 @@ def bundle_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The thesis' 4.1b schedule (two drones, spheres of 0.2 m: bodies touch at 0.4 m) as a linear bundle."""
     problem = load_scene(MAPS / "aviary_4_1b.yaml")
     root = tmp_path_factory.mktemp("bundle")
-    write_bundle(compile_schedule(read_schedule(MAPS / "thesis_4_1b.schedule", problem), mode="linear"),
+    compile_schedule(read_schedule(MAPS / "thesis_4_1b.schedule", problem), mode="linear").write(
                  root / "bundle")
     return root / "bundle"
 
@@ -115,17 +115,17 @@ def test_without_truth_the_estimate_counts_beyond_its_uncertainty(tmp_path: Path
 
 
 def test_a_clearance_crossing_names_the_box_the_moment_and_the_depth() -> None:
-    from analysis.evaluate import Flight, Mission, evaluate_flights
+    from analysis.evaluate import FlownTrack, Mission, evaluate_flights
     from analysis.reference import ScheduleIntent, TimeWarp
     from analysis.verdict import judge
-    from mapf.model import Box, Scene
+    from core.model import Box, Scene
 
     intent = ScheduleIntent(np.array([[0, 4, 0, 0, 1, 2, 0, 1.0]]), TimeWarp.identity(4.0))
     mission = Mission("A", intent, intent.path, np.array([2, 0, 1.0]), np.array([0.12, 0.12, 0.3]), 0.15)
     t = np.linspace(0, 4, 401)
     dip = np.stack([t / 2, np.zeros_like(t), 1.0 - 0.3 * np.exp(-((t - 3.0) / 0.2) ** 2)], axis=1)  # 0.7 m at t = 3
     scene = Scene(Box(np.full(3, -10.0), np.full(3, 10.0)), (Box(np.array([1.0, -1, 0]), np.array([2.0, 1, 0.6])),))
-    flown = evaluate_flights((Flight("A", t, dip),), (mission,), scene, 4.0, uncertainty=0.02)
+    flown = evaluate_flights((FlownTrack("A", t, dip),), (mission,), scene, 4.0, uncertainty=0.02)
     assert flown.closest_obstacle is not None
     assert flown.closest_obstacle.what == "A and box 1 ((1, -1, 0)–(2, 1, 0.6))"
     assert flown.closest_obstacle.time == pytest.approx(3.0)

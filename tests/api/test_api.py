@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import mapfly
-from mapf.errors import InputError
+from core.errors import InputError
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
 
@@ -20,7 +20,7 @@ def test_thesis_scenario_plans_compiles_and_flies_on_its_trajectory(tmp_path: Pa
     bundle = mapfly.compile(planned.schedule, tmp_path / "bundle")
     assert (bundle / "manifest.json").is_file()
     flown, t_start = mapfly.simulate(bundle, noise=0.0)
-    from compiler.bundle import read_bundle
+    from formats.bundle import read_bundle
 
     b = read_bundle(bundle)
     during = (flown.t >= t_start) & (flown.t <= t_start + b.duration)

@@ -25,7 +25,7 @@ def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture()
 def run_dir(tmp_path: Path, bundle: Path) -> Path:
     """A run folder of two drones that flew the bundle exactly (logs sampled from their trajectories)."""
-    from compiler.bundle import read_bundle
+    from formats.bundle import read_bundle
 
     root = tmp_path / "run"
     shutil.copytree(bundle, root / "bundle")

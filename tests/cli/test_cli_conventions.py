@@ -41,7 +41,7 @@ def test_help_lists_the_commands_own_exit_codes(capsys: pytest.CaptureFixture[st
 @pytest.mark.parametrize(("error", "code"), [
     ("mapf.planning:PlanningError", exitcodes.INVALID),
     ("compiler.errors:InfeasibleError", exitcodes.INFEASIBLE),
-    ("mapf.errors:ModelError", exitcodes.BAD_INPUT),
+    ("core.errors:ModelError", exitcodes.BAD_INPUT),
 ])
 def test_an_escaping_mapfly_error_is_one_line_and_its_code(capsys: pytest.CaptureFixture[str],
                                                            monkeypatch: pytest.MonkeyPatch, error: str,
@@ -103,8 +103,8 @@ def test_plan_makes_a_missing_output_folder(capsys: pytest.CaptureFixture[str], 
 
 
 def test_atomic_write_into_an_unwritable_place_is_an_input_error(tmp_path: Path) -> None:
-    from mapf.boox import atomic_write_text
-    from mapf.errors import InputError
+    from core.errors import InputError
+    from core.files import atomic_write_text
 
     (tmp_path / "taken").mkdir()
     with pytest.raises(InputError, match="is a folder") as exc:

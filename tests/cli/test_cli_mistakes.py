@@ -191,7 +191,7 @@ def test_a_speed_above_vmax_is_planned_with_a_warning(capsys: pytest.CaptureFixt
 
 
 def test_yaml_exponent_without_a_dot_is_a_number(tmp_path: Path) -> None:
-    from mapf.scene_file import load_scene
+    from formats.scene import load_scene
 
     scene = _scene(tmp_path, f"roadmap: {{mapR: {MAPS / 'aviary_4_1b.mapR'}}}\nlimits: {{vmax: 2e0, amax: 3E+0}}\n"
                    "agents:\n  - {start: 0, goal: 7, speed: 5e-1}\n")
@@ -239,7 +239,7 @@ def test_sim_places_drones_below_a_bundles_starts_and_names_faults_like_go(
 def test_sim_bundle_positions_are_the_floor_below_the_starts(bundle: Path) -> None:
     import argparse
 
-    from compiler.bundle import read_bundle
+    from formats.bundle import read_bundle
     from mapfly.commands.sim import _positions
 
     args = argparse.Namespace(bundle=str(bundle), scene=None, positions=None, drones=None)
@@ -259,8 +259,8 @@ def test_a_start_inside_a_box_names_the_box(capsys: pytest.CaptureFixture[str], 
 
 
 def test_near_snaps_a_row_of_drones_to_free_vertices(tmp_path: Path) -> None:
+    from formats.scene import load_scene
     from mapf.planning import unsolvable_reason
-    from mapf.scene_file import load_scene
 
     rows = "\n".join(f"  - {{start: {{near: [{0.1 * k}, 0.1, 0.5]}}, goal: {{near: [2.9, {2.9 - 0.1 * k}, 1.5]}}}}"
                      for k in range(4))
@@ -285,7 +285,7 @@ def test_go_help_names_the_simulators_default(capsys: pytest.CaptureFixture[str]
 def test_help_quotes_agree_with_their_sources() -> None:
     from analysis.runs import DEFAULT_UNCERTAINTY
     from compiler.pipeline import DEFAULT_TUBE
-    from mapf.model import MAX_MARGIN
+    from core.model import MAX_MARGIN
     from mapf.validate import DIST_TOL
     from mapfly.commands import _defaults, validate
     from sim.localisation import DEFAULT_LOCALISATION, PRESETS
@@ -323,7 +323,7 @@ def test_eval_text_names_the_closest_pair_the_cut_and_only_printed_columns(capsy
 
 def test_demo_replaces_its_own_earlier_run_but_nothing_else(tmp_path: Path) -> None:
     """`make demo` twice: the second demo replaces the run folder the first left, not a folder it did not write."""
-    from mapf.errors import InputError
+    from core.errors import InputError
     from mapfly.commands.demo import _clear_previous_run
 
     earlier = tmp_path / "run"

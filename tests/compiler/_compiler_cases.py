@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mapf.model import CRAZYFLIE_BODY, Action, Agent, Box, Problem, Roadmap, Scene, Schedule
+from core.model import CRAZYFLIE_BODY, Action, Agent, Box, Problem, Roadmap, Scene, Schedule
 
 
 def grid_roadmap(nx: int, ny: int, spacing: float = 1.0, z: float = 1.0) -> Roadmap:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from _compiler_cases import crossing
 
-from mapf.model import Schedule
+from core.model import Schedule
 
 
 @pytest.fixture

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from compiler.bundle import read_bundle
+from formats.bundle import read_bundle
 from mapfly.cli import main
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
@@ -24,8 +24,8 @@ def test_compile_json_and_bundle(tmp_path, capsys) -> None:
     b = read_bundle(out)
     import hashlib
 
-    assert b.manifest["schedule_sha256"] == hashlib.sha256(Path(SCHEDULE).read_text().encode()).hexdigest()
-    assert b.manifest["mode"] == "smooth" and b.manifest["margins"]["min_separation"] >= 0.99
+    assert b.manifest.schedule_sha256 == hashlib.sha256(Path(SCHEDULE).read_text().encode()).hexdigest()
+    assert b.manifest.mode == "smooth" and b.manifest.margins.min_separation >= 0.99
 
 
 def test_compile_bare_map_uses_a_tube(tmp_path, capsys) -> None:
@@ -33,7 +33,7 @@ def test_compile_bare_map_uses_a_tube(tmp_path, capsys) -> None:
     args = ["compile", "--map", str(MAPS / "aviary_4_1b.mapR"), "--agents", str(MAPS / "thesis_4_1b.kruR"), SCHEDULE]
     assert main([*args, "-o", str(out), "--mode", "linear"]) == 0
     assert "tube 0.1 m" in capsys.readouterr().out
-    assert read_bundle(out).manifest["tube"] == 0.1
+    assert read_bundle(out).manifest.tube == 0.1
 
 
 def test_bad_input_is_exit_2(tmp_path, capsys) -> None:
@@ -90,7 +90,7 @@ def test_margin_on_the_command_line(tmp_path, capsys) -> None:
     assert main([*bare, "-o", str(tmp_path / "ok"), "--margin", "0.01"]) == 0
     out = capsys.readouterr().out
     assert "margins (asked 0.01 m)" in out and "m outside the envelopes" in out and "-0.000" not in out
-    assert read_bundle(tmp_path / "ok").manifest["margins"]["separation_margin_m"] >= 0.01 - 1e-3
+    assert read_bundle(tmp_path / "ok").manifest.margins.separation_margin_m >= 0.01 - 1e-3
     assert main([*bare, "-o", str(tmp_path / "no"), "--margin", "0.1"]) == 5
     err = capsys.readouterr().err
     assert "drones 1 and 2 come within 0.02" in err and "plan --margin 0.1" in err

@@ -9,18 +9,19 @@ import numpy as np
 import pytest
 from _compiler_cases import crossing
 
-from compiler import InfeasibleError, bezier, compile_schedule, smooth
+from compiler import InfeasibleError, compile_schedule, smooth
 from compiler.constraints import Continuity, Corridor, Halfspaces, Relative, Rest
 from compiler.corridor import corridors
 from compiler.grid import step_grid
 from compiler.layout import coarsest
 from compiler.relative import pair_radii, relative_units
-from compiler.trajectory import Trajectory
 from compiler.verify import verify
-from mapf.boox import read_schedule
-from mapf.errors import InputError
-from mapf.model import CRAZYFLIE_BODY, Limits
-from mapf.scene_file import load_scene
+from core import bezier
+from core.errors import InputError
+from core.model import CRAZYFLIE_BODY, Limits
+from core.trajectory import Trajectory
+from formats.boox import read_schedule
+from formats.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -163,7 +164,7 @@ def test_verifier_fails_a_velocity_jump_at_a_joint() -> None:
 
 def test_the_library_and_the_file_compile_the_same_flight() -> None:
     """An in-memory plan and its boOX file (1 ms rounding) are one schedule to the compiler."""
-    from mapf.boox import format_schedule, parse_schedule
+    from formats.boox import format_schedule, parse_schedule
     from mapf.planning import plan
 
     pb = load_scene(ROOT / "maps" / "aviary_4_1c.yaml")
@@ -177,7 +178,7 @@ def test_the_library_and_the_file_compile_the_same_flight() -> None:
 def test_verifier_keeps_the_margin_itself() -> None:
     """Two hovering drones 0.30 m apart (envelope 0.24 m) and 0.20 m from a wall (obstacle radius 0.15 m): fine
     without a margin, refused with 0.1 m — by the verifier alone, whatever the QP did."""
-    from mapf.model import Box, Scene
+    from core.model import Box, Scene
 
     def hold(x: float) -> Trajectory:
         c = np.zeros((1, 4, 8))

@@ -46,7 +46,7 @@ def test_segment_box_closest_points(v: list[float]) -> None:
 def test_verifier_separation_is_exact_against_brute_force() -> None:
     """The chunk screening must not change the minimum: compare with every pair at every sample."""
     from compiler.verify import _separation
-    from mapf.validate import separation_radii
+    from core.bodies import separation_radii
 
     rng = np.random.default_rng(11)
     n, t = 12, 1000

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from compiler import compile_schedule
-from compiler.bundle import read_bundle, write_bundle
-from compiler.trajectory import Trajectory
-from mapf.errors import InputError
-from mapf.model import Limits
+from core.errors import InputError
+from core.model import Limits
+from formats.bundle import read_bundle
+from formats.crazyswarm_csv import read_trajectory
 
 
 def test_linear_follows_the_schedule(crossing_schedule) -> None:
@@ -37,26 +37,26 @@ def test_linear_stretches_to_the_speed_limit(crossing_schedule) -> None:
 
 def test_bundle_round_trip(crossing_schedule, tmp_path) -> None:
     r = compile_schedule(crossing_schedule, mode="linear")
-    path = write_bundle(r, tmp_path / "b")
+    path = r.write(tmp_path / "b")
     b = read_bundle(path)
     assert [d.name for d in b.drones] == ["1", "2"]
     assert b.duration == pytest.approx(r.duration)
-    assert b.manifest["mode"] == "linear" and b.manifest["tube"] is None
-    assert b.manifest["drones"][0]["csv"] == "1.csv"
+    assert b.manifest.mode == "linear" and b.manifest.tube is None
+    assert b.raw["drones"][0]["csv"] == "1.csv" and b.manifest.file_names()[0] == ("1.csv", "1.bin")
     for d, rd in zip(b.drones, r.drones, strict=True):
         assert d.data == rd.data and d.format == "poly4d"
         assert np.array_equal(d.trajectory.coeffs, rd.trajectory.coeffs)
-        assert np.allclose(Trajectory.from_csv(path / f"{d.name}.csv").coeffs, d.trajectory.coeffs)
+        assert np.allclose(read_trajectory(path / f"{d.name}.csv").coeffs, d.trajectory.coeffs)
         assert d.schedule.shape[1] == 8
     assert b.scene is not None and b.scene.arena.hi.tolist() == [2.5, 2.5, 2.0]
     # rewriting replaces atomically and leaves no temporary folders
-    write_bundle(r, path)
+    r.write(path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["b"]
     assert read_bundle(path).sha256 == b.sha256
 
 
 def test_bad_bundles_name_the_file(crossing_schedule, tmp_path) -> None:
-    path = write_bundle(compile_schedule(crossing_schedule, mode="linear"), tmp_path / "b")
+    path = compile_schedule(crossing_schedule, mode="linear").write(tmp_path / "b")
     (path / "2.bin").write_bytes((path / "2.bin").read_bytes()[:-4])
     with pytest.raises(InputError, match=r"2\.bin"):
         read_bundle(path)

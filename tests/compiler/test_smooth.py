@@ -10,12 +10,12 @@ from _compiler_cases import crossing, grid_roadmap
 
 from compiler import InfeasibleError, compile_schedule
 from compiler.budget import pack
-from compiler.trajectory import Trajectory
 from compiler.verify import verify
-from mapf.boox import read_schedule
-from mapf.errors import InputError
-from mapf.model import CRAZYFLIE_BODY, Action, Agent, Box, Limits, Problem, Scene, Schedule
-from mapf.scene_file import load_scene
+from core.errors import InputError
+from core.model import CRAZYFLIE_BODY, Action, Agent, Box, Limits, Problem, Scene, Schedule
+from core.trajectory import Trajectory
+from formats.boox import read_schedule
+from formats.scene import load_scene
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
 

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from compiler import bezier
-from compiler.trajectory import POLY4D_BYTES, Trajectory
-from mapf.errors import InputError, ModelError
+from core import bezier
+from core.errors import InputError, ModelError
+from core.trajectory import POLY4D_BYTES, Trajectory
 
 
 def chained(rng: np.random.Generator, k: int, durations: np.ndarray) -> Trajectory:
@@ -129,17 +129,17 @@ def test_compressed_rejects_sub_millisecond_durations() -> None:
 
 
 def test_csv_round_trip_and_bad_rows(tmp_path) -> None:
-    from compiler import csvio
+    from formats import crazyswarm_csv
 
     tr = chained(np.random.default_rng(9), 3, np.array([0.5, 1.0, 0.75]))
     p = tmp_path / "t.csv"
-    p.write_text(csvio.format_rows(tr.to_csv_rows()))
-    back = Trajectory.from_csv(p)
+    p.write_text(crazyswarm_csv.format_trajectory(tr))
+    back = crazyswarm_csv.read_trajectory(p)
     assert np.array_equal(back.coeffs, tr.coeffs) and np.array_equal(back.durations, tr.durations)
     lines = p.read_text().splitlines()
     p.write_text("\n".join([*lines[:2], "1.0,2.0,x", *lines[2:]]))
     with pytest.raises(InputError, match=r"t\.csv:3: expected 33"):
-        Trajectory.from_csv(p)
+        crazyswarm_csv.read_trajectory(p)
     p.write_text("duration,a,b\n")
     with pytest.raises(InputError, match=r"t\.csv:1:"):
-        Trajectory.from_csv(p)
+        crazyswarm_csv.read_trajectory(p)

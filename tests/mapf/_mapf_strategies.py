@@ -7,7 +7,7 @@ import math
 import numpy as np
 from hypothesis import strategies as st
 
-from mapf.model import Action, Agent, Body, Problem, Roadmap, Schedule
+from core.model import Action, Agent, Body, Problem, Roadmap, Schedule
 
 coord = st.integers(-3000, 3000).map(lambda k: k / 1000)
 

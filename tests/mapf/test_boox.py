@@ -10,7 +10,9 @@ from _mapf_strategies import roadmaps, schedules
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mapf.boox import (
+from core.errors import InputError, ModelError
+from core.model import Action, Agent, Body, Problem, Roadmap, Schedule
+from formats.boox import (
     DEFAULT_Z,
     format_agents,
     format_map,
@@ -25,8 +27,6 @@ from mapf.boox import (
     write_map,
     write_schedule,
 )
-from mapf.errors import InputError, ModelError
-from mapf.model import Action, Agent, Body, Problem, Roadmap, Schedule
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "boox"
 MAPS = Path(__file__).resolve().parents[2] / "maps"

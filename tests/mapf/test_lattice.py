@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mapf.boox import read_map
-from mapf.errors import ModelError
+from core.errors import ModelError
+from core.model import Box, Scene
+from formats.boox import read_map
 from mapf.lattice import lattice_roadmap, segment_box_distance
-from mapf.model import Box, Scene
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
 small = st.integers(-2000, 2000).map(lambda k: k / 1000)

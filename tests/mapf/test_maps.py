@@ -9,9 +9,9 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from mapf.boox import load_problem, read_map, read_schedule
-from mapf.model import CRAZYFLIE_BODY, Problem
-from mapf.scene_file import load_scene
+from core.model import CRAZYFLIE_BODY, Problem
+from formats.boox import load_problem, read_map, read_schedule
+from formats.scene import load_scene
 from mapf.validate import validate
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"

@@ -10,9 +10,9 @@ from _mapf_strategies import bodies, roadmaps
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mapf.errors import InputError
-from mapf.model import CRAZYFLIE_BODY, CRAZYFLIE_OBSTACLE_RADIUS, Agent, Box, Limits, Problem, Roadmap, Scene
-from mapf.scene_file import DEFAULT_SPEED, dump_scene, format_scene, load_scene, parse_scene
+from core.errors import InputError
+from core.model import CRAZYFLIE_BODY, CRAZYFLIE_OBSTACLE_RADIUS, Agent, Box, Limits, Problem, Roadmap, Scene
+from formats.scene import DEFAULT_SPEED, dump_scene, format_scene, load_scene, parse_scene
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "boox"
 

@@ -9,9 +9,10 @@ import pytest
 from _mapf_strategies import schedules
 from hypothesis import given, settings
 
-from mapf.boox import load_problem, parse_schedule, read_schedule
-from mapf.model import Action, Agent, Body, Problem, Roadmap, Schedule
-from mapf.validate import DIST_TOL, find_collisions, separation_radii, validate
+from core.bodies import separation_radii
+from core.model import Action, Agent, Body, Problem, Roadmap, Schedule
+from formats.boox import load_problem, parse_schedule, read_schedule
+from mapf.validate import DIST_TOL, find_collisions, validate
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "boox"
 MAPS = Path(__file__).resolve().parents[2] / "maps"

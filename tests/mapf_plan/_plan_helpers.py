@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mapf.model import Agent, Body, Problem, Roadmap
+from core.model import Agent, Body, Problem, Roadmap
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "boox"
 MAPS = Path(__file__).resolve().parents[2] / "maps"

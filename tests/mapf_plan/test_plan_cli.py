@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 from _plan_helpers import DATA, MAPS
 
-from mapf.boox import load_problem, read_schedule
-from mapf.scene_file import load_scene
+from formats.boox import load_problem, read_schedule
+from formats.scene import load_scene
 from mapf.validate import validate
 from mapfly.cli import main
 

@@ -12,8 +12,8 @@ from _plan_helpers import grid_roadmap, problem
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from core.model import CRAZYFLIE_BODY, Action, Body, Problem, Schedule
 from mapf.mdd import RoadmapGraph
-from mapf.model import CRAZYFLIE_BODY, Action, Body, Problem, Schedule
 from mapf.planning import plan, unsolvable_reason
 from mapf.validate import find_collisions, validate
 

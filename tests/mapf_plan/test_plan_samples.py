@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from _plan_helpers import DATA, MAPS, grid_roadmap, problem
 
-from mapf.boox import format_schedule, load_problem, parse_schedule, read_schedule
-from mapf.errors import InputError
-from mapf.model import CRAZYFLIE_BODY, Body
+from core.errors import InputError
+from core.model import CRAZYFLIE_BODY, Body
+from formats.boox import format_schedule, load_problem, parse_schedule, read_schedule
 from mapf.planning import plan
 from mapf.validate import validate
 
@@ -50,7 +50,7 @@ def test_swap_in_a_corridor_with_a_side_pocket() -> None:
     """Two agents swap ends of a 1 m corridor with one pocket: one must step aside and wait (makespan > free)."""
     #  0 - 1 - 2 - 3 - 4 ; pocket 5 above vertex 2
     rm_pos = np.array([[0, 0, 1], [1, 0, 1], [2, 0, 1], [3, 0, 1], [4, 0, 1], [2, 1, 1]], dtype=float)
-    from mapf.model import Roadmap
+    from core.model import Roadmap
 
     rm = Roadmap(rm_pos, np.array([[0, 1], [1, 2], [2, 3], [3, 4], [2, 5]]))
     pb = problem(rm, [(0, 4), (4, 0)], Body.sphere(0.3))
@@ -115,7 +115,7 @@ def test_agent_already_at_goal_and_single_agent() -> None:
 @pytest.mark.parametrize("algorithm", ["smtcbsr", "prioritized"])
 def test_aviary_3d_scene_with_crazyflie_ellipsoids(algorithm: str) -> None:
     """The 3D aviary mission (six Crazyflies, a pillar and a duct): both planners, exact validation."""
-    from mapf.scene_file import load_scene
+    from formats.scene import load_scene
 
     pb = load_scene(MAPS / "aviary_3d.yaml")
     res = plan(pb, algorithm, timeout=60)
@@ -125,7 +125,7 @@ def test_aviary_3d_scene_with_crazyflie_ellipsoids(algorithm: str) -> None:
 
 
 def test_prioritized_hall_twenty_drones() -> None:
-    from mapf.scene_file import load_scene
+    from formats.scene import load_scene
 
     pb = load_scene(MAPS / "hall_3d.yaml")
     res = plan(pb, "prioritized", timeout=60)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from mapf.scene_file import load_scene
+from formats.scene import load_scene
 from sim.server import find_free_base_port
 
 pytestmark = pytest.mark.timeout(60)

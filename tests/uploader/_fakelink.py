@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from compiler.trajectory import Trajectory
-from mapf.model import Scene
+from core.model import Scene
+from core.trajectory import Trajectory
 from uploader.errors import LinkError
 from uploader.flight import FlightOptions
 from uploader.pads import bundle_pads

@@ -18,12 +18,12 @@ from pathlib import Path
 import pytest
 
 from compiler import compile_schedule
-from compiler.bundle import seal, write_bundle
-from compiler.trajectory import Trajectory
-from mapf.boox import read_schedule
-from mapf.model import Problem
+from core.model import Problem
+from core.trajectory import Trajectory
+from formats.boox import read_schedule
+from formats.bundle import seal
+from formats.scene import load_scene
 from mapf.planning import plan
-from mapf.scene_file import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
 MAPS = ROOT / "maps"
@@ -33,7 +33,7 @@ DATA = Path(__file__).resolve().parent / "data"
 def _compile(problem: Problem, folder: Path) -> Path:
     result = plan(problem)
     assert result.schedule is not None, result.status
-    return write_bundle(compile_schedule(result.schedule, mode="linear"), folder)
+    return compile_schedule(result.schedule, mode="linear").write(folder)
 
 
 def _compressed(bundle: Path) -> Path:
@@ -67,6 +67,6 @@ def bundles(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         "thesis4": _compile(_shifted(thesis_b, [0, 1, 2, 5, 8, 7, 6], 4, 2), out / "thesis4"),
         "thesis8": _compressed(_compile(_shifted(thesis_a, [0, 1, 2, 5, 8, 7, 6, 3], 8, 1), out / "thesis8")),
         "aviary4": _compile(Problem(aviary.roadmap, aviary.agents[:4], aviary.scene, aviary.limits), out / "aviary4"),
-        "aviary8": write_bundle(compile_schedule(read_schedule(DATA / "aviary_3d_8.schedule", aviary8), mode="linear"),
+        "aviary8": compile_schedule(read_schedule(DATA / "aviary_3d_8.schedule", aviary8), mode="linear").write(
                                 out / "aviary8"),
     }

@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 
 from compiler import compile_schedule
-from compiler.bundle import read_bundle, seal, write_bundle
 from compiler.recheck import recheck
-from mapf.boox import load_problem, read_schedule
-from mapf.errors import InputError
+from core.errors import InputError
+from formats.boox import load_problem, read_schedule
+from formats.bundle import read_bundle, seal
 from mapfly import exitcodes
 from mapfly.cli import main
 
@@ -121,6 +121,6 @@ def test_a_tube_mode_bundle_is_rechecked_in_its_tube(tmp_path) -> None:
     problem = load_problem(maps / "aviary_4_1b.mapR", maps / "thesis_4_1b.kruR")
     result = compile_schedule(read_schedule(maps / "thesis_4_1b.schedule", problem))
     assert result.tube is not None and result.verification.max_tube is not None
-    folder = write_bundle(result, tmp_path / "tube")
+    folder = result.write(tmp_path / "tube")
     again = recheck(read_bundle(folder)).verification
     assert again.ok and again.max_tube == pytest.approx(result.verification.max_tube, abs=1e-6)

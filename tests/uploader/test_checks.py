@@ -8,13 +8,13 @@ import time
 import numpy as np
 import pytest
 
-from mapf.errors import InputError
+from core.errors import InputError
 from uploader import preflight as pf
 from uploader.flight import FlightOptions
 from uploader.runlog import FLUSH_S, RunFolder, StateLog, write_json_atomic
 from uploader.timing import TIMESTAMP_MODULUS, DroneClock, sleep_until
 
-LIM = pf.Limits()
+LIM = pf.PreflightLimits()
 
 
 def _health(var: float, volts: float, k: int = 10) -> np.ndarray:
@@ -66,7 +66,7 @@ def test_flight_problems_in_order_of_urgency() -> None:
 
 def test_limits_and_options_reject_nonsense() -> None:
     with pytest.raises(ValueError):
-        pf.Limits(start_tolerance=0)
+        pf.PreflightLimits(start_tolerance=0)
     with pytest.raises(ValueError, match=r"1\.\.100 Hz"):
         FlightOptions(log_rate=500)
     assert FlightOptions(log_rate=100).log_period_ms == 10

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from _fakelink import FAST, FakeBundle, FakeSwarm
 
-from mapf.model import Box, Scene
-from mapf.validate import separation_radii
+from core.bodies import separation_radii
+from core.model import Box, Scene
 from uploader import Flight, FlightError, Phase, PreflightError
 from uploader.flight import FAILED, INTERRUPTED, LANDED, OK
 from uploader.pads import plan_pads

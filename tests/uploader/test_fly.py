@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from compiler import compile_schedule
-from compiler.bundle import read_bundle, write_bundle
-from compiler.trajectory import Trajectory
+from core.bodies import separation_radii
+from core.trajectory import Trajectory
+from formats.bundle import read_bundle
+from formats.scene import load_scene
 from mapf.planning import plan
-from mapf.scene_file import load_scene
-from mapf.validate import separation_radii
 from mapfly import exitcodes
 from mapfly.cli import main
 from sim.faults import Faults
@@ -157,8 +157,9 @@ def test_oversize_trajectory_is_refused_before_upload(bundles) -> None:
     bundle = read_bundle(bundles["thesis4"])
     d0 = bundle.drones[0]
     long = Trajectory(np.repeat(d0.trajectory.coeffs[:1], 32, axis=0), np.full(32, 0.5))
-    big = dataclasses.replace(d0, data=long.poly4d_bytes(), n_pieces=32, trajectory=long)
-    oversize = dataclasses.replace(bundle, drones=(big, *bundle.drones[1:]))
+    big = dataclasses.replace(d0, data=long.poly4d_bytes(), trajectory=long)
+    manifest = dataclasses.replace(bundle.manifest, drones=(big, *bundle.drones[1:]))
+    oversize = dataclasses.replace(bundle, manifest=manifest)
     with simulate(bundle, noise=0.0) as sim, Flight(oversize, sim.uris, QUICK) as flight:
         flight.connect()
         with pytest.raises(PreflightError, match="drone 1: trajectory of 4224 bytes does not fit") as info:
@@ -323,7 +324,7 @@ def _stacked_bundle(tmp_path: Path) -> Path:
     (tmp_path / "stacked.yaml").write_text(STACKED)
     result = plan(load_scene(tmp_path / "stacked.yaml"))
     assert result.schedule is not None
-    return write_bundle(compile_schedule(result.schedule, mode="linear"), tmp_path / "bundle")
+    return compile_schedule(result.schedule, mode="linear").write(tmp_path / "bundle")
 
 
 def test_stacked_starts_fly_apart_from_motors_on_to_off(tmp_path) -> None:

@@ -7,7 +7,7 @@ import shutil
 
 import pytest
 
-from compiler.bundle import read_bundle
+from formats.bundle import read_bundle
 from mapfly import exitcodes
 from mapfly.cli import main
 from uploader.simlink import simulate

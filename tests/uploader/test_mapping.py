@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from mapf.errors import InputError
+from core.errors import InputError
 from uploader.mapping import check_uri, load_crazyflies, map_by_name, map_by_order
 
 CRAZYFLIES = """\

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from enum import StrEnum
 from math import factorial
-from pathlib import Path
 
 import numpy as np
 
-from compiler import bezier, csvio
-from mapf.errors import InputError, ModelError
+from core import bezier
+from core.errors import ModelError
 
 POLY4D_FLOATS = 33
 POLY4D_BYTES = 4 * POLY4D_FLOATS
@@ -28,9 +28,40 @@ MM = 1000.0
 DECIDEG = 1800.0 / np.pi  # stored yaw unit: 0.1 degree
 _COUNTS = (0, 1, 3, 7)
 _SIZE = bezier.SIZE
-_POW = np.arange(_SIZE)
 # _FALL[d, k] = k! / (k - d)! for k >= d: factor of t^(k-d) in the d-th derivative of t^k.
 _FALL = np.array([[factorial(k) / factorial(k - d) if k >= d else 0.0 for k in range(_SIZE)] for d in range(5)])
+
+
+class TrajectoryFormat(StrEnum):
+    """How a trajectory is stored in the drone's memory (the firmware's two layouts)."""
+
+    POLY4D = "poly4d"
+    COMPRESSED = "compressed"
+
+
+class Mode(StrEnum):
+    """How a schedule became trajectories: smoothed (QP + time warp) or the schedule's own straight segments."""
+
+    SMOOTH = "smooth"
+    LINEAR = "linear"
+
+
+def _powers(tau: np.ndarray) -> np.ndarray:
+    """(n, 8): tau^0 … tau^7 of local times tau (n,)."""
+    return np.cumprod(np.concatenate([np.ones((len(tau), 1)), np.repeat(tau[:, None], _SIZE - 1, axis=1)], axis=1),
+                      axis=1)
+
+
+def _derivative_rows(powers: np.ndarray, order: int) -> np.ndarray:
+    """(n, 8): the power basis' `order`-th derivative from `_powers` rows (coefficient rows dot it give the value)."""
+    rows = np.zeros_like(powers)
+    rows[:, order:] = _FALL[order, order:] * powers[:, : _SIZE - order]
+    return rows
+
+
+def power_basis(tau: np.ndarray, order: int) -> np.ndarray:
+    """(n, 8): the `order`-th derivative (0..4) of the power basis t^0 … t^7 at local times tau (n,)."""
+    return _derivative_rows(_powers(np.asarray(tau, dtype=float)), order)
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,15 +122,12 @@ class Trajectory:
         starts = self.starts
         k = np.clip(np.searchsorted(starts, ts, side="right") - 1, 0, self.n_pieces - 1)
         tau = np.clip(ts - starts[k], 0.0, self.durations[k])
-        powers = np.cumprod(np.concatenate([np.ones((len(ts), 1)), np.repeat(tau[:, None], _SIZE - 1, axis=1)],
-                                           axis=1), axis=1)  # (n, 8): tau^0 … tau^7
+        powers = _powers(tau)
         coeffs = self.coeffs[k, :axes]
         outside = (ts < 0) | (ts > starts[-1])
         out = []
         for order in orders:
-            basis = np.zeros_like(powers)
-            basis[:, order:] = _FALL[order, order:] * powers[:, : _SIZE - order]
-            value = np.einsum("nak,nk->na", coeffs, basis)
+            value = np.einsum("nak,nk->na", coeffs, _derivative_rows(powers, order))
             if order > 0:
                 value[outside] = 0.0
             out.append(value)
@@ -199,22 +227,6 @@ class Trajectory:
         if not ctrls:
             raise ModelError("compressed: no segments")
         return cls.from_bezier(np.array(ctrls), np.array(durations))
-
-    # CSV ---------------------------------------------------------------------------------------------------
-    def to_csv_rows(self) -> np.ndarray:
-        """Crazyswarm CSV rows (k, 33): duration, then x^0..x^7, y^0.., z^0.., yaw^0.."""
-        return np.concatenate([self.durations[:, None], self.coeffs.reshape(self.n_pieces, 32)], axis=1)
-
-    @classmethod
-    def from_csv(cls, path: str | Path) -> Trajectory:
-        """Read a Crazyswarm trajectory CSV; bad content raises InputError with file and line."""
-        p = Path(path)
-        try:
-            text = p.read_text()
-        except OSError as exc:
-            raise InputError(f"cannot read: {exc.strerror}", str(p)) from None
-        rows = csvio.parse_rows(text, str(p))
-        return cls(rows[:, 1:].reshape(len(rows), 4, _SIZE), rows[:, 0])
 
 
 def _elevate(points: np.ndarray) -> np.ndarray:

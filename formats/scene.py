@@ -14,7 +14,7 @@ defaults: {speed: 0.5, body: crazyflie | {radius: r} | {ellipsoid: [rx, ry, rz]}
 agents: [{name: cf1, start: 0 | [x, y, z] | {near: [x, y, z]}, goal: ..., speed?, body?, obstacle_radius?, uri?}]
 agents_file: agents.kruR                     # instead of agents: boOX kruhobots on this roadmap
 ```
-Without defaults an agent is a Crazyflie (mapf.model.CRAZYFLIE_BODY) at DEFAULT_SPEED (0.5 m/s); its obstacle
+Without defaults an agent is a Crazyflie (core.model.CRAZYFLIE_BODY) at DEFAULT_SPEED (0.5 m/s); its obstacle
 radius is its own, else the defaults', else a sphere body's radius (CRAZYFLIE_OBSTACLE_RADIUS for an ellipsoid).
 `margin` (m, default DEFAULT_MARGIN) is kept beyond every pair's envelope and every obstacle radius by the plan
 and the compiled flight; with `agents_file` (boOX kruhobots: radius = envelope) it is 0.
@@ -44,10 +44,9 @@ import yaml
 from yaml.constructor import SafeConstructor
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
-from mapf.boox import DEFAULT_Z, atomic_write_text, parse_agents, parse_map, read_text
-from mapf.errors import InputError, ModelError
-from mapf.lattice import CLEARANCE_EPS, lattice_roadmap, segments_clear
-from mapf.model import (
+from core.errors import InputError, ModelError
+from core.files import atomic_write_text, read_text
+from core.model import (
     CRAZYFLIE_BODY,
     CRAZYFLIE_OBSTACLE_RADIUS,
     MAX_MARGIN,
@@ -59,6 +58,8 @@ from mapf.model import (
     Roadmap,
     Scene,
 )
+from formats.boox import DEFAULT_Z, parse_agents, parse_map
+from mapf.lattice import CLEARANCE_EPS, lattice_roadmap, segments_clear
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
-from mapf.errors import InputError
+from core.errors import InputError
+from core.files import read_text
+from core.trajectory import Trajectory
 
 AXES = ("x", "y", "z", "yaw")
 HEADER = ["duration"] + [f"{a}^{j}" for a in AXES for j in range(8)]
@@ -38,3 +42,15 @@ def parse_rows(text: str, file: str) -> np.ndarray:
     if not rows:
         raise InputError("expected at least one piece", file, len(lines))
     return np.array(rows)
+
+
+def format_trajectory(trajectory: Trajectory) -> str:
+    """The CSV text of a trajectory: its pieces' durations and power-basis coefficients, as Crazyswarm writes."""
+    k = trajectory.n_pieces
+    return format_rows(np.concatenate([trajectory.durations[:, None], trajectory.coeffs.reshape(k, 32)], axis=1))
+
+
+def read_trajectory(path: str | Path) -> Trajectory:
+    """Read a Crazyswarm trajectory CSV; bad content raises InputError with file and line."""
+    rows = parse_rows(read_text(path), str(path))
+    return Trajectory(rows[:, 1:].reshape(len(rows), 4, 8), rows[:, 0])

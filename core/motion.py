@@ -1,7 +1,7 @@
 """Closed-form proximity of agents moving linearly in time, and how long one of them must delay to stay clear.
 
 A motion is a segment p(t) = p0 + v·(t − t0) on [t0, t1] (a wait when v = 0; t1 may be inf for staying at a goal).
-Distances are normalised by the pair's separation radii (1.0 = touching), as in `mapf.validate`.
+Distances are normalised by the pair's separation radii (1.0 = touching), as in `core.bodies`.
 These are the primitives both planners use to turn collisions into delays (wait times, safe departure times).
 """
 
@@ -23,13 +23,22 @@ def min_separation(
     ts = np.maximum(ta0, tb0)
     span = np.minimum(np.minimum(ta1, tb1) - ts, _LONG)
     d0 = (pb + vb * (ts - tb0)[..., None] - pa - va * (ts - ta0)[..., None]) / c
-    w = (vb - va) / c
+    _, dmin, *_ = closest_approach(d0, (vb - va) / c, np.maximum(span, 0.0))
+    return np.where(span > 0, dmin, np.inf)
+
+
+def closest_approach(
+    d0: np.ndarray, w: np.ndarray, span: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Closest point of the relative motion d0 + w·τ (…, 3), τ in [0, span]: (τ, distance, w·w, d0·w, d0·d0).
+
+    The distance is a quadratic's square root in τ, so the minimum is the clipped vertex; the three dot products
+    are returned for callers that also need the interval where the distance is below a limit."""
     ww = np.einsum("...i,...i->...", w, w)
     dw = np.einsum("...i,...i->...", d0, w)
     dd = np.einsum("...i,...i->...", d0, d0)
-    tau = np.clip(np.divide(-dw, ww, out=np.zeros_like(dw), where=ww > 0), 0.0, np.maximum(span, 0.0))
-    dmin = np.sqrt(np.maximum(dd + 2 * dw * tau + ww * tau**2, 0.0))
-    return np.where(span > 0, dmin, np.inf)
+    tau = np.clip(np.divide(-dw, ww, out=np.zeros_like(dw), where=ww > 0), 0.0, span)
+    return tau, np.sqrt(np.maximum(dd + 2 * dw * tau + ww * tau**2, 0.0)), ww, dw, dd
 
 
 def _larger_root(x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ from functools import cached_property
 
 import numpy as np
 
-from mapf.errors import ModelError
+from core.errors import ModelError
 
 #: boOX prints times with 3 decimals, so each printed instant is off by ≤ 0.5 ms and a duration by ≤ 1 ms.
 #: Checks that compare times (speed limits, contiguity) allow this much slack.

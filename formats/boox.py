@@ -11,15 +11,14 @@ from __future__ import annotations
 import logging
 import os
 import re
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from mapf.errors import InputError, ModelError
-from mapf.model import MAX_SPEED, MIN_SPEED, TIME_TOL, Action, Agent, Body, Problem, Roadmap, Schedule
+from core.errors import InputError, ModelError
+from core.files import atomic_write_text, read_text
+from core.model import MAX_SPEED, MIN_SPEED, TIME_TOL, Action, Agent, Body, Problem, Roadmap, Schedule
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -33,75 +32,6 @@ DEFAULT_Z = 1.0
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _INT = r"\d+"
-
-
-def _check_writable_parent(path: str | os.PathLike[str]) -> None:
-    """InputError unless something can be created beside `path`: its nearest existing ancestor is a folder in which
-    a probe file can really be made (permissions, read-only or pseudo file systems such as /proc)."""
-    parent = Path(path).absolute().parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise InputError(f"cannot write: {parent} is not a folder", str(path))
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".mapfly-probe-", dir=parent)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise InputError(f"cannot write in {parent}: {exc.strerror or exc}", str(path)) from None
-
-
-def check_output_file(path: str | os.PathLike[str]) -> None:
-    """InputError unless a file can be written at `path`: not a folder, under a writable folder (made if missing)."""
-    if Path(path).is_dir():
-        raise InputError("is a folder, expected a file name to write", str(path))
-    _check_writable_parent(path)
-
-
-def check_output_folder(path: str | os.PathLike[str], marker: str) -> None:
-    """InputError unless a folder can be (re)written at `path`: missing, or a folder holding `marker` (a previous
-    output, which is replaced), under a writable folder."""
-    target = Path(path)
-    if target.exists() and not target.is_dir():
-        raise InputError("exists and is not a folder", str(path))
-    if target.is_dir() and any(target.iterdir()) and not (target / marker).is_file():
-        raise InputError(f"exists and has no {marker}; refusing to replace it", str(path))
-    _check_writable_parent(path)
-
-
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    """Write `text` to `path` via a temporary file in the same folder and os.replace (never a half-written file)."""
-    target = Path(path)
-    check_output_file(target)
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    except OSError as exc:
-        raise InputError(f"cannot write: {exc.strerror}", str(path)) from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, target)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise InputError(f"cannot write: {exc.strerror}", str(path)) from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def read_text(path: str | os.PathLike[str]) -> str:
-    """A user's text file, or InputError naming it (missing, unreadable, not UTF-8)."""
-    try:
-        return Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("no such file", str(path)) from None
-    except IsADirectoryError:
-        raise InputError("is a folder, expected a file", str(path)) from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not UTF-8 text (byte {exc.start}), expected a text file", str(path)) from None
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror}", str(path)) from None
 
 
 def fmt_num(x: float) -> str:
