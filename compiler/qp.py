@@ -12,6 +12,7 @@ import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from enum import StrEnum
 
 import clarabel
 import numpy as np
@@ -33,19 +34,38 @@ class QP:
         return self.P.shape[0]
 
 
+class QPStatus(StrEnum):
+    """How a solve ended. ALMOST is Clarabel's reduced-accuracy solution, to be checked by the caller against its
+    rows; the others carry no solution."""
+
+    SOLVED = "solved"
+    ALMOST = "almost"
+    INFEASIBLE = "infeasible"
+    LIMIT = "stopped at its iteration or time limit"
+    NUMERICAL = "numerical trouble"
+
+
+#: Clarabel's status names (SolverStatus) → ours; any other name is NUMERICAL.
+_CLARABEL = {
+    "Solved": QPStatus.SOLVED, "AlmostSolved": QPStatus.ALMOST,
+    "PrimalInfeasible": QPStatus.INFEASIBLE, "DualInfeasible": QPStatus.INFEASIBLE,
+    "AlmostPrimalInfeasible": QPStatus.INFEASIBLE, "AlmostDualInfeasible": QPStatus.INFEASIBLE,
+    "MaxIterations": QPStatus.LIMIT, "MaxTime": QPStatus.LIMIT,
+}
+
+
 @dataclass(frozen=True, eq=False)
 class QPSolution:
-    """Solver outcome: status ("solved", "almost": Clarabel's reduced-accuracy solution, to be checked by the
-    caller against its rows, or the solver's reason), x (n,) unless it failed, iterations, seconds."""
+    """Solver outcome: status, x (n,) when SOLVED or ALMOST, iterations, seconds."""
 
-    status: str
+    status: QPStatus
     x: np.ndarray | None
     iterations: int
     seconds: float
 
     @property
     def ok(self) -> bool:
-        return self.status == "solved"
+        return self.status == QPStatus.SOLVED
 
 
 #: Free variables above which Clarabel factors with faer (supernodal) instead of qdldl.
@@ -76,9 +96,9 @@ def solve(qp: QP) -> QPSolution:
     empty = np.diff(A.indptr) == 0
     tol = FEAS_TOL * np.maximum(1.0, np.abs(shift[empty]))
     if np.any((lower[empty] > tol) | (upper[empty] < -tol)):
-        return QPSolution("PrimalInfeasible", None, 0, time.perf_counter() - t0)
+        return QPSolution(QPStatus.INFEASIBLE, None, 0, time.perf_counter() - t0)
     if len(free) == 0:
-        return QPSolution("solved", x, 0, time.perf_counter() - t0)
+        return QPSolution(QPStatus.SOLVED, x, 0, time.perf_counter() - t0)
     rows = ~empty
     eq, up, lo = eq & rows, ~eq & rows & np.isfinite(upper), ~eq & rows & np.isfinite(lower)
     Ac = sp.vstack([A[eq], A[up], -A[lo]]).tocsc()
@@ -94,12 +114,14 @@ def solve(qp: QP) -> QPSolution:
         settings.direct_solve_method = "faer"  # supernodal: 2.4× faster than qdldl on a 20-drone coupled QP
     solver = clarabel.DefaultSolver(sp.triu(P[free][:, free]).tocsc(), q, Ac, b, cones, settings)
     sol = solver.solve()
-    status = str(sol.status).split(".")[-1]
+    status = _CLARABEL.get(str(sol.status).split(".")[-1], QPStatus.NUMERICAL)
     x_free = np.asarray(sol.x, dtype=float)
-    if status not in ("Solved", "AlmostSolved") or not np.all(np.isfinite(x_free)):
+    if status in (QPStatus.SOLVED, QPStatus.ALMOST) and not np.all(np.isfinite(x_free)):
+        status = QPStatus.NUMERICAL
+    if status not in (QPStatus.SOLVED, QPStatus.ALMOST):
         return QPSolution(status, None, int(sol.iterations), time.perf_counter() - t0)
     x[free] = x_free
-    return QPSolution("solved" if status == "Solved" else "almost", x, int(sol.iterations), time.perf_counter() - t0)
+    return QPSolution(status, x, int(sol.iterations), time.perf_counter() - t0)
 
 
 class Pool:

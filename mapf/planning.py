@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from core.errors import InputError, MapflyError
+from mapf.status import PlanStatus
 
 if TYPE_CHECKING:
     from core.model import Problem, Schedule
@@ -40,9 +41,9 @@ class PlanningError(MapflyError):
 
 @dataclass(frozen=True)
 class PlanResult:
-    """Outcome of planning: status "solved" | "timeout" | "unsolvable", the schedule when solved, its guarantee."""
+    """Outcome of planning: a PlanStatus (solved, timeout, unsolvable), the schedule when solved, its guarantee."""
 
-    status: str
+    status: PlanStatus
     schedule: Schedule | None
     optimal: bool
     guarantee: str
@@ -54,7 +55,7 @@ class PlanResult:
 
     @property
     def solved(self) -> bool:
-        return self.status == "solved"
+        return self.status == PlanStatus.SOLVED
 
     def to_json(self) -> dict[str, Any]:
         """The `mapfly plan --json` record."""
@@ -186,12 +187,12 @@ def plan(
     reason = unsolvable_reason(problem)
     if reason is not None:
         log.info("unsolvable: %s", reason)
-        return PlanResult("unsolvable", None, False, guarantee, None, None, time.perf_counter() - t0, algorithm,
-                          {"reason": reason})
+        return PlanResult(PlanStatus.UNSOLVABLE, None, False, guarantee, None, None, time.perf_counter() - t0,
+                          algorithm, {"reason": reason})
     if algorithm == "smtcbsr":
         res = smtcbsr.search(problem, timeout=timeout, progress=progress)
         status, schedule, stats = res.status, res.schedule, res.stats.as_dict()
-        if status == "unsolvable":
+        if status == PlanStatus.UNSOLVABLE:
             stats["reason"] = "no makespan bound is satisfiable: no agent can move"
     else:
         pres = prioritized.plan_prioritized(problem, timeout=timeout, progress=progress)
@@ -208,5 +209,5 @@ def plan(
             f"{problem.agents[c.agent_a].name}, {problem.agents[c.agent_b].name} at t={c.time:.3f}"
         )
     optimal = algorithm == "smtcbsr"
-    return PlanResult("solved", schedule, optimal, guarantee, check.makespan, check.sum_of_costs, seconds,
+    return PlanResult(PlanStatus.SOLVED, schedule, optimal, guarantee, check.makespan, check.sum_of_costs, seconds,
                       algorithm, stats)

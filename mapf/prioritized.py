@@ -23,6 +23,7 @@ from core.model import Action, Problem, Schedule
 from core.motion import clear_departure, min_separation
 from mapf.mdd import RoadmapGraph
 from mapf.smtcbsr import SearchProgress
+from mapf.status import PlanStatus
 
 log = logging.getLogger(__name__)
 log.addHandler(logging.NullHandler())
@@ -33,9 +34,9 @@ _NUDGE = 1.0e-7
 
 @dataclass(frozen=True)
 class PrioritizedResult:
-    """Outcome of prioritized planning: "solved" with a schedule, or "timeout"."""
+    """Outcome of prioritized planning: solved with a schedule, or timeout."""
 
-    status: str
+    status: PlanStatus
     schedule: Schedule | None
     stats: dict[str, Any] = field(default_factory=dict)
 
@@ -284,7 +285,7 @@ def plan_prioritized(
     agents = problem.agents
     n = len(agents)
     if n == 0:
-        return PrioritizedResult("solved", Schedule(problem, ()), {"rounds": 0})
+        return PrioritizedResult(PlanStatus.SOLVED, Schedule(problem, ()), {"rounds": 0})
     graph = RoadmapGraph.of(problem.roadmap)
     goals = np.unique([a.goal for a in agents])
     dist = graph.distances(goals)
@@ -315,7 +316,7 @@ def plan_prioritized(
                     res.activate(k)
             if acts is None:
                 if deadline is not None and time.monotonic() > deadline:
-                    return PrioritizedResult("timeout", None, stats)
+                    return PrioritizedResult(PlanStatus.TIMEOUT, None, stats)
                 failed = i
                 break
             plans[i] = acts
@@ -329,10 +330,10 @@ def plan_prioritized(
         if failed is None:
             makespan = max((p[-1].t1 for p in plans.values() if p), default=0.0)
             schedule = Schedule(problem, tuple(_pad(plans[i], makespan) for i in range(n)))
-            return PrioritizedResult("solved", schedule, stats)
+            return PrioritizedResult(PlanStatus.SOLVED, schedule, stats)
         log.debug("agent %s found no plan: it goes first", agents[failed].name)
         stats["restarts"] += 1
         if order[0] == failed or stats["rounds"] > 2 * n:
             stats["reason"] = f"prioritized planning gave up: agent {agents[failed].name} finds no plan"
-            return PrioritizedResult("timeout", None, stats)
+            return PrioritizedResult(PlanStatus.TIMEOUT, None, stats)
         order = [failed] + [i for i in order if i != failed]

@@ -30,6 +30,7 @@ from core.bodies import separation_radii
 from core.model import Action, Problem, Schedule
 from core.motion import clear_departure, min_separation
 from mapf.mdd import BOUND_EPS, DecisionDiagram, RoadmapGraph, build_diagram, node_keys
+from mapf.status import PlanStatus
 from mapf.validate import Collision, find_collisions
 
 log = logging.getLogger(__name__)
@@ -81,9 +82,9 @@ class SearchStats:
 
 @dataclass(frozen=True)
 class SearchResult:
-    """What the search ended with: "solved" (with a schedule), "timeout" or "unsolvable"."""
+    """What the search ended with: solved (with a schedule), timeout or unsolvable."""
 
-    status: str
+    status: PlanStatus
     schedule: Schedule | None
     stats: SearchStats
 
@@ -491,7 +492,7 @@ def search(
     deadline = _Deadline(timeout, tick)
     agents = problem.agents
     if not agents:
-        return SearchResult("solved", Schedule(problem, ()), stats)
+        return SearchResult(PlanStatus.SOLVED, Schedule(problem, ()), stats)
     graph = RoadmapGraph.of(problem.roadmap)
     verts = np.unique([v for ag in agents for v in (ag.start, ag.goal)])
     dist = graph.distances(verts)
@@ -527,7 +528,7 @@ def search(
         stats.clauses = len(clauses)
         log.debug("bound %.3f: %d nodes, %d arcs, %d clauses", bound, stats.nodes, stats.arcs, stats.clauses)
         if deadline.expired():
-            return SearchResult("timeout", None, stats)
+            return SearchResult(PlanStatus.TIMEOUT, None, stats)
         with Solver(name=sat, bootstrap_with=clauses) as solver:
             del clauses
             solver.set_phases(_phases(formula, to_goal, from_start))
@@ -536,7 +537,7 @@ def search(
                 res = deadline.solve(solver)
                 stats.iterations += 1
                 if res is None:
-                    return SearchResult("timeout", None, stats)
+                    return SearchResult(PlanStatus.TIMEOUT, None, stats)
                 if not res:
                     break
                 model = np.zeros(formula.n_vars + 1, dtype=bool)
@@ -548,7 +549,7 @@ def search(
                 if not collisions:
                     makespan = schedule.makespan
                     final = Schedule(problem, tuple(_merge_waits(d.actions, makespan) for d in decoded))
-                    return SearchResult("solved", final, stats)
+                    return SearchResult(PlanStatus.SOLVED, final, stats)
                 added = new_clauses = 0
                 for col in collisions:
                     pair = conflicts.add(col, decoded)
@@ -571,6 +572,6 @@ def search(
         above = [t + to_goal[a][v] for a, v, t in fresh if t >= from_start[a][v] - BOUND_EPS]
         nxt = min([d.next_bound for d in diagrams] + above)
         if not np.isfinite(nxt):
-            return SearchResult("unsolvable", None, stats)
+            return SearchResult(PlanStatus.UNSOLVABLE, None, stats)
         bound = float(nxt) + BOUND_MERGE  # candidates within BOUND_MERGE above the next one join it
         level = 0

@@ -14,7 +14,7 @@ Library API (the `mapfly go` command is a thin layer over it):
 
 A lab script, step by step (each step raises PreflightError before take-off, FlightError after):
 
-    from uploader import Flight, FlightOptions, read_bundle, record
+    from uploader import Flight, FlightOptions, Stage, read_bundle, record
     from uploader.runlog import RunFolder
 
     bundle = read_bundle("out/bundle")
@@ -23,13 +23,13 @@ A lab script, step by step (each step raises PreflightError before take-off, Fli
                 FlightOptions(log_rate=100), run=run) as flight:
         flight.connect(); flight.preflight(); flight.upload()
         flight.takeoff(); flight.move_to_start(); flight.start(); flight.wait(); flight.land()
-    record(run, bundle, flight.result("done", None))  # run.json
+    record(run, bundle, flight.result(Stage.DONE, None))  # run.json
 """
 
 import logging
 
 from uploader.errors import FlightError, LinkError, PreflightError
-from uploader.flight import DroneResult, Flight, FlightOptions, Observer, Phase, RunResult
+from uploader.flight import DroneResult, Flight, FlightOptions, Observer, Outcome, Phase, RunResult, SkewSource, Stage
 from uploader.link import CrazyflieLink
 from uploader.mapping import load_crazyflies, map_by_bundle, map_by_name, map_by_order
 from uploader.preflight import PreflightLimits
@@ -45,10 +45,13 @@ __all__ = [
     "FlightOptions",
     "LinkError",
     "Observer",
+    "Outcome",
     "Phase",
     "PreflightError",
     "PreflightLimits",
     "RunResult",
+    "SkewSource",
+    "Stage",
     "fly",
     "load_crazyflies",
     "map_by_bundle",

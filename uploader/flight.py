@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, Literal, Protocol
 
 import numpy as np
@@ -39,9 +40,40 @@ from uploader.verticals import Conflict, stage_separation
 
 logger = logging.getLogger(__name__)
 
-#: Per-drone outcomes in RunResult and run.json.
-OK, DRY_RUN, REFUSED, FAILED, LANDED, INTERRUPTED = "ok", "dry-run", "refused", "failed", "landed early", "interrupted"
-PENDING = "pending"  # in the run.json written while the run is under way
+
+class Outcome(StrEnum):
+    """What happened to one drone, in RunResult and run.json (a str: serialised as its value)."""
+
+    OK = "ok"
+    DRY_RUN = "dry-run"
+    REFUSED = "refused"
+    FAILED = "failed"
+    LANDED = "landed early"
+    INTERRUPTED = "interrupted"
+    PENDING = "pending"  # in the run.json written while the run is under way
+
+
+OK, DRY_RUN, REFUSED, FAILED, LANDED, INTERRUPTED, PENDING = Outcome  # the short names the flight code uses
+
+
+class Stage(StrEnum):
+    """Where a run ended (RUNNING: the run.json written while it is under way)."""
+
+    DONE = "done"
+    PREFLIGHT = "preflight"
+    FLIGHT = "flight"
+    INTERRUPTED = "interrupted"
+    RUNNING = "running"
+
+
+class SkewSource(StrEnum):
+    """What the start skew was measured from: the drones' reported start instants, their set-points, or the PC's
+    send times (until the drones' instants are known)."""
+
+    DRONE = "drone"
+    SETPOINT = "setpoint"
+    SEND = "send"
+
 
 _FORMATS = {"poly4d": HighLevelCommander.TRAJECTORY_TYPE_POLY4D,
             "compressed": HighLevelCommander.TRAJECTORY_TYPE_POLY4D_COMPRESSED}
@@ -173,7 +205,7 @@ class DroneResult:
 
     name: str
     uri: str
-    outcome: str
+    outcome: Outcome
     reason: str | None = None
     log: str | None = None
 
@@ -183,11 +215,11 @@ class RunResult:
     """The outcome of a run; `stage` says where it ended: done, preflight, flight or interrupted."""
 
     ok: bool
-    stage: str
+    stage: Stage
     reason: str | None
     drones: tuple[DroneResult, ...]
     start_skew_ms: float | None = None
-    skew_source: str | None = None
+    skew_source: SkewSource | None = None
     started_at: float | None = None
     run_dir: str | None = None
     aborted_at: float | None = None  # s since the planned synchronised start when a failure or Ctrl-C cut the flight
@@ -208,14 +240,14 @@ class _Drone:
     uri: str
     link: DroneLink | None = None
     log: StateLog | None = None
-    outcome: str | None = None
+    outcome: Outcome | None = None
     reason: str | None = None
     sent_start: float | None = None  # PC time the start was sent
     instant_before: float | None = None  # the drone's reported start instant just before the start was sent
     confirm_by: float | None = None  # PC time by which its start must be confirmed (None: nothing to see)
     started: float | None = None  # PC time of its start instant, once confirmed
     sits_at: np.ndarray | None = None  # (3,) where it sits before take-off: its estimate averaged at the preflight
-    start_source: str | None = None  # "drone" (its own report) or "setpoint" (from its logged set-point)
+    start_source: SkewSource | None = None  # DRONE (its own report) or SETPOINT (from its logged set-point)
 
     @property
     def name(self) -> str:
@@ -249,7 +281,7 @@ class Flight:
         self.started_at: float | None = None  # the same moment, unix s
         self.aborted_at: float | None = None  # s since t0 when the flight was cut short
         self.start_skew_ms: float | None = None
-        self.skew_source: str | None = None
+        self.skew_source: SkewSource | None = None
         self.phase = Phase.IDLE
         self._moves: tuple[float, float] | None = None  # (end of take-off, duration of the move to start)
         self.verticals_checked = False  # take-off, move to start and landing checked at the preflight
@@ -490,12 +522,12 @@ class Flight:
             if link.reports_start:
                 instant = link.start_instant
                 if instant is not None and instant != d.instant_before:
-                    d.started, d.start_source = instant, "drone"
+                    d.started, d.start_source = instant, SkewSource.DRONE
             else:
                 t_sp, sp = link.setpoint
                 start = np.asarray(d.plan.start[:3], float)
                 if t_sp > d.sent_start and np.linalg.norm(sp - start) >= LEAVE_M:
-                    d.started, d.start_source = t_sp - _tau_of(d.plan, sp), "setpoint"
+                    d.started, d.start_source = t_sp - _tau_of(d.plan, sp), SkewSource.SETPOINT
             if d.started is None and now > d.confirm_by:
                 late = self.options.start_deadline
                 reasons[d.name] = (f"start lost: no trajectory start reported within {late:g} s of the start command"
@@ -510,10 +542,10 @@ class Flight:
             instants = [float(d.started) for d in self.drones if d.started is not None]
             self.start_skew_ms = 1e3 * float(np.ptp(instants))
             sources = {d.start_source for d in self.drones}
-            self.skew_source = "drone" if sources == {"drone"} else "setpoint"
+            self.skew_source = SkewSource.DRONE if sources == {SkewSource.DRONE} else SkewSource.SETPOINT
         elif self.skew_source is None:
             sent = [float(d.sent_start) for d in self.drones if d.sent_start is not None]
-            self.start_skew_ms, self.skew_source = 1e3 * float(np.ptp(sent)), "send"
+            self.start_skew_ms, self.skew_source = 1e3 * float(np.ptp(sent)), SkewSource.SEND
         logger.info("start skew %.3f ms (%s)", self.start_skew_ms, self.skew_source)
 
     def wait(self) -> None:
@@ -596,7 +628,7 @@ class Flight:
             logger.warning("a link did not close within %g s", self.options.close_timeout)
 
     # faults ---------------------------------------------------------------------------------------------------------
-    def abort(self, reasons: Mapping[str, str], outcome: str = FAILED, cause: str | None = None) -> None:
+    def abort(self, reasons: Mapping[str, str], outcome: Outcome = FAILED, cause: str | None = None) -> None:
         """Handle a failure in flight: mark the drones named in `reasons`, land or hold the rest, then land all;
         the others' reason is `cause` (default: another drone failed).
 
@@ -644,17 +676,18 @@ class Flight:
         _pause(self.options.hover_time)
 
     # results --------------------------------------------------------------------------------------------------------
-    def result(self, stage: str, reason: str | None) -> RunResult:
+    def result(self, stage: Stage, reason: str | None) -> RunResult:
         """The RunResult of the flight as it stands; drones without an outcome get `default`."""
-        default = {"done": DRY_RUN if self.options.dry_run else OK, "preflight": REFUSED, "running": PENDING,
-                   "interrupted": INTERRUPTED}.get(stage, FAILED)
+        stage = Stage(stage)
+        default = {Stage.DONE: DRY_RUN if self.options.dry_run else OK, Stage.PREFLIGHT: REFUSED,
+                   Stage.RUNNING: PENDING, Stage.INTERRUPTED: INTERRUPTED}.get(stage, FAILED)
         # a drone that passed its own checks when another was refused says so, rather than nothing
-        passed = "passed its own checks; nobody took off because another drone was refused" if stage == "preflight" \
-            else None
+        passed = ("passed its own checks; nobody took off because another drone was refused"
+                  if stage == Stage.PREFLIGHT else None)
         drones = tuple(DroneResult(d.name, d.uri, d.outcome or default, d.reason or (passed if d.outcome is None
                                                                                         else None),
                                    d.log.path.name if d.log is not None else None) for d in self.drones)
-        ok = stage == "done" and all(r.outcome in (OK, DRY_RUN) for r in drones)
+        ok = stage == Stage.DONE and all(r.outcome in (OK, DRY_RUN) for r in drones)
         return RunResult(ok, stage, reason, drones, self.start_skew_ms, self.skew_source, self.started_at,
                          str(self.run.path) if self.run is not None else None, self.aborted_at)
 

@@ -14,7 +14,7 @@ from pathlib import Path
 from compiler.recheck import recheck
 from formats.bundle import Bundle, read_bundle
 from uploader.errors import FlightError, PreflightError
-from uploader.flight import FAILED, INTERRUPTED, Flight, FlightOptions, Observer, RunResult
+from uploader.flight import FAILED, INTERRUPTED, Flight, FlightOptions, Observer, RunResult, Stage
 from uploader.link import CrazyflieLink
 from uploader.protocol import LinkFactory
 from uploader.runlog import RunFolder
@@ -39,11 +39,11 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     recheck(bundle)
     run = RunFolder.create(run_dir, bundle_dir)
     flight = Flight(bundle, uris, options, observer=observer, run=run, link_factory=link_factory)
-    record(run, bundle, flight.result("running", "the run did not finish"))
+    record(run, bundle, flight.result(Stage.RUNNING, "the run did not finish"))
     try:
         result = _sequence(flight)
     except KeyboardInterrupt:  # after the steps (their own Ctrl-C lands every drone), while the links closed
-        result = flight.result("interrupted", "interrupted while disconnecting")
+        result = flight.result(Stage.INTERRUPTED, "interrupted while disconnecting")
     record(run, bundle, result)
     return result
 
@@ -56,27 +56,27 @@ def _sequence(flight: Flight) -> RunResult:
             flight.preflight()
             flight.upload()
             if flight.options.dry_run:
-                return flight.result("done", None)
+                return flight.result(Stage.DONE, None)
             flight.takeoff()
             flight.move_to_start()
             flight.start()
             flight.wait()
             flight.land()
         except PreflightError as exc:
-            return flight.result("preflight", f"refused before take-off: {exc}")
+            return flight.result(Stage.PREFLIGHT, f"refused before take-off: {exc}")
         except FlightError as exc:
-            return flight.result("flight", f"flight failed: {exc}")
+            return flight.result(Stage.FLIGHT, f"flight failed: {exc}")
         except KeyboardInterrupt:
             flight.abort({}, outcome=INTERRUPTED)
-            return flight.result("interrupted", "interrupted: every drone was landed")
+            return flight.result(Stage.INTERRUPTED, "interrupted: every drone was landed")
         except Exception as exc:  # a bug or an unforeseen error: nobody stays in the air because of it
             logger.exception("unexpected error during the flight")
             what = f"{type(exc).__name__}: {exc}"
             if not flight.phase.airborne and flight.t0 is None:
-                return flight.result("preflight", f"refused before take-off: unexpected error: {what}")
+                return flight.result(Stage.PREFLIGHT, f"refused before take-off: unexpected error: {what}")
             flight.abort({}, FAILED, cause=f"landed: unexpected error: {what}")
-            return flight.result("flight", f"flight failed: unexpected error: {what}; every drone was landed")
-        return flight.result("done", None)
+            return flight.result(Stage.FLIGHT, f"flight failed: unexpected error: {what}; every drone was landed")
+        return flight.result(Stage.DONE, None)
 
 
 def record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
