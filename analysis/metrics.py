@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.bodies import separation_radii
+from core.errors import InputError
 
 #: Points × segments handled per block in `polyline_distance`, to bound memory on long logs.
 _BLOCK = 2_000_000
@@ -48,7 +49,7 @@ def polyline_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     v = np.asarray(vertices, dtype=float).reshape(-1, 3)
     if len(v) == 0:
-        raise ValueError("polyline_distance: expected at least one vertex")
+        raise InputError("polyline_distance: vertices: expected at least one vertex")
     if len(v) == 1:
         return np.linalg.norm(pts - v[0], axis=1)
     a, d = v[:-1], np.diff(v, axis=0)  # segment starts (m-1, 3) and directions

@@ -133,6 +133,10 @@ def compile_schedule(
     mode = Mode(mode)
     if tube is not None and not (np.isfinite(tube) and tube > 0):
         raise InputError(f"tube: expected a radius > 0 in m, got {tube}")
+    if not (isinstance(iterations, int) and iterations >= 0):
+        raise InputError(f"iterations: expected a whole number >= 0, got {iterations!r}")
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
+        raise InputError(f"workers: expected a whole number >= 1 or None, got {workers!r}")
     # the schedule as its boOX file says it (whole ms): the library and `mapfly compile FILE` fly the same plan
     schedule = parse_schedule(format_schedule(schedule), schedule.problem, "<schedule>")
     pb = schedule.problem

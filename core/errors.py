@@ -22,3 +22,7 @@ class InputError(MapflyError):
 
 class ModelError(InputError):
     """A model object (scene, roadmap, agent, schedule) that contradicts itself or its problem."""
+
+
+class UsageError(MapflyError):
+    """A library call made in the wrong order or state (a script's mistake, e.g. a flight step out of turn)."""

@@ -16,7 +16,7 @@ from math import factorial
 import numpy as np
 
 from core import bezier
-from core.errors import ModelError
+from core.errors import InputError, ModelError
 
 POLY4D_FLOATS = 33
 POLY4D_BYTES = 4 * POLY4D_FLOATS
@@ -117,7 +117,7 @@ class Trajectory:
     def eval_orders(self, t: float | np.ndarray, orders: tuple[int, ...], axes: int = 4) -> list[np.ndarray]:
         """`eval` for several derivative orders at once, (len(t), axes) each (the first `axes` of x, y, z, yaw)."""
         if not all(0 <= order <= 4 for order in orders):
-            raise ValueError(f"orders must be 0..4, got {orders}")
+            raise InputError(f"order: expected derivative orders 0..4, got {orders}")
         ts = np.atleast_1d(np.asarray(t, dtype=float))
         starts = self.starts
         k = np.clip(np.searchsorted(starts, ts, side="right") - 1, 0, self.n_pieces - 1)

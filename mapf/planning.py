@@ -15,8 +15,8 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from core.errors import InputError, MapflyError
-from mapf.status import PlanStatus
+from core.errors import InputError
+from mapf.status import PlanningError, PlanStatus
 
 if TYPE_CHECKING:
     from core.model import Problem, Schedule
@@ -33,10 +33,6 @@ GUARANTEES = {
     "smtcbsr": "makespan-optimal to 1 ms (SMT-CBS^R, waits at conflict-interval ends)",
     "prioritized": "feasible (prioritized, no optimality bound)",
 }
-
-
-class PlanningError(MapflyError):
-    """A planner produced a schedule that fails the exact collision check: a bug, never a result."""
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from core.bodies import separation_radii
 from core.model import Action, Problem, Schedule
 from core.motion import clear_departure, min_separation
 from mapf.mdd import BOUND_EPS, DecisionDiagram, RoadmapGraph, build_diagram, node_keys
-from mapf.status import PlanStatus
+from mapf.status import PlanningError, PlanStatus
 from mapf.validate import Collision, find_collisions
 
 log = logging.getLogger(__name__)
@@ -265,7 +265,7 @@ def _decode(formula: _Formula, model: np.ndarray, a: int) -> _Decoded:
         lo, hi = int(d.out_ptr[node]), int(d.out_ptr[node + 1])
         true_arcs = np.flatnonzero(model[eb + lo: eb + hi])
         if not true_arcs.size or not model[xb + node]:
-            raise RuntimeError(f"SAT model breaks the diagram formula at agent {a}, node {node}")
+            raise PlanningError(f"SAT model breaks the diagram formula at agent {a}, node {node}")
         head = int(d.head[lo + int(true_arcs[0])])
         actions.append(Action(int(d.vertex[node]), int(d.vertex[head]), float(d.time[node]), float(d.time[head])))
         keys.append((a, int(d.key[node]), int(d.key[head])))
@@ -562,7 +562,7 @@ def search(
                 stats.conflicts += added
                 stats.clauses += new_clauses
                 if added == 0:
-                    raise RuntimeError("SMT-CBS^R: a collision repeats an already forbidden pair of actions")
+                    raise PlanningError("SMT-CBS^R: a collision repeats an already forbidden pair of actions")
         if level + 1 < len(delays):
             level += 1  # the partial diagrams are UNSAT: allow later nodes before any conclusion
             continue

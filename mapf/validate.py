@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.bodies import separation_radii
+from core.errors import InputError
 from core.model import Schedule
 from core.motion import closest_approach
 
@@ -152,7 +153,7 @@ def _overlapping_pairs(t0: np.ndarray, t1: np.ndarray, chunk: int = 2_000_000) -
     if total == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     if total > chunk * 50:
-        raise MemoryError(f"{total} overlapping action pairs: schedule too large to validate at once")
+        raise InputError(f"schedule: {total} overlapping action pairs, too large to validate at once")
     ii = np.repeat(np.arange(len(s0)), cnt)
     starts = np.repeat(first - np.concatenate([[0], np.cumsum(cnt)[:-1]]), cnt)
     jj = np.arange(total) + starts

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.errors import InputError
 from sim.commands import Command, GoTo, Land, Takeoff
 from sim.faults import Faults
 from sim.localisation import DEFAULT_LOCALISATION, Localisation
@@ -76,7 +77,7 @@ def fly(
     """
     positions = np.asarray(initial_positions, dtype=float)
     if len(plan) != len(positions):
-        raise ValueError(f"{len(plan)} command lists for {len(positions)} drones")
+        raise InputError(f"plan: {len(plan)} command lists for {len(positions)} drones")
     swarm = Swarm(positions, noise=noise, localisation=localisation, seed=seed, vehicle=vehicle, faults=faults,
                   downwash=downwash, anchors=anchors)
     queues = [sorted(commands, key=lambda c: c.t) for commands in plan]

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from core.errors import InputError
+
 
 @dataclass(frozen=True)
 class Faults:
@@ -31,15 +33,15 @@ class Faults:
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.packet_loss < 1.0:
-            raise ValueError(f"packet_loss must be in [0, 1), got {self.packet_loss}")
+            raise InputError(f"packet_loss: expected a probability in [0, 1), got {self.packet_loss}")
 
     def check(self, n: int) -> None:
-        """Raise ValueError if a fault names a drone outside 0..n-1."""
+        """Raise InputError if a fault names a drone outside 0..n-1."""
         for name, table in (("silence", self.silence), ("vbat", self.vbat), ("start_offset", self.start_offset),
                             ("lose_start", self.lose_start)):
             bad = [i for i in table if not 0 <= i < n]
             if bad:
-                raise ValueError(f"{name} names drone(s) {bad}, the swarm has {n} (0..{n - 1})")
+                raise InputError(f"{name} names drone(s) {bad}, the swarm has {n} (0..{n - 1})")
 
     def is_silent(self, drone: int, t: float) -> bool:
         """Whether the drone has stopped answering at time `t` (s)."""

@@ -25,6 +25,8 @@ from enum import Enum
 
 import numpy as np
 
+from core.errors import InputError
+
 
 class Measures(Enum):
     """What one update of a localisation system measures."""
@@ -57,7 +59,7 @@ class Localisation:
     def with_noise(self, noise: float) -> Localisation:
         """The same system with another white measurement σ (m)."""
         if not noise >= 0:
-            raise ValueError(f"noise must be ≥ 0 m, got {noise}")
+            raise InputError(f"noise: expected metres ≥ 0, got {noise}")
         return Localisation(self.name, self.measures, noise, self.filter_sigma, self.every, self.per_update,
                             self.latency, self.bias, self.bias_time)
 
@@ -82,11 +84,11 @@ CALIBRATION = {
 
 
 def preset(name: str) -> Localisation:
-    """The preset called `name` (one of PRESETS); ValueError names the choices."""
+    """The preset called `name` (one of PRESETS); InputError names the choices."""
     try:
         return PRESETS[name]
     except KeyError:
-        raise ValueError(f"unknown localisation {name!r}; choose from {', '.join(PRESETS)}") from None
+        raise InputError(f"unknown localisation {name!r}; choose from {', '.join(PRESETS)}") from None
 
 
 def box_anchors(lo: np.ndarray | list[float], hi: np.ndarray | list[float]) -> np.ndarray:

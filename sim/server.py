@@ -18,6 +18,7 @@ from types import TracebackType
 
 import numpy as np
 
+from core.errors import InputError
 from sim import commands
 from sim.crtp import Packet, Port
 from sim.faults import Faults
@@ -123,11 +124,11 @@ class SimSwarm:
     ) -> None:
         if positions is None:
             if n is None or n < 1:
-                raise ValueError("give n ≥ 1 drones or their positions")
+                raise InputError("n: expected ≥ 1 drones, or their positions")
             positions = np.column_stack([0.5 * np.arange(n), np.zeros(n), np.zeros(n)])
         positions = np.asarray(positions, dtype=float)
         if n is not None and n != len(positions):
-            raise ValueError(f"n = {n} but {len(positions)} positions given")
+            raise InputError(f"n: {n} drones but {len(positions)} positions given")
         self.faults = faults or Faults()
         self.swarm = Swarm(positions, noise=noise, localisation=localisation, seed=seed, vehicle=vehicle,
                            faults=self.faults, anchors=anchors)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from core.errors import InputError
 from sim import pptraj
 from sim.commands import Command
 from sim.controller import Mellinger
@@ -45,7 +46,7 @@ class Swarm:
     ) -> None:
         positions = np.asarray(positions, dtype=float)
         if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) == 0:
-            raise ValueError(f"positions must have shape (n, 3) with n ≥ 1, got {positions.shape}")
+            raise InputError(f"positions: expected shape (n, 3) with n ≥ 1, got {positions.shape}")
         self.n = len(positions)
         self.faults = faults or Faults()
         self.faults.check(self.n)

@@ -29,6 +29,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 
+from core.errors import InputError, UsageError
 from uploader import preflight
 from uploader.errors import FlightError, LinkError, PreflightError
 from uploader.link import HEALTH_WINDOW, CrazyflieLink
@@ -183,15 +184,17 @@ class FlightOptions:
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.log_rate <= 100.0:
-            raise ValueError(f"log rate must be 1..100 Hz, got {self.log_rate:g}")
+            raise InputError(f"log_rate: expected 1..100 Hz, got {self.log_rate:g}")
         if self.on_fault not in ("land", "hover"):
-            raise ValueError(f"on_fault must be 'land' or 'hover', got {self.on_fault!r}")
+            raise InputError(f"on_fault: expected 'land' or 'hover', got {self.on_fault!r}")
         if self.start_mode not in ("sequential", "barrier"):
-            raise ValueError(f"start_mode must be 'sequential' or 'barrier', got {self.start_mode!r}")
+            raise InputError(f"start_mode: expected 'sequential' or 'barrier', got {self.start_mode!r}")
         if not 1 <= self.group <= 255 or not 0 <= self.trajectory_id <= 30:
-            raise ValueError("group must be a mask 1..255 and trajectory_id 0..30")
+            raise InputError(f"group, trajectory_id: expected a mask 1..255 and an id 0..30, got {self.group} and "
+                             f"{self.trajectory_id}")
         if not (self.min_motion > 0 and self.start_deadline > 0 and self.close_timeout > 0):
-            raise ValueError("min_motion, start_deadline and close_timeout must be positive")
+            raise InputError("min_motion, start_deadline, close_timeout: expected positive seconds/metres, got "
+                             f"{self.min_motion}, {self.start_deadline}, {self.close_timeout}")
 
     @property
     def log_period_ms(self) -> int:
@@ -275,7 +278,7 @@ class Flight:
         mapping = dict(uris) if isinstance(uris, Mapping) else dict(zip(names, uris, strict=True))
         missing = [n for n in names if n not in mapping]
         if missing:
-            raise ValueError(f"no URI for drone(s) {', '.join(missing)}")
+            raise InputError(f"uris: no URI for drone(s) {', '.join(missing)}")
         self.drones = [_Drone(d, mapping[d.name]) for d in bundle.drones]
         self.t0: float | None = None  # planned synchronised start, PC monotonic s
         self.started_at: float | None = None  # the same moment, unix s
@@ -307,7 +310,7 @@ class Flight:
 
     def _require(self, phases: Sequence[Phase], message: str) -> None:
         if self.phase not in phases:
-            raise RuntimeError(f"{message} (the flight is {self.phase.value})")
+            raise UsageError(f"{message} (the flight is {self.phase.value})")
 
     # steps before take-off --------------------------------------------------------------------------------------
     def connect(self) -> None:
@@ -436,10 +439,10 @@ class Flight:
     def takeoff(self) -> None:
         """Plan the timeline (take-off, move to start, start at T0), open the logs, take off to each start height."""
         if self.options.dry_run:
-            raise RuntimeError("a dry run does not take off")
+            raise UsageError("a dry run does not take off")
         self._require((Phase.UPLOADED,), "take off only after the preflight and a verified upload")
         if not self.verticals_checked:
-            raise RuntimeError("take off only after the preflight and a verified upload")
+            raise UsageError("take off only after the preflight and a verified upload")
         opts = self.options
         states = [self._link(d).state[1] for d in self.drones]
         climb = max(float(d.plan.start[2] - s[2]) for d, s in zip(self.drones, states, strict=True))
@@ -467,7 +470,7 @@ class Flight:
         """Fly every drone to the first point of its trajectory and hold there until the synchronised start."""
         self._require((Phase.AIRBORNE,), "take off first")
         if self._moves is None or self.t0 is None:
-            raise RuntimeError("take off first")
+            raise UsageError("take off first")
         _, t_move = self._moves
         for d in self.drones:
             x, y, z = (float(v) for v in d.plan.start[:3])
@@ -484,7 +487,7 @@ class Flight:
         drones' own start instants."""
         self._require((Phase.AIRBORNE,), "start only after the take-off and the move to start")
         if self.t0 is None:
-            raise RuntimeError("take off first")
+            raise UsageError("take off first")
         opts = self.options
         for d in self.drones:
             d.instant_before = self._link(d).start_instant
@@ -694,12 +697,12 @@ class Flight:
     # helpers --------------------------------------------------------------------------------------------------------
     def _t0(self) -> float:
         if self.t0 is None:
-            raise RuntimeError("take off first")
+            raise UsageError("take off first")
         return self.t0
 
     def _link(self, d: _Drone) -> DroneLink:
         if d.link is None:
-            raise RuntimeError(f"drone {d.name} is not connected")
+            raise UsageError(f"drone {d.name} is not connected")
         return d.link
 
     def _each(self, fn: Callable[[_Drone], None], step: str, error: type[PreflightError]) -> None:

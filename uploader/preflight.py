@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.errors import InputError
 from core.trajectory import POLY4D_BYTES
 
 #: The most pieces a define-trajectory command can name (u8).
@@ -29,7 +30,7 @@ class PreflightLimits:
         values = (self.variance_spread, self.min_battery, self.flight_battery, self.start_tolerance,
                   self.tracking_error, self.silence)
         if not all(np.isfinite(v) and v > 0 for v in values):
-            raise ValueError(f"preflight limits must be positive, got {self}")
+            raise InputError(f"PreflightLimits: expected positive finite limits, got {self}")
 
 
 def estimate_problem(health: np.ndarray, window: int, limits: PreflightLimits) -> str | None:

@@ -157,16 +157,13 @@ def _faults(args: argparse.Namespace, names: list[str]) -> Faults:
     for i, off in offsets.items():
         if max(map(abs, off)) > MAX_OFFSET:
             raise InputError(f"--offset {names[i]}@…: expected each of DX,DY,DZ within ±{MAX_OFFSET:g} m")
-    try:
-        return Faults(
-            silence={i: v[0] for i, v in silence.items()},
-            packet_loss=args.loss,
-            vbat={i: v[0] for i, v in vbat.items()},
-            start_offset={i: (v[0], v[1], v[2]) for i, v in offsets.items()},
-            lose_start=frozenset(_drone(name, "--lose-start", names) for name in args.lose_start),
-        )
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
+    return Faults(
+        silence={i: v[0] for i, v in silence.items()},
+        packet_loss=args.loss,
+        vbat={i: v[0] for i, v in vbat.items()},
+        start_offset={i: (v[0], v[1], v[2]) for i, v in offsets.items()},
+        lose_start=frozenset(_drone(name, "--lose-start", names) for name in args.lose_start),
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -193,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
         swarm = SimSwarm(positions=positions, base_port=args.port, host=args.host, noise=args.noise,
                          localisation=args.localisation, seed=args.seed, faults=faults)
         swarm.start()
-    except (ValueError, OSError, OverflowError) as exc:
+    except (OSError, OverflowError) as exc:  # the Faults and the swarm raise InputError themselves
         raise InputError(f"{exc}; choose another --port" if isinstance(exc, OSError) else str(exc)) from None
     stop = threading.Event()
 

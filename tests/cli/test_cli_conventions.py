@@ -40,6 +40,7 @@ def test_help_lists_the_commands_own_exit_codes(capsys: pytest.CaptureFixture[st
 
 @pytest.mark.parametrize(("error", "code"), [
     ("mapf.planning:PlanningError", exitcodes.INVALID),
+    ("core.errors:UsageError", exitcodes.INVALID),
     ("compiler.errors:InfeasibleError", exitcodes.INFEASIBLE),
     ("core.errors:ModelError", exitcodes.BAD_INPUT),
 ])

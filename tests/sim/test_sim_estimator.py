@@ -6,6 +6,7 @@ import _sim_figure8 as figure8
 import numpy as np
 import pytest
 
+from core.errors import InputError
 from sim.commands import DefineTrajectory, Land, StartTrajectory, Takeoff
 from sim.fastforward import fly
 from sim.localisation import PRESETS, anchors_around, preset
@@ -88,7 +89,7 @@ def test_reported_variance_settles_after_a_reset() -> None:
 def test_noise_zero_is_the_exact_state_and_presets_are_named() -> None:
     exact = fly([[Takeoff(0.0, 1.0, 1.5)]] * 2, STARTS[:2], noise=0.0, duration=4.0)
     np.testing.assert_array_equal(exact.est_pos, exact.pos)
-    with pytest.raises(ValueError, match="choose from mocap, lighthouse, lps-twr, lps-tdoa"):
+    with pytest.raises(InputError, match="choose from mocap, lighthouse, lps-twr, lps-tdoa"):
         preset("gps")
     anchors = anchors_around(np.array(STARTS, dtype=float))
     assert anchors.shape == (8, 3)

@@ -11,6 +11,7 @@ import pytest
 from _sim_helpers import wait_for
 from cflib.crazyflie.log import LogConfig
 
+from core.errors import InputError
 from sim.faults import Faults
 from sim.server import SimSwarm, find_free_base_port
 from sim.swarm import Swarm
@@ -89,9 +90,9 @@ def test_start_offset_places_the_drone_away_from_the_plan(make_swarm, connect) -
 
 
 def test_faults_naming_missing_drones_are_refused() -> None:
-    with pytest.raises(ValueError, match="silence"):
+    with pytest.raises(InputError, match="silence"):
         Swarm(np.zeros((2, 3)), faults=Faults(silence={5: 1.0}))
-    with pytest.raises(ValueError, match="packet_loss"):
+    with pytest.raises(InputError, match="packet_loss"):
         Faults(packet_loss=1.5)
 
 

@@ -65,9 +65,9 @@ def test_flight_problems_in_order_of_urgency() -> None:
 
 
 def test_limits_and_options_reject_nonsense() -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(InputError):
         pf.PreflightLimits(start_tolerance=0)
-    with pytest.raises(ValueError, match=r"1\.\.100 Hz"):
+    with pytest.raises(InputError, match=r"log_rate: expected 1\.\.100 Hz"):
         FlightOptions(log_rate=500)
     assert FlightOptions(log_rate=100).log_period_ms == 10
     assert FlightOptions(log_rate=30).log_period_ms == 30

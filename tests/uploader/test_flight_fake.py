@@ -12,6 +12,7 @@ import pytest
 from _fakelink import FAST, FakeBundle, FakeSwarm
 
 from core.bodies import separation_radii
+from core.errors import UsageError
 from core.model import Box, Scene
 from uploader import Flight, FlightError, Phase, PreflightError
 from uploader.flight import FAILED, INTERRUPTED, LANDED, OK
@@ -193,14 +194,14 @@ def test_steps_out_of_phase_are_refused() -> None:
     bundle = FakeBundle.line(1)
     swarm = FakeSwarm(bundle)
     with _flight(bundle, swarm) as flight:
-        with pytest.raises(RuntimeError, match="before the preflight has passed"):
+        with pytest.raises(UsageError, match="before the preflight has passed"):
             flight.upload()
         flight.connect()
-        with pytest.raises(RuntimeError, match="connect once"):
+        with pytest.raises(UsageError, match="connect once"):
             flight.connect()
-        with pytest.raises(RuntimeError, match="only after the preflight and a verified upload"):
+        with pytest.raises(UsageError, match="only after the preflight and a verified upload"):
             flight.takeoff()
-        with pytest.raises(RuntimeError, match="land only when airborne"):
+        with pytest.raises(UsageError, match="land only when airborne"):
             flight.land()
     assert time.monotonic() > 0
 

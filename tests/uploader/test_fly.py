@@ -15,6 +15,7 @@ import pytest
 
 from compiler import compile_schedule
 from core.bodies import separation_radii
+from core.errors import UsageError
 from core.trajectory import Trajectory
 from formats.bundle import read_bundle
 from formats.scene import load_scene
@@ -263,9 +264,9 @@ def test_a_signal_in_flight_lands_every_drone(sig, bundles, tmp_path) -> None:
 def test_steps_out_of_order_are_refused(bundles) -> None:
     bundle = read_bundle(bundles["thesis4"])
     with Flight(bundle, [f"udp://127.0.0.1:{9 + i}" for i in range(4)], QUICK) as flight:
-        with pytest.raises(RuntimeError, match="before the preflight has passed"):
+        with pytest.raises(UsageError, match="before the preflight has passed"):
             flight.upload()
-        with pytest.raises(RuntimeError, match="only after the preflight and a verified upload"):
+        with pytest.raises(UsageError, match="only after the preflight and a verified upload"):
             flight.takeoff()
 
 
