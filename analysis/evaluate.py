@@ -23,6 +23,11 @@ from analysis.metrics import (
     polyline_distance,
 )
 from analysis.reference import Intent
+
+# Shortfalls not counted as violations are the compiler's verification tolerances (owned there): normalised
+# separation (≈ 1 mm on the 0.24 m horizontal radius) and clearance (m; a plan may touch the limit exactly).
+from compiler.verify import POS_TOL as CLEARANCE_TOL
+from compiler.verify import SEP_TOL as SEPARATION_TOL
 from core.errors import ModelError
 from core.model import Scene
 
@@ -32,10 +37,6 @@ GRID_DT = 0.01
 #: end (the uploader holds 0.5 s, then lands).
 SETTLE_RADIUS = 0.1
 ARRIVAL_HOLD = 0.5
-#: Shortfalls not counted as violations, the compiler's verification tolerances: normalised separation (≈ 1 mm on
-#: the 0.24 m horizontal radius) and clearance (m; a plan may touch the limit exactly, quantised to 1 mm).
-SEPARATION_TOL = 5e-3
-CLEARANCE_TOL = 1e-3
 
 
 @dataclass(frozen=True, eq=False)

@@ -25,6 +25,7 @@ import numpy as np
 
 from compiler import InfeasibleError, compile_schedule
 from core.model import CRAZYFLIE_BODY, CRAZYFLIE_OBSTACLE_RADIUS, Agent, Box, Problem, Scene
+from core.rounding import rounded
 from mapf.lattice import lattice_roadmap
 from mapf.planning import plan
 
@@ -121,7 +122,7 @@ def scene_rows() -> list[dict]:
                           "optimal_duration": None if r.optimal_duration is None else round(r.optimal_duration, 3),
                           "min_separation": round(v.min_separation, 3),
                           "separation_m": None if v.separation_m is None else round(v.separation_m, 4),
-                          "min_clearance": None if v.min_clearance is None else round(v.min_clearance, 4) + 0.0,
+                          "min_clearance": None if v.min_clearance is None else rounded(v.min_clearance, 4),
                           "max_velocity_jump": round(v.max_jump, 6), "max_accel_jump": round(v.max_accel_jump, 5)}
         rows.append(row)
         print(f"{name}: {row}", file=sys.stderr)

@@ -35,6 +35,7 @@ from compiler.layout import Frame, Layout, coarsest, frame, refine, to_ctrl
 from compiler.relative import Units, margin_metres, pair_radii, relative_units, too_close
 from core import bezier
 from core.model import Limits, Scene, Schedule
+from core.rounding import rounded
 from core.trajectory import MAX_POLY4D_PIECES, Trajectory
 
 log = logging.getLogger(__name__)
@@ -137,7 +138,7 @@ def _check_room(
     if np.any(short):
         i, s = (int(x[0]) for x in np.nonzero(short))
         raise InfeasibleError(
-            f"its scheduled path keeps {round(float(gap[i, s]), 3) + 0.0:.3f} m beyond its obstacle radius from a box "
+            f"its scheduled path keeps {rounded(gap[i, s], 3):.3f} m beyond its obstacle radius from a box "
             f"or wall at "
             f"t = {grid.times[s]:.3f}–{grid.times[s + 1]:.3f} s; the margin asks {margin:.3f} m — plan with "
             f"`mapfly plan --margin {margin:g}` or compile with a smaller --margin",

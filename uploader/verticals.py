@@ -16,10 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from compiler.verify import SEP_TOL  # the shortfall of the normalised separation the verifier allows
 from core.bodies import separation_radii
-
-#: Allowed shortfall of the normalised separation (1.0 = touching), as the compiler's verification allows.
-SEP_TOL = 5e-3
 
 
 @dataclass(frozen=True)

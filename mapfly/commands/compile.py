@@ -11,6 +11,7 @@ import sys
 from typing import TYPE_CHECKING
 
 from core.errors import InputError
+from core.rounding import rounded
 from mapfly import exitcodes
 from mapfly.commands._defaults import COMPILE_TUBE as DEFAULT_TUBE
 from mapfly.commands._defaults import MAX_MARGIN
@@ -122,8 +123,8 @@ def run(args: argparse.Namespace) -> int:
     v = result.verification
     out = Console(soft_wrap=True)
     formats = ", ".join(d.name for d in result.drones if d.format == "compressed")
-    clearance = "n/a" if v.min_clearance is None else f"{_metres(v.min_clearance)} m"
-    gap = "" if v.separation_m is None else f" = {_metres(v.separation_m)} m outside the envelopes"
+    clearance = "n/a" if v.min_clearance is None else f"{rounded(v.min_clearance, 3):.3f} m"
+    gap = "" if v.separation_m is None else f" = {rounded(v.separation_m, 3):.3f} m outside the envelopes"
     out.print(f"{args.output}: {len(result.drones)} drones, mode {result.mode}, duration {result.duration:.3f} s "
               f"(makespan {result.makespan:.3f} s" + (f", uniform stretch {result.uniform_duration:.3f} s"
                                                        if result.uniform_duration else "")
@@ -139,8 +140,3 @@ def run(args: argparse.Namespace) -> int:
               + (f"; tube {result.tube} m" if result.tube else "")
               + f"; {result.seconds:.2f} s")
     return exitcodes.OK
-
-
-def _metres(x: float) -> str:
-    """Three decimals, never "-0.000" (a verified gap rounds to zero, not below it)."""
-    return f"{x:.3f}" if round(x, 3) != 0 else "0.000"
