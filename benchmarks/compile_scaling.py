@@ -16,6 +16,7 @@ Run: .venv/bin/python benchmarks/compile_scaling.py [--sizes 2 8 20 50 100 200] 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import sys
 import time
@@ -252,6 +253,8 @@ def main() -> None:
     ap.add_argument("--solvers", action="store_true", help="also time one mission's QPs: Clarabel native vs cvxpy")
     ap.add_argument("--no-scenes", action="store_true", help="skip the table of shipped scenes")
     args = ap.parse_args()
+    if args.solvers and importlib.util.find_spec("cvxpy") is None:  # checked before the long run, not after it
+        ap.error("--solvers times cvxpy, which is not installed: pip install -e '.[bench]'")
     sizes = [2, 8, 20] if args.quick else args.sizes
     rows = run(sizes, args.seed)
     scenes = [] if args.no_scenes or args.quick else scene_rows()

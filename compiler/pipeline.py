@@ -163,7 +163,7 @@ def compile_schedule(
     grid = step_grid(schedule)
     timings["grid"] = time.perf_counter() - t0
     report("grid", 1.0)
-    extra: dict[str, object] = {}
+    extra: dict[str, float] = {}
     if mode is Mode.LINEAR:
         alpha = max(1.0, linear.schedule_speed(grid) / lim.vmax)
         flight = quantise_ms(grid.times * alpha)
@@ -199,8 +199,8 @@ def compile_schedule(
         verification=ver,
         schedule_sha256=hashlib.sha256(format_schedule(schedule).encode()).hexdigest(),
         seconds=time.perf_counter() - t_start,
-        uniform_duration=extra.get("uniform_duration"),  # type: ignore[arg-type]
-        optimal_duration=extra.get("optimal_duration"),  # type: ignore[arg-type]
+        uniform_duration=extra.get("uniform_duration"),
+        optimal_duration=extra.get("optimal_duration"),
         iterations=iterations if mode is Mode.SMOOTH else 0,
         timings=timings,
     )

@@ -124,7 +124,7 @@ def verify(
     joints = [_joint_jumps(t) for t in trajectories]  # per drone (k − 1, 3): position, velocity, acceleration
     jumps = np.array([j.max(axis=0) if len(j) else np.zeros(3) for j in joints])  # (n, 3)
     max_jump, max_acc_jump = float(jumps[:, 1].max()), float(jumps[:, 2].max())
-    if smooth:
+    if acc is not None:  # smooth
         accel = np.linalg.norm(acc, axis=2)
         max_accel = float(accel.max())
         _limit(fails, accel, limits.amax, ts, "acceleration", "m/s²")

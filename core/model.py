@@ -21,7 +21,7 @@ TIME_TOL = 1.0e-3
 def _frozen(values: object, shape: tuple[int | None, ...], name: str, dtype: type = float) -> np.ndarray:
     """A read-only array of the given shape (None = any length), or a ModelError naming `name`."""
     try:
-        arr = np.array(values, dtype=dtype)
+        arr: np.ndarray = np.array(values, dtype=dtype)
     except (TypeError, ValueError) as exc:
         raise ModelError(f"{name}: expected numbers of shape {shape}") from exc
     if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)):

@@ -325,11 +325,10 @@ def _drone(root: Path, d: object, where: str, files: dict[str, bytes]) -> Bundle
 
 
 def _choice(kind: type[Mode] | type[TrajectoryFormat], value: object, where: str, what: str) -> Any:
-    try:
+    if isinstance(value, str) and value in set(kind):
         return kind(value)
-    except ValueError:
-        expected = " or ".join(repr(str(k)) for k in kind)
-        raise InputError(f"{what} {value!r}, expected {expected}", where) from None
+    expected = " or ".join(repr(str(k)) for k in kind)
+    raise InputError(f"{what} {value!r}, expected {expected}", where)
 
 
 def _limits(value: object, where: str) -> Limits:
@@ -379,11 +378,11 @@ def _need(obj: dict, where: str, *keys: str) -> None:
 
 def _scalar(value: object, where: str, what: str, kind: type = float) -> float:
     """A finite number (`kind` int: a whole one >= 0) from the manifest, else InputError naming the field."""
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and np.isfinite(value)
-    if not ok or (kind is int and (value != int(value) or value < 0)):
-        raise InputError(f"{what}: expected a {'whole number >= 0' if kind is int else 'finite number'}, got "
-                         f"{value!r}", where)
-    return kind(value)
+    if (isinstance(value, int | float) and not isinstance(value, bool) and np.isfinite(value)
+            and (kind is not int or (value == int(value) and value >= 0))):
+        return kind(value)
+    raise InputError(f"{what}: expected a {'whole number >= 0' if kind is int else 'finite number'}, got {value!r}",
+                     where)
 
 
 def _array(value: object, shape: tuple[int | None, ...], where: str, what: str) -> np.ndarray:

@@ -36,6 +36,7 @@ import os
 import re
 from collections.abc import Callable, Collection
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -125,7 +126,7 @@ def _mapping(ctx: _Ctx, node: Node, what: str, allowed: set[str], required: Coll
 
 def _number(ctx: _Ctx, node: Node, what: str, positive: bool = False) -> float:
     v = _value(node) if isinstance(node, ScalarNode) else None
-    if isinstance(v, str) and node.style is None and _EXPONENT.fullmatch(v):
+    if isinstance(v, str) and isinstance(node, ScalarNode) and node.style is None and _EXPONENT.fullmatch(v):
         v = float(v)  # YAML 1.1 (PyYAML) reads 1e6 without a dot as a string; YAML 1.2 and users mean a number
     try:
         x = float(v) if isinstance(v, int | float) and not isinstance(v, bool) else math.nan
@@ -459,8 +460,7 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
         goal = _vertex(ctx, s.goal, roadmap, f"agent {s.name} goal", scene, ok & ~taken["goal"])
         for end, v in (("start", start), ("goal", goal)):  # vertices where another end would touch this one
             taken[end] |= np.linalg.norm((roadmap.positions - roadmap.positions[v]) / (2 * widest), axis=1) < 1
-        agent = _model(ctx, s.node, lambda s=s, start=start, goal=goal: Agent(
-            s.name, start, goal, s.speed, s.body, s.obstacle_radius, s.uri))
+        agent = _model(ctx, s.node, partial(Agent, s.name, start, goal, s.speed, s.body, s.obstacle_radius, s.uri))
         built.append((s.node, agent))
     names: dict[str, Node] = {}
     for node, a in built:

@@ -124,10 +124,10 @@ def _check_size(counts: list[float], connectivity: int) -> None:
 
 def lattice_roadmap(
     scene: Scene,
-    spacing: float | Sequence[float],
+    spacing: float | Sequence[float] | np.ndarray,
     connectivity: int = 6,
     obstacle_radius: float = 0.0,
-    inset: float | Sequence[float] | None = None,
+    inset: float | Sequence[float] | np.ndarray | None = None,
     heights: Sequence[float] | None = None,
 ) -> Roadmap:
     """A lattice roadmap over `scene.arena` with the given spacing (m, one or per axis) and 6/18/26-connectivity.

@@ -417,8 +417,8 @@ class _Conflicts:
             me, other, vert, p0, vel, dur, t0, qb, vb, tb0, tb1 = (
                 np.array(col) for col in zip(*self._moves, strict=True))
             c = separation_radii(self._radii[me], self._radii[other])
-            t = clear_departure(p0, vel, dur, t0, qb, vb, tb0, tb1, c)
-            found += list(zip(me.tolist(), vert.tolist(), t.tolist(), t0.tolist(), strict=True))
+            clear = clear_departure(p0, vel, dur, t0, qb, vb, tb0, tb1, c)
+            found += list(zip(me.tolist(), vert.tolist(), clear.tolist(), t0.tolist(), strict=True))
         for me_, other_, vertex, p0_, vel_, dur_, t0_, other_plan in self._whole:
             found.append((me_, vertex, self._clear_of_plan(me_, other_, p0_, vel_, dur_, t0_, other_plan), t0_))
         self._moves.clear()
@@ -522,9 +522,9 @@ def search(
         stats.variables = formula.n_vars
         if conflicts.pairs:
             keys = np.array(conflicts.pairs, dtype=np.int64).reshape(-1, 6)
-            va, vb = formula.vars_of(keys[:, :3]), formula.vars_of(keys[:, 3:])
-            both = (va > 0) & (vb > 0)
-            clauses.extend(np.stack([-va[both], -vb[both]], axis=1).tolist())
+            vars_a, vars_b = formula.vars_of(keys[:, :3]), formula.vars_of(keys[:, 3:])
+            both = (vars_a > 0) & (vars_b > 0)
+            clauses.extend(np.stack([-vars_a[both], -vars_b[both]], axis=1).tolist())
         stats.clauses = len(clauses)
         log.debug("bound %.3f: %d nodes, %d arcs, %d clauses", bound, stats.nodes, stats.arcs, stats.clauses)
         if deadline.expired():

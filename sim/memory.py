@@ -35,17 +35,17 @@ class MemoryService:
         if packet.channel == _READ and len(data) >= _ADDRESS.size + 1:
             mem_id, address = _ADDRESS.unpack_from(data)
             length = data[_ADDRESS.size]
-            memory = self._memory(mem_id)
-            if memory is None or address + length > len(memory):
+            source = self._memory(mem_id)
+            if source is None or address + length > len(source):
                 return packet.reply(data[: _ADDRESS.size] + bytes([EIO]))
-            return packet.reply(data[: _ADDRESS.size] + bytes([0]) + bytes(memory[address : address + length]))
+            return packet.reply(data[: _ADDRESS.size] + bytes([0]) + bytes(source[address : address + length]))
         if packet.channel == _WRITE and len(data) >= _ADDRESS.size:
             mem_id, address = _ADDRESS.unpack_from(data)
             chunk = data[_ADDRESS.size :]
-            memory = self._memory(mem_id)
-            if memory is None or address + len(chunk) > len(memory):
+            target = self._memory(mem_id)
+            if target is None or address + len(chunk) > len(target):
                 return packet.reply(data[: _ADDRESS.size] + bytes([EIO]))
-            memory[address : address + len(chunk)] = chunk
+            target[address : address + len(chunk)] = chunk
             return packet.reply(data[: _ADDRESS.size] + bytes([0]))
         return None
 

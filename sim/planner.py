@@ -104,7 +104,7 @@ class Planner:
         if self.state is State.IDLE or self.trajectory is None:
             self.last_pos, self.last_vel, self.last_yaw = est_pos.copy(), est_vel.copy(), est_yaw
             return None
-        return self._segment_at(t)
+        return self._segment_at(self.trajectory, t)
 
     def remember(self, pos: np.ndarray, vel: np.ndarray, yaw: float) -> None:
         """Store the set-point just flown as the last setpoint (called after `tick` returned a segment)."""
@@ -114,14 +114,15 @@ class Planner:
         """The planned set-point at `t`, or None when idle (firmware plan_current_goal)."""
         if self.state is State.IDLE or self.trajectory is None:
             return None
-        segment = self._segment_at(t)
+        segment = self._segment_at(self.trajectory, t)
         return pptraj.evaluate_one(segment.coeffs, t - segment.origin)
 
-    def _segment_at(self, t: float) -> pptraj.Segment:
-        """The segment at `t`, reused while time moves forward inside it (the planner asks 100 times a second)."""
+    def _segment_at(self, trajectory: pptraj.Trajectory, t: float) -> pptraj.Segment:
+        """The segment of the current `trajectory` at `t`, reused while time moves forward inside it (the planner
+        asks 100 times a second)."""
         cached = self._segment
         if cached is None or not self._segment_from <= t <= cached.until:
-            cached = self.trajectory.segment(t)
+            cached = trajectory.segment(t)
             self._segment = cached
             self._segment_from = t
         return cached

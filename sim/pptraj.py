@@ -176,7 +176,7 @@ def pack_poly4d(pieces: Sequence[Piece]) -> bytes:
     return np.asarray(rows, dtype="<f4").tobytes()
 
 
-def parse_poly4d(memory: bytes, offset: int, n_pieces: int) -> tuple[Piece, ...]:
+def parse_poly4d(memory: bytes | bytearray, offset: int, n_pieces: int) -> tuple[Piece, ...]:
     """Read `n_pieces` poly4d pieces (132 bytes each) starting at byte `offset` of trajectory memory."""
     end = offset + n_pieces * POLY4D_BYTES
     if n_pieces < 1 or offset < 0 or end > len(memory):
@@ -185,7 +185,7 @@ def parse_poly4d(memory: bytes, offset: int, n_pieces: int) -> tuple[Piece, ...]
     return tuple(Piece(coeffs=row[:-1].reshape(AXES, SIZE), duration=float(row[-1])) for row in raw)
 
 
-def parse_compressed(memory: bytes, offset: int) -> tuple[Piece, ...]:
+def parse_compressed(memory: bytes | bytearray, offset: int) -> tuple[Piece, ...]:
     """Decode a compressed trajectory at `offset` into poly4d pieces, ending at the first zero-duration piece.
 
     Each piece starts where the previous one ended (its first control point is omitted in storage), exactly as

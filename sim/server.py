@@ -220,7 +220,7 @@ class SimSwarm:
     def truth(self) -> TruthLog:
         """The true states recorded so far (every tick since start)."""
         with self._lock:
-            unix, pos, vel = (list(x) for x in self._truth)
+            unix, pos, vel = list(self._truth[0]), list(self._truth[1]), list(self._truth[2])
         if not unix:
             return TruthLog(np.zeros(0), np.zeros((self.swarm.n, 0, 3)), np.zeros((self.swarm.n, 0, 3)))
         return TruthLog(np.array(unix), np.stack(pos, axis=1), np.stack(vel, axis=1))
@@ -240,7 +240,7 @@ class SimSwarm:
         try:
             while not self._stop.is_set():
                 for key, _ in selector.select(timeout=0.05):
-                    drone: _Drone = key.data
+                    drone = key.data
                     try:
                         datagram, address = drone.sock.recvfrom(64)
                     except (BlockingIOError, ConnectionError):

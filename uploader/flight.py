@@ -34,7 +34,7 @@ from uploader import preflight
 from uploader.errors import FlightError, LinkError, PreflightError
 from uploader.link import HEALTH_WINDOW, CrazyflieLink
 from uploader.pads import Pads, bundle_pads
-from uploader.protocol import Commander, DroneLink, LinkFactory
+from uploader.protocol import Commander, DroneLink, LinkFactory, StateSink
 from uploader.runlog import RunFolder, StateLog
 from uploader.timing import sleep_until
 from uploader.verticals import Conflict, stage_separation
@@ -115,17 +115,26 @@ class TrajectoryLike(Protocol):
 
 
 class DroneLike(Protocol):
-    """One drone of a bundle (formats.bundle's drone record)."""
+    """One drone of a bundle (formats.bundle's drone record); read-only, as that frozen record is."""
 
-    name: str
-    start: np.ndarray
-    goal: np.ndarray
-    body_radii: np.ndarray
-    obstacle_radius: float
-    format: str
-    n_pieces: int
-    data: bytes
-    trajectory: TrajectoryLike
+    @property
+    def name(self) -> str: ...
+    @property
+    def start(self) -> np.ndarray: ...
+    @property
+    def goal(self) -> np.ndarray: ...
+    @property
+    def body_radii(self) -> np.ndarray: ...
+    @property
+    def obstacle_radius(self) -> float: ...
+    @property
+    def format(self) -> str: ...
+    @property
+    def n_pieces(self) -> int: ...
+    @property
+    def data(self) -> bytes: ...
+    @property
+    def trajectory(self) -> TrajectoryLike: ...
 
 
 class BundleLike(Protocol):
@@ -733,7 +742,7 @@ class Flight:
         for d in self.drones:
             log = self.run.open_log(d.name)
             d.log = log
-            self._link(d).set_sink(lambda t, s, log=log: log.write(t - t0, s))
+            self._link(d).set_sink(_shifted(log, t0))
 
     def _watch(self, until: float, tracking: bool = False, done: Callable[[], bool] | None = None) -> None:
         """Look at every drone until `until` (monotonic s) or `done()`; on a failure (including a start not
@@ -919,3 +928,8 @@ def _send_start(commanders: Sequence[Commander], t0: float, mode: Literal["seque
     for th in threads:
         th.join(max(0.0, deadline - time.monotonic()))
     return times
+
+
+def _shifted(log: StateLog, t0: float) -> StateSink:
+    """A state sink writing each sample to `log` at its time since `t0` (the planned synchronised start)."""
+    return lambda t, state: log.write(t - t0, state)

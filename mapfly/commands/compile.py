@@ -135,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
               + (" (unsmoothed: velocity steps)" if result.mode == "linear" else ""))
     if result.mode == "smooth":
         out.print(f"joints: velocity jumps ≤ {v.max_jump * 1000:.2f} mm/s, acceleration ≤ {v.max_accel_jump:.4f} m/s²")
-    out.print(f"pieces {min(summary['pieces'])}–{max(summary['pieces'])}, bytes {max(summary['bytes'])} max of 4096"
+    pieces = [d.n_pieces for d in result.drones]
+    out.print(f"pieces {min(pieces)}–{max(pieces)}, bytes {max(len(d.data) for d in result.drones)} max of 4096"
               + (f"; compressed format: drones {formats}" if formats else "")
               + (f"; tube {result.tube} m" if result.tube else "")
               + f"; {result.seconds:.2f} s")

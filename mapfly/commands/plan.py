@@ -17,6 +17,7 @@ from mapfly.commands._problem import add_problem_args, load_problem_from_args
 
 if TYPE_CHECKING:
     from rich.console import Console
+    from rich.status import Status
 
     from mapf.planning import PlanResult
 
@@ -60,7 +61,7 @@ class _ProgressLine:
     def __init__(self, console: Console) -> None:
         self.console = console
         self.t0 = time.monotonic()
-        self.status = None
+        self.status: Status | None = None
         self.last_beat = self.t0
 
     def __call__(self, info: dict[str, float]) -> None:
