@@ -20,7 +20,7 @@ _EXPORTS = {
     "load_run": "analysis.runs",
     "evaluate_flights": "analysis.evaluate",
     "best_and_worst": "analysis.evaluate",
-    "Flight": "analysis.evaluate",
+    "FlownTrack": "analysis.evaluate",
     "Mission": "analysis.evaluate",
     "RunMetrics": "analysis.evaluate",
     "DroneMetrics": "analysis.evaluate",

@@ -6,8 +6,6 @@ Figures are built on `matplotlib.figure.Figure` (no pyplot state, Agg rendering)
 from __future__ import annotations
 
 import logging
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +19,7 @@ from matplotlib.patches import Rectangle
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from analysis.evaluate import FlownTrack
+from core.files import atomic_path
 from core.model import Box, Scene
 
 log = logging.getLogger(__name__)
@@ -173,15 +172,8 @@ def flight_figure(scene: Scene | None, tracks: Sequence[Track], title: str, mark
 def save_figure(fig: Figure, out_png: str | Path) -> Path:
     """Write the figure as PNG atomically (temp file in the same folder, then rename)."""
     out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".png", dir=out.parent)
-    os.close(fd)
-    try:
+    with atomic_path(out, ".png") as tmp:
         fig.savefig(tmp, format="png")
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     log.info("wrote %s", out)
     return out
 
@@ -231,14 +223,7 @@ def animate_tracks(
 
     anim = FuncAnimation(fig, draw, frames=frames, blit=False)
     out = Path(out_gif)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".gif", dir=out.parent)
-    os.close(fd)
-    try:
+    with atomic_path(out, ".gif") as tmp:
         anim.save(tmp, writer=PillowWriter(fps=fps))
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     log.info("wrote %s (%d frames)", out, len(frames))
     return out

@@ -14,10 +14,8 @@ from analysis.reference import ScheduleIntent, TimeWarp, TrajectoryIntent
 from core.errors import InputError
 from core.trajectory import Mode
 from formats.bundle import Bundle, read_bundle
+from uploader.runlog import LOG_HEADER, TRUTH_DIR
 
-LOG_HEADER = ("t", "x", "y", "z", "vx", "vy", "vz")
-#: Subfolder of a simulated run holding the true states, one log per drone with the estimate log's file name.
-TRUTH_DIR = "truth"
 #: How far (m) a logged estimate may be from the truth by default, when a run has no truth to judge: about
 #: twice the Loco estimate's mean error in the simulator's calibrated hover (sim.localisation).
 DEFAULT_UNCERTAINTY = 0.05
@@ -33,8 +31,8 @@ def read_log(path: Path, name: str | None = None) -> FlownTrack:
         raise InputError(f"cannot read flight log ({exc.strerror})", str(path)) from exc
     lines = text.splitlines()
     header = tuple(c.strip() for c in lines[0].split(",")) if lines else ()
-    if header != LOG_HEADER:
-        raise InputError(f"expected the header {','.join(LOG_HEADER)}", str(path), 1)
+    if header != tuple(LOG_HEADER.split(",")):
+        raise InputError(f"expected the header {LOG_HEADER}", str(path), 1)
     rows = [ln for ln in lines[1:] if ln.strip()]
     try:
         data = np.array([ln.split(",") for ln in rows], dtype=float).reshape(-1, 7)

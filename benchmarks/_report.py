@@ -7,6 +7,8 @@ import platform
 import time
 from pathlib import Path
 
+from core.files import atomic_write_text
+
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
@@ -23,8 +25,5 @@ class Report:
         self.lines.append(text)
 
     def save(self) -> None:
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_suffix(".tmp")
-        tmp.write_text("\n".join(self.lines) + "\n")
-        os.replace(tmp, self.path)
+        atomic_write_text(self.path, "\n".join(self.lines) + "\n")
         print(f"wrote {self.path}")

@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from core.bodies import separation_radii
+from core.files import atomic_write_text
 from core.model import Agent, Problem
 from formats.boox import load_problem
 from formats.scene import load_scene
@@ -121,11 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, text in (("mapf_scaling.md", "\n".join(md) + "\n"),
                        ("mapf_scaling.json", json.dumps({"empty_16_16": rows_a, "lattice_3d": rows_b,
                                                          "quick": args.quick, "timeout": args.timeout}, indent=1))):
-        fd, tmp = tempfile.mkstemp(dir=args.out, prefix=f".{name}.")
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, args.out / name)
+        atomic_write_text(args.out / name, text)
     print("\n".join(md))
     return 0
 

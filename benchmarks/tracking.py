@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -39,12 +37,15 @@ from analysis.metrics import peak_acceleration  # noqa: E402
 from analysis.plots import drone_colours, save_figure  # noqa: E402
 from analysis.reference import ScheduleIntent, TimeWarp  # noqa: E402
 from analysis.runs import missions  # noqa: E402
+from core.files import atomic_write_text  # noqa: E402
 from core.model import Problem, Scene, Schedule  # noqa: E402
+from uploader.fastflight import takeoff  # noqa: E402
+from uploader.flight import FlightOptions  # noqa: E402
+from uploader.pads import bundle_pads  # noqa: E402
 
 METHODS = ("goto", "linear", "smooth")
-#: Take-off (s, to the start height at ≤ 0.5 m/s), then a go_to onto the exact start, then the mission.
-TAKEOFF_SPEED = 0.5
-SETTLE_BEFORE = 2.0
+#: Every method takes off from the bundle's pads on `mapfly go`'s timeline (uploader.fastflight.takeoff).
+TAKEOFF = FlightOptions()
 #: Flown after the plan's end to see where each drone comes to rest (s).
 SETTLE_AFTER = 3.0
 SEED = 7
@@ -182,15 +183,6 @@ class Failed:
                                  "peak_acceleration"))}
 
 
-def _takeoff(starts: np.ndarray) -> tuple[list[list[object]], float]:
-    """Commands taking each drone from the floor below its start onto its start; the mission start time T0."""
-    from sim.commands import GoTo, Takeoff
-
-    rise = float(max(1.0, starts[:, 2].max() / TAKEOFF_SPEED))
-    cmds = [[Takeoff(0.0, float(p[2]), rise), GoTo(rise + 0.2, *map(float, p), 0.0, 1.5)] for p in starts]
-    return cmds, rise + 0.2 + 1.5 + SETTLE_BEFORE
-
-
 def _goto_steps(rows: np.ndarray, warp: TimeWarp, t0: float) -> list[object]:
     """The seed's method: one go_to per schedule step, to the step's end vertex, at the warped step times."""
     from sim.commands import GoTo
@@ -233,7 +225,8 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
     bundle = bundles["smooth" if timing == "equal" else "linear"]
     drones = bundle.drones
     starts = np.array([d.start for d in drones], dtype=float)
-    cmds, t0 = _takeoff(starts)
+    pads = bundle_pads(bundle).pads
+    cmds, t0 = takeoff(starts, pads, TAKEOFF)
     step_starts = np.unique(np.concatenate([np.asarray(d.schedule)[:, 0] for d in drones]))
     if method == "goto" and timing == "native":
         end = float(bundle.makespan)
@@ -255,10 +248,9 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
     else:
         ms = tuple(Mission(m.name, ScheduleIntent(d.schedule, warp), m.path, m.goal, m.body_radii, m.obstacle_radius)
                    for m, d in zip(missions(bundle, "schedule"), drones, strict=True))
-    initial = starts * np.array([1.0, 1.0, 0.0])
     arena = bundle.scene.arena if bundle.scene is not None else None  # Loco anchors in the arena's corners
     anchors = None if arena is None else box_anchors(arena.lo, arena.hi)
-    states = fly(cmds, initial, localisation=localisation, seed=SEED, duration=t0 + end + SETTLE_AFTER,
+    states = fly(cmds, pads, localisation=localisation, seed=SEED, duration=t0 + end + SETTLE_AFTER,
                  anchors=anchors)
     return states.t - t0, states, end, ms, warp.flight_time(step_starts)
 
@@ -523,13 +515,6 @@ def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hove
     return "\n".join(out)
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true",
@@ -567,8 +552,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = [r.row() for r in flown]
     save_figure(summary_figure(rows, localisations), out / "tracking_summary.png")
     page = markdown(rows, localisations, hover, elapsed)
-    _atomic_text(out / "tracking.md", page)
-    _atomic_text(out / "tracking.json", json.dumps({"hover_avg": hover, "runs": rows}, indent=1) + "\n")
+    atomic_write_text(out / "tracking.md", page)
+    atomic_write_text(out / "tracking.json", json.dumps({"hover_avg": hover, "runs": rows}, indent=1) + "\n")
     if args.json:
         json.dump({"hover_avg": hover, "runs": rows}, sys.stdout, indent=1)
         sys.stdout.write("\n")

@@ -19,13 +19,26 @@ from core.errors import InputError
 from core.model import MAX_MARGIN, Limits, Scene, Schedule
 from core.trajectory import Mode, Trajectory
 from formats.boox import format_schedule, parse_schedule
-from formats.bundle import BundleDrone, Manifest, Margins, Timing, write_bundle
+from formats.bundle import Bundle, BundleDrone, Manifest, Margins, Timing, read_bundle, write_bundle
 from mapf.validate import validate
 
 #: Default tube radius (m) around the scheduled segments when the scene has no obstacle boxes.
 DEFAULT_TUBE = 0.1
 
 CompileProgress = Callable[[str, float], None]
+
+
+@dataclass(frozen=True)
+class CompileOptions:
+    """How to compile, as one typed value (the keyword arguments of `compile_schedule`, which documents each)."""
+
+    mode: Mode | str = Mode.SMOOTH
+    limits: Limits | None = None
+    fastest: bool = False
+    tube: float | None = None
+    iterations: int = 0
+    workers: int | None = None
+    margin: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,9 +65,20 @@ class CompileResult:
     iterations: int = 0
     timings: dict[str, float] = field(default_factory=dict)
 
+    @property
+    def margins(self) -> Margins:
+        """What the verifier measured on the bytes: separation, clearance, joint jumps, peak speed and acceleration."""
+        v = self.verification
+        return Margins(v.margin, v.min_separation, v.separation_m, v.min_clearance, v.max_jump, v.max_accel_jump,
+                       v.max_speed, v.max_accel)
+
+    @property
+    def n_bytes(self) -> int:
+        """Bytes uploaded to all the drones together."""
+        return sum(len(d.data) for d in self.drones)
+
     def manifest(self) -> Manifest:
         """The bundle's manifest of this result."""
-        v = self.verification
         return Manifest(
             mode=self.mode,
             schedule_sha256=self.schedule_sha256,
@@ -63,16 +87,16 @@ class CompileResult:
             limits=self.limits,
             scene=self.scene,
             tube=self.tube,
-            margins=Margins(v.margin, v.min_separation, v.separation_m, v.min_clearance, v.max_jump,
-                            v.max_accel_jump, v.max_speed, v.max_accel),
+            margins=self.margins,
             time_warp=self.time_warp,
             drones=self.drones,
             timing=Timing(self.uniform_duration, self.optimal_duration, self.iterations),
         )
 
-    def write(self, path: str | Path) -> Path:
-        """Write the bundle folder atomically (see `formats.bundle.write_bundle`)."""
-        return write_bundle(self.manifest(), path)
+    def write(self, path: str | Path) -> Bundle:
+        """Write the bundle folder atomically (see `formats.bundle.write_bundle`) and return it as read back: what
+        will fly."""
+        return read_bundle(write_bundle(self.manifest(), path))
 
     def summary(self) -> dict[str, object]:
         """The `mapfly compile --json` object."""

@@ -60,6 +60,7 @@ def atomic_path(path: str | os.PathLike[str], suffix: str = ".tmp") -> Iterator[
     os.close(fd)
     try:
         yield Path(tmp)
+        os.chmod(tmp, target.stat().st_mode & 0o7777 if target.exists() else 0o644)  # mkstemp makes it 0600
         os.replace(tmp, target)
     finally:
         Path(tmp).unlink(missing_ok=True)

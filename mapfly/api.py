@@ -1,33 +1,36 @@
 """The library API, one call per stage: load → plan → compile → fly (or simulate) → evaluate.
 
     import mapfly
-    problem = mapfly.load(scene="maps/aviary_3d.yaml")
-    result = mapfly.plan(problem)                       # PlanResult; result.schedule is validated
-    bundle = mapfly.compile(result.schedule, "out/bundle")
-    run = mapfly.fly(bundle, sim=True)                  # or uris=[...], or the scene's URIs: fly(bundle)
-    metrics = mapfly.evaluate(run.run_dir)
+    problem = mapfly.load(scene="maps/aviary_3d_margin.yaml")
+    planned = mapfly.plan(problem, algorithm="prioritized")  # PlanResult; planned.schedule is validated
+    compiled = mapfly.compile(planned.schedule)               # CompileResult: margins, duration, bytes
+    bundle = compiled.write("out/bundle")                     # Bundle: the folder as read back, what will fly
+    run = mapfly.simulate(bundle)                             # RunResult (fast-forward); or mapfly.fly(bundle, …)
+    metrics = mapfly.evaluate(run)
 
-Each stage's own package has the full options; these wrappers pick the defaults a lab would.
+Each stage's own package has the full options; these wrappers pick the defaults a lab would. Every call raises a
+`core.errors.MapflyError` (InputError for a bad argument) and returns the object the next stage takes.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from core.errors import InputError
 from core.model import Problem, Schedule
 
 if TYPE_CHECKING:
     from analysis.evaluate import RunMetrics
+    from analysis.runs import Reference
+    from compiler.pipeline import CompileOptions, CompileProgress, CompileResult
+    from formats.bundle import Bundle
     from mapf.planning import PlanResult
-    from sim.fastforward import FlownStates
-    from uploader.flight import FlightOptions, RunResult
+    from mapf.smtcbsr import SearchProgress
+    from mapf.validate import Validation
+    from uploader.flight import FlightOptions, Observer, RunResult
 
-#: Seconds the fast-forward flight spends on take-off and on settling at the start, before the trajectory starts.
-TAKEOFF_S = 2.0
-SETTLE_S = 1.5
 
 
 def load(scene: str | Path | None = None, *, map_path: str | Path | None = None,
@@ -44,80 +47,106 @@ def load(scene: str | Path | None = None, *, map_path: str | Path | None = None,
     raise InputError("expected either scene=, or both map_path= and agents_path=")
 
 
-def plan(problem: Problem, algorithm: str = "smtcbsr", timeout: float | None = None,
-         margin: float | None = None) -> PlanResult:
-    """Collision-free schedules (makespan-optimal with smtcbsr) keeping `margin` (default the problem's); see
-    `mapf.planning.plan`."""
+def load_bundle(path: str | Path) -> Bundle:
+    """A bundle folder written by `mapfly compile` or `CompileResult.write`, checked as it is read."""
+    from formats.bundle import read_bundle
+
+    return read_bundle(path)
+
+
+def validate(schedule: Schedule) -> Validation:
+    """The exact collision check of a schedule (every pair of actions in closed form); `.valid`, `.collisions`."""
+    from mapf.validate import validate as _validate
+
+    return _validate(schedule)
+
+
+def plan(problem: Problem, algorithm: str = "smtcbsr", timeout: float | None = None, margin: float | None = None,
+         progress: SearchProgress | None = None) -> PlanResult:
+    """Collision-free schedules (makespan-optimal with smtcbsr) keeping `margin` (default the problem's); `progress`
+    gets the search's figures as it goes. See `mapf.planning.plan`."""
     from mapf.planning import plan as _plan
 
-    return _plan(problem, algorithm=algorithm, timeout=timeout, margin=margin)
+    return _plan(problem, algorithm=algorithm, timeout=timeout, progress=progress, margin=margin)
 
 
-def compile(schedule: Schedule, out: str | Path, mode: str = "smooth", **options: Any) -> Path:
-    """Compile a schedule into verified trajectories and write the bundle folder `out`; returns its path.
+def compile(schedule: Schedule, options: CompileOptions | None = None, *,
+            progress: CompileProgress | None = None) -> CompileResult:
+    """Verified, memory-fitting trajectories for a schedule (`options`: mode, limits, fastest, margin, …);
+    `progress(stage, fraction)` follows the stages. Write the bundle with `.write(path)`."""
+    from compiler.pipeline import CompileOptions, compile_schedule
 
-    `options` go to `compiler.compile_schedule` (limits, fastest, tube, iterations, workers, margin)."""
-    from compiler import compile_schedule
-
-    return compile_schedule(schedule, mode=mode, **options).write(out)
+    chosen = options or CompileOptions()
+    return compile_schedule(schedule, progress=progress, **vars(chosen))
 
 
-def fly(bundle_dir: str | Path, uris: Sequence[str] | Mapping[str, str] | None = None, *, sim: bool = False,
-        options: FlightOptions | None = None, run_dir: str | Path | None = None,
+def _bundle(bundle: Bundle | str | Path) -> Bundle:
+    from formats.bundle import Bundle
+
+    return bundle if isinstance(bundle, Bundle) else load_bundle(bundle)
+
+
+def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | None = None, *, sim: bool = False,
+        options: FlightOptions | None = None, run_dir: str | Path | None = None, observer: Observer | None = None,
         sim_noise: float | None = None, sim_localisation: str | None = None) -> RunResult:
-    """Upload and fly a bundle on the drones at `uris` (bundle order, or a name → URI map), on a simulated swarm
-    started at the bundle's start positions (`sim=True`), or else on the URIs the scene gave; the run folder holds
-    the logs (and, simulated, the true states in truth/). `sim_noise` and `sim_localisation` (a preset of
-    sim.localisation) set the simulated positioning system."""
+    """Upload and fly a bundle in real time on the drones at `uris` (bundle order, or a name → URI map), on a
+    simulated swarm over UDP on the bundle's pads (`sim=True`), or else on the URIs the scene gave; the run folder
+    holds the logs (and, simulated, the true states in truth/). `observer` hears each drone's status and upload
+    progress; `sim_noise` and `sim_localisation` (a preset of sim.localisation) set the simulated positioning."""
     from uploader import fly as _fly
-    from uploader import map_by_bundle, read_bundle
+    from uploader import map_by_bundle
 
     if sim and uris is not None:
         raise InputError("expected uris or sim=True, not both")
-    bundle = read_bundle(bundle_dir)
+    read = _bundle(bundle)
     if not sim:
-        return _fly(bundle_dir, map_by_bundle(bundle) if uris is None else uris, options, run_dir=run_dir)
+        return _fly(read.path, map_by_bundle(read) if uris is None else uris, options, run_dir=run_dir,
+                    observer=observer)
     from mapfly.truth import write_truth
     from uploader.simlink import simulate as _simulate
 
-    with _simulate(bundle, noise=sim_noise, localisation=sim_localisation) as drones:
-        names = [d.name for d in bundle.drones]
-        result = _fly(bundle_dir, dict(zip(names, drones.uris, strict=True)), options, run_dir=run_dir)
+    with _simulate(read, noise=sim_noise, localisation=sim_localisation) as drones:
+        names = [d.name for d in read.drones]
+        result = _fly(read.path, dict(zip(names, drones.uris, strict=True)), options, run_dir=run_dir,
+                      observer=observer)
         if result.run_dir is not None:
             write_truth(result.run_dir, names, drones.swarm.truth(), result.started_at)
         return result
 
 
-def simulate(bundle_dir: str | Path, noise: float | None = None, seed: int = 0) -> tuple[FlownStates, float]:
-    """Fly a bundle in the fast-forward simulator (no UDP): take off below each start, start every trajectory at
-    once, hold, land. `noise` is the localisation's measurement σ in m (default: the simulator's; 0 = ideal
-    drones). Returns the flown states and the moment (s) the trajectories started."""
-    import numpy as np
+def simulate(bundle: Bundle | str | Path, *, options: FlightOptions | None = None, run_dir: str | Path | None = None,
+             localisation: str | None = None, noise: float | None = None, seed: int = 0) -> RunResult:
+    """Fly a bundle in the fast-forward simulator (no UDP, many times faster than real time) on the timeline `fly`
+    flies: from the pads, take-off, move to the starts, the trajectories, landing. Writes the same run folder as
+    `fly(…, sim=True)` (logs, truth/) and returns the same RunResult. `localisation` is a preset of
+    sim.localisation, `noise` its measurement σ in m (0: ideal drones)."""
+    from uploader.fastflight import fly_bundle
 
-    from sim.commands import DefineTrajectory, GoTo, Land, StartTrajectory, Takeoff, TrajectoryKind
-    from sim.fastforward import fly as _ff
-    from uploader import read_bundle
-
-    bundle = read_bundle(bundle_dir)
-    starts = np.array([d.start for d in bundle.drones], dtype=float).reshape(-1, 3)
-    t_start = TAKEOFF_S + SETTLE_S + 0.5
-    t_land = t_start + float(bundle.duration) + 1.0
-    plan = []
-    for d, p in zip(bundle.drones, starts, strict=True):
-        kind = TrajectoryKind.COMPRESSED if d.format == "compressed" else TrajectoryKind.POLY4D
-        plan.append([
-            Takeoff(0.0, height=float(p[2]), duration=TAKEOFF_S),
-            GoTo(TAKEOFF_S, *map(float, p), yaw=0.0, duration=SETTLE_S),
-            DefineTrajectory(0.0, trajectory_id=1, offset=0, n_pieces=d.n_pieces, kind=kind, data=d.data),
-            StartTrajectory(t_start, trajectory_id=1),
-            Land(t_land, height=0.0, duration=TAKEOFF_S),
-        ])
-    floor = starts * np.array([1.0, 1.0, 0.0])
-    return _ff(plan, floor, noise=noise, seed=seed), t_start
+    result, _, _ = fly_bundle(_bundle(bundle), options, run_dir=run_dir, localisation=localisation, noise=noise,
+                              seed=seed)
+    return result
 
 
-def evaluate(run_dir: str | Path, reference: str | None = None) -> RunMetrics:
-    """Tracking error, separation and clearance flown in a run folder; see `analysis.evaluate_run`."""
+def _run_dir(run: RunResult | str | Path) -> str | Path:
+    from uploader.flight import RunResult
+
+    if not isinstance(run, RunResult):
+        return run
+    if run.run_dir is None:
+        raise InputError("this run wrote no run folder (a dry run or a refused bundle): nothing to evaluate")
+    return run.run_dir
+
+
+def evaluate(run: RunResult | str | Path, reference: Reference | None = None) -> RunMetrics:
+    """Tracking error, separation and clearance flown in a run (its RunResult or folder); see
+    `analysis.evaluate_run` (`reference` "schedule" or "trajectory", default the bundle's mode)."""
     from analysis.runs import evaluate_run
 
-    return evaluate_run(run_dir, reference)  # type: ignore[arg-type]
+    return evaluate_run(_run_dir(run), reference)
+
+
+def plot(run: RunResult | str | Path, out_png: str | Path) -> Path:
+    """A PNG of a run: 3D and top views, plan over flight, closest approaches, tracking error over time."""
+    from analysis.show import plot_run
+
+    return plot_run(_run_dir(run), out_png)

@@ -9,17 +9,11 @@ flight (the simulator keeps the states in memory), each file atomically.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
 from sim.server import TruthLog
-from uploader.runlog import LOG_HEADER
-
-TRUTH_DIR = "truth"
+from uploader.runlog import TRUTH_DIR, RunFolder
 
 
 def write_truth(run_dir: str | Path, names: Sequence[str], truth: TruthLog, started_at: float | None) -> int:
@@ -32,17 +26,11 @@ def write_truth(run_dir: str | Path, names: Sequence[str], truth: TruthLog, star
     meta = json.loads((root / "run.json").read_text())
     logs = {d["name"]: d.get("log") or f"{d['name']}.csv" for d in meta.get("drones", []) if isinstance(d, dict)}
     t = truth.unix - started_at
-    (root / TRUTH_DIR).mkdir(exist_ok=True)
+    run = RunFolder(root)
     written = 0
     for i, name in enumerate(names):
         if name not in logs or not (root / logs[name]).exists():
             continue
-        rows = np.column_stack([t, truth.pos[i], truth.vel[i]])
-        body = "\n".join(",".join(f"{v:.6f}" for v in row) for row in rows)
-        path = root / TRUTH_DIR / Path(logs[name]).name
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-        with os.fdopen(fd, "w") as fh:
-            fh.write(f"{LOG_HEADER}\n{body}\n")
-        os.replace(tmp, path)
+        run.write_states(Path(TRUTH_DIR) / Path(logs[name]).name, t, truth.pos[i], truth.vel[i])
         written += 1
     return written

@@ -28,7 +28,7 @@ MAX_DURATION = 3600.0  # s
 class FlownStates:
     """What n drones did, sampled at every planner tick (100 Hz), k samples.
 
-    t (k,) s; pos, vel (n, k, 3) true state, m and m/s, world frame; yaw (n, k) rad; est_pos (n, k, 3) the
+    t (k,) s; pos, vel (n, k, 3) true state, m and m/s, world frame; yaw (n, k) rad; est_pos, est_vel (n, k, 3) the
     state estimate the controller saw (the filter's output); sp_pos, sp_vel, sp_acc (n, k, 3) the planner's
     set-points (held at their last value while idle); motors_on (n, k) bool; vbat (n, k) V. Sample j is the
     state at t[j] and the set-point the planner produced at t[j].
@@ -39,6 +39,7 @@ class FlownStates:
     vel: np.ndarray
     yaw: np.ndarray
     est_pos: np.ndarray
+    est_vel: np.ndarray
     sp_pos: np.ndarray
     sp_vel: np.ndarray
     sp_acc: np.ndarray
@@ -113,6 +114,7 @@ def _record_state(records: dict[str, list[np.ndarray]], swarm: Swarm) -> None:
     records["vel"].append(swarm.dynamics.vel.copy())
     records["yaw"].append(swarm.yaw)
     records["est_pos"].append(swarm.est_pos.copy())
+    records["est_vel"].append(swarm.est_vel.copy())
     records["vbat"].append(swarm.vbat)
 
 

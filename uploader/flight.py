@@ -46,7 +46,7 @@ PENDING = "pending"  # in the run.json written while the run is under way
 _FORMATS = {"poly4d": HighLevelCommander.TRAJECTORY_TYPE_POLY4D,
             "compressed": HighLevelCommander.TRAJECTORY_TYPE_POLY4D_COMPRESSED}
 _WATCH_PERIOD = 0.02  # s between two looks at every drone while flying
-_LANDED_Z = 0.1  # m: a drone below this after landing is down
+LANDED_Z = 0.1  # m: a drone below this after landing is down
 _START_SWITCH_INTERVAL = 5e-5  # s, GIL switch interval while the start packets go out
 #: m: a set-point this far from the start has left it (a held go_to set-point sits on the start to float precision)
 LEAVE_M = 0.01
@@ -160,6 +160,18 @@ class FlightOptions:
             raise ValueError("group must be a mask 1..255 and trajectory_id 0..30")
         if not (self.min_motion > 0 and self.start_deadline > 0 and self.close_timeout > 0):
             raise ValueError("min_motion, start_deadline and close_timeout must be positive")
+
+    def climb_time(self, climb: float) -> float:
+        """Seconds of a take-off climbing `climb` m (the fast-forward flight uses the same timeline)."""
+        return max(self.min_motion, climb / self.takeoff_speed)
+
+    def move_time(self, reach: float) -> float:
+        """Seconds of a horizontal move over `reach` m (to the start, above a landing spot or back above a pad)."""
+        return max(self.min_motion, reach / self.move_speed)
+
+    def land_time(self, height: float) -> float:
+        """Seconds of a landing from `height` m."""
+        return max(self.min_motion, height / self.land_speed)
 
     @property
     def log_period_ms(self) -> int:
@@ -411,10 +423,10 @@ class Flight:
         opts = self.options
         states = [self._link(d).state[1] for d in self.drones]
         climb = max(float(d.plan.start[2] - s[2]) for d, s in zip(self.drones, states, strict=True))
-        t_up = max(opts.min_motion, climb / opts.takeoff_speed)
+        t_up = opts.climb_time(climb)
         reach = max(float(np.linalg.norm(np.asarray(d.plan.start[:2]) - s[:2]))
                     for d, s in zip(self.drones, states, strict=True))
-        t_move = max(opts.min_motion, reach / opts.move_speed)
+        t_move = opts.move_time(reach)
         self.phase = Phase.AIRBORNE
         for d in self.drones:
             self._link(d).hl.takeoff(float(d.plan.start[2]), t_up, group_mask=0, yaw=0.0)
@@ -550,7 +562,7 @@ class Flight:
         if not moves:
             return
         reach = max(float(np.linalg.norm(spot[:2] - np.asarray(d.plan.goal[:2], float))) for d, spot in moves)
-        t_move = max(self.options.min_motion, reach / self.options.move_speed)
+        t_move = self.options.move_time(reach)
         for d, spot in moves:
             self._link(d).hl.go_to(float(spot[0]), float(spot[1]), float(d.plan.goal[2]), 0.0, t_move, group_mask=0)
             self.observer.status(d.name, "moving above its landing spot")
@@ -569,7 +581,7 @@ class Flight:
         reach = max((t[4] for t in targets), default=0.0)
         if reach < LEAVE_M:
             return
-        t_move = max(self.options.min_motion, reach / self.options.move_speed)
+        t_move = self.options.move_time(reach)
         for d, x, y, z, _ in targets:
             try:
                 self._link(d).hl.go_to(x, y, z, 0.0, t_move, group_mask=0)
@@ -749,7 +761,7 @@ class Flight:
         pending = list(drones)
         for _attempt in range(2):
             _pause(self._send_land(pending) + self.options.settle)
-            pending = [d for d in pending if d.link is not None and not _height(d.link) < _LANDED_Z]
+            pending = [d for d in pending if d.link is not None and not _height(d.link) < LANDED_Z]
             if not pending:
                 return {}
             pending = [d for d in pending if d.link is not None and d.link.silent_for < self.options.limits.silence]
@@ -760,7 +772,7 @@ class Flight:
         targets = [d for d in drones if d.link is not None]
         heights = [_height(d.link) for d in targets if d.link is not None]
         top = max([h for h in heights if np.isfinite(h)], default=1.0)
-        t_land = max(self.options.min_motion, top / self.options.land_speed)
+        t_land = self.options.land_time(top)
         for d in targets:
             if d.link is None:
                 continue

@@ -8,10 +8,8 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-import os
 import re
 import shutil
-import tempfile
 import time
 from pathlib import Path
 from threading import Lock
@@ -20,8 +18,11 @@ from typing import Any
 import numpy as np
 
 from core.errors import InputError
+from core.files import atomic_path
 
 LOG_HEADER = "t,x,y,z,vx,vy,vz"
+#: Sub-folder of a simulated run with the true states (ARCHITECTURE.md).
+TRUTH_DIR = "truth"
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
 #: Longest time a received row stays in the program's buffer before it is flushed to the file.
 FLUSH_S = 0.25
@@ -40,15 +41,8 @@ def default_run_dir(root: str | Path = "runs") -> Path:
 
 def write_json_atomic(path: Path, record: dict[str, Any]) -> None:
     """Write JSON to a temporary file beside `path`, then rename it over `path`."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(record, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(record, indent=2) + "\n")
 
 
 class StateLog:
@@ -107,7 +101,19 @@ class RunFolder:
 
     def open_log(self, name: str) -> StateLog:
         """A fresh CSV log for drone `name`: <name>.csv, characters other than letters, digits, . _ - as _."""
-        return StateLog(self.path / f"{_UNSAFE.sub('_', name)}.csv")
+        return StateLog(self.path / self.log_name(name))
+
+    def log_name(self, name: str) -> str:
+        """Drone `name`'s log file name: <name>.csv, characters other than letters, digits, . _ - as _."""
+        return f"{_UNSAFE.sub('_', name)}.csv"
+
+    def write_states(self, relative: str | Path, t: np.ndarray, pos: np.ndarray, vel: np.ndarray) -> None:
+        """A whole log at once (a simulation's, known after the flight), in the streamed logs' format, atomically:
+        times t (k,) s since the synchronised start, positions and velocities (k, 3)."""
+        rows = np.column_stack([t, pos, vel])
+        body = "\n".join(",".join(f"{v:.6f}" for v in row) for row in rows)
+        with atomic_path(self.path / relative) as tmp:
+            tmp.write_text(f"{LOG_HEADER}\n{body}\n")
 
     def write_run(self, record: dict[str, Any]) -> None:
         """(Re)write run.json atomically."""

@@ -120,23 +120,25 @@ def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localis
     console.print(f"[bold]{m.name}[/bold]: planned {problem.n_agents} drones in {planned.seconds:.2f} s, "
                   f"makespan {planned.makespan:.3f} s ({planned.guarantee})")
     from compiler import InfeasibleError
+    from compiler.pipeline import CompileOptions
 
     with console.status(f"{m.name}: compiling smooth and linear bundles"):
         t0 = time.perf_counter()
         try:
-            smooth = mapfly.compile(planned.schedule, folder / "bundle-smooth", mode="smooth")
-            mapfly.compile(planned.schedule, folder / "bundle-linear", mode="linear")
+            compiled = mapfly.compile(planned.schedule, CompileOptions(mode="smooth"))
+            smooth = compiled.write(folder / "bundle-smooth")
+            mapfly.compile(planned.schedule, CompileOptions(mode="linear")).write(folder / "bundle-linear")
         except InfeasibleError as exc:
             console.print(f"[red]{m.name}: compile refused: {exc}[/red]")
             return {**row, "ok": False, "stage": "compile", "reason": str(exc)}
         compile_s = time.perf_counter() - t0
-    manifest = json.loads((smooth / "manifest.json").read_text())
-    console.print(f"  compiled in {compile_s:.2f} s: flight {manifest['duration']:.2f} s, min separation "
-                  f"{manifest['margins']['min_separation']:.2f}, peak |a| {manifest['margins']['max_accel']:.2f} m/s²")
+    margins = compiled.margins
+    console.print(f"  compiled in {compile_s:.2f} s: flight {compiled.duration:.2f} s, min separation "
+                  f"{margins.min_separation:.2f}, peak |a| {margins.max_accel:.2f} m/s²")
     console.print(f"  flying {problem.n_agents} simulated Crazyflies through cflib (real time)…")
     run = mapfly.fly(smooth, sim=True, run_dir=folder / "run", sim_noise=noise, sim_localisation=localisation)
     row.update(ok=run.ok, stage=run.stage, reason=run.reason, drones=problem.n_agents,
-               makespan=planned.makespan, duration=manifest["duration"], start_skew_ms=run.start_skew_ms)
+               makespan=planned.makespan, duration=compiled.duration, start_skew_ms=run.start_skew_ms)
     if not run.ok:
         console.print(f"[red]  flight {run.stage}: {run.reason}[/red]")
         return row

@@ -23,8 +23,7 @@ def bundle_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The thesis' 4.1b schedule (two drones, spheres of 0.2 m: bodies touch at 0.4 m) as a linear bundle."""
     problem = load_scene(MAPS / "aviary_4_1b.yaml")
     root = tmp_path_factory.mktemp("bundle")
-    compile_schedule(read_schedule(MAPS / "thesis_4_1b.schedule", problem), mode="linear").write(
-                 root / "bundle")
+    compile_schedule(read_schedule(MAPS / "thesis_4_1b.schedule", problem), mode="linear").write(root / "bundle")
     return root / "bundle"
 
 

@@ -1,35 +1,89 @@
-"""The library API end to end on the thesis scenario: load → plan → compile → fast-forward flight."""
+"""The library API end to end on the thesis scenario: load → plan → validate → compile → simulate → evaluate."""
 
 from __future__ import annotations
 
+import inspect
+import json
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import mapfly
+from analysis.runs import load_run
+from compiler.pipeline import CompileOptions, CompileResult, compile_schedule
 from core.errors import InputError
+from formats.bundle import Bundle
+from uploader.fastflight import fly_bundle
+from uploader.flight import FlightOptions, RunResult
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
 
 
-def test_thesis_scenario_plans_compiles_and_flies_on_its_trajectory(tmp_path: Path) -> None:
-    problem = mapfly.load(scene=MAPS / "aviary_4_1b.yaml")
-    planned = mapfly.plan(problem)
+@pytest.fixture(scope="module")
+def compiled() -> CompileResult:
+    planned = mapfly.plan(mapfly.load(scene=MAPS / "aviary_4_1b.yaml"))
     assert planned.solved and planned.optimal
-    bundle = mapfly.compile(planned.schedule, tmp_path / "bundle")
-    assert (bundle / "manifest.json").is_file()
-    flown, t_start = mapfly.simulate(bundle, noise=0.0)
-    from formats.bundle import read_bundle
+    assert mapfly.validate(planned.schedule).valid
+    stages: list[str] = []
+    result = mapfly.compile(planned.schedule, progress=lambda stage, done: stages.append(stage))
+    assert "verify" in stages  # the progress callback follows the stages
+    return result
 
-    b = read_bundle(bundle)
-    during = (flown.t >= t_start) & (flown.t <= t_start + b.duration)
-    for i, d in enumerate(b.drones):
-        intended = d.trajectory.eval(flown.t[during] - t_start)[:, :3]
+
+def test_compile_returns_what_it_computed_and_writes_the_bundle_it_describes(compiled: CompileResult,
+                                                                             tmp_path: Path) -> None:
+    assert compiled.margins.min_separation is not None and compiled.margins.min_separation >= 1.0
+    assert compiled.n_bytes == sum(len(d.data) for d in compiled.drones) > 0
+    bundle = compiled.write(tmp_path / "bundle")
+    assert isinstance(bundle, Bundle) and bundle.path == tmp_path / "bundle"
+    assert bundle.manifest.margins == compiled.margins and bundle.duration == pytest.approx(compiled.duration)
+    assert mapfly.load_bundle(bundle.path).sha256 == bundle.sha256
+    raw = json.loads((bundle.path / "manifest.json").read_text())
+    assert raw["margins"]["min_separation"] == compiled.margins.min_separation
+
+
+def test_simulate_returns_a_run_that_evaluate_and_plot_take(compiled: CompileResult, tmp_path: Path) -> None:
+    bundle = compiled.write(tmp_path / "bundle")
+    run = mapfly.simulate(bundle, run_dir=tmp_path / "run", noise=0.0)
+    assert isinstance(run, RunResult) and run.ok and run.stage == "done"
+    metrics = mapfly.evaluate(run)
+    assert metrics.min_separation >= 0.99 and metrics.tracking.avg < 0.02  # ideal drones on their trajectories
+    assert mapfly.plot(run, tmp_path / "run.png").is_file()
+    loaded = load_run(tmp_path / "run")  # the run folder `fly` writes: run.json, bundle copy, logs, truth
+    assert [f.name for f in loaded.truth] == [d.name for d in bundle.drones]
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["outcome"] == "ok"
+
+
+def test_the_fast_forward_flight_keeps_flights_timeline_and_lands(compiled: CompileResult, tmp_path: Path) -> None:
+    bundle = compiled.write(tmp_path / "bundle")
+    options = FlightOptions()
+    result, flown, plan = fly_bundle(bundle, options, run_dir=tmp_path / "run", noise=0.0)
+    starts = np.array([d.start for d in bundle.drones])
+    t_up = options.climb_time(float(starts[:, 2].max()))  # from the floor: the pads of this scene are below starts
+    assert plan.t0 == pytest.approx(t_up + options.settle + options.min_motion + options.settle)
+    during = (flown.t >= plan.t0) & (flown.t <= plan.t0 + bundle.duration)
+    for i, d in enumerate(bundle.drones):
+        intended = d.trajectory.eval(flown.t[during] - plan.t0)[:, :3]
         error = np.linalg.norm(flown.pos[i, during] - intended, axis=1)
         assert error.mean() < 0.02, f"drone {d.name} strays {error.mean():.3f} m on average"
-    # After the landing every drone is back on the floor below its goal, motors off.
-    assert np.all(flown.pos[:, -1, 2] < 0.05) and not flown.motors_on[:, -1].any()
+    # after the landing every drone is back on the floor, motors off, and the run says so
+    assert np.all(flown.pos[:, -1, 2] < 0.05) and not flown.motors_on[:, -1].any() and result.ok
+
+
+def test_compile_options_are_compile_schedules_keywords() -> None:
+    keywords = {p.name for p in inspect.signature(compile_schedule).parameters.values()
+                if p.kind is p.KEYWORD_ONLY or p.default is not p.empty} - {"progress"}
+    assert {f.name for f in fields(CompileOptions)} == keywords
+
+
+def test_bad_compile_options_are_the_projects_errors(compiled: CompileResult) -> None:
+    planned = mapfly.plan(mapfly.load(scene=MAPS / "aviary_4_1b.yaml"))
+    with pytest.raises(InputError, match="mode"):
+        mapfly.compile(planned.schedule, CompileOptions(mode="fast"))
+    with pytest.raises(InputError, match="margin"):
+        mapfly.compile(planned.schedule, CompileOptions(margin=-1.0))
 
 
 def test_boox_pair_loads_like_the_scene() -> None:
@@ -49,6 +103,11 @@ def test_fly_refuses_two_drone_sources_and_a_bundle_without_uris(tmp_path: Path)
     with pytest.raises(InputError, match="not both"):
         mapfly.fly(tmp_path, ["udp://127.0.0.1:1"], sim=True)
     problem = mapfly.load(map_path=MAPS / "aviary_4_1b.mapR", agents_path=MAPS / "thesis_4_1b.kruR")  # no URIs
-    bundle = mapfly.compile(mapfly.plan(problem).schedule, tmp_path / "bundle", mode="linear")
+    bundle = mapfly.compile(mapfly.plan(problem).schedule, CompileOptions(mode="linear")).write(tmp_path / "bundle")
     with pytest.raises(InputError, match="drone 1 has no URI in the bundle"):
         mapfly.fly(bundle)
+
+
+def test_evaluate_refuses_a_run_without_a_folder() -> None:
+    with pytest.raises(InputError, match="no run folder"):
+        mapfly.evaluate(RunResult(ok=False, stage="preflight", reason="refused", drones=()))

@@ -11,6 +11,7 @@ import pytest
 import mapfly
 from analysis.runs import load_run
 from analysis.verdict import judge_run
+from compiler.pipeline import CompileOptions
 from mapfly.cli import main
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
@@ -20,7 +21,8 @@ pytestmark = pytest.mark.timeout(180)
 @pytest.fixture(scope="module")
 def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
     problem = mapfly.load(scene=MAPS / "aviary_4_1b.yaml")
-    return mapfly.compile(mapfly.plan(problem).schedule, tmp_path_factory.mktemp("b") / "bundle", mode="linear")
+    compiled = mapfly.compile(mapfly.plan(problem).schedule, CompileOptions(mode="linear"))
+    return compiled.write(tmp_path_factory.mktemp("b") / "bundle").path
 
 
 def test_simulated_run_writes_truth_and_eval_judges_it(tmp_path: Path, bundle: Path,

@@ -37,7 +37,7 @@ def test_linear_stretches_to_the_speed_limit(crossing_schedule) -> None:
 
 def test_bundle_round_trip(crossing_schedule, tmp_path) -> None:
     r = compile_schedule(crossing_schedule, mode="linear")
-    path = r.write(tmp_path / "b")
+    path = r.write(tmp_path / "b").path
     b = read_bundle(path)
     assert [d.name for d in b.drones] == ["1", "2"]
     assert b.duration == pytest.approx(r.duration)
@@ -56,7 +56,7 @@ def test_bundle_round_trip(crossing_schedule, tmp_path) -> None:
 
 
 def test_bad_bundles_name_the_file(crossing_schedule, tmp_path) -> None:
-    path = compile_schedule(crossing_schedule, mode="linear").write(tmp_path / "b")
+    path = compile_schedule(crossing_schedule, mode="linear").write(tmp_path / "b").path
     (path / "2.bin").write_bytes((path / "2.bin").read_bytes()[:-4])
     with pytest.raises(InputError, match=r"2\.bin"):
         read_bundle(path)

@@ -33,7 +33,7 @@ DATA = Path(__file__).resolve().parent / "data"
 def _compile(problem: Problem, folder: Path) -> Path:
     result = plan(problem)
     assert result.schedule is not None, result.status
-    return compile_schedule(result.schedule, mode="linear").write(folder)
+    return compile_schedule(result.schedule, mode="linear").write(folder).path
 
 
 def _compressed(bundle: Path) -> Path:
@@ -68,5 +68,5 @@ def bundles(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         "thesis8": _compressed(_compile(_shifted(thesis_a, [0, 1, 2, 5, 8, 7, 6, 3], 8, 1), out / "thesis8")),
         "aviary4": _compile(Problem(aviary.roadmap, aviary.agents[:4], aviary.scene, aviary.limits), out / "aviary4"),
         "aviary8": compile_schedule(read_schedule(DATA / "aviary_3d_8.schedule", aviary8), mode="linear").write(
-                                out / "aviary8"),
+            out / "aviary8").path,
     }

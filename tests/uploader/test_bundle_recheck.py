@@ -121,6 +121,6 @@ def test_a_tube_mode_bundle_is_rechecked_in_its_tube(tmp_path) -> None:
     problem = load_problem(maps / "aviary_4_1b.mapR", maps / "thesis_4_1b.kruR")
     result = compile_schedule(read_schedule(maps / "thesis_4_1b.schedule", problem))
     assert result.tube is not None and result.verification.max_tube is not None
-    folder = result.write(tmp_path / "tube")
+    folder = result.write(tmp_path / "tube").path
     again = recheck(read_bundle(folder)).verification
     assert again.ok and again.max_tube == pytest.approx(result.verification.max_tube, abs=1e-6)

@@ -324,7 +324,7 @@ def _stacked_bundle(tmp_path: Path) -> Path:
     (tmp_path / "stacked.yaml").write_text(STACKED)
     result = plan(load_scene(tmp_path / "stacked.yaml"))
     assert result.schedule is not None
-    return compile_schedule(result.schedule, mode="linear").write(tmp_path / "bundle")
+    return compile_schedule(result.schedule, mode="linear").write(tmp_path / "bundle").path
 
 
 def test_stacked_starts_fly_apart_from_motors_on_to_off(tmp_path) -> None:

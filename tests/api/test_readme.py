@@ -1,0 +1,32 @@
+"""The README's library example runs as written (from a folder holding the repository's maps)."""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def readme_examples() -> list[str]:
+    """The ```python blocks of README.md."""
+    return re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S)
+
+
+def test_the_readme_has_an_api_example() -> None:
+    assert any("mapfly.compile(" in block for block in readme_examples())
+
+
+@pytest.mark.parametrize("block", readme_examples())
+def test_readme_example_runs(block: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "maps").symlink_to(ROOT / "maps")
+    monkeypatch.chdir(tmp_path)
+    namespace: dict[str, object] = {}
+    exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - the example is ours, run as a user would
+    assert (tmp_path / "out" / "api" / "run.png").is_file()
+    flown = namespace["flown"]
+    assert flown.ok, flown.reason  # type: ignore[attr-defined]
+    assert os.path.isdir(flown.run_dir)  # type: ignore[attr-defined]

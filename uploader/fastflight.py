@@ -1,0 +1,106 @@
+"""A bundle flown in the fast-forward simulator (no UDP, no cflib) on `Flight`'s timeline, recorded as a run folder.
+
+The drones sit on their pads (`uploader.pads`, as `mapfly go --sim` places them), climb, move to their starts,
+start together, fly the bundle, move above their landing spots and land, with every duration from the same
+`FlightOptions` methods `Flight` uses; the run folder has the same run.json, bundle copy, estimate logs (at the
+log rate) and truth/ that a simulated `fly` writes, so `analysis` judges both alike. Benchmarks fly it to compare
+methods many times faster than real time.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from core.trajectory import TrajectoryFormat
+from formats.bundle import Bundle
+from sim.commands import Command, DefineTrajectory, GoTo, Land, StartTrajectory, Stop, Takeoff, TrajectoryKind
+from sim.fastforward import FlownStates
+from sim.fastforward import fly as fly_fast_forward
+from sim.localisation import box_anchors
+from uploader.flight import FAILED, LANDED_Z, OK, DroneResult, FlightOptions, RunResult
+from uploader.pads import bundle_pads
+from uploader.run import record
+from uploader.runlog import TRUTH_DIR, RunFolder
+
+#: The URI a fast-forward drone is recorded with in run.json.
+URI = "sim://fast-forward"
+
+
+@dataclass(frozen=True)
+class Timeline:
+    """Per drone (bundle order) the commands that fly it, and the moments (s since motors on) that matter: `t0`
+    the synchronised trajectory start and `end` when every drone is down with its motors cut."""
+
+    commands: tuple[tuple[Command, ...], ...]
+    t0: float
+    end: float
+
+
+def takeoff(starts: np.ndarray, pads: np.ndarray, options: FlightOptions) -> tuple[list[list[Command]], float]:
+    """`Flight.takeoff` and `move_to_start` as timed commands for drones on `pads` (n, 3) with `starts` (n, 3): climb
+    above the pad to the start height, move to the start, rest; returns them and t0, the synchronised start."""
+    t_up = options.climb_time(float(np.max(starts[:, 2] - pads[:, 2])))
+    t_move = options.move_time(float(np.max(np.linalg.norm(starts[:, :2] - pads[:, :2], axis=1))))
+    up_end = t_up + options.settle
+    commands: list[list[Command]] = [[Takeoff(0.0, float(p[2]), t_up), GoTo(up_end, *map(float, p), 0.0, t_move)]
+                                     for p in starts]
+    return commands, up_end + t_move + options.settle
+
+
+def timeline(bundle: Bundle, options: FlightOptions, pads: np.ndarray, landings: np.ndarray) -> Timeline:
+    """`Flight`'s whole sequence as timed commands: take-off and move to start (`takeoff`), the trajectories from
+    t0, then (drones whose landing spot is not below their goal) a move above it at the goal height, and the
+    landing; each stage followed by `options.settle` s of rest, the motors cut once down."""
+    starts = np.array([d.start for d in bundle.drones], dtype=float)
+    goals = np.array([d.goal for d in bundle.drones], dtype=float)
+    commands, t0 = takeoff(starts, pads, options)
+    flown = t0 + bundle.duration + options.settle
+    away = ~np.all(np.isclose(landings[:, :2], goals[:, :2]), axis=1)
+    reach = float(np.max(np.linalg.norm(landings[:, :2] - goals[:, :2], axis=1)))
+    t_away = options.move_time(reach) if away.any() else 0.0
+    down = flown + (t_away + options.settle if away.any() else 0.0)
+    t_land = options.land_time(float(goals[:, 2].max()))
+    for i, (d, own) in enumerate(zip(bundle.drones, commands, strict=True)):
+        kind = TrajectoryKind.COMPRESSED if d.format is TrajectoryFormat.COMPRESSED else TrajectoryKind.POLY4D
+        own += [DefineTrajectory(0.0, options.trajectory_id, 0, d.n_pieces, kind, d.data),
+                StartTrajectory(t0, options.trajectory_id)]
+        if away[i]:
+            own.append(GoTo(flown, float(landings[i, 0]), float(landings[i, 1]), float(goals[i, 2]), 0.0, t_away))
+        own += [Land(down, 0.0, t_land), Stop(down + t_land + options.settle)]  # down, then the motors are cut
+    return Timeline(tuple(tuple(c) for c in commands), t0, down + t_land + 2 * options.settle)
+
+
+def fly_bundle(bundle: Bundle, options: FlightOptions | None = None, *, run_dir: str | Path | None = None,
+               localisation: str | None = None, noise: float | None = None, seed: int = 0
+               ) -> tuple[RunResult, FlownStates, Timeline]:
+    """Fly `bundle` in fast-forward and write its run folder (default runs/<UTC timestamp>/); returns the run's
+    result (a drone not down at the end failed), the simulator's states and the timeline flown."""
+    options = options or FlightOptions()
+    pads = bundle_pads(bundle)
+    plan = timeline(bundle, options, pads.pads, pads.landings)
+    extra: dict[str, object] = {} if localisation is None else {"localisation": localisation}
+    if bundle.scene is not None:  # Loco anchors in the corners of the flight space, as `mapfly go --sim` has them
+        extra["anchors"] = box_anchors(bundle.scene.arena.lo, bundle.scene.arena.hi)
+    states = fly_fast_forward(plan.commands, pads.pads, noise=noise, seed=seed, duration=plan.end, **extra)  # type: ignore[arg-type]
+    run = RunFolder.create(run_dir, bundle.path)
+    t = states.t - plan.t0
+    every = max(1, round(1.0 / (options.log_rate * float(states.t[1] - states.t[0]))))  # the log rate's samples
+    drones = []
+    for i, d in enumerate(bundle.drones):
+        log = run.log_name(d.name)
+        run.write_states(log, t[::every], states.est_pos[i, ::every], states.est_vel[i, ::every])
+        run.write_states(Path(TRUTH_DIR) / log, t, states.pos[i], states.vel[i])
+        z = float(states.pos[i, -1, 2])
+        down = z < LANDED_Z and not states.motors_on[i, -1]
+        why = None if down else f"did not land (z = {z:.2f} m)"
+        drones.append(DroneResult(d.name, URI, OK if down else FAILED, why, log))
+    ok = all(d.outcome == OK for d in drones)
+    result = RunResult(ok=ok, stage="done" if ok else "flight", reason=None if ok else "a drone did not land",
+                       drones=tuple(drones), start_skew_ms=0.0, skew_source="drone",
+                       started_at=time.time(), run_dir=str(run.path))
+    record(run, bundle, result)
+    return result, states, plan
