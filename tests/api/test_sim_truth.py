@@ -27,8 +27,20 @@ def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_simulated_run_writes_truth_and_eval_judges_it(tmp_path: Path, bundle: Path,
                                                       capsys: pytest.CaptureFixture[str]) -> None:
-    result = mapfly.fly(bundle, sim=True, run_dir=tmp_path / "run")  # the default Loco preset's Kalman filter
+    heard: list[tuple[str, str]] = []
+
+    class Listener:
+        """The progress a lab script gets from `fly`: each drone's status and its upload."""
+
+        def status(self, name: str, text: str) -> None:
+            heard.append((name, text))
+
+        def upload(self, name: str, done: int, total: int) -> None:
+            heard.append((name, f"upload {done}/{total}"))
+
+    result = mapfly.fly(bundle, sim=True, run_dir=tmp_path / "run", observer=Listener())  # the default Loco preset
     assert result.ok, result.reason
+    assert {("1", "landed"), ("2", "landed")} <= set(heard) and any(t.startswith("upload") for _, t in heard)
     run = load_run(tmp_path / "run")
     assert sorted(p.name for p in (tmp_path / "run" / "truth").iterdir()) == ["1.csv", "2.csv"]
     assert [f.name for f in run.truth] == [f.name for f in run.flights] == ["1", "2"]
