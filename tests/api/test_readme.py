@@ -25,7 +25,7 @@ def test_readme_example_runs(block: str, tmp_path: Path, monkeypatch: pytest.Mon
     (tmp_path / "maps").symlink_to(ROOT / "maps")
     monkeypatch.chdir(tmp_path)
     namespace: dict[str, object] = {}
-    exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - the example is ours, run as a user would
+    exec(compile(block, "README.md", "exec"), namespace)
     assert (tmp_path / "out" / "api" / "run.png").is_file()
     flown = namespace["flown"]
     assert flown.ok, flown.reason  # type: ignore[attr-defined]
