@@ -21,7 +21,7 @@ from sim.commands import Command, DefineTrajectory, GoTo, Land, StartTrajectory,
 from sim.fastforward import FlownStates
 from sim.fastforward import fly as fly_fast_forward
 from sim.localisation import box_anchors
-from uploader.flight import FAILED, LANDED_Z, OK, DroneResult, FlightOptions, RunResult
+from uploader.flight import FAILED, LANDED_Z, OK, DroneResult, FlightOptions, RunResult, SkewSource, Stage
 from uploader.pads import bundle_pads
 from uploader.run import record
 from uploader.runlog import TRUTH_DIR, RunFolder
@@ -46,8 +46,9 @@ def takeoff(starts: np.ndarray, pads: np.ndarray, options: FlightOptions) -> tup
     t_up = options.climb_time(float(np.max(starts[:, 2] - pads[:, 2])))
     t_move = options.move_time(float(np.max(np.linalg.norm(starts[:, :2] - pads[:, :2], axis=1))))
     up_end = t_up + options.settle
-    commands: list[list[Command]] = [[Takeoff(0.0, float(p[2]), t_up), GoTo(up_end, *map(float, p), 0.0, t_move)]
-                                     for p in starts]
+    commands: list[list[Command]] = [
+        [Takeoff(0.0, float(p[2]), t_up), GoTo(up_end, float(p[0]), float(p[1]), float(p[2]), 0.0, t_move)]
+        for p in starts]
     return commands, up_end + t_move + options.settle
 
 
@@ -99,8 +100,8 @@ def fly_bundle(bundle: Bundle, options: FlightOptions | None = None, *, run_dir:
         why = None if down else f"did not land (z = {z:.2f} m)"
         drones.append(DroneResult(d.name, URI, OK if down else FAILED, why, log))
     ok = all(d.outcome == OK for d in drones)
-    result = RunResult(ok=ok, stage="done" if ok else "flight", reason=None if ok else "a drone did not land",
-                       drones=tuple(drones), start_skew_ms=0.0, skew_source="drone",
+    result = RunResult(ok=ok, stage=Stage.DONE if ok else Stage.FLIGHT, reason=None if ok else "a drone did not land",
+                       drones=tuple(drones), start_skew_ms=0.0, skew_source=SkewSource.DRONE,
                        started_at=time.time(), run_dir=str(run.path))
     record(run, bundle, result)
     return result, states, plan

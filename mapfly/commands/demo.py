@@ -111,12 +111,13 @@ def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localis
     problem = mapfly.load(scene=maps / m.scene)
     with console.status(f"{m.name}: planning {problem.n_agents} drones ({m.algorithm})"):
         planned = mapfly.plan(problem, algorithm=m.algorithm, timeout=60)
-    if not planned.solved:
+    schedule = planned.schedule
+    if schedule is None:  # not solved
         console.print(f"[red]{m.name}: planning ended {planned.status}[/red]")
         return {**row, "ok": False, "stage": "plan", "status": planned.status}
     from formats.boox import write_schedule
 
-    write_schedule(planned.schedule, folder / "plan.schedule")
+    write_schedule(schedule, folder / "plan.schedule")
     console.print(f"[bold]{m.name}[/bold]: planned {problem.n_agents} drones in {planned.seconds:.2f} s, "
                   f"makespan {planned.makespan:.3f} s ({planned.guarantee})")
     from compiler import InfeasibleError
@@ -125,9 +126,9 @@ def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localis
     with console.status(f"{m.name}: compiling smooth and linear bundles"):
         t0 = time.perf_counter()
         try:
-            compiled = mapfly.compile(planned.schedule, CompileOptions(mode="smooth"))
+            compiled = mapfly.compile(schedule, CompileOptions(mode="smooth"))
             smooth = compiled.write(folder / "bundle-smooth")
-            mapfly.compile(planned.schedule, CompileOptions(mode="linear")).write(folder / "bundle-linear")
+            mapfly.compile(schedule, CompileOptions(mode="linear")).write(folder / "bundle-linear")
         except InfeasibleError as exc:
             console.print(f"[red]{m.name}: compile refused: {exc}[/red]")
             return {**row, "ok": False, "stage": "compile", "reason": str(exc)}
@@ -136,7 +137,8 @@ def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localis
     console.print(f"  compiled in {compile_s:.2f} s: flight {compiled.duration:.2f} s, min separation "
                   f"{margins.min_separation:.2f}, peak |a| {margins.max_accel:.2f} m/s²")
     console.print(f"  flying {problem.n_agents} simulated Crazyflies through cflib (real time)…")
-    run = mapfly.fly(smooth, sim=True, run_dir=folder / "run", sim_noise=noise, sim_localisation=localisation)
+    run_dir = folder / "run"
+    run = mapfly.fly(smooth, sim=True, run_dir=run_dir, sim_noise=noise, sim_localisation=localisation)
     row.update(ok=run.ok, stage=run.stage, reason=run.reason, drones=problem.n_agents,
                makespan=planned.makespan, duration=compiled.duration, start_skew_ms=run.start_skew_ms)
     if not run.ok:
@@ -144,9 +146,9 @@ def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localis
         return row
     from analysis.verdict import judge_run
 
-    judged = judge_run(run.run_dir)  # what `mapfly eval` says of the run
+    judged = judge_run(run_dir)  # what `mapfly eval` says of the run
     metrics, truth = judged.estimate, judged.truth
-    plot_run(run.run_dir, folder / "flight.png")
+    plot_run(run_dir, folder / "flight.png")
     row.update(mean_error=metrics.tracking.avg, max_error=metrics.tracking.max,
                min_separation=metrics.min_separation, min_clearance=metrics.min_clearance,
                truth_mean_error=None if truth is None else truth.tracking.avg,
