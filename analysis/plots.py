@@ -13,9 +13,11 @@ from pathlib import Path
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.artist import Artist
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
+from mpl_toolkits.mplot3d import Axes3D
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from analysis.evaluate import FlownTrack
@@ -73,7 +75,7 @@ def _bounds(scene: Scene | None, tracks: Sequence[Track]) -> tuple[np.ndarray, n
     return pts.min(axis=0) - 0.3, pts.max(axis=0) + 0.3
 
 
-def _draw_scene_3d(ax: Axes, scene: Scene | None, lo: np.ndarray, hi: np.ndarray) -> None:
+def _draw_scene_3d(ax: Axes3D, scene: Scene | None, lo: np.ndarray, hi: np.ndarray) -> None:
     if scene is not None:
         for b in scene.obstacles:
             ax.add_collection3d(
@@ -114,7 +116,7 @@ def flight_figure(scene: Scene | None, tracks: Sequence[Track], title: str, mark
     readable however the estimate wanders; `marks` ring the close approaches (and name them in the legend)."""
     fig = Figure(figsize=(16, 8.5), dpi=100, layout="constrained")
     grid = fig.add_gridspec(2, 2, width_ratios=(1.25, 1), height_ratios=(1.5, 1))
-    ax3 = fig.add_subplot(grid[:, 0], projection="3d")
+    ax3: Axes3D = fig.add_subplot(grid[:, 0], projection="3d")
     top = fig.add_subplot(grid[0, 1])
     low = fig.add_subplot(grid[1, 1])
     lo, hi = _bounds(scene, tracks)
@@ -132,9 +134,10 @@ def flight_figure(scene: Scene | None, tracks: Sequence[Track], title: str, mark
         ax3.plot(*tr.planned.T, color=c, lw=1.1, alpha=0.95)
         top.plot(tr.path[:, 0], tr.path[:, 1], color=c, lw=0.9, ls=":", alpha=0.9)
         top.plot(tr.planned[:, 0], tr.planned[:, 1], color=c, lw=1.1, alpha=0.95, zorder=4)
-        for ax, dims in ((ax3, 3), (top, 2)):
-            ax.scatter(*tr.path[0, :dims], color=c, marker="o", s=30, edgecolor="k", lw=0.5, zorder=5)
-            ax.scatter(*tr.path[-1, :dims], color=c, marker="*", s=110, edgecolor="k", lw=0.5, zorder=5)
+        for k, marker, size in ((0, "o", 30), (-1, "*", 110)):  # start and goal
+            x, y, z = tr.path[k]
+            ax3.scatter(x, y, z, color=c, marker=marker, s=size, edgecolor="k", lw=0.5, zorder=5)
+            top.scatter(x, y, color=c, marker=marker, s=size, edgecolor="k", lw=0.5, zorder=5)
         if tr.flown is not None:
             if tr.error is not None:
                 low.plot(tr.flown.t[w], tr.error, color=c, lw=0.9, alpha=0.75, label=tr.name)
@@ -146,9 +149,9 @@ def flight_figure(scene: Scene | None, tracks: Sequence[Track], title: str, mark
                          lw=1.3, label=tr.name)
     errs = [(tr.flown, tr.error) for tr in tracks if tr.flown is not None and tr.error is not None and len(tr.error)]
     if len(errs) > 1:
-        grid = tracks[0].t
-        mean = np.mean([np.interp(grid, f.t[(f.t >= 0) & (f.t <= grid[-1])], e) for f, e in errs], axis=0)
-        low.plot(grid, mean, color="k", lw=2.2, label="mean")
+        t_grid = tracks[0].t
+        mean = np.mean([np.interp(t_grid, f.t[(f.t >= 0) & (f.t <= t_grid[-1])], e) for f, e in errs], axis=0)
+        low.plot(t_grid, mean, color="k", lw=2.2, label="mean")
     for mark in marks:
         pts = np.asarray(mark.points, dtype=float).reshape(-1, 3)
         ax3.scatter(*pts.T, s=240, facecolor="none", edgecolor=mark.colour, lw=2.0, zorder=7)
@@ -193,7 +196,7 @@ def animate_tracks(
         return np.stack([np.interp(t, tr.t, tr.planned[:, a]) for a in range(3)], axis=-1)
 
     fig = Figure(figsize=(12, 6), dpi=80, layout="constrained")
-    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    ax3: Axes3D = fig.add_subplot(1, 2, 1, projection="3d")
     top = fig.add_subplot(1, 2, 2)
     lo, hi = _bounds(scene, tracks)
     _draw_scene_3d(ax3, scene, lo, hi)
@@ -203,14 +206,14 @@ def animate_tracks(
         ax3.plot(*tr.path.T, color=c, lw=1.0, ls="--", alpha=0.45)
         top.plot(tr.path[:, 0], tr.path[:, 1], color=c, lw=1.0, ls="--", alpha=0.45)
         ax3.scatter(*tr.path[-1], color=c, marker="*", s=90, edgecolor="k", lw=0.5)
-        top.scatter(*tr.path[-1, :2], color=c, marker="*", s=110, edgecolor="k", lw=0.5, zorder=5)
+        top.scatter(tr.path[-1, 0], tr.path[-1, 1], color=c, marker="*", s=110, edgecolor="k", lw=0.5, zorder=5)
     dots3 = [ax3.plot([], [], [], "o", color=c, ms=7, mec="k", mew=0.5)[0] for c in colours]
     tails3 = [ax3.plot([], [], [], color=c, lw=2)[0] for c in colours]
     dots = [top.plot([], [], "o", color=c, ms=8, mec="k", mew=0.5)[0] for c in colours]
     tails = [top.plot([], [], color=c, lw=2)[0] for c in colours]
     stamp = fig.suptitle("", fontsize=13)
 
-    def draw(t: float) -> list[object]:
+    def draw(t: float) -> list[Artist]:
         span = np.linspace(max(0.0, t - tail), t, 20)
         for k, tr in enumerate(tracks):
             p = where(tr, span)
