@@ -48,8 +48,10 @@ class QPSolution:
         return self.status == "solved"
 
 
-#: Free variables above which Clarabel factors with faer (supernodal) instead of qdldl.
+#: Free variables between which Clarabel factors with faer (supernodal) instead of qdldl: faer is 2.4× faster on a
+#: 20-drone coupled QP, qdldl 10–20 % faster on the whole-swarm QPs of 100 and 200 drones (35k, 100k variables).
 LARGE = 3000
+HUGE = 20_000
 #: Feasibility tolerance (Clarabel's default) for rows left without free variables by the presolve.
 FEAS_TOL = 1e-8
 
@@ -90,7 +92,7 @@ def solve(qp: QP) -> QPSolution:
     settings.verbose = False
     settings.max_threads = 1
     settings.tol_gap_abs = settings.tol_gap_rel = 1e-5  # the objective need not be exact; feasibility stays 1e-8
-    if len(free) > LARGE:
+    if LARGE < len(free) <= HUGE:
         settings.direct_solve_method = "faer"  # supernodal: 2.4× faster than qdldl on a 20-drone coupled QP
     solver = clarabel.DefaultSolver(sp.triu(P[free][:, free]).tocsc(), q, Ac, b, cones, settings)
     sol = solver.solve()

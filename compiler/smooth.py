@@ -54,10 +54,16 @@ COMPRESSED_HEADROOM = 0.95
 #: The fit aims this much below the limits (the verifier samples more densely than the fit).
 FIT_MARGIN = 1.005
 #: By default toppra's retiming is tried only when stretching the steps over the limits leaves the flight longer
-#: than this times the makespan.
-NEAR_PACE = 1.02
+#: than this times the plan's pace (measured at 200 drones: retiming then saves 2 % of the flight for 3 more
+#: solves of the whole swarm's QP, +15 s).
+NEAR_PACE = 1.15
+#: The final stage re-solves a candidate that already meets the limits only for a flight this much shorter.
+SQUEEZE = 0.03
 #: Rounds that stretch just the steps over the limits and solve again.
 REFINE = 3
+#: Those steps stretch by their demand to this power (measured at 100 drones: 1 → 3 rounds to meet the limits,
+#: 2 → one round, 1.04× the makespan).
+STRETCH_POWER = 2.0
 #: Re-solves of the final stage at whole-millisecond durations (bisection on the uniform stretch).
 FINAL_ROUNDS = 4
 _P = bezier.SIZE
@@ -98,10 +104,11 @@ def smooth_trajectories(
     smoother = Smoother(grid, cons, Relative(units, grid.p0), coarsest(grid), names, timings, report)
     with qp.Pool(workers) as pool:
         smoother.pool = pool
-        result = _timed(grid, smoother, limits, False, iterations, radii, margin, timings, report)
-        if fastest:  # the fastest flight found, never slower than the default's
+        base = _base(grid, smoother, limits, timings, report)
+        result = _timed(grid, smoother, base, limits, False, iterations, radii, margin, timings)
+        if fastest:  # the fastest flight found, never slower than the default's (same schedule-timed solve)
             try:
-                fast = _timed(grid, smoother, limits, True, iterations, radii, margin, timings, report)
+                fast = _timed(grid, smoother, base, limits, True, iterations, radii, margin, timings)
             except InfeasibleError as exc:
                 log.info("fastest: %s; flying the default timing", exc)
             else:
@@ -295,36 +302,54 @@ def components(grid: StepGrid, units: Units) -> list[np.ndarray]:
     return [movers[roots == r] for r in np.unique(roots)]
 
 
-def _timed(
-    grid: StepGrid, sm: Smoother, limits: Limits, fastest: bool, iterations: int, radii: np.ndarray,
-    margin: float, timings: dict[str, float], report: Callable[[str, float], None],
-) -> tuple[list[Trajectory], np.ndarray, dict[str, float]]:
-    """The time pipeline (module docstring): schedule, retime, (iterations), refine, fit, final."""
+@dataclass(frozen=True, eq=False)
+class Base:
+    """The schedule-timed solve both timings start from (solved once, shared by the default and `fastest`): its
+    step durations, solution, the compressed drones' duration floor per step and toppra's joint time-optimal
+    step durations of its motion (None if toppra failed)."""
+
+    durations: np.ndarray
+    sol: Solved
+    floor: np.ndarray
+    fast: np.ndarray | None
+    extra: dict[str, float]
+
+
+def _base(grid: StepGrid, sm: Smoother, limits: Limits, timings: dict[str, float],
+          report: Callable[[str, float], None]) -> Base:
+    """Solve at the schedule's own step durations (whole ms, the compressed drones' floor applied) and retime it."""
     sched_d = _steps(grid.durations, up=True)
     sm.frames(sched_d)  # refine the layout first: whether a drone is compressed depends on it
     sched_d = _steps(np.maximum(sched_d, _short_piece_floor(sm, sched_d)), up=True)
     sol = sm.solve(sched_d, "schedule")
-    extra: dict[str, float] = {}
-    fit = _fit_limits(sm, limits)
-    extra["uniform_duration"] = float(_uniform_alpha(sm, sol, fit) * sched_d.sum())
-    floor = np.maximum(_short_piece_floor(sm, sched_d), 1e-3)
-    candidates = [(sol, sched_d)]
+    extra = {"uniform_duration": float(_uniform_alpha(sm, sol, _fit_limits(sm, limits)) * sched_d.sum())}
     t0 = time.perf_counter()
     fast = timewarp.toppra_durations(full_ctrl(grid, sol), sched_d, limits)
     timings["toppra"] = time.perf_counter() - t0
     report("toppra", 1.0)
     if fast is not None:
         extra["optimal_duration"] = float(fast.sum())
-    ratio = _uniform_alpha(sm, sol, fit, margin=1.0)
-    if not fastest and iterations == 0 and ratio <= 1.0:
-        # the plan's pace already meets the limits: fly the schedule's own timing
-        flight = np.concatenate([[0.0], np.cumsum(sched_d)])
-        timings["cost"] = sol.cost
-        return _trajectories(grid, sm, sol, flight), flight, extra
+    return Base(sched_d, sol, np.maximum(_short_piece_floor(sm, sched_d), 1e-3), fast, extra)
+
+
+def _timed(
+    grid: StepGrid, sm: Smoother, base: Base, limits: Limits, fastest: bool, iterations: int, radii: np.ndarray,
+    margin: float, timings: dict[str, float],
+) -> tuple[list[Trajectory], np.ndarray, dict[str, float]]:
+    """The time pipeline (module docstring) from the schedule-timed solve: pace, retime, (iterations), refine,
+    final."""
+    sched_d, sol, floor = base.durations, base.sol, base.floor
+    candidates = [(sol, sched_d)]
+    fast = base.fast
     pace = sched_d.sum()
     if not fastest and iterations == 0:
+        if _uniform_alpha(sm, sol, _fit_limits(sm, limits), margin=1.0) <= 1.0:
+            # the plan's pace already meets the limits: fly the schedule's own timing
+            flight = np.concatenate([[0.0], np.cumsum(sched_d)])
+            timings["cost"] = sol.cost
+            return _trajectories(grid, sm, sol, flight), flight, base.extra
         # stretch just the steps over the limits; toppra's retiming only if that stays far from the plan's pace
-        candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace", pace)
+        candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace")
         if min(_predicted(sm, c, limits) for c in candidates) <= NEAR_PACE * pace:
             fast = None
     if fast is not None:
@@ -336,18 +361,19 @@ def _timed(
             timings[f"reseparate{it + 1}"] = time.perf_counter() - t0
             sol = sm.solve(durations, f"iteration{it + 1}")
         candidates.append((sol, durations))
-        candidates += _refine(grid, sm, limits, sol, durations, floor, "refine", 0.0 if fastest else pace)
+        candidates += _refine(grid, sm, limits, sol, durations, floor, "refine")
     fit = _fit_limits(sm, limits)
     for c in candidates:
         log.debug("candidate: %.3f s at peaks %.3f of the limits", c[1].sum(), _uniform_alpha(sm, c[0], fit, 1.0))
     best = min(candidates, key=lambda c: _predicted(sm, c, limits))
-    sol, base = best
+    sol, durations = best
+    known = sol if _uniform_alpha(sm, sol, fit, margin=1.0) <= 1.0 else None
     # by default the plan's pace: no shorter than its makespan (steps may differ: one warp shared by all drones)
-    lo_alpha = max(float(np.max(floor / base)), 0.0 if fastest else float(sched_d.sum() / base.sum()))
-    sol, durations = _final(sm, limits, base, max(_uniform_alpha(sm, sol, fit), lo_alpha), lo_alpha)
+    lo_alpha = max(float(np.max(floor / durations)), 0.0 if fastest else float(pace / durations.sum()))
+    sol, durations = _final(sm, limits, durations, max(_uniform_alpha(sm, sol, fit), lo_alpha), lo_alpha, known)
     timings["cost"] = sol.cost
     flight = np.concatenate([[0.0], np.cumsum(durations)])
-    return _trajectories(grid, sm, sol, flight), flight, extra
+    return _trajectories(grid, sm, sol, flight), flight, base.extra
 
 
 def _predicted(sm: Smoother, candidate: tuple[Solved, np.ndarray], limits: Limits) -> float:
@@ -356,30 +382,34 @@ def _predicted(sm: Smoother, candidate: tuple[Solved, np.ndarray], limits: Limit
 
 
 def _refine(
-    grid: StepGrid, sm: Smoother, limits: Limits, sol: Solved, durations: np.ndarray, floor: np.ndarray,
-    stage: str, enough: float,
+    grid: StepGrid, sm: Smoother, limits: Limits, sol: Solved, durations: np.ndarray, floor: np.ndarray, stage: str,
 ) -> list[tuple[Solved, np.ndarray]]:
-    """Up to REFINE re-solves, each stretching only the steps whose pieces exceed the limits by their own ratio;
-    stops once the predicted flight is at most `enough` s."""
+    """Up to REFINE re-solves, each stretching only the steps whose pieces exceed the limits, by their own ratio
+    to the power STRETCH_POWER (the re-solve moves some of the peak into the neighbouring steps: the overshoot
+    lands most rounds under the limits); stops once a solve meets the limits (more rounds only lengthen)."""
     out = []
     for r in range(REFINE):
-        if _predicted(sm, (sol, durations), limits) <= enough:
+        if _uniform_alpha(sm, sol, _fit_limits(sm, limits), margin=1.0) <= 1.0:
             break
         demand = _step_demand(grid, sm, sol, _fit_limits(sm, limits)) * FIT_MARGIN
-        if not np.any(demand > 1.0):
-            break
-        durations = _steps(np.maximum(durations * np.maximum(demand, 1.0), floor))
+        durations = _steps(np.maximum(durations * np.maximum(demand, 1.0) ** STRETCH_POWER, floor))
         sol = sm.solve(durations, f"{stage}{r + 1}")
         out.append((sol, durations))
     return out
 
 
-def _final(sm: Smoother, limits: Limits, base: np.ndarray, alpha: float, lo_alpha: float) -> tuple[Solved, np.ndarray]:
+def _final(
+    sm: Smoother, limits: Limits, base: np.ndarray, alpha: float, lo_alpha: float, known: Solved | None,
+) -> tuple[Solved, np.ndarray]:
     """Re-solve at exactly the durations flown (whole ms: C³ in flight time): the uniform stretch α ≥ lo_alpha of
-    `base`, corrected by the re-solved peaks (they move with α) until the smallest α tried that meets the limits."""
-    good: tuple[float, Solved, np.ndarray] | None = None
+    `base`, corrected by the re-solved peaks (they move with α) until the smallest α tried that meets the limits.
+    `known`: the solution at `base` itself when it meets the limits (α = 1; flown unless α is SQUEEZE shorter)."""
+    good: tuple[float, Solved, np.ndarray] | None = None if known is None else (1.0, known, base)
     bad = 0.0
+    ratio = np.inf
     for r in range(FINAL_ROUNDS):
+        if good is not None and (alpha >= good[0] * (1 - SQUEEZE if r == 0 else 0.99) or alpha <= bad):
+            break
         durations = _steps(base * alpha, up=True)
         durations = _steps(np.maximum(durations, _short_piece_floor(sm, durations)), up=True)
         sol = sm.solve(durations, "final" if r == 0 else f"final{r + 1}")
@@ -388,13 +418,10 @@ def _final(sm: Smoother, limits: Limits, base: np.ndarray, alpha: float, lo_alph
         if ratio <= 1.0:
             if good is None or alpha < good[0]:
                 good = (alpha, sol, durations)
-            nxt = max(lo_alpha, alpha * ratio * FIT_MARGIN, (alpha + bad) / 2)
+            alpha = max(lo_alpha, alpha * ratio * FIT_MARGIN, (alpha + bad) / 2)
         else:
             bad = alpha
-            nxt = alpha * ratio * FIT_MARGIN if good is None else (alpha + good[0]) / 2
-        if good is not None and (nxt >= good[0] * 0.99 or nxt <= bad):
-            break
-        alpha = nxt
+            alpha = alpha * ratio * FIT_MARGIN if good is None else (alpha + good[0]) / 2
     if good is None:
         raise InfeasibleError(f"the smoothed plan stays {ratio:.3f}× over the limits after {FINAL_ROUNDS} stretches")
     return good[1], good[2]
