@@ -59,11 +59,14 @@ FIT_MARGIN = 1.005
 NEAR_PACE = 1.15
 #: The final stage re-solves a candidate that already meets the limits only for a flight this much shorter.
 SQUEEZE = 0.03
-#: Rounds that stretch just the steps over the limits and solve again.
+#: Rounds that stretch just the steps over the limits and solve again (after toppra's retiming; by default at the
+#: plan's pace one round, then the final uniform stretch: at 200 drones a second round saves 2 % of the flight
+#: for one more solve of the whole swarm, 4–5 s).
 REFINE = 3
-#: Those steps stretch by their demand to this power (measured at 100 drones: 1 → 3 rounds to meet the limits,
-#: 2 → one round, 1.04× the makespan).
-STRETCH_POWER = 2.0
+PACE_ROUNDS = 1
+#: Those steps stretch by their demand to these powers, one candidate each (measured at 100 drones: power 1 takes
+#: 3 rounds to meet the limits, 2 one round at 1.04× the makespan; at 200 drones 2 lands just over or under).
+STRETCH_POWERS = (2.0, 3.0)
 #: Re-solves of the final stage at whole-millisecond durations (bisection on the uniform stretch).
 FINAL_ROUNDS = 4
 _P = bezier.SIZE
@@ -210,28 +213,42 @@ class Smoother:
         return frs
 
     def solve(self, durations: np.ndarray, stage: str) -> Solved:
+        return self.solve_many([durations], stage)[0]
+
+    def solve_many(self, durations: list[np.ndarray], stage: str) -> list[Solved]:
+        """Solve at several step durations in one batch (a pool of two processes solves two whole-swarm QPs at
+        once: speculative candidates cost one solve's wall time)."""
         t0 = time.perf_counter()
-        frs = self.frames(durations)
-        problems = [assemble(fr, [*self.cons, self.relative]) for fr in frs]
+        while True:  # one layout for every candidate: refining for one may cut pieces another was framed with
+            layout = self.layout
+            frs_all = [self.frames(d) for d in durations]
+            if self.layout is layout:
+                break
+        problems = [[assemble(fr, [*self.cons, self.relative]) for fr in frs] for frs in frs_all]
         self.timings[f"{stage}_build"] = self.timings.get(f"{stage}_build", 0.0) + time.perf_counter() - t0
         t0 = time.perf_counter()
         assert self.pool is not None
-        sols = self.pool.solve_many([p.qp for p, _ in problems])
+        sols = iter(self.pool.solve_many([p.qp for probs in problems for p, _ in probs]))
         self.timings[f"{stage}_solve"] = self.timings.get(f"{stage}_solve", 0.0) + time.perf_counter() - t0
         self.report(stage, 1.0)
-        ctrl: dict[int, np.ndarray] = {}
-        cost = 0.0
-        for fr, (prob, x_seed), sol in zip(frs, problems, sols, strict=True):
-            x = sol.x
-            if x is None or np.any(prob.violated(x, 1e-6)):
-                # Numerically failed (the QP is feasible by construction): fly the feasible seed, and say so.
-                who = ", ".join(self.names[i] for i in fr.drones[:5])
-                log.warning("smoothing QP %s for drones %s…: flying their seed (rest-to-rest pieces)", sol.status, who)
-                self.timings["seed_fallbacks"] = self.timings.get("seed_fallbacks", 0.0) + 1
-                x = x_seed
-            cost += float(0.5 * x @ (prob.qp.P @ x) + prob.qp.q @ x)
-            ctrl.update(to_ctrl(fr, x))
-        return Solved(ctrl, frs, durations, cost)
+        out = []
+        for d, frs, probs in zip(durations, frs_all, problems, strict=True):
+            ctrl: dict[int, np.ndarray] = {}
+            cost = 0.0
+            for fr, (prob, x_seed) in zip(frs, probs, strict=True):
+                sol = next(sols)
+                x = sol.x
+                if x is None or np.any(prob.violated(x, 1e-6)):
+                    # Numerically failed (the QP is feasible by construction): fly the feasible seed, and say so.
+                    who = ", ".join(self.names[i] for i in fr.drones[:5])
+                    log.warning("smoothing QP %s for drones %s…: flying their seed (rest-to-rest pieces)", sol.status,
+                                who)
+                    self.timings["seed_fallbacks"] = self.timings.get("seed_fallbacks", 0.0) + 1
+                    x = x_seed
+                cost += float(0.5 * x @ (prob.qp.P @ x) + prob.qp.q @ x)
+                ctrl.update(to_ctrl(fr, x))
+            out.append(Solved(ctrl, frs, d, cost))
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -349,7 +366,7 @@ def _timed(
             timings["cost"] = sol.cost
             return _trajectories(grid, sm, sol, flight), flight, base.extra
         # stretch just the steps over the limits; toppra's retiming only if that stays far from the plan's pace
-        candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace")
+        candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace", PACE_ROUNDS)
         if min(_predicted(sm, c, limits) for c in candidates) <= NEAR_PACE * pace:
             fast = None
     if fast is not None:
@@ -361,7 +378,7 @@ def _timed(
             timings[f"reseparate{it + 1}"] = time.perf_counter() - t0
             sol = sm.solve(durations, f"iteration{it + 1}")
         candidates.append((sol, durations))
-        candidates += _refine(grid, sm, limits, sol, durations, floor, "refine")
+        candidates += _refine(grid, sm, limits, sol, durations, floor, "refine", REFINE)
     fit = _fit_limits(sm, limits)
     for c in candidates:
         log.debug("candidate: %.3f s at peaks %.3f of the limits", c[1].sum(), _uniform_alpha(sm, c[0], fit, 1.0))
@@ -383,18 +400,25 @@ def _predicted(sm: Smoother, candidate: tuple[Solved, np.ndarray], limits: Limit
 
 def _refine(
     grid: StepGrid, sm: Smoother, limits: Limits, sol: Solved, durations: np.ndarray, floor: np.ndarray, stage: str,
+    rounds: int,
 ) -> list[tuple[Solved, np.ndarray]]:
-    """Up to REFINE re-solves, each stretching only the steps whose pieces exceed the limits, by their own ratio
-    to the power STRETCH_POWER (the re-solve moves some of the peak into the neighbouring steps: the overshoot
-    lands most rounds under the limits); stops once a solve meets the limits (more rounds only lengthen)."""
+    """Up to `rounds` rounds, each stretching only the steps whose pieces exceed the limits, by their own ratio to
+    each power of STRETCH_POWERS (solved together: the re-solve moves some of the peak into the neighbouring
+    steps, and the overshoot lands under the limits); a round goes on from its best candidate, and the rounds stop
+    once one meets the limits (more rounds only lengthen)."""
     out = []
-    for r in range(REFINE):
-        if _uniform_alpha(sm, sol, _fit_limits(sm, limits), margin=1.0) <= 1.0:
+    for r in range(rounds):
+        fit = _fit_limits(sm, limits)
+        if _uniform_alpha(sm, sol, fit, margin=1.0) <= 1.0:
             break
-        demand = _step_demand(grid, sm, sol, _fit_limits(sm, limits)) * FIT_MARGIN
-        durations = _steps(np.maximum(durations * np.maximum(demand, 1.0) ** STRETCH_POWER, floor))
-        sol = sm.solve(durations, f"{stage}{r + 1}")
-        out.append((sol, durations))
+        demand = np.maximum(_step_demand(grid, sm, sol, fit) * FIT_MARGIN, 1.0)
+        tries = [_steps(np.maximum(durations * demand**k, floor)) for k in STRETCH_POWERS]
+        found = list(zip(sm.solve_many(tries, f"{stage}{r + 1}"), tries, strict=True))
+        out += found
+        fit = _fit_limits(sm, limits)
+        meets = [c for c in found if _uniform_alpha(sm, c[0], fit, margin=1.0) <= 1.0]
+        sol, durations = min(meets, key=lambda c: c[1].sum()) if meets else \
+            min(found, key=lambda c: _predicted(sm, c, limits))
     return out
 
 
