@@ -64,9 +64,12 @@ SQUEEZE = 0.03
 #: for one more solve of the whole swarm, 4–5 s).
 REFINE = 3
 PACE_ROUNDS = 1
-#: Those steps stretch by their demand to these powers, one candidate each (measured at 100 drones: power 1 takes
-#: 3 rounds to meet the limits, 2 one round at 1.04× the makespan; at 200 drones 2 lands just over or under).
-STRETCH_POWERS = (2.0, 3.0)
+#: Those steps stretch by their demand to these powers, one candidate each. At the plan's pace an overshoot that
+#: meets the limits at once (measured at 100 drones: power 1 takes 3 rounds to meet them, 2 one round at 1.04×
+#: the makespan); after toppra's retiming, which is far over the limits, the power-2 overshoot is lost to the final
+#: stretch (20 drones: 17.3 s against 15.9 s; power 1.5 meets the limits at once at 16.5 s), so power 1 there.
+PACE_POWERS = (2.0, 3.0)
+REFINE_POWERS = (1.0,)
 #: Re-solves of the final stage at whole-millisecond durations (bisection on the uniform stretch).
 FINAL_ROUNDS = 4
 _P = bezier.SIZE
@@ -366,7 +369,7 @@ def _timed(
             timings["cost"] = sol.cost
             return _trajectories(grid, sm, sol, flight), flight, base.extra
         # stretch just the steps over the limits; toppra's retiming only if that stays far from the plan's pace
-        candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace", PACE_ROUNDS)
+        candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace", PACE_ROUNDS, PACE_POWERS)
         if min(_predicted(sm, c, limits) for c in candidates) <= NEAR_PACE * pace:
             fast = None
     if fast is not None:
@@ -378,7 +381,7 @@ def _timed(
             timings[f"reseparate{it + 1}"] = time.perf_counter() - t0
             sol = sm.solve(durations, f"iteration{it + 1}")
         candidates.append((sol, durations))
-        candidates += _refine(grid, sm, limits, sol, durations, floor, "refine", REFINE)
+        candidates += _refine(grid, sm, limits, sol, durations, floor, "refine", REFINE, REFINE_POWERS)
     fit = _fit_limits(sm, limits)
     for c in candidates:
         log.debug("candidate: %.3f s at peaks %.3f of the limits", c[1].sum(), _uniform_alpha(sm, c[0], fit, 1.0))
@@ -400,25 +403,23 @@ def _predicted(sm: Smoother, candidate: tuple[Solved, np.ndarray], limits: Limit
 
 def _refine(
     grid: StepGrid, sm: Smoother, limits: Limits, sol: Solved, durations: np.ndarray, floor: np.ndarray, stage: str,
-    rounds: int,
+    rounds: int, powers: tuple[float, ...],
 ) -> list[tuple[Solved, np.ndarray]]:
     """Up to `rounds` rounds, each stretching only the steps whose pieces exceed the limits, by their own ratio to
-    each power of STRETCH_POWERS (solved together: the re-solve moves some of the peak into the neighbouring
-    steps, and the overshoot lands under the limits); a round goes on from its best candidate, and the rounds stop
-    once one meets the limits (more rounds only lengthen)."""
+    each of `powers` (solved together: the re-solve moves some of the peak into the neighbouring
+    steps, and the overshoot lands under the limits); a round goes on from its best predicted candidate, and the
+    rounds stop once that meets the limits (more rounds only lengthen)."""
     out = []
     for r in range(rounds):
         fit = _fit_limits(sm, limits)
         if _uniform_alpha(sm, sol, fit, margin=1.0) <= 1.0:
             break
         demand = np.maximum(_step_demand(grid, sm, sol, fit) * FIT_MARGIN, 1.0)
-        tries = [_steps(np.maximum(durations * demand**k, floor)) for k in STRETCH_POWERS]
+        tries = [_steps(np.maximum(durations * demand**k, floor)) for k in powers]
         found = list(zip(sm.solve_many(tries, f"{stage}{r + 1}"), tries, strict=True))
         out += found
         fit = _fit_limits(sm, limits)
-        meets = [c for c in found if _uniform_alpha(sm, c[0], fit, margin=1.0) <= 1.0]
-        sol, durations = min(meets, key=lambda c: c[1].sum()) if meets else \
-            min(found, key=lambda c: _predicted(sm, c, limits))
+        sol, durations = min(found, key=lambda c: _predicted(sm, c, limits))
     return out
 
 
