@@ -225,7 +225,7 @@ class Smoother:
         while True:  # one layout for every candidate: refining for one may cut pieces another was framed with
             layout = self.layout
             frs_all = [self.frames(d) for d in durations]
-            if self.layout is layout:
+            if np.array_equal(self.layout.cuts, layout.cuts):
                 break
         problems = [[assemble(fr, [*self.cons, self.relative]) for fr in frs] for frs in frs_all]
         self.timings[f"{stage}_build"] = self.timings.get(f"{stage}_build", 0.0) + time.perf_counter() - t0
