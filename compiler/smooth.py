@@ -55,9 +55,12 @@ COMPRESSED_HEADROOM = 0.95
 #: The fit aims this much below the limits (the verifier samples more densely than the fit).
 FIT_MARGIN = 1.005
 #: By default toppra's retiming is tried only when stretching the steps over the limits leaves the flight longer
-#: than this times the plan's pace (measured at 200 drones: retiming then saves 2 % of the flight for 3 more
-#: solves of the whole swarm's QP, +15 s).
-NEAR_PACE = 1.15
+#: than NEAR_PACE times the plan's pace — FAR_PACE when the largest QP has more than CHEAP_VARS variables (at 200
+#: drones retiming saves 2 % of the flight for 3 more solves of the whole swarm's QP, +15 s; on aviary_3d_8 it
+#: makes 7.12 s of 7.80 s for 1 s).
+NEAR_PACE = 1.02
+FAR_PACE = 1.15
+CHEAP_VARS = 20_000
 #: The final stage re-solves a candidate that already meets the limits only for a flight this much shorter.
 SQUEEZE = 0.03
 #: Rounds that stretch just the steps over the limits and solve again (after toppra's retiming; by default at the
@@ -73,6 +76,7 @@ PACE_POWERS = (2.0, 3.0)
 REFINE_POWERS = (1.0,)
 #: Re-solves of the final stage at whole-millisecond durations (bisection on the uniform stretch).
 FINAL_ROUNDS = 4
+FINAL_SPREAD = 0.02
 _P = bezier.SIZE
 _U = np.linspace(0, 1, 33)
 
@@ -193,6 +197,7 @@ class Smoother:
         self.grid, self.cons, self.relative, self.layout = grid, cons, relative, layout
         self.names, self.timings, self.report = names, timings, report
         self.pool: qp.Pool | None = None
+        self._cache: dict[bytes, tuple[Relative, np.ndarray, Solved]] = {}
         self.components = components(grid, relative.units)
 
     def compressed(self, i: int) -> bool:
@@ -221,7 +226,22 @@ class Smoother:
 
     def solve_many(self, durations: list[np.ndarray], stage: str) -> list[Solved]:
         """Solve at several step durations in one batch (a pool of two processes solves two whole-swarm QPs at
-        once: speculative candidates cost one solve's wall time)."""
+        once: speculative candidates cost one solve's wall time). A solve whose inputs are unchanged (durations,
+        relative rows, layout) is not repeated: the default and `fastest` share toppra's retiming and its rounds."""
+        out: list[Solved | None] = []
+        for d in durations:
+            hit = self._cache.get(d.tobytes())
+            fresh = hit is not None and hit[0] is self.relative and np.array_equal(hit[1], self.layout.cuts)
+            out.append(hit[2] if fresh else None)
+        todo = [k for k, sol in enumerate(out) if sol is None]
+        self.timings["reused_solves"] = self.timings.get("reused_solves", 0.0) + len(durations) - len(todo)
+        if todo:
+            for k, sol in zip(todo, self._solve_batch([durations[k] for k in todo], stage), strict=True):
+                out[k] = sol
+                self._cache[durations[k].tobytes()] = (self.relative, self.layout.cuts, sol)
+        return out  # type: ignore[return-value]
+
+    def _solve_batch(self, durations: list[np.ndarray], stage: str) -> list[Solved]:
         t0 = time.perf_counter()
         while True:  # one layout for every candidate: refining for one may cut pieces another was framed with
             layout = self.layout
@@ -371,7 +391,8 @@ def _timed(
             return _trajectories(grid, sm, sol, flight), flight, base.extra
         # stretch just the steps over the limits; toppra's retiming only if that stays far from the plan's pace
         candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace", PACE_ROUNDS, PACE_POWERS)
-        if min(_predicted(sm, c, limits) for c in candidates) <= NEAR_PACE * pace:
+        near = NEAR_PACE if max(fr.n_vars for fr in sol.frames) <= CHEAP_VARS else FAR_PACE
+        if min(_predicted(sm, c, limits) for c in candidates) <= near * pace:
             fast = None
     if fast is not None:
         durations = _steps(np.maximum(fast, floor))
@@ -391,7 +412,8 @@ def _timed(
     known = sol if _uniform_alpha(sm, sol, fit, margin=1.0) <= 1.0 else None
     # by default the plan's pace: no shorter than its makespan (steps may differ: one warp shared by all drones)
     lo_alpha = max(float(np.max(floor / durations)), 0.0 if fastest else float(pace / durations.sum()))
-    sol, durations = _final(sm, limits, durations, max(_uniform_alpha(sm, sol, fit), lo_alpha), lo_alpha, known)
+    big = max(fr.n_vars for fr in sol.frames) > CHEAP_VARS
+    sol, durations = _final(sm, limits, durations, max(_uniform_alpha(sm, sol, fit), lo_alpha), lo_alpha, known, big)
     timings["cost"] = sol.cost
     flight = np.concatenate([[0.0], np.cumsum(durations)])
     return _trajectories(grid, sm, sol, flight), flight, base.extra
@@ -426,30 +448,43 @@ def _refine(
 
 def _final(
     sm: Smoother, limits: Limits, base: np.ndarray, alpha: float, lo_alpha: float, known: Solved | None,
+    spread: bool,
 ) -> tuple[Solved, np.ndarray]:
     """Re-solve at exactly the durations flown (whole ms: C³ in flight time): the uniform stretch α ≥ lo_alpha of
     `base`, corrected by the re-solved peaks (they move with α) until the smallest α tried that meets the limits.
-    `known`: the solution at `base` itself when it meets the limits (α = 1; flown unless α is SQUEEZE shorter)."""
-    good: tuple[float, Solved, np.ndarray] | None = None if known is None else (1.0, known, base)
-    bad = 0.0
-    ratio = np.inf
+    `known`: the solution at `base` itself when it meets the limits (α = 1; flown unless α is SQUEEZE shorter).
+    With `spread` (a large QP) each round also tries α·(1 + FINAL_SPREAD) in the same batch, so that a round just over
+    the limits does not cost another round."""
+    fit = _fit_limits(sm, limits)
+    good: tuple[float, Solved, np.ndarray, float] | None = None
+    if known is not None:
+        good = (1.0, known, base, _uniform_alpha(sm, known, fit, margin=1.0))
+    bad, bad_ratio = 0.0, np.inf
     for r in range(FINAL_ROUNDS):
         if good is not None and (alpha >= good[0] * (1 - SQUEEZE if r == 0 else 0.99) or alpha <= bad):
             break
-        durations = _steps(base * alpha, up=True)
-        durations = _steps(np.maximum(durations, _short_piece_floor(sm, durations)), up=True)
-        sol = sm.solve(durations, "final" if r == 0 else f"final{r + 1}")
-        ratio = _uniform_alpha(sm, sol, _fit_limits(sm, limits), margin=1.0)
-        log.debug("final round %d: %.3f s, peaks at %.4f of the limits", r + 1, durations.sum(), ratio)
-        if ratio <= 1.0:
-            if good is None or alpha < good[0]:
-                good = (alpha, sol, durations)
-            alpha = max(lo_alpha, alpha * ratio * FIT_MARGIN, (alpha + bad) / 2)
+        alphas = [alpha, alpha * (1 + FINAL_SPREAD)] if spread and good is None else [alpha]
+        tries = []
+        for a in alphas:
+            durations = _steps(base * a, up=True)
+            tries.append(_steps(np.maximum(durations, _short_piece_floor(sm, durations)), up=True))
+        sols = sm.solve_many(tries, "final" if r == 0 else f"final{r + 1}")
+        fit = _fit_limits(sm, limits)
+        for a, durations, sol in zip(alphas, tries, sols, strict=True):
+            ratio = _uniform_alpha(sm, sol, fit, margin=1.0)
+            log.debug("final round %d: %.3f s, peaks at %.4f of the limits", r + 1, durations.sum(), ratio)
+            if ratio <= 1.0:
+                if good is None or a < good[0]:
+                    good = (a, sol, durations, ratio)
+            elif a > bad:
+                bad, bad_ratio = a, ratio
+        if good is None:
+            alpha = bad * bad_ratio * FIT_MARGIN
         else:
-            bad = alpha
-            alpha = alpha * ratio * FIT_MARGIN if good is None else (alpha + good[0]) / 2
+            alpha = max(lo_alpha, good[0] * good[3] * FIT_MARGIN, (good[0] + bad) / 2)
     if good is None:
-        raise InfeasibleError(f"the smoothed plan stays {ratio:.3f}× over the limits after {FINAL_ROUNDS} stretches")
+        raise InfeasibleError(f"the smoothed plan stays {bad_ratio:.3f}× over the limits after {FINAL_ROUNDS} "
+                              "stretches")
     return good[1], good[2]
 
 
