@@ -1,0 +1,93 @@
+"""The time stages share their solves: --fastest starts from the default's schedule-timed solve and toppra, an
+unchanged solve is never repeated, a batch of candidates solves as each would alone, and a candidate that already
+meets the limits flies without another solve."""
+
+from __future__ import annotations
+
+import numpy as np
+from _compiler_cases import crossing
+
+from compiler import compile_schedule, qp, smooth
+from compiler.constraints import Continuity, Corridor, Halfspaces, Relative, Rest
+from compiler.corridor import corridors
+from compiler.grid import step_grid
+from compiler.layout import coarsest
+from compiler.relative import relative_units
+from core.model import Limits
+
+
+def _smoother(stages: list[str] | None = None) -> tuple[smooth.Smoother, np.ndarray, Limits]:
+    sch = crossing()
+    pb = sch.problem
+    grid = step_grid(sch)
+    radii = np.array([a.body.radii for a in pb.agents])
+    corr = corridors(grid, np.array([a.obstacle_radius for a in pb.agents]), pb.scene, None)
+    units, _ = relative_units(grid, corr, radii, 0.0)
+    seg = np.stack([grid.seg0, grid.seg1])
+    cons = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)), Halfspaces(corr)]
+    report = (lambda s, f: stages.append(s)) if stages is not None else (lambda s, f: None)
+    sm = smooth.Smoother(grid, cons, Relative(units, grid.p0), coarsest(grid), ["1", "2"], {}, report)
+    return sm, smooth._steps(grid.durations, up=True), pb.limits or Limits()
+
+
+def _compile(**kw: object) -> tuple[object, list[str]]:
+    stages: list[str] = []
+    return compile_schedule(crossing(), progress=lambda s, f: stages.append(s), **kw), stages
+
+
+def test_fastest_starts_from_the_defaults_solves() -> None:
+    default, first = _compile()
+    assert "retime" in first  # the crossing is far from its pace: the default retimes too
+    fast, stages = _compile(fastest=True)
+    assert stages.count("schedule") == 1 and stages.count("toppra") == 1  # the schedule-timed solve, once
+    assert stages.count("retime") == 1 and fast.timings["reused_solves"] >= 2  # toppra's rounds, once
+    assert fast.verification.ok and fast.duration <= default.duration + 1e-9
+
+
+def test_a_batch_solves_as_each_alone_and_an_unchanged_solve_is_reused() -> None:
+    sm, d, _ = _smoother()
+    alone, _, _ = _smoother()
+    with qp.Pool(2) as pool, qp.Pool(1) as single:
+        sm.pool, alone.pool = pool, single
+        both = sm.solve_many([d, d * 1.25], "a")
+        for sol, dd in zip(both, [d, d * 1.25], strict=True):
+            ref = alone.solve(dd, "b")
+            assert abs(sol.cost - ref.cost) <= 1e-9 * abs(ref.cost)
+            for i in ref.ctrl:
+                assert np.allclose(sol.ctrl[i], ref.ctrl[i], atol=1e-9)
+        assert sm.solve(d, "c") is both[0] and sm.timings["reused_solves"] == 1
+        sm.relative = Relative(sm.relative.units, sm.relative.hold)  # other rows (same content): solved again
+        assert sm.solve(d, "d") is not both[0]
+
+
+def test_a_candidate_meeting_the_limits_flies_without_another_solve() -> None:
+    stages: list[str] = []
+    sm, d, limits = _smoother(stages)
+    with qp.Pool(1) as pool:
+        sm.pool = pool
+        base = d * 4.0
+        known = sm.solve(base, "known")
+        fit = smooth._fit_limits(sm, limits)
+        assert smooth._uniform_alpha(sm, known, fit, margin=1.0) < 0.5  # slow enough to meet the limits
+        del stages[:]
+        sol, flown = smooth._final(sm, limits, base, 0.99, 0.0, known, False)  # 1 % to gain: not worth a solve
+        assert sol is known and flown is base and stages == []
+        for spread in (False, True):  # far to gain: solved (two stretches per round with spread) and shorter
+            sol, flown = smooth._final(sm, limits, base, 0.5, 0.0, known, spread)
+            assert "final" in stages and flown.sum() < 0.6 * base.sum()
+            assert smooth._uniform_alpha(sm, sol, fit, margin=1.0) <= 1.0
+
+
+def test_without_iterative_refinement_the_rows_still_hold(monkeypatch) -> None:
+    """The whole-swarm QPs (above qp.HUGE free variables) skip Clarabel's iterative refinement: the solution must
+    still satisfy every row and reach the same cost (measured on 100 and 200 drones; here forced on a small one)."""
+    sm, d, _ = _smoother()
+    fr = sm.frames(d)[0]
+    prob, _ = smooth.assemble(fr, [*sm.cons, sm.relative])
+    ref = qp.solve(prob.qp)
+    monkeypatch.setattr(qp, "HUGE", 0)
+    fast = qp.solve(prob.qp)
+    assert ref.x is not None and fast.x is not None
+    assert not np.any(prob.violated(fast.x, 1e-6))
+    cost = [float(0.5 * x @ (prob.qp.P @ x) + prob.qp.q @ x) for x in (ref.x, fast.x)]
+    assert abs(cost[1] - cost[0]) <= 1e-3 * abs(cost[0])
