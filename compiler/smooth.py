@@ -8,12 +8,15 @@ relative rows couple two drones, so drones are solved together per connected com
 piece rest-to-rest along its segment — breaks a relative row, so each QP has a feasible point by construction
 and no step is ever flown rest-to-rest on purpose. Cost: ∫‖a‖² + 5e-3 ∫‖snap‖² (Hönig et al. 2018).
 
-Time (named stages, one warp shared by all drones): `schedule` solves at the schedule's step durations and, when
-that meets the limits, flies it (the plan's pace); else `retime` re-solves at toppra's joint time-optimal step
-durations of that motion (with `fastest`, `refine` then stretches just the steps still over the limits); `final`
-re-solves at a uniform stretch of the best of these, in whole milliseconds, so the flown pieces are C³ in flight
-time exactly; the stretch is corrected by the re-solved peaks. By default the flight is never shorter than the
-makespan; `fastest` flies the shortest flight found.
+Time (named stages, one warp shared by all drones): `schedule` solves at the schedule's step durations (with
+toppra's joint time-optimal durations of that motion, both shared by the default and `fastest`) and, when that
+meets the limits, flies it (the plan's pace); else `pace` stretches just the steps over the limits, overshooting
+(several stretches solved in one batch, in parallel for large QPs), and `retime` re-solves at toppra's durations
+only when the pace stays far off (with `fastest` always; `refine` then stretches the steps still over the limits);
+`final` re-solves at a uniform stretch of the best of these, in whole milliseconds, so the flown pieces are C³ in
+flight time exactly; the stretch is corrected by the re-solved peaks, and a candidate that already meets the limits
+is flown as solved unless the stretch would save SQUEEZE of its flight. A solve whose inputs did not change is
+never repeated. By default the flight is never shorter than the makespan; `fastest` flies the shortest found.
 """
 
 from __future__ import annotations
