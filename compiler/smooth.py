@@ -79,7 +79,7 @@ PACE_POWERS = (2.0, 3.0)
 REFINE_POWERS = (1.0,)
 #: Re-solves of the final stage at whole-millisecond durations (bisection on the uniform stretch).
 FINAL_ROUNDS = 4
-FINAL_SPREAD = 0.02
+FINAL_SPREAD = 0.03
 _P = bezier.SIZE
 _U = np.linspace(0, 1, 33)
 
@@ -366,7 +366,7 @@ def _base(grid: StepGrid, sm: Smoother, limits: Limits, timings: dict[str, float
     sm.frames(sched_d)  # refine the layout first: whether a drone is compressed depends on it
     sched_d = _steps(np.maximum(sched_d, _short_piece_floor(sm, sched_d)), up=True)
     sol = sm.solve(sched_d, "schedule")
-    extra = {"uniform_duration": float(_uniform_alpha(sm, sol, _fit_limits(sm, limits)) * sched_d.sum())}
+    extra = {"uniform_duration": float(_uniform_alpha(sm, sol, limits) * sched_d.sum())}
     t0 = time.perf_counter()
     fast = timewarp.toppra_durations(full_ctrl(grid, sol), sched_d, limits)
     timings["toppra"] = time.perf_counter() - t0
@@ -387,7 +387,7 @@ def _timed(
     fast = base.fast
     pace = sched_d.sum()
     if not fastest and iterations == 0:
-        if _uniform_alpha(sm, sol, _fit_limits(sm, limits), margin=1.0) <= 1.0:
+        if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0:
             # the plan's pace already meets the limits: fly the schedule's own timing
             flight = np.concatenate([[0.0], np.cumsum(sched_d)])
             timings["cost"] = sol.cost
@@ -407,16 +407,15 @@ def _timed(
             sol = sm.solve(durations, f"iteration{it + 1}")
         candidates.append((sol, durations))
         candidates += _refine(grid, sm, limits, sol, durations, floor, "refine", REFINE, REFINE_POWERS)
-    fit = _fit_limits(sm, limits)
     for c in candidates:
-        log.debug("candidate: %.3f s at peaks %.3f of the limits", c[1].sum(), _uniform_alpha(sm, c[0], fit, 1.0))
+        log.debug("candidate: %.3f s at peaks %.3f of the limits", c[1].sum(), _uniform_alpha(sm, c[0], limits, 1.0))
     best = min(candidates, key=lambda c: _predicted(sm, c, limits))
     sol, durations = best
-    known = sol if _uniform_alpha(sm, sol, fit, margin=1.0) <= 1.0 else None
+    known = sol if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0 else None
     # by default the plan's pace: no shorter than its makespan (steps may differ: one warp shared by all drones)
     lo_alpha = max(float(np.max(floor / durations)), 0.0 if fastest else float(pace / durations.sum()))
     big = max(fr.n_vars for fr in sol.frames) > CHEAP_VARS
-    sol, durations = _final(sm, limits, durations, max(_uniform_alpha(sm, sol, fit), lo_alpha), lo_alpha, known, big)
+    sol, durations = _final(sm, limits, durations, max(_uniform_alpha(sm, sol, limits), lo_alpha), lo_alpha, known, big)
     timings["cost"] = sol.cost
     flight = np.concatenate([[0.0], np.cumsum(durations)])
     return _trajectories(grid, sm, sol, flight), flight, base.extra
@@ -424,7 +423,7 @@ def _timed(
 
 def _predicted(sm: Smoother, candidate: tuple[Solved, np.ndarray], limits: Limits) -> float:
     """The flight a candidate would give stretched uniformly to the limits (its geometry held)."""
-    return _uniform_alpha(sm, candidate[0], _fit_limits(sm, limits)) * float(candidate[1].sum())
+    return _uniform_alpha(sm, candidate[0], limits) * float(candidate[1].sum())
 
 
 def _refine(
@@ -437,14 +436,12 @@ def _refine(
     rounds stop once that meets the limits (more rounds only lengthen)."""
     out = []
     for r in range(rounds):
-        fit = _fit_limits(sm, limits)
-        if _uniform_alpha(sm, sol, fit, margin=1.0) <= 1.0:
+        if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0:
             break
-        demand = np.maximum(_step_demand(grid, sm, sol, fit) * FIT_MARGIN, 1.0)
+        demand = np.maximum(_step_demand(grid, sm, sol, limits) * FIT_MARGIN, 1.0)
         tries = [_steps(np.maximum(durations * demand**k, floor)) for k in powers]
         found = list(zip(sm.solve_many(tries, f"{stage}{r + 1}"), tries, strict=True))
         out += found
-        fit = _fit_limits(sm, limits)
         sol, durations = min(found, key=lambda c: _predicted(sm, c, limits))
     return out
 
@@ -456,25 +453,23 @@ def _final(
     """Re-solve at exactly the durations flown (whole ms: C³ in flight time): the uniform stretch α ≥ lo_alpha of
     `base`, corrected by the re-solved peaks (they move with α) until the smallest α tried that meets the limits.
     `known`: the solution at `base` itself when it meets the limits (α = 1; flown unless α is SQUEEZE shorter).
-    With `spread` (a large QP) each round also tries α·(1 + FINAL_SPREAD) in the same batch, so that a round just over
-    the limits does not cost another round."""
-    fit = _fit_limits(sm, limits)
+    With `spread` (a large QP: each solve counts) each round also tries α·(1 − FINAL_SPREAD) in the same batch (the
+    re-solved peaks often fall faster than 1/α), and the rounds stop once less than SQUEEZE is left to gain."""
     good: tuple[float, Solved, np.ndarray, float] | None = None
     if known is not None:
-        good = (1.0, known, base, _uniform_alpha(sm, known, fit, margin=1.0))
+        good = (1.0, known, base, _uniform_alpha(sm, known, limits, margin=1.0))
     bad, bad_ratio = 0.0, np.inf
     for r in range(FINAL_ROUNDS):
-        if good is not None and (alpha >= good[0] * (1 - SQUEEZE if r == 0 else 0.99) or alpha <= bad):
+        if good is not None and (alpha >= good[0] * (1 - SQUEEZE if r == 0 or spread else 0.99) or alpha <= bad):
             break
-        alphas = [alpha, alpha * (1 + FINAL_SPREAD)] if spread and good is None else [alpha]
+        alphas = [alpha, alpha * (1 - FINAL_SPREAD)] if spread else [alpha]
         tries = []
         for a in alphas:
             durations = _steps(base * a, up=True)
             tries.append(_steps(np.maximum(durations, _short_piece_floor(sm, durations)), up=True))
         sols = sm.solve_many(tries, "final" if r == 0 else f"final{r + 1}")
-        fit = _fit_limits(sm, limits)
         for a, durations, sol in zip(alphas, tries, sols, strict=True):
-            ratio = _uniform_alpha(sm, sol, fit, margin=1.0)
+            ratio = _uniform_alpha(sm, sol, limits, margin=1.0)
             log.debug("final round %d: %.3f s, peaks at %.4f of the limits", r + 1, durations.sum(), ratio)
             if ratio <= 1.0:
                 if good is None or a < good[0]:
@@ -489,13 +484,6 @@ def _final(
         raise InfeasibleError(f"the smoothed plan stays {bad_ratio:.3f}× over the limits after {FINAL_ROUNDS} "
                               "stretches")
     return good[1], good[2]
-
-
-def _fit_limits(sm: Smoother, limits: Limits) -> Limits:
-    """The limits to fit to: with headroom for the compressed format's rounding where a drone is compressed."""
-    if any(sm.compressed(i) for i in range(sm.grid.active.shape[0]) if sm.grid.active[i].any()):
-        return Limits(limits.vmax * COMPRESSED_HEADROOM, limits.amax * COMPRESSED_HEADROOM)
-    return limits
 
 
 def _uniform_alpha(sm: Smoother, sol: Solved, limits: Limits, margin: float = FIT_MARGIN) -> float:
@@ -528,7 +516,8 @@ def _piece_peaks(sm: Smoother, sol: Solved) -> dict[int, tuple[np.ndarray, np.nd
     """Per drone its pieces' largest sampled |v| and |a| (K,) each (33 samples per piece).
 
     Compressed drones are sampled as stored: control points rounded to whole mm, which shows in |a| on short
-    pieces (the rounding does not scale with a stretch, so a fit on it holds for the stored bytes)."""
+    pieces (the rounding does not scale with a stretch, so a fit on it holds for the stored bytes), and their
+    peaks count 1 / COMPRESSED_HEADROOM higher: they are fitted with headroom, the poly4d drones to the limits."""
     out = {}
     for i, c in sol.ctrl.items():
         t = sol.piece_durations(i)[:, None, None]
@@ -537,7 +526,8 @@ def _piece_peaks(sm: Smoother, sol: Solved) -> dict[int, tuple[np.ndarray, np.nd
             pts = np.rint(pts * 1000.0) / 1000.0
         v = np.einsum("kaj,uj->kua", pts, _BASIS1) / t
         a = np.einsum("kaj,uj->kua", pts, _BASIS2) / t**2
-        out[i] = np.linalg.norm(v, axis=2).max(axis=1), np.linalg.norm(a, axis=2).max(axis=1)
+        scale = 1.0 / COMPRESSED_HEADROOM if sm.compressed(i) else 1.0
+        out[i] = scale * np.linalg.norm(v, axis=2).max(axis=1), scale * np.linalg.norm(a, axis=2).max(axis=1)
     return out
 
 

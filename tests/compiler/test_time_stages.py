@@ -67,15 +67,14 @@ def test_a_candidate_meeting_the_limits_flies_without_another_solve() -> None:
         sm.pool = pool
         base = d * 4.0
         known = sm.solve(base, "known")
-        fit = smooth._fit_limits(sm, limits)
-        assert smooth._uniform_alpha(sm, known, fit, margin=1.0) < 0.5  # slow enough to meet the limits
+        assert smooth._uniform_alpha(sm, known, limits, margin=1.0) < 0.5  # slow enough to meet the limits
         del stages[:]
         sol, flown = smooth._final(sm, limits, base, 0.99, 0.0, known, False)  # 1 % to gain: not worth a solve
         assert sol is known and flown is base and stages == []
         for spread in (False, True):  # far to gain: solved (two stretches per round with spread) and shorter
             sol, flown = smooth._final(sm, limits, base, 0.5, 0.0, known, spread)
             assert "final" in stages and flown.sum() < 0.6 * base.sum()
-            assert smooth._uniform_alpha(sm, sol, fit, margin=1.0) <= 1.0
+            assert smooth._uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0
 
 
 def test_without_iterative_refinement_the_rows_still_hold(monkeypatch) -> None:
