@@ -232,18 +232,18 @@ class Smoother:
         """Solve at several step durations in one batch (a pool of two processes solves two whole-swarm QPs at
         once: speculative candidates cost one solve's wall time). A solve whose inputs are unchanged (durations,
         relative rows, layout) is not repeated: the default and `fastest` share toppra's retiming and its rounds."""
-        out: list[Solved | None] = []
-        for d in durations:
+        found: dict[int, Solved] = {}
+        for k, d in enumerate(durations):
             hit = self._cache.get(d.tobytes())
-            fresh = hit is not None and hit[0] is self.relative and np.array_equal(hit[1], self.layout.cuts)
-            out.append(hit[2] if fresh else None)
-        todo = [k for k, sol in enumerate(out) if sol is None]
-        self.timings["reused_solves"] = self.timings.get("reused_solves", 0.0) + len(durations) - len(todo)
+            if hit is not None and hit[0] is self.relative and np.array_equal(hit[1], self.layout.cuts):
+                found[k] = hit[2]
+        todo = [k for k in range(len(durations)) if k not in found]
+        self.timings["reused_solves"] = self.timings.get("reused_solves", 0.0) + len(found)
         if todo:
             for k, sol in zip(todo, self._solve_batch([durations[k] for k in todo], stage), strict=True):
-                out[k] = sol
+                found[k] = sol
                 self._cache[durations[k].tobytes()] = (self.relative, self.layout.cuts, sol)
-        return out  # type: ignore[return-value]
+        return [found[k] for k in range(len(durations))]
 
     def _solve_batch(self, durations: list[np.ndarray], stage: str) -> list[Solved]:
         t0 = time.perf_counter()
