@@ -16,6 +16,7 @@ class Port(IntEnum):
     COMMANDER = 3
     MEM = 4
     LOG = 5
+    LOCALIZATION = 6
     SETPOINT_HL = 8
     SUPERVISOR = 9
     PLATFORM = 13

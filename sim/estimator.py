@@ -6,8 +6,11 @@ left out). Every planner tick (100 Hz, the firmware's prediction rate) the filte
 accelerometer (the tick's mean specific force with white noise and a body-frame bias; rotated to the world by
 the exact attitude and with gravity removed, what remains is the true acceleration plus the rotated bias and
 the noise), adds the firmware's process noise (procNoiseAcc_xy 0.5, procNoiseAcc_z 1.0 m/s²), then fuses what
-the localisation system delivered that tick (`sim.localisation`): positions (extpos, Lighthouse crossing beams),
-ranges (Loco TWR) or range differences (Loco TDoA), each a scalar update with the firmware's assumed σ. The
+the localisation system delivered that tick (`sim.localisation`): positions (the internal mocap model, Lighthouse
+crossing beams), ranges (Loco TWR) or range differences (Loco TDoA), each a scalar update with the firmware's
+assumed σ; and, with any preset, the external positions received over the link since the last tick (extpos and
+extpose packets, `external`), each fused as a position with σ locSrv.extPosStdDev, as the firmware's
+crtp_localization_service enqueues them (the orientation of a pose is not fused: the attitude is exact here). The
 controller sees the filter's output, held between ticks, as the firmware's 100 Hz position controller does.
 For position and velocity the error-state and the direct form of the filter coincide (the error is reset into
 the nominal state after every update), so the filter is written in the direct form.
@@ -35,6 +38,9 @@ class ExactEstimator:
     def reset(self, which: np.ndarray, pos: np.ndarray, vel: np.ndarray) -> None:
         """Nothing to forget."""
 
+    def external(self, drone: int, pos: np.ndarray, sigma: float) -> None:
+        """The exact estimate needs no external position."""
+
 
 class KalmanEstimator:
     """Position/velocity Kalman filter for n drones fusing a simulated IMU and one localisation system.
@@ -51,7 +57,7 @@ class KalmanEstimator:
         self.x = np.concatenate([pos, np.zeros((n, 3))], axis=1)
         self.P = np.tile(np.diag(INITIAL_SIGMA**2), (n, 1, 1))
         self.acc_bias = rng.normal(0.0, ACC_BIAS, size=(n, 3))
-        width = 3 if loc.measures is Measures.POSITION else len(anchors)
+        width = 3 if loc.measures in (Measures.POSITION, Measures.EXTERNAL) else len(anchors)
         self.meas_bias = rng.normal(0.0, loc.bias, size=(n, width))
         self.history = np.repeat(pos[None], loc.latency + 1, axis=0)  # ring of the last true positions
         self.F = np.eye(6)
@@ -59,6 +65,7 @@ class KalmanEstimator:
         q = np.concatenate([PROC_NOISE_ACC * dt * dt, PROC_NOISE_ACC * dt]) ** 2
         self.Q = np.diag(q)
         self._drone = np.arange(n)
+        self._external: list[tuple[int, np.ndarray, float]] = []  # (drone, position, σ) received since the last tick
 
     @property
     def variance(self) -> np.ndarray:
@@ -70,6 +77,11 @@ class KalmanEstimator:
         self.x[which, :3], self.x[which, 3:] = pos[which], 0.0
         self.P[which] = np.diag(INITIAL_SIGMA**2)
 
+    def external(self, drone: int, pos: np.ndarray, sigma: float) -> None:
+        """An external position (m) received for `drone` with the σ (m) its locSrv.extPosStdDev says; fused at
+        the next tick."""
+        self._external.append((drone, np.asarray(pos, dtype=float), float(sigma)))
+
     def step(self, pos: np.ndarray, acc: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One 100 Hz tick: predict with the accelerometer (true mean acceleration `acc` (n, 3) over the tick,
         attitude `rot` (n, 3, 3)), then fuse the localisation system's measurement of the true `pos` (n, 3).
@@ -78,7 +90,9 @@ class KalmanEstimator:
         self.history[self.ticks % slots] = pos
         measured = acc + np.einsum("nij,nj->ni", rot, self.acc_bias) + ACC_NOISE * self.rng.standard_normal(acc.shape)
         self._predict(measured)
-        if self.ticks % self.loc.every == 0:
+        if self._external:
+            self._fuse_external()
+        if self.loc.measures is not Measures.EXTERNAL and self.ticks % self.loc.every == 0:
             self._measure(self.history[(self.ticks + 1) % slots])  # `latency` ticks old
             self.P = 0.5 * (self.P + np.transpose(self.P, (0, 2, 1)))  # keep it symmetric against rounding
         self.ticks += 1
@@ -127,6 +141,30 @@ class KalmanEstimator:
                 h[:, :3] -= est_b / np.maximum(est_db, 1e-6)[:, None]
             measured = true_d + loc.noise * self.rng.standard_normal(n)
             self._update(h, measured - est_d, loc.filter_sigma)
+
+    def _fuse_external(self) -> None:
+        """Fuse the external positions received since the last tick: the k-th packet of every drone in pass k,
+        each axis a scalar update of the drones that have one."""
+        received, self._external = self._external, []
+        count: dict[int, int] = {}
+        passes: list[list[tuple[int, np.ndarray, float]]] = []
+        for item in received:
+            k = count.get(item[0], 0)
+            count[item[0]] = k + 1
+            if k == len(passes):
+                passes.append([])
+            passes[k].append(item)
+        for batch in passes:
+            idx = np.array([b[0] for b in batch])
+            z = np.array([b[1] for b in batch])
+            sigma = np.array([b[2] for b in batch])
+            P, x = self.P[idx], self.x[idx]
+            for axis in range(3):
+                ph = P[:, :, axis].copy()
+                gain = ph / (ph[:, axis] + sigma * sigma)[:, None]
+                x += gain * (z[:, axis] - x[:, axis])[:, None]
+                P -= gain[:, :, None] * ph[:, None, :]
+            self.P[idx], self.x[idx] = 0.5 * (P + np.transpose(P, (0, 2, 1))), x
 
     def _update(self, h: np.ndarray, innovation: np.ndarray, sigma: float) -> None:
         """Scalar measurement update of every drone at once: rows h (n, 6), innovations (n,)."""

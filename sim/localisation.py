@@ -16,6 +16,10 @@ match published measurements (see `CALIBRATION` and sim/README.md):
                 the logged estimate around its centre. This is the default.
     lps-tdoa    Loco TDoA: two range differences per 10 ms; the filter assumes σ 0.15 m (the firmware's TDoA
                 setting); per-anchor errors at the 10 cm level commonly reported for UWB TDoA.
+    external    nothing onboard: the drone fuses only the external positions it receives over the link
+                (cflib's extpos/extpose packets, CRTP port 6), with σ locSrv.extPosStdDev (0.01 m), as a
+                motion-capture lab flies; without packets the estimate drifts on the IMU alone and its variance
+                grows, so the preflight's convergence check refuses it. Any preset fuses such packets too.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ class Measures(Enum):
     POSITION = "position"
     RANGE = "range"
     RANGE_DIFFERENCE = "range difference"
+    EXTERNAL = "external"  # nothing onboard: positions arrive in extpos/extpose packets over the link
 
 
 @dataclass(frozen=True)
@@ -69,6 +74,7 @@ PRESETS: dict[str, Localisation] = {
     "lps-twr": Localisation("lps-twr", Measures.RANGE, noise=0.14, filter_sigma=0.25, bias=0.03),
     "lps-tdoa": Localisation("lps-tdoa", Measures.RANGE_DIFFERENCE, noise=0.06, filter_sigma=0.15, per_update=2,
                              bias=0.08),
+    "external": Localisation("external", Measures.EXTERNAL, noise=0.0, filter_sigma=0.01),
 }
 DEFAULT_LOCALISATION = "lps-twr"
 
@@ -78,6 +84,7 @@ CALIBRATION = {
     "lighthouse": "uncalibrated (no published flight figure gathered): 1 mm jitter, 1 cm wandering error",
     "lps-twr": "the seed's Loco flights (thesis §5.1): hover AVG 3.1–4.1 cm of the logged estimate",
     "lps-tdoa": "UWB TDoA accuracy at the 10 cm level (commonly reported); uncalibrated against a hover figure",
+    "external": "no error of its own: the error is the packets' (sim.mocap states the simulated source's)",
 }
 
 

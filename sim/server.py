@@ -39,6 +39,12 @@ _LINK_SOURCE = 1
 _PLATFORM_VERSION, _GET_PROTOCOL = 1, 0
 _MAGIC = b"Bitcraze Crazyflie".ljust(30, b"\0")
 _RPYT = struct.Struct("<fffH")
+#: CRTP localization port (crtp_localization_service.c): channel 0 one position, channel 1 typed packets (EXT_POSE
+#: is type 8, EXT_POSE_PACKED 9), channel 2 packed positions for several drones; packed items are addressed by id.
+_EXT_POSITION, _GENERIC, _EXT_POSITION_PACKED = 0, 1, 2
+_EXT_POSE, _EXT_POSE_PACKED = 8, 9
+_POSITION, _POSE = struct.Struct("<fff"), struct.Struct("<fffffff")
+_POSITION_ITEM, _POSE_ITEM = struct.Struct("<Bhhh"), struct.Struct("<BhhhI")  # id, mm, (compressed quaternion)
 _MAX_LAG = 0.25  # s behind wall-clock after which the simulation stops trying to catch up
 
 
@@ -284,6 +290,9 @@ class SimSwarm:
             return drone.memory.handle(packet)
         if port == Port.SUPERVISOR:
             return drone.supervisor.handle(packet, t)
+        if port == Port.LOCALIZATION:
+            self._localization(drone, packet)
+            return None
         if port == Port.SETPOINT_HL and packet.channel == 0:
             try:
                 command = commands.decode(packet.data, t)
@@ -299,6 +308,38 @@ class SimSwarm:
                 self.swarm.apply(drone.index, commands.Stop(t))
             return None
         return None
+
+    def _localization(self, drone: _Drone, packet: Packet) -> None:
+        """External positions (extpos, extpose and their packed forms) go to the drone's estimator."""
+        data, channel = packet.data, packet.channel
+        found: list[tuple[float, float, float]] = []
+        if channel == _EXT_POSITION and len(data) >= _POSITION.size:
+            found.append(_POSITION.unpack_from(data))
+        elif channel == _GENERIC and data[:1] == bytes([_EXT_POSE]) and len(data) >= 1 + _POSE.size:
+            found.append(_POSE.unpack_from(data, 1)[:3])
+        elif channel == _EXT_POSITION_PACKED or (channel == _GENERIC and data[:1] == bytes([_EXT_POSE_PACKED])):
+            item = _POSITION_ITEM if channel == _EXT_POSITION_PACKED else _POSE_ITEM
+            body = data if channel == _EXT_POSITION_PACKED else data[1:]
+            for k in range(len(body) // item.size):
+                ident, x, y, z = item.unpack_from(body, k * item.size)[:4]
+                if ident == self.radio_id(drone.index):
+                    found.append((x / 1000.0, y / 1000.0, z / 1000.0))
+        sigma = drone.params.value("locSrv.extPosStdDev")
+        for pos in found:
+            self.swarm.external_position(drone.index, np.array(pos), sigma)
+
+    def radio_id(self, index: int) -> int:
+        """The id a packed external position addresses drone `index` by: the last byte of its address, which for
+        a simulated drone is its UDP port (a radio's is the last byte of its radio address)."""
+        return (self.base_port + index) & 0xFF
+
+    def true_poses(self) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """(simulation time s, true positions (n, 3) m, attitudes (n, 4) as qx, qy, qz, qw, seconds each drone's
+        motors have run (n,)): what a motion-capture system sees, and for how long each drone has flown."""
+        with self._lock:
+            s = self.swarm
+            wxyz = s.dynamics.quat
+            return s.t, s.dynamics.pos.copy(), wxyz[:, [1, 2, 3, 0]].copy(), s.flight_time.copy()
 
     def _simulation_loop(self) -> None:
         while not self._stop.is_set():

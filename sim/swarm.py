@@ -116,6 +116,13 @@ class Swarm:
         self.estimator.reset(which, self.dynamics.pos, self.dynamics.vel)
         self.est_pos[drone], self.est_vel[drone] = self.dynamics.pos[drone], 0.0
 
+    def external_position(self, drone: int, pos: np.ndarray, sigma: float) -> None:
+        """An external position (m) for one drone from the link (extpos, extpose), fused at the next tick with σ
+        `sigma` m; a non-finite one is dropped, as the firmware's estimator would be poisoned by it."""
+        pos = np.asarray(pos, dtype=float)
+        if pos.shape == (3,) and np.all(np.isfinite(pos)) and sigma > 0:
+            self.estimator.external(drone, pos, sigma)
+
     def tick(self) -> None:
         """One planner period: new set-points at `t`, then the controller and physics sub-steps."""
         t = self.t

@@ -106,6 +106,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stabilizer", "estimator", PARAM_UINT8, 2),
     ParamSpec("commander", "enHighLevel", PARAM_UINT8, 1),
     ParamSpec("ring", "effect", PARAM_UINT8, 6),
+    ParamSpec("locSrv", "extPosStdDev", PARAM_FLOAT, 0.01),
+    ParamSpec("locSrv", "extQuatStdDev", PARAM_FLOAT, 4.5e-3),
     ParamSpec("deck", "bcLoco", PARAM_UINT8, 1, read_only=True),
     ParamSpec("deck", "bcLighthouse4", PARAM_UINT8, 0, read_only=True),
     ParamSpec("firmware", "revision0", PARAM_UINT16, 0x5157, read_only=True),

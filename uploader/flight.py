@@ -31,6 +31,7 @@ from cflib.crazyflie.high_level_commander import HighLevelCommander
 from uploader import preflight
 from uploader.errors import FlightError, LinkError, PreflightError
 from uploader.link import HEALTH_WINDOW, CrazyflieLink
+from uploader.mocap import MocapStream
 from uploader.pads import Pads, bundle_pads
 from uploader.protocol import Commander, DroneLink, LinkFactory
 from uploader.runlog import RunFolder, StateLog
@@ -233,8 +234,10 @@ class Flight:
 
     def __init__(self, bundle: BundleLike, uris: Mapping[str, str] | Sequence[str],
                  options: FlightOptions | None = None, *, observer: Observer | None = None,
-                 run: RunFolder | None = None, link_factory: LinkFactory = CrazyflieLink) -> None:
+                 run: RunFolder | None = None, link_factory: LinkFactory = CrazyflieLink,
+                 mocap: MocapStream | None = None) -> None:
         self.bundle = bundle
+        self.mocap = mocap  # motion capture streamed to the drones from connect to disconnect, and checked
         self.options = options or FlightOptions()
         self.observer: Observer = observer or Quiet()
         self.run = run
@@ -282,6 +285,14 @@ class Flight:
         """Connect every drone in parallel and start its state and health logs."""
         self._require((Phase.IDLE,), "connect once, first")
         opts = self.options
+        if self.mocap is not None:  # every drone's rigid body found before any link opens
+            why = self.mocap.match([d.name for d in self.drones], self.pads.pads, opts.limits.start_tolerance)
+            for d in self.drones:
+                if d.name in why:
+                    d.outcome, d.reason = REFUSED, why[d.name]
+                    self.observer.status(d.name, f"refused: {d.reason}")
+            if why:
+                raise PreflightError(why)
 
         def one(d: _Drone) -> None:
             self.observer.status(d.name, f"connecting {d.uri}")
@@ -289,6 +300,8 @@ class Flight:
             link.connect()
             link.timeout = opts.timeout
             d.link = link
+            if self.mocap is not None:
+                self.mocap.attach(d.name, link)
             link.start_logging(opts.log_period_ms)
             self.observer.status(d.name, "connected")
 
@@ -308,6 +321,8 @@ class Flight:
                                                link.trajectory_memory_size)
             if problem is None and d.plan.format not in _FORMATS:
                 problem = f"unknown trajectory format {d.plan.format!r}"
+            if problem is None and self.mocap is not None:
+                problem = self.mocap.rest_problem(d.name, pads[d.name], lim.start_tolerance)
             if problem is not None:
                 raise _Refused(problem)
             if opts.reset_estimator:
@@ -326,6 +341,8 @@ class Flight:
             if not np.all(np.isfinite(link.state[1])):
                 raise _Refused("no state estimate received")
             problem = preflight.battery_problem(link.health, lim)
+            if problem is None and self.mocap is not None:
+                problem = self.mocap.agree_problem(d.name, _mean_position(link, PAD_AVERAGE))
             if problem is None and not opts.goto_start:
                 pad, start = pads[d.name], np.asarray(d.plan.start, float)
                 what = "start" if np.allclose(pad[:2], start[:2]) else "pad"
@@ -581,6 +598,8 @@ class Flight:
     def disconnect(self) -> None:
         """Close the logs and the links, in parallel (cflib takes up to a second per link), waiting at most
         close_timeout s; idempotent. Closing stops the motors: call it only on the ground."""
+        if self.mocap is not None:  # the motors are off (or never ran): external position is no longer needed
+            self.mocap.stop()
         links = [d.link for d in self.drones if d.link is not None]
         for d in self.drones:
             d.link = None
@@ -722,6 +741,8 @@ class Flight:
                 else:
                     planned = state[:3]
                 problem = preflight.flight_problem(state, planned, battery, link.silent_for, lim)
+                if problem is None and self.mocap is not None:
+                    problem = self.mocap.flight_problem(d.name)
                 if problem is not None:
                     reasons[d.name] = problem
             if reasons:

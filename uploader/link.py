@@ -324,6 +324,16 @@ class CrazyflieLink:
         """cflib's high-level commander of this drone (fire-and-forget packets)."""
         return self._cf.high_level_commander
 
+    def send_extpos(self, position: np.ndarray, quaternion: np.ndarray | None = None) -> None:
+        """Send an external position (m) to the drone's estimator (cflib's extpos), with the orientation
+        (qx, qy, qz, qw) as a pose when given (extpose); fire-and-forget, as a motion-capture stream is."""
+        x, y, z = (float(v) for v in position[:3])
+        if quaternion is None:
+            self._cf.extpos.send_extpos(x, y, z)
+        else:
+            qx, qy, qz, qw = (float(v) for v in quaternion)
+            self._cf.extpos.send_extpose(x, y, z, qx, qy, qz, qw)
+
     # helpers ---------------------------------------------------------------------------------------------------
     def _check_alive(self, step: str) -> None:
         if self._lost.is_set():

@@ -85,6 +85,10 @@ class DroneLink(Protocol):
     @property
     def hl(self) -> Commander: ...
 
+    def send_extpos(self, position: np.ndarray, quaternion: np.ndarray | None = None) -> None: ...
+
+    def param(self, name: str) -> str: ...
+
 
 #: Makes the link to the drone at a URI, with the given timeout (s) for each wait: `CrazyflieLink` by default.
 LinkFactory = Callable[[str, float], DroneLink]

@@ -16,6 +16,7 @@ from compiler.recheck import recheck
 from uploader.errors import FlightError, PreflightError
 from uploader.flight import FAILED, INTERRUPTED, Flight, FlightOptions, Observer, RunResult
 from uploader.link import CrazyflieLink
+from uploader.mocap import MocapStream
 from uploader.protocol import LinkFactory
 from uploader.runlog import RunFolder
 
@@ -26,19 +27,20 @@ logger = logging.getLogger(__name__)
 
 def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options: FlightOptions | None = None, *,
         run_dir: str | Path | None = None, observer: Observer | None = None,
-        link_factory: LinkFactory = CrazyflieLink) -> RunResult:
+        link_factory: LinkFactory = CrazyflieLink, mocap: MocapStream | None = None) -> RunResult:
     """Fly the bundle at `bundle_dir` with the Crazyflies at `uris` and record the run folder.
 
     Never raises for a refused or failed flight: the RunResult says what happened (stage preflight, flight or
     interrupted) and run.json records it. Any exception while airborne lands every drone; SIGINT and SIGTERM
     raise KeyboardInterrupt meanwhile whatever handlers were set (a shell leaves SIGINT ignored in background
     jobs), so either lands every drone. A bundle that is not what was compiled (digests) or fails the compiler's
-    checks on the bytes to upload raises InputError before anything connects."""
+    checks on the bytes to upload raises InputError before anything connects. With `mocap` every drone's rigid
+    body is streamed to it as external position from connect to disconnect, and checked (uploader.mocap)."""
     options = options or FlightOptions()
     bundle = read_bundle(bundle_dir)
     recheck(bundle)
     run = RunFolder.create(run_dir, bundle_dir)
-    flight = Flight(bundle, uris, options, observer=observer, run=run, link_factory=link_factory)
+    flight = Flight(bundle, uris, options, observer=observer, run=run, link_factory=link_factory, mocap=mocap)
     record(run, bundle, flight.result("running", "the run did not finish"))
     try:
         result = _sequence(flight)

@@ -4,7 +4,7 @@ them (numpy, scipy, cflib); tests/cli/test_cli_fuzz.py checks that every copy ag
 from __future__ import annotations
 
 #: sim.localisation.PRESETS and DEFAULT_LOCALISATION: the simulated positioning systems.
-SIM_LOCALISATIONS = ("mocap", "lighthouse", "lps-twr", "lps-tdoa")
+SIM_LOCALISATIONS = ("mocap", "lighthouse", "lps-twr", "lps-tdoa", "external")
 SIM_LOCALISATION = "lps-twr"
 #: sim.server.DEFAULT_BASE_PORT: UDP port of simulated drone 0.
 SIM_BASE_PORT = 19850

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 from mapf.errors import InputError
 from mapfly import exitcodes
+from mapfly.commands import _mocap
 from mapfly.commands._defaults import SIM_LOCALISATION, SIM_LOCALISATIONS
 
 if TYPE_CHECKING:
@@ -100,6 +101,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--sim-localisation", choices=SIM_LOCALISATIONS, default=None,
                         help=f"with --sim: the positioning system the simulated drones fuse (default: the "
                         f"simulator's, {SIM_LOCALISATION})")
+    _mocap.add_arguments(parser)
     parser.add_argument("--json", action="store_true",
                         help='print {"ok", "run_dir", "start_skew_ms", "skew_source", "reason", '
                         '"drones": [{name, uri, outcome, reason}]} on stdout')
@@ -160,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--sim-localisation: goes together with --sim")
     if args.sim_noise is not None and (not args.sim or not args.sim_noise >= 0):
         raise InputError("--sim-noise: expected metres >= 0, together with --sim")
+    mocap_spec = _mocap.check(args)
     options = FlightOptions(on_fault=args.on_fault, log_rate=args.log_rate, goto_start=args.goto_start,
                             dry_run=args.dry_run, hover_time=args.hover_time)
     err = Console(stderr=True)
@@ -167,7 +170,8 @@ def run(args: argparse.Namespace) -> int:
         if args.sim:
             from uploader.simlink import simulate
 
-            drones = stack.enter_context(simulate(bundle, noise=args.sim_noise, localisation=args.sim_localisation))
+            localisation = args.sim_localisation or ("external" if mocap_spec is not None else None)
+            drones = stack.enter_context(simulate(bundle, noise=args.sim_noise, localisation=localisation))
             uris = dict(zip(names, drones.uris, strict=True))
         elif args.crazyflies:
             uris = map_by_name(names, args.crazyflies)
@@ -178,11 +182,17 @@ def run(args: argparse.Namespace) -> int:
                 raise InputError(f"--uris: {exc}") from None
         else:
             uris = map_by_bundle(bundle)
+        mocap = None
+        if mocap_spec is not None:
+            from uploader.pads import bundle_pads
+
+            mocap = _mocap.open_stream(mocap_spec, args, names, {}, bundle_pads(bundle).pads,
+                                       drones.swarm if args.sim else None)
         progress = stack.enter_context(Progress(
             TextColumn("drone {task.fields[name]:>4}"), BarColumn(bar_width=20), DownloadColumn(),
             TextColumn("{task.fields[status]}"), console=err, transient=False))
         board = _Board(progress, names, [len(d.data) for d in bundle.drones])
-        result = fly(args.bundle, uris, options, run_dir=args.run_dir, observer=board)
+        result = fly(args.bundle, uris, options, run_dir=args.run_dir, observer=board, mocap=mocap)
         if args.sim and result.run_dir is not None:
             from mapfly.truth import write_truth
 

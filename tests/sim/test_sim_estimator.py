@@ -8,7 +8,7 @@ import pytest
 
 from sim.commands import DefineTrajectory, Land, StartTrajectory, Takeoff
 from sim.fastforward import fly
-from sim.localisation import PRESETS, anchors_around, preset
+from sim.localisation import PRESETS, Measures, anchors_around, preset
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -59,7 +59,7 @@ def test_the_estimate_is_smooth_and_errs_by_the_systems_accuracy() -> None:
     """The logged estimate is a filter's output: it moves millimetres per 10 ms tick, not centimetres of white
     noise; how far it sits from the truth orders the systems as labs know them."""
     accuracy = {}
-    for name in PRESETS:
+    for name in (p for p in PRESETS if PRESETS[p].measures is not Measures.EXTERNAL):  # external: tests/uploader
         estimate, truth, _, _ = _hover(name)
         step = np.linalg.norm(np.diff(estimate, axis=1), axis=2).mean()
         assert step < 0.008, name

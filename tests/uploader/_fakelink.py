@@ -246,6 +246,13 @@ class FakeLink:
     def silent_for(self) -> float:
         return 0.0
 
+    def send_extpos(self, position: np.ndarray, quaternion: np.ndarray | None = None) -> None:
+        if self._d.closed_at is not None:
+            raise LinkError("fake", "extpos after the link was closed")
+
+    def param(self, name: str) -> str:
+        return "0"
+
     @property
     def hl(self) -> FakeCommander:
         return self._hl
