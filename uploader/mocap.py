@@ -100,13 +100,13 @@ def match_bodies(drones: Sequence[str], expected: np.ndarray, frame: Mapping[str
         if d in out:
             continue
         if not free:
-            why[d] = f"no rigid body named {' or '.join(names.get(d, ())) or d!r} and none left to match by position"
+            why[d] = f"no rigid body named {_named(names.get(d, ()), d)} and none left to match by position"
             continue
         pos = np.array([frame[b][0][:2] for b in free])
         dist = np.linalg.norm(pos - expected[i, :2], axis=1)
         nearest = int(np.argmin(dist))
         if dist[nearest] > tolerance:
-            why[d] = (f"no rigid body named {' or '.join(names.get(d, ())) or d!r}, and the nearest unnamed one "
+            why[d] = (f"no rigid body named {_named(names.get(d, ()), d)}, and the nearest unnamed one "
                       f"({free[nearest]}) is {dist[nearest]:.2f} m from where it should sit "
                       f"(tolerance {tolerance:g} m)")
             continue
@@ -116,6 +116,11 @@ def match_bodies(drones: Sequence[str], expected: np.ndarray, frame: Mapping[str
         if claimed.count(b) > 1:
             why[d] = f"rigid body {b} matched to more than one drone"
     return {d: b for d, b in out.items() if d not in why}, why
+
+
+def _named(names: Sequence[str], drone: str) -> str:
+    """'cf1' or '1': the names a drone's body was looked for under."""
+    return " or ".join(repr(n) for n in (names or [drone]))
 
 
 @dataclass
@@ -185,6 +190,12 @@ class MocapStream:
         bodies, why = match_bodies(drones, np.asarray(expected, float), frame, names, tolerance)
         self.assign(bodies)
         return why
+
+    @property
+    def bodies(self) -> dict[str, str]:
+        """Drone name → its rigid body's name, as matched."""
+        with self._lock:
+            return {name: t.body for name, t in self._tracks.items()}
 
     def assign(self, bodies: Mapping[str, str]) -> None:
         """Drone name → rigid body name."""
