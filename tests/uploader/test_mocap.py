@@ -73,11 +73,11 @@ def test_an_unseen_body_is_refused_before_any_link_opens(bundles) -> None:
     bundle = read_bundle(bundles["thesis4"])
     with simulate(bundle, localisation="external") as sim:
         stream = MocapStream(SimMocap(sim.swarm, [d.name for d in bundle.drones], hidden=[2]))
-        opened = []
-        with Flight(bundle, sim.uris, QUICK, mocap=stream,
-                    link_factory=lambda uri, t: opened.append(uri)) as flight:  # type: ignore[arg-type,func-returns-value]
-            with pytest.raises(PreflightError, match="drone 3: no rigid body named '3' and none left") as info:
-                flight.connect()
+        opened: list[str] = []
+        flight = Flight(bundle, sim.uris, QUICK, mocap=stream,
+                        link_factory=lambda uri, t: opened.append(uri))  # type: ignore[arg-type,func-returns-value]
+        with flight, pytest.raises(PreflightError, match="drone 3: no rigid body named '3' and none left") as info:
+            flight.connect()
         assert set(info.value.reasons) == {"3"} and opened == []
 
 
@@ -95,7 +95,7 @@ def test_bodies_are_matched_by_nearest_position_and_a_swap_is_refused(bundles) -
         swapped = MocapStream(SimMocap(sim.swarm, ["2", "1", "3", "4"]))
         with Flight(bundle, sim.uris, QUICK, mocap=swapped) as flight:
             flight.connect()
-            with pytest.raises(PreflightError, match="rigid body 2 is at .* from where the plan expects it") as info:
+            with pytest.raises(PreflightError, match=r"rigid body 2 is at .* from where the plan expects it") as info:
                 flight.preflight()
         assert set(info.value.reasons) == {"1", "2"}
 
@@ -110,7 +110,7 @@ def test_an_estimate_that_disagrees_with_the_mocap_is_refused(bundles) -> None:
     with simulate(bundle, noise=0.0) as sim, Flight(
             bundle, sim.uris, QUICK, mocap=MocapStream(LibrarySource("mock", mock_config(bodies)))) as flight:
         flight.connect()
-        with pytest.raises(PreflightError, match="drone 1: its position estimate is 0.10 m from its rigid body 1"):
+        with pytest.raises(PreflightError, match=r"drone 1: its position estimate is 0\.10 m from its rigid body 1"):
             flight.preflight()
 
 
