@@ -149,6 +149,8 @@ class SimSwarm:
         self._started = 0.0
         self._busy = 0.0
         self._truth: tuple[list[float], list[np.ndarray], list[np.ndarray]] = ([], [], [])
+        #: per drone: external-position packets received, wall time of the first and last, largest gap (s)
+        self._external: dict[int, tuple[int, float, float, float]] = {}
 
     def __enter__(self) -> SimSwarm:
         self.start()
@@ -325,8 +327,19 @@ class SimSwarm:
                 if ident == self.radio_id(drone.index):
                     found.append((x / 1000.0, y / 1000.0, z / 1000.0))
         sigma = drone.params.value("locSrv.extPosStdDev")
+        if found:
+            now = time.monotonic()
+            count, first, last, gap = self._external.get(drone.index, (0, now, now, 0.0))
+            self._external[drone.index] = (count + 1, first, now, max(gap, now - last))
         for pos in found:
             self.swarm.external_position(drone.index, np.array(pos), sigma)
+
+    def external_received(self) -> dict[int, tuple[int, float, float]]:
+        """Per drone that received any: (external-position packets received, their rate in Hz, the largest gap
+        between two in s)."""
+        with self._lock:
+            return {i: (n, (n - 1) / (last - first) if last > first else 0.0, gap)
+                    for i, (n, first, last, gap) in sorted(self._external.items())}
 
     def radio_id(self, index: int) -> int:
         """The id a packed external position addresses drone `index` by: the last byte of its address, which for
