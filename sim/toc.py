@@ -106,6 +106,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stabilizer", "estimator", PARAM_UINT8, 2),
     ParamSpec("commander", "enHighLevel", PARAM_UINT8, 1),
     ParamSpec("ring", "effect", PARAM_UINT8, 6),
+    *(ParamSpec("pid_attitude", f"{axis}_{gain}", PARAM_FLOAT, value)  # the firmware's attitude PID (unused here)
+      for axis, gains in (("roll", (6.0, 3.0, 0.0)), ("pitch", (6.0, 3.0, 0.0)), ("yaw", (6.0, 1.0, 0.35)))
+      for gain, value in zip(("kp", "ki", "kd"), gains, strict=True)),
     ParamSpec("locSrv", "extPosStdDev", PARAM_FLOAT, 0.01),
     ParamSpec("locSrv", "extQuatStdDev", PARAM_FLOAT, 4.5e-3),
     ParamSpec("deck", "bcLoco", PARAM_UINT8, 1, read_only=True),

@@ -28,7 +28,9 @@ from typing import Any, Literal, Protocol
 import numpy as np
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 
+from mapf.errors import InputError
 from uploader import preflight
+from uploader.crazyflies import TRIGGERS, FirmwareParam
 from uploader.errors import FlightError, LinkError, PreflightError
 from uploader.link import HEALTH_WINDOW, CrazyflieLink
 from uploader.mocap import MocapStream
@@ -235,8 +237,10 @@ class Flight:
     def __init__(self, bundle: BundleLike, uris: Mapping[str, str] | Sequence[str],
                  options: FlightOptions | None = None, *, observer: Observer | None = None,
                  run: RunFolder | None = None, link_factory: LinkFactory = CrazyflieLink,
-                 mocap: MocapStream | None = None) -> None:
+                 mocap: MocapStream | None = None, pads: np.ndarray | None = None,
+                 params: Mapping[str, Sequence[FirmwareParam]] | None = None) -> None:
         self.bundle = bundle
+        self.params = dict(params or {})  # drone → firmware parameters set (and read back) at the preflight
         self.mocap = mocap  # motion capture streamed to the drones from connect to disconnect, and checked
         self.options = options or FlightOptions()
         self.observer: Observer = observer or Quiet()
@@ -256,7 +260,7 @@ class Flight:
         self.phase = Phase.IDLE
         self._moves: tuple[float, float] | None = None  # (end of take-off, duration of the move to start)
         self.verticals_checked = False  # take-off, move to start and landing checked at the preflight
-        self.pads: Pads = bundle_pads(bundle)  # where each drone sits before take-off and lands
+        self.pads: Pads = bundle_pads(bundle, pads)  # where each drone sits before take-off (given or planned)
         self._sat_on: np.ndarray | None = None  # (n, 3) where the drones sat at the preflight
 
     def __enter__(self) -> Flight:
@@ -312,6 +316,7 @@ class Flight:
         """Check every drone: estimate converged, battery, at its start (unless goto_start), trajectory fits."""
         self._require((Phase.CONNECTED,), "the preflight runs once, after connecting")
         opts, lim = self.options, self.options.limits
+        self._check_params()
 
         pads = {d.name: pad for d, pad in zip(self.drones, self.pads.pads, strict=True)}
 
@@ -325,6 +330,7 @@ class Flight:
                 problem = self.mocap.rest_problem(d.name, pads[d.name], lim.start_tolerance)
             if problem is not None:
                 raise _Refused(problem)
+            self._set_params(d, link)
             if opts.reset_estimator:
                 self.observer.status(d.name, "resetting the position estimate")
                 link.set_param("kalman.resetEstimation", 1)
@@ -355,6 +361,30 @@ class Flight:
         self._each(one, "preflight", PreflightError)
         self._plan_verticals()
         self.phase = Phase.CHECKED
+
+    def _check_params(self) -> None:
+        """Every firmware parameter to set exists on its drone and takes its value (the drones' TOCs, which arrived
+        at connection: no radio traffic); else an InputError naming the file, the line and the parameter."""
+        for d in self.drones:
+            for p in self.params.get(d.name, ()):
+                problem = self._link(d).param_problem(p.name, p.value)
+                if problem is not None:
+                    raise InputError(f"firmware_params {p.name} for drone {d.name} ({d.uri}): {problem}", p.file,
+                                     p.line)
+
+    def _set_params(self, d: _Drone, link: DroneLink) -> None:
+        """Set the drone's firmware parameters (each confirmed by its echo), then read each back from the drone."""
+        params = self.params.get(d.name, ())
+        for p in params:
+            link.set_param(p.name, p.value)
+        for p in params:
+            if p.name in TRIGGERS:
+                continue
+            back = float(link.read_param(p.name))
+            if not np.isclose(back, p.value, rtol=1e-6, atol=1e-9):
+                raise _Refused(f"firmware parameter {p.name} reads back {back:g} after setting {p.value:g}")
+        if params:
+            self.observer.status(d.name, f"{len(params)} firmware parameters set and read back")
 
     def _plan_verticals(self) -> None:
         """Check take-off (straight up from where each drone sits), the move to start, the move to above the

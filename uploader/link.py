@@ -23,6 +23,7 @@ from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 from cflib.crazyflie.log import LogConfig
 from cflib.crazyflie.mem import MemoryElement
+from cflib.crazyflie.param import ParamTocElement
 
 from uploader.errors import LinkError
 from uploader.protocol import StateSink
@@ -120,9 +121,42 @@ class CrazyflieLink:
         except (KeyError, ValueError) as exc:
             raise LinkError(self.uri, f"parameter {name} not in the drone's TOC") from exc
 
+    def read_param(self, name: str) -> str:
+        """Ask the drone for a parameter's value now and wait for its answer (a read-back, not cflib's copy)."""
+        group, _, field = name.partition(".")
+        answered = Event()
+        values: list[str] = []
+
+        def on_update(_name: str, value: str) -> None:
+            values.append(str(value))
+            answered.set()
+
+        self._cf.param.add_update_callback(group=group, name=field, cb=on_update)
+        try:
+            try:
+                self._cf.param.request_param_update(name)
+            except KeyError as exc:
+                raise LinkError(self.uri, f"parameter {name} not in the drone's TOC") from exc
+            self._wait(answered, f"reading {name} back")
+        finally:
+            self._cf.param.remove_update_callback(group=group, name=field, cb=on_update)
+        return values[-1]
+
     def has_param(self, name: str) -> bool:
         """Whether the drone's parameter TOC has `name`."""
         return self._cf.param.toc.get_element_by_complete_name(name) is not None
+
+    def param_problem(self, name: str, value: float) -> str | None:
+        """Why `value` cannot be set as parameter `name` on this drone (from its TOC, no radio traffic): not in
+        the TOC, read-only, or not an integer for an integer parameter; None if it can."""
+        element = self._cf.param.toc.get_element_by_complete_name(name)
+        if element is None:
+            return "the drone's firmware has no such parameter"
+        if element.access == ParamTocElement.RO_ACCESS:
+            return "the parameter is read-only"
+        if element.pytype not in ("<f", "<d", "<e") and value != int(value):
+            return f"the parameter is an integer ({element.ctype}), got {value:g}"
+        return None
 
     def set_param(self, name: str, value: float) -> None:
         """Set a parameter and wait for the drone's echo of the new value."""

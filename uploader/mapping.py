@@ -1,41 +1,24 @@
-"""Which Crazyflie flies which bundle drone: URIs in bundle order, by name in Crazyswarm2's crazyflies.yaml, or
-the URIs the scene gave (carried in the bundle)."""
+"""Which Crazyflie flies which bundle drone: URIs in bundle order, by name or initial position in Crazyswarm2's
+crazyflies.yaml (read by `uploader.crazyflies`), or the URIs the scene gave (carried in the bundle)."""
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import yaml
+import numpy as np
 
 from mapf.errors import InputError
+from uploader.crazyflies import Crazyflies, Robot, check_uri, load_config
 
 if TYPE_CHECKING:
     from compiler.bundle import Bundle
 
-#: URI schemes cflib has drivers for (radio, USB, UDP for simulators, PRRT, TCP).
-_URI = re.compile(r"^(radio|usb|udp|prrt|tcp)://\S+$")
-_BOOL_TAG = "tag:yaml.org,2002:bool"
+#: m, how far (horizontally) a robot's initial_position may be from a drone's pad to be matched to it by position.
+MATCH_TOLERANCE = 0.25
 
-
-@dataclass(frozen=True)
-class Robot:
-    """One entry of crazyflies.yaml: its name, URI, whether it is enabled, and the line it starts on (1-based)."""
-
-    name: str
-    uri: str
-    enabled: bool
-    line: int
-
-
-def check_uri(uri: str, file: str | None = None, line: int | None = None) -> str:
-    """The URI unchanged, or an InputError saying which schemes cflib understands."""
-    if not _URI.match(uri):
-        raise InputError(f"bad URI {uri!r}: expected radio://, usb://, udp://, prrt:// or tcp://…", file, line)
-    return uri
+__all__ = ["Robot", "check_uri", "load_crazyflies", "map_by_bundle", "map_by_name", "map_by_order", "map_robots"]
 
 
 def map_by_order(names: Sequence[str], uris: Sequence[str]) -> dict[str, str]:
@@ -57,61 +40,43 @@ def map_by_bundle(bundle: Bundle) -> dict[str, str]:
 
 
 def load_crazyflies(path: str | Path) -> dict[str, Robot]:
-    """The robots of a Crazyswarm2 crazyflies.yaml (`robots: {name: {uri, enabled, …}}`), by name."""
-    file = str(path)
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror}", file) from exc
-    try:
-        root = yaml.compose(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise InputError(f"not valid YAML: {getattr(exc, 'problem', exc)}", file,
-                         mark.line + 1 if mark else None) from exc
-    robots_node = _mapping_value(root, "robots") if isinstance(root, yaml.MappingNode) else None
-    if not isinstance(robots_node, yaml.MappingNode):
-        raise InputError("expected a top-level 'robots:' mapping of robot names", file, 1)
-    robots: dict[str, Robot] = {}
-    for key, node in robots_node.value:
-        name, line = str(key.value), key.start_mark.line + 1
-        if not isinstance(node, yaml.MappingNode):
-            raise InputError(f"robot {name}: expected a mapping with 'uri'", file, line)
-        uri_node = _mapping_value(node, "uri")
-        if not isinstance(uri_node, yaml.ScalarNode):
-            raise InputError(f"robot {name}: expected a 'uri:' entry", file, line)
-        enabled_node = _mapping_value(node, "enabled")
-        enabled = True
-        if enabled_node is not None:
-            if not (isinstance(enabled_node, yaml.ScalarNode) and enabled_node.tag == _BOOL_TAG):
-                raise InputError(f"robot {name}: expected 'enabled: true|false'", file,
-                                 enabled_node.start_mark.line + 1)
-            enabled = enabled_node.value.lower() in ("true", "yes", "on")
-        uri_line = uri_node.start_mark.line + 1
-        robots[name] = Robot(name, check_uri(str(uri_node.value), file, uri_line), enabled, line)
-    return robots
+    """The robots of a Crazyswarm2 crazyflies.yaml by name (uploader.crazyflies has the whole file)."""
+    return load_config(path).robots
 
 
-def map_by_name(names: Sequence[str], path: str | Path) -> dict[str, str]:
-    """Drone name → URI from crazyflies.yaml: the robot named like the drone, else `cf<name>` (Crazyswarm's cf1…)."""
-    robots = load_crazyflies(path)
-    out: dict[str, str] = {}
+def map_robots(names: Sequence[str], config: Crazyflies, pads: np.ndarray | None = None,
+               tolerance: float = MATCH_TOLERANCE) -> dict[str, Robot]:
+    """Drone name → robot: the robot named like the drone, else `cf<name>` (Crazyswarm's cf1…), else (with the
+    drones' planned `pads` (n, 3)) the enabled robot not yet taken whose initial_position is nearest the drone's pad,
+    within `tolerance` m horizontally. A disabled robot a drone needs, or a drone without a robot, is an InputError
+    naming the file and the robot's line."""
+    out: dict[str, Robot] = {}
     for name in names:
-        robot = robots.get(name) or robots.get(f"cf{name}")
-        if robot is None:
-            raise InputError(f"no robot named {name!r} or 'cf{name}' for drone {name} of the bundle", str(path))
-        if not robot.enabled:
-            raise InputError(f"robot {robot.name} (drone {name} of the bundle) is disabled", str(path), robot.line)
-        out[name] = robot.uri
-    uris = list(out.values())
-    if len(set(uris)) != len(uris):
-        raise InputError("two drones of the bundle map to robots with the same URI", str(path))
+        robot = config.robots.get(name) or config.robots.get(f"cf{name}")
+        if robot is not None:
+            if not robot.enabled:
+                raise InputError(f"robot {robot.name} (drone {name} of the bundle) is disabled", config.file,
+                                 robot.line)
+            out[name] = robot
+    for i, name in enumerate(names):
+        if name in out:
+            continue
+        taken = {r.name for r in out.values()}
+        free = [r for r in config.robots.values() if r.enabled and r.initial_position is not None
+                and r.name not in taken]
+        where = ""
+        if pads is not None and free:
+            dist = [float(np.linalg.norm(r.initial_position[:2] - pads[i, :2])) for r in free]  # type: ignore[index]
+            k = int(np.argmin(dist))
+            if dist[k] <= tolerance:
+                out[name] = free[k]
+                continue
+            where = (f", and no enabled robot's initial_position is within {tolerance:g} m of its pad "
+                     f"({pads[i, 0]:.2f}, {pads[i, 1]:.2f}) (nearest: {free[k].name}, {dist[k]:.2f} m)")
+        raise InputError(f"no robot named {name!r} or 'cf{name}' for drone {name} of the bundle{where}", config.file)
     return out
 
 
-def _mapping_value(node: yaml.MappingNode, key: str) -> yaml.Node | None:
-    """The value node under `key` in a YAML mapping node, or None."""
-    for k, v in node.value:
-        if isinstance(k, yaml.ScalarNode) and k.value == key:
-            return v
-    return None
+def map_by_name(names: Sequence[str], path: str | Path, pads: np.ndarray | None = None) -> dict[str, str]:
+    """Drone name → URI from crazyflies.yaml (`map_robots`)."""
+    return {name: robot.uri for name, robot in map_robots(names, load_config(path), pads).items()}

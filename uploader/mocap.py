@@ -141,11 +141,12 @@ class MocapStream:
     """Frames from `source` streamed to the attached drones as external position, in one daemon thread."""
 
     def __init__(self, source: MocapSource, *, names: Mapping[str, Sequence[str]] | None = None, pose: bool = False,
-                 lost_after: float = LOST_AFTER, agree: float = AGREE) -> None:
+                 lost_after: float = LOST_AFTER, agree: float = AGREE, untracked: Sequence[str] = ()) -> None:
         if not (lost_after > 0 and agree > 0):
             raise ValueError("lost_after and agree must be positive")
         self.source, self.pose, self.lost_after, self.agree = source, pose, lost_after, agree
         self.names = {d: list(v) for d, v in (names or {}).items()}  # drone → rigid body names to look for
+        self.untracked = frozenset(untracked)  # drones motion capture does not track (they position themselves)
         self._tracks: dict[str, _Track] = {}
         self._frame: Mapping[str, Pose] = {}
         self._frame_time = -np.inf
@@ -182,12 +183,16 @@ class MocapStream:
     def match(self, drones: Sequence[str], expected: np.ndarray, tolerance: float) -> dict[str, str]:
         """Wait for the first frame, match a body to every drone (`match_bodies`, names from `names` then the
         drone's own) and assign them; returns why each drone without a body has none (empty: all matched)."""
+        tracked = [i for i, d in enumerate(drones) if d not in self.untracked]
+        if not tracked:
+            return {}
+        drones = [drones[i] for i in tracked]
         frame = self.first_frame()
         if not frame:
             return {d: "no frame from the motion capture within "
                        f"{FIRST_FRAME:g} s{f' ({self.error})' if self.error else ''}" for d in drones}
         names = {d: [*self.names.get(d, ()), d] for d in drones}
-        bodies, why = match_bodies(drones, np.asarray(expected, float), frame, names, tolerance)
+        bodies, why = match_bodies(drones, np.asarray(expected, float)[tracked], frame, names, tolerance)
         self.assign(bodies)
         return why
 
@@ -206,7 +211,8 @@ class MocapStream:
     def attach(self, name: str, link: DroneLink) -> None:
         """Start sending the drone's body to `link` (right after it connects)."""
         with self._lock:
-            self._tracks[name].link = link
+            if name in self._tracks:
+                self._tracks[name].link = link
 
     # reading --------------------------------------------------------------------------------------------------------
     def position(self, name: str) -> np.ndarray | None:
@@ -234,6 +240,8 @@ class MocapStream:
     # checks ---------------------------------------------------------------------------------------------------------
     def rest_problem(self, name: str, pad: np.ndarray, tolerance: float) -> str | None:
         """Why the drone may not fly by its body before take-off: not seen, or not on its pad (horizontally)."""
+        if name in self.untracked:
+            return None
         unseen = self.unseen_for(name)
         body = self._tracks[name].body if name in self._tracks else name
         if unseen > self.lost_after:
@@ -250,6 +258,8 @@ class MocapStream:
     def agree_problem(self, name: str, estimate: np.ndarray) -> str | None:
         """Why the drone's estimate is not its body's position (a body swapped with another drone's, a drone that
         does not fuse external position)."""
+        if name in self.untracked:
+            return None
         pos = self.position(name)
         if pos is None:
             return "motion capture does not see its rigid body"
@@ -261,6 +271,8 @@ class MocapStream:
 
     def flight_problem(self, name: str) -> str | None:
         """Why a flying drone counts as failed: its body unseen for longer than lost_after."""
+        if name in self.untracked:
+            return None
         if self.error is not None:
             return f"motion capture failed: {self.error}"
         unseen = self.unseen_for(name)

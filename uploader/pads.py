@@ -90,11 +90,14 @@ def _place(tops: np.ndarray, radii: np.ndarray, obstacle_radius: np.ndarray, sce
 
 
 def plan_pads(starts: np.ndarray, goals: np.ndarray, radii: np.ndarray, obstacle_radius: np.ndarray,
-              scene: Scene | None) -> Pads:
+              scene: Scene | None, pads: np.ndarray | None = None) -> Pads:
     """Pads and landing spots for drones with these starts and goals (n, 3), body radii (n, 3) and obstacle
-    radii (n,)."""
+    radii (n,); `pads` (n, 3) where the lab put them (crazyflies.yaml's initial_position) instead of planned ones."""
     starts, goals = np.asarray(starts, float), np.asarray(goals, float)
-    pads, bad_pad = _place(starts, radii, obstacle_radius, scene, taking_off=True)
+    if pads is None:
+        pads, bad_pad = _place(starts, radii, obstacle_radius, scene, taking_off=True)
+    else:
+        pads, bad_pad = np.asarray(pads, float).reshape(-1, 3), None
     landings, bad_landing = _place(goals, radii, obstacle_radius, scene, taking_off=False)
     problem = None
     if bad_pad is not None:
@@ -106,11 +109,11 @@ def plan_pads(starts: np.ndarray, goals: np.ndarray, radii: np.ndarray, obstacle
     return Pads(pads, landings, problem)
 
 
-def bundle_pads(bundle: object) -> Pads:
+def bundle_pads(bundle: object, pads: np.ndarray | None = None) -> Pads:
     """`plan_pads` for a bundle's drones (compiler.bundle.Bundle or anything with the same drone records)."""
     drones = bundle.drones  # type: ignore[attr-defined]
     return plan_pads(np.array([d.start for d in drones], float).reshape(-1, 3),
                      np.array([d.goal for d in drones], float).reshape(-1, 3),
                      np.array([d.body_radii for d in drones], float).reshape(-1, 3),
                      np.array([d.obstacle_radius for d in drones], float),
-                     getattr(bundle, "scene", None))
+                     getattr(bundle, "scene", None), pads)

@@ -11,8 +11,13 @@ from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
+
 from compiler.bundle import Bundle, read_bundle
 from compiler.recheck import recheck
+from mapf.errors import InputError
+from uploader import subset
+from uploader.crazyflies import FirmwareParam
 from uploader.errors import FlightError, PreflightError
 from uploader.flight import FAILED, INTERRUPTED, Flight, FlightOptions, Observer, RunResult
 from uploader.link import CrazyflieLink
@@ -27,23 +32,35 @@ logger = logging.getLogger(__name__)
 
 def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options: FlightOptions | None = None, *,
         run_dir: str | Path | None = None, observer: Observer | None = None,
-        link_factory: LinkFactory = CrazyflieLink, mocap: MocapStream | None = None) -> RunResult:
+        link_factory: LinkFactory = CrazyflieLink, mocap: MocapStream | None = None,
+        pads: np.ndarray | None = None, params: Mapping[str, Sequence[FirmwareParam]] | None = None,
+        only: Sequence[str] | None = None) -> RunResult:
     """Fly the bundle at `bundle_dir` with the Crazyflies at `uris` and record the run folder.
 
     Never raises for a refused or failed flight: the RunResult says what happened (stage preflight, flight or
     interrupted) and run.json records it. Any exception while airborne lands every drone; SIGINT and SIGTERM
     raise KeyboardInterrupt meanwhile whatever handlers were set (a shell leaves SIGINT ignored in background
     jobs), so either lands every drone. A bundle that is not what was compiled (digests) or fails the compiler's
-    checks on the bytes to upload raises InputError before anything connects. With `mocap` every drone's rigid
+    checks on the bytes to upload raises InputError before anything connects. `pads` (n, 3) are where the drones
+    sit (crazyflies.yaml's initial_position; default planned), `params` the firmware parameters set and read back
+    per drone at the preflight; `only` flies those drones (uploader.subset: the others must stay clear on their
+    pads, else PreflightError before anything connects). With `mocap` every drone's rigid
     body is streamed to it as external position from connect to disconnect, and checked (uploader.mocap)."""
     options = options or FlightOptions()
     bundle = read_bundle(bundle_dir)
     recheck(bundle)
+    if only is not None:  # the others stay on their pads, checked clear of every flown drone's whole flight
+        chosen = subset.only(bundle, only, pads)
+        bundle, pads = chosen.bundle, chosen.pads
     run = RunFolder.create(run_dir, bundle_dir)
-    flight = Flight(bundle, uris, options, observer=observer, run=run, link_factory=link_factory, mocap=mocap)
+    flight = Flight(bundle, uris, options, observer=observer, run=run, link_factory=link_factory, mocap=mocap,
+                    pads=pads, params=params)
     record(run, bundle, flight.result("running", "the run did not finish"))
     try:
         result = _sequence(flight)
+    except InputError as exc:  # a mistake in the lab's files found on the drones (a parameter they lack)
+        record(run, bundle, flight.result("preflight", f"refused before take-off: {exc}"))
+        raise
     except KeyboardInterrupt:  # after the steps (their own Ctrl-C lands every drone), while the links closed
         result = flight.result("interrupted", "interrupted while disconnecting")
     record(run, bundle, result)
@@ -66,6 +83,10 @@ def _sequence(flight: Flight) -> RunResult:
             flight.land()
         except PreflightError as exc:
             return flight.result("preflight", f"refused before take-off: {exc}")
+        except InputError:
+            if flight.phase.airborne:  # never the case (the files are checked before take-off); still land
+                flight.abort({}, FAILED, cause="landed: a mistake in the input")
+            raise
         except FlightError as exc:
             return flight.result("flight", f"flight failed: {exc}")
         except KeyboardInterrupt:

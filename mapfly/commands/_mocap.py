@@ -64,7 +64,8 @@ def check(args: argparse.Namespace) -> tuple[str, str | None] | None:
 
 
 def open_stream(spec: tuple[str, str | None], args: argparse.Namespace, names: Sequence[str],
-                bodies: Mapping[str, Sequence[str]], pads: np.ndarray, sim: Any = None) -> MocapStream:
+                bodies: Mapping[str, Sequence[str]], pads: np.ndarray, sim: Any = None,
+                untracked: Sequence[str] = ()) -> MocapStream:
     """The stream for --mocap: the simulated swarm's poses (sim), fixed bodies on `pads` (mock) or a real system."""
     from uploader.mocap import LibrarySource, MocapSource, MocapStream, mock_config
 
@@ -85,4 +86,4 @@ def open_stream(spec: tuple[str, str | None], args: argparse.Namespace, names: S
             source = LibrarySource(kind, config)
         except RuntimeError as exc:  # the system is not there: nothing connected, nothing flew
             raise PreflightError({n: f"motion capture {kind}: {exc}" for n in names}) from None
-    return MocapStream(source, names=bodies, pose=args.mocap_pose, lost_after=args.mocap_lost)
+    return MocapStream(source, names=bodies, pose=args.mocap_pose, lost_after=args.mocap_lost, untracked=untracked)

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 from mapf.errors import InputError
 from mapfly import exitcodes
-from mapfly.commands import _mocap
+from mapfly.commands import _fleet, _mocap
 from mapfly.commands._defaults import SIM_LOCALISATION, SIM_LOCALISATIONS
 
 if TYPE_CHECKING:
@@ -79,10 +79,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("bundle", metavar="BUNDLE", help="bundle folder written by `mapfly compile`")
-    who = parser.add_mutually_exclusive_group()
-    who.add_argument("--uris", nargs="+", metavar="URI", help="one cflib URI per drone, in bundle order")
-    who.add_argument("--crazyflies", metavar="crazyflies.yaml", help="Crazyswarm2 robot file: drones by name")
-    who.add_argument("--sim", action="store_true", help="start simulated drones at the bundle's start positions")
+    _fleet.add_arguments(parser)
+    parser.add_argument("--only", nargs="+", metavar="NAME",
+                        help="fly only these drones of the bundle; the others stay on their pads, and every flown "
+                        "drone's take-off, trajectory and landing must keep clear of them (else refused, exit 6)")
     parser.add_argument("--on-fault", choices=("land", "hover"), default="land",
                         help="what the other drones do when one fails (default %(default)s; hover holds "
                         "--hover-time s, then lands)")
@@ -149,7 +149,8 @@ def run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn
 
     from compiler.recheck import recheck
-    from uploader import FlightOptions, fly, map_by_bundle, map_by_name, map_by_order, read_bundle
+    from uploader import FlightOptions, fly, read_bundle
+    from uploader.pads import bundle_pads
 
     logging.getLogger("cflib").addHandler(logging.NullHandler())  # its tracebacks become our one-line reasons
     bundle = read_bundle(args.bundle)
@@ -163,8 +164,15 @@ def run(args: argparse.Namespace) -> int:
     if args.sim_noise is not None and (not args.sim or not args.sim_noise >= 0):
         raise InputError("--sim-noise: expected metres >= 0, together with --sim")
     mocap_spec = _mocap.check(args)
+    fleet = None if args.sim else _fleet.from_args(args, bundle, names)  # files checked before any radio traffic
+    only = args.only
+    if only is not None:
+        from uploader.subset import only as check_only
+
+        check_only(bundle, only, fleet.pads if fleet is not None else None)  # refused before anything connects
     options = FlightOptions(on_fault=args.on_fault, log_rate=args.log_rate, goto_start=args.goto_start,
-                            dry_run=args.dry_run, hover_time=args.hover_time)
+                            dry_run=args.dry_run, hover_time=args.hover_time,
+                            limits=_fleet.limits(fleet) if fleet is not None else _fleet.limits(_fleet.Fleet({})))
     err = Console(stderr=True)
     with contextlib.ExitStack() as stack:
         if args.sim:
@@ -172,27 +180,20 @@ def run(args: argparse.Namespace) -> int:
 
             localisation = args.sim_localisation or ("external" if mocap_spec is not None else None)
             drones = stack.enter_context(simulate(bundle, noise=args.sim_noise, localisation=localisation))
-            uris = dict(zip(names, drones.uris, strict=True))
-        elif args.crazyflies:
-            uris = map_by_name(names, args.crazyflies)
-        elif args.uris:
-            try:
-                uris = map_by_order(names, args.uris)
-            except InputError as exc:
-                raise InputError(f"--uris: {exc}") from None
-        else:
-            uris = map_by_bundle(bundle)
+            fleet = _fleet.Fleet(dict(zip(names, drones.uris, strict=True)))
+        assert fleet is not None
+        flown = [n for n in names if only is None or n in only]
         mocap = None
         if mocap_spec is not None:
-            from uploader.pads import bundle_pads
-
-            mocap = _mocap.open_stream(mocap_spec, args, names, {}, bundle_pads(bundle).pads,
-                                       drones.swarm if args.sim else None)
+            pads = fleet.pads if fleet.pads is not None else bundle_pads(bundle).pads
+            mocap = _mocap.open_stream(mocap_spec, args, names, fleet.bodies, pads,
+                                       drones.swarm if args.sim else None, fleet.untracked)
         progress = stack.enter_context(Progress(
             TextColumn("drone {task.fields[name]:>4}"), BarColumn(bar_width=20), DownloadColumn(),
             TextColumn("{task.fields[status]}"), console=err, transient=False))
-        board = _Board(progress, names, [len(d.data) for d in bundle.drones])
-        result = fly(args.bundle, uris, options, run_dir=args.run_dir, observer=board, mocap=mocap)
+        board = _Board(progress, flown, [len(d.data) for d in bundle.drones if d.name in flown])
+        result = fly(args.bundle, fleet.uris, options, run_dir=args.run_dir, observer=board, mocap=mocap,
+                     pads=fleet.pads, params=fleet.params, only=only)
         if args.sim and result.run_dir is not None:
             from mapfly.truth import write_truth
 

@@ -253,6 +253,12 @@ class FakeLink:
     def param(self, name: str) -> str:
         return "0"
 
+    def read_param(self, name: str) -> str:
+        return "0"
+
+    def param_problem(self, name: str, value: float) -> str | None:
+        return None
+
     @property
     def hl(self) -> FakeCommander:
         return self._hl

@@ -1,0 +1,97 @@
+"""Which drones a flying command talks to, from --uris, --crazyflies, --sim or the bundle, and what the lab's
+crazyflies.yaml adds: where each drone sits, its firmware parameters, battery limits and rigid body names."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from mapf.errors import InputError
+
+logger = logging.getLogger("mapfly.fleet")
+
+
+def add_arguments(parser: argparse.ArgumentParser, sim: bool = True) -> None:
+    """--uris, --crazyflies (and --sim) as one exclusive group."""
+    who = parser.add_mutually_exclusive_group()
+    who.add_argument("--uris", nargs="+", metavar="URI", help="one cflib URI per drone, in bundle order")
+    who.add_argument("--crazyflies", metavar="crazyflies.yaml",
+                     help="Crazyswarm2 robot file: drones by robot name (NAME or cfNAME), else by the nearest "
+                     "initial_position to where each should sit; initial_position is where it sits, the robot's "
+                     "firmware_params (all < type < robot) are set and read back before take-off, the type's "
+                     "battery limits apply; keys mapfly does not use are printed as warnings")
+    if sim:
+        who.add_argument("--sim", action="store_true", help="start simulated drones at the bundle's start positions")
+
+
+@dataclass
+class Fleet:
+    """Per bundle drone (by name): URI, and from crazyflies.yaml where it sits, its parameters, its rigid body
+    names and whether motion capture tracks it; the battery limits (V) of its types."""
+
+    uris: dict[str, str]
+    pads: Any = None  # (n, 3) in bundle order, or None: planned
+    params: dict[str, Any] = field(default_factory=dict)
+    bodies: dict[str, list[str]] = field(default_factory=dict)
+    untracked: list[str] = field(default_factory=list)
+    min_battery: float | None = None
+    flight_battery: float | None = None
+
+
+def from_args(args: argparse.Namespace, bundle: Any, names: Sequence[str]) -> Fleet:
+    """The fleet for the bundle's drones `names` from --crazyflies, --uris or the bundle (not --sim), checked
+    before any radio traffic (InputError: file, line, key)."""
+    from uploader import map_by_bundle, map_by_order
+
+    if getattr(args, "crazyflies", None):
+        return from_crazyflies(args.crazyflies, bundle, names)
+    if getattr(args, "uris", None):
+        try:
+            return Fleet(map_by_order(names, args.uris))
+        except InputError as exc:
+            raise InputError(f"--uris: {exc}") from None
+    return Fleet(map_by_bundle(bundle))
+
+
+def from_crazyflies(path: str, bundle: Any, names: Sequence[str]) -> Fleet:
+    """The fleet from a crazyflies.yaml (uploader.crazyflies), its ignored keys logged as warnings."""
+    import numpy as np
+
+    from uploader.crazyflies import load_config
+    from uploader.mapping import map_robots
+    from uploader.pads import bundle_pads
+
+    config = load_config(path)
+    for line in config.ignored:
+        logger.warning(line)
+    planned = bundle_pads(bundle).pads
+    robots = map_robots(names, config, planned)
+    ordered = [robots[n] for n in names]
+    pads = None
+    if any(r.initial_position is not None for r in ordered):
+        pads = np.array([r.initial_position if r.initial_position is not None else planned[i]
+                         for i, r in enumerate(ordered)], dtype=float)
+    warn = [r.type.voltage_warning for r in ordered if r.type is not None and r.type.voltage_warning is not None]
+    crit = [r.type.voltage_critical for r in ordered if r.type is not None and r.type.voltage_critical is not None]
+    return Fleet({n: robots[n].uri for n in names}, pads, {n: robots[n].params for n in names},
+                 {n: [robots[n].name] for n in names},
+                 [n for n in names if robots[n].type is not None and not robots[n].type.mocap],
+                 max(warn) if warn else None, max(crit) if crit else None)
+
+
+def limits(fleet: Fleet) -> Any:
+    """The preflight limits with the fleet's battery limits: take-off needs the types' voltage_warning (at least
+    the default 3.8 V at rest), a drone under its types' voltage_critical in flight fails."""
+    import dataclasses
+
+    from uploader.preflight import Limits
+
+    lim = Limits()
+    if fleet.min_battery is not None:
+        lim = dataclasses.replace(lim, min_battery=max(lim.min_battery, fleet.min_battery))
+    if fleet.flight_battery is not None:
+        lim = dataclasses.replace(lim, flight_battery=fleet.flight_battery)
+    return lim
