@@ -50,6 +50,8 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     bundle = read_bundle(bundle_dir)
     recheck(bundle)
     if only is not None:  # the others stay on their pads, checked clear of every flown drone's whole flight
+        if not isinstance(uris, Mapping):
+            uris = dict(zip([d.name for d in bundle.drones], uris, strict=True))
         chosen = subset.only(bundle, only, pads)
         bundle, pads = chosen.bundle, chosen.pads
     run = RunFolder.create(run_dir, bundle_dir)
