@@ -265,7 +265,8 @@ class SimSwarm:
         packet = Packet.parse(datagram)
         with self._lock:
             t = min(self.clock(), self.swarm.t)  # a lagging simulation has not reached wall-clock time yet
-            drone.client = address
+            if packet.port == Port.LOG:  # log blocks stream to whoever set them up: a second client that only
+                drone.client = address   # sends commands (mapfly land from another terminal) does not take them
             try:
                 reply = self._handle(drone, packet, t)
             except (ValueError, IndexError, struct.error) as exc:  # a malformed packet must not stop the server

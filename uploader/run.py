@@ -25,7 +25,7 @@ from uploader.mocap import MocapStream
 from uploader.protocol import LinkFactory
 from uploader.runlog import RunFolder
 
-__all__ = ["fly", "read_bundle", "record"]
+__all__ = ["fly", "read_bundle", "record", "sequence"]
 
 logger = logging.getLogger(__name__)
 
@@ -59,7 +59,7 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
                     pads=pads, params=params)
     record(run, bundle, flight.result("running", "the run did not finish"))
     try:
-        result = _sequence(flight)
+        result = sequence(flight)
     except InputError as exc:  # a mistake in the lab's files found on the drones (a parameter they lack)
         record(run, bundle, flight.result("preflight", f"refused before take-off: {exc}"))
         raise
@@ -69,7 +69,7 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     return result
 
 
-def _sequence(flight: Flight) -> RunResult:
+def sequence(flight: Flight) -> RunResult:
     """The steps, each failure turned into a RunResult; drones always landed and links always closed."""
     with flight, _signals_as_interrupt():
         try:

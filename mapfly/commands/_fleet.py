@@ -82,6 +82,45 @@ def from_crazyflies(path: str, bundle: Any, names: Sequence[str]) -> Fleet:
                  max(warn) if warn else None, max(crit) if crit else None)
 
 
+def add_target_arguments(parser: argparse.ArgumentParser) -> None:
+    """[BUNDLE] with --uris or --crazyflies: the drones a daily command talks to."""
+    parser.add_argument("bundle", metavar="BUNDLE", nargs="?",
+                        help="a bundle folder: its drones (URIs from the bundle, --uris or --crazyflies)")
+    add_arguments(parser, sim=False)
+
+
+def targets(args: argparse.Namespace) -> tuple[list[str], Fleet, Any]:
+    """(drone names, fleet, bundle or None) for [BUNDLE] [--uris | --crazyflies]: a bundle's drones, else every
+    enabled robot of crazyflies.yaml, else the URIs given (named by their position, 1…)."""
+    if args.bundle is not None:
+        from compiler.bundle import read_bundle
+
+        bundle = read_bundle(args.bundle)
+        names = [d.name for d in bundle.drones]
+        return names, from_args(args, bundle, names), bundle
+    if args.crazyflies:
+        from uploader.crazyflies import load_config
+
+        config = load_config(args.crazyflies)
+        for line in config.ignored:
+            logger.warning(line)
+        robots = [r for r in config.robots.values() if r.enabled]
+        if not robots:
+            raise InputError("no enabled robot", args.crazyflies)
+        return ([r.name for r in robots],
+                Fleet({r.name: r.uri for r in robots}, params={r.name: r.params for r in robots},
+                      bodies={r.name: [r.name] for r in robots}), None)
+    if args.uris:
+        from uploader.mapping import map_by_order
+
+        names = [str(i + 1) for i in range(len(args.uris))]
+        try:
+            return names, Fleet(map_by_order(names, args.uris)), None
+        except InputError as exc:
+            raise InputError(f"--uris: {exc}") from None
+    raise InputError("expected a BUNDLE, --uris or --crazyflies: which drones?")
+
+
 def limits(fleet: Fleet) -> Any:
     """The preflight limits with the fleet's battery limits: take-off needs the types' voltage_warning (at least
     the default 3.8 V at rest), a drone under its types' voltage_critical in flight fails."""

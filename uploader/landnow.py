@@ -1,0 +1,67 @@
+"""Land (or stop) drones now, from any process: `mapfly land` in a second terminal while `mapfly go` flies.
+
+It opens only cflib's link driver for each URI (no TOC download, so it takes milliseconds, not seconds) and sends
+the high-level commander's land — to every group (mask 0) — `repeats` times, as Crazyswarm2 repeats its
+broadcasts against lost packets; `stop` cuts the motors instead (the emergency). The drones' own flight process,
+if any, sees its drones leave their trajectories and lands the rest itself."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+from cflib.crazyflie.high_level_commander import HighLevelCommander
+from cflib.crtp import get_link_driver
+
+from uploader.link import init_drivers
+
+REPEATS = 3
+GAP = 0.02  # s between two repeats
+SETTLE = 0.1  # s after the last send for the link to report an error
+
+
+class _Driver:
+    """What HighLevelCommander needs of a Crazyflie (send_packet), over a bare link driver."""
+
+    def __init__(self, driver: Any) -> None:
+        self._driver = driver
+
+    def send_packet(self, pk: Any) -> None:
+        self._driver.send_packet(pk)
+
+
+def land_now(uris: Sequence[str], duration: float, *, stop: bool = False, repeats: int = REPEATS
+             ) -> dict[str, str | None]:
+    """Send land (descend to the floor in `duration` s) or stop to every URI; per URI None when sent, else why
+    not (no driver for the URI, the link could not be opened)."""
+    init_drivers()
+
+    def one(uri: str) -> str | None:
+        errors: list[str] = []
+        try:
+            driver = get_link_driver(uri, lambda *_: None, lambda message: errors.append(str(message)))
+        except Exception as exc:  # cflib raises bare Exceptions (no Crazyradio, bad URI)
+            return " ".join(str(exc).split())[:160] or type(exc).__name__
+        if driver is None:
+            return "no cflib driver for this URI"
+        try:
+            hl = HighLevelCommander(_Driver(driver))
+            for _ in range(repeats):
+                if stop:
+                    hl.stop(group_mask=0)
+                else:
+                    hl.land(0.0, duration, group_mask=0, yaw=0.0)
+                time.sleep(GAP)
+            time.sleep(SETTLE)  # a refused or dead link reports itself meanwhile
+        except Exception as exc:
+            return " ".join(str(exc).split())[:160] or type(exc).__name__
+        finally:
+            driver.close()
+        if errors:
+            return "link error: " + " ".join(errors[0].split("\n")[0].split())[:160]
+        return None
+
+    with ThreadPoolExecutor(max_workers=max(1, len(uris)), thread_name_prefix="mapfly-land") as pool:
+        return dict(zip(uris, pool.map(one, uris), strict=True))
