@@ -25,6 +25,7 @@ from uploader.mocap import MocapStream
 from uploader.run import sequence
 from uploader.runlog import RunFolder
 from uploader.status import read_status
+from uploader.verticals import stage_separation
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,6 +97,14 @@ def hover(uris: Mapping[str, str], height: float, duration: float, options: Flig
         pads = np.array([s.position for s in statuses], float)
         pads[:, 2] = 0.0
     plan = hover_plan(names, pads, height, duration)
+    radii = np.array([d.body_radii for d in plan.drones])
+    _, clash = stage_separation(np.asarray(pads, float)[None], np.array([d.start for d in plan.drones])[None], radii)
+    if clash is not None:  # two columns overlap: they would touch climbing, hovering or landing
+        a, b = names[clash.a], names[clash.b]
+        gap = float(np.linalg.norm(pads[clash.a][:2] - pads[clash.b][:2]))
+        why = (f"take-off not safe: drones {a} and {b} sit {gap:.2f} m apart, their columns overlap (separation "
+               f"{clash.separation:.2f}, 1 = touching); move them apart")
+        raise PreflightError({a: why, b: why})
     root = Path(run_dir) if run_dir is not None else Path(tempfile.mkdtemp(prefix="mapfly-hover-"))
     root.mkdir(parents=True, exist_ok=True)
     run = RunFolder(root)

@@ -7,6 +7,7 @@ if any, sees its drones leave their trajectories and lands the rest itself."""
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -57,8 +58,8 @@ def land_now(uris: Sequence[str], duration: float, *, stop: bool = False, repeat
             time.sleep(SETTLE)  # a refused or dead link reports itself meanwhile
         except Exception as exc:
             return " ".join(str(exc).split())[:160] or type(exc).__name__
-        finally:
-            driver.close()
+        finally:  # closing waits up to a second for the driver's reader: not worth waiting for
+            threading.Thread(target=driver.close, name="mapfly-land-close", daemon=True).start()
         if errors:
             return "link error: " + " ".join(errors[0].split("\n")[0].split())[:160]
         return None

@@ -54,6 +54,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from uploader.errors import PreflightError
     from uploader.flight import FlightOptions
     from uploader.hover import hover
 
@@ -88,8 +89,19 @@ def run(args: argparse.Namespace) -> int:
                 raise InputError("--mocap: needs where the drones sit (crazyflies.yaml's initial_position, or --sim)")
             mocap = _mocap.open_stream(mocap_spec, args, names, fleet.bodies, pads, swarm, fleet.untracked)
         options = FlightOptions(limits=_fleet.limits(fleet))
-        result = hover(fleet.uris, args.height, args.time, options, pads=pads, run_dir=args.run_dir, mocap=mocap,
-                       params=fleet.params)
+        try:
+            result = hover(fleet.uris, args.height, args.time, options, pads=pads, run_dir=args.run_dir,
+                           mocap=mocap, params=fleet.params)
+        except PreflightError as exc:  # before anything connected for the flight: nothing flew
+            if mocap is not None:
+                mocap.stop()
+            if args.json:
+                json.dump({"ok": False, "reason": f"refused before take-off: {exc}", "run_dir": None,
+                           "drones": [{"name": n, "uri": fleet.uris[n], "outcome": "refused",
+                                       "reason": exc.reasons.get(n)} for n in names]}, sys.stdout, indent=2)
+                sys.stdout.write("\n")
+                return exitcodes.PREFLIGHT_FAILED
+            raise
         true_error: dict[str, float] = {}
         if swarm is not None and result.run.started_at is not None:
             truth = swarm.truth()

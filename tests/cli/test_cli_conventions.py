@@ -26,6 +26,9 @@ from mapfly.cli import main
     ("eval", (0, 1, 2, 130), (3, 5, 6)),
     ("plot", (0, 2, 130), (1, 3, 5)),
     ("demo", (0, 2, 7, 130), (3, 5, 6)),
+    ("status", (0, 2, 6, 130), (1, 3, 5, 7)),
+    ("land", (0, 2, 6, 130), (1, 3, 5, 7)),
+    ("hover", (0, 1, 2, 6, 7, 130), (3, 4, 5)),
 ])
 def test_help_lists_the_commands_own_exit_codes(capsys: pytest.CaptureFixture[str], command: str,
                                                 listed: tuple[int, ...], not_listed: tuple[int, ...]) -> None:
