@@ -63,8 +63,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--height: expected 0.2..3 m, got {args.height}")
     if not 1.0 <= args.time <= 120.0:
         raise InputError(f"--time: expected 1..120 s, got {args.time}")
-    if not args.max_error > 0:
-        raise InputError(f"--max-error: expected metres > 0, got {args.max_error}")
+    if not 0 < args.max_error <= 1:
+        raise InputError(f"--max-error: expected 0..1 m, got {args.max_error}")
     if args.sim is not None and (args.bundle or args.uris or args.crazyflies or not 1 <= args.sim <= 50):
         raise InputError("--sim N: 1..50 simulated drones, without BUNDLE, --uris or --crazyflies")
     mocap_spec = _mocap.check(args)

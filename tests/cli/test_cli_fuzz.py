@@ -31,6 +31,9 @@ BASE = {
     "eval": ["{run}"],
     "plot": ["{bundle}", "-o", "{tmp}/x.png"],
     "demo": ["--out", "{tmp}/out"],
+    "status": ["--uris", "udp://127.0.0.1:9"],
+    "land": ["--uris", "udp://127.0.0.1:9", "--duration", "3"],
+    "hover": ["--sim", "1", "--time", "1"],
 }
 #: Options whose absurd values would only start long legitimate work (a real flight of --hover-time seconds is not
 #: a mistake), or that take no value.
