@@ -90,6 +90,8 @@ class FakeDrone:
     raise_on: dict[str, BaseException] = field(default_factory=dict)  # command name → exception it raises
     events: list[tuple[float, str, float]] = field(default_factory=list)
     memory: bytearray = field(default_factory=lambda: bytearray(4096))
+    params: dict[str, float] = field(default_factory=dict)  # parameters set, as the drone holds them
+    ignores: frozenset[str] = frozenset()  # parameters it echoes but does not keep (a firmware that resets them)
     closed_at: float | None = None
     started_at: float | None = None
     motors_on: bool = False
@@ -202,6 +204,8 @@ class FakeLink:
 
     def set_param(self, name: str, value: float) -> None:
         self._d.command(f"param {name}")
+        if name not in self._d.ignores:
+            self._d.params[name] = value
 
     @property
     def trajectory_memory_size(self) -> int:
@@ -254,7 +258,7 @@ class FakeLink:
         return "0"
 
     def read_param(self, name: str) -> str:
-        return "0"
+        return str(self._d.params.get(name, 0.0))
 
     def param_problem(self, name: str, value: float) -> str | None:
         return None

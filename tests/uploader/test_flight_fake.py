@@ -317,3 +317,21 @@ def test_an_abort_before_the_start_retraces_the_take_off_of_stacked_drones(after
     for drone, pad in zip(swarm.drones, pads, strict=True):
         assert np.allclose(drone.position, pad, atol=1e-3)  # back where it sat
     _landed_then_closed(swarm)
+
+
+def test_firmware_params_are_set_and_read_back_before_anything_is_uploaded() -> None:
+    from uploader.crazyflies import FirmwareParam
+
+    bundle = FakeBundle.line(2)
+    swarm = FakeSwarm(bundle)
+    swarm.drones[1].ignores = frozenset({"ring.effect"})  # echoes the write, keeps its old value
+    params = {d.name: (FirmwareParam("ring.effect", 7, "crazyflies.yaml", 9),
+                       FirmwareParam("kalman.resetEstimation", 1, "crazyflies.yaml", 12)) for d in bundle.drones}
+    flight = Flight(bundle, swarm.uris, FAST, link_factory=swarm.factory, params=params)
+    with flight:
+        flight.connect()
+        with pytest.raises(PreflightError, match=r"ring\.effect reads back 0 after setting 7") as info:
+            flight.preflight()
+    assert set(info.value.reasons) == {bundle.drones[1].name}
+    assert swarm.drones[0].params == {"ring.effect": 7, "kalman.resetEstimation": 1}  # the trigger is not compared
+    assert all("write" not in swarm.commands(i) for i in range(2))
