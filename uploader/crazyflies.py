@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from mapf.errors import InputError
+from core.errors import InputError
 
 _BOOL = "tag:yaml.org,2002:bool"
 #: Keys of Crazyswarm2's layout that mapfly reads; other keys of that layout it knows but does not use.

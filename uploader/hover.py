@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from compiler.trajectory import Trajectory
-from mapf.model import CRAZYFLIE_BODY
+from core.model import CRAZYFLIE_BODY
+from core.trajectory import Trajectory
 from uploader.crazyflies import FirmwareParam
 from uploader.errors import PreflightError
 from uploader.flight import Flight, FlightOptions, Observer, RunResult

@@ -9,11 +9,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mapf.errors import InputError
+from core.errors import InputError
 from uploader.crazyflies import Crazyflies, Robot, check_uri, load_config
 
 if TYPE_CHECKING:
-    from compiler.bundle import Bundle
+    from formats.bundle import Bundle
 
 #: m, how far (horizontally) a robot's initial_position may be from a drone's pad to be matched to it by position.
 MATCH_TOLERANCE = 0.25

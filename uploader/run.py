@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from compiler.bundle import Bundle, read_bundle
 from compiler.recheck import recheck
-from mapf.errors import InputError
+from core.errors import InputError
+from formats.bundle import Bundle, read_bundle
 from uploader import subset
 from uploader.crazyflies import FirmwareParam
 from uploader.errors import FlightError, PreflightError
@@ -108,7 +108,7 @@ def record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
     """Write run.json (ARCHITECTURE.md) for the result as it stands."""
     run.write_run({
         "bundle_sha256": bundle.sha256,
-        "mode": bundle.manifest.get("mode"),
+        "mode": str(bundle.mode),
         "drones": [{"name": d.name, "uri": d.uri, "outcome": d.outcome, "log": d.log, "reason": d.reason}
                    for d in result.drones],
         "started_at": result.started_at,

@@ -64,7 +64,7 @@ def read_status(uris: Sequence[str], *, timeout: float = 10.0, listen: float = 1
             link.close()
         battery = float(np.median(health[:, 3])) if len(health) else None
         position = tuple(float(v) for v in state[:3]) if np.all(np.isfinite(state[:3])) else None
-        settled = preflight.estimate_problem(health, HEALTH_WINDOW, preflight.Limits()) is None
+        settled = preflight.estimate_problem(health, HEALTH_WINDOW, preflight.PreflightLimits()) is None
         free = size - (used[k] if used is not None else 0)
         return DroneStatus(uri, None, battery, position, settled, firmware, size, free)  # type: ignore[arg-type]
 

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from mapf.errors import InputError
-from mapf.validate import separation_radii
+from core.bodies import separation_radii
+from core.errors import InputError
 from uploader.errors import PreflightError
 from uploader.pads import bundle_pads
 

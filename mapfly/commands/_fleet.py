@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from mapf.errors import InputError
+from core.errors import InputError
 
 logger = logging.getLogger("mapfly.fleet")
 
@@ -93,7 +93,7 @@ def targets(args: argparse.Namespace) -> tuple[list[str], Fleet, Any]:
     """(drone names, fleet, bundle or None) for [BUNDLE] [--uris | --crazyflies]: a bundle's drones, else every
     enabled robot of crazyflies.yaml, else the URIs given (named by their position, 1…)."""
     if args.bundle is not None:
-        from compiler.bundle import read_bundle
+        from formats.bundle import read_bundle
 
         bundle = read_bundle(args.bundle)
         names = [d.name for d in bundle.drones]
@@ -126,9 +126,9 @@ def limits(fleet: Fleet) -> Any:
     the default 3.8 V at rest), a drone under its types' voltage_critical in flight fails."""
     import dataclasses
 
-    from uploader.preflight import Limits
+    from uploader.preflight import PreflightLimits
 
-    lim = Limits()
+    lim = PreflightLimits()
     if fleet.min_battery is not None:
         lim = dataclasses.replace(lim, min_battery=max(lim.min_battery, fleet.min_battery))
     if fleet.flight_battery is not None:

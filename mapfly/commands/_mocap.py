@@ -6,7 +6,7 @@ import argparse
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
-from mapf.errors import InputError
+from core.errors import InputError
 
 if TYPE_CHECKING:
     import numpy as np

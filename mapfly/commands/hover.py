@@ -8,7 +8,7 @@ import json
 import logging
 import sys
 
-from mapf.errors import InputError
+from core.errors import InputError
 from mapfly import exitcodes
 from mapfly.commands import _fleet, _mocap
 from mapfly.commands._defaults import SIM_LOCALISATION, SIM_LOCALISATIONS

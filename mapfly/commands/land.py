@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from mapf.errors import InputError
+from core.errors import InputError
 from mapfly import exitcodes
 from mapfly.commands import _fleet
 

@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.markup import escape
     from rich.table import Table
 
-    from uploader.preflight import Limits
+    from uploader.preflight import PreflightLimits
     from uploader.status import read_status
 
     logging.getLogger("cflib").addHandler(logging.NullHandler())
@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     err = Console(stderr=True)
     with err.status(f"connecting {len(names)} drones"):
         statuses = read_status([fleet.uris[n] for n in names], used=used)
-    minimum = Limits().min_battery
+    minimum = PreflightLimits().min_battery
     ready = [s.error is None and s.battery is not None and s.battery >= minimum and bool(s.settled)
              for s in statuses]
     if args.json:

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compiler.bundle import read_bundle
-from mapf.errors import InputError
+from core.errors import InputError
+from formats.bundle import read_bundle
 from mapfly import exitcodes
 from mapfly.cli import main
 from uploader.crazyflies import load_config

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from compiler.bundle import read_bundle
+from formats.bundle import read_bundle
 from mapfly import exitcodes
 from mapfly.cli import main
 from sim.faults import Faults

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from compiler.bundle import read_bundle
+from formats.bundle import read_bundle
 from mapfly import exitcodes
 from mapfly.cli import main
 from sim.mocap import SimMocap

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 
-from compiler.bundle import read_bundle
+from formats.bundle import read_bundle
 from mapfly import exitcodes
 from mapfly.cli import main
 from uploader import FlightOptions, fly
