@@ -48,7 +48,10 @@ def only(bundle: Any, names: Sequence[str], pads: np.ndarray | None = None) -> S
     full = bundle_pads(bundle, pads)
     keep = [i for i, n in enumerate(order) if n in names]
     rest = [i for i in range(len(order)) if i not in keep]
-    sub = dataclasses.replace(bundle, drones=tuple(bundle.drones[i] for i in keep))
+    kept = tuple(bundle.drones[i] for i in keep)
+    manifest = getattr(bundle, "manifest", None)  # formats.bundle.Bundle: the drones live in its manifest
+    sub = (dataclasses.replace(bundle, manifest=dataclasses.replace(manifest, drones=kept))
+           if dataclasses.is_dataclass(manifest) else dataclasses.replace(bundle, drones=kept))
     sub_pads = full.pads[keep]
     landings = bundle_pads(sub, sub_pads).landings
     for k, i in enumerate(keep):

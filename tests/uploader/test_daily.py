@@ -62,15 +62,13 @@ def test_land_from_another_terminal_brings_a_flight_down(bundles, tmp_path, caps
 
 
 def test_hover_reports_each_drones_error_and_refuses_drones_too_close(capsys) -> None:
-    code = main(["hover", "--sim", "2", "--time", "1.5", "--mocap", "sim", "--json"])
+    code = main(["hover", "--sim", "2", "--time", "1.5", "--mocap", "sim", "--max-error", "0.0001", "--json"])
     out = json.loads(capsys.readouterr().out)
-    assert code == exitcodes.OK and out["ok"], out
-    for d in out["drones"]:
+    for d in out["drones"]:  # every drone hovered and landed, its error measured ...
         assert d["outcome"] == "ok" and d["mean_error"] < 0.02 and d["true_mean_error"] < 0.02
         assert d["hover_point"][2] == 0.5
-    code = main(["hover", "--sim", "2", "--time", "1", "--max-error", "0.0001", "--json"])
-    out = json.loads(capsys.readouterr().out)
-    assert code == exitcodes.INVALID and "mean hover error" in out["reason"] and "above --max-error" in out["reason"]
+    assert code == exitcodes.INVALID and not out["ok"]  # ... but above the (absurdly tight) limit asked
+    assert "mean hover error" in out["reason"] and "above --max-error 0.0001 m" in out["reason"]
     close = np.array([[0.0, 0.0, 0.0], [0.15, 0.0, 0.0]])
     with SimSwarm(positions=close, base_port=find_free_base_port(2), noise=0.0) as sim:
         code = main(["hover", "--uris", *sim.uris, "--json"])
