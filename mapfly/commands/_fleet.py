@@ -58,7 +58,6 @@ def from_args(args: argparse.Namespace, bundle: Any, names: Sequence[str]) -> Fl
 
 def from_crazyflies(path: str, bundle: Any, names: Sequence[str]) -> Fleet:
     """The fleet from a crazyflies.yaml (uploader.crazyflies), its ignored keys logged as warnings."""
-    import numpy as np
 
     from uploader.crazyflies import load_config
     from uploader.mapping import map_robots
@@ -69,16 +68,26 @@ def from_crazyflies(path: str, bundle: Any, names: Sequence[str]) -> Fleet:
         logger.warning(line)
     planned = bundle_pads(bundle).pads
     robots = map_robots(names, config, planned)
-    ordered = [robots[n] for n in names]
+    return _robots_fleet([robots[n] for n in names], names, planned)
+
+
+def _robots_fleet(robots: Sequence[Any], names: Sequence[str] | None = None, planned: Any = None) -> Fleet:
+    """The fleet of these robots (as drones `names`, default the robots' names): where they sit (initial_position,
+    else `planned`; None if neither), parameters, body names, untracked types, the strictest battery limits."""
+    import numpy as np
+
+    names = list(names) if names is not None else [r.name for r in robots]
     pads = None
-    if any(r.initial_position is not None for r in ordered):
+    if any(r.initial_position is not None for r in robots) and (
+            planned is not None or all(r.initial_position is not None for r in robots)):
         pads = np.array([r.initial_position if r.initial_position is not None else planned[i]
-                         for i, r in enumerate(ordered)], dtype=float)
-    warn = [r.type.voltage_warning for r in ordered if r.type is not None and r.type.voltage_warning is not None]
-    crit = [r.type.voltage_critical for r in ordered if r.type is not None and r.type.voltage_critical is not None]
-    return Fleet({n: robots[n].uri for n in names}, pads, {n: robots[n].params for n in names},
-                 {n: [robots[n].name] for n in names},
-                 [n for n in names if robots[n].type is not None and not robots[n].type.mocap],
+                         for i, r in enumerate(robots)], dtype=float)
+    warn = [r.type.voltage_warning for r in robots if r.type is not None and r.type.voltage_warning is not None]
+    crit = [r.type.voltage_critical for r in robots if r.type is not None and r.type.voltage_critical is not None]
+    return Fleet({n: r.uri for n, r in zip(names, robots, strict=True)}, pads,
+                 {n: r.params for n, r in zip(names, robots, strict=True)},
+                 {n: [r.name] for n, r in zip(names, robots, strict=True)},
+                 [n for n, r in zip(names, robots, strict=True) if r.type is not None and not r.type.mocap],
                  max(warn) if warn else None, max(crit) if crit else None)
 
 
@@ -107,9 +116,7 @@ def targets(args: argparse.Namespace) -> tuple[list[str], Fleet, Any]:
         robots = [r for r in config.robots.values() if r.enabled]
         if not robots:
             raise InputError("no enabled robot", args.crazyflies)
-        return ([r.name for r in robots],
-                Fleet({r.name: r.uri for r in robots}, params={r.name: r.params for r in robots},
-                      bodies={r.name: [r.name] for r in robots}), None)
+        return [r.name for r in robots], _robots_fleet(robots), None
     if args.uris:
         from uploader.mapping import map_by_order
 
