@@ -242,6 +242,8 @@ class MocapStream:
         """Why the drone may not fly by its body before take-off: not seen, or not on its pad (horizontally)."""
         if name in self.untracked:
             return None
+        if self.error is not None:
+            return f"motion capture failed: {self.error}"
         unseen = self.unseen_for(name)
         body = self._tracks[name].body if name in self._tracks else name
         if unseen > self.lost_after:

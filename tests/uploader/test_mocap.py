@@ -16,7 +16,6 @@ from mapfly.cli import main
 from sim.mocap import SimMocap
 from uploader import Flight, FlightOptions, PreflightError, fly
 from uploader.mocap import LibrarySource, MocapStream, match_bodies, mock_config
-from uploader.pads import bundle_pads
 from uploader.simlink import simulate
 
 QUICK = FlightOptions(takeoff_speed=0.8, land_speed=0.8, settle=0.3, log_rate=50)
@@ -101,17 +100,29 @@ def test_bodies_are_matched_by_nearest_position_and_a_swap_is_refused(bundles) -
 
 
 def test_an_estimate_that_disagrees_with_the_mocap_is_refused(bundles) -> None:
-    """The motioncapture library's mock shows drone 1's body 0.1 m off (within the pad tolerance); the ideal
-    drones do not fuse external position, so drone 1's estimate stays 0.1 m from its body."""
+    """Drone 1's body shows 0.1 m off (within the pad tolerance); the ideal drones do not fuse external position,
+    so drone 1's estimate stays 0.1 m from its body."""
     bundle = read_bundle(bundles["thesis4"])
-    pads = bundle_pads(bundle).pads
-    bodies = {d.name: pad + ([0.1, 0.0, 0.0] if d.name == "1" else 0.0) for d, pad in zip(bundle.drones, pads,
-                                                                                          strict=True)}
-    with simulate(bundle, noise=0.0) as sim, Flight(
-            bundle, sim.uris, QUICK, mocap=MocapStream(LibrarySource("mock", mock_config(bodies)))) as flight:
-        flight.connect()
-        with pytest.raises(PreflightError, match=r"drone 1: its position estimate is 0\.10 m from its rigid body 1"):
-            flight.preflight()
+    with simulate(bundle, noise=0.0) as sim:
+        source = SimMocap(sim.swarm, [d.name for d in bundle.drones], offset={0: (0.1, 0.0, 0.0)})
+        with Flight(bundle, sim.uris, QUICK, mocap=MocapStream(source)) as flight:
+            flight.connect()
+            with pytest.raises(PreflightError, match=r"drone 1: its position estimate is 0\.10 m from its rigid b"):
+                flight.preflight()
+
+
+def test_the_motioncapture_librarys_mock_is_a_source() -> None:
+    """The `motioncapture` library (its mock: fixed bodies) delivers frames through `LibrarySource`."""
+    bodies = {"cf1": np.array([0.5, -0.25, 0.0]), "cf2": np.array([1.0, 2.0, 0.5])}
+    stream = MocapStream(LibrarySource("mock", mock_config(bodies)))
+    try:
+        frame = stream.first_frame(timeout=3.0)
+    finally:
+        stream.stop()
+    assert set(frame) == {"cf1", "cf2"}
+    for name, (pos, quat) in frame.items():
+        np.testing.assert_allclose(pos, bodies[name], atol=1e-4)
+        np.testing.assert_allclose(quat, [0.0, 0.0, 0.0, 1.0])
 
 
 def test_match_bodies_refuses_far_and_missing_bodies() -> None:
