@@ -31,8 +31,10 @@ from cflib.crazyflie.high_level_commander import HighLevelCommander
 
 from core.errors import InputError, UsageError
 from uploader import preflight
+from uploader.crazyflies import TRIGGERS, FirmwareParam
 from uploader.errors import FlightError, LinkError, PreflightError
 from uploader.link import HEALTH_WINDOW, CrazyflieLink
+from uploader.mocap import MocapStream
 from uploader.pads import Pads, bundle_pads
 from uploader.protocol import Commander, DroneLink, LinkFactory, StateSink
 from uploader.runlog import RunFolder, StateLog
@@ -289,8 +291,12 @@ class Flight:
 
     def __init__(self, bundle: BundleLike, uris: Mapping[str, str] | Sequence[str],
                  options: FlightOptions | None = None, *, observer: Observer | None = None,
-                 run: RunFolder | None = None, link_factory: LinkFactory = CrazyflieLink) -> None:
+                 run: RunFolder | None = None, link_factory: LinkFactory = CrazyflieLink,
+                 mocap: MocapStream | None = None, pads: np.ndarray | None = None,
+                 params: Mapping[str, Sequence[FirmwareParam]] | None = None) -> None:
         self.bundle = bundle
+        self.params = dict(params or {})  # drone → firmware parameters set (and read back) at the preflight
+        self.mocap = mocap  # motion capture streamed to the drones from connect to disconnect, and checked
         self.options = options or FlightOptions()
         self.observer: Observer = observer or Quiet()
         self.run = run
@@ -309,7 +315,7 @@ class Flight:
         self.phase = Phase.IDLE
         self._moves: tuple[float, float] | None = None  # (end of take-off, duration of the move to start)
         self.verticals_checked = False  # take-off, move to start and landing checked at the preflight
-        self.pads: Pads = bundle_pads(bundle)  # where each drone sits before take-off and lands
+        self.pads: Pads = bundle_pads(bundle, pads)  # where each drone sits before take-off (given or planned)
         self._sat_on: np.ndarray | None = None  # (n, 3) where the drones sat at the preflight
 
     def __enter__(self) -> Flight:
@@ -338,6 +344,14 @@ class Flight:
         """Connect every drone in parallel and start its state and health logs."""
         self._require((Phase.IDLE,), "connect once, first")
         opts = self.options
+        if self.mocap is not None:  # every drone's rigid body found before any link opens
+            why = self.mocap.match([d.name for d in self.drones], self.pads.pads, opts.limits.start_tolerance)
+            for d in self.drones:
+                if d.name in why:
+                    d.outcome, d.reason = REFUSED, why[d.name]
+                    self.observer.status(d.name, f"refused: {d.reason}")
+            if why:
+                raise PreflightError(why)
 
         def one(d: _Drone) -> None:
             self.observer.status(d.name, f"connecting {d.uri}")
@@ -345,6 +359,8 @@ class Flight:
             link.connect()
             link.timeout = opts.timeout
             d.link = link
+            if self.mocap is not None:
+                self.mocap.attach(d.name, link)
             link.start_logging(opts.log_period_ms)
             self.observer.status(d.name, "connected")
 
@@ -355,6 +371,7 @@ class Flight:
         """Check every drone: estimate converged, battery, at its start (unless goto_start), trajectory fits."""
         self._require((Phase.CONNECTED,), "the preflight runs once, after connecting")
         opts, lim = self.options, self.options.limits
+        self._check_params()
 
         pads = {d.name: pad for d, pad in zip(self.drones, self.pads.pads, strict=True)}
 
@@ -364,8 +381,11 @@ class Flight:
                                                link.trajectory_memory_size)
             if problem is None and d.plan.format not in _FORMATS:
                 problem = f"unknown trajectory format {d.plan.format!r}"
+            if problem is None and self.mocap is not None:
+                problem = self.mocap.rest_problem(d.name, pads[d.name], lim.start_tolerance)
             if problem is not None:
                 raise _Refused(problem)
+            self._set_params(d, link)
             if opts.reset_estimator:
                 self.observer.status(d.name, "resetting the position estimate")
                 link.set_param("kalman.resetEstimation", 1)
@@ -382,6 +402,8 @@ class Flight:
             if not np.all(np.isfinite(link.state[1])):
                 raise _Refused("no state estimate received")
             problem = preflight.battery_problem(link.health, lim)
+            if problem is None and self.mocap is not None:
+                problem = self.mocap.agree_problem(d.name, _mean_position(link, PAD_AVERAGE))
             if problem is None and not opts.goto_start:
                 pad, start = pads[d.name], np.asarray(d.plan.start, float)
                 what = "start" if np.allclose(pad[:2], start[:2]) else "pad"
@@ -394,6 +416,30 @@ class Flight:
         self._each(one, "preflight", PreflightError)
         self._plan_verticals()
         self.phase = Phase.CHECKED
+
+    def _check_params(self) -> None:
+        """Every firmware parameter to set exists on its drone and takes its value (the drones' TOCs, which arrived
+        at connection: no radio traffic); else an InputError naming the file, the line and the parameter."""
+        for d in self.drones:
+            for p in self.params.get(d.name, ()):
+                problem = self._link(d).param_problem(p.name, p.value)
+                if problem is not None:
+                    raise InputError(f"firmware_params {p.name} for drone {d.name} ({d.uri}): {problem}", p.file,
+                                     p.line)
+
+    def _set_params(self, d: _Drone, link: DroneLink) -> None:
+        """Set the drone's firmware parameters (each confirmed by its echo), then read each back from the drone."""
+        params = self.params.get(d.name, ())
+        for p in params:
+            link.set_param(p.name, p.value)
+        for p in params:
+            if p.name in TRIGGERS:
+                continue
+            back = float(link.read_param(p.name))
+            if not np.isclose(back, p.value, rtol=1e-6, atol=1e-9):
+                raise _Refused(f"firmware parameter {p.name} reads back {back:g} after setting {p.value:g}")
+        if params:
+            self.observer.status(d.name, f"{len(params)} firmware parameters set and read back")
 
     def _plan_verticals(self) -> None:
         """Check take-off (straight up from where each drone sits), the move to start, the move to above the
@@ -637,6 +683,8 @@ class Flight:
     def disconnect(self) -> None:
         """Close the logs and the links, in parallel (cflib takes up to a second per link), waiting at most
         close_timeout s; idempotent. Closing stops the motors: call it only on the ground."""
+        if self.mocap is not None:  # the motors are off (or never ran): external position is no longer needed
+            self.mocap.stop()
         links = [d.link for d in self.drones if d.link is not None]
         for d in self.drones:
             d.link = None
@@ -779,6 +827,8 @@ class Flight:
                 else:
                     planned = state[:3]
                 problem = preflight.flight_problem(state, planned, battery, link.silent_for, lim)
+                if problem is None and self.mocap is not None:
+                    problem = self.mocap.flight_problem(d.name)
                 if problem is not None:
                     reasons[d.name] = problem
             if reasons:
