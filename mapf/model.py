@@ -70,15 +70,28 @@ class Box:
 
 
 @dataclass(frozen=True, eq=False)
+class Pad:
+    """A take-off and landing spot the scene names (x, y, z): for one drone (`drone`, its name) or for any (None)."""
+
+    position: np.ndarray
+    drone: str | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", _frozen(self.position, (3,), "pad"))
+
+
+@dataclass(frozen=True, eq=False)
 class Scene:
-    """The space: an arena box and the obstacle boxes inside it."""
+    """The space: an arena box, the obstacle boxes inside it and the pads the drones take off from and land on."""
 
     arena: Box
     obstacles: tuple[Box, ...] = ()
     name: str = ""
+    pads: tuple[Pad, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
+        object.__setattr__(self, "pads", tuple(self.pads))
 
     @cached_property
     def obstacle_lo(self) -> np.ndarray:

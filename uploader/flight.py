@@ -31,7 +31,7 @@ from cflib.crazyflie.high_level_commander import HighLevelCommander
 from uploader import preflight
 from uploader.errors import FlightError, LinkError, PreflightError
 from uploader.link import HEALTH_WINDOW, CrazyflieLink
-from uploader.pads import Pads, bundle_pads
+from uploader.pads import GivenPads, Pads, bundle_margin, bundle_pads
 from uploader.protocol import Commander, DroneLink, LinkFactory
 from uploader.runlog import RunFolder, StateLog
 from uploader.timing import sleep_until
@@ -227,13 +227,14 @@ class Flight:
     (or without landing) while airborne lands every drone, then the links close.
 
     `uris` maps each drone name of the bundle to a URI (or lists URIs in bundle order); `link_factory` makes
-    each drone's link (cflib by default). Steps, in order: connect, preflight, upload, takeoff, move_to_start,
-    start, wait, land, disconnect. A step raises PreflightError (before take-off: nothing was flown) or
-    FlightError (the swarm was landed or held)."""
+    each drone's link (cflib by default); `pads` names pads beyond the scene's (`uploader.pads.GivenPads`).
+    Steps, in order: connect, preflight, upload, takeoff, move_to_start, start, wait, land, disconnect. A step
+    raises PreflightError (before take-off: nothing was flown) or FlightError (the swarm was landed or held)."""
 
     def __init__(self, bundle: BundleLike, uris: Mapping[str, str] | Sequence[str],
                  options: FlightOptions | None = None, *, observer: Observer | None = None,
-                 run: RunFolder | None = None, link_factory: LinkFactory = CrazyflieLink) -> None:
+                 run: RunFolder | None = None, link_factory: LinkFactory = CrazyflieLink,
+                 pads: GivenPads | None = None) -> None:
         self.bundle = bundle
         self.options = options or FlightOptions()
         self.observer: Observer = observer or Quiet()
@@ -253,7 +254,8 @@ class Flight:
         self.phase = Phase.IDLE
         self._moves: tuple[float, float] | None = None  # (end of take-off, duration of the move to start)
         self.verticals_checked = False  # take-off, move to start and landing checked at the preflight
-        self.pads: Pads = bundle_pads(bundle)  # where each drone sits before take-off and lands
+        self.margin = bundle_margin(bundle)  # m kept beyond every envelope in take-off and landing, as compiled
+        self.pads: Pads = bundle_pads(bundle, pads)  # where each drone sits before take-off and lands
         self._sat_on: np.ndarray | None = None  # (n, 3) where the drones sat at the preflight
 
     def __enter__(self) -> Flight:
@@ -361,15 +363,16 @@ class Flight:
             ("the move to the landing spots", "moving from its goal to above its landing spot", goals, over),
             ("landing", "descending straight down to its landing spot", over, floors),
         ):
-            _, conflict = stage_separation(frm[None], to[None], radii)
+            _, conflict = stage_separation(frm[None], to[None], radii, self.margin)
             if conflict is not None:
                 self._refuse_pair(conflict, when, how)
         self.verticals_checked = True
 
     def _refuse_pair(self, c: Conflict, when: str, how: str) -> None:
         a, b = self.drones[c.a], self.drones[c.b]
-        why = (f"{when} not safe: separation {c.separation:.2f} (1 = touching) between drones {a.name} and {b.name} "
-               f"{c.fraction:.0%} through it, each {how}; two drones cannot share a pad or a column")
+        grown = f", envelope grown by the {self.margin:g} m margin" if self.margin else ""
+        why = (f"{when} not safe: separation {c.separation:.2f} (1 = touching{grown}) between drones {a.name} and "
+               f"{b.name} {c.fraction:.0%} through it, each {how}; two drones cannot share a pad or a column")
         for d in (a, b):
             d.outcome, d.reason = REFUSED, why
             self.observer.status(d.name, f"refused: {why}")

@@ -1,18 +1,23 @@
-"""Where each drone sits before take-off and where it lands: its pad and its landing spot on the floor.
+"""Where each drone sits before take-off and where it lands: its pad and its landing spot.
 
-A drone's pad is the floor spot below its start when that is safe, else the nearest free spot on a 0.3 m grid
-around it; it climbs straight up to its start height there and then moves straight to its start. Its landing
-spot is the floor below its goal when that is safe, else the nearest free spot: it first moves straight to above
-it at its goal height, then descends. Drones are placed lowest start (goal) first, each where every stage —
-climb and move to start, or move and descent — keeps it apart from the drones placed so far (exactly, see
-`uploader.verticals`) and its obstacle sphere clear of the scene's boxes; so two drones never share a pad, and a
-drone never lands onto another. Deterministic: the simulator places its drones on the same pads.
+A drone's pad is the one named for it (`GivenPads`: the scene's `pad:`, or any other source such as
+crazyflies.yaml), else a free pad of the scene's `pads:` list (nearest below its start first), else the floor spot
+below its start when that is safe, else the nearest free spot on a 0.3 m grid around it; it climbs straight up to
+its start height there and then moves straight to its start. Its landing spot is a free pad of the scene's (named
+or listed, nearest below its goal first) when the scene lists pads, else the floor below its goal when that is
+safe, else the nearest free spot: it first moves straight to above it at its goal height, then descends. Drones
+with a named pad are placed first, then lowest start (goal) first, each where every stage — climb and move to
+start, or move and descent — keeps it apart from the drones placed so far (exactly, see `uploader.verticals`,
+every pair's envelope grown by the bundle's margin) and its obstacle sphere, plus the margin, clear of the
+scene's boxes and side walls; so two drones never share a pad, and a drone never lands onto another.
+Deterministic: the simulator places its drones on the same pads.
 """
 
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -27,13 +32,38 @@ SAMPLE = 0.01
 
 @dataclass(frozen=True, eq=False)
 class Pads:
-    """Per drone (bundle order): its pad (n, 3) and landing spot (n, 3), both on the floor (z = 0); `problem`
-    names a drone (index) for which no safe spot was found (it and the drones not yet placed then get the spots
-    below their start and goal, which are not checked)."""
+    """Per drone (bundle order): its pad (n, 3) and landing spot (n, 3); `problem` names a drone (index) for
+    which no safe spot was found (it and the drones not yet placed then get the spots below their start and
+    goal, which are not checked)."""
 
     pads: np.ndarray
     landings: np.ndarray
     problem: tuple[int, str] | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class GivenPads:
+    """Pads named from outside the planner: `by_drone` maps a drone's name to its own pad (x, y, z), `shared`
+    (k, 3) lists pads any drone may use (None: no list, the free floor is used). From the scene
+    (`scene_pads`), crazyflies.yaml or a script; `merged` combines two sources."""
+
+    by_drone: Mapping[str, np.ndarray] = field(default_factory=dict)
+    shared: np.ndarray | None = None
+
+    def merged(self, other: GivenPads | None) -> GivenPads:
+        """These pads with `other`'s on top: its per-drone pads win, the shared lists are joined."""
+        if other is None:
+            return self
+        lists = [s for s in (self.shared, other.shared) if s is not None]
+        return GivenPads({**self.by_drone, **other.by_drone}, np.concatenate(lists) if lists else None)
+
+
+def scene_pads(scene: Scene | None) -> GivenPads:
+    """The pads a scene names: per agent (`pad:`) and for anyone (`pads:`)."""
+    pads = () if scene is None else scene.pads
+    own = {p.drone: p.position for p in pads if p.drone is not None}
+    shared = [p.position for p in pads if p.drone is None]
+    return GivenPads(own, np.array(shared, float).reshape(-1, 3) if shared else None)
 
 
 def _offsets() -> np.ndarray:
@@ -61,26 +91,46 @@ def _clear(points: list[np.ndarray], radius: float, scene: Scene | None) -> bool
     return bool(np.linalg.norm(gap, axis=-1).min() >= radius)
 
 
+def _candidates(top: np.ndarray, own: np.ndarray, shared: np.ndarray | None, free: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Spots (k, 3) to try for a drone whose flight begins or ends at `top`, best first, and each one's row in
+    `shared` (−1: not a shared pad): its own pad (when finite), else the free shared pads nearest below `top`
+    first, else the grid around below it."""
+    if np.all(np.isfinite(own)):
+        return own[None], np.array([-1])
+    if shared is not None:
+        rows = np.flatnonzero(free)
+        rows = rows[np.argsort(np.linalg.norm(shared[rows, :2] - top[:2], axis=1), kind="stable")]
+        return shared[rows], rows
+    off = _offsets()
+    return np.column_stack([top[:2] + off, np.zeros(len(off))]), np.full(len(off), -1)
+
+
 def _place(tops: np.ndarray, radii: np.ndarray, obstacle_radius: np.ndarray, scene: Scene | None,
-           taking_off: bool) -> tuple[np.ndarray, int | None]:
-    """Floor spots (n, 3) for drones whose flight begins (taking_off) or ends at `tops`, and the first drone
-    (index) with no safe spot within REACH, or None."""
+           taking_off: bool, margin: float, own: np.ndarray, shared: np.ndarray | None
+           ) -> tuple[np.ndarray, int | None]:
+    """Spots (n, 3) for drones whose flight begins (taking_off) or ends at `tops`, and the first drone (index)
+    with no safe spot, or None. `own` (n, 3) is each drone's named pad (NaN: none); `shared` the pads anyone may
+    take (None: the floor grid)."""
     n = len(tops)
     spots = np.zeros((n, 3))
     placed: list[int] = []
-    for i in np.argsort(tops[:, 2], kind="stable").tolist():
-        for dx, dy in _offsets():
-            spot = np.array([tops[i, 0] + dx, tops[i, 1] + dy, 0.0])
+    free = np.ones(0 if shared is None else len(shared), bool)  # rows of `shared` not in use
+    named = np.all(np.isfinite(own), axis=1)
+    for i in np.lexsort((tops[:, 2], ~named)).tolist():  # named pads first, then lowest first
+        for spot, row in zip(*_candidates(tops[i], own[i], shared, free), strict=True):
             above = np.array([spot[0], spot[1], tops[i, 2]])
             path = [spot, above, tops[i]] if taking_off else [tops[i], above, spot]
-            if not _clear(path, float(obstacle_radius[i]), scene):
+            if not _clear(path, float(obstacle_radius[i]) + margin, scene):
                 continue
             idx = [*placed, i]
             spots[i] = spot
             over = np.column_stack([spots[idx, :2], tops[idx, 2]])
             stages = ((spots[idx], over), (over, tops[idx])) if taking_off else ((tops[idx], over), (over, spots[idx]))
-            if all(stage_separation(a[None], b[None], radii[idx])[1] is None for a, b in stages):
+            if all(stage_separation(a[None], b[None], radii[idx], margin)[1] is None for a, b in stages):
                 placed.append(i)
+                if row >= 0:
+                    free[row] = False
                 break
         else:
             rest = [j for j in range(n) if j not in placed]
@@ -90,27 +140,57 @@ def _place(tops: np.ndarray, radii: np.ndarray, obstacle_radius: np.ndarray, sce
 
 
 def plan_pads(starts: np.ndarray, goals: np.ndarray, radii: np.ndarray, obstacle_radius: np.ndarray,
-              scene: Scene | None) -> Pads:
-    """Pads and landing spots for drones with these starts and goals (n, 3), body radii (n, 3) and obstacle
-    radii (n,)."""
+              scene: Scene | None, margin: float = 0.0, names: Sequence[str] | None = None,
+              given: GivenPads | None = None) -> Pads:
+    """Pads and landing spots for drones with these starts and goals (n, 3), body radii (n, 3), obstacle radii
+    (n,) and names, keeping `margin` m beyond every envelope and obstacle radius; `given` names pads (per drone
+    name, and shared)."""
     starts, goals = np.asarray(starts, float), np.asarray(goals, float)
-    pads, bad_pad = _place(starts, radii, obstacle_radius, scene, taking_off=True)
-    landings, bad_landing = _place(goals, radii, obstacle_radius, scene, taking_off=False)
+    n = len(starts)
+    given = given or GivenPads()
+    names = list(names) if names is not None else [str(i + 1) for i in range(n)]
+    own = np.array([given.by_drone.get(name, np.full(3, np.nan)) for name in names], float).reshape(n, 3)
+    pads, bad_pad = _place(starts, radii, obstacle_radius, scene, True, margin, own, given.shared)
+    landing_pads = None
+    if given.shared is not None:  # a scene that lists its pads lands on them (on any drone's, each once)
+        landing_pads = np.concatenate([given.shared, own[np.all(np.isfinite(own), axis=1)]])
+    landings, bad_landing = _place(goals, radii, obstacle_radius, scene, False, margin, np.full((n, 3), np.nan),
+                                   landing_pads)
     problem = None
+    keep = f"clear of the others and the obstacles (margin {margin:g} m)"
     if bad_pad is not None:
-        problem = (bad_pad, f"no pad within {REACH:g} m of below its start from which it can climb and move to "
-                   "its start clear of the others and the obstacles")
+        if np.all(np.isfinite(own[bad_pad])):
+            at = ", ".join(f"{v:g}" for v in own[bad_pad])
+            problem = (bad_pad, f"its pad ({at}): cannot climb from it and move to its start {keep}")
+        else:
+            where = "no free pad of the scene's" if given.shared is not None else \
+                f"no pad within {REACH:g} m of below its start"
+            problem = (bad_pad, f"{where} from which it can climb and move to its start {keep}")
     elif bad_landing is not None:
-        problem = (bad_landing, f"no landing spot within {REACH:g} m of below its goal clear of the others and "
-                   "the obstacles")
+        where = "no free pad of the scene's" if landing_pads is not None else \
+            f"no landing spot within {REACH:g} m of below its goal"
+        problem = (bad_landing, f"{where} {keep}")
     return Pads(pads, landings, problem)
 
 
-def bundle_pads(bundle: object) -> Pads:
-    """`plan_pads` for a bundle's drones (compiler.bundle.Bundle or anything with the same drone records)."""
+def bundle_margin(bundle: object) -> float:
+    """The margin (m) a bundle was compiled to keep: its manifest's margins.margin (a bundle-like object without a
+    manifest: its `margin` attribute, else 0)."""
+    manifest = getattr(bundle, "manifest", None)
+    if isinstance(manifest, Mapping):
+        margin = (manifest.get("margins") or {}).get("margin", 0.0)
+    else:
+        margin = getattr(bundle, "margin", 0.0)
+    return float(margin) if isinstance(margin, int | float) and np.isfinite(margin) and margin > 0 else 0.0
+
+
+def bundle_pads(bundle: object, given: GivenPads | None = None) -> Pads:
+    """`plan_pads` for a bundle's drones (compiler.bundle.Bundle or anything with the same drone records) with
+    its margin and its scene's pads, and `given` pads from another source on top (they win per drone)."""
     drones = bundle.drones  # type: ignore[attr-defined]
+    scene = getattr(bundle, "scene", None)
     return plan_pads(np.array([d.start for d in drones], float).reshape(-1, 3),
                      np.array([d.goal for d in drones], float).reshape(-1, 3),
                      np.array([d.body_radii for d in drones], float).reshape(-1, 3),
                      np.array([d.obstacle_radius for d in drones], float),
-                     getattr(bundle, "scene", None))
+                     scene, bundle_margin(bundle), [d.name for d in drones], scene_pads(scene).merged(given))

@@ -5,9 +5,10 @@ that height, and after the trajectories descends straight down from its goal to 
 stages every drone flies the firmware's rest-to-rest profile over the same duration (a drone that does not move
 holds still), so the relative motion of any two drones is a straight segment traversed monotonically: its
 smallest ellipsoid-normalised distance is the distance of that segment from the origin, scaled by the pair's
-separation radii (`mapf.validate.separation_radii`) — exact, whatever the profile. (Staggering vertical moves in
-time cannot help: two vertical columns are as far apart at every height as at their closest, so two drones
-whose columns are too close — one pad for two, a drone landing onto another — are unsafe in any order.)
+separation radii (`mapf.validate.separation_radii`) grown by the bundle's margin — exact, whatever the profile.
+(Staggering vertical moves in time cannot help: two vertical columns are as far apart at every height as at
+their closest, so two drones whose columns are too close — one pad for two, a drone landing onto another — are
+unsafe in any order.)
 """
 
 from __future__ import annotations
@@ -33,14 +34,16 @@ class Conflict:
     separation: float
 
 
-def stage_separation(frm: np.ndarray, to: np.ndarray, radii: np.ndarray) -> tuple[float, Conflict | None]:
+def stage_separation(frm: np.ndarray, to: np.ndarray, radii: np.ndarray, grow: float = 0.0
+                     ) -> tuple[float, Conflict | None]:
     """Smallest normalised separation over stages where each drone moves straight from frm[s, i] to to[s, i]
-    (s, n, 3) on one shared monotone profile; the worst pair as a Conflict if it is below 1 − SEP_TOL."""
+    (s, n, 3) on one shared monotone profile, every pair's envelope grown by `grow` m (the compile's margin, as
+    `compiler.verify` grows it); the worst pair as a Conflict if it is below 1 − SEP_TOL."""
     n = frm.shape[1]
     if n < 2:
         return float("inf"), None
     ii, jj = np.triu_indices(n, 1)
-    c = separation_radii(radii[ii], radii[jj])  # (p, 3)
+    c = separation_radii(radii[ii], radii[jj]) + grow  # (p, 3)
     r0 = (frm[:, ii] - frm[:, jj]) / c  # (s, p, 3): relative position at the stage's start, scaled
     r1 = (to[:, ii] - to[:, jj]) / c
     d = r1 - r0

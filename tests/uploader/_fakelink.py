@@ -64,6 +64,7 @@ class FakeBundle:
     drones: tuple[FakePlan, ...]
     duration: float
     scene: Scene | None = None
+    margin: float = 0.0  # m the take-off and landing keep beyond every envelope (a bundle's margins.margin)
 
     @classmethod
     def line(cls, n: int, move: float = 0.2, duration: float = 0.3, height: float = 0.5) -> FakeBundle:
@@ -71,12 +72,12 @@ class FakeBundle:
         return cls.moves(starts, starts + np.array([move, 0.0, 0.0]), duration)
 
     @classmethod
-    def moves(cls, starts: np.ndarray, goals: np.ndarray, duration: float = 0.3, scene: Scene | None = None
-              ) -> FakeBundle:
+    def moves(cls, starts: np.ndarray, goals: np.ndarray, duration: float = 0.3, scene: Scene | None = None,
+              margin: float = 0.0) -> FakeBundle:
         """Drone i flies straight from starts[i] to goals[i] in `duration` s."""
         plans = [FakePlan(str(i + 1), np.asarray(a, float), rest_to_rest(a, b, duration))
                  for i, (a, b) in enumerate(zip(starts, goals, strict=True))]
-        return cls(tuple(plans), duration, scene)
+        return cls(tuple(plans), duration, scene, margin)
 
 
 @dataclass
