@@ -1,13 +1,19 @@
 """How well a swarm flew: per drone tracking error, path deviation, arrival, clearance; per run separation.
 
-The evaluation window is flight time [0, duration] (the synchronised start to the end of the plan); the flown
-tracks are compared with their intent at the logged instants and resampled on a common grid for separation.
+Tracking (error, path deviation, arrival) is judged over flight time [0, duration] (the synchronised start to the
+end of the plan), against the intent at the logged instants. Safety is judged over the whole flight as logged,
+motors on to motors off — take-off, move to start, trajectory, move to the landing spots, landing: separation
+between every pair everywhere (the tracks resampled on a common grid), and clearance everywhere except one
+surface in one place: inside the column above a drone's own pad or landing spot (within PAD_COLUMN m of it
+horizontally) the arena's floor is not an obstacle to that drone, since it sits there and the scene's floor
+lies inside its obstacle sphere (or below the arena's lower bound); boxes, side walls and the ceiling count
+there too.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,6 +42,9 @@ ARRIVAL_HOLD = 0.5
 #: the 0.24 m horizontal radius) and clearance (m; a plan may touch the limit exactly, quantised to 1 mm).
 SEPARATION_TOL = 5e-3
 CLEARANCE_TOL = 1e-3
+#: Horizontal reach (m) of the column above a pad in which the floor is not an obstacle: a landing may end a
+#: few cm off its spot (tracking error), well under a body's width.
+PAD_COLUMN = 0.15
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,6 +83,8 @@ class Mission:
     goal: np.ndarray
     body_radii: np.ndarray
     obstacle_radius: float
+    #: (k, 3) its pad and landing spot; empty: its first and last logged positions
+    pads: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 @dataclass(frozen=True)
@@ -112,10 +123,11 @@ class Approach:
     time: float
     distance: float
     contact: float  # m: the distance at which they touch (a pair's summed radii along that line; 0 for a box)
+    stage: str = ""  # the stage of the flight it happened in (take-off, trajectory, landing, …)
 
     def to_json(self) -> dict[str, object]:
         return {"what": self.what, "time": _num(self.time), "distance": _num(self.distance),
-                "contact": _num(self.contact)}
+                "contact": _num(self.contact), "stage": self.stage}
 
 
 @dataclass(frozen=True)
@@ -189,13 +201,43 @@ def settle_time(flight: Flight, goal: np.ndarray, until: float, radius: float = 
     return float(t[last_far[-1] + 1]) if len(last_far) else float(t[0])
 
 
+def stage_at(t: float, timeline: Mapping[str, float] | None, duration: float) -> str:
+    """The stage of the flight at time t: the last one of the run's timeline (stage → s it began) begun by then,
+    or without a timeline, before, on or after the trajectory."""
+    if timeline:
+        begun = [(float(v), k) for k, v in timeline.items() if float(v) <= t + 1e-9]
+        return max(begun)[1] if begun else "before take-off"
+    if t < 0:
+        return "before the start (take-off, move to start)"
+    return "trajectory" if t <= duration else "after the trajectory (landing)"
+
+
+def clearance_flown(scene: Scene, points: np.ndarray, radius: float, pads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gap (m) of an obstacle sphere of `radius` at each point (T, 3) to the nearest box or arena wall, the floor
+    left out inside the columns above `pads` (k, 3) (module docstring); and which points those are (T,)."""
+    pts = np.asarray(points, dtype=float)
+    walls = np.concatenate([pts - scene.arena.lo, scene.arena.hi - pts], axis=1)  # (T, 6): x, y, z lo, then hi
+    on_pad = np.zeros(len(pts), bool)
+    if len(pads):
+        reach = np.linalg.norm(pts[:, None, :2] - np.asarray(pads, float)[None, :, :2], axis=2).min(axis=1)
+        on_pad = reach <= PAD_COLUMN
+        walls[on_pad, 2] = np.inf
+    gap = walls.min(axis=1)
+    if scene.obstacles:
+        d = np.maximum(np.maximum(scene.obstacle_lo - pts[:, None], pts[:, None] - scene.obstacle_hi), 0.0)
+        gap = np.minimum(gap, np.linalg.norm(d, axis=-1).min(axis=1))
+    return gap - radius, on_pad
+
+
 def evaluate_flights(
     flights: Sequence[Flight], missions: Sequence[Mission], scene: Scene | None, duration: float,
-    arrival_hold: float = ARRIVAL_HOLD, uncertainty: float = 0.0,
+    arrival_hold: float = ARRIVAL_HOLD, uncertainty: float = 0.0, timeline: Mapping[str, float] | None = None,
 ) -> RunMetrics:
-    """Compare each flight with its mission over [0, duration]; flights and missions are matched by name.
-    A drone's settle time counts if it stays at its goal until `arrival_hold` s after the end; `uncertainty` (m)
-    is how far a logged position may be from the truth (RunMetrics says how it enters the safety judgement).
+    """Compare each flight with its mission: tracking over [0, duration], safety over the whole log (module
+    docstring); flights and missions are matched by name. A drone's settle time counts if it stays at its goal
+    until `arrival_hold` s after the end; `uncertainty` (m) is how far a logged position may be from the truth
+    (RunMetrics says how it enters the safety judgement); `timeline` (stage → s it began) names the stage of
+    each closest approach.
 
     Clearance is the compiler's: gap between a drone's obstacle sphere and the nearest box or arena wall (m)."""
     if not uncertainty >= 0:
@@ -218,12 +260,14 @@ def evaluate_flights(
         else:
             accel = peak_acceleration(t, np.gradient(p, t, axis=0)) if len(t) > 1 else 0.0
         clearance = float("inf")
-        if scene is not None and len(p):
-            gaps = scene.clearance(p) - m.obstacle_radius
+        if scene is not None:
+            pads = m.pads if len(m.pads) else f.position[[0, -1]]
+            gaps, on_pad = clearance_flown(scene, f.position, m.obstacle_radius, pads)
             k = int(np.argmin(gaps))
             clearance = float(gaps[k])
             if obstacle is None or clearance < obstacle.distance:
-                obstacle = Approach(f"{m.name} and {_nearest_surface(scene, p[k])}", float(t[k]), clearance, 0.0)
+                what = f"{m.name} and {_nearest_surface(scene, f.position[k], floor=not on_pad[k])}"
+                obstacle = Approach(what, float(f.t[k]), clearance, 0.0, stage_at(float(f.t[k]), timeline, duration))
         drones.append(
             DroneMetrics(
                 name=m.name,
@@ -236,7 +280,9 @@ def evaluate_flights(
                 hover=hover_stats(p) if still else None,
             )
         )
-    grid = np.append(np.arange(0.0, duration, GRID_DT), duration)
+    first = min(min(float(by_name[m.name].t[0]) for m in missions), 0.0)
+    last = max(max(float(by_name[m.name].t[-1]) for m in missions), duration)
+    grid = np.append(np.arange(first, last, GRID_DT), last)
     positions = np.stack([by_name[m.name].at(grid) for m in missions])
     radii = np.array([m.body_radii for m in missions])
     sep: Separation = min_separation(grid, positions, radii)
@@ -247,7 +293,8 @@ def evaluate_flights(
         pair = (missions[i].name, missions[j].name)
         k = int(np.argmin(np.abs(grid - sep.time)))
         apart = float(np.linalg.norm(positions[i, k] - positions[j, k]))
-        closest = Approach(f"{pair[0]} and {pair[1]}", sep.time, apart, apart / sep.value if sep.value > 0 else 0.0)
+        closest = Approach(f"{pair[0]} and {pair[1]}", sep.time, apart, apart / sep.value if sep.value > 0 else 0.0,
+                           stage_at(sep.time, timeline, duration))
     return RunMetrics(
         drones=tuple(drones),
         tracking=error_stats(np.concatenate(pooled) if pooled else np.zeros(0)),
@@ -263,9 +310,12 @@ def evaluate_flights(
     )
 
 
-def _nearest_surface(scene: Scene, point: np.ndarray) -> str:
-    """Which box (numbered from 1 in the scene's order, with its corners) or arena wall is nearest a point."""
+def _nearest_surface(scene: Scene, point: np.ndarray, floor: bool = True) -> str:
+    """Which box (numbered from 1 in the scene's order, with its corners) or arena wall (the floor, the z min
+    wall, left out without `floor`) is nearest a point."""
     walls = np.concatenate([point - scene.arena.lo, scene.arena.hi - point])
+    if not floor:
+        walls[2] = np.inf
     wall = int(np.argmin(walls))
     to_wall = float(walls[wall])
     if scene.obstacles:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -103,10 +104,37 @@ class Run:
         trajectories (default: by bundle mode); `uncertainty` (m) as in `evaluate_flights`."""
         flights = self.truth if truth else self.flights
         logged = {f.name for f in flights}
-        ms = tuple(m for m in missions(self.bundle, reference or default_reference(self.bundle)) if m.name in logged)
+        pads = self.pads
+        ms = tuple(dataclasses.replace(m, pads=pads.get(m.name, m.pads))
+                   for m in missions(self.bundle, reference or default_reference(self.bundle)) if m.name in logged)
         if not ms:
             raise InputError(f"no drone of the bundle has a {'truth' if truth else 'flight'} log", str(self.path))
-        return evaluate_flights(flights, ms, self.bundle.scene, self.flown_duration, uncertainty=uncertainty)
+        return evaluate_flights(flights, ms, self.bundle.scene, self.flown_duration, uncertainty=uncertainty,
+                                timeline=self.timeline)
+
+    @property
+    def pads(self) -> dict[str, np.ndarray]:
+        """Per drone (run.json) where it sat before take-off and its landing spot, (k, 3); drones whose record
+        names neither are left out (their first and last logged positions stand in)."""
+        where = str(self.path / "run.json")
+        out = {}
+        for d in self.meta["drones"]:
+            spots = [d[key] for key in ("pad", "landing") if d.get(key) is not None]
+            try:
+                arr = np.array(spots, dtype=float).reshape(-1, 3)
+            except (TypeError, ValueError):
+                raise InputError(f"drone {d['name']}: pad and landing: expected [x, y, z] or null", where) from None
+            if len(arr):
+                out[d["name"]] = arr
+        return out
+
+    @property
+    def timeline(self) -> dict[str, float]:
+        """When each stage of the flight began (run.json "timeline", s since the synchronised start)."""
+        line = self.meta.get("timeline") or {}
+        if not isinstance(line, dict) or not all(isinstance(v, int | float) for v in line.values()):
+            raise InputError("timeline: expected {stage: seconds}", str(self.path / "run.json"))
+        return {str(k): float(v) for k, v in line.items()}
 
     @property
     def flown_duration(self) -> float:

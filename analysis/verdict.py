@@ -32,7 +32,7 @@ class Crossing:
 
     def describe(self) -> str:
         a = self.approach
-        where = f"{self.source}: {a.what} at t = {a.time:.2f} s"
+        where = f"{self.source}: {a.what} at t = {a.time:.2f} s{f' ({a.stage})' if a.stage else ''}"
         if self.kind == "separation":
             text = (f"{where}, {a.distance:.3f} m apart (bodies touch at {a.contact:.3f} m along that line; "
                     f"separation {self.value:.2f})")

@@ -42,6 +42,10 @@ logger = logging.getLogger(__name__)
 #: Per-drone outcomes in RunResult and run.json.
 OK, DRY_RUN, REFUSED, FAILED, LANDED, INTERRUPTED = "ok", "dry-run", "refused", "failed", "landed early", "interrupted"
 PENDING = "pending"  # in the run.json written while the run is under way
+#: The stages of a flight in the order they can come (RunResult.timeline; `analysis` names moments by them).
+TAKE_OFF, MOVE_TO_START, TRAJECTORY = "take-off", "move to start", "trajectory"
+TO_LANDING_SPOTS, BACK_ABOVE_PADS, LANDING, DOWN = ("move to the landing spots", "move back above the pads",
+                                                    "landing", "down")
 
 _FORMATS = {"poly4d": HighLevelCommander.TRAJECTORY_TYPE_POLY4D,
             "compressed": HighLevelCommander.TRAJECTORY_TYPE_POLY4D_COMPRESSED}
@@ -176,6 +180,8 @@ class DroneResult:
     outcome: str
     reason: str | None = None
     log: str | None = None
+    pad: tuple[float, float, float] | None = None  # where it sat before take-off (measured at the preflight)
+    landing: tuple[float, float, float] | None = None  # the landing spot it was given
 
 
 @dataclass(frozen=True)
@@ -191,6 +197,8 @@ class RunResult:
     started_at: float | None = None
     run_dir: str | None = None
     aborted_at: float | None = None  # s since the planned synchronised start when a failure or Ctrl-C cut the flight
+    #: when each stage of the flight began (take-off, move to start, trajectory, …, down), s since that start
+    timeline: Mapping[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """The `mapfly go --json` record."""
@@ -257,6 +265,7 @@ class Flight:
         self.margin = bundle_margin(bundle)  # m kept beyond every envelope in take-off and landing, as compiled
         self.pads: Pads = bundle_pads(bundle, pads)  # where each drone sits before take-off and lands
         self._sat_on: np.ndarray | None = None  # (n, 3) where the drones sat at the preflight
+        self._timeline: dict[str, float] = {}  # stage → PC monotonic s it began (its first time)
 
     def __enter__(self) -> Flight:
         return self
@@ -422,6 +431,7 @@ class Flight:
         for d in self.drones:
             self._link(d).hl.takeoff(float(d.plan.start[2]), t_up, group_mask=0, yaw=0.0)
         now = time.monotonic()  # the timeline runs from when the take-off went out
+        self._mark(TAKE_OFF, now)
         up_end = now + t_up + opts.settle
         move_end = up_end + t_move + opts.settle
         self._moves = (up_end, t_move)
@@ -440,6 +450,7 @@ class Flight:
         if self._moves is None or self.t0 is None:
             raise RuntimeError("take off first")
         _, t_move = self._moves
+        self._mark(MOVE_TO_START)
         for d in self.drones:
             x, y, z = (float(v) for v in d.plan.start[:3])
             self._link(d).hl.go_to(x, y, z, 0.0, t_move, group_mask=0)
@@ -460,6 +471,7 @@ class Flight:
         for d in self.drones:
             d.instant_before = self._link(d).start_instant
         self.phase = Phase.FLYING
+        self._mark(TRAJECTORY, self.t0)
         times = send_start([self._link(d).hl for d in self.drones], self.t0, opts.start_mode, opts.trajectory_id,
                            opts.group)
         for d, t in zip(self.drones, times, strict=True):
@@ -553,6 +565,7 @@ class Flight:
         if not moves:
             return
         reach = max(float(np.linalg.norm(spot[:2] - np.asarray(d.plan.goal[:2], float))) for d, spot in moves)
+        self._mark(TO_LANDING_SPOTS)
         t_move = max(self.options.min_motion, reach / self.options.move_speed)
         for d, spot in moves:
             self._link(d).hl.go_to(float(spot[0]), float(spot[1]), float(d.plan.goal[2]), 0.0, t_move, group_mask=0)
@@ -573,6 +586,7 @@ class Flight:
         if reach < LEAVE_M:
             return
         t_move = max(self.options.min_motion, reach / self.options.move_speed)
+        self._mark(BACK_ABOVE_PADS)
         for d, x, y, z, _ in targets:
             try:
                 self._link(d).hl.go_to(x, y, z, 0.0, t_move, group_mask=0)
@@ -654,12 +668,15 @@ class Flight:
         # a drone that passed its own checks when another was refused says so, rather than nothing
         passed = "passed its own checks; nobody took off because another drone was refused" if stage == "preflight" \
             else None
-        drones = tuple(DroneResult(d.name, d.uri, d.outcome or default, d.reason or (passed if d.outcome is None
-                                                                                        else None),
-                                   d.log.path.name if d.log is not None else None) for d in self.drones)
+        sat = self._sat_on if self._sat_on is not None else self.pads.pads
+        drones = tuple(DroneResult(d.name, d.uri, d.outcome or default,
+                                   d.reason or (passed if d.outcome is None else None),
+                                   d.log.path.name if d.log is not None else None, _xyz(pad), _xyz(spot))
+                       for d, pad, spot in zip(self.drones, sat, self.pads.landings, strict=True))
+        timeline = {} if self.t0 is None else {k: round(v - self.t0, 4) for k, v in self._timeline.items()}
         ok = stage == "done" and all(r.outcome in (OK, DRY_RUN) for r in drones)
         return RunResult(ok, stage, reason, drones, self.start_skew_ms, self.skew_source, self.started_at,
-                         str(self.run.path) if self.run is not None else None, self.aborted_at)
+                         str(self.run.path) if self.run is not None else None, self.aborted_at, timeline)
 
     # helpers --------------------------------------------------------------------------------------------------------
     def _t0(self) -> float:
@@ -750,6 +767,7 @@ class Flight:
         """Land the drones and check each is down; one that is still up (and still heard from) gets the land
         command once more, a lost packet being the likely cause. Returns why each drone still up is."""
         pending = list(drones)
+        self._mark(LANDING)
         for _attempt in range(2):
             _pause(self._send_land(pending) + self.options.settle)
             pending = [d for d in pending if d.link is not None and not _height(d.link) < _LANDED_Z]
@@ -778,6 +796,12 @@ class Flight:
     def _stop_all(self) -> None:
         for d in self.drones:
             _stop(d)
+        if self.phase.airborne:
+            self._mark(DOWN)
+
+    def _mark(self, stage: str, at: float | None = None) -> None:
+        """Note when a stage of the flight began (its first time only)."""
+        self._timeline.setdefault(stage, time.monotonic() if at is None else at)
 
 
 def _stop(d: _Drone) -> None:
@@ -795,6 +819,12 @@ def _close(link: DroneLink) -> None:
         link.close()
     except Exception:
         logger.exception("%s: closing the link failed", link.uri)
+
+
+def _xyz(p: np.ndarray) -> tuple[float, float, float] | None:
+    """A position for run.json (mm), or None when unknown."""
+    x, y, z = (round(float(v), 3) for v in p[:3])
+    return (x, y, z) if np.all(np.isfinite([x, y, z])) else None
 
 
 def _height(link: DroneLink) -> float:

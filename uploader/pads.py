@@ -178,10 +178,12 @@ def bundle_margin(bundle: object) -> float:
     manifest: its `margin` attribute, else 0)."""
     manifest = getattr(bundle, "manifest", None)
     if isinstance(manifest, Mapping):
-        margin = (manifest.get("margins") or {}).get("margin", 0.0)
+        margins = manifest.get("margins")
+        margin = margins.get("margin", 0.0) if isinstance(margins, Mapping) else 0.0
     else:
         margin = getattr(bundle, "margin", 0.0)
-    return float(margin) if isinstance(margin, int | float) and np.isfinite(margin) and margin > 0 else 0.0
+    ok = isinstance(margin, int | float) and not isinstance(margin, bool) and np.isfinite(margin) and margin > 0
+    return float(margin) if ok else 0.0
 
 
 def bundle_pads(bundle: object, given: GivenPads | None = None) -> Pads:

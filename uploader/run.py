@@ -84,8 +84,8 @@ def record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
     run.write_run({
         "bundle_sha256": bundle.sha256,
         "mode": bundle.manifest.get("mode"),
-        "drones": [{"name": d.name, "uri": d.uri, "outcome": d.outcome, "log": d.log, "reason": d.reason}
-                   for d in result.drones],
+        "drones": [{"name": d.name, "uri": d.uri, "outcome": d.outcome, "log": d.log, "reason": d.reason,
+                    "pad": d.pad and list(d.pad), "landing": d.landing and list(d.landing)} for d in result.drones],
         "started_at": result.started_at,
         "start_skew_ms": result.start_skew_ms,
         "skew_source": result.skew_source,
@@ -93,6 +93,7 @@ def record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
         "stage": result.stage,
         "reason": result.reason,
         "aborted_at": result.aborted_at,
+        "timeline": dict(result.timeline),
         "log_time": "drone log timestamp mapped to the PC monotonic clock; t = 0 at the planned synchronised start",
     })
 

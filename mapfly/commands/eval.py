@@ -33,13 +33,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         description="Compare each drone's logged flight with what it was meant to fly, over flight time\n"
         "[0, duration] (t = 0 at the synchronised start). AVG = mean distance, MSE = mean squared distance, max =\n"
         "worst sample (the seed's definitions). Also: time-free deviation from the scheduled path, arrival error\n"
-        "at the goal, minimum inter-drone separation (ellipsoid-normalised, 1.0 = bodies touching), minimum\n"
-        "clearance (obstacle sphere to nearest box or wall, m; < 0 = inside), hover statistics of still drones,\n"
-        "and over several runs the best and worst flights. Measured on the logged (estimated) positions and,\n"
+        "at the goal, and over the whole flight from motors on to motors off (take-off, move to start,\n"
+        "trajectory, landing): minimum inter-drone separation (ellipsoid-normalised, 1.0 = bodies touching) and\n"
+        "minimum clearance (obstacle sphere to nearest box or wall, m; < 0 = inside; the floor does not count\n"
+        "within 0.15 m of above the drone's own pad or landing spot, where it sits), hover statistics of still\n"
+        "drones, and over several runs the best and worst flights. Measured on the logged (estimated) positions and,\n"
         "for a simulated run, also on the true positions (RUN/truth/). The verdict is the truth's when there is\n"
         "one; otherwise the estimate's, counting a crossing only if it holds with every drone --uncertainty m\n"
         "further from the other (bodies and obstacle spheres shrunk by it), so estimate noise alone is not UNSAFE.\n"
-        "An UNSAFE verdict names the pair or box, the moment, the distance in metres and the source.",
+        "An UNSAFE verdict names the pair or box, the moment and the stage of the flight, the distance in metres\n"
+        "and the source.",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -74,7 +77,8 @@ _LEGEND = {
 
 def _title(label: str, m: RunMetrics, run: dict[str, object], safe: bool) -> str:
     """The run's headline: tracking, which pair came closest and when, clearance, and whether the flight was cut."""
-    pair = (f" ({m.separation_pair[0]}, {m.separation_pair[1]} at t = {_fmt(m.separation_time, 1)} s)"
+    stage = f", {m.closest_pair.stage}" if m.closest_pair is not None and m.closest_pair.stage else ""
+    pair = (f" ({m.separation_pair[0]}, {m.separation_pair[1]} at t = {_fmt(m.separation_time, 1)} s{stage})"
             if m.separation_pair and m.separation_time is not None else "")
     cut = run.get("aborted_at")
     ended = (f", cut at t = {_fmt(float(cut), 1)} s ({run.get('reason') or run.get('outcome')})"

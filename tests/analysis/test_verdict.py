@@ -73,7 +73,7 @@ def test_estimate_crossing_alone_is_not_unsafe_when_the_truth_kept_apart(tmp_pat
     assert main(["eval", str(run)]) == 0
     out = " ".join(capsys.readouterr().out.split())
     assert "SAFE (judged on the simulator's true positions)" in out
-    assert "estimate: 1 and 2 at t = 2.50 s, 0.100 m apart (bodies touch at 0.400 m" in out
+    assert "estimate: 1 and 2 at t = 2.50 s (trajectory), 0.100 m apart (bodies touch at 0.400 m" in out
     assert "not counted: the truth did not cross" in out
 
 
@@ -90,7 +90,7 @@ def test_truth_crossing_is_unsafe_and_named(tmp_path: Path, bundle_dir: Path,
     assert main(["eval", str(run)]) == 1
     out = " ".join(capsys.readouterr().out.split())
     assert "UNSAFE (judged on the simulator's true positions)" in out
-    assert "truth: 1 and 2 at t = 2.50 s, 0.200 m apart" in out
+    assert "truth: 1 and 2 at t = 2.50 s (trajectory), 0.200 m apart" in out
 
 
 def test_without_truth_the_estimate_counts_beyond_its_uncertainty(tmp_path: Path, bundle_dir: Path,
@@ -132,8 +132,8 @@ def test_a_clearance_crossing_names_the_box_the_moment_and_the_depth() -> None:
     assert flown.min_clearance == pytest.approx(0.7 - 0.6 - 0.15)
     verdict = judge(flown, None)
     assert not verdict.safe
-    assert "estimate: A and box 1 ((1, -1, 0)–(2, 1, 0.6)) at t = 3.00 s, obstacle sphere 0.050 m inside" in \
-        verdict.lines()[1]
+    assert ("estimate: A and box 1 ((1, -1, 0)–(2, 1, 0.6)) at t = 3.00 s (trajectory), obstacle sphere 0.050 m "
+            "inside") in verdict.lines()[1]
 
 
 def test_the_picture_marks_the_judged_close_approach(tmp_path: Path, bundle_dir: Path) -> None:
