@@ -23,7 +23,7 @@ from compiler import csvio
 from compiler.pipeline import CompileResult, DroneResult
 from compiler.trajectory import MEMORY_BYTES, Trajectory
 from mapf.errors import InputError, MapflyError
-from mapf.model import Box, Scene
+from mapf.model import Box, Pad, Scene
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
@@ -89,6 +89,8 @@ def manifest_of(result: CompileResult) -> dict:
         "limits": {"vmax": result.limits.vmax, "amax": result.limits.amax},
         "arena": None if scene is None else {"lo": scene.arena.lo.tolist(), "hi": scene.arena.hi.tolist()},
         "obstacles": [] if scene is None else [{"lo": b.lo.tolist(), "hi": b.hi.tolist()} for b in scene.obstacles],
+        **({"pads": [{"at": p.position.tolist(), "drone": p.drone} for p in scene.pads]}
+           if scene is not None and scene.pads else {}),
         "tube": result.tube,
         "margins": {
             "margin": float(v.margin),
@@ -299,4 +301,15 @@ def _scene(man: dict, where: str) -> Scene | None:
         raise InputError(f"arena/obstacles: expected {{'lo': [x, y, z], 'hi': [x, y, z]}} ({exc})", where) from None
     except MapflyError as exc:
         raise InputError(f"arena/obstacles: {exc}", where) from None
-    return Scene(arena, boxes)
+    return Scene(arena, boxes, "", _pads(man.get("pads", []), where))
+
+
+def _pads(pads: object, where: str) -> tuple[Pad, ...]:
+    """The scene's pads: [{"at": [x, y, z], "drone": name or null}, …] (older bundles name none)."""
+    if not isinstance(pads, list) or not all(isinstance(p, dict) and set(p) == {"at", "drone"} and
+                                             (p["drone"] is None or isinstance(p["drone"], str)) for p in pads):
+        raise InputError('pads: expected [{"at": [x, y, z], "drone": name or null}, ...]', where)
+    try:
+        return tuple(Pad(p["at"], p["drone"]) for p in pads)
+    except MapflyError as exc:
+        raise InputError(f"pads: {exc}", where) from None

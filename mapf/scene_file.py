@@ -11,9 +11,14 @@ roadmap:                                     # exactly one of:
 limits: {vmax: 1.0, amax: 2.0}               # optional
 defaults: {speed: 0.5, body: crazyflie | {radius: r} | {ellipsoid: [rx, ry, rz]}, obstacle_radius: 0.15,
            margin: 0.03}
-agents: [{name: cf1, start: 0 | [x, y, z] | {near: [x, y, z]}, goal: ..., speed?, body?, obstacle_radius?, uri?}]
+agents: [{name: cf1, start: 0 | [x, y, z] | {near: [x, y, z]}, goal: ..., speed?, body?, obstacle_radius?, uri?,
+          pad?: [x, y] | [x, y, z]}]         # pad: where it takes off (z = 0 unless given); needs an arena
 agents_file: agents.kruR                     # instead of agents: boOX kruhobots on this roadmap
+pads: [[x, y], [x, y, z], ...]               # optional, with an arena: the pads drones take off from and land on
 ```
+Pads (`pad:` of an agent, the `pads:` list; `uploader.pads` flies from and to them) lie inside the arena's
+footprint, below its top, outside every obstacle, and no two so close that two drones on them would touch (the
+widest agent's body, plus the margin): two drones never share a pad.
 Without defaults an agent is a Crazyflie (mapf.model.CRAZYFLIE_BODY) at DEFAULT_SPEED (0.5 m/s); its obstacle
 radius is its own, else the defaults', else a sphere body's radius (CRAZYFLIE_OBSTACLE_RADIUS for an ellipsoid).
 `margin` (m, default DEFAULT_MARGIN) is kept beyond every pair's envelope and every obstacle radius by the plan
@@ -30,6 +35,7 @@ Every error names the file and the line (from the YAML node marks) and what was 
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import os
@@ -55,10 +61,12 @@ from mapf.model import (
     Body,
     Box,
     Limits,
+    Pad,
     Problem,
     Roadmap,
     Scene,
 )
+from mapf.validate import separation_radii
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -208,6 +216,7 @@ class _AgentSpec:
     body: Body
     obstacle_radius: float
     uri: str | None
+    pad: Node | None = None
 
 
 def _margin(ctx: _Ctx, node: Node | None) -> float:
@@ -241,7 +250,7 @@ def _obstacle_radius_for(body: Body) -> float:
 
 def _agent_specs(ctx: _Ctx, node: Node, defaults: tuple[float, Body, float | None]) -> list[_AgentSpec]:
     speed0, body0, orad0 = defaults
-    keys = {"name", "start", "goal", "speed", "body", "obstacle_radius", "uri"}
+    keys = {"name", "start", "goal", "speed", "body", "obstacle_radius", "uri", "pad"}
     out = []
     for k, item in enumerate(_list(ctx, node, "agents")):
         what = f"agent {k + 1}"
@@ -259,7 +268,7 @@ def _agent_specs(ctx: _Ctx, node: Node, defaults: tuple[float, Body, float | Non
         if uri is not None and not _URI.match(uri):
             raise ctx.error(m["uri"], f"agent {name} uri: expected a cflib URI (radio://, usb://, udp://, prrt:// or "
                             f"tcp://…), got {uri!r}")
-        out.append(_AgentSpec(item, name, m["start"], m["goal"], speed, body, orad, uri))
+        out.append(_AgentSpec(item, name, m["start"], m["goal"], speed, body, orad, uri, m.get("pad")))
     return out
 
 
@@ -395,6 +404,41 @@ def _check_clear(ctx: _Ctx, scene: Scene | None, roadmap: Roadmap, agents: list[
                                 f"{a.obstacle_radius} m{plus} of an obstacle or outside the arena")
 
 
+def _pads(ctx: _Ctx, scene: Scene | None, listed: Node | None, specs: list[_AgentSpec], widest: np.ndarray,
+          margin: float) -> tuple[Pad, ...]:
+    """The scene's pads: each agent's `pad:` then the `pads:` list, checked (module docstring)."""
+    nodes = [(s.pad, s.name) for s in specs if s.pad is not None]
+    nodes += [(n, None) for n in (_list(ctx, listed, "pads") if listed is not None else [])]
+    if not nodes:
+        return ()
+    if scene is None:
+        raise ctx.error(nodes[0][0], "pad: needs the scene's 'arena'")
+    reach = separation_radii(widest, widest) + margin
+    pads: list[tuple[Node, Pad]] = []
+    for node, drone in nodes:
+        what = f"agent {drone} pad" if drone is not None else "pads entry"
+        items = _list(ctx, node, what)
+        if len(items) not in (2, 3):
+            raise ctx.error(node, f"{what}: expected [x, y] or [x, y, z], got {len(items)} items")
+        xyz = np.array([*(_number(ctx, x, what) for x in items), 0.0][:3])
+        lo, hi = scene.arena.lo, scene.arena.hi
+        if np.any(xyz[:2] < lo[:2]) or np.any(xyz[:2] > hi[:2]) or xyz[2] >= hi[2]:
+            raise ctx.error(node, f"{what} {xyz.tolist()}: outside the arena's footprint (or above its top)")
+        for k, box in enumerate(scene.obstacles):
+            if np.all(xyz >= box.lo) and np.all(xyz <= box.hi):
+                raise ctx.error(node, f"{what} {xyz.tolist()}: inside obstacle {k + 1} ({box.lo.tolist()}.."
+                                f"{box.hi.tolist()})")
+        for other_node, other in pads:
+            gap = float(np.linalg.norm((xyz - other.position) / reach))
+            if gap < 1:
+                whose = f"agent {other.drone}'s pad" if other.drone is not None else "the pads entry"
+                raise ctx.error(node, f"{what} {xyz.tolist()}: {np.linalg.norm(xyz - other.position):.3g} m from "
+                                f"{whose} on line {other_node.start_mark.line + 1}; two drones cannot share a pad "
+                                f"(bodies on them would touch, margin {margin:g} m)")
+        pads.append((node, Pad(xyz, drone)))
+    return tuple(p for _, p in pads)
+
+
 def _warn_fast(ctx: _Ctx, agents: list[tuple[Node, Agent]], limits: Limits | None) -> None:
     """Warn (once, at the first such agent's line) when agents are faster than the vmax their flight will keep."""
     vmax = (limits or Limits()).vmax
@@ -418,7 +462,7 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
                          mark.line + 1 if mark is not None else None) from None
     if root is None:
         raise InputError("empty scene file: expected a mapping with 'roadmap' and 'agents'", file, 1)
-    keys = {"name", "arena", "obstacles", "roadmap", "limits", "defaults", "agents", "agents_file"}
+    keys = {"name", "arena", "obstacles", "roadmap", "limits", "defaults", "agents", "agents_file", "pads"}
     m = _mapping(ctx, root, "scene", keys, {"roadmap"})
     name = _string(ctx, m["name"], "name") if "name" in m else Path(file).stem
     obstacles = tuple(_box(ctx, b, f"obstacle {k + 1}") for k, b in enumerate(_list(ctx, m["obstacles"], "obstacles"))
@@ -446,7 +490,9 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
         text, path = _read_named(ctx, m["agents_file"], "agents_file")
         agents = parse_agents(text, roadmap, str(path))
         _check_clear(ctx, scene, roadmap, [(m["agents_file"], a) for a in agents], m["roadmap"])
-        return Problem(roadmap, agents, scene, limits)
+        widest = np.max([a.body.radii for a in agents], axis=0) if agents else np.ones(3)
+        pads = _pads(ctx, scene, m.get("pads"), [], widest, 0.0)
+        return Problem(roadmap, agents, scene and dataclasses.replace(scene, pads=pads), limits)
     built: list[tuple[Node, Agent]] = []
     taken = {"start": np.zeros(roadmap.n_vertices, bool), "goal": np.zeros(roadmap.n_vertices, bool)}
     linked = np.bincount(roadmap.edges.ravel(), minlength=roadmap.n_vertices) > 0
@@ -468,8 +514,9 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
         names[a.name] = node
     _unique_ends(ctx, built)
     _check_clear(ctx, scene, roadmap, built, m["roadmap"], margin)
+    pads = _pads(ctx, scene, m.get("pads"), specs, widest, margin)
     _warn_fast(ctx, built, limits)
-    return Problem(roadmap, tuple(a for _, a in built), scene, limits, margin)
+    return Problem(roadmap, tuple(a for _, a in built), scene and dataclasses.replace(scene, pads=pads), limits, margin)
 
 
 def load_scene(path: str | os.PathLike[str]) -> Problem:
@@ -494,6 +541,8 @@ def scene_dict(problem: Problem) -> dict[str, Any]:
         out["arena"] = {"lo": [_num(c) for c in sc.arena.lo], "hi": [_num(c) for c in sc.arena.hi]}
         if sc.obstacles:
             out["obstacles"] = [{"lo": [_num(c) for c in b.lo], "hi": [_num(c) for c in b.hi]} for b in sc.obstacles]
+        if any(p.drone is None for p in sc.pads):
+            out["pads"] = [[_num(c) for c in p.position] for p in sc.pads if p.drone is None]
     rm = problem.roadmap
     out["roadmap"] = {"vertices": [[_num(c) for c in p] for p in rm.positions.tolist()], "edges": rm.edges.tolist()}
     if problem.limits is not None:
@@ -506,6 +555,9 @@ def scene_dict(problem: Problem) -> dict[str, Any]:
                                 "body": body, "obstacle_radius": _num(a.obstacle_radius)}
         if a.uri is not None:
             item["uri"] = a.uri
+        own = [p for p in (sc.pads if sc is not None else ()) if p.drone == a.name]
+        if own:
+            item["pad"] = [_num(c) for c in own[0].position]
         agents.append(item)
     out["agents"] = agents
     return out
