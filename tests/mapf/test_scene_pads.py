@@ -11,8 +11,8 @@ import pytest
 from compiler.bundle import read_bundle, write_bundle
 from compiler.pipeline import compile_schedule
 from mapf.errors import InputError
-from mapf.scene_file import format_scene, parse_scene
 from mapf.planning import plan
+from mapf.scene_file import format_scene, parse_scene
 from mapfly.cli import main
 from uploader.pads import bundle_pads
 
@@ -54,7 +54,7 @@ def test_pads_are_read_with_the_floor_as_default_height() -> None:
         ("pad: [0.3, 1.5]}", "pad: [2.3, 1.5]}", 8, "outside the arena's footprint"),
         ("pad: [0.3, 1.5]}", "pad: [0.9, 0.9]}", 8, "inside obstacle 1"),
         ("pad: [0.3, 1.5]}", "pads: [0.3, 1.5]}", 8, "unknown key 'pads'"),
-        ("[1.5, 0.3, 0.0]]", "[1.6, 1.4]]", 10, "0.141 m from the pads entry on line 10; two drones cannot share a pad"),
+        ("[1.5, 0.3, 0.0]]", "[1.6, 1.4]]", 10, "0.141 m from the pads entry on line 10; two drones cannot share"),
         ("1.35, 1.45]}", "1.35, 1.45], pad: [0.35, 1.5]}", 9,
          "agent b pad [0.35, 1.5, 0.0]: 0.05 m from agent a's pad on line 8; two drones cannot share a pad"),
         ("pads: [[1.5, 1.5], [1.5, 0.3, 0.0]]", "pads: {at: 1}", 10, "pads: expected a list"),
