@@ -326,23 +326,53 @@ def _stacked_bundle(tmp_path: Path) -> Path:
     return write_bundle(compile_schedule(result.schedule, mode="linear"), tmp_path / "bundle")
 
 
-def test_stacked_starts_fly_apart_from_motors_on_to_off(tmp_path) -> None:
-    """Two starts at one x, y (as maps/hall_3d.yaml has): the upper drone stands on a pad beside, climbs, moves to
-    its start; the logged flight, take-off and landing included, keeps the pair apart."""
-    folder = _stacked_bundle(tmp_path)
+TWO_LAYERS = """name: two_layers
+arena: {lo: [0, 0, 0], hi: [1.8, 1.8, 2.0]}
+roadmap:
+  lattice: {spacing: 0.3, connectivity: 26}
+limits: {vmax: 1.0, amax: 2.0}
+defaults: {speed: 0.4, body: crazyflie, obstacle_radius: 0.15, margin: 0.03}
+agents:
+  - {name: "1", start: [0.6, 0.6, 0.55], goal: [1.2, 1.2, 0.55]}
+  - {name: "2", start: [0.6, 0.6, 1.45], goal: [1.2, 1.2, 1.45]}
+"""
+
+
+def test_a_two_layer_formation_flies_apart_from_motors_on_to_off(tmp_path) -> None:
+    """Starts stacked at one x, y (as maps/hall_3d.yaml has) and goals in two layers, compiled with the 3 cm
+    margin, flown through cflib over UDP: the upper drone stands on a pad beside, climbs, moves to its start, and
+    at the end moves to above a free spot before both descend. Judged on the truth from motors on to motors off
+    (`mapfly eval`'s rule), no pair comes within its envelope grown by the margin."""
+    from analysis.verdict import judge_run
+    from mapfly.truth import write_truth
+
+    (tmp_path / "two_layers.yaml").write_text(TWO_LAYERS)
+    result = plan(load_scene(tmp_path / "two_layers.yaml"))
+    assert result.schedule is not None
+    folder = write_bundle(compile_schedule(result.schedule, mode="smooth"), tmp_path / "bundle")
     bundle = read_bundle(folder)
+    assert bundle.manifest["margins"]["margin"] == 0.03
     with simulate(bundle, noise=0.0) as sim:
         pads = sim.swarm.snapshot().pos
-        result = fly(folder, sim.uris, QUICK, run_dir=tmp_path / "run")
-    assert result.ok, result.reason
-    assert np.allclose(pads[0], [0.45, 0.45, 0.0]) and not np.allclose(pads[1, :2], [0.45, 0.45])
-    logs = [_log(tmp_path / "run" / f"{d.name}.csv") for d in bundle.drones]
+        flown = fly(folder, sim.uris, QUICK, run_dir=tmp_path / "run")
+        truth = sim.swarm.truth()
+    assert flown.ok, flown.reason
+    write_truth(tmp_path / "run", [d.name for d in bundle.drones], truth, flown.started_at)
+    assert np.allclose(pads[0], [0.6, 0.6, 0.0]) and not np.allclose(pads[1, :2], [0.6, 0.6])
+    meta = json.loads((tmp_path / "run" / "run.json").read_text())
+    landings = np.array([d["landing"] for d in meta["drones"]])
+    assert np.allclose(landings[0], [1.2, 1.2, 0.0]) and not np.allclose(landings[1, :2], [1.2, 1.2])
+    assert list(meta["timeline"]) == ["take-off", "move to start", "trajectory", "move to the landing spots",
+                                      "landing", "down"]
+    judged = judge_run(tmp_path / "run")
+    assert judged.verdict.safe and judged.truth is not None, judged.verdict.lines()
+    logs = [_log(tmp_path / "run" / "truth" / f"{d.name}.csv") for d in bundle.drones]
     t = np.arange(max(log[0, 0] for log in logs), min(log[-1, 0] for log in logs), 0.01)
     pos = [np.column_stack([np.interp(t, log[:, 0], log[:, k]) for k in (1, 2, 3)]) for log in logs]
+    assert t[0] < meta["timeline"]["take-off"] and t[-1] > meta["timeline"]["down"]  # motors on to motors off
     assert pos[1][:, 2].max() > 1.3 and pos[0][-1, 2] < 0.1 and pos[1][-1, 2] < 0.1  # up, then down
-    gap = (pos[0] - pos[1]) / separation_radii(np.array(bundle.drones[0].body_radii),
-                                               np.array(bundle.drones[1].body_radii))
-    assert np.linalg.norm(gap, axis=1).min() > 1.0
+    grown = separation_radii(np.array(bundle.drones[0].body_radii), np.array(bundle.drones[1].body_radii)) + 0.03
+    assert np.linalg.norm((pos[0] - pos[1]) / grown, axis=1).min() >= 1.0
 
 
 def test_drones_placed_on_one_spot_are_refused_before_any_motor_spins(tmp_path, capsys) -> None:
