@@ -42,10 +42,11 @@ from analysis.runs import missions  # noqa: E402
 from mapf.model import Problem, Scene, Schedule  # noqa: E402
 
 METHODS = ("goto", "linear", "smooth")
-#: Take-off (s, to the start height at ≤ 0.5 m/s), then a go_to onto the exact start, then the mission.
+#: Take-off from the pads at ≤ 0.5 m/s (`uploader.pads`, as `mapfly go` flies it: `uploader.mission`), each stage
+#: followed by SETTLE_BEFORE s of rest, then the mission; the landing as `mapfly go` lands, SETTLE_AFTER s after the
+#: plan's end (drones at rest until then, to see where each comes to rest). Safety is judged over all of it.
 TAKEOFF_SPEED = 0.5
-SETTLE_BEFORE = 2.0
-#: Flown after the plan's end to see where each drone comes to rest (s).
+SETTLE_BEFORE = 1.0
 SETTLE_AFTER = 3.0
 SEED = 7
 PLAN_TIMEOUT = 240.0  # s
@@ -182,15 +183,6 @@ class Failed:
                                  "peak_acceleration"))}
 
 
-def _takeoff(starts: np.ndarray) -> tuple[list[list[object]], float]:
-    """Commands taking each drone from the floor below its start onto its start; the mission start time T0."""
-    from sim.commands import GoTo, Takeoff
-
-    rise = float(max(1.0, starts[:, 2].max() / TAKEOFF_SPEED))
-    cmds = [[Takeoff(0.0, float(p[2]), rise), GoTo(rise + 0.2, *map(float, p), 0.0, 1.5)] for p in starts]
-    return cmds, rise + 0.2 + 1.5 + SETTLE_BEFORE
-
-
 def _goto_steps(rows: np.ndarray, warp: TimeWarp, t0: float) -> list[object]:
     """The seed's method: one go_to per schedule step, to the step's end vertex, at the warped step times."""
     from sim.commands import GoTo
@@ -222,18 +214,21 @@ def _linear_steps(rows: np.ndarray, warp: TimeWarp, t0: float) -> list[object]:
 
 
 def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: str
-               ) -> tuple[np.ndarray, Any, float, tuple[Mission, ...], np.ndarray]:
+               ) -> tuple[np.ndarray, Any, float, tuple[Mission, ...], np.ndarray, dict[str, float]]:
     """Fly every drone by `method` at `timing` ("equal": the smooth bundle's time warp for every method;
-    "native": goto at schedule time, linear as its own bundle). Returns flight times (since T0), the sim's
-    states, the plan's end (s), the verified motion per drone and the flight times of the schedule's steps."""
-    from sim.commands import DefineTrajectory, StartTrajectory, TrajectoryKind
+    "native": goto at schedule time, linear as its own bundle), pad to pad as `mapfly go` flies it. Returns
+    flight times (since T0), the sim's states, the plan's end (s), the verified motion per drone (with its pads),
+    the flight times of the schedule's steps and the timeline of the flight's stages."""
     from sim.fastforward import fly
     from sim.localisation import box_anchors
+    from uploader.flight import FlightOptions
+    from uploader.mission import mission_commands
 
     bundle = bundles["smooth" if timing == "equal" else "linear"]
     drones = bundle.drones
-    starts = np.array([d.start for d in drones], dtype=float)
-    cmds, t0 = _takeoff(starts)
+    flight = FlightOptions(takeoff_speed=TAKEOFF_SPEED, settle=SETTLE_BEFORE)
+    t0 = mission_commands(bundle, flight).t0
+    cmds: list[list[object]] = [[] for _ in drones]
     step_starts = np.unique(np.concatenate([np.asarray(d.schedule)[:, 0] for d in drones]))
     if method == "goto" and timing == "native":
         end = float(bundle.makespan)
@@ -247,28 +242,30 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
             c += _goto_steps(rows, warp, t0)
         elif method == "linear" and timing == "equal":
             c += _linear_steps(rows, warp, t0)
-        else:
-            kind = TrajectoryKind.COMPRESSED if d.format == "compressed" else TrajectoryKind.POLY4D
-            c += [DefineTrajectory(0.0, 1, 0, d.n_pieces, kind, d.data), StartTrajectory(t0, 1)]
+    whole = mission_commands(bundle, flight, landing_at=t0 + end + SETTLE_AFTER)
+    if method == "smooth" or (method == "linear" and timing == "native"):  # the bundle's own trajectories
+        cmds = [list(c) for c in whole.trajectory]
     if method == "smooth":
         ms = missions(bundle, "trajectory")
     else:
         ms = tuple(Mission(m.name, ScheduleIntent(d.schedule, warp), m.path, m.goal, m.body_radii, m.obstacle_radius)
                    for m, d in zip(missions(bundle, "schedule"), drones, strict=True))
-    initial = starts * np.array([1.0, 1.0, 0.0])
+    ms = tuple(replace(m, pads=np.array([p, q]))
+               for m, p, q in zip(ms, whole.pads.pads, whole.pads.landings, strict=True))
+    cmds = [[*up, *c, *down] for up, c, down in zip(whole.takeoff, cmds, whole.landing, strict=True)]
     arena = bundle.scene.arena if bundle.scene is not None else None  # Loco anchors in the arena's corners
     anchors = None if arena is None else box_anchors(arena.lo, arena.hi)
-    states = fly(cmds, initial, localisation=localisation, seed=SEED, duration=t0 + end + SETTLE_AFTER,
+    states = fly(cmds, whole.initial, localisation=localisation, seed=SEED, duration=whole.end + 1.0,
                  anchors=anchors)
-    return states.t - t0, states, end, ms, warp.flight_time(step_starts)
+    return states.t - t0, states, end, ms, warp.flight_time(step_starts), whole.timeline
 
 
 def evaluate_method(method: str, timing: str, scenario: str, bundles: dict[str, Any], localisation: str,
                     scene: Scene | None) -> Flown:
     """Fly and measure one method at one timing on one scenario (true positions: what the drones really did)."""
-    t, states, end, ms, steps = fly_method(method, timing, bundles, localisation)
+    t, states, end, ms, steps, timeline = fly_method(method, timing, bundles, localisation)
     flights = tuple(Flight(m.name, t, states.pos[i], states.vel[i]) for i, m in enumerate(ms))
-    metrics = evaluate_flights(flights, ms, scene, end, arrival_hold=SETTLE_AFTER)
+    metrics = evaluate_flights(flights, ms, scene, end, arrival_hold=SETTLE_AFTER, timeline=timeline)
     w = (t >= 0) & (t <= end)
     peak = max(peak_acceleration(t[w], states.vel[i][w]) for i in range(len(ms)))
     to_setpoint = np.concatenate([np.linalg.norm(states.pos[i][w] - states.sp_pos[i][w], axis=1)

@@ -174,12 +174,14 @@ def plan_pads(starts: np.ndarray, goals: np.ndarray, radii: np.ndarray, obstacle
 
 
 def bundle_margin(bundle: object) -> float:
-    """The margin (m) a bundle was compiled to keep: its manifest's margins.margin (a bundle-like object without a
-    manifest: its `margin` attribute, else 0)."""
+    """The margin (m) a bundle was compiled to keep: its manifest's margins.margin (a CompileResult: its
+    verification's; another bundle-like object: its `margin` attribute, else 0)."""
     manifest = getattr(bundle, "manifest", None)
     if isinstance(manifest, Mapping):
         margins = manifest.get("margins")
         margin = margins.get("margin", 0.0) if isinstance(margins, Mapping) else 0.0
+    elif hasattr(bundle, "verification"):
+        margin = getattr(bundle.verification, "margin", 0.0)
     else:
         margin = getattr(bundle, "margin", 0.0)
     ok = isinstance(margin, int | float) and not isinstance(margin, bool) and np.isfinite(margin) and margin > 0

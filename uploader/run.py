@@ -16,6 +16,7 @@ from compiler.recheck import recheck
 from uploader.errors import FlightError, PreflightError
 from uploader.flight import FAILED, INTERRUPTED, Flight, FlightOptions, Observer, RunResult
 from uploader.link import CrazyflieLink
+from uploader.pads import GivenPads
 from uploader.protocol import LinkFactory
 from uploader.runlog import RunFolder
 
@@ -26,8 +27,9 @@ logger = logging.getLogger(__name__)
 
 def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options: FlightOptions | None = None, *,
         run_dir: str | Path | None = None, observer: Observer | None = None,
-        link_factory: LinkFactory = CrazyflieLink) -> RunResult:
-    """Fly the bundle at `bundle_dir` with the Crazyflies at `uris` and record the run folder.
+        link_factory: LinkFactory = CrazyflieLink, pads: GivenPads | None = None) -> RunResult:
+    """Fly the bundle at `bundle_dir` with the Crazyflies at `uris` and record the run folder; `pads` names pads
+    beyond the scene's (e.g. crazyflies.yaml's), as `uploader.pads.GivenPads`.
 
     Never raises for a refused or failed flight: the RunResult says what happened (stage preflight, flight or
     interrupted) and run.json records it. Any exception while airborne lands every drone; SIGINT and SIGTERM
@@ -38,7 +40,7 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     bundle = read_bundle(bundle_dir)
     recheck(bundle)
     run = RunFolder.create(run_dir, bundle_dir)
-    flight = Flight(bundle, uris, options, observer=observer, run=run, link_factory=link_factory)
+    flight = Flight(bundle, uris, options, observer=observer, run=run, link_factory=link_factory, pads=pads)
     record(run, bundle, flight.result("running", "the run did not finish"))
     try:
         result = _sequence(flight)

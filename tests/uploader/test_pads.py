@@ -130,3 +130,28 @@ def test_separation_radii_of_the_side_case() -> None:
     """The figures the tests above rest on: 0.25 m side by side is 1.04 of the envelope, 0.93 grown by 3 cm."""
     c = separation_radii(BODY, BODY)[0]
     assert 0.25 / c == pytest.approx(1.0417, abs=1e-3) and 0.25 / (c + 0.03) == pytest.approx(0.9259, abs=1e-3)
+
+
+def test_a_flight_takes_off_from_pads_given_by_another_source() -> None:
+    """`Flight(..., pads=GivenPads(...))` (how crazyflies.yaml's pads plug in): the drone standing on its given
+    pad passes the preflight and lands below its goal; standing below its start instead, it is refused as off
+    its pad."""
+    starts = np.array([[1.0, 1.0, 1.0], [2.0, 1.0, 1.0]])
+    bundle = FakeBundle.moves(starts, starts + np.array([0.0, 0.5, 0.0]))
+    given = GivenPads({"2": np.array([2.5, 0.4, 0.0])})
+    for on_pad in (True, False):
+        swarm = FakeSwarm(bundle)
+        if on_pad:
+            swarm.drones[1].position = np.array([2.5, 0.4, 0.0])
+        with Flight(bundle, swarm.uris, FAST, link_factory=swarm.factory, pads=given) as flight:
+            flight.connect()
+            if not on_pad:
+                with pytest.raises(PreflightError, match=r"drone 2: .* from its pad"):
+                    flight.preflight()
+                continue
+            for step in (flight.preflight, flight.upload, flight.takeoff, flight.move_to_start, flight.start,
+                         flight.wait, flight.land):
+                step()
+        assert flight.result("done", None).ok
+        assert np.allclose(swarm.drones[1].position[:2], [2.0, 1.5], atol=1e-3)
+        assert flight.result("done", None).drones[1].pad == (2.5, 0.4, 0.0)
