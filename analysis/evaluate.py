@@ -29,8 +29,8 @@ from analysis.metrics import (
     polyline_distance,
 )
 from analysis.reference import Intent
-from mapf.errors import ModelError
-from mapf.model import Scene
+from core.errors import ModelError
+from core.model import Scene
 
 #: Common time grid step (s) for inter-drone separation: 100 Hz, the firmware planner's rate.
 GRID_DT = 0.01
@@ -48,7 +48,7 @@ PAD_COLUMN = 0.15
 
 
 @dataclass(frozen=True, eq=False)
-class Flight:
+class FlownTrack:
     """One drone's flown track: times t (n,) in seconds since the synchronised start, positions and velocities."""
 
     name: str
@@ -190,7 +190,7 @@ def _num(x: float) -> float | None:
     return round(float(x), 6) if np.isfinite(x) else None
 
 
-def settle_time(flight: Flight, goal: np.ndarray, until: float, radius: float = SETTLE_RADIUS) -> float | None:
+def settle_time(flight: FlownTrack, goal: np.ndarray, until: float, radius: float = SETTLE_RADIUS) -> float | None:
     """First time ≥ 0 from which the flight stays within `radius` of `goal` up to time `until` (or the end of its
     log); None when it is not there by then."""
     keep = (flight.t >= 0) & (flight.t <= until)
@@ -230,7 +230,7 @@ def clearance_flown(scene: Scene, points: np.ndarray, radius: float, pads: np.nd
 
 
 def evaluate_flights(
-    flights: Sequence[Flight], missions: Sequence[Mission], scene: Scene | None, duration: float,
+    flights: Sequence[FlownTrack], missions: Sequence[Mission], scene: Scene | None, duration: float,
     arrival_hold: float = ARRIVAL_HOLD, uncertainty: float = 0.0, timeline: Mapping[str, float] | None = None,
 ) -> RunMetrics:
     """Compare each flight with its mission: tracking over [0, duration], safety over the whole log (module

@@ -51,7 +51,7 @@ class Mission:
 
 def mission_commands(bundle: Any, options: FlightOptions | None = None, given: GivenPads | None = None,
                      trajectory_id: int = 1, landing_at: float | None = None) -> Mission:
-    """The whole flight of `bundle` (a compiler.bundle.Bundle or alike) as fast-forward commands; the landing
+    """The whole flight of `bundle` (a formats.bundle.Bundle or alike) as fast-forward commands; the landing
     begins `landing_at` s from the take-off (default: `settle` s after the trajectories end, as `Flight` does)."""
     opts = options or FlightOptions()
     pads = bundle_pads(bundle, given)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mapf.model import Scene
+from core.model import Scene
 from uploader.verticals import stage_separation
 
 #: Grid step (m) of the candidate spots and the farthest (m) a spot may be from below the start or goal.
@@ -177,9 +177,8 @@ def bundle_margin(bundle: object) -> float:
     """The margin (m) a bundle was compiled to keep: its manifest's margins.margin (a CompileResult: its
     verification's; another bundle-like object: its `margin` attribute, else 0)."""
     manifest = getattr(bundle, "manifest", None)
-    if isinstance(manifest, Mapping):
-        margins = manifest.get("margins")
-        margin = margins.get("margin", 0.0) if isinstance(margins, Mapping) else 0.0
+    if hasattr(manifest, "margins"):  # formats.bundle.Manifest
+        margin = getattr(manifest.margins, "margin", 0.0)
     elif hasattr(bundle, "verification"):
         margin = getattr(bundle.verification, "margin", 0.0)
     else:
@@ -189,7 +188,7 @@ def bundle_margin(bundle: object) -> float:
 
 
 def bundle_pads(bundle: object, given: GivenPads | None = None) -> Pads:
-    """`plan_pads` for a bundle's drones (compiler.bundle.Bundle or anything with the same drone records) with
+    """`plan_pads` for a bundle's drones (formats.bundle.Bundle or anything with the same drone records) with
     its margin and its scene's pads, and `given` pads from another source on top (they win per drone)."""
     drones = bundle.drones  # type: ignore[attr-defined]
     scene = getattr(bundle, "scene", None)

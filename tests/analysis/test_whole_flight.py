@@ -12,10 +12,10 @@ import pytest
 
 from analysis.evaluate import PAD_COLUMN
 from analysis.verdict import judge_run
-from compiler.bundle import read_bundle, write_bundle
 from compiler.pipeline import compile_schedule
-from mapf.boox import read_schedule
-from mapf.scene_file import load_scene
+from formats.boox import read_schedule
+from formats.bundle import read_bundle
+from formats.scene import load_scene
 from mapfly.cli import main
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
@@ -28,8 +28,7 @@ def bundle_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The thesis' two drones (spheres of 0.2 m, obstacle sphere 0.15 m in the 1.8 m aviary) as a linear bundle."""
     problem = load_scene(MAPS / "aviary_4_1b.yaml")
     root = tmp_path_factory.mktemp("bundle")
-    write_bundle(compile_schedule(read_schedule(MAPS / "thesis_4_1b.schedule", problem), mode="linear"),
-                 root / "bundle")
+    compile_schedule(read_schedule(MAPS / "thesis_4_1b.schedule", problem), mode="linear").write(root / "bundle")
     return root / "bundle"
 
 

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compiler.bundle import read_bundle, write_bundle
 from compiler.pipeline import compile_schedule
-from mapf.errors import InputError
+from core.errors import InputError
+from formats.bundle import read_bundle
+from formats.scene import format_scene, parse_scene
 from mapf.planning import plan
-from mapf.scene_file import format_scene, parse_scene
 from mapfly.cli import main
 from uploader.pads import bundle_pads
 
@@ -89,7 +89,7 @@ def test_the_pads_go_into_the_bundle_and_the_drones_fly_from_them(tmp_path: Path
     problem = parse_scene(SCENE)
     schedule = plan(problem).schedule
     assert schedule is not None
-    folder = write_bundle(compile_schedule(schedule, mode="linear"), tmp_path / "bundle")
+    folder = compile_schedule(schedule, mode="linear").write(tmp_path / "bundle")
     bundle = read_bundle(folder)
     assert bundle.scene is not None and len(bundle.scene.pads) == 3
     pads = bundle_pads(bundle)

@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.evaluate import Flight, evaluate_flights
+from analysis.evaluate import FlownTrack, evaluate_flights
 from analysis.runs import missions
 from compiler import compile_schedule
-from compiler.bundle import read_bundle, write_bundle
+from core.bodies import separation_radii
+from formats.bundle import read_bundle
+from formats.scene import load_scene
 from mapf.planning import plan
-from mapf.scene_file import load_scene
-from mapf.validate import separation_radii
 from sim.fastforward import fly
 from uploader.mission import mission_commands
 
@@ -28,7 +28,7 @@ def hall(tmp_path_factory: pytest.TempPathFactory):
     planned (prioritized) and compiled linear (instant), flown in fast-forward on motion capture."""
     result = plan(load_scene(MAPS / "hall_3d.yaml"), "prioritized", timeout=60)
     assert result.schedule is not None
-    folder = write_bundle(compile_schedule(result.schedule, mode="linear"), tmp_path_factory.mktemp("hall") / "b")
+    folder = compile_schedule(result.schedule, mode="linear").write(tmp_path_factory.mktemp("hall") / "b")
     bundle = read_bundle(folder)
     mission = mission_commands(bundle)
     states = fly(mission.commands, mission.initial, localisation="mocap", seed=0, duration=mission.end + 1.0)
@@ -50,7 +50,7 @@ def test_the_hall_takes_off_and_lands_apart_with_the_margin(hall) -> None:
     the start and from the end to motors off no pair comes within its envelope grown by the 3 cm margin; every
     drone ends on its landing spot with its motors off."""
     bundle, mission, states = hall
-    margin = bundle.manifest["margins"]["margin"]
+    margin = bundle.manifest.margins.margin
     assert margin == 0.03 and mission.pads.problem is None
     starts = np.array([d.start for d in bundle.drones])
     goals = np.array([d.goal for d in bundle.drones])
@@ -71,7 +71,7 @@ def test_the_hall_is_judged_from_motors_on_to_motors_off(hall) -> None:
     t = states.t - mission.t0
     ms = tuple(dataclasses.replace(m, pads=np.array([p, q]))
                for m, p, q in zip(missions(bundle, "schedule"), mission.pads.pads, mission.pads.landings, strict=True))
-    flights = tuple(Flight(m.name, t, states.pos[i], states.vel[i]) for i, m in enumerate(ms))
+    flights = tuple(FlownTrack(m.name, t, states.pos[i], states.vel[i]) for i, m in enumerate(ms))
     metrics = evaluate_flights(flights, ms, bundle.scene, bundle.duration, timeline=mission.timeline)
     assert metrics.min_clearance >= 0  # on the floor at t < 0 and after landing, yet no crossing
     assert metrics.closest_pair is not None and metrics.closest_pair.stage in mission.timeline

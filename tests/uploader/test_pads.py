@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from _fakelink import FAST, FakeBundle, FakeSwarm
 
-from mapf.model import Box, Pad, Scene
-from mapf.validate import separation_radii
+from core.bodies import separation_radii
+from core.model import Box, Pad, Scene
 from uploader import Flight, PreflightError
 from uploader.pads import GivenPads, bundle_pads, plan_pads
 from uploader.verticals import stage_separation

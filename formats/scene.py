@@ -19,7 +19,7 @@ pads: [[x, y], [x, y, z], ...]               # optional, with an arena: the pads
 Pads (`pad:` of an agent, the `pads:` list; `uploader.pads` flies from and to them) lie inside the arena's
 footprint, below its top, outside every obstacle, and no two so close that two drones on them would touch (the
 widest agent's body, plus the margin): two drones never share a pad.
-Without defaults an agent is a Crazyflie (mapf.model.CRAZYFLIE_BODY) at DEFAULT_SPEED (0.5 m/s); its obstacle
+Without defaults an agent is a Crazyflie (core.model.CRAZYFLIE_BODY) at DEFAULT_SPEED (0.5 m/s); its obstacle
 radius is its own, else the defaults', else a sphere body's radius (CRAZYFLIE_OBSTACLE_RADIUS for an ellipsoid).
 `margin` (m, default DEFAULT_MARGIN) is kept beyond every pair's envelope and every obstacle radius by the plan
 and the compiled flight; with `agents_file` (boOX kruhobots: radius = envelope) it is 0.
@@ -50,10 +50,10 @@ import yaml
 from yaml.constructor import SafeConstructor
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
-from mapf.boox import DEFAULT_Z, atomic_write_text, parse_agents, parse_map, read_text
-from mapf.errors import InputError, ModelError
-from mapf.lattice import CLEARANCE_EPS, lattice_roadmap, segments_clear
-from mapf.model import (
+from core.bodies import separation_radii
+from core.errors import InputError, ModelError
+from core.files import atomic_write_text, read_text
+from core.model import (
     CRAZYFLIE_BODY,
     CRAZYFLIE_OBSTACLE_RADIUS,
     MAX_MARGIN,
@@ -66,7 +66,8 @@ from mapf.model import (
     Roadmap,
     Scene,
 )
-from mapf.validate import separation_radii
+from formats.boox import DEFAULT_Z, parse_agents, parse_map
+from mapf.lattice import CLEARANCE_EPS, lattice_roadmap, segments_clear
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
