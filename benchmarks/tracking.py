@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -39,14 +37,17 @@ from analysis.metrics import peak_acceleration  # noqa: E402
 from analysis.plots import drone_colours, save_figure  # noqa: E402
 from analysis.reference import ScheduleIntent, TimeWarp  # noqa: E402
 from analysis.runs import missions  # noqa: E402
+from core.files import atomic_write_text  # noqa: E402
 from core.model import Problem, Scene, Schedule  # noqa: E402
+from uploader.fastflight import landing, takeoff, takeoff_stages  # noqa: E402
+from uploader.flight import FlightOptions  # noqa: E402
+from uploader.pads import bundle_pads  # noqa: E402
 
 METHODS = ("goto", "linear", "smooth")
-#: Take-off from the pads at ≤ 0.5 m/s (`uploader.pads`, as `mapfly go` flies it: `uploader.mission`), each stage
-#: followed by SETTLE_BEFORE s of rest, then the mission; the landing as `mapfly go` lands, SETTLE_AFTER s after the
-#: plan's end (drones at rest until then, to see where each comes to rest). Safety is judged over all of it.
-TAKEOFF_SPEED = 0.5
-SETTLE_BEFORE = 1.0
+#: Every method takes off from the bundle's pads on `mapfly go`'s timeline (uploader.fastflight.takeoff) and lands as
+#: `go` lands (uploader.fastflight.landing) SETTLE_AFTER s after the plan's end (at rest until then, to see where
+#: each drone comes to rest); separation and clearance are judged over all of it, motors on to motors off.
+TAKEOFF = FlightOptions()
 SETTLE_AFTER = 3.0
 SEED = 7
 PLAN_TIMEOUT = 240.0  # s
@@ -218,17 +219,17 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
     """Fly every drone by `method` at `timing` ("equal": the smooth bundle's time warp for every method;
     "native": goto at schedule time, linear as its own bundle), pad to pad as `mapfly go` flies it. Returns
     flight times (since T0), the sim's states, the plan's end (s), the verified motion per drone (with its pads),
-    the flight times of the schedule's steps and the timeline of the flight's stages."""
+    the flight times of the schedule's steps and when each stage of the flight began (s since T0)."""
+    from sim.commands import DefineTrajectory, StartTrajectory, TrajectoryKind
     from sim.fastforward import fly
     from sim.localisation import box_anchors
-    from uploader.flight import FlightOptions
-    from uploader.mission import mission_commands
 
     bundle = bundles["smooth" if timing == "equal" else "linear"]
     drones = bundle.drones
-    flight = FlightOptions(takeoff_speed=TAKEOFF_SPEED, settle=SETTLE_BEFORE)
-    t0 = mission_commands(bundle, flight).t0
-    cmds: list[list[object]] = [[] for _ in drones]
+    starts = np.array([d.start for d in drones], dtype=float)
+    where = bundle_pads(bundle)
+    pads = where.pads
+    cmds, t0 = takeoff(starts, pads, TAKEOFF)
     step_starts = np.unique(np.concatenate([np.asarray(d.schedule)[:, 0] for d in drones]))
     if method == "goto" and timing == "native":
         end = float(bundle.makespan)
@@ -242,22 +243,24 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
             c += _goto_steps(rows, warp, t0)
         elif method == "linear" and timing == "equal":
             c += _linear_steps(rows, warp, t0)
-    whole = mission_commands(bundle, flight, landing_at=t0 + end + SETTLE_AFTER)
-    if method == "smooth" or (method == "linear" and timing == "native"):  # the bundle's own trajectories
-        cmds = [list(c) for c in whole.trajectory]
+        else:
+            kind = TrajectoryKind.COMPRESSED if d.format == "compressed" else TrajectoryKind.POLY4D
+            c += [DefineTrajectory(0.0, 1, 0, d.n_pieces, kind, d.data), StartTrajectory(t0, 1)]
     if method == "smooth":
         ms = missions(bundle, "trajectory")
     else:
         ms = tuple(Mission(m.name, ScheduleIntent(d.schedule, warp), m.path, m.goal, m.body_radii, m.obstacle_radius)
                    for m, d in zip(missions(bundle, "schedule"), drones, strict=True))
-    ms = tuple(replace(m, pads=np.array([p, q]))
-               for m, p, q in zip(ms, whole.pads.pads, whole.pads.landings, strict=True))
-    cmds = [[*up, *c, *down] for up, c, down in zip(whole.takeoff, cmds, whole.landing, strict=True)]
+    ms = tuple(replace(m, pads=np.array([p, q])) for m, p, q in zip(ms, pads, where.landings, strict=True))
+    goals = np.array([d.goal for d in drones], dtype=float)
+    down, last, stages = landing(goals, where.landings, TAKEOFF, t0 + end + SETTLE_AFTER)
+    for c, own in zip(cmds, down, strict=True):
+        c += own
     arena = bundle.scene.arena if bundle.scene is not None else None  # Loco anchors in the arena's corners
     anchors = None if arena is None else box_anchors(arena.lo, arena.hi)
-    states = fly(cmds, whole.initial, localisation=localisation, seed=SEED, duration=whole.end + 1.0,
-                 anchors=anchors)
-    return states.t - t0, states, end, ms, warp.flight_time(step_starts), whole.timeline
+    states = fly(cmds, pads, localisation=localisation, seed=SEED, duration=last, anchors=anchors)
+    timeline = takeoff_stages(starts, pads, TAKEOFF, t0) | {k: v - t0 for k, v in stages.items()}
+    return states.t - t0, states, end, ms, warp.flight_time(step_starts), timeline
 
 
 def evaluate_method(method: str, timing: str, scenario: str, bundles: dict[str, Any], localisation: str,
@@ -520,13 +523,6 @@ def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hove
     return "\n".join(out)
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true",
@@ -564,8 +560,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = [r.row() for r in flown]
     save_figure(summary_figure(rows, localisations), out / "tracking_summary.png")
     page = markdown(rows, localisations, hover, elapsed)
-    _atomic_text(out / "tracking.md", page)
-    _atomic_text(out / "tracking.json", json.dumps({"hover_avg": hover, "runs": rows}, indent=1) + "\n")
+    atomic_write_text(out / "tracking.md", page)
+    atomic_write_text(out / "tracking.json", json.dumps({"hover_avg": hover, "runs": rows}, indent=1) + "\n")
     if args.json:
         json.dump({"hover_avg": hover, "runs": rows}, sys.stdout, indent=1)
         sys.stdout.write("\n")

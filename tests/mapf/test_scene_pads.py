@@ -10,7 +10,6 @@ import pytest
 
 from compiler.pipeline import compile_schedule
 from core.errors import InputError
-from formats.bundle import read_bundle
 from formats.scene import format_scene, parse_scene
 from mapf.planning import plan
 from mapfly.cli import main
@@ -89,8 +88,7 @@ def test_the_pads_go_into_the_bundle_and_the_drones_fly_from_them(tmp_path: Path
     problem = parse_scene(SCENE)
     schedule = plan(problem).schedule
     assert schedule is not None
-    folder = compile_schedule(schedule, mode="linear").write(tmp_path / "bundle")
-    bundle = read_bundle(folder)
+    bundle = compile_schedule(schedule, mode="linear").write(tmp_path / "bundle")
     assert bundle.scene is not None and len(bundle.scene.pads) == 3
     pads = bundle_pads(bundle)
     assert pads.problem is None

@@ -324,7 +324,7 @@ def _stacked_bundle(tmp_path: Path) -> Path:
     (tmp_path / "stacked.yaml").write_text(STACKED)
     result = plan(load_scene(tmp_path / "stacked.yaml"))
     assert result.schedule is not None
-    return compile_schedule(result.schedule, mode="linear").write(tmp_path / "bundle")
+    return compile_schedule(result.schedule, mode="linear").write(tmp_path / "bundle").path
 
 
 TWO_LAYERS = """name: two_layers
@@ -350,8 +350,8 @@ def test_a_two_layer_formation_flies_apart_from_motors_on_to_off(tmp_path) -> No
     (tmp_path / "two_layers.yaml").write_text(TWO_LAYERS)
     result = plan(load_scene(tmp_path / "two_layers.yaml"))
     assert result.schedule is not None
-    folder = compile_schedule(result.schedule, mode="smooth").write(tmp_path / "bundle")
-    bundle = read_bundle(folder)
+    bundle = compile_schedule(result.schedule, mode="smooth").write(tmp_path / "bundle")
+    folder = bundle.path
     assert bundle.manifest.margins.margin == 0.03
     with simulate(bundle, noise=0.0) as sim:
         pads = sim.swarm.snapshot().pos

@@ -1,23 +1,20 @@
-"""The whole mission in the fast-forward simulator (`uploader.mission`): the hall's stacked starts and two layers of
-goals, pad to pad, judged as `mapfly eval` judges a run (analysis.evaluate's whole-flight rule)."""
+"""The hall flown pad to pad in the fast-forward simulator (`uploader.fastflight`, `Flight`'s timeline): stacked
+starts and two layers of goals, judged from its run folder as `mapfly eval` judges a run (whole flight)."""
 
 from __future__ import annotations
 
-import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from analysis.evaluate import FlownTrack, evaluate_flights
-from analysis.runs import missions
+from analysis.verdict import judge_run
 from compiler import compile_schedule
 from core.bodies import separation_radii
-from formats.bundle import read_bundle
 from formats.scene import load_scene
 from mapf.planning import plan
-from sim.fastforward import fly
-from uploader.mission import mission_commands
+from uploader.fastflight import fly_bundle
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
 
@@ -28,14 +25,13 @@ def hall(tmp_path_factory: pytest.TempPathFactory):
     planned (prioritized) and compiled linear (instant), flown in fast-forward on motion capture."""
     result = plan(load_scene(MAPS / "hall_3d.yaml"), "prioritized", timeout=60)
     assert result.schedule is not None
-    folder = compile_schedule(result.schedule, mode="linear").write(tmp_path_factory.mktemp("hall") / "b")
-    bundle = read_bundle(folder)
-    mission = mission_commands(bundle)
-    states = fly(mission.commands, mission.initial, localisation="mocap", seed=0, duration=mission.end + 1.0)
-    return bundle, mission, states
+    root = tmp_path_factory.mktemp("hall")
+    bundle = compile_schedule(result.schedule, mode="linear").write(root / "bundle")
+    run, states, timeline = fly_bundle(bundle, run_dir=root / "run", localisation="mocap")
+    return bundle, run, states, timeline
 
 
-def _min_separation(states, bundle, t: np.ndarray, window: np.ndarray, grow: float) -> float:
+def _min_separation(states, bundle, window: np.ndarray, grow: float) -> float:
     radii = np.array([d.body_radii for d in bundle.drones])
     pos = states.pos[:, window]
     best = np.inf
@@ -49,31 +45,30 @@ def test_the_hall_takes_off_and_lands_apart_with_the_margin(hall) -> None:
     """Ten pads beside the stacked drones' columns, ten landing spots beside the lower layer's: from motors on to
     the start and from the end to motors off no pair comes within its envelope grown by the 3 cm margin; every
     drone ends on its landing spot with its motors off."""
-    bundle, mission, states = hall
-    margin = bundle.manifest.margins.margin
-    assert margin == 0.03 and mission.pads.problem is None
+    bundle, run, states, timeline = hall
+    assert run.ok and bundle.manifest.margins.margin == 0.03
+    meta = json.loads((Path(run.run_dir) / "run.json").read_text())
+    pads = np.array([d["pad"] for d in meta["drones"]])
+    landings = np.array([d["landing"] for d in meta["drones"]])
     starts = np.array([d.start for d in bundle.drones])
     goals = np.array([d.goal for d in bundle.drones])
-    assert (~np.all(np.isclose(mission.pads.pads[:, :2], starts[:, :2]), axis=1)).sum() == 10
-    assert (~np.all(np.isclose(mission.pads.landings[:, :2], goals[:, :2]), axis=1)).sum() == 10
-    t = states.t - mission.t0
-    before, after = t < 0, t > bundle.duration
-    assert _min_separation(states, bundle, t, before, margin) >= 1.0
-    assert _min_separation(states, bundle, t, after, margin) >= 1.0
+    assert (~np.all(np.isclose(pads[:, :2], starts[:, :2]), axis=1)).sum() == 10
+    assert (~np.all(np.isclose(landings[:, :2], goals[:, :2]), axis=1)).sum() == 10
+    t = states.t - timeline.t0
+    assert _min_separation(states, bundle, t < 0, 0.03) >= 1.0
+    assert _min_separation(states, bundle, t > bundle.duration, 0.03) >= 1.0
     assert not states.motors_on[:, -1].any()
-    assert np.allclose(states.pos[:, -1], mission.pads.landings, atol=0.05)
+    assert np.allclose(states.pos[:, -1], landings, atol=0.05)
 
 
-def test_the_hall_is_judged_from_motors_on_to_motors_off(hall) -> None:
-    """`evaluate_flights` on the truth with the pads and the timeline: take-off and landing are in the judged
-    span, the floor where the drones sit is not a crossing, and the closest pair is named with its stage."""
-    bundle, mission, states = hall
-    t = states.t - mission.t0
-    ms = tuple(dataclasses.replace(m, pads=np.array([p, q]))
-               for m, p, q in zip(missions(bundle, "schedule"), mission.pads.pads, mission.pads.landings, strict=True))
-    flights = tuple(FlownTrack(m.name, t, states.pos[i], states.vel[i]) for i, m in enumerate(ms))
-    metrics = evaluate_flights(flights, ms, bundle.scene, bundle.duration, timeline=mission.timeline)
-    assert metrics.min_clearance >= 0  # on the floor at t < 0 and after landing, yet no crossing
-    assert metrics.closest_pair is not None and metrics.closest_pair.stage in mission.timeline
-    assert list(mission.timeline) == ["take-off", "move to start", "trajectory", "move to the landing spots",
+def test_the_hall_run_is_judged_from_motors_on_to_motors_off(hall) -> None:
+    """The run folder's pads and timeline reach the verdict: take-off and landing are in the judged span, the
+    floor where the drones sit is not a crossing, and the closest pair is named with its stage."""
+    run = hall[1]
+    meta = json.loads((Path(run.run_dir) / "run.json").read_text())
+    assert list(meta["timeline"]) == ["take-off", "move to start", "trajectory", "move to the landing spots",
                                       "landing", "down"]
+    truth = judge_run(run.run_dir).truth
+    assert truth is not None and truth.min_clearance >= 0  # on the floor before and after, yet no crossing
+    assert truth.closest_pair is not None and truth.closest_pair.stage in meta["timeline"]
+    assert truth.closest_obstacle is not None and "z min" not in truth.closest_obstacle.what
