@@ -4,10 +4,10 @@ Tracking (error, path deviation, arrival) is judged over flight time [0, duratio
 end of the plan), against the intent at the logged instants. Safety is judged over the whole flight as logged,
 motors on to motors off — take-off, move to start, trajectory, move to the landing spots, landing: separation
 between every pair everywhere (the tracks resampled on a common grid), and clearance everywhere except one
-surface in one place: inside the column above a drone's own pad or landing spot (within PAD_COLUMN m of it
-horizontally) the arena's floor is not an obstacle to that drone, since it sits there and the scene's floor
-lies inside its obstacle sphere (or below the arena's lower bound); boxes, side walls and the ceiling count
-there too.
+surface where a drone is meant to be on it: the arena's floor is not an obstacle to a drone inside the column
+above its own pad or landing spot (within PAD_COLUMN m of it horizontally), nor once the flight's landing has
+begun (the run's timeline: an aborted flight lands where it is), since it sits there and the floor lies inside
+its obstacle sphere (or below the arena's lower bound); boxes, side walls and the ceiling always count.
 """
 
 from __future__ import annotations
@@ -42,6 +42,8 @@ ARRIVAL_HOLD = 0.5
 #: the 0.24 m horizontal radius) and clearance (m; a plan may touch the limit exactly, quantised to 1 mm).
 SEPARATION_TOL = 5e-3
 CLEARANCE_TOL = 1e-3
+#: The timeline's stage from which the drones come down (uploader.flight.LANDING; runs record it in run.json).
+LANDING = "landing"
 #: Horizontal reach (m) of the column above a pad in which the floor is not an obstacle: a landing may end a
 #: few cm off its spot (tracking error), well under a body's width.
 PAD_COLUMN = 0.15
@@ -212,16 +214,18 @@ def stage_at(t: float, timeline: Mapping[str, float] | None, duration: float) ->
     return "trajectory" if t <= duration else "after the trajectory (landing)"
 
 
-def clearance_flown(scene: Scene, points: np.ndarray, radius: float, pads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def clearance_flown(scene: Scene, points: np.ndarray, radius: float, pads: np.ndarray,
+                    landing: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Gap (m) of an obstacle sphere of `radius` at each point (T, 3) to the nearest box or arena wall, the floor
-    left out inside the columns above `pads` (k, 3) (module docstring); and which points those are (T,)."""
+    left out inside the columns above `pads` (k, 3) and where `landing` (T,) is set (module docstring); and at
+    which points the floor was left out (T,)."""
     pts = np.asarray(points, dtype=float)
     walls = np.concatenate([pts - scene.arena.lo, scene.arena.hi - pts], axis=1)  # (T, 6): x, y, z lo, then hi
-    on_pad = np.zeros(len(pts), bool)
+    on_pad = np.zeros(len(pts), bool) if landing is None else np.asarray(landing, bool).copy()
     if len(pads):
         reach = np.linalg.norm(pts[:, None, :2] - np.asarray(pads, float)[None, :, :2], axis=2).min(axis=1)
-        on_pad = reach <= PAD_COLUMN
-        walls[on_pad, 2] = np.inf
+        on_pad |= reach <= PAD_COLUMN
+    walls[on_pad, 2] = np.inf
     gap = walls.min(axis=1)
     if scene.obstacles:
         d = np.maximum(np.maximum(scene.obstacle_lo - pts[:, None], pts[:, None] - scene.obstacle_hi), 0.0)
@@ -248,6 +252,7 @@ def evaluate_flights(
         raise ModelError(f"evaluation: no flight log for drone(s) {', '.join(missing)}")
     drones, pooled = [], []
     obstacle: Approach | None = None
+    landed_from = float((timeline or {}).get(LANDING, np.inf))  # the floor is where a landing ends
     for m in missions:
         f = by_name[m.name]
         w = (f.t >= 0) & (f.t <= duration)
@@ -262,7 +267,7 @@ def evaluate_flights(
         clearance = float("inf")
         if scene is not None:
             pads = m.pads if len(m.pads) else f.position[[0, -1]]
-            gaps, on_pad = clearance_flown(scene, f.position, m.obstacle_radius, pads)
+            gaps, on_pad = clearance_flown(scene, f.position, m.obstacle_radius, pads, f.t >= landed_from)
             k = int(np.argmin(gaps))
             clearance = float(gaps[k])
             if obstacle is None or clearance < obstacle.distance:

@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.evaluate import PAD_COLUMN
 from analysis.verdict import judge_run
 from compiler.pipeline import compile_schedule
 from formats.boox import read_schedule
@@ -129,20 +128,52 @@ def test_a_collision_during_take_off_counts_too(tmp_path: Path, bundle_dir: Path
     assert truth.closest_pair.stage in ("take-off", "move to start") and truth.separation_time < 0
 
 
-def test_the_floor_counts_away_from_the_pads(tmp_path: Path, bundle_dir: Path) -> None:
-    """Landing on the floor where it was not meant to (its landing spot recorded elsewhere): the obstacle sphere
-    in the floor is a clearance crossing, named with the floor and the landing."""
-    bundle = read_bundle(bundle_dir)
+def test_the_floor_counts_away_from_the_pads_before_the_landing(tmp_path: Path, bundle_dir: Path) -> None:
+    """A drone that drops to the floor mid-trajectory, away from its pads: the obstacle sphere in the floor is a
+    clearance crossing, named with the floor and the stage."""
     run = _run(tmp_path / "run", bundle_dir)
-    meta = json.loads((run / "run.json").read_text())
-    goal = bundle.drones[1].goal
-    meta["drones"][1]["landing"] = [float(goal[0]), float(goal[1]) + 3 * PAD_COLUMN, 0.0]
-    (run / "run.json").write_text(json.dumps(meta))
+    bundle = read_bundle(run / "bundle")
+    t = np.arange(-UP - HOLD - 1.0, bundle.duration + HOLD + DOWN_FOR + 1.0, 0.02)
+    two = bundle.drones[1]
+    track = _track(t, two.trajectory, np.array([*two.start[:2], 0.0]), np.array([*two.goal[:2], 0.0]),
+                   bundle.duration)
+    mid = bundle.duration / 2
+    track[:, 2] *= 1 - np.exp(-(((t - mid) / 0.3) ** 2))  # down to the floor at mid-flight, then up again
+    _write(run / "truth" / "2.csv", t, track)
     judged = judge_run(run)
     assert not judged.verdict.safe
     close = judged.truth.closest_obstacle
-    assert close.what == "2 and the arena's z min wall" and close.stage in ("landing", "down")
+    assert close.what == "2 and the arena's z min wall" and close.stage == "trajectory"
+    assert close.time == pytest.approx(mid, abs=0.02)
     assert judged.truth.min_clearance == pytest.approx(-0.15, abs=1e-3)
+
+
+def test_an_aborted_flight_landing_where_it_is_does_not_cross_the_floor(tmp_path: Path, bundle_dir: Path) -> None:
+    """Cut short mid-trajectory, every drone lands where it is (uploader.flight): once the landing has begun
+    the floor is where it ends, not a crossing; before the landing began it would have been one."""
+    run = _run(tmp_path / "run", bundle_dir)
+    bundle = read_bundle(run / "bundle")
+    cut = bundle.duration / 2
+    t = np.arange(-UP - HOLD - 1.0, cut + DOWN_FOR + 1.0, 0.02)
+    for folder in (run, run / "truth"):
+        for d in bundle.drones:
+            track = _track(t, d.trajectory, np.array([*d.start[:2], 0.0]), np.array([*d.goal[:2], 0.0]),
+                           bundle.duration)
+            during = t >= cut
+            there = d.trajectory.eval(np.array([cut]), 0)[0, :3]
+            track[during] = there * [1, 1, 0] + [0, 0, there[2]] * np.clip(1 - (t[during] - cut) / DOWN_FOR, 0,
+                                                                               1)[:, None]
+            _write(folder / f"{d.name}.csv", t, track)
+    meta = json.loads((run / "run.json").read_text())
+    meta["aborted_at"] = cut
+    meta["timeline"] = {"take-off": -UP - HOLD, "move to start": -HOLD, "trajectory": 0.0, "landing": cut,
+                        "down": cut + DOWN_FOR}
+    (run / "run.json").write_text(json.dumps(meta))
+    judged = judge_run(run)
+    assert judged.verdict.safe, judged.verdict.lines()
+    del meta["timeline"]["landing"]
+    (run / "run.json").write_text(json.dumps(meta))
+    assert not judge_run(run).verdict.safe
 
 
 def test_without_recorded_pads_the_first_and_last_logged_positions_stand_in(tmp_path: Path,
