@@ -39,8 +39,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "within 0.15 m of above the drone's own pad or landing spot, where it sits, nor once the landing has\n"
         "begun), hover statistics of still drones, and over several runs the best and worst flights. Measured\n"
         "on the logged (estimated) positions and, for a simulated run, also on the true positions (RUN/truth/).\n"
-        "The verdict is the truth's when there is one; otherwise the estimate's, counting a crossing only if it holds with every drone --uncertainty m\n"
-        "further from the other (bodies and obstacle spheres shrunk by it), so estimate noise alone is not UNSAFE.\n"
+        "The verdict is the truth's when there is one; otherwise the estimate's, counting a crossing only if it\n"
+        "holds with every drone --uncertainty m further from the other (bodies and obstacle spheres shrunk by it),\n"
+        "so estimate noise alone is not UNSAFE.\n"
         "An UNSAFE verdict names the pair or box, the moment and the stage of the flight, the distance in metres\n"
         "and the source.",
         epilog=EPILOG,
