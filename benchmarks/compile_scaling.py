@@ -16,6 +16,7 @@ Run: .venv/bin/python benchmarks/compile_scaling.py [--sizes 2 8 20 50 100 200] 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import sys
 import time
@@ -25,6 +26,7 @@ import numpy as np
 
 from compiler import InfeasibleError, compile_schedule
 from core.model import CRAZYFLIE_BODY, CRAZYFLIE_OBSTACLE_RADIUS, Agent, Box, Problem, Scene
+from core.rounding import rounded
 from mapf.lattice import lattice_roadmap
 from mapf.planning import plan
 
@@ -121,7 +123,7 @@ def scene_rows() -> list[dict]:
                           "optimal_duration": None if r.optimal_duration is None else round(r.optimal_duration, 3),
                           "min_separation": round(v.min_separation, 3),
                           "separation_m": None if v.separation_m is None else round(v.separation_m, 4),
-                          "min_clearance": None if v.min_clearance is None else round(v.min_clearance, 4) + 0.0,
+                          "min_clearance": None if v.min_clearance is None else rounded(v.min_clearance, 4),
                           "max_velocity_jump": round(v.max_jump, 6), "max_accel_jump": round(v.max_accel_jump, 5)}
         rows.append(row)
         print(f"{name}: {row}", file=sys.stderr)
@@ -251,6 +253,8 @@ def main() -> None:
     ap.add_argument("--solvers", action="store_true", help="also time one mission's QPs: Clarabel native vs cvxpy")
     ap.add_argument("--no-scenes", action="store_true", help="skip the table of shipped scenes")
     args = ap.parse_args()
+    if args.solvers and importlib.util.find_spec("cvxpy") is None:  # checked before the long run, not after it
+        ap.error("--solvers times cvxpy, which is not installed: pip install -e '.[bench]'")
     sizes = [2, 8, 20] if args.quick else args.sizes
     rows = run(sizes, args.seed)
     scenes = [] if args.no_scenes or args.quick else scene_rows()

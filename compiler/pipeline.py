@@ -157,6 +157,10 @@ def compile_schedule(
     mode = Mode(mode)
     if tube is not None and not (np.isfinite(tube) and tube > 0):
         raise InputError(f"tube: expected a radius > 0 in m, got {tube}")
+    if not (isinstance(iterations, int) and iterations >= 0):
+        raise InputError(f"iterations: expected a whole number >= 0, got {iterations!r}")
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
+        raise InputError(f"workers: expected a whole number >= 1 or None, got {workers!r}")
     # the schedule as its boOX file says it (whole ms): the library and `mapfly compile FILE` fly the same plan
     schedule = parse_schedule(format_schedule(schedule), schedule.problem, "<schedule>")
     pb = schedule.problem
@@ -183,7 +187,7 @@ def compile_schedule(
     grid = step_grid(schedule)
     timings["grid"] = time.perf_counter() - t0
     report("grid", 1.0)
-    extra: dict[str, object] = {}
+    extra: dict[str, float] = {}
     if mode is Mode.LINEAR:
         alpha = max(1.0, linear.schedule_speed(grid) / lim.vmax)
         flight = quantise_ms(grid.times * alpha)
@@ -219,8 +223,8 @@ def compile_schedule(
         verification=ver,
         schedule_sha256=hashlib.sha256(format_schedule(schedule).encode()).hexdigest(),
         seconds=time.perf_counter() - t_start,
-        uniform_duration=extra.get("uniform_duration"),  # type: ignore[arg-type]
-        optimal_duration=extra.get("optimal_duration"),  # type: ignore[arg-type]
+        uniform_duration=extra.get("uniform_duration"),
+        optimal_duration=extra.get("optimal_duration"),
         iterations=iterations if mode is Mode.SMOOTH else 0,
         timings=timings,
     )

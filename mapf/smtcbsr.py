@@ -30,6 +30,7 @@ from core.bodies import separation_radii
 from core.model import Action, Problem, Schedule
 from core.motion import clear_departure, min_separation
 from mapf.mdd import BOUND_EPS, DecisionDiagram, RoadmapGraph, build_diagram, node_keys
+from mapf.status import PlanningError, PlanStatus
 from mapf.validate import Collision, find_collisions
 
 log = logging.getLogger(__name__)
@@ -81,9 +82,9 @@ class SearchStats:
 
 @dataclass(frozen=True)
 class SearchResult:
-    """What the search ended with: "solved" (with a schedule), "timeout" or "unsolvable"."""
+    """What the search ended with: solved (with a schedule), timeout or unsolvable."""
 
-    status: str
+    status: PlanStatus
     schedule: Schedule | None
     stats: SearchStats
 
@@ -264,7 +265,7 @@ def _decode(formula: _Formula, model: np.ndarray, a: int) -> _Decoded:
         lo, hi = int(d.out_ptr[node]), int(d.out_ptr[node + 1])
         true_arcs = np.flatnonzero(model[eb + lo: eb + hi])
         if not true_arcs.size or not model[xb + node]:
-            raise RuntimeError(f"SAT model breaks the diagram formula at agent {a}, node {node}")
+            raise PlanningError(f"SAT model breaks the diagram formula at agent {a}, node {node}")
         head = int(d.head[lo + int(true_arcs[0])])
         actions.append(Action(int(d.vertex[node]), int(d.vertex[head]), float(d.time[node]), float(d.time[head])))
         keys.append((a, int(d.key[node]), int(d.key[head])))
@@ -416,8 +417,8 @@ class _Conflicts:
             me, other, vert, p0, vel, dur, t0, qb, vb, tb0, tb1 = (
                 np.array(col) for col in zip(*self._moves, strict=True))
             c = separation_radii(self._radii[me], self._radii[other])
-            t = clear_departure(p0, vel, dur, t0, qb, vb, tb0, tb1, c)
-            found += list(zip(me.tolist(), vert.tolist(), t.tolist(), t0.tolist(), strict=True))
+            clear = clear_departure(p0, vel, dur, t0, qb, vb, tb0, tb1, c)
+            found += list(zip(me.tolist(), vert.tolist(), clear.tolist(), t0.tolist(), strict=True))
         for me_, other_, vertex, p0_, vel_, dur_, t0_, other_plan in self._whole:
             found.append((me_, vertex, self._clear_of_plan(me_, other_, p0_, vel_, dur_, t0_, other_plan), t0_))
         self._moves.clear()
@@ -491,7 +492,7 @@ def search(
     deadline = _Deadline(timeout, tick)
     agents = problem.agents
     if not agents:
-        return SearchResult("solved", Schedule(problem, ()), stats)
+        return SearchResult(PlanStatus.SOLVED, Schedule(problem, ()), stats)
     graph = RoadmapGraph.of(problem.roadmap)
     verts = np.unique([v for ag in agents for v in (ag.start, ag.goal)])
     dist = graph.distances(verts)
@@ -521,13 +522,13 @@ def search(
         stats.variables = formula.n_vars
         if conflicts.pairs:
             keys = np.array(conflicts.pairs, dtype=np.int64).reshape(-1, 6)
-            va, vb = formula.vars_of(keys[:, :3]), formula.vars_of(keys[:, 3:])
-            both = (va > 0) & (vb > 0)
-            clauses.extend(np.stack([-va[both], -vb[both]], axis=1).tolist())
+            vars_a, vars_b = formula.vars_of(keys[:, :3]), formula.vars_of(keys[:, 3:])
+            both = (vars_a > 0) & (vars_b > 0)
+            clauses.extend(np.stack([-vars_a[both], -vars_b[both]], axis=1).tolist())
         stats.clauses = len(clauses)
         log.debug("bound %.3f: %d nodes, %d arcs, %d clauses", bound, stats.nodes, stats.arcs, stats.clauses)
         if deadline.expired():
-            return SearchResult("timeout", None, stats)
+            return SearchResult(PlanStatus.TIMEOUT, None, stats)
         with Solver(name=sat, bootstrap_with=clauses) as solver:
             del clauses
             solver.set_phases(_phases(formula, to_goal, from_start))
@@ -536,7 +537,7 @@ def search(
                 res = deadline.solve(solver)
                 stats.iterations += 1
                 if res is None:
-                    return SearchResult("timeout", None, stats)
+                    return SearchResult(PlanStatus.TIMEOUT, None, stats)
                 if not res:
                     break
                 model = np.zeros(formula.n_vars + 1, dtype=bool)
@@ -548,7 +549,7 @@ def search(
                 if not collisions:
                     makespan = schedule.makespan
                     final = Schedule(problem, tuple(_merge_waits(d.actions, makespan) for d in decoded))
-                    return SearchResult("solved", final, stats)
+                    return SearchResult(PlanStatus.SOLVED, final, stats)
                 added = new_clauses = 0
                 for col in collisions:
                     pair = conflicts.add(col, decoded)
@@ -561,7 +562,7 @@ def search(
                 stats.conflicts += added
                 stats.clauses += new_clauses
                 if added == 0:
-                    raise RuntimeError("SMT-CBS^R: a collision repeats an already forbidden pair of actions")
+                    raise PlanningError("SMT-CBS^R: a collision repeats an already forbidden pair of actions")
         if level + 1 < len(delays):
             level += 1  # the partial diagrams are UNSAT: allow later nodes before any conclusion
             continue
@@ -571,6 +572,6 @@ def search(
         above = [t + to_goal[a][v] for a, v, t in fresh if t >= from_start[a][v] - BOUND_EPS]
         nxt = min([d.next_bound for d in diagrams] + above)
         if not np.isfinite(nxt):
-            return SearchResult("unsolvable", None, stats)
+            return SearchResult(PlanStatus.UNSOLVABLE, None, stats)
         bound = float(nxt) + BOUND_MERGE  # candidates within BOUND_MERGE above the next one join it
         level = 0

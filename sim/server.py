@@ -18,6 +18,7 @@ from types import TracebackType
 
 import numpy as np
 
+from core.errors import InputError
 from sim import commands
 from sim.crtp import Packet, Port
 from sim.faults import Faults
@@ -123,11 +124,11 @@ class SimSwarm:
     ) -> None:
         if positions is None:
             if n is None or n < 1:
-                raise ValueError("give n ≥ 1 drones or their positions")
+                raise InputError("n: expected ≥ 1 drones, or their positions")
             positions = np.column_stack([0.5 * np.arange(n), np.zeros(n), np.zeros(n)])
         positions = np.asarray(positions, dtype=float)
         if n is not None and n != len(positions):
-            raise ValueError(f"n = {n} but {len(positions)} positions given")
+            raise InputError(f"n: {n} drones but {len(positions)} positions given")
         self.faults = faults or Faults()
         self.swarm = Swarm(positions, noise=noise, localisation=localisation, seed=seed, vehicle=vehicle,
                            faults=self.faults, anchors=anchors)
@@ -219,7 +220,7 @@ class SimSwarm:
     def truth(self) -> TruthLog:
         """The true states recorded so far (every tick since start)."""
         with self._lock:
-            unix, pos, vel = (list(x) for x in self._truth)
+            unix, pos, vel = list(self._truth[0]), list(self._truth[1]), list(self._truth[2])
         if not unix:
             return TruthLog(np.zeros(0), np.zeros((self.swarm.n, 0, 3)), np.zeros((self.swarm.n, 0, 3)))
         return TruthLog(np.array(unix), np.stack(pos, axis=1), np.stack(vel, axis=1))
@@ -239,7 +240,7 @@ class SimSwarm:
         try:
             while not self._stop.is_set():
                 for key, _ in selector.select(timeout=0.05):
-                    drone: _Drone = key.data
+                    drone = key.data
                     try:
                         datagram, address = drone.sock.recvfrom(64)
                     except (BlockingIOError, ConnectionError):

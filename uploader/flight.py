@@ -23,29 +23,63 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, Literal, Protocol
 
 import numpy as np
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 
+from core.errors import InputError, UsageError
 from uploader import preflight
 from uploader.errors import FlightError, LinkError, PreflightError
 from uploader.link import HEALTH_WINDOW, CrazyflieLink
 from uploader.pads import GivenPads, Pads, bundle_margin, bundle_pads
-from uploader.protocol import Commander, DroneLink, LinkFactory
+from uploader.protocol import Commander, DroneLink, LinkFactory, StateSink
 from uploader.runlog import RunFolder, StateLog
 from uploader.timing import sleep_until
 from uploader.verticals import Conflict, stage_separation
 
 logger = logging.getLogger(__name__)
 
-#: Per-drone outcomes in RunResult and run.json.
-OK, DRY_RUN, REFUSED, FAILED, LANDED, INTERRUPTED = "ok", "dry-run", "refused", "failed", "landed early", "interrupted"
-PENDING = "pending"  # in the run.json written while the run is under way
+
+class Outcome(StrEnum):
+    """What happened to one drone, in RunResult and run.json (a str: serialised as its value)."""
+
+    OK = "ok"
+    DRY_RUN = "dry-run"
+    REFUSED = "refused"
+    FAILED = "failed"
+    LANDED = "landed early"
+    INTERRUPTED = "interrupted"
+    PENDING = "pending"  # in the run.json written while the run is under way
+
+
+OK, DRY_RUN, REFUSED, FAILED, LANDED, INTERRUPTED, PENDING = Outcome  # the short names the flight code uses
+
+
+class Stage(StrEnum):
+    """Where a run ended (RUNNING: the run.json written while it is under way)."""
+
+    DONE = "done"
+    PREFLIGHT = "preflight"
+    FLIGHT = "flight"
+    INTERRUPTED = "interrupted"
+    RUNNING = "running"
+
+
+class SkewSource(StrEnum):
+    """What the start skew was measured from: the drones' reported start instants, their set-points, or the PC's
+    send times (until the drones' instants are known)."""
+
+    DRONE = "drone"
+    SETPOINT = "setpoint"
+    SEND = "send"
+
 #: The stages of a flight in the order they can come (RunResult.timeline; `analysis` names moments by them).
 TAKE_OFF, MOVE_TO_START, TRAJECTORY = "take-off", "move to start", "trajectory"
 TO_LANDING_SPOTS, BACK_ABOVE_PADS, LANDING, DOWN = ("move to the landing spots", "move back above the pads",
                                                     "landing", "down")
+
 
 _FORMATS = {"poly4d": HighLevelCommander.TRAJECTORY_TYPE_POLY4D,
             "compressed": HighLevelCommander.TRAJECTORY_TYPE_POLY4D_COMPRESSED}
@@ -86,17 +120,26 @@ class TrajectoryLike(Protocol):
 
 
 class DroneLike(Protocol):
-    """One drone of a bundle (formats.bundle's drone record)."""
+    """One drone of a bundle (formats.bundle's drone record); read-only, as that frozen record is."""
 
-    name: str
-    start: np.ndarray
-    goal: np.ndarray
-    body_radii: np.ndarray
-    obstacle_radius: float
-    format: str
-    n_pieces: int
-    data: bytes
-    trajectory: TrajectoryLike
+    @property
+    def name(self) -> str: ...
+    @property
+    def start(self) -> np.ndarray: ...
+    @property
+    def goal(self) -> np.ndarray: ...
+    @property
+    def body_radii(self) -> np.ndarray: ...
+    @property
+    def obstacle_radius(self) -> float: ...
+    @property
+    def format(self) -> str: ...
+    @property
+    def n_pieces(self) -> int: ...
+    @property
+    def data(self) -> bytes: ...
+    @property
+    def trajectory(self) -> TrajectoryLike: ...
 
 
 class BundleLike(Protocol):
@@ -155,15 +198,17 @@ class FlightOptions:
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.log_rate <= 100.0:
-            raise ValueError(f"log rate must be 1..100 Hz, got {self.log_rate:g}")
+            raise InputError(f"log_rate: expected 1..100 Hz, got {self.log_rate:g}")
         if self.on_fault not in ("land", "hover"):
-            raise ValueError(f"on_fault must be 'land' or 'hover', got {self.on_fault!r}")
+            raise InputError(f"on_fault: expected 'land' or 'hover', got {self.on_fault!r}")
         if self.start_mode not in ("sequential", "barrier"):
-            raise ValueError(f"start_mode must be 'sequential' or 'barrier', got {self.start_mode!r}")
+            raise InputError(f"start_mode: expected 'sequential' or 'barrier', got {self.start_mode!r}")
         if not 1 <= self.group <= 255 or not 0 <= self.trajectory_id <= 30:
-            raise ValueError("group must be a mask 1..255 and trajectory_id 0..30")
+            raise InputError(f"group, trajectory_id: expected a mask 1..255 and an id 0..30, got {self.group} and "
+                             f"{self.trajectory_id}")
         if not (self.min_motion > 0 and self.start_deadline > 0 and self.close_timeout > 0):
-            raise ValueError("min_motion, start_deadline and close_timeout must be positive")
+            raise InputError("min_motion, start_deadline, close_timeout: expected positive seconds/metres, got "
+                             f"{self.min_motion}, {self.start_deadline}, {self.close_timeout}")
 
     def climb_time(self, climb: float) -> float:
         """Seconds of a take-off climbing `climb` m (the fast-forward flight uses the same timeline)."""
@@ -189,7 +234,7 @@ class DroneResult:
 
     name: str
     uri: str
-    outcome: str
+    outcome: Outcome
     reason: str | None = None
     log: str | None = None
     pad: tuple[float, float, float] | None = None  # where it sat before take-off (measured at the preflight)
@@ -201,11 +246,11 @@ class RunResult:
     """The outcome of a run; `stage` says where it ended: done, preflight, flight or interrupted."""
 
     ok: bool
-    stage: str
+    stage: Stage
     reason: str | None
     drones: tuple[DroneResult, ...]
     start_skew_ms: float | None = None
-    skew_source: str | None = None
+    skew_source: SkewSource | None = None
     started_at: float | None = None
     run_dir: str | None = None
     aborted_at: float | None = None  # s since the planned synchronised start when a failure or Ctrl-C cut the flight
@@ -228,14 +273,14 @@ class _Drone:
     uri: str
     link: DroneLink | None = None
     log: StateLog | None = None
-    outcome: str | None = None
+    outcome: Outcome | None = None
     reason: str | None = None
     sent_start: float | None = None  # PC time the start was sent
     instant_before: float | None = None  # the drone's reported start instant just before the start was sent
     confirm_by: float | None = None  # PC time by which its start must be confirmed (None: nothing to see)
     started: float | None = None  # PC time of its start instant, once confirmed
     sits_at: np.ndarray | None = None  # (3,) where it sits before take-off: its estimate averaged at the preflight
-    start_source: str | None = None  # "drone" (its own report) or "setpoint" (from its logged set-point)
+    start_source: SkewSource | None = None  # DRONE (its own report) or SETPOINT (from its logged set-point)
 
     @property
     def name(self) -> str:
@@ -264,13 +309,13 @@ class Flight:
         mapping = dict(uris) if isinstance(uris, Mapping) else dict(zip(names, uris, strict=True))
         missing = [n for n in names if n not in mapping]
         if missing:
-            raise ValueError(f"no URI for drone(s) {', '.join(missing)}")
+            raise InputError(f"uris: no URI for drone(s) {', '.join(missing)}")
         self.drones = [_Drone(d, mapping[d.name]) for d in bundle.drones]
         self.t0: float | None = None  # planned synchronised start, PC monotonic s
         self.started_at: float | None = None  # the same moment, unix s
         self.aborted_at: float | None = None  # s since t0 when the flight was cut short
         self.start_skew_ms: float | None = None
-        self.skew_source: str | None = None
+        self.skew_source: SkewSource | None = None
         self.phase = Phase.IDLE
         self._moves: tuple[float, float] | None = None  # (end of take-off, duration of the move to start)
         self.verticals_checked = False  # take-off, move to start and landing checked at the preflight
@@ -298,7 +343,7 @@ class Flight:
 
     def _require(self, phases: Sequence[Phase], message: str) -> None:
         if self.phase not in phases:
-            raise RuntimeError(f"{message} (the flight is {self.phase.value})")
+            raise UsageError(f"{message} (the flight is {self.phase.value})")
 
     # steps before take-off --------------------------------------------------------------------------------------
     def connect(self) -> None:
@@ -428,10 +473,10 @@ class Flight:
     def takeoff(self) -> None:
         """Plan the timeline (take-off, move to start, start at T0), open the logs, take off to each start height."""
         if self.options.dry_run:
-            raise RuntimeError("a dry run does not take off")
+            raise UsageError("a dry run does not take off")
         self._require((Phase.UPLOADED,), "take off only after the preflight and a verified upload")
         if not self.verticals_checked:
-            raise RuntimeError("take off only after the preflight and a verified upload")
+            raise UsageError("take off only after the preflight and a verified upload")
         opts = self.options
         states = [self._link(d).state[1] for d in self.drones]
         climb = max(float(d.plan.start[2] - s[2]) for d, s in zip(self.drones, states, strict=True))
@@ -460,7 +505,7 @@ class Flight:
         """Fly every drone to the first point of its trajectory and hold there until the synchronised start."""
         self._require((Phase.AIRBORNE,), "take off first")
         if self._moves is None or self.t0 is None:
-            raise RuntimeError("take off first")
+            raise UsageError("take off first")
         _, t_move = self._moves
         self._mark(MOVE_TO_START)
         for d in self.drones:
@@ -478,7 +523,7 @@ class Flight:
         drones' own start instants."""
         self._require((Phase.AIRBORNE,), "start only after the take-off and the move to start")
         if self.t0 is None:
-            raise RuntimeError("take off first")
+            raise UsageError("take off first")
         opts = self.options
         for d in self.drones:
             d.instant_before = self._link(d).start_instant
@@ -517,12 +562,12 @@ class Flight:
             if link.reports_start:
                 instant = link.start_instant
                 if instant is not None and instant != d.instant_before:
-                    d.started, d.start_source = instant, "drone"
+                    d.started, d.start_source = instant, SkewSource.DRONE
             else:
                 t_sp, sp = link.setpoint
                 start = np.asarray(d.plan.start[:3], float)
                 if t_sp > d.sent_start and np.linalg.norm(sp - start) >= LEAVE_M:
-                    d.started, d.start_source = t_sp - _tau_of(d.plan, sp), "setpoint"
+                    d.started, d.start_source = t_sp - _tau_of(d.plan, sp), SkewSource.SETPOINT
             if d.started is None and now > d.confirm_by:
                 late = self.options.start_deadline
                 reasons[d.name] = (f"start lost: no trajectory start reported within {late:g} s of the start command"
@@ -537,10 +582,10 @@ class Flight:
             instants = [float(d.started) for d in self.drones if d.started is not None]
             self.start_skew_ms = 1e3 * float(np.ptp(instants))
             sources = {d.start_source for d in self.drones}
-            self.skew_source = "drone" if sources == {"drone"} else "setpoint"
+            self.skew_source = SkewSource.DRONE if sources == {SkewSource.DRONE} else SkewSource.SETPOINT
         elif self.skew_source is None:
             sent = [float(d.sent_start) for d in self.drones if d.sent_start is not None]
-            self.start_skew_ms, self.skew_source = 1e3 * float(np.ptp(sent)), "send"
+            self.start_skew_ms, self.skew_source = 1e3 * float(np.ptp(sent)), SkewSource.SEND
         logger.info("start skew %.3f ms (%s)", self.start_skew_ms, self.skew_source)
 
     def wait(self) -> None:
@@ -625,7 +670,7 @@ class Flight:
             logger.warning("a link did not close within %g s", self.options.close_timeout)
 
     # faults ---------------------------------------------------------------------------------------------------------
-    def abort(self, reasons: Mapping[str, str], outcome: str = FAILED, cause: str | None = None) -> None:
+    def abort(self, reasons: Mapping[str, str], outcome: Outcome = FAILED, cause: str | None = None) -> None:
         """Handle a failure in flight: mark the drones named in `reasons`, land or hold the rest, then land all;
         the others' reason is `cause` (default: another drone failed).
 
@@ -673,32 +718,33 @@ class Flight:
         _pause(self.options.hover_time)
 
     # results --------------------------------------------------------------------------------------------------------
-    def result(self, stage: str, reason: str | None) -> RunResult:
+    def result(self, stage: Stage, reason: str | None) -> RunResult:
         """The RunResult of the flight as it stands; drones without an outcome get `default`."""
-        default = {"done": DRY_RUN if self.options.dry_run else OK, "preflight": REFUSED, "running": PENDING,
-                   "interrupted": INTERRUPTED}.get(stage, FAILED)
+        stage = Stage(stage)
+        default = {Stage.DONE: DRY_RUN if self.options.dry_run else OK, Stage.PREFLIGHT: REFUSED,
+                   Stage.RUNNING: PENDING, Stage.INTERRUPTED: INTERRUPTED}.get(stage, FAILED)
         # a drone that passed its own checks when another was refused says so, rather than nothing
-        passed = "passed its own checks; nobody took off because another drone was refused" if stage == "preflight" \
-            else None
+        passed = ("passed its own checks; nobody took off because another drone was refused"
+                  if stage == Stage.PREFLIGHT else None)
         sat = self._sat_on if self._sat_on is not None else self.pads.pads
         drones = tuple(DroneResult(d.name, d.uri, d.outcome or default,
                                    d.reason or (passed if d.outcome is None else None),
                                    d.log.path.name if d.log is not None else None, _xyz(pad), _xyz(spot))
                        for d, pad, spot in zip(self.drones, sat, self.pads.landings, strict=True))
         timeline = {} if self.t0 is None else {k: round(v - self.t0, 4) for k, v in self._timeline.items()}
-        ok = stage == "done" and all(r.outcome in (OK, DRY_RUN) for r in drones)
+        ok = stage == Stage.DONE and all(r.outcome in (OK, DRY_RUN) for r in drones)
         return RunResult(ok, stage, reason, drones, self.start_skew_ms, self.skew_source, self.started_at,
                          str(self.run.path) if self.run is not None else None, self.aborted_at, timeline)
 
     # helpers --------------------------------------------------------------------------------------------------------
     def _t0(self) -> float:
         if self.t0 is None:
-            raise RuntimeError("take off first")
+            raise UsageError("take off first")
         return self.t0
 
     def _link(self, d: _Drone) -> DroneLink:
         if d.link is None:
-            raise RuntimeError(f"drone {d.name} is not connected")
+            raise UsageError(f"drone {d.name} is not connected")
         return d.link
 
     def _each(self, fn: Callable[[_Drone], None], step: str, error: type[PreflightError]) -> None:
@@ -729,7 +775,7 @@ class Flight:
         for d in self.drones:
             log = self.run.open_log(d.name)
             d.log = log
-            self._link(d).set_sink(lambda t, s, log=log: log.write(t - t0, s))
+            self._link(d).set_sink(_shifted(log, t0))
 
     def _watch(self, until: float, tracking: bool = False, done: Callable[[], bool] | None = None) -> None:
         """Look at every drone until `until` (monotonic s) or `done()`; on a failure (including a start not
@@ -928,3 +974,8 @@ def _send_start(commanders: Sequence[Commander], t0: float, mode: Literal["seque
     for th in threads:
         th.join(max(0.0, deadline - time.monotonic()))
     return times
+
+
+def _shifted(log: StateLog, t0: float) -> StateSink:
+    """A state sink writing each sample to `log` at its time since `t0` (the planned synchronised start)."""
+    return lambda t, state: log.write(t - t0, state)

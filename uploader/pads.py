@@ -176,9 +176,9 @@ def plan_pads(starts: np.ndarray, goals: np.ndarray, radii: np.ndarray, obstacle
 def bundle_margin(bundle: object) -> float:
     """The margin (m) a bundle was compiled to keep: its manifest's margins.margin (a CompileResult: its
     verification's; another bundle-like object: its `margin` attribute, else 0)."""
-    manifest = getattr(bundle, "manifest", None)
-    if hasattr(manifest, "margins"):  # formats.bundle.Manifest
-        margin = getattr(manifest.margins, "margin", 0.0)
+    margins = getattr(getattr(bundle, "manifest", None), "margins", None)  # formats.bundle.Manifest
+    if margins is not None:
+        margin = getattr(margins, "margin", 0.0)
     elif hasattr(bundle, "verification"):
         margin = getattr(bundle.verification, "margin", 0.0)
     else:

@@ -5,7 +5,7 @@ that height, and after the trajectories descends straight down from its goal to 
 stages every drone flies the firmware's rest-to-rest profile over the same duration (a drone that does not move
 holds still), so the relative motion of any two drones is a straight segment traversed monotonically: its
 smallest ellipsoid-normalised distance is the distance of that segment from the origin, scaled by the pair's
-separation radii (`mapf.validate.separation_radii`) grown by the bundle's margin — exact, whatever the profile.
+separation radii (`core.bodies.separation_radii`) grown by the bundle's margin — exact, whatever the profile.
 (Staggering vertical moves in time cannot help: two vertical columns are as far apart at every height as at
 their closest, so two drones whose columns are too close — one pad for two, a drone landing onto another — are
 unsafe in any order.)
@@ -17,10 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from compiler.verify import SEP_TOL  # the shortfall of the normalised separation the verifier allows
 from core.bodies import separation_radii
-
-#: Allowed shortfall of the normalised separation (1.0 = touching), as the compiler's verification allows.
-SEP_TOL = 5e-3
 
 
 @dataclass(frozen=True)
