@@ -68,8 +68,10 @@ class QPSolution:
         return self.status == QPStatus.SOLVED
 
 
-#: Free variables above which Clarabel factors with faer (supernodal) instead of qdldl.
+#: Free variables between which Clarabel factors with faer (supernodal) instead of qdldl: faer is 2.4× faster on a
+#: 20-drone coupled QP, qdldl 10–20 % faster on the whole-swarm QPs of 100 and 200 drones (35k, 100k variables).
 LARGE = 3000
+HUGE = 20_000
 #: Feasibility tolerance (Clarabel's default) for rows left without free variables by the presolve.
 FEAS_TOL = 1e-8
 
@@ -110,8 +112,12 @@ def solve(qp: QP) -> QPSolution:
     settings.verbose = False
     settings.max_threads = 1
     settings.tol_gap_abs = settings.tol_gap_rel = 1e-5  # the objective need not be exact; feasibility stays 1e-8
-    if len(free) > LARGE:
+    if LARGE < len(free) <= HUGE:
         settings.direct_solve_method = "faer"  # supernodal: 2.4× faster than qdldl on a 20-drone coupled QP
+    if len(free) > HUGE:
+        # measured on the 100- and 200-drone whole-swarm QPs: 23–30 % faster, rows held within 1e-12, objective
+        # within 0.6 % (the caller checks every row of the solution anyway)
+        settings.iterative_refinement_enable = False
     solver = clarabel.DefaultSolver(sp.triu(P[free][:, free]).tocsc(), q, Ac, b, cones, settings)
     sol = solver.solve()
     status = _CLARABEL.get(str(sol.status).split(".")[-1], QPStatus.NUMERICAL)

@@ -8,12 +8,15 @@ relative rows couple two drones, so drones are solved together per connected com
 piece rest-to-rest along its segment — breaks a relative row, so each QP has a feasible point by construction
 and no step is ever flown rest-to-rest on purpose. Cost: ∫‖a‖² + 5e-3 ∫‖snap‖² (Hönig et al. 2018).
 
-Time (named stages, one warp shared by all drones): `schedule` solves at the schedule's step durations and, when
-that meets the limits, flies it (the plan's pace); else `retime` re-solves at toppra's joint time-optimal step
-durations of that motion (with `fastest`, `refine` then stretches just the steps still over the limits); `final`
-re-solves at a uniform stretch of the best of these, in whole milliseconds, so the flown pieces are C³ in flight
-time exactly; the stretch is corrected by the re-solved peaks. By default the flight is never shorter than the
-makespan; `fastest` flies the shortest flight found.
+Time (named stages, one warp shared by all drones): `schedule` solves at the schedule's step durations (with
+toppra's joint time-optimal durations of that motion, both shared by the default and `fastest`) and, when that
+meets the limits, flies it (the plan's pace); else `pace` stretches just the steps over the limits, overshooting
+(several stretches solved in one batch, in parallel for large QPs), and `retime` re-solves at toppra's durations
+only when the pace stays far off (with `fastest` always; `refine` then stretches the steps still over the limits);
+`final` re-solves at a uniform stretch of the best of these, in whole milliseconds, so the flown pieces are C³ in
+flight time exactly; the stretch is corrected by the re-solved peaks, and a candidate that already meets the limits
+is flown as solved unless the stretch would save SQUEEZE of its flight. A solve whose inputs did not change is
+never repeated. By default the flight is never shorter than the makespan; `fastest` flies the shortest found.
 """
 
 from __future__ import annotations
@@ -56,12 +59,28 @@ COMPRESSED_HEADROOM = 0.95
 #: The fit aims this much below the limits (the verifier samples more densely than the fit).
 FIT_MARGIN = 1.005
 #: By default toppra's retiming is tried only when stretching the steps over the limits leaves the flight longer
-#: than this times the makespan.
+#: than NEAR_PACE times the plan's pace — FAR_PACE when the largest QP has more than CHEAP_VARS variables (at 200
+#: drones retiming saves 2 % of the flight for 3 more solves of the whole swarm's QP, +15 s; on aviary_3d_8 it
+#: makes 7.12 s of 7.80 s for 1 s).
 NEAR_PACE = 1.02
-#: Rounds that stretch just the steps over the limits and solve again.
+FAR_PACE = 1.15
+CHEAP_VARS = 20_000
+#: The final stage re-solves a candidate that already meets the limits only for a flight this much shorter.
+SQUEEZE = 0.03
+#: Rounds that stretch just the steps over the limits and solve again (after toppra's retiming; by default at the
+#: plan's pace one round, then the final uniform stretch: at 200 drones a second round saves 2 % of the flight
+#: for one more solve of the whole swarm, 4–5 s).
 REFINE = 3
+PACE_ROUNDS = 1
+#: Those steps stretch by their demand to these powers, one candidate each. At the plan's pace an overshoot that
+#: meets the limits at once (measured at 100 drones: power 1 takes 3 rounds to meet them, 2 one round at 1.04×
+#: the makespan); after toppra's retiming, which is far over the limits, the power-2 overshoot is lost to the final
+#: stretch (20 drones: 17.3 s against 15.9 s; power 1.5 meets the limits at once at 16.5 s), so power 1 there.
+PACE_POWERS = (2.0, 3.0)
+REFINE_POWERS = (1.0,)
 #: Re-solves of the final stage at whole-millisecond durations (bisection on the uniform stretch).
 FINAL_ROUNDS = 4
+FINAL_SPREAD = 0.03
 _P = bezier.SIZE
 _U = np.linspace(0, 1, 33)
 
@@ -100,10 +119,11 @@ def smooth_trajectories(
     smoother = Smoother(grid, cons, Relative(units, grid.p0), coarsest(grid), names, timings, report)
     with qp.Pool(workers) as pool:
         smoother.pool = pool
-        result = _timed(grid, smoother, limits, False, iterations, radii, margin, timings, report)
-        if fastest:  # the fastest flight found, never slower than the default's
+        base = _base(grid, smoother, limits, timings, report)
+        result = _timed(grid, smoother, base, limits, False, iterations, radii, margin, timings)
+        if fastest:  # the fastest flight found, never slower than the default's (same schedule-timed solve)
             try:
-                fast = _timed(grid, smoother, limits, True, iterations, radii, margin, timings, report)
+                fast = _timed(grid, smoother, base, limits, True, iterations, radii, margin, timings)
             except InfeasibleError as exc:
                 log.info("fastest: %s; flying the default timing", exc)
             else:
@@ -181,6 +201,7 @@ class Smoother:
         self.grid, self.cons, self.relative, self.layout = grid, cons, relative, layout
         self.names, self.timings, self.report = names, timings, report
         self.pool: qp.Pool | None = None
+        self._cache: dict[bytes, tuple[Relative, np.ndarray, Solved]] = {}
         self.components = components(grid, relative.units)
 
     def compressed(self, i: int) -> bool:
@@ -205,28 +226,57 @@ class Smoother:
         return frs
 
     def solve(self, durations: np.ndarray, stage: str) -> Solved:
+        return self.solve_many([durations], stage)[0]
+
+    def solve_many(self, durations: list[np.ndarray], stage: str) -> list[Solved]:
+        """Solve at several step durations in one batch (a pool of two processes solves two whole-swarm QPs at
+        once: speculative candidates cost one solve's wall time). A solve whose inputs are unchanged (durations,
+        relative rows, layout) is not repeated: the default and `fastest` share toppra's retiming and its rounds."""
+        found: dict[int, Solved] = {}
+        for k, d in enumerate(durations):
+            hit = self._cache.get(d.tobytes())
+            if hit is not None and hit[0] is self.relative and np.array_equal(hit[1], self.layout.cuts):
+                found[k] = hit[2]
+        todo = [k for k in range(len(durations)) if k not in found]
+        self.timings["reused_solves"] = self.timings.get("reused_solves", 0.0) + len(found)
+        if todo:
+            for k, sol in zip(todo, self._solve_batch([durations[k] for k in todo], stage), strict=True):
+                found[k] = sol
+                self._cache[durations[k].tobytes()] = (self.relative, self.layout.cuts, sol)
+        return [found[k] for k in range(len(durations))]
+
+    def _solve_batch(self, durations: list[np.ndarray], stage: str) -> list[Solved]:
         t0 = time.perf_counter()
-        frs = self.frames(durations)
-        problems = [assemble(fr, [*self.cons, self.relative]) for fr in frs]
+        while True:  # one layout for every candidate: refining for one may cut pieces another was framed with
+            layout = self.layout
+            frs_all = [self.frames(d) for d in durations]
+            if np.array_equal(self.layout.cuts, layout.cuts):
+                break
+        problems = [[assemble(fr, [*self.cons, self.relative]) for fr in frs] for frs in frs_all]
         self.timings[f"{stage}_build"] = self.timings.get(f"{stage}_build", 0.0) + time.perf_counter() - t0
         t0 = time.perf_counter()
         assert self.pool is not None
-        sols = self.pool.solve_many([p.qp for p, _ in problems])
+        sols = iter(self.pool.solve_many([p.qp for probs in problems for p, _ in probs]))
         self.timings[f"{stage}_solve"] = self.timings.get(f"{stage}_solve", 0.0) + time.perf_counter() - t0
         self.report(stage, 1.0)
-        ctrl: dict[int, np.ndarray] = {}
-        cost = 0.0
-        for fr, (prob, x_seed), sol in zip(frs, problems, sols, strict=True):
-            x = sol.x
-            if x is None or np.any(prob.violated(x, 1e-6)):
-                # Numerically failed (the QP is feasible by construction): fly the feasible seed, and say so.
-                who = ", ".join(self.names[i] for i in fr.drones[:5])
-                log.warning("smoothing QP %s for drones %s…: flying their seed (rest-to-rest pieces)", sol.status, who)
-                self.timings["seed_fallbacks"] = self.timings.get("seed_fallbacks", 0.0) + 1
-                x = x_seed
-            cost += float(0.5 * x @ (prob.qp.P @ x) + prob.qp.q @ x)
-            ctrl.update(to_ctrl(fr, x))
-        return Solved(ctrl, frs, durations, cost)
+        out = []
+        for d, frs, probs in zip(durations, frs_all, problems, strict=True):
+            ctrl: dict[int, np.ndarray] = {}
+            cost = 0.0
+            for fr, (prob, x_seed) in zip(frs, probs, strict=True):
+                sol = next(sols)
+                x = sol.x
+                if x is None or np.any(prob.violated(x, 1e-6)):
+                    # Numerically failed (the QP is feasible by construction): fly the feasible seed, and say so.
+                    who = ", ".join(self.names[i] for i in fr.drones[:5])
+                    log.warning("smoothing QP %s for drones %s…: flying their seed (rest-to-rest pieces)", sol.status,
+                                who)
+                    self.timings["seed_fallbacks"] = self.timings.get("seed_fallbacks", 0.0) + 1
+                    x = x_seed
+                cost += float(0.5 * x @ (prob.qp.P @ x) + prob.qp.q @ x)
+                ctrl.update(to_ctrl(fr, x))
+            out.append(Solved(ctrl, frs, d, cost))
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -297,37 +347,56 @@ def components(grid: StepGrid, units: Units) -> list[np.ndarray]:
     return [movers[roots == r] for r in np.unique(roots)]
 
 
-def _timed(
-    grid: StepGrid, sm: Smoother, limits: Limits, fastest: bool, iterations: int, radii: np.ndarray,
-    margin: float, timings: dict[str, float], report: Callable[[str, float], None],
-) -> tuple[list[Trajectory], np.ndarray, dict[str, float]]:
-    """The time pipeline (module docstring): schedule, retime, (iterations), refine, fit, final."""
+@dataclass(frozen=True, eq=False)
+class Base:
+    """The schedule-timed solve both timings start from (solved once, shared by the default and `fastest`): its
+    step durations, solution, the compressed drones' duration floor per step and toppra's joint time-optimal
+    step durations of its motion (None if toppra failed)."""
+
+    durations: np.ndarray
+    sol: Solved
+    floor: np.ndarray
+    fast: np.ndarray | None
+    extra: dict[str, float]
+
+
+def _base(grid: StepGrid, sm: Smoother, limits: Limits, timings: dict[str, float],
+          report: Callable[[str, float], None]) -> Base:
+    """Solve at the schedule's own step durations (whole ms, the compressed drones' floor applied) and retime it."""
     sched_d = _steps(grid.durations, up=True)
     sm.frames(sched_d)  # refine the layout first: whether a drone is compressed depends on it
     sched_d = _steps(np.maximum(sched_d, _short_piece_floor(sm, sched_d)), up=True)
     sol = sm.solve(sched_d, "schedule")
-    extra: dict[str, float] = {}
-    fit = _fit_limits(sm, limits)
-    extra["uniform_duration"] = float(_uniform_alpha(sm, sol, fit) * sched_d.sum())
-    floor = np.maximum(_short_piece_floor(sm, sched_d), 1e-3)
-    candidates = [(sol, sched_d)]
+    extra = {"uniform_duration": float(_uniform_alpha(sm, sol, limits) * sched_d.sum())}
     t0 = time.perf_counter()
     fast = timewarp.toppra_durations(full_ctrl(grid, sol), sched_d, limits)
     timings["toppra"] = time.perf_counter() - t0
     report("toppra", 1.0)
     if fast is not None:
         extra["optimal_duration"] = float(fast.sum())
-    ratio = _uniform_alpha(sm, sol, fit, margin=1.0)
-    if not fastest and iterations == 0 and ratio <= 1.0:
-        # the plan's pace already meets the limits: fly the schedule's own timing
-        flight = np.concatenate([[0.0], np.cumsum(sched_d)])
-        timings["cost"] = sol.cost
-        return _trajectories(grid, sm, sol, flight), flight, extra
+    return Base(sched_d, sol, np.maximum(_short_piece_floor(sm, sched_d), 1e-3), fast, extra)
+
+
+def _timed(
+    grid: StepGrid, sm: Smoother, base: Base, limits: Limits, fastest: bool, iterations: int, radii: np.ndarray,
+    margin: float, timings: dict[str, float],
+) -> tuple[list[Trajectory], np.ndarray, dict[str, float]]:
+    """The time pipeline (module docstring) from the schedule-timed solve: pace, retime, (iterations), refine,
+    final."""
+    sched_d, sol, floor = base.durations, base.sol, base.floor
+    candidates = [(sol, sched_d)]
+    fast = base.fast
     pace = sched_d.sum()
     if not fastest and iterations == 0:
+        if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0:
+            # the plan's pace already meets the limits: fly the schedule's own timing
+            flight = np.concatenate([[0.0], np.cumsum(sched_d)])
+            timings["cost"] = sol.cost
+            return _trajectories(grid, sm, sol, flight), flight, base.extra
         # stretch just the steps over the limits; toppra's retiming only if that stays far from the plan's pace
-        candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace", pace)
-        if min(_predicted(sm, c, limits) for c in candidates) <= NEAR_PACE * pace:
+        candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace", PACE_ROUNDS, PACE_POWERS)
+        near = NEAR_PACE if max(fr.n_vars for fr in sol.frames) <= CHEAP_VARS else FAR_PACE
+        if min(_predicted(sm, c, limits) for c in candidates) <= near * pace:
             fast = None
     if fast is not None:
         durations = _steps(np.maximum(fast, floor))
@@ -338,75 +407,84 @@ def _timed(
             timings[f"reseparate{it + 1}"] = time.perf_counter() - t0
             sol = sm.solve(durations, f"iteration{it + 1}")
         candidates.append((sol, durations))
-        candidates += _refine(grid, sm, limits, sol, durations, floor, "refine", 0.0 if fastest else pace)
-    fit = _fit_limits(sm, limits)
+        candidates += _refine(grid, sm, limits, sol, durations, floor, "refine", REFINE, REFINE_POWERS)
     for c in candidates:
-        log.debug("candidate: %.3f s at peaks %.3f of the limits", c[1].sum(), _uniform_alpha(sm, c[0], fit, 1.0))
+        log.debug("candidate: %.3f s at peaks %.3f of the limits", c[1].sum(), _uniform_alpha(sm, c[0], limits, 1.0))
     best = min(candidates, key=lambda c: _predicted(sm, c, limits))
-    sol, base = best
+    sol, durations = best
+    known = sol if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0 else None
     # by default the plan's pace: no shorter than its makespan (steps may differ: one warp shared by all drones)
-    lo_alpha = max(float(np.max(floor / base)), 0.0 if fastest else float(sched_d.sum() / base.sum()))
-    sol, durations = _final(sm, limits, base, max(_uniform_alpha(sm, sol, fit), lo_alpha), lo_alpha)
+    lo_alpha = max(float(np.max(floor / durations)), 0.0 if fastest else float(pace / durations.sum()))
+    big = max(fr.n_vars for fr in sol.frames) > CHEAP_VARS
+    sol, durations = _final(sm, limits, durations, max(_uniform_alpha(sm, sol, limits), lo_alpha), lo_alpha, known, big)
     timings["cost"] = sol.cost
     flight = np.concatenate([[0.0], np.cumsum(durations)])
-    return _trajectories(grid, sm, sol, flight), flight, extra
+    return _trajectories(grid, sm, sol, flight), flight, base.extra
 
 
 def _predicted(sm: Smoother, candidate: tuple[Solved, np.ndarray], limits: Limits) -> float:
     """The flight a candidate would give stretched uniformly to the limits (its geometry held)."""
-    return _uniform_alpha(sm, candidate[0], _fit_limits(sm, limits)) * float(candidate[1].sum())
+    return _uniform_alpha(sm, candidate[0], limits) * float(candidate[1].sum())
 
 
 def _refine(
-    grid: StepGrid, sm: Smoother, limits: Limits, sol: Solved, durations: np.ndarray, floor: np.ndarray,
-    stage: str, enough: float,
+    grid: StepGrid, sm: Smoother, limits: Limits, sol: Solved, durations: np.ndarray, floor: np.ndarray, stage: str,
+    rounds: int, powers: tuple[float, ...],
 ) -> list[tuple[Solved, np.ndarray]]:
-    """Up to REFINE re-solves, each stretching only the steps whose pieces exceed the limits by their own ratio;
-    stops once the predicted flight is at most `enough` s."""
+    """Up to `rounds` rounds, each stretching only the steps whose pieces exceed the limits, by their own ratio to
+    each of `powers` (solved together: the re-solve moves some of the peak into the neighbouring
+    steps, and the overshoot lands under the limits); a round goes on from its best predicted candidate, and the
+    rounds stop once that meets the limits (more rounds only lengthen)."""
     out = []
-    for r in range(REFINE):
-        if _predicted(sm, (sol, durations), limits) <= enough:
+    for r in range(rounds):
+        if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0:
             break
-        demand = _step_demand(grid, sm, sol, _fit_limits(sm, limits)) * FIT_MARGIN
-        if not np.any(demand > 1.0):
-            break
-        durations = _steps(np.maximum(durations * np.maximum(demand, 1.0), floor))
-        sol = sm.solve(durations, f"{stage}{r + 1}")
-        out.append((sol, durations))
+        demand = np.maximum(_step_demand(grid, sm, sol, limits) * FIT_MARGIN, 1.0)
+        tries = [_steps(np.maximum(durations * demand**k, floor)) for k in powers]
+        found = list(zip(sm.solve_many(tries, f"{stage}{r + 1}"), tries, strict=True))
+        out += found
+        sol, durations = min(found, key=lambda c: _predicted(sm, c, limits))
     return out
 
 
-def _final(sm: Smoother, limits: Limits, base: np.ndarray, alpha: float, lo_alpha: float) -> tuple[Solved, np.ndarray]:
+def _final(
+    sm: Smoother, limits: Limits, base: np.ndarray, alpha: float, lo_alpha: float, known: Solved | None,
+    spread: bool,
+) -> tuple[Solved, np.ndarray]:
     """Re-solve at exactly the durations flown (whole ms: C³ in flight time): the uniform stretch α ≥ lo_alpha of
-    `base`, corrected by the re-solved peaks (they move with α) until the smallest α tried that meets the limits."""
-    good: tuple[float, Solved, np.ndarray] | None = None
-    bad = 0.0
+    `base`, corrected by the re-solved peaks (they move with α) until the smallest α tried that meets the limits.
+    `known`: the solution at `base` itself when it meets the limits (α = 1; flown unless α is SQUEEZE shorter).
+    With `spread` (a large QP: each solve counts) each round also tries α·(1 − FINAL_SPREAD) in the same batch (the
+    re-solved peaks often fall faster than 1/α), and the rounds stop once less than SQUEEZE is left to gain."""
+    good: tuple[float, Solved, np.ndarray, float] | None = None
+    if known is not None:
+        good = (1.0, known, base, _uniform_alpha(sm, known, limits, margin=1.0))
+    bad, bad_ratio = 0.0, np.inf
     for r in range(FINAL_ROUNDS):
-        durations = _steps(base * alpha, up=True)
-        durations = _steps(np.maximum(durations, _short_piece_floor(sm, durations)), up=True)
-        sol = sm.solve(durations, "final" if r == 0 else f"final{r + 1}")
-        ratio = _uniform_alpha(sm, sol, _fit_limits(sm, limits), margin=1.0)
-        log.debug("final round %d: %.3f s, peaks at %.4f of the limits", r + 1, durations.sum(), ratio)
-        if ratio <= 1.0:
-            if good is None or alpha < good[0]:
-                good = (alpha, sol, durations)
-            nxt = max(lo_alpha, alpha * ratio * FIT_MARGIN, (alpha + bad) / 2)
-        else:
-            bad = alpha
-            nxt = alpha * ratio * FIT_MARGIN if good is None else (alpha + good[0]) / 2
-        if good is not None and (nxt >= good[0] * 0.99 or nxt <= bad):
+        if good is not None and (alpha >= good[0] * (1 - SQUEEZE if r == 0 or spread else 0.99) or alpha <= bad):
             break
-        alpha = nxt
+        alphas = [alpha, alpha * (1 - FINAL_SPREAD)] if spread else [alpha]
+        tries = []
+        for a in alphas:
+            durations = _steps(base * a, up=True)
+            tries.append(_steps(np.maximum(durations, _short_piece_floor(sm, durations)), up=True))
+        sols = sm.solve_many(tries, "final" if r == 0 else f"final{r + 1}")
+        for a, durations, sol in zip(alphas, tries, sols, strict=True):
+            ratio = _uniform_alpha(sm, sol, limits, margin=1.0)
+            log.debug("final round %d: %.3f s, peaks at %.4f of the limits", r + 1, durations.sum(), ratio)
+            if ratio <= 1.0:
+                if good is None or a < good[0]:
+                    good = (a, sol, durations, ratio)
+            elif a > bad:
+                bad, bad_ratio = a, ratio
+        if good is None:
+            alpha = bad * bad_ratio * FIT_MARGIN
+        else:
+            alpha = max(lo_alpha, good[0] * good[3] * FIT_MARGIN, (good[0] + bad) / 2)
     if good is None:
-        raise InfeasibleError(f"the smoothed plan stays {ratio:.3f}× over the limits after {FINAL_ROUNDS} stretches")
+        raise InfeasibleError(f"the smoothed plan stays {bad_ratio:.3f}× over the limits after {FINAL_ROUNDS} "
+                              "stretches")
     return good[1], good[2]
-
-
-def _fit_limits(sm: Smoother, limits: Limits) -> Limits:
-    """The limits to fit to: with headroom for the compressed format's rounding where a drone is compressed."""
-    if any(sm.compressed(i) for i in range(sm.grid.active.shape[0]) if sm.grid.active[i].any()):
-        return Limits(limits.vmax * COMPRESSED_HEADROOM, limits.amax * COMPRESSED_HEADROOM)
-    return limits
 
 
 def _uniform_alpha(sm: Smoother, sol: Solved, limits: Limits, margin: float = FIT_MARGIN) -> float:
@@ -439,7 +517,8 @@ def _piece_peaks(sm: Smoother, sol: Solved) -> dict[int, tuple[np.ndarray, np.nd
     """Per drone its pieces' largest sampled |v| and |a| (K,) each (33 samples per piece).
 
     Compressed drones are sampled as stored: control points rounded to whole mm, which shows in |a| on short
-    pieces (the rounding does not scale with a stretch, so a fit on it holds for the stored bytes)."""
+    pieces (the rounding does not scale with a stretch, so a fit on it holds for the stored bytes), and their
+    peaks count 1 / COMPRESSED_HEADROOM higher: they are fitted with headroom, the poly4d drones to the limits."""
     out = {}
     for i, c in sol.ctrl.items():
         t = sol.piece_durations(i)[:, None, None]
@@ -448,7 +527,8 @@ def _piece_peaks(sm: Smoother, sol: Solved) -> dict[int, tuple[np.ndarray, np.nd
             pts = np.rint(pts * 1000.0) / 1000.0
         v = np.einsum("kaj,uj->kua", pts, _BASIS1) / t
         a = np.einsum("kaj,uj->kua", pts, _BASIS2) / t**2
-        out[i] = np.linalg.norm(v, axis=2).max(axis=1), np.linalg.norm(a, axis=2).max(axis=1)
+        scale = 1.0 / COMPRESSED_HEADROOM if sm.compressed(i) else 1.0
+        out[i] = scale * np.linalg.norm(v, axis=2).max(axis=1), scale * np.linalg.norm(a, axis=2).max(axis=1)
     return out
 
 
