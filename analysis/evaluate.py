@@ -1,13 +1,19 @@
 """How well a swarm flew: per drone tracking error, path deviation, arrival, clearance; per run separation.
 
-The evaluation window is flight time [0, duration] (the synchronised start to the end of the plan); the flown
-tracks are compared with their intent at the logged instants and resampled on a common grid for separation.
+Tracking (error, path deviation, arrival) is judged over flight time [0, duration] (the synchronised start to the
+end of the plan), against the intent at the logged instants. Safety is judged over the whole flight as logged,
+motors on to motors off — take-off, move to start, trajectory, move to the landing spots, landing: separation
+between every pair everywhere (the tracks resampled on a common grid), and clearance everywhere except one
+surface where a drone is meant to be on it: the arena's floor is not an obstacle to a drone inside the column
+above its own pad or landing spot (within PAD_COLUMN m of it horizontally), nor once the flight's landing has
+begun (the run's timeline: an aborted flight lands where it is), since it sits there and the floor lies inside
+its obstacle sphere (or below the arena's lower bound); boxes, side walls and the ceiling always count.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -37,6 +43,11 @@ GRID_DT = 0.01
 #: end (the uploader holds 0.5 s, then lands).
 SETTLE_RADIUS = 0.1
 ARRIVAL_HOLD = 0.5
+#: The timeline's stage from which the drones come down (uploader.flight.LANDING; runs record it in run.json).
+LANDING = "landing"
+#: Horizontal reach (m) of the column above a pad in which the floor is not an obstacle: a landing may end a
+#: few cm off its spot (tracking error), well under a body's width.
+PAD_COLUMN = 0.15
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,6 +86,8 @@ class Mission:
     goal: np.ndarray
     body_radii: np.ndarray
     obstacle_radius: float
+    #: (k, 3) its pad and landing spot; empty: its first and last logged positions
+    pads: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 @dataclass(frozen=True)
@@ -113,10 +126,11 @@ class Approach:
     time: float
     distance: float
     contact: float  # m: the distance at which they touch (a pair's summed radii along that line; 0 for a box)
+    stage: str = ""  # the stage of the flight it happened in (take-off, trajectory, landing, …)
 
     def to_json(self) -> dict[str, object]:
         return {"what": self.what, "time": _num(self.time), "distance": _num(self.distance),
-                "contact": _num(self.contact)}
+                "contact": _num(self.contact), "stage": self.stage}
 
 
 @dataclass(frozen=True)
@@ -190,13 +204,45 @@ def settle_time(flight: FlownTrack, goal: np.ndarray, until: float, radius: floa
     return float(t[last_far[-1] + 1]) if len(last_far) else float(t[0])
 
 
+def stage_at(t: float, timeline: Mapping[str, float] | None, duration: float) -> str:
+    """The stage of the flight at time t: the last one of the run's timeline (stage → s it began) begun by then,
+    or without a timeline, before, on or after the trajectory."""
+    if timeline:
+        begun = [(float(v), k) for k, v in timeline.items() if float(v) <= t + 1e-9]
+        return max(begun)[1] if begun else "before take-off"
+    if t < 0:
+        return "before the start (take-off, move to start)"
+    return "trajectory" if t <= duration else "after the trajectory (landing)"
+
+
+def clearance_flown(scene: Scene, points: np.ndarray, radius: float, pads: np.ndarray,
+                    landing: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Gap (m) of an obstacle sphere of `radius` at each point (T, 3) to the nearest box or arena wall, the floor
+    left out inside the columns above `pads` (k, 3) and where `landing` (T,) is set (module docstring); and at
+    which points the floor was left out (T,)."""
+    pts = np.asarray(points, dtype=float)
+    walls = np.concatenate([pts - scene.arena.lo, scene.arena.hi - pts], axis=1)  # (T, 6): x, y, z lo, then hi
+    on_pad = np.zeros(len(pts), bool) if landing is None else np.asarray(landing, bool).copy()
+    if len(pads):
+        reach = np.linalg.norm(pts[:, None, :2] - np.asarray(pads, float)[None, :, :2], axis=2).min(axis=1)
+        on_pad |= reach <= PAD_COLUMN
+    walls[on_pad, 2] = np.inf
+    gap = walls.min(axis=1)
+    if scene.obstacles:
+        d = np.maximum(np.maximum(scene.obstacle_lo - pts[:, None], pts[:, None] - scene.obstacle_hi), 0.0)
+        gap = np.minimum(gap, np.linalg.norm(d, axis=-1).min(axis=1))
+    return gap - radius, on_pad
+
+
 def evaluate_flights(
     flights: Sequence[FlownTrack], missions: Sequence[Mission], scene: Scene | None, duration: float,
-    arrival_hold: float = ARRIVAL_HOLD, uncertainty: float = 0.0,
+    arrival_hold: float = ARRIVAL_HOLD, uncertainty: float = 0.0, timeline: Mapping[str, float] | None = None,
 ) -> RunMetrics:
-    """Compare each flight with its mission over [0, duration]; flights and missions are matched by name.
-    A drone's settle time counts if it stays at its goal until `arrival_hold` s after the end; `uncertainty` (m)
-    is how far a logged position may be from the truth (RunMetrics says how it enters the safety judgement).
+    """Compare each flight with its mission: tracking over [0, duration], safety over the whole log (module
+    docstring); flights and missions are matched by name. A drone's settle time counts if it stays at its goal
+    until `arrival_hold` s after the end; `uncertainty` (m) is how far a logged position may be from the truth
+    (RunMetrics says how it enters the safety judgement); `timeline` (stage → s it began) names the stage of
+    each closest approach.
 
     Clearance is the compiler's: gap between a drone's obstacle sphere and the nearest box or arena wall (m)."""
     if not uncertainty >= 0:
@@ -207,6 +253,7 @@ def evaluate_flights(
         raise ModelError(f"evaluation: no flight log for drone(s) {', '.join(missing)}")
     drones, pooled = [], []
     obstacle: Approach | None = None
+    landed_from = float((timeline or {}).get(LANDING, np.inf))  # the floor is where a landing ends
     for m in missions:
         f = by_name[m.name]
         w = (f.t >= 0) & (f.t <= duration)
@@ -219,12 +266,14 @@ def evaluate_flights(
         else:
             accel = peak_acceleration(t, np.gradient(p, t, axis=0)) if len(t) > 1 else 0.0
         clearance = float("inf")
-        if scene is not None and len(p):
-            gaps = scene.clearance(p) - m.obstacle_radius
+        if scene is not None:
+            pads = m.pads if len(m.pads) else f.position[[0, -1]]
+            gaps, on_pad = clearance_flown(scene, f.position, m.obstacle_radius, pads, f.t >= landed_from)
             k = int(np.argmin(gaps))
             clearance = float(gaps[k])
             if obstacle is None or clearance < obstacle.distance:
-                obstacle = Approach(f"{m.name} and {_nearest_surface(scene, p[k])}", float(t[k]), clearance, 0.0)
+                what = f"{m.name} and {_nearest_surface(scene, f.position[k], floor=not on_pad[k])}"
+                obstacle = Approach(what, float(f.t[k]), clearance, 0.0, stage_at(float(f.t[k]), timeline, duration))
         drones.append(
             DroneMetrics(
                 name=m.name,
@@ -237,7 +286,9 @@ def evaluate_flights(
                 hover=hover_stats(p) if still else None,
             )
         )
-    grid = np.append(np.arange(0.0, duration, GRID_DT), duration)
+    first = min(min(float(by_name[m.name].t[0]) for m in missions), 0.0)
+    last = max(max(float(by_name[m.name].t[-1]) for m in missions), duration)
+    grid = np.append(np.arange(first, last, GRID_DT), last)
     positions = np.stack([by_name[m.name].at(grid) for m in missions])
     radii = np.array([m.body_radii for m in missions])
     sep: Separation = min_separation(grid, positions, radii)
@@ -248,7 +299,8 @@ def evaluate_flights(
         pair = (missions[i].name, missions[j].name)
         k = int(np.argmin(np.abs(grid - sep.time)))
         apart = float(np.linalg.norm(positions[i, k] - positions[j, k]))
-        closest = Approach(f"{pair[0]} and {pair[1]}", sep.time, apart, apart / sep.value if sep.value > 0 else 0.0)
+        closest = Approach(f"{pair[0]} and {pair[1]}", sep.time, apart, apart / sep.value if sep.value > 0 else 0.0,
+                           stage_at(sep.time, timeline, duration))
     return RunMetrics(
         drones=tuple(drones),
         tracking=error_stats(np.concatenate(pooled) if pooled else np.zeros(0)),
@@ -264,9 +316,12 @@ def evaluate_flights(
     )
 
 
-def _nearest_surface(scene: Scene, point: np.ndarray) -> str:
-    """Which box (numbered from 1 in the scene's order, with its corners) or arena wall is nearest a point."""
+def _nearest_surface(scene: Scene, point: np.ndarray, floor: bool = True) -> str:
+    """Which box (numbered from 1 in the scene's order, with its corners) or arena wall (the floor, the z min
+    wall, left out without `floor`) is nearest a point."""
     walls = np.concatenate([point - scene.arena.lo, scene.arena.hi - point])
+    if not floor:
+        walls[2] = np.inf
     wall = int(np.argmin(walls))
     to_wall = float(walls[wall])
     if scene.obstacles:

@@ -39,14 +39,15 @@ from analysis.reference import ScheduleIntent, TimeWarp  # noqa: E402
 from analysis.runs import missions  # noqa: E402
 from core.files import atomic_write_text  # noqa: E402
 from core.model import Problem, Scene, Schedule  # noqa: E402
-from uploader.fastflight import takeoff  # noqa: E402
+from uploader.fastflight import landing, takeoff, takeoff_stages  # noqa: E402
 from uploader.flight import FlightOptions  # noqa: E402
 from uploader.pads import bundle_pads  # noqa: E402
 
 METHODS = ("goto", "linear", "smooth")
-#: Every method takes off from the bundle's pads on `mapfly go`'s timeline (uploader.fastflight.takeoff).
+#: Every method takes off from the bundle's pads on `mapfly go`'s timeline (uploader.fastflight.takeoff) and lands as
+#: `go` lands (uploader.fastflight.landing) SETTLE_AFTER s after the plan's end (at rest until then, to see where
+#: each drone comes to rest); separation and clearance are judged over all of it, motors on to motors off.
 TAKEOFF = FlightOptions()
-#: Flown after the plan's end to see where each drone comes to rest (s).
 SETTLE_AFTER = 3.0
 SEED = 7
 PLAN_TIMEOUT = 240.0  # s
@@ -214,10 +215,11 @@ def _linear_steps(rows: np.ndarray, warp: TimeWarp, t0: float) -> list[object]:
 
 
 def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: str
-               ) -> tuple[np.ndarray, Any, float, tuple[Mission, ...], np.ndarray]:
+               ) -> tuple[np.ndarray, Any, float, tuple[Mission, ...], np.ndarray, dict[str, float]]:
     """Fly every drone by `method` at `timing` ("equal": the smooth bundle's time warp for every method;
-    "native": goto at schedule time, linear as its own bundle). Returns flight times (since T0), the sim's
-    states, the plan's end (s), the verified motion per drone and the flight times of the schedule's steps."""
+    "native": goto at schedule time, linear as its own bundle), pad to pad as `mapfly go` flies it. Returns
+    flight times (since T0), the sim's states, the plan's end (s), the verified motion per drone (with its pads),
+    the flight times of the schedule's steps and when each stage of the flight began (s since T0)."""
     from sim.commands import DefineTrajectory, StartTrajectory, TrajectoryKind
     from sim.fastforward import fly
     from sim.localisation import box_anchors
@@ -225,7 +227,8 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
     bundle = bundles["smooth" if timing == "equal" else "linear"]
     drones = bundle.drones
     starts = np.array([d.start for d in drones], dtype=float)
-    pads = bundle_pads(bundle).pads
+    where = bundle_pads(bundle)
+    pads = where.pads
     cmds, t0 = takeoff(starts, pads, TAKEOFF)
     step_starts = np.unique(np.concatenate([np.asarray(d.schedule)[:, 0] for d in drones]))
     if method == "goto" and timing == "native":
@@ -248,19 +251,24 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
     else:
         ms = tuple(Mission(m.name, ScheduleIntent(d.schedule, warp), m.path, m.goal, m.body_radii, m.obstacle_radius)
                    for m, d in zip(missions(bundle, "schedule"), drones, strict=True))
+    ms = tuple(replace(m, pads=np.array([p, q])) for m, p, q in zip(ms, pads, where.landings, strict=True))
+    goals = np.array([d.goal for d in drones], dtype=float)
+    down, last, stages = landing(goals, where.landings, TAKEOFF, t0 + end + SETTLE_AFTER)
+    for c, own in zip(cmds, down, strict=True):
+        c += own
     arena = bundle.scene.arena if bundle.scene is not None else None  # Loco anchors in the arena's corners
     anchors = None if arena is None else box_anchors(arena.lo, arena.hi)
-    states = fly(cmds, pads, localisation=localisation, seed=SEED, duration=t0 + end + SETTLE_AFTER,
-                 anchors=anchors)
-    return states.t - t0, states, end, ms, warp.flight_time(step_starts)
+    states = fly(cmds, pads, localisation=localisation, seed=SEED, duration=last, anchors=anchors)
+    timeline = takeoff_stages(starts, pads, TAKEOFF, t0) | {k: v - t0 for k, v in stages.items()}
+    return states.t - t0, states, end, ms, warp.flight_time(step_starts), timeline
 
 
 def evaluate_method(method: str, timing: str, scenario: str, bundles: dict[str, Any], localisation: str,
                     scene: Scene | None) -> Flown:
     """Fly and measure one method at one timing on one scenario (true positions: what the drones really did)."""
-    t, states, end, ms, steps = fly_method(method, timing, bundles, localisation)
+    t, states, end, ms, steps, timeline = fly_method(method, timing, bundles, localisation)
     flights = tuple(FlownTrack(m.name, t, states.pos[i], states.vel[i]) for i, m in enumerate(ms))
-    metrics = evaluate_flights(flights, ms, scene, end, arrival_hold=SETTLE_AFTER)
+    metrics = evaluate_flights(flights, ms, scene, end, arrival_hold=SETTLE_AFTER, timeline=timeline)
     w = (t >= 0) & (t <= end)
     peak = max(peak_acceleration(t[w], states.vel[i][w]) for i in range(len(ms)))
     to_setpoint = np.concatenate([np.linalg.norm(states.pos[i][w] - states.sp_pos[i][w], axis=1)

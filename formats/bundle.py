@@ -20,7 +20,7 @@ import numpy as np
 
 from core.errors import InputError, MapflyError
 from core.files import atomic_folder
-from core.model import Box, Limits, Scene
+from core.model import Box, Limits, Pad, Scene
 from core.trajectory import MEMORY_BYTES, POLY4D_BYTES, Mode, Trajectory, TrajectoryFormat
 from formats import crazyswarm_csv
 
@@ -138,6 +138,8 @@ class Manifest:
             "limits": {"vmax": self.limits.vmax, "amax": self.limits.amax},
             "arena": None if scene is None else {"lo": scene.arena.lo.tolist(), "hi": scene.arena.hi.tolist()},
             "obstacles": [] if scene is None else [{"lo": b.lo.tolist(), "hi": b.hi.tolist()} for b in scene.obstacles],
+            **({"pads": [{"at": p.position.tolist(), "drone": p.drone} for p in scene.pads]}
+               if scene is not None and scene.pads else {}),
             "tube": self.tube,
             "margins": {k: _num(v) for k, v in vars(m).items()},
             "time_warp": [[float(s), float(f)] for s, f in self.time_warp],
@@ -409,4 +411,15 @@ def _scene(man: dict, where: str) -> Scene | None:
         raise InputError(f"arena/obstacles: expected {{'lo': [x, y, z], 'hi': [x, y, z]}} ({exc})", where) from None
     except MapflyError as exc:
         raise InputError(f"arena/obstacles: {exc}", where) from None
-    return Scene(arena, boxes)
+    return Scene(arena, boxes, "", _pads(man.get("pads", []), where))
+
+
+def _pads(pads: object, where: str) -> tuple[Pad, ...]:
+    """The scene's pads: [{"at": [x, y, z], "drone": name or null}, …] (older bundles name none)."""
+    if not isinstance(pads, list) or not all(isinstance(p, dict) and set(p) == {"at", "drone"} and
+                                             (p["drone"] is None or isinstance(p["drone"], str)) for p in pads):
+        raise InputError('pads: expected [{"at": [x, y, z], "drone": name or null}, ...]', where)
+    try:
+        return tuple(Pad(p["at"], p["drone"]) for p in pads)
+    except MapflyError as exc:
+        raise InputError(f"pads: {exc}", where) from None

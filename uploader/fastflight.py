@@ -10,7 +10,7 @@ methods many times faster than real time.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +21,22 @@ from sim.commands import Command, DefineTrajectory, GoTo, Land, StartTrajectory,
 from sim.fastforward import FlownStates
 from sim.fastforward import fly as fly_fast_forward
 from sim.localisation import box_anchors
-from uploader.flight import FAILED, LANDED_Z, OK, DroneResult, FlightOptions, RunResult, SkewSource, Stage
+from uploader.flight import (
+    DOWN,
+    FAILED,
+    LANDED_Z,
+    LANDING,
+    MOVE_TO_START,
+    OK,
+    TAKE_OFF,
+    TO_LANDING_SPOTS,
+    TRAJECTORY,
+    DroneResult,
+    FlightOptions,
+    RunResult,
+    SkewSource,
+    Stage,
+)
 from uploader.pads import bundle_pads
 from uploader.run import record
 from uploader.runlog import TRUTH_DIR, RunFolder
@@ -33,11 +48,13 @@ URI = "sim://fast-forward"
 @dataclass(frozen=True)
 class Timeline:
     """Per drone (bundle order) the commands that fly it, and the moments (s since motors on) that matter: `t0`
-    the synchronised trajectory start and `end` when every drone is down with its motors cut."""
+    the synchronised trajectory start and `end` when every drone is down with its motors cut; `stages` says when
+    each stage begins, s since t0 (run.json's timeline, as `Flight` records it)."""
 
     commands: tuple[tuple[Command, ...], ...]
     t0: float
     end: float
+    stages: dict[str, float] = field(default_factory=dict)
 
 
 def takeoff(starts: np.ndarray, pads: np.ndarray, options: FlightOptions) -> tuple[list[list[Command]], float]:
@@ -52,27 +69,48 @@ def takeoff(starts: np.ndarray, pads: np.ndarray, options: FlightOptions) -> tup
     return commands, up_end + t_move + options.settle
 
 
-def timeline(bundle: Bundle, options: FlightOptions, pads: np.ndarray, landings: np.ndarray) -> Timeline:
-    """`Flight`'s whole sequence as timed commands: take-off and move to start (`takeoff`), the trajectories from
-    t0, then (drones whose landing spot is not below their goal) a move above it at the goal height, and the
-    landing; each stage followed by `options.settle` s of rest, the motors cut once down."""
-    starts = np.array([d.start for d in bundle.drones], dtype=float)
-    goals = np.array([d.goal for d in bundle.drones], dtype=float)
-    commands, t0 = takeoff(starts, pads, options)
-    flown = t0 + bundle.duration + options.settle
+def landing(goals: np.ndarray, landings: np.ndarray, options: FlightOptions, flown: float
+            ) -> tuple[list[list[Command]], float, dict[str, float]]:
+    """`Flight.land` as timed commands from `flown` (s): drones whose landing spot (n, 3) is not below their goal
+    (n, 3) move above it at the goal height, then all land and rest, the motors cut once down. Returns them,
+    when the last motor is cut, and when each stage begins (s, same clock)."""
     away = ~np.all(np.isclose(landings[:, :2], goals[:, :2]), axis=1)
     reach = float(np.max(np.linalg.norm(landings[:, :2] - goals[:, :2], axis=1)))
     t_away = options.move_time(reach) if away.any() else 0.0
     down = flown + (t_away + options.settle if away.any() else 0.0)
     t_land = options.land_time(float(goals[:, 2].max()))
-    for i, (d, own) in enumerate(zip(bundle.drones, commands, strict=True)):
-        kind = TrajectoryKind.COMPRESSED if d.format is TrajectoryFormat.COMPRESSED else TrajectoryKind.POLY4D
-        own += [DefineTrajectory(0.0, options.trajectory_id, 0, d.n_pieces, kind, d.data),
-                StartTrajectory(t0, options.trajectory_id)]
+    commands: list[list[Command]] = []
+    for i in range(len(goals)):
+        own: list[Command] = []
         if away[i]:
             own.append(GoTo(flown, float(landings[i, 0]), float(landings[i, 1]), float(goals[i, 2]), 0.0, t_away))
         own += [Land(down, 0.0, t_land), Stop(down + t_land + options.settle)]  # down, then the motors are cut
-    return Timeline(tuple(tuple(c) for c in commands), t0, down + t_land + 2 * options.settle)
+        commands.append(own)
+    stages = {**({TO_LANDING_SPOTS: flown} if away.any() else {}), LANDING: down, DOWN: down + t_land}
+    return commands, down + t_land + 2 * options.settle, stages
+
+
+def timeline(bundle: Bundle, options: FlightOptions, pads: np.ndarray, landings: np.ndarray) -> Timeline:
+    """`Flight`'s whole sequence as timed commands: take-off and move to start (`takeoff`), the trajectories from
+    t0, then `landing`; each stage followed by `options.settle` s of rest."""
+    starts = np.array([d.start for d in bundle.drones], dtype=float)
+    goals = np.array([d.goal for d in bundle.drones], dtype=float)
+    commands, t0 = takeoff(starts, pads, options)
+    for d, own in zip(bundle.drones, commands, strict=True):
+        kind = TrajectoryKind.COMPRESSED if d.format is TrajectoryFormat.COMPRESSED else TrajectoryKind.POLY4D
+        own += [DefineTrajectory(0.0, options.trajectory_id, 0, d.n_pieces, kind, d.data),
+                StartTrajectory(t0, options.trajectory_id)]
+    down, end, stages = landing(goals, landings, options, t0 + bundle.duration + options.settle)
+    for own, last in zip(commands, down, strict=True):
+        own += last
+    return Timeline(tuple(tuple(c) for c in commands), t0, end, takeoff_stages(starts, pads, options, t0) |
+                    {k: round(v - t0, 4) for k, v in stages.items()})
+
+
+def takeoff_stages(starts: np.ndarray, pads: np.ndarray, options: FlightOptions, t0: float) -> dict[str, float]:
+    """When take-off, the move to start and the trajectory begin (s since t0) on `takeoff`'s timeline."""
+    up_end = options.climb_time(float(np.max(starts[:, 2] - pads[:, 2]))) + options.settle
+    return {TAKE_OFF: -t0, MOVE_TO_START: round(up_end - t0, 4), TRAJECTORY: 0.0}
 
 
 def fly_bundle(bundle: Bundle, options: FlightOptions | None = None, *, run_dir: str | Path | None = None,
@@ -98,10 +136,17 @@ def fly_bundle(bundle: Bundle, options: FlightOptions | None = None, *, run_dir:
         z = float(states.pos[i, -1, 2])
         down = z < LANDED_Z and not states.motors_on[i, -1]
         why = None if down else f"did not land (z = {z:.2f} m)"
-        drones.append(DroneResult(d.name, URI, OK if down else FAILED, why, log))
+        drones.append(DroneResult(d.name, URI, OK if down else FAILED, why, log, _xyz(pads.pads[i]),
+                                  _xyz(pads.landings[i])))
     ok = all(d.outcome == OK for d in drones)
     result = RunResult(ok=ok, stage=Stage.DONE if ok else Stage.FLIGHT, reason=None if ok else "a drone did not land",
                        drones=tuple(drones), start_skew_ms=0.0, skew_source=SkewSource.DRONE,
-                       started_at=time.time(), run_dir=str(run.path))
+                       started_at=time.time(), run_dir=str(run.path), timeline=plan.stages)
     record(run, bundle, result)
     return result, states, plan
+
+
+def _xyz(p: np.ndarray) -> tuple[float, float, float]:
+    """A pad for run.json (mm)."""
+    x, y, z = (round(float(v), 3) for v in p[:3])
+    return x, y, z

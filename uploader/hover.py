@@ -22,6 +22,7 @@ from uploader.crazyflies import FirmwareParam
 from uploader.errors import PreflightError
 from uploader.flight import Flight, FlightOptions, Observer, RunResult
 from uploader.mocap import MocapStream
+from uploader.pads import GivenPads
 from uploader.run import sequence
 from uploader.runlog import RunFolder
 from uploader.status import read_status
@@ -109,7 +110,7 @@ def hover(uris: Mapping[str, str], height: float, duration: float, options: Flig
     root.mkdir(parents=True, exist_ok=True)
     run = RunFolder(root)
     flight = Flight(plan, dict(uris), options or FlightOptions(), observer=observer, run=run, mocap=mocap,
-                    pads=pads, params=params)
+                    pads=GivenPads.at(names, pads), params=params)
     result = sequence(flight)
     mean, largest, points = {}, {}, {}
     for d in plan.drones:

@@ -11,8 +11,6 @@ from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-import numpy as np
-
 from compiler.recheck import recheck
 from core.errors import InputError
 from formats.bundle import Bundle, read_bundle
@@ -22,6 +20,7 @@ from uploader.errors import FlightError, PreflightError
 from uploader.flight import FAILED, INTERRUPTED, Flight, FlightOptions, Observer, RunResult, Stage
 from uploader.link import CrazyflieLink
 from uploader.mocap import MocapStream
+from uploader.pads import GivenPads
 from uploader.protocol import LinkFactory
 from uploader.runlog import RunFolder
 
@@ -33,7 +32,7 @@ logger = logging.getLogger(__name__)
 def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options: FlightOptions | None = None, *,
         run_dir: str | Path | None = None, observer: Observer | None = None,
         link_factory: LinkFactory = CrazyflieLink, mocap: MocapStream | None = None,
-        pads: np.ndarray | None = None, params: Mapping[str, Sequence[FirmwareParam]] | None = None,
+        pads: GivenPads | None = None, params: Mapping[str, Sequence[FirmwareParam]] | None = None,
         only: Sequence[str] | None = None) -> RunResult:
     """Fly the bundle at `bundle_dir` with the Crazyflies at `uris` and record the run folder.
 
@@ -41,11 +40,12 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     interrupted) and run.json records it. Any exception while airborne lands every drone; SIGINT and SIGTERM
     raise KeyboardInterrupt meanwhile whatever handlers were set (a shell leaves SIGINT ignored in background
     jobs), so either lands every drone. A bundle that is not what was compiled (digests) or fails the compiler's
-    checks on the bytes to upload raises InputError before anything connects. `pads` (n, 3) are where the drones
-    sit (crazyflies.yaml's initial_position; default planned), `params` the firmware parameters set and read back
-    per drone at the preflight; `only` flies those drones (uploader.subset: the others must stay clear on their
-    pads, else PreflightError before anything connects). With `mocap` every drone's rigid
-    body is streamed to it as external position from connect to disconnect, and checked (uploader.mocap)."""
+    checks on the bytes to upload raises InputError before anything connects. `pads` name pads beyond the scene's
+    (crazyflies.yaml's initial_position, as `uploader.pads.GivenPads`; the rest planned), `params` the firmware
+    parameters set and read back per drone at the preflight; `only` flies those drones (uploader.subset: the
+    others must stay clear on their pads, else PreflightError before anything connects). With `mocap` every
+    drone's rigid body is streamed to it as external position from connect to disconnect, and checked
+    (uploader.mocap)."""
     options = options or FlightOptions()
     bundle = read_bundle(bundle_dir)
     recheck(bundle)
@@ -109,8 +109,8 @@ def record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
     run.write_run({
         "bundle_sha256": bundle.sha256,
         "mode": str(bundle.mode),
-        "drones": [{"name": d.name, "uri": d.uri, "outcome": d.outcome, "log": d.log, "reason": d.reason}
-                   for d in result.drones],
+        "drones": [{"name": d.name, "uri": d.uri, "outcome": d.outcome, "log": d.log, "reason": d.reason,
+                    "pad": d.pad and list(d.pad), "landing": d.landing and list(d.landing)} for d in result.drones],
         "started_at": result.started_at,
         "start_skew_ms": result.start_skew_ms,
         "skew_source": result.skew_source,
@@ -118,6 +118,7 @@ def record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
         "stage": result.stage,
         "reason": result.reason,
         "aborted_at": result.aborted_at,
+        "timeline": dict(result.timeline),
         "log_time": "drone log timestamp mapped to the PC monotonic clock; t = 0 at the planned synchronised start",
     })
 

@@ -17,17 +17,17 @@ from core.bodies import separation_radii
 from core.errors import InputError
 from formats.bundle import Bundle
 from uploader.errors import PreflightError
-from uploader.pads import bundle_pads
+from uploader.pads import GivenPads, bundle_pads
 
 SAMPLE = 0.01  # m between two checked points of a straight stage; trajectories at 10 ms
 
 
 @dataclasses.dataclass(frozen=True)
 class Subset:
-    """The bundle with only the flown drones, and their pads (k, 3) on the whole bundle's pads."""
+    """The bundle with only the flown drones, and their pads where they sit among the whole bundle's pads."""
 
     bundle: Bundle
-    pads: np.ndarray
+    pads: GivenPads
 
 
 def _line(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -35,10 +35,10 @@ def _line(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linspace(a, b, k)
 
 
-def only(bundle: Bundle, names: Sequence[str], pads: np.ndarray | None = None) -> Subset:
+def only(bundle: Bundle, names: Sequence[str], pads: GivenPads | None = None) -> Subset:
     """The subset `names` of `bundle` (each drone at most once, all in the bundle: else InputError), checked clear
-    of the grounded drones on `pads` (n, 3; default the bundle's planned pads): else PreflightError naming the pair
-    and the stage. Nothing is connected."""
+    of the grounded drones on their pads (`pads` given, the rest planned as `bundle_pads` does): else
+    PreflightError naming the pair and the stage. Nothing is connected."""
     order = [d.name for d in bundle.drones]
     unknown = [n for n in names if n not in order]
     if unknown:
@@ -51,7 +51,7 @@ def only(bundle: Bundle, names: Sequence[str], pads: np.ndarray | None = None) -
     kept = tuple(bundle.drones[i] for i in keep)
     sub = dataclasses.replace(bundle, manifest=dataclasses.replace(bundle.manifest, drones=kept))
     sub_pads = full.pads[keep]
-    landings = bundle_pads(sub, sub_pads).landings
+    landings = bundle_pads(sub, GivenPads.at([order[i] for i in keep], sub_pads)).landings
     for k, i in enumerate(keep):
         d = bundle.drones[i]
         start, goal = np.asarray(d.start[:3], float), np.asarray(d.goal[:3], float)
@@ -73,4 +73,4 @@ def only(bundle: Bundle, names: Sequence[str], pads: np.ndarray | None = None) -
                            f"{g.name} sitting on its pad ({full.pads[j, 0]:.2f}, {full.pads[j, 1]:.2f}) during "
                            f"{stage}; fly drone {g.name} too, or move it away")
                     raise PreflightError({d.name: why})
-    return Subset(sub, sub_pads)
+    return Subset(sub, GivenPads.at([order[i] for i in keep], sub_pads))

@@ -71,6 +71,13 @@ def from_crazyflies(path: str, bundle: Any, names: Sequence[str]) -> Fleet:
     return _robots_fleet([robots[n] for n in names], names, planned)
 
 
+def given_pads(fleet: Fleet | None, names: Sequence[str]) -> Any:
+    """The fleet's pads (where crazyflies.yaml says the robots sit) as `uploader.pads.GivenPads`, or None."""
+    from uploader.pads import GivenPads
+
+    return None if fleet is None or fleet.pads is None else GivenPads.at(names, fleet.pads)
+
+
 def _robots_fleet(robots: Sequence[Any], names: Sequence[str] | None = None, planned: Any = None) -> Fleet:
     """The fleet of these robots (as drones `names`, default the robots' names): where they sit (initial_position,
     else `planned`; None if neither), parameters, body names, untracked types, the strictest battery limits."""

@@ -169,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
     if only is not None:
         from uploader.subset import only as check_only
 
-        check_only(bundle, only, fleet.pads if fleet is not None else None)  # refused before anything connects
+        check_only(bundle, only, _fleet.given_pads(fleet, names))  # refused before anything connects
     options = FlightOptions(on_fault=args.on_fault, log_rate=args.log_rate, goto_start=args.goto_start,
                             dry_run=args.dry_run, hover_time=args.hover_time,
                             limits=_fleet.limits(fleet) if fleet is not None else _fleet.limits(_fleet.Fleet({})))
@@ -193,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
             TextColumn("{task.fields[status]}"), console=err, transient=False))
         board = _Board(progress, flown, [len(d.data) for d in bundle.drones if d.name in flown])
         result = fly(args.bundle, fleet.uris, options, run_dir=args.run_dir, observer=board, mocap=mocap,
-                     pads=fleet.pads, params=fleet.params, only=only)
+                     pads=_fleet.given_pads(fleet, names), params=fleet.params, only=only)
         if args.sim and result.run_dir is not None:
             from mapfly.truth import write_truth
 
