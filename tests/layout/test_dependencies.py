@@ -14,6 +14,8 @@ PACKAGES = ("core", "formats", "mapf", "compiler", "uploader", "sim", "analysis"
 MODULE_OF = {"python-sat": "pysat", "pyyaml": "yaml", "pillow": "PIL"}
 #: imported only through another dependency's API, named here with where: matplotlib's PillowWriter writes GIFs
 INDIRECT = {"pillow": "PillowWriter"}
+#: optional features: imported lazily, with a message naming the extra when missing (`mapfly[mocap]`)
+OPTIONAL = {"motioncapture": "mocap"}
 
 
 def _imports() -> tuple[set[str], str]:
@@ -37,8 +39,12 @@ def test_runtime_dependencies_are_what_the_packages_import() -> None:
     names = {re.split(r"[<>=!~\[; ]", d, maxsplit=1)[0].lower() for d in project["dependencies"]}
     imported, text = _imports()
     declared = {MODULE_OF.get(n, n) for n in names if n not in INDIRECT}
-    assert declared == imported, f"declared but not imported: {declared - imported}; imported, undeclared: " \
-                                 f"{imported - declared}"
+    required = imported - set(OPTIONAL)
+    assert declared == required, f"declared but not imported: {declared - required}; imported, undeclared: " \
+                                 f"{required - declared}"
+    for module, extra in OPTIONAL.items():
+        assert module in imported and any(d.startswith(module) for d in project["optional-dependencies"][extra])
+        assert f"mapfly[{extra}]" in text  # the message that says how to get it
     for name, use in INDIRECT.items():
         assert name in names and use in text
     assert "cvxpy" not in names and any(d.startswith("cvxpy") for d in project["optional-dependencies"]["bench"])
