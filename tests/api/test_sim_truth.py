@@ -20,7 +20,7 @@ pytestmark = pytest.mark.timeout(180)
 
 @pytest.fixture(scope="module")
 def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    problem = mapfly.load(scene=MAPS / "aviary_4_1b.yaml")
+    problem = mapfly.load(scene=MAPS / "foam_board_vertical.yaml")  # two drones, a 7.7 s flight
     compiled = mapfly.compile(mapfly.plan(problem).schedule, CompileOptions(mode="linear"))
     return compiled.write(tmp_path_factory.mktemp("b") / "bundle").path
 
