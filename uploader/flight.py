@@ -357,12 +357,8 @@ class Flight:
         opts = self.options
         if self.mocap is not None:  # every drone's rigid body found before any link opens
             why = self.mocap.match([d.name for d in self.drones], self.pads.pads, opts.limits.start_tolerance)
-            for d in self.drones:
-                if d.name in why:
-                    d.outcome, d.reason = REFUSED, why[d.name]
-                    self.observer.status(d.name, f"refused: {d.reason}")
             if why:
-                raise PreflightError(why)
+                self._refuse(why, PreflightError)
 
         def one(d: _Drone) -> None:
             self.observer.status(d.name, f"connecting {d.uri}")
@@ -808,12 +804,16 @@ class Flight:
                     reasons[d.name] = f"{d.uri}: {exc.reason}" if isinstance(exc, LinkError) else str(exc)
                 elif exc is not None:
                     raise exc
+        if reasons:
+            self._refuse(reasons, error)
+
+    def _refuse(self, reasons: Mapping[str, str], error: type[PreflightError]) -> None:
+        """Mark the drones named in `reasons` refused (the others fly with them or not at all) and raise `error`."""
         for d in self.drones:
             if d.name in reasons:
                 d.outcome, d.reason = REFUSED, reasons[d.name]
                 self.observer.status(d.name, f"refused: {d.reason}")
-        if reasons:
-            raise error(reasons)
+        raise error(dict(reasons))
 
     def _open_logs(self) -> None:
         if self.run is None or self.t0 is None:

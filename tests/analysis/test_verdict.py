@@ -9,22 +9,10 @@ import numpy as np
 import pytest
 
 from analysis.verdict import judge_run
-from compiler.pipeline import compile_schedule
-from formats.boox import read_schedule
 from formats.bundle import read_bundle
-from formats.scene import load_scene
 from mapfly.cli import main
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
-
-
-@pytest.fixture(scope="module")
-def bundle_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The thesis' 4.1b schedule (two drones, spheres of 0.2 m: bodies touch at 0.4 m) as a linear bundle."""
-    problem = load_scene(MAPS / "aviary_4_1b.yaml")
-    root = tmp_path_factory.mktemp("bundle")
-    compile_schedule(read_schedule(MAPS / "thesis_4_1b.schedule", problem), mode="linear").write(root / "bundle")
-    return root / "bundle"
 
 
 def _write(path: Path, t: np.ndarray, pos: np.ndarray) -> None:

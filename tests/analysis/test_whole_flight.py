@@ -11,24 +11,12 @@ import numpy as np
 import pytest
 
 from analysis.verdict import judge_run
-from compiler.pipeline import compile_schedule
-from formats.boox import read_schedule
 from formats.bundle import read_bundle
-from formats.scene import load_scene
 from mapfly.cli import main
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
 #: The stages' start times (s since the synchronised start) of the synthetic runs, as uploader.flight writes them.
 UP, HOLD, DOWN_FOR = 3.0, 1.0, 2.0
-
-
-@pytest.fixture(scope="module")
-def bundle_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The thesis' two drones (spheres of 0.2 m, obstacle sphere 0.15 m in the 1.8 m aviary) as a linear bundle."""
-    problem = load_scene(MAPS / "aviary_4_1b.yaml")
-    root = tmp_path_factory.mktemp("bundle")
-    compile_schedule(read_schedule(MAPS / "thesis_4_1b.schedule", problem), mode="linear").write(root / "bundle")
-    return root / "bundle"
 
 
 def _track(t: np.ndarray, traj: object, pad: np.ndarray, spot: np.ndarray, duration: float) -> np.ndarray:
