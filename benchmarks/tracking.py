@@ -39,7 +39,7 @@ from analysis.reference import ScheduleIntent, TimeWarp  # noqa: E402
 from analysis.runs import missions  # noqa: E402
 from core.files import atomic_write_text  # noqa: E402
 from core.model import Problem, Scene, Schedule  # noqa: E402
-from uploader.fastflight import landing, takeoff, takeoff_stages  # noqa: E402
+from uploader.fastflight import landing, takeoff  # noqa: E402
 from uploader.flight import FlightOptions  # noqa: E402
 from uploader.pads import bundle_pads  # noqa: E402
 
@@ -229,7 +229,7 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
     starts = np.array([d.start for d in drones], dtype=float)
     where = bundle_pads(bundle)
     pads = where.pads
-    cmds, t0 = takeoff(starts, pads, TAKEOFF)
+    cmds, t0, started = takeoff(starts, pads, TAKEOFF)
     step_starts = np.unique(np.concatenate([np.asarray(d.schedule)[:, 0] for d in drones]))
     if method == "goto" and timing == "native":
         end = float(bundle.makespan)
@@ -259,7 +259,7 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
     arena = bundle.scene.arena if bundle.scene is not None else None  # Loco anchors in the arena's corners
     anchors = None if arena is None else box_anchors(arena.lo, arena.hi)
     states = fly(cmds, pads, localisation=localisation, seed=SEED, duration=last, anchors=anchors)
-    timeline = takeoff_stages(starts, pads, TAKEOFF, t0) | {k: v - t0 for k, v in stages.items()}
+    timeline = started | {k: v - t0 for k, v in stages.items()}
     return states.t - t0, states, end, ms, warp.flight_time(step_starts), timeline
 
 

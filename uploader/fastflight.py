@@ -57,16 +57,19 @@ class Timeline:
     stages: dict[str, float] = field(default_factory=dict)
 
 
-def takeoff(starts: np.ndarray, pads: np.ndarray, options: FlightOptions) -> tuple[list[list[Command]], float]:
+def takeoff(starts: np.ndarray, pads: np.ndarray, options: FlightOptions
+            ) -> tuple[list[list[Command]], float, dict[str, float]]:
     """`Flight.takeoff` and `move_to_start` as timed commands for drones on `pads` (n, 3) with `starts` (n, 3): climb
-    above the pad to the start height, move to the start, rest; returns them and t0, the synchronised start."""
+    above the pad to the start height, move to the start, rest. Returns them, t0 (the synchronised start) and when
+    take-off, the move to start and the trajectory begin (s since t0, run.json's timeline)."""
     t_up = options.climb_time(float(np.max(starts[:, 2] - pads[:, 2])))
     t_move = options.move_time(float(np.max(np.linalg.norm(starts[:, :2] - pads[:, :2], axis=1))))
     up_end = t_up + options.settle
     commands: list[list[Command]] = [
         [Takeoff(0.0, float(p[2]), t_up), GoTo(up_end, float(p[0]), float(p[1]), float(p[2]), 0.0, t_move)]
         for p in starts]
-    return commands, up_end + t_move + options.settle
+    t0 = up_end + t_move + options.settle
+    return commands, t0, {TAKE_OFF: -t0, MOVE_TO_START: round(up_end - t0, 4), TRAJECTORY: 0.0}
 
 
 def landing(goals: np.ndarray, landings: np.ndarray, options: FlightOptions, flown: float
@@ -95,7 +98,7 @@ def timeline(bundle: Bundle, options: FlightOptions, pads: np.ndarray, landings:
     t0, then `landing`; each stage followed by `options.settle` s of rest."""
     starts = np.array([d.start for d in bundle.drones], dtype=float)
     goals = np.array([d.goal for d in bundle.drones], dtype=float)
-    commands, t0 = takeoff(starts, pads, options)
+    commands, t0, started = takeoff(starts, pads, options)
     for d, own in zip(bundle.drones, commands, strict=True):
         kind = TrajectoryKind.COMPRESSED if d.format is TrajectoryFormat.COMPRESSED else TrajectoryKind.POLY4D
         own += [DefineTrajectory(0.0, options.trajectory_id, 0, d.n_pieces, kind, d.data),
@@ -103,14 +106,8 @@ def timeline(bundle: Bundle, options: FlightOptions, pads: np.ndarray, landings:
     down, end, stages = landing(goals, landings, options, t0 + bundle.duration + options.settle)
     for own, last in zip(commands, down, strict=True):
         own += last
-    return Timeline(tuple(tuple(c) for c in commands), t0, end, takeoff_stages(starts, pads, options, t0) |
+    return Timeline(tuple(tuple(c) for c in commands), t0, end, started |
                     {k: round(v - t0, 4) for k, v in stages.items()})
-
-
-def takeoff_stages(starts: np.ndarray, pads: np.ndarray, options: FlightOptions, t0: float) -> dict[str, float]:
-    """When take-off, the move to start and the trajectory begin (s since t0) on `takeoff`'s timeline."""
-    up_end = options.climb_time(float(np.max(starts[:, 2] - pads[:, 2]))) + options.settle
-    return {TAKE_OFF: -t0, MOVE_TO_START: round(up_end - t0, 4), TRAJECTORY: 0.0}
 
 
 def fly_bundle(bundle: Bundle, options: FlightOptions | None = None, *, run_dir: str | Path | None = None,
