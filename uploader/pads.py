@@ -179,15 +179,10 @@ def plan_pads(starts: np.ndarray, goals: np.ndarray, radii: np.ndarray, obstacle
 
 
 def bundle_margin(bundle: object) -> float:
-    """The margin (m) a bundle was compiled to keep: its manifest's margins.margin (a CompileResult: its
-    verification's; another bundle-like object: its `margin` attribute, else 0)."""
+    """The margin (m) a bundle was compiled to keep: its manifest's margins.margin (another bundle-like object, a
+    hover plan or a test's: its `margin` attribute, else 0)."""
     margins = getattr(getattr(bundle, "manifest", None), "margins", None)  # formats.bundle.Manifest
-    if margins is not None:
-        margin = getattr(margins, "margin", 0.0)
-    elif hasattr(bundle, "verification"):
-        margin = getattr(bundle.verification, "margin", 0.0)
-    else:
-        margin = getattr(bundle, "margin", 0.0)
+    margin = getattr(margins if margins is not None else bundle, "margin", 0.0)
     ok = isinstance(margin, int | float) and not isinstance(margin, bool) and np.isfinite(margin) and margin > 0
     return float(margin) if ok else 0.0
 
