@@ -15,11 +15,12 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/mapfly demo --out out
 
-# CI runs this (.ci/run): lint, type check, then the tests.
+# CI runs this (.ci/run): lint, type check, then the tests on two pytest workers: the real-time cflib flights
+# (most of the wall time, little CPU) on one, the CPU-bound tests beside them (tests/conftest.py).
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadgroup
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -15,7 +15,7 @@ from compiler.pipeline import CompileOptions
 from mapfly.cli import main
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
-pytestmark = pytest.mark.timeout(180)
+pytestmark = [pytest.mark.timeout(180), pytest.mark.realtime]
 
 
 @pytest.fixture(scope="module")

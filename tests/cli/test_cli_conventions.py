@@ -16,6 +16,8 @@ from _cli_helpers import run as _run
 from mapfly import exitcodes
 from mapfly.cli import main
 
+pytestmark = pytest.mark.realtime
+
 
 @pytest.mark.parametrize(("command", "listed", "not_listed"), [
     ("validate", (0, 1, 2, 130), (3, 5, 6)),

@@ -15,7 +15,7 @@ from cflib.crazyflie.mem import MemoryElement, Poly4D
 
 from sim.planner import State
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.timeout(60), pytest.mark.realtime]
 
 
 def _trajectory_memory(scf):

@@ -14,7 +14,7 @@ import pytest
 from formats.scene import load_scene
 from sim.server import find_free_base_port
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.timeout(60), pytest.mark.realtime]
 ROOT = Path(__file__).resolve().parents[2]
 
 

@@ -7,9 +7,12 @@ import struct
 import time
 
 import numpy as np
+import pytest
 from cflib.crtp.crtpstack import CRTPPacket
 
 from sim.mocap import SimMocap
+
+pytestmark = pytest.mark.realtime
 
 
 def _stream(send, seconds: float, rate: float = 100.0) -> None:

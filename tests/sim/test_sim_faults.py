@@ -16,7 +16,7 @@ from sim.faults import Faults
 from sim.server import SimSwarm, find_free_base_port
 from sim.swarm import Swarm
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.timeout(60), pytest.mark.realtime]
 
 
 def _log(scf, names: tuple[str, ...], samples: list) -> LogConfig:

@@ -19,6 +19,8 @@ from formats.bundle import read_bundle, seal
 from mapfly import exitcodes
 from mapfly.cli import main
 
+pytestmark = pytest.mark.realtime
+
 
 @pytest.fixture
 def bundle(bundles, tmp_path) -> Path:

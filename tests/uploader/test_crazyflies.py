@@ -22,6 +22,8 @@ from uploader.mapping import map_robots
 from uploader.pads import bundle_pads
 from uploader.simlink import simulate
 
+pytestmark = pytest.mark.realtime
+
 LAB = Path(__file__).resolve().parents[1] / "data" / "crazyswarm2" / "crazyflies.yaml"
 
 

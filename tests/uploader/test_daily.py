@@ -7,6 +7,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from formats.bundle import read_bundle
 from mapfly import exitcodes
@@ -15,6 +16,8 @@ from sim.faults import Faults
 from sim.server import SimSwarm, find_free_base_port
 from uploader import FlightOptions, fly
 from uploader.simlink import simulate
+
+pytestmark = pytest.mark.realtime
 
 
 def test_status_reports_battery_estimate_firmware_and_memory(bundles, capsys) -> None:

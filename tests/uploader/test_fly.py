@@ -28,6 +28,8 @@ from uploader import Flight, FlightOptions, PreflightError, fly
 from uploader.runlog import RunFolder
 from uploader.simlink import simulate
 
+pytestmark = pytest.mark.realtime
+
 ROOT = Path(__file__).resolve().parents[2]
 
 #: Fast take-off and landing keep each flight short; the trajectory part is flown as compiled.

@@ -12,6 +12,8 @@ from mapfly import exitcodes
 from mapfly.cli import main
 from uploader.simlink import simulate
 
+pytestmark = pytest.mark.realtime
+
 
 def test_help_documents_the_exit_codes(capsys) -> None:
     with pytest.raises(SystemExit) as info:

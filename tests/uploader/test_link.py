@@ -12,6 +12,8 @@ from sim.server import SimSwarm, find_free_base_port
 from uploader.errors import LinkError
 from uploader.link import CrazyflieLink
 
+pytestmark = pytest.mark.realtime
+
 
 @pytest.fixture
 def swarm():

@@ -18,6 +18,8 @@ from uploader import Flight, FlightOptions, PreflightError, fly
 from uploader.mocap import LibrarySource, MocapStream, match_bodies, mock_config
 from uploader.simlink import simulate
 
+pytestmark = pytest.mark.realtime
+
 QUICK = FlightOptions(takeoff_speed=0.8, land_speed=0.8, settle=0.3, log_rate=50)
 
 

@@ -6,12 +6,15 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from formats.bundle import read_bundle
 from mapfly import exitcodes
 from mapfly.cli import main
 from uploader import FlightOptions, fly
 from uploader.simlink import simulate
+
+pytestmark = pytest.mark.realtime
 
 QUICK = FlightOptions(takeoff_speed=0.8, land_speed=0.8, settle=0.3, log_rate=50)
 
