@@ -29,7 +29,10 @@ if TYPE_CHECKING:
     from mapf.planning import PlanResult
     from mapf.smtcbsr import SearchProgress
     from mapf.validate import Validation
+    from uploader.crazyflies import FirmwareParam
     from uploader.flight import FlightOptions, Observer, RunResult
+    from uploader.mocap import MocapStream
+    from uploader.pads import GivenPads
 
 
 
@@ -88,27 +91,34 @@ def _bundle(bundle: Bundle | str | Path) -> Bundle:
 
 def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | None = None, *, sim: bool = False,
         options: FlightOptions | None = None, run_dir: str | Path | None = None, observer: Observer | None = None,
-        sim_noise: float | None = None, sim_localisation: str | None = None) -> RunResult:
+        sim_noise: float | None = None, sim_localisation: str | None = None, only: Sequence[str] | None = None,
+        mocap: MocapStream | None = None, pads: GivenPads | None = None,
+        params: Mapping[str, Sequence[FirmwareParam]] | None = None) -> RunResult:
     """Upload and fly a bundle in real time on the drones at `uris` (bundle order, or a name → URI map), on a
     simulated swarm over UDP on the bundle's pads (`sim=True`), or else on the URIs the scene gave; the run folder
     holds the logs (and, simulated, the true states in truth/). `observer` hears each drone's status and upload
-    progress; `sim_noise` and `sim_localisation` (a preset of sim.localisation) set the simulated positioning."""
+    progress; `sim_noise` and `sim_localisation` (a preset of sim.localisation) set the simulated positioning.
+    `only`, `mocap`, `pads` and `params` are `uploader.fly`'s: fly a subset (the others must stay clear on their
+    pads), stream motion capture, take off from given pads, set firmware parameters (crazyflies.yaml's)."""
     from uploader import fly as _fly
     from uploader import map_by_bundle
 
     if sim and uris is not None:
         raise InputError("expected uris or sim=True, not both")
     read = _bundle(bundle)
+
+    def go(to: Sequence[str] | Mapping[str, str]) -> RunResult:
+        return _fly(read.path, to, options, run_dir=run_dir, observer=observer, only=only, mocap=mocap, pads=pads,
+                    params=params)
+
     if not sim:
-        return _fly(read.path, map_by_bundle(read) if uris is None else uris, options, run_dir=run_dir,
-                    observer=observer)
+        return go(map_by_bundle(read) if uris is None else uris)
     from mapfly.truth import write_truth
     from uploader.simlink import simulate as _simulate
 
     with _simulate(read, noise=sim_noise, localisation=sim_localisation) as drones:
         names = [d.name for d in read.drones]
-        result = _fly(read.path, dict(zip(names, drones.uris, strict=True)), options, run_dir=run_dir,
-                      observer=observer)
+        result = go(dict(zip(names, drones.uris, strict=True)))
         if result.run_dir is not None:
             write_truth(result.run_dir, names, drones.swarm.truth(), result.started_at)
         return result
