@@ -15,6 +15,7 @@ smoothing buys in a second simulator, like with like. Writes benchmarks/results/
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -100,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
             mean = {m: float(np.mean(list(pool.map(fly_one, refs[m], [DT] * len(refs[m]))))) for m in refs}
             report.line(f"{s.name:<22} {len(refs['smooth']):>6} {t[-1]:>8.1f} {mean['linear']:>7.4f} "
                         f"{mean['smooth']:>7.4f} {mean['smooth'] / mean['linear']:>13.2f}")
-    report.line(f"run time {time.perf_counter() - started:.0f} s")
+    report.line(f"run time {time.perf_counter() - started:.0f} s (load average {os.getloadavg()[0]:.1f})")
     report.save()
     return 0
 
