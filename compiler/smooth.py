@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from compiler import qp, timewarp
+from compiler import qp
 from compiler.constraints import Constraint, Continuity, Corridor, Halfspaces, Relative, Rest, Rows
 from compiler.corridor import corridors, segment_clearance
 from compiler.errors import InfeasibleError
@@ -175,12 +175,14 @@ def _relative_at(grid: StepGrid, i: int, j: int, t: float) -> np.ndarray:
 
 @dataclass
 class Solved:
-    """One solve of every moving drone: control points per drone (K_i, 4, 8), their frames, the durations."""
+    """One solve of every moving drone: control points per drone (K_i, 4, 8), their frames, the durations (and,
+    once measured, its pieces' peaks: _piece_peaks)."""
 
     ctrl: dict[int, np.ndarray]
     frames: list[Frame]
     durations: np.ndarray
     cost: float
+    peaks: tuple[Layout, dict[int, tuple[np.ndarray, np.ndarray]]] | None = None
 
     def piece_durations(self, i: int) -> np.ndarray:
         fr = self.frame_of(i)
@@ -347,34 +349,50 @@ def components(grid: StepGrid, units: Units) -> list[np.ndarray]:
     return [movers[roots == r] for r in np.unique(roots)]
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Base:
     """The schedule-timed solve both timings start from (solved once, shared by the default and `fastest`): its
-    step durations, solution, the compressed drones' duration floor per step and toppra's joint time-optimal
-    step durations of its motion (None if toppra failed)."""
+    step durations, solution, the compressed drones' duration floor per step, and `fast()`: toppra's joint
+    time-optimal step durations of its motion (None if toppra failed), computed once when first asked for."""
 
+    grid: StepGrid
+    limits: Limits
     durations: np.ndarray
     sol: Solved
     floor: np.ndarray
-    fast: np.ndarray | None
     extra: dict[str, float]
+    timings: dict[str, float]
+    report: Callable[[str, float], None]
+    _fast: tuple[np.ndarray | None] | None = None
+
+    def fast(self) -> np.ndarray | None:
+        if self._fast is None:
+            from compiler import timewarp  # toppra (and what it imports) only where retiming is asked for
+
+            t0 = time.perf_counter()
+            fast = timewarp.toppra_durations(full_ctrl(self.grid, self.sol), self.durations, self.limits)
+            self.timings["toppra"] = time.perf_counter() - t0
+            self.report("toppra", 1.0)
+            if fast is not None:
+                self.extra["optimal_duration"] = float(fast.sum())
+            self._fast = (fast,)
+        return self._fast[0]
 
 
 def _base(grid: StepGrid, sm: Smoother, limits: Limits, timings: dict[str, float],
           report: Callable[[str, float], None]) -> Base:
-    """Solve at the schedule's own step durations (whole ms, the compressed drones' floor applied) and retime it."""
+    """Solve at the schedule's own step durations (whole ms, the compressed drones' floor applied); retime it at
+    once only when its QP is cheap (reported beside the flight), else when a timing stage asks for it."""
     sched_d = _steps(grid.durations, up=True)
     sm.frames(sched_d)  # refine the layout first: whether a drone is compressed depends on it
     sched_d = _steps(np.maximum(sched_d, _short_piece_floor(sm, sched_d)), up=True)
     sol = sm.solve(sched_d, "schedule")
     extra = {"uniform_duration": float(_uniform_alpha(sm, sol, limits) * sched_d.sum())}
-    t0 = time.perf_counter()
-    fast = timewarp.toppra_durations(full_ctrl(grid, sol), sched_d, limits)
-    timings["toppra"] = time.perf_counter() - t0
-    report("toppra", 1.0)
-    if fast is not None:
-        extra["optimal_duration"] = float(fast.sum())
-    return Base(sched_d, sol, np.maximum(_short_piece_floor(sm, sched_d), 1e-3), fast, extra)
+    base = Base(grid, limits, sched_d, sol, np.maximum(_short_piece_floor(sm, sched_d), 1e-3), extra, timings,
+                report)
+    if max(fr.n_vars for fr in sol.frames) <= CHEAP_VARS:
+        base.fast()
+    return base
 
 
 def _timed(
@@ -385,7 +403,7 @@ def _timed(
     final."""
     sched_d, sol, floor = base.durations, base.sol, base.floor
     candidates = [(sol, sched_d)]
-    fast = base.fast
+    retime = True
     pace = sched_d.sum()
     if not fastest and iterations == 0:
         if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0:
@@ -396,8 +414,8 @@ def _timed(
         # stretch just the steps over the limits; toppra's retiming only if that stays far from the plan's pace
         candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace", PACE_ROUNDS, PACE_POWERS)
         near = NEAR_PACE if max(fr.n_vars for fr in sol.frames) <= CHEAP_VARS else FAR_PACE
-        if min(_predicted(sm, c, limits) for c in candidates) <= near * pace:
-            fast = None
+        retime = min(_predicted(sm, c, limits) for c in candidates) > near * pace
+    fast = base.fast() if retime else None
     if fast is not None:
         durations = _steps(np.maximum(fast, floor))
         sol = sm.solve(durations, "retime")
@@ -518,7 +536,10 @@ def _piece_peaks(sm: Smoother, sol: Solved) -> dict[int, tuple[np.ndarray, np.nd
 
     Compressed drones are sampled as stored: control points rounded to whole mm, which shows in |a| on short
     pieces (the rounding does not scale with a stretch, so a fit on it holds for the stored bytes), and their
-    peaks count 1 / COMPRESSED_HEADROOM higher: they are fitted with headroom, the poly4d drones to the limits."""
+    peaks count 1 / COMPRESSED_HEADROOM higher: they are fitted with headroom, the poly4d drones to the limits.
+    Measured once per solve and layout (which drones are compressed depends on it; the timing stages ask often)."""
+    if sol.peaks is not None and sol.peaks[0] is sm.layout:
+        return sol.peaks[1]
     out = {}
     for i, c in sol.ctrl.items():
         t = sol.piece_durations(i)[:, None, None]
@@ -529,6 +550,7 @@ def _piece_peaks(sm: Smoother, sol: Solved) -> dict[int, tuple[np.ndarray, np.nd
         a = np.einsum("kaj,uj->kua", pts, _BASIS2) / t**2
         scale = 1.0 / COMPRESSED_HEADROOM if sm.compressed(i) else 1.0
         out[i] = scale * np.linalg.norm(v, axis=2).max(axis=1), scale * np.linalg.norm(a, axis=2).max(axis=1)
+    sol.peaks = (sm.layout, out)
     return out
 
 
@@ -590,8 +612,8 @@ def reseparate(sm: Smoother, sol: Solved, radii: np.ndarray, margin: float) -> U
     return u.refit(nrm / c, ok)
 
 
-_BASIS1 = timewarp.weights(_U, 1)
-_BASIS2 = timewarp.weights(_U, 2)
+_BASIS1 = bezier.derivative_weights(_U, 1)
+_BASIS2 = bezier.derivative_weights(_U, 2)
 
 
 def _trajectories(grid: StepGrid, sm: Smoother, sol: Solved, flight: np.ndarray) -> list[Trajectory]:

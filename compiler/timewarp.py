@@ -9,7 +9,6 @@ unit, so poly4d and compressed drones stay on exactly the same clock.
 from __future__ import annotations
 
 import logging
-from math import factorial
 
 import numpy as np
 from toppra import algorithm, constraint
@@ -26,12 +25,7 @@ GRID_PER_STEP = (8, 4, 2)
 MAX_PATH_SPEED2 = 1e6
 
 
-def weights(u: np.ndarray, order: int) -> np.ndarray:
-    """(len(u), 8): weights of the control points in the `order`-th u-derivative at u."""
-    j = np.arange(bezier.SIZE)
-    fall = np.array([factorial(x) / factorial(x - order) if x >= order else 0.0 for x in j])
-    mono = fall * u[:, None] ** np.maximum(j - order, 0) * (j >= order)
-    return mono @ bezier.BERNSTEIN_TO_MONOMIAL
+weights = bezier.derivative_weights
 
 
 class StackedPath(AbstractGeometricPath):

@@ -70,6 +70,14 @@ def split_matrices(u0: np.ndarray, u1: np.ndarray) -> np.ndarray:
     return MONOMIAL_TO_BERNSTEIN @ sub @ BERNSTEIN_TO_MONOMIAL
 
 
+def derivative_weights(u: np.ndarray, order: int) -> np.ndarray:
+    """(len(u), 8): weights of the control points in the `order`-th u-derivative at u."""
+    j = np.arange(SIZE)
+    fall = np.array([factorial(x) / factorial(x - order) if x >= order else 0.0 for x in j])
+    mono = fall * np.asarray(u, dtype=float)[:, None] ** np.maximum(j - order, 0) * (j >= order)
+    return mono @ BERNSTEIN_TO_MONOMIAL
+
+
 @cache
 def end_derivative_rows(order: int) -> tuple[np.ndarray, np.ndarray]:
     """Rows (8,) giving the `order`-th derivative in u at u = 0 and at u = 1 from the control points."""
