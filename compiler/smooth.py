@@ -78,6 +78,10 @@ PACE_ROUNDS = 1
 #: stretch (20 drones: 17.3 s against 15.9 s; power 1.5 meets the limits at once at 16.5 s), so power 1 there.
 PACE_POWERS = (2.0, 3.0)
 REFINE_POWERS = (1.0,)
+#: With a whole-swarm QP (more than CHEAP_VARS variables) the last pace candidate is also stretched uniformly by
+#: this, so that one of the batch meets the limits and no final batch is needed (200 drones: demand³ alone stays
+#: at 1.04 of the limits and a final batch of two solves, 5–10 s, flies 57.98 s; with this 58.2 s at once).
+PACE_HEADROOM = 1.01
 #: Re-solves of the final stage at whole-millisecond durations (bisection on the uniform stretch).
 FINAL_ROUNDS = 4
 FINAL_SPREAD = 0.03
@@ -412,8 +416,10 @@ def _timed(
             timings["cost"] = sol.cost
             return _trajectories(grid, sm, sol, flight), flight, base.extra
         # stretch just the steps over the limits; toppra's retiming only if that stays far from the plan's pace
-        candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace", PACE_ROUNDS, PACE_POWERS)
-        near = NEAR_PACE if max(fr.n_vars for fr in sol.frames) <= CHEAP_VARS else FAR_PACE
+        big = max(fr.n_vars for fr in sol.frames) > CHEAP_VARS
+        candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace", PACE_ROUNDS, PACE_POWERS,
+                              PACE_HEADROOM if big else 1.0)
+        near = FAR_PACE if big else NEAR_PACE
         retime = min(_predicted(sm, c, limits) for c in candidates) > near * pace
     fast = base.fast() if retime else None
     if fast is not None:
@@ -447,18 +453,21 @@ def _predicted(sm: Smoother, candidate: tuple[Solved, np.ndarray], limits: Limit
 
 def _refine(
     grid: StepGrid, sm: Smoother, limits: Limits, sol: Solved, durations: np.ndarray, floor: np.ndarray, stage: str,
-    rounds: int, powers: tuple[float, ...],
+    rounds: int, powers: tuple[float, ...], headroom: float = 1.0,
 ) -> list[tuple[Solved, np.ndarray]]:
     """Up to `rounds` rounds, each stretching only the steps whose pieces exceed the limits, by their own ratio to
     each of `powers` (solved together: the re-solve moves some of the peak into the neighbouring
-    steps, and the overshoot lands under the limits); a round goes on from its best predicted candidate, and the
-    rounds stop once that meets the limits (more rounds only lengthen)."""
+    steps, and the overshoot lands under the limits; the last candidate also uniformly by `headroom`); a round goes
+    on from its best predicted candidate, and the rounds stop once that meets the limits (more rounds only
+    lengthen)."""
     out = []
     for r in range(rounds):
         if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0:
             break
         demand = np.maximum(_step_demand(grid, sm, sol, limits) * FIT_MARGIN, 1.0)
-        tries = [_steps(np.maximum(durations * demand**k, floor)) for k in powers]
+        scale = np.ones(len(powers))
+        scale[-1] = headroom
+        tries = [_steps(np.maximum(durations * demand**k, floor) * f) for k, f in zip(powers, scale, strict=True)]
         found = list(zip(sm.solve_many(tries, f"{stage}{r + 1}"), tries, strict=True))
         out += found
         sol, durations = min(found, key=lambda c: _predicted(sm, c, limits))
