@@ -66,7 +66,7 @@ class Constraint(Protocol):
 
 
 def _var(fr: Frame, piece: np.ndarray, point: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    return fr.var0[piece] + point * 3 + axis
+    return piece * (_P * 3) + point * 3 + axis  # fr.var0[piece], without the gather
 
 
 class Rest:
