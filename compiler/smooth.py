@@ -9,10 +9,12 @@ piece rest-to-rest along its segment — breaks a relative row, so each QP has a
 and no step is ever flown rest-to-rest on purpose. Cost: ∫‖a‖² + 5e-3 ∫‖snap‖² (Hönig et al. 2018).
 
 Time (named stages, one warp shared by all drones): `schedule` solves at the schedule's step durations (with
-toppra's joint time-optimal durations of that motion, both shared by the default and `fastest`) and, when that
-meets the limits, flies it (the plan's pace); else `pace` stretches just the steps over the limits, overshooting
-(several stretches solved in one batch, in parallel for large QPs), and `retime` re-solves at toppra's durations
-only when the pace stays far off (with `fastest` always; `refine` then stretches the steps still over the limits);
+toppra's joint time-optimal durations of that motion, both shared by the default and `fastest`; computed at once
+only for cheap QPs, else when a stage needs them) and, when that meets the limits, flies it (the plan's pace); else
+`pace` stretches just the steps over the limits, overshooting (several stretches solved in one batch, in parallel
+for large QPs, the last one with uniform headroom there so that the batch meets the limits without a final one),
+and `retime` re-solves at toppra's durations only when the pace stays far off (with `fastest` always; `refine`
+then stretches the steps still over the limits);
 `final` re-solves at a uniform stretch of the best of these, in whole milliseconds, so the flown pieces are C³ in
 flight time exactly; the stretch is corrected by the re-solved peaks, and a candidate that already meets the limits
 is flown as solved unless the stretch would save SQUEEZE of its flight. A solve whose inputs did not change is
