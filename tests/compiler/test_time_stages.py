@@ -90,3 +90,33 @@ def test_without_iterative_refinement_the_rows_still_hold(monkeypatch) -> None:
     assert not np.any(prob.violated(fast.x, 1e-6))
     cost = [float(0.5 * x @ (prob.qp.P @ x) + prob.qp.q @ x) for x in (ref.x, fast.x)]
     assert abs(cost[1] - cost[0]) <= 1e-3 * abs(cost[0])
+
+
+def test_toppra_runs_only_where_a_stage_needs_it_once_the_qp_is_big(monkeypatch) -> None:
+    """Cheap QPs report toppra's optimum beside every flight; above CHEAP_VARS (whole-swarm QPs) a default flight
+    at the plan's pace skips toppra (at 200 drones 1 s, and 2 s of imports), while `fastest` still retimes."""
+    fast_limits = Limits(vmax=20.0, amax=100.0)  # the crossing's own pace meets these
+    cheap, stages = _compile(limits=fast_limits)
+    assert "toppra" in stages and cheap.optimal_duration is not None
+    monkeypatch.setattr(smooth, "CHEAP_VARS", 0)
+    at_pace, stages = _compile(limits=fast_limits)
+    assert "toppra" not in stages and at_pace.optimal_duration is None
+    assert at_pace.duration == cheap.duration and at_pace.verification.ok
+    fast, stages = _compile(fastest=True)
+    assert stages.count("toppra") == 1 and fast.optimal_duration is not None
+
+
+def test_the_last_pace_candidate_carries_the_headroom() -> None:
+    """With headroom (whole-swarm QPs) the last candidate of a pace round is the demand³ stretch made uniformly
+    longer by it (whole ms); the other candidates are unchanged."""
+    sm, d, limits = _smoother()
+    with qp.Pool(1) as pool:
+        sm.pool = pool
+        sol = sm.solve(d, "schedule")
+        assert smooth._uniform_alpha(sm, sol, limits, margin=1.0) > 1.0  # the crossing's pace is over the limits
+        floor = np.full_like(d, 1e-3)
+        plain = smooth._refine(sm.grid, sm, limits, sol, d, floor, "pace", 1, (2.0, 3.0))
+        roomy = smooth._refine(sm.grid, sm, limits, sol, d, floor, "pace", 1, (2.0, 3.0), 1.05)
+    assert np.array_equal(plain[0][1], roomy[0][1])
+    assert np.allclose(roomy[1][1], plain[1][1] * 1.05, atol=1.5e-3)
+    assert roomy[1][1].sum() > 1.04 * plain[1][1].sum()
