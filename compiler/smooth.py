@@ -23,6 +23,7 @@ never repeated. By default the flight is never shorter than the makespan; `faste
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Callable
@@ -58,6 +59,11 @@ REG = 1e-6
 #: their rounding in |v| and |a| as 7·0.5 mm/T and 42·1 mm/T²).
 MIN_STEP_COMPRESSED = 0.3
 COMPRESSED_HEADROOM = 0.95
+#: Each drone's window runs on this long (s) into its hold at the goal (StepGrid.active), where the flight has the
+#: time and the extra piece keeps its format: it may come to rest after the scheduled arrival, inside the goal's
+#: corridor and every relative row, instead of braking hard into it (200 drones at the plan's pace: 45 pieces over
+#: the limits, up to 1.36 of them, most of them last pieces, without it).
+SETTLE = 0.5
 #: The fit aims this much below the limits (the verifier samples more densely than the fit).
 FIT_MARGIN = 1.005
 #: By default toppra's retiming is tried only when stretching the steps over the limits leaves the flight longer
@@ -112,17 +118,29 @@ def smooth_trajectories(
     radii = np.array([a.body.radii for a in pb.agents]).reshape(-1, 3)
     r_obs = np.array([a.obstacle_radius for a in pb.agents])
     names = [a.name for a in pb.agents]
-    t0 = time.perf_counter()
-    corr = corridors(grid, r_obs + margin, scene, tube)
-    timings["corridors"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    units, holds = relative_units(grid, corr, radii, margin)
+
+    def setup(g: StepGrid) -> tuple[Smoother, Units, Units]:
+        t0 = time.perf_counter()
+        corr = corridors(g, r_obs + margin, scene, tube)
+        timings["corridors"] = timings.get("corridors", 0.0) + time.perf_counter() - t0
+        t0 = time.perf_counter()
+        units, holds = relative_units(g, corr, radii, margin)
+        timings["units"] = timings.get("units", 0.0) + time.perf_counter() - t0
+        seg = np.stack([g.seg0, g.seg1])
+        cons: list[Constraint] = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)),
+                                  Halfspaces(corr)]
+        return Smoother(g, cons, Relative(units, g.p0), coarsest(g), names, timings, report), units, holds
+
+    smoother, units, holds = setup(grid)
     _check_room(grid, units, holds, radii, r_obs, scene, margin, names)
-    timings["units"] = time.perf_counter() - t0
     report("corridors", 1.0)
-    seg = np.stack([grid.seg0, grid.seg1])
-    cons: list[Constraint] = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)), Halfspaces(corr)]
-    smoother = Smoother(grid, cons, Relative(units, grid.p0), coarsest(grid), names, timings, report)
+    smoother.frames(_steps(grid.durations, up=True))  # the refined layout tells which drones may settle
+    settled = _settle(grid, smoother)
+    if settled is not grid:
+        cuts = smoother.layout.cuts
+        grid = settled
+        smoother, _, _ = setup(grid)
+        smoother.layout = Layout(cuts | smoother.layout.cuts, grid.active)
     with qp.Pool(workers) as pool:
         smoother.pool = pool
         base = _base(grid, smoother, limits, timings, report)
@@ -136,6 +154,24 @@ def smooth_trajectories(
                 if fast[1][-1] < result[1][-1]:
                     result = fast
         return result
+
+
+def _settle(grid: StepGrid, sm: Smoother) -> StepGrid:
+    """The grid with each drone's window run on SETTLE s into its hold at the goal (whole steps), where the flight
+    has that time left and the extra piece keeps the drone's format (poly4d stays within its pieces)."""
+    act = grid.active.copy()
+    n_pieces = sm.layout.n_pieces
+    for i in np.flatnonzero(act.any(axis=1)).tolist():
+        end = int(np.flatnonzero(act[i])[-1]) + 1
+        first = int(np.argmax(act[i]))
+        if grid.times[end] + SETTLE > grid.times[-1] + 1e-9:
+            continue
+        if not sm.compressed(i) and int(n_pieces[i]) + 1 + (first > 0) > MAX_POLY4D_PIECES:
+            continue
+        act[i, end:] = grid.times[end:-1] < grid.times[end] + SETTLE - 1e-9
+    if np.array_equal(act, grid.active):
+        return grid
+    return dataclasses.replace(grid, active=act)
 
 
 def _check_room(

@@ -120,3 +120,20 @@ def test_the_last_pace_candidate_carries_the_headroom() -> None:
     assert np.array_equal(plain[0][1], roomy[0][1])
     assert np.allclose(roomy[1][1], plain[1][1] * 1.05, atol=1.5e-3)
     assert roomy[1][1].sum() > 1.04 * plain[1][1].sum()
+
+
+def test_a_drone_settles_into_its_goal_where_the_flight_and_its_format_allow(monkeypatch) -> None:
+    """The window of a drone that arrives early runs on SETTLE s into its hold at the goal (whole steps); not for
+    one that arrives at the end, nor where the extra piece would push a poly4d drone into the compressed format."""
+    sm, _, _ = _smoother()
+    grid = sm.grid
+    settled = smooth._settle(grid, sm)
+    ends = [int(np.flatnonzero(a)[-1]) + 1 for a in (grid.active[0], settled.active[0])]
+    assert grid.times[ends[0]] < grid.times[-1] - smooth.SETTLE  # drone 1 arrives early
+    assert grid.times[ends[1]] >= grid.times[ends[0]] + smooth.SETTLE - 1e-9
+    assert np.array_equal(settled.active[0, : ends[0]], grid.active[0, : ends[0]])
+    assert np.array_equal(settled.active[1], grid.active[1])  # drone 2 arrives at the end
+    monkeypatch.setattr(smooth, "MAX_POLY4D_PIECES", int(sm.layout.n_pieces[0]))  # one more would not fit
+    assert smooth._settle(grid, sm) is grid
+    monkeypatch.setattr(smooth, "MAX_POLY4D_PIECES", 1)  # already compressed: a piece of SETTLE s costs nothing
+    assert np.array_equal(smooth._settle(grid, sm).active, settled.active)
