@@ -59,10 +59,12 @@ REG = 1e-6
 #: their rounding in |v| and |a| as 7·0.5 mm/T and 42·1 mm/T²).
 MIN_STEP_COMPRESSED = 0.3
 COMPRESSED_HEADROOM = 0.95
-#: Each drone's window runs on this long (s) into its hold at the goal (StepGrid.active), where the flight has the
-#: time and the extra piece keeps its format: it may come to rest after the scheduled arrival, inside the goal's
-#: corridor and every relative row, instead of braking hard into it (200 drones at the plan's pace: 45 pieces over
-#: the limits, up to 1.36 of them, most of them last pieces, without it).
+#: With a whole-swarm QP (more than CHEAP_VARS variables) each drone's window runs on this long (s) into its hold
+#: at the goal (StepGrid.active), where the flight has the time and the extra piece keeps its format: it may come
+#: to rest after the scheduled arrival, inside the goal's corridor and every relative row, instead of braking hard
+#: into it (200 drones at the plan's pace: 45 pieces over the limits, up to 1.36 of them, most of them last pieces,
+#: without it; none with it). Not for small QPs: there a pace stage is cheap, and foam_board_vertical flies 7.85 s
+#: settled against 7.66 s.
 SETTLE = 0.5
 #: The fit aims this much below the limits (the verifier samples more densely than the fit).
 FIT_MARGIN = 1.005
@@ -134,8 +136,8 @@ def smooth_trajectories(
     smoother, units, holds = setup(grid)
     _check_room(grid, units, holds, radii, r_obs, scene, margin, names)
     report("corridors", 1.0)
-    smoother.frames(_steps(grid.durations, up=True))  # the refined layout tells which drones may settle
-    settled = _settle(grid, smoother)
+    frs = smoother.frames(_steps(grid.durations, up=True))  # the refined layout tells which drones may settle
+    settled = _settle(grid, smoother) if max(fr.n_vars for fr in frs) > CHEAP_VARS else grid
     if settled is not grid:
         cuts = smoother.layout.cuts
         grid = settled

@@ -46,9 +46,8 @@ def test_crossing_is_smooth_and_verified() -> None:
     assert smooth.duration >= sch.makespan
     assert smooth.uniform_duration is not None and smooth.optimal_duration is not None
     assert smooth.verification.max_accel < lin.verification.max_accel / 20
-    # merged pieces: one per action here (drone 2: its wait is a hold before its window), and drone 1, which
-    # arrives before the end, settles into its goal in one more piece
-    assert [d.n_pieces for d in smooth.drones] == [3, 3]
+    # merged pieces: one per action here (drone 2: its wait is a hold before its window)
+    assert [d.n_pieces for d in smooth.drones] == [2, 3]
 
 
 def test_fastest_is_near_the_joint_time_optimum() -> None:

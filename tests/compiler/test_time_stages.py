@@ -137,3 +137,7 @@ def test_a_drone_settles_into_its_goal_where_the_flight_and_its_format_allow(mon
     assert smooth._settle(grid, sm) is grid
     monkeypatch.setattr(smooth, "MAX_POLY4D_PIECES", 1)  # already compressed: a piece of SETTLE s costs nothing
     assert np.array_equal(smooth._settle(grid, sm).active, settled.active)
+    monkeypatch.undo()
+    monkeypatch.setattr(smooth, "CHEAP_VARS", 0)  # settling is for whole-swarm QPs: here forced on a small one
+    r, _ = _compile()
+    assert r.verification.ok and [d.n_pieces for d in r.drones] == [3, 3]  # drone 1 settles in one more piece
