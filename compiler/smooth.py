@@ -8,13 +8,14 @@ relative rows couple two drones, so drones are solved together per connected com
 piece rest-to-rest along its segment — breaks a relative row, so each QP has a feasible point by construction
 and no step is ever flown rest-to-rest on purpose. Cost: ∫‖a‖² + 5e-3 ∫‖snap‖² (Hönig et al. 2018).
 
+With a whole-swarm QP a drone that arrives early settles into its goal: its window runs on SETTLE s into the hold.
+
 Time (named stages, one warp shared by all drones): `schedule` solves at the schedule's step durations (with
 toppra's joint time-optimal durations of that motion, both shared by the default and `fastest`; computed at once
 only for cheap QPs, else when a stage needs them) and, when that meets the limits, flies it (the plan's pace); else
 `pace` stretches just the steps over the limits, overshooting (several stretches solved in one batch, in parallel
-for large QPs, the last one with uniform headroom there so that the batch meets the limits without a final one),
-and `retime` re-solves at toppra's durations only when the pace stays far off (with `fastest` always; `refine`
-then stretches the steps still over the limits);
+for large QPs), and `retime` re-solves at toppra's durations only when the pace stays far off (with `fastest`
+always; `refine` then stretches the steps still over the limits);
 `final` re-solves at a uniform stretch of the best of these, in whole milliseconds, so the flown pieces are C³ in
 flight time exactly; the stretch is corrected by the re-solved peaks, and a candidate that already meets the limits
 is flown as solved unless the stretch would save SQUEEZE of its flight. A solve whose inputs did not change is
@@ -88,10 +89,6 @@ PACE_ROUNDS = 1
 #: stretch (20 drones: 17.3 s against 15.9 s; power 1.5 meets the limits at once at 16.5 s), so power 1 there.
 PACE_POWERS = (2.0, 3.0)
 REFINE_POWERS = (1.0,)
-#: With a whole-swarm QP (more than CHEAP_VARS variables) the last pace candidate is also stretched uniformly by
-#: this, so that one of the batch meets the limits and no final batch is needed (200 drones: demand³ alone stays
-#: at 1.04 of the limits and a final batch of two solves, 5–10 s, flies 57.98 s; with this 58.2 s at once).
-PACE_HEADROOM = 1.01
 #: Re-solves of the final stage at whole-millisecond durations (bisection on the uniform stretch).
 FINAL_ROUNDS = 4
 FINAL_SPREAD = 0.03
@@ -456,10 +453,8 @@ def _timed(
             timings["cost"] = sol.cost
             return _trajectories(grid, sm, sol, flight), flight, base.extra
         # stretch just the steps over the limits; toppra's retiming only if that stays far from the plan's pace
-        big = max(fr.n_vars for fr in sol.frames) > CHEAP_VARS
-        candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace", PACE_ROUNDS, PACE_POWERS,
-                              PACE_HEADROOM if big else 1.0)
-        near = FAR_PACE if big else NEAR_PACE
+        candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace", PACE_ROUNDS, PACE_POWERS)
+        near = NEAR_PACE if max(fr.n_vars for fr in sol.frames) <= CHEAP_VARS else FAR_PACE
         retime = min(_predicted(sm, c, limits) for c in candidates) > near * pace
     fast = base.fast() if retime else None
     if fast is not None:
@@ -493,21 +488,18 @@ def _predicted(sm: Smoother, candidate: tuple[Solved, np.ndarray], limits: Limit
 
 def _refine(
     grid: StepGrid, sm: Smoother, limits: Limits, sol: Solved, durations: np.ndarray, floor: np.ndarray, stage: str,
-    rounds: int, powers: tuple[float, ...], headroom: float = 1.0,
+    rounds: int, powers: tuple[float, ...],
 ) -> list[tuple[Solved, np.ndarray]]:
     """Up to `rounds` rounds, each stretching only the steps whose pieces exceed the limits, by their own ratio to
     each of `powers` (solved together: the re-solve moves some of the peak into the neighbouring
-    steps, and the overshoot lands under the limits; the last candidate also uniformly by `headroom`); a round goes
-    on from its best predicted candidate, and the rounds stop once that meets the limits (more rounds only
-    lengthen)."""
+    steps, and the overshoot lands under the limits); a round goes on from its best predicted candidate, and the
+    rounds stop once that meets the limits (more rounds only lengthen)."""
     out = []
     for r in range(rounds):
         if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0:
             break
         demand = np.maximum(_step_demand(grid, sm, sol, limits) * FIT_MARGIN, 1.0)
-        scale = np.ones(len(powers))
-        scale[-1] = headroom
-        tries = [_steps(np.maximum(durations * demand**k, floor) * f) for k, f in zip(powers, scale, strict=True)]
+        tries = [_steps(np.maximum(durations * demand**k, floor)) for k in powers]
         found = list(zip(sm.solve_many(tries, f"{stage}{r + 1}"), tries, strict=True))
         out += found
         sol, durations = min(found, key=lambda c: _predicted(sm, c, limits))

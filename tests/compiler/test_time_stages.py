@@ -106,22 +106,6 @@ def test_toppra_runs_only_where_a_stage_needs_it_once_the_qp_is_big(monkeypatch)
     assert stages.count("toppra") == 1 and fast.optimal_duration is not None
 
 
-def test_the_last_pace_candidate_carries_the_headroom() -> None:
-    """With headroom (whole-swarm QPs) the last candidate of a pace round is the demand³ stretch made uniformly
-    longer by it (whole ms); the other candidates are unchanged."""
-    sm, d, limits = _smoother()
-    with qp.Pool(1) as pool:
-        sm.pool = pool
-        sol = sm.solve(d, "schedule")
-        assert smooth._uniform_alpha(sm, sol, limits, margin=1.0) > 1.0  # the crossing's pace is over the limits
-        floor = np.full_like(d, 1e-3)
-        plain = smooth._refine(sm.grid, sm, limits, sol, d, floor, "pace", 1, (2.0, 3.0))
-        roomy = smooth._refine(sm.grid, sm, limits, sol, d, floor, "pace", 1, (2.0, 3.0), 1.05)
-    assert np.array_equal(plain[0][1], roomy[0][1])
-    assert np.allclose(roomy[1][1], plain[1][1] * 1.05, atol=1.5e-3)
-    assert roomy[1][1].sum() > 1.04 * plain[1][1].sum()
-
-
 def test_a_drone_settles_into_its_goal_where_the_flight_and_its_format_allow(monkeypatch) -> None:
     """The window of a drone that arrives early runs on SETTLE s into its hold at the goal (whole steps); not for
     one that arrives at the end, nor where the extra piece would push a poly4d drone into the compressed format."""
