@@ -13,7 +13,7 @@ from compiler.corridor import corridors
 from compiler.grid import step_grid
 from compiler.layout import coarsest
 from compiler.relative import relative_units
-from core.model import Limits
+from core.model import CRAZYFLIE_BODY, Action, Agent, Box, Limits, Problem, Roadmap, Scene, Schedule
 
 
 def _smoother(stages: list[str] | None = None) -> tuple[smooth.Smoother, np.ndarray, Limits]:
@@ -107,8 +107,8 @@ def test_toppra_runs_only_where_a_stage_needs_it_once_the_qp_is_big(monkeypatch)
 
 
 def test_a_drone_settles_into_its_goal_where_the_flight_and_its_format_allow(monkeypatch) -> None:
-    """The window of a drone that arrives early runs on SETTLE s into its hold at the goal (whole steps); not for
-    one that arrives at the end, nor where the extra piece would push a poly4d drone into the compressed format."""
+    """The window of a drone that arrives early runs on SETTLE s into its hold at the goal (whole steps); not with
+    less than that left of the flight, nor where the extra piece would push a poly4d drone into compressed."""
     sm, _, _ = _smoother()
     grid = sm.grid
     settled = smooth._settle(grid, sm)
@@ -117,6 +117,9 @@ def test_a_drone_settles_into_its_goal_where_the_flight_and_its_format_allow(mon
     assert grid.times[ends[1]] >= grid.times[ends[0]] + smooth.SETTLE - 1e-9
     assert np.array_equal(settled.active[0, : ends[0]], grid.active[0, : ends[0]])
     assert np.array_equal(settled.active[1], grid.active[1])  # drone 2 arrives at the end
+    monkeypatch.setattr(smooth, "SETTLE", grid.times[-1] - grid.times[ends[0]] + 1e-3)  # not that much time left
+    assert smooth._settle(grid, sm) is grid
+    monkeypatch.undo()
     monkeypatch.setattr(smooth, "MAX_POLY4D_PIECES", int(sm.layout.n_pieces[0]))  # one more would not fit
     assert smooth._settle(grid, sm) is grid
     monkeypatch.setattr(smooth, "MAX_POLY4D_PIECES", 1)  # already compressed: a piece of SETTLE s costs nothing
@@ -125,3 +128,37 @@ def test_a_drone_settles_into_its_goal_where_the_flight_and_its_format_allow(mon
     monkeypatch.setattr(smooth, "CHEAP_VARS", 0)  # settling is for whole-swarm QPs: here forced on a small one
     r, _ = _compile()
     assert r.verification.ok and [d.n_pieces for d in r.drones] == [3, 3]  # drone 1 settles in one more piece
+
+
+
+def _settling_pair() -> Schedule:
+    """Drone 1 arrives at (1, 0) at t = 1 s next to drone 2, which holds 0.5 m away from t = 0.5 s; drone 3 flies on
+    far away until t = 3 s, so both may settle."""
+    pos = [[0, 0, 1], [1, 0, 1], [1, 1, 1], [1, 0.5, 1], [3, 3, 1], [3, 0, 1]]
+    rm = Roadmap(np.array(pos, dtype=float), np.array([[0, 1], [2, 3], [4, 5]]))
+    agents = tuple(Agent(str(k + 1), 2 * k, 2 * k + 1, 1.0, CRAZYFLIE_BODY, 0.15) for k in range(3))
+    pb = Problem(rm, agents, Scene(Box([-0.5, -0.5, 0.0], [3.5, 3.5, 2.0])))
+    return Schedule(pb, ((Action(0, 1, 0.0, 1.0),), (Action(2, 3, 0.0, 0.5),), (Action(4, 5, 0.0, 3.0),)))
+
+
+def test_settled_drones_keep_every_relative_row_of_the_grid_they_fly(monkeypatch) -> None:
+    """After settling, the smoother's relative rows are the units of the settled grid: a pair in which one drone
+    settles is constrained there (before, a pair of holds), not left with the units of the unsettled grid."""
+    seen: list[smooth.Smoother] = []
+    base = smooth._base
+    monkeypatch.setattr(smooth, "_base", lambda grid, sm, *a: seen.append(sm) or base(grid, sm, *a))
+    monkeypatch.setattr(smooth, "CHEAP_VARS", 0)
+    sch = _settling_pair()
+    r = compile_schedule(sch)
+    assert r.verification.ok
+    sm = seen[0]
+    pb = sch.problem
+    corr = corridors(sm.grid, np.array([a.obstacle_radius for a in pb.agents]), pb.scene, None)
+    units, _ = relative_units(sm.grid, corr, np.array([a.body.radii for a in pb.agents]), 0.0)
+    held = step_grid(sch).active
+    settling = [k for k in range(len(units)) if units.i[k] == 0 and units.j[k] == 1
+                and np.any(sm.grid.active[0, units.s0[k]:units.s1[k]] & ~held[0, units.s0[k]:units.s1[k]])]
+    assert settling and not np.any(held[:2, units.s0[settling[0]]])  # both held still there before settling
+    got = sm.relative.units
+    for name in ("i", "j", "s0", "s1"):
+        assert np.array_equal(getattr(got, name), getattr(units, name))
