@@ -33,13 +33,18 @@ def closest_approach(
     """Closest point of the relative motion d0 + w·τ (…, 3), τ in [0, span]: (τ, distance, w·w, d0·w, d0·d0).
 
     The distance is a quadratic's square root in τ, so the minimum is the clipped vertex; the three dot products
-    are returned for callers that also need the interval where the distance is below a limit. The distance is the
-    norm of the closest relative position itself (the quadratic cancels near zero: 1e-6 off at metres apart)."""
+    are returned for callers that also need the interval where the distance is below a limit. Where the quadratic
+    cancels (near zero: 1e-6 off at metres apart) the distance is the norm of the closest relative position."""
     ww = np.einsum("...i,...i->...", w, w)
     dw = np.einsum("...i,...i->...", d0, w)
     dd = np.einsum("...i,...i->...", d0, d0)
     tau = np.clip(np.divide(-dw, ww, out=np.zeros_like(dw), where=ww > 0), 0.0, span)
-    return tau, np.linalg.norm(d0 + w * tau[..., None], axis=-1), ww, dw, dd
+    d2 = np.maximum(dd + 2 * dw * tau + ww * tau**2, 0.0)
+    near = d2 < 1e-6 * (1.0 + dd)
+    if np.any(near):
+        r = d0 + w * tau[..., None]
+        d2 = np.where(near, np.einsum("...i,...i->...", r, r), d2)
+    return tau, np.sqrt(d2), ww, dw, dd
 
 
 def _larger_root(x: np.ndarray, y: np.ndarray) -> np.ndarray:
