@@ -8,11 +8,14 @@ relative rows couple two drones, so drones are solved together per connected com
 piece rest-to-rest along its segment — breaks a relative row, so each QP has a feasible point by construction
 and no step is ever flown rest-to-rest on purpose. Cost: ∫‖a‖² + 5e-3 ∫‖snap‖² (Hönig et al. 2018).
 
+With a whole-swarm QP a drone that arrives early settles into its goal: its window runs on SETTLE s into the hold.
+
 Time (named stages, one warp shared by all drones): `schedule` solves at the schedule's step durations (with
-toppra's joint time-optimal durations of that motion, both shared by the default and `fastest`) and, when that
-meets the limits, flies it (the plan's pace); else `pace` stretches just the steps over the limits, overshooting
-(several stretches solved in one batch, in parallel for large QPs), and `retime` re-solves at toppra's durations
-only when the pace stays far off (with `fastest` always; `refine` then stretches the steps still over the limits);
+toppra's joint time-optimal durations of that motion, both shared by the default and `fastest`; computed at once
+only for cheap QPs, else when a stage needs them) and, when that meets the limits, flies it (the plan's pace); else
+`pace` stretches just the steps over the limits, overshooting (several stretches solved in one batch, in parallel
+for large QPs), and `retime` re-solves at toppra's durations only when the pace stays far off (with `fastest`
+always; `refine` then stretches the steps still over the limits);
 `final` re-solves at a uniform stretch of the best of these, in whole milliseconds, so the flown pieces are C³ in
 flight time exactly; the stretch is corrected by the re-solved peaks, and a candidate that already meets the limits
 is flown as solved unless the stretch would save SQUEEZE of its flight. A solve whose inputs did not change is
@@ -21,6 +24,7 @@ never repeated. By default the flight is never shorter than the makespan; `faste
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Callable
@@ -29,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from compiler import qp, timewarp
+from compiler import qp
 from compiler.constraints import Constraint, Continuity, Corridor, Halfspaces, Relative, Rest, Rows
 from compiler.corridor import corridors, segment_clearance
 from compiler.errors import InfeasibleError
@@ -56,6 +60,13 @@ REG = 1e-6
 #: their rounding in |v| and |a| as 7·0.5 mm/T and 42·1 mm/T²).
 MIN_STEP_COMPRESSED = 0.3
 COMPRESSED_HEADROOM = 0.95
+#: With a whole-swarm QP (more than CHEAP_VARS variables) each drone's window runs on this long (s) into its hold
+#: at the goal (StepGrid.active), where the flight has the time and the extra piece keeps its format: it may come
+#: to rest after the scheduled arrival, inside the goal's corridor and every relative row, instead of braking hard
+#: into it (200 drones at the plan's pace: 45 pieces over the limits, up to 1.36 of them, most of them last pieces,
+#: without it; none with it). Not for small QPs: there a pace stage is cheap, and foam_board_vertical flies 7.85 s
+#: settled against 7.66 s.
+SETTLE = 0.5
 #: The fit aims this much below the limits (the verifier samples more densely than the fit).
 FIT_MARGIN = 1.005
 #: By default toppra's retiming is tried only when stretching the steps over the limits leaves the flight longer
@@ -106,17 +117,29 @@ def smooth_trajectories(
     radii = np.array([a.body.radii for a in pb.agents]).reshape(-1, 3)
     r_obs = np.array([a.obstacle_radius for a in pb.agents])
     names = [a.name for a in pb.agents]
-    t0 = time.perf_counter()
-    corr = corridors(grid, r_obs + margin, scene, tube)
-    timings["corridors"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    units, holds = relative_units(grid, corr, radii, margin)
+
+    def setup(g: StepGrid) -> tuple[Smoother, Units, Units]:
+        t0 = time.perf_counter()
+        corr = corridors(g, r_obs + margin, scene, tube)
+        timings["corridors"] = timings.get("corridors", 0.0) + time.perf_counter() - t0
+        t0 = time.perf_counter()
+        units, holds = relative_units(g, corr, radii, margin)
+        timings["units"] = timings.get("units", 0.0) + time.perf_counter() - t0
+        seg = np.stack([g.seg0, g.seg1])
+        cons: list[Constraint] = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)),
+                                  Halfspaces(corr)]
+        return Smoother(g, cons, Relative(units, g.p0), coarsest(g), names, timings, report), units, holds
+
+    smoother, units, holds = setup(grid)
     _check_room(grid, units, holds, radii, r_obs, scene, margin, names)
-    timings["units"] = time.perf_counter() - t0
     report("corridors", 1.0)
-    seg = np.stack([grid.seg0, grid.seg1])
-    cons: list[Constraint] = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)), Halfspaces(corr)]
-    smoother = Smoother(grid, cons, Relative(units, grid.p0), coarsest(grid), names, timings, report)
+    frs = smoother.frames(_steps(grid.durations, up=True))  # the refined layout tells which drones may settle
+    settled = _settle(grid, smoother) if max(fr.n_vars for fr in frs) > CHEAP_VARS else grid
+    if settled is not grid:
+        cuts = smoother.layout.cuts
+        grid = settled
+        smoother, _, _ = setup(grid)
+        smoother.layout = Layout(cuts | smoother.layout.cuts, grid.active)
     with qp.Pool(workers) as pool:
         smoother.pool = pool
         base = _base(grid, smoother, limits, timings, report)
@@ -130,6 +153,24 @@ def smooth_trajectories(
                 if fast[1][-1] < result[1][-1]:
                     result = fast
         return result
+
+
+def _settle(grid: StepGrid, sm: Smoother) -> StepGrid:
+    """The grid with each drone's window run on SETTLE s into its hold at the goal (whole steps), where the flight
+    has that time left and the extra piece keeps the drone's format (poly4d stays within its pieces)."""
+    act = grid.active.copy()
+    n_pieces = sm.layout.n_pieces
+    for i in np.flatnonzero(act.any(axis=1)).tolist():
+        end = int(np.flatnonzero(act[i])[-1]) + 1
+        first = int(np.argmax(act[i]))
+        if grid.times[end] + SETTLE > grid.times[-1] + 1e-9:
+            continue
+        if not sm.compressed(i) and int(n_pieces[i]) + 1 + (first > 0) > MAX_POLY4D_PIECES:
+            continue
+        act[i, end:] = grid.times[end:-1] < grid.times[end] + SETTLE - 1e-9
+    if np.array_equal(act, grid.active):
+        return grid
+    return dataclasses.replace(grid, active=act)
 
 
 def _check_room(
@@ -175,12 +216,14 @@ def _relative_at(grid: StepGrid, i: int, j: int, t: float) -> np.ndarray:
 
 @dataclass
 class Solved:
-    """One solve of every moving drone: control points per drone (K_i, 4, 8), their frames, the durations."""
+    """One solve of every moving drone: control points per drone (K_i, 4, 8), their frames, the durations (and,
+    once measured, its pieces' peaks: _piece_peaks)."""
 
     ctrl: dict[int, np.ndarray]
     frames: list[Frame]
     durations: np.ndarray
     cost: float
+    peaks: tuple[Layout, dict[int, tuple[np.ndarray, np.ndarray]]] | None = None
 
     def piece_durations(self, i: int) -> np.ndarray:
         fr = self.frame_of(i)
@@ -347,34 +390,50 @@ def components(grid: StepGrid, units: Units) -> list[np.ndarray]:
     return [movers[roots == r] for r in np.unique(roots)]
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Base:
     """The schedule-timed solve both timings start from (solved once, shared by the default and `fastest`): its
-    step durations, solution, the compressed drones' duration floor per step and toppra's joint time-optimal
-    step durations of its motion (None if toppra failed)."""
+    step durations, solution, the compressed drones' duration floor per step, and `fast()`: toppra's joint
+    time-optimal step durations of its motion (None if toppra failed), computed once when first asked for."""
 
+    grid: StepGrid
+    limits: Limits
     durations: np.ndarray
     sol: Solved
     floor: np.ndarray
-    fast: np.ndarray | None
     extra: dict[str, float]
+    timings: dict[str, float]
+    report: Callable[[str, float], None]
+    _fast: tuple[np.ndarray | None] | None = None
+
+    def fast(self) -> np.ndarray | None:
+        if self._fast is None:
+            from compiler import timewarp  # toppra (and what it imports) only where retiming is asked for
+
+            t0 = time.perf_counter()
+            fast = timewarp.toppra_durations(full_ctrl(self.grid, self.sol), self.durations, self.limits)
+            self.timings["toppra"] = time.perf_counter() - t0
+            self.report("toppra", 1.0)
+            if fast is not None:
+                self.extra["optimal_duration"] = float(fast.sum())
+            self._fast = (fast,)
+        return self._fast[0]
 
 
 def _base(grid: StepGrid, sm: Smoother, limits: Limits, timings: dict[str, float],
           report: Callable[[str, float], None]) -> Base:
-    """Solve at the schedule's own step durations (whole ms, the compressed drones' floor applied) and retime it."""
+    """Solve at the schedule's own step durations (whole ms, the compressed drones' floor applied); retime it at
+    once only when its QP is cheap (reported beside the flight), else when a timing stage asks for it."""
     sched_d = _steps(grid.durations, up=True)
     sm.frames(sched_d)  # refine the layout first: whether a drone is compressed depends on it
     sched_d = _steps(np.maximum(sched_d, _short_piece_floor(sm, sched_d)), up=True)
     sol = sm.solve(sched_d, "schedule")
     extra = {"uniform_duration": float(_uniform_alpha(sm, sol, limits) * sched_d.sum())}
-    t0 = time.perf_counter()
-    fast = timewarp.toppra_durations(full_ctrl(grid, sol), sched_d, limits)
-    timings["toppra"] = time.perf_counter() - t0
-    report("toppra", 1.0)
-    if fast is not None:
-        extra["optimal_duration"] = float(fast.sum())
-    return Base(sched_d, sol, np.maximum(_short_piece_floor(sm, sched_d), 1e-3), fast, extra)
+    base = Base(grid, limits, sched_d, sol, np.maximum(_short_piece_floor(sm, sched_d), 1e-3), extra, timings,
+                report)
+    if max(fr.n_vars for fr in sol.frames) <= CHEAP_VARS:
+        base.fast()
+    return base
 
 
 def _timed(
@@ -385,7 +444,7 @@ def _timed(
     final."""
     sched_d, sol, floor = base.durations, base.sol, base.floor
     candidates = [(sol, sched_d)]
-    fast = base.fast
+    retime = True
     pace = sched_d.sum()
     if not fastest and iterations == 0:
         if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0:
@@ -396,8 +455,8 @@ def _timed(
         # stretch just the steps over the limits; toppra's retiming only if that stays far from the plan's pace
         candidates += _refine(grid, sm, limits, sol, sched_d, floor, "pace", PACE_ROUNDS, PACE_POWERS)
         near = NEAR_PACE if max(fr.n_vars for fr in sol.frames) <= CHEAP_VARS else FAR_PACE
-        if min(_predicted(sm, c, limits) for c in candidates) <= near * pace:
-            fast = None
+        retime = min(_predicted(sm, c, limits) for c in candidates) > near * pace
+    fast = base.fast() if retime else None
     if fast is not None:
         durations = _steps(np.maximum(fast, floor))
         sol = sm.solve(durations, "retime")
@@ -518,7 +577,10 @@ def _piece_peaks(sm: Smoother, sol: Solved) -> dict[int, tuple[np.ndarray, np.nd
 
     Compressed drones are sampled as stored: control points rounded to whole mm, which shows in |a| on short
     pieces (the rounding does not scale with a stretch, so a fit on it holds for the stored bytes), and their
-    peaks count 1 / COMPRESSED_HEADROOM higher: they are fitted with headroom, the poly4d drones to the limits."""
+    peaks count 1 / COMPRESSED_HEADROOM higher: they are fitted with headroom, the poly4d drones to the limits.
+    Measured once per solve and layout (which drones are compressed depends on it; the timing stages ask often)."""
+    if sol.peaks is not None and sol.peaks[0] is sm.layout:
+        return sol.peaks[1]
     out = {}
     for i, c in sol.ctrl.items():
         t = sol.piece_durations(i)[:, None, None]
@@ -529,6 +591,7 @@ def _piece_peaks(sm: Smoother, sol: Solved) -> dict[int, tuple[np.ndarray, np.nd
         a = np.einsum("kaj,uj->kua", pts, _BASIS2) / t**2
         scale = 1.0 / COMPRESSED_HEADROOM if sm.compressed(i) else 1.0
         out[i] = scale * np.linalg.norm(v, axis=2).max(axis=1), scale * np.linalg.norm(a, axis=2).max(axis=1)
+    sol.peaks = (sm.layout, out)
     return out
 
 
@@ -590,8 +653,8 @@ def reseparate(sm: Smoother, sol: Solved, radii: np.ndarray, margin: float) -> U
     return u.refit(nrm / c, ok)
 
 
-_BASIS1 = timewarp.weights(_U, 1)
-_BASIS2 = timewarp.weights(_U, 2)
+_BASIS1 = bezier.derivative_weights(_U, 1)
+_BASIS2 = bezier.derivative_weights(_U, 2)
 
 
 def _trajectories(grid: StepGrid, sm: Smoother, sol: Solved, flight: np.ndarray) -> list[Trajectory]:
