@@ -129,7 +129,28 @@ def smooth_trajectories(
             else:
                 if fast[1][-1] < result[1][-1]:
                     result = fast
+            fine = _fine_candidate(grid, base, limits, scene, tube, radii, r_obs, margin, names, pool, timings, report)
+            if fine is not None and fine[1][-1] < result[1][-1]:
+                result = (*fine, base.extra)
         return result
+
+
+def _fine_candidate(
+    grid: StepGrid, base: Base, limits: Limits, scene: Scene | None, tube: float | None, radii: np.ndarray,
+    r_obs: np.ndarray, margin: float, names: list[str], pool: qp.Pool, timings: dict[str, float],
+    report: Callable[[str, float], None],
+) -> tuple[list[Trajectory], np.ndarray] | None:
+    """`fastest`'s candidate on a finer grid (compiler.fastest), on QPs small enough; None if none."""
+    from compiler import fastest  # it builds on this module
+
+    if max(fr.n_vars for fr in base.sol.frames) > fastest.MAX_VARS:
+        return None
+    try:
+        return fastest.fine_timed(grid, base, limits, scene, tube, radii, r_obs, margin, names, pool, timings,
+                                  report)
+    except InfeasibleError as exc:
+        log.info("fastest, finer grid: %s", exc)
+        return None
 
 
 def _check_room(
@@ -245,6 +266,10 @@ class Smoother:
                 self._cache[durations[k].tobytes()] = (self.relative, self.layout.cuts, sol)
         return [found[k] for k in range(len(durations))]
 
+    def assemble(self, fr: Frame) -> tuple[Assembled, np.ndarray]:
+        """The frame's QP with every constraint's rows, and its seed (compiler.fastest adds a cost term)."""
+        return assemble(fr, [*self.cons, self.relative])
+
     def _solve_batch(self, durations: list[np.ndarray], stage: str) -> list[Solved]:
         t0 = time.perf_counter()
         while True:  # one layout for every candidate: refining for one may cut pieces another was framed with
@@ -252,7 +277,7 @@ class Smoother:
             frs_all = [self.frames(d) for d in durations]
             if np.array_equal(self.layout.cuts, layout.cuts):
                 break
-        problems = [[assemble(fr, [*self.cons, self.relative]) for fr in frs] for frs in frs_all]
+        problems = [[self.assemble(fr) for fr in frs] for frs in frs_all]
         self.timings[f"{stage}_build"] = self.timings.get(f"{stage}_build", 0.0) + time.perf_counter() - t0
         t0 = time.perf_counter()
         assert self.pool is not None

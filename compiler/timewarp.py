@@ -9,10 +9,12 @@ unit, so poly4d and compressed drones stay on exactly the same clock.
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from math import factorial
 
 import numpy as np
 from toppra import algorithm, constraint
+from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
 from toppra.interpolator import AbstractGeometricPath
 
 from core import bezier
@@ -24,6 +26,8 @@ log = logging.getLogger(__name__)
 GRID_PER_STEP = (8, 4, 2)
 #: Cap on the squared path speed where nobody moves (keeps toppra's LPs bounded).
 MAX_PATH_SPEED2 = 1e6
+#: Sides of the polygon that stands for the disc |a| ≤ amax in toppra's acceleration rows.
+SIDES = 24
 
 
 def weights(u: np.ndarray, order: int) -> np.ndarray:
@@ -77,16 +81,77 @@ class SpeedNormConstraint(constraint.LinearConstraint):
         return None, None, None, None, None, None, np.stack([np.zeros_like(ub), ub], axis=1)
 
 
-def toppra_durations(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> np.ndarray | None:
-    """Time-optimal flight duration of every step for the stacked path (None if toppra fails at every grid).
+class BallAccelerationConstraint(constraint.LinearConstraint):
+    """|a_i| ≤ amax for every drone i, linear in toppra's (u, x) = (s̈, ṡ²).
 
-    Speed is the exact per-drone norm; acceleration is bounded per axis by amax (a relaxation of the norm: the
-    result is a lower bound, the compiler's final uniform stretch restores |a| ≤ amax). toppra's reachability
-    sets fail now and then on large stacked paths (FailUncontrollable); a coarser grid is then tried."""
+    a_i = X_i'(s)·u + X_i''(s)·x lies in the plane spanned by X_i' and X_i''; in an orthonormal basis (e1, e2) of
+    that plane |a_i| ≤ amax is a disc, and the polygon of SIDES tangent lines cos θ·(e1·a) + sin θ·(e2·a) ≤
+    `scale`·amax encloses it (scale 1: a relaxation by at most 1/cos(π/SIDES)) or lies inside it (scale
+    cos(π/SIDES): conservative by that much). The rows F_i (u, x) ≤ g_i differ per gridpoint (v = (u, x))."""
+
+    def __init__(self, amax: float, scale: float = 1.0) -> None:
+        super().__init__()
+        self.amax, self.scale = amax, scale
+
+    def compute_constraint_params(self, path: AbstractGeometricPath, gridpoints: np.ndarray, *args, **kwargs):
+        n = len(gridpoints)
+        d1 = path(gridpoints, 1).reshape(n, -1, 3)
+        d2 = path(gridpoints, 2).reshape(n, -1, 3)
+        p1 = np.linalg.norm(d1, axis=2)  # |X'|: e1 = X'/|X'| (any unit vector where X' = 0)
+        e1 = d1 / np.maximum(p1, 1e-300)[..., None]
+        r1 = np.where(p1 > 0, np.sum(d2 * e1, axis=2), 0.0)
+        r2 = np.sqrt(np.maximum(np.sum(d2**2, axis=2) - r1**2, 0.0))
+        theta = 2 * np.pi * np.arange(SIDES) / SIDES
+        c, s = np.cos(theta), np.sin(theta)
+        F = np.stack([c[None, None, :] * p1[..., None],
+                      c[None, None, :] * r1[..., None] + s[None, None, :] * r2[..., None]], axis=3)
+        F = F.reshape(n, -1, 2)  # (N + 1, drones × SIDES, 2) on v = (u, x)
+        eye = np.broadcast_to(np.eye(2), (n, 2, 2))
+        g = np.full(F.shape[:2], self.scale * self.amax)
+        params = (eye[:, 0], eye[:, 1], np.zeros((n, 2)), F, g, None, None)
+        if self.discretization_type == constraint.DiscretizationType.Interpolation:
+            return canlinear_colloc_to_interpolate(*params, gridpoints)
+        return params
+
+
+def toppra_durations(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> np.ndarray | None:
+    """Time-optimal flight duration of every step for the stacked path (None if toppra fails at every grid)."""
+    prof = toppra_profile(ctrl, durations, limits)
+    return None if prof is None else np.diff(prof.at(np.concatenate([[0.0], np.cumsum(durations)])))
+
+
+@dataclass(frozen=True, eq=False)
+class Profile:
+    """toppra's time-optimal parametrisation: flight time t (N,) at path positions s (N,) (schedule time), with
+    constant path acceleration between them."""
+
+    s: np.ndarray
+    t: np.ndarray
+    sd: np.ndarray  # ṡ at s
+
+    def at(self, s: np.ndarray) -> np.ndarray:
+        """Flight time at path positions s (within [s[0], s[-1]])."""
+        return np.interp(s, self.s, self.t)
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        """Path position s at flight times t (exact for constant path acceleration between gridpoints)."""
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2)
+        dt = np.clip(t - self.t[k], 0.0, self.t[k + 1] - self.t[k])
+        ds = self.s[k + 1] - self.s[k]
+        u = (self.sd[k + 1] ** 2 - self.sd[k] ** 2) / (2 * ds)  # path acceleration
+        return np.minimum(self.s[k] + self.sd[k] * dt + 0.5 * u * dt**2, self.s[k + 1])
+
+
+def toppra_profile(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> Profile | None:
+    """Time-optimal parametrisation of the stacked path (None if toppra fails at every grid).
+
+    The limits are the verifier's, per drone: |v| ≤ vmax exactly, |a| ≤ amax as a polygon of SIDES tangent lines
+    around the disc of reachable accelerations (at most 1/cos(π/SIDES) − 1 = 0.9 % more acceleration: within
+    0.5 % of the optimum, never slower than it), at toppra's gridpoints. toppra's reachability sets fail now and
+    then on large stacked paths (FailUncontrollable); a coarser grid is then tried."""
     path = StackedPath(ctrl, durations)
-    acc = constraint.JointAccelerationConstraint(
-        np.full(path.dof, limits.amax), discretization_scheme=constraint.DiscretizationType.Collocation
-    )
+    acc = BallAccelerationConstraint(limits.amax)
+    acc.set_discretization_type(constraint.DiscretizationType.Interpolation)
     t = path.boundaries
     for per_step in GRID_PER_STEP:
         frac = np.arange(per_step) / per_step
@@ -99,6 +164,6 @@ def toppra_durations(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) ->
             continue
         dt = 2 * np.diff(grid) / np.maximum(sd[:-1] + sd[1:], 1e-12)  # constant path acceleration in between
         if np.all(np.isfinite(dt)):
-            return dt.reshape(-1, per_step).sum(axis=1)
+            return Profile(grid, np.concatenate([[0.0], np.cumsum(dt)]), np.asarray(sd, dtype=float))
     log.warning("toppra found no parametrisation; the plan keeps the uniform stretch")
     return None

@@ -1,0 +1,193 @@
+"""`--fastest` on a finer grid: more pieces per action, timed by toppra's profile and pulled towards it.
+
+One degree-7 piece per action cannot follow a time-optimal profile (cruise at vmax, bang-bang acceleration): the
+best single rest-to-rest piece needs 1.18× the bang-bang time when acceleration binds and up to 1.38× the cruise
+time when speed binds, and the ∫‖a‖² cost alone picks a profile 1.22× slower than bang-bang. Here every schedule
+step is split into SUBSTEPS equal steps (the same actions, so corridors and relative units keep their meaning),
+each drone's pieces are cut at those steps as far as its poly4d memory allows, the steps get the flight times of
+toppra's time-optimal profile of the schedule-timed smoothing, and the QP's cost adds a pull of every piece
+towards that profile (positions along the base path at toppra's times). The result is one more `--fastest`
+candidate, stretched like the others until it meets the limits; the shortest flight wins.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from compiler import qp, smooth, timewarp
+from compiler.constraints import Constraint, Continuity, Corridor, Halfspaces, Relative, Rest
+from compiler.corridor import corridors
+from compiler.grid import StepGrid
+from compiler.layout import Frame, Layout, coarsest
+from compiler.relative import relative_units
+from core import bezier
+from core.model import Limits, Scene
+from core.trajectory import MAX_POLY4D_PIECES, Trajectory
+
+log = logging.getLogger(__name__)
+
+#: Equal parts of every schedule step.
+SUBSTEPS = 2
+#: Pieces a poly4d drone keeps free for the relative refinement (it cuts partners at each other's cuts).
+RESERVE = 4
+#: Weight of the pull towards toppra's profile per sample point (the QP's cost is scaled to a typical piece ≈ 1).
+TRACK_WEIGHT = 0.25
+#: Rounds of toppra on the fine solution's own path, each followed by a solve tracking it.
+RETRACK = 2
+#: Samples per piece for the pull.
+SAMPLES = 12
+#: Largest QP (variables in one frame) this stage is tried on: beyond it the finer grid costs more than it gains.
+MAX_VARS = 20_000
+#: The candidate is fitted this far below the limits: its pieces are short and their peaks sharp, so the fit's 33
+#: samples per piece can miss a little of a peak that the verifier finds (measured: 0.1 % of amax).
+HEADROOM = 0.99
+_P = bezier.SIZE
+_U = (np.arange(SAMPLES) + 0.5) / SAMPLES
+_W0 = timewarp.weights(_U, 0)
+
+
+def subdivide(grid: StepGrid, k: int) -> StepGrid:
+    """The grid with every step split into k equal steps (positions linear in time inside a step)."""
+    n, m = grid.active.shape
+    f = np.arange(k + 1) / k
+    times = np.concatenate([(grid.times[:-1, None] + grid.durations[:, None] * f[None, :-1]).reshape(-1),
+                            [grid.times[-1]]])
+    p = grid.p0[:, :, None, :] + (grid.p1 - grid.p0)[:, :, None, :] * f[None, None, :, None]  # (n, m, k + 1, 3)
+
+    def rep(a: np.ndarray) -> np.ndarray:
+        return np.repeat(a, k, axis=1)
+
+    return StepGrid(times, p[:, :, :-1].reshape(n, m * k, 3), p[:, :, 1:].reshape(n, m * k, 3), rep(grid.seg0),
+                    rep(grid.seg1), rep(grid.action), rep(grid.active))
+
+
+def fine_layout(grid: StepGrid, keep: int) -> Layout:
+    """One piece per action, then the longest pieces halved (at step boundaries) while a drone's pieces, with a
+    hold before its window, stay `keep` below the poly4d limit."""
+    lay = coarsest(grid)
+    cuts = lay.cuts.copy()
+    d = grid.durations
+    for i in np.flatnonzero(grid.active.any(axis=1)).tolist():
+        first = int(np.argmax(grid.active[i]))
+        budget = MAX_POLY4D_PIECES - keep - (first > 0) - int(cuts[i].sum())
+        win = np.flatnonzero(grid.active[i])
+        for _ in range(max(budget, 0)):
+            starts = win[cuts[i, win]]
+            ends = np.concatenate([starts[1:], [win[-1] + 1]])
+            length = np.array([d[a:b].sum() for a, b in zip(starts, ends, strict=True)])
+            length[ends - starts < 2] = 0.0
+            if not np.any(length > 0):
+                break
+            p = int(np.argmax(length))
+            cuts[i, (starts[p] + ends[p]) // 2] = True
+    return Layout(cuts, lay.active)
+
+
+class Tracked(smooth.Smoother):
+    """A Smoother whose cost also pulls every piece towards `target` (drone, flight time) → position."""
+
+    target: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+    def assemble(self, fr: Frame) -> tuple[smooth.Assembled, np.ndarray]:
+        prob, seed = super().assemble(fr)
+        k = fr.n_pieces
+        t = fr.t0[:, None] + fr.T[:, None] * _U[None, :]  # (K, S)
+        y = self.target(np.repeat(fr.piece_drone, SAMPLES), t.reshape(-1), fr.times).reshape(k, SAMPLES, 3)
+        h = TRACK_WEIGHT / SAMPLES * (_W0.T @ _W0)  # (8, 8) per axis
+        g = -TRACK_WEIGHT / SAMPLES * np.einsum("sl,ksa->kla", _W0, y)  # (K, 8, 3)
+        var = np.arange(fr.n_vars).reshape(k, _P, 3)
+        rows = np.broadcast_to(var[:, :, None, :], (k, _P, _P, 3)).reshape(-1)
+        cols = np.broadcast_to(var[:, None, :, :], (k, _P, _P, 3)).reshape(-1)
+        vals = np.broadcast_to(h[None, :, :, None], (k, _P, _P, 3)).reshape(-1)
+        q = prob.qp
+        P = q.P + sp.csc_matrix((vals, (rows, cols)), shape=q.P.shape)
+        return smooth.Assembled(qp.QP(P, q.q + g.reshape(-1), q.A, q.l, q.u), prob.rows), seed
+
+
+@dataclass(frozen=True, eq=False)
+class Warped:
+    """A path (control points ctrl (n, m, 3, 8) over steps of `durations`) flown on toppra's profile `prof`, with
+    `tau` (m·k + 1,): toppra's flight time at the boundaries of the fine steps it is tracked on."""
+
+    ctrl: np.ndarray
+    durations: np.ndarray
+    prof: timewarp.Profile
+    tau: np.ndarray
+
+    @classmethod
+    def of(cls, ctrl: np.ndarray, durations: np.ndarray, limits: Limits, k: int) -> Warped | None:
+        """toppra on the path (fine boundaries: every step of `durations` split into k; None if toppra fails)."""
+        prof = timewarp.toppra_profile(ctrl, durations, limits)
+        if prof is None:
+            return None
+        t = np.concatenate([[0.0], np.cumsum(durations)])
+        f = np.arange(k) / k
+        s = np.concatenate([(t[:-1, None] + durations[:, None] * f[None, :]).reshape(-1), [t[-1]]])
+        return cls(ctrl, durations, prof, prof.at(s))
+
+    def __call__(self, drone: np.ndarray, t: np.ndarray, times: np.ndarray) -> np.ndarray:
+        """Positions (N, 3) of drones `drone` at flight times t of fine steps `times` (each step on its own part of
+        the profile: stretching a step slows the path there)."""
+        k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
+        f = np.clip((t - times[k]) / np.maximum(times[k + 1] - times[k], 1e-12), 0.0, 1.0)
+        s = self.prof.position(self.tau[k] + f * (self.tau[k + 1] - self.tau[k]))
+        bounds = np.concatenate([[0.0], np.cumsum(self.durations)])
+        b = np.clip(np.searchsorted(bounds, s, side="right") - 1, 0, len(self.durations) - 1)
+        u = np.clip((s - bounds[b]) / self.durations[b], 0.0, 1.0)
+        return np.einsum("saj,sj->sa", self.ctrl[drone, b], timewarp.weights(u, 0))
+
+
+def fine_timed(
+    grid: StepGrid, base: smooth.Base, limits: Limits, scene: Scene | None, tube: float | None, radii: np.ndarray,
+    r_obs: np.ndarray, margin: float, names: list[str], pool: qp.Pool, timings: dict[str, float],
+    report: Callable[[str, float], None],
+) -> tuple[list[Trajectory], np.ndarray] | None:
+    """The fine-grid candidate: trajectories and the flight times of `grid`'s boundaries (None if toppra fails)."""
+    t0 = time.perf_counter()
+    fit = Limits(limits.vmax * HEADROOM, limits.amax * HEADROOM)
+    warped = Warped.of(smooth.full_ctrl(grid, base.sol), base.durations, limits, SUBSTEPS)
+    if warped is None:
+        return None
+    fine = subdivide(grid, SUBSTEPS)
+    corr = corridors(fine, r_obs + margin, scene, tube)
+    units, _ = relative_units(fine, corr, radii, margin)
+    seg = np.stack([fine.seg0, fine.seg1])
+    cons: list[Constraint] = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)),
+                              Halfspaces(corr)]
+    sm = Tracked(fine, cons, Relative(units, fine.p0), fine_layout(fine, RESERVE), names, timings, report)
+    sm.target = warped
+    sm.pool = pool
+    timings["fine_setup"] = time.perf_counter() - t0
+    d0 = smooth._steps(np.diff(warped.tau))
+    sm.frames(d0)
+    floor = np.maximum(smooth._short_piece_floor(sm, d0), 1e-3)
+    durations = smooth._steps(np.maximum(d0, floor))
+    sol = sm.solve(durations, "fine")
+    candidates = [(sol, durations)]
+    for it in range(RETRACK):
+        # toppra again, on the fine solution's own path: a profile its pieces can follow (corners within the tubes)
+        again = Warped.of(smooth.full_ctrl(fine, sol), durations, limits, 1)
+        if again is None:
+            break
+        sm.target = again
+        durations = smooth._steps(np.maximum(np.diff(again.tau), floor))
+        sol = sm.solve(durations, f"fine_retrack{it + 1}")
+        candidates.append((sol, durations))
+    candidates += smooth._refine(fine, sm, fit, sol, durations, floor, "fine_refine", smooth.REFINE,
+                                 smooth.REFINE_POWERS)
+    for c in candidates:
+        log.debug("fine candidate: %.3f s at peaks %.3f of the fit (v %.3f, a %.3f)", c[1].sum(),
+                  smooth._uniform_alpha(sm, c[0], fit, 1.0), *smooth._peaks(sm, c[0]))
+    sol, durations = min(candidates, key=lambda c: smooth._predicted(sm, c, fit))
+    known = sol if smooth._uniform_alpha(sm, sol, fit, margin=1.0) <= 1.0 else None
+    lo_alpha = float(np.max(floor / durations))
+    sol, durations = smooth._final(sm, fit, durations, max(smooth._uniform_alpha(sm, sol, fit), lo_alpha),
+                                   lo_alpha, known, False)
+    flight = np.concatenate([[0.0], np.cumsum(durations)])
+    return smooth._trajectories(fine, sm, sol, flight), flight[::SUBSTEPS]
