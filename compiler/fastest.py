@@ -36,6 +36,8 @@ log = logging.getLogger(__name__)
 SUBSTEPS = 2
 #: Pieces a poly4d drone keeps free for the relative refinement (it cuts partners at each other's cuts).
 RESERVE = 4
+#: Layouts tried, each keeping more pieces free on the drones the last one made compressed.
+LAYOUT_TRIES = 3
 #: Weight of the pull towards toppra's profile per sample point (the QP's cost is scaled to a typical piece ≈ 1).
 TRACK_WEIGHT = 0.25
 #: Rounds of toppra on the fine solution's own path, each followed by a solve tracking it.
@@ -67,15 +69,15 @@ def subdivide(grid: StepGrid, k: int) -> StepGrid:
                     rep(grid.seg1), rep(grid.action), rep(grid.active))
 
 
-def fine_layout(grid: StepGrid, keep: int) -> Layout:
-    """One piece per action, then the longest pieces halved (at step boundaries) while a drone's pieces, with a
-    hold before its window, stay `keep` below the poly4d limit."""
+def fine_layout(grid: StepGrid, keep: np.ndarray) -> Layout:
+    """One piece per action, then the longest pieces halved (at step boundaries) while drone i's pieces, with a
+    hold before its window, stay keep[i] below the poly4d limit."""
     lay = coarsest(grid)
     cuts = lay.cuts.copy()
     d = grid.durations
     for i in np.flatnonzero(grid.active.any(axis=1)).tolist():
         first = int(np.argmax(grid.active[i]))
-        budget = MAX_POLY4D_PIECES - keep - (first > 0) - int(cuts[i].sum())
+        budget = MAX_POLY4D_PIECES - int(keep[i]) - (first > 0) - int(cuts[i].sum())
         win = np.flatnonzero(grid.active[i])
         for _ in range(max(budget, 0)):
             starts = win[cuts[i, win]]
@@ -87,6 +89,22 @@ def fine_layout(grid: StepGrid, keep: int) -> Layout:
             p = int(np.argmax(length))
             cuts[i, (starts[p] + ends[p]) // 2] = True
     return Layout(cuts, lay.active)
+
+
+def _fitting_layout(sm: Tracked, grid: StepGrid, coarse: smooth.Smoother, durations: np.ndarray) -> None:
+    """Give `sm` the finest layout whose relative refinement keeps poly4d every drone that is poly4d on the coarse
+    grid (a compressed drone's pieces last ≥ 0.3 s: extra pieces would slow the flight)."""
+    keep = np.full(grid.active.shape[0], RESERVE)
+    for _ in range(LAYOUT_TRIES):
+        sm.layout = fine_layout(grid, keep)
+        sm.frames(durations)
+        over = np.array([sm.compressed(i) and not coarse.compressed(i) for i in range(len(keep))], dtype=bool)
+        if not over.any():
+            return
+        first = np.argmax(grid.active, axis=1) > 0
+        keep = np.where(over, keep + sm.layout.n_pieces + first - MAX_POLY4D_PIECES + RESERVE, keep)
+    sm.layout = coarsest(grid)  # no extra pieces at all
+    sm.frames(durations)
 
 
 class Tracked(smooth.Smoother):
@@ -144,9 +162,9 @@ class Warped:
 
 
 def fine_timed(
-    grid: StepGrid, base: smooth.Base, limits: Limits, scene: Scene | None, tube: float | None, radii: np.ndarray,
-    r_obs: np.ndarray, margin: float, names: list[str], pool: qp.Pool, timings: dict[str, float],
-    report: Callable[[str, float], None],
+    grid: StepGrid, coarse: smooth.Smoother, base: smooth.Base, limits: Limits, scene: Scene | None,
+    tube: float | None, radii: np.ndarray, r_obs: np.ndarray, margin: float, names: list[str], pool: qp.Pool,
+    timings: dict[str, float], report: Callable[[str, float], None],
 ) -> tuple[list[Trajectory], np.ndarray] | None:
     """The fine-grid candidate: trajectories and the flight times of `grid`'s boundaries (None if toppra fails)."""
     t0 = time.perf_counter()
@@ -160,12 +178,12 @@ def fine_timed(
     seg = np.stack([fine.seg0, fine.seg1])
     cons: list[Constraint] = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)),
                               Halfspaces(corr)]
-    sm = Tracked(fine, cons, Relative(units, fine.p0), fine_layout(fine, RESERVE), names, timings, report)
+    sm = Tracked(fine, cons, Relative(units, fine.p0), coarsest(fine), names, timings, report)
     sm.target = warped
     sm.pool = pool
-    timings["fine_setup"] = time.perf_counter() - t0
     d0 = smooth._steps(np.diff(warped.tau))
-    sm.frames(d0)
+    _fitting_layout(sm, fine, coarse, d0)
+    timings["fine_setup"] = time.perf_counter() - t0
     floor = np.maximum(smooth._short_piece_floor(sm, d0), 1e-3)
     durations = smooth._steps(np.maximum(d0, floor))
     sol = sm.solve(durations, "fine")
@@ -191,3 +209,23 @@ def fine_timed(
                                    lo_alpha, known, False)
     flight = np.concatenate([[0.0], np.cumsum(durations)])
     return smooth._trajectories(fine, sm, sol, flight), flight[::SUBSTEPS]
+
+
+def flown_optimum(trajs: list[Trajectory], limits: Limits) -> float | None:
+    """toppra's joint time-optimal flight time along the paths of `trajs` (timewarp.toppra_profile, the
+    verifier's |v| and |a| limits), the drones' pieces split at the union of their boundaries."""
+    bounds = np.unique(np.round(np.concatenate([t.starts for t in trajs]), 9))
+    durations = np.diff(bounds)
+    mid = (bounds[:-1] + bounds[1:]) / 2
+    ctrl = np.empty((len(trajs), len(durations), 3, _P))
+    for i, t in enumerate(trajs):
+        pts = t.to_bezier()[:, :3]  # (k, 3, 8)
+        starts = t.starts
+        k = np.clip(np.searchsorted(starts, mid, side="right") - 1, 0, t.n_pieces - 1)
+        inside = mid < starts[-1]
+        f0 = np.clip((bounds[:-1] - starts[k]) / t.durations[k], 0.0, 1.0)
+        f1 = np.clip((bounds[1:] - starts[k]) / t.durations[k], 0.0, 1.0)
+        split = np.einsum("sjl,sal->saj", bezier.split_matrices(f0, f1), pts[k])
+        ctrl[i] = np.where(inside[:, None, None], split, t.end[None, :, None])  # the last point is held after
+    d = timewarp.optimal_durations(ctrl, durations, limits)
+    return None if d is None else float(d.sum())

@@ -24,7 +24,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -81,6 +81,8 @@ REFINE_POWERS = (1.0,)
 #: Re-solves of the final stage at whole-millisecond durations (bisection on the uniform stretch).
 FINAL_ROUNDS = 4
 FINAL_SPREAD = 0.03
+#: `fastest`: rounds of toppra on the retimed solution's own path.
+RETIME_ROUNDS = 3
 _P = bezier.SIZE
 _U = np.linspace(0, 1, 33)
 
@@ -122,35 +124,50 @@ def smooth_trajectories(
         base = _base(grid, smoother, limits, timings, report)
         result = _timed(grid, smoother, base, limits, False, iterations, radii, margin, timings)
         if fastest:  # the fastest flight found, never slower than the default's (same schedule-timed solve)
-            try:
-                fast = _timed(grid, smoother, base, limits, True, iterations, radii, margin, timings)
-            except InfeasibleError as exc:
-                log.info("fastest: %s; flying the default timing", exc)
-            else:
-                if fast[1][-1] < result[1][-1]:
-                    result = fast
-            fine = _fine_candidate(grid, base, limits, scene, tube, radii, r_obs, margin, names, pool, timings, report)
-            if fine is not None and fine[1][-1] < result[1][-1]:
-                result = (*fine, base.extra)
+            result = _fastest(grid, smoother, base, result, limits, scene, tube, iterations, radii, r_obs, margin,
+                              names, pool, timings, report)
         return result
 
 
-def _fine_candidate(
-    grid: StepGrid, base: Base, limits: Limits, scene: Scene | None, tube: float | None, radii: np.ndarray,
-    r_obs: np.ndarray, margin: float, names: list[str], pool: qp.Pool, timings: dict[str, float],
-    report: Callable[[str, float], None],
-) -> tuple[list[Trajectory], np.ndarray] | None:
-    """`fastest`'s candidate on a finer grid (compiler.fastest), on QPs small enough; None if none."""
+def _fastest(
+    grid: StepGrid, sm: Smoother, base: Base, default: tuple[list[Trajectory], np.ndarray, dict[str, float]],
+    limits: Limits, scene: Scene | None, tube: float | None, iterations: int, radii: np.ndarray, r_obs: np.ndarray,
+    margin: float, names: list[str], pool: qp.Pool, timings: dict[str, float], report: Callable[[str, float], None],
+) -> tuple[list[Trajectory], np.ndarray, dict[str, float]]:
+    """The shortest of: the default's flight; the time pipeline from toppra's retiming; the same from toppra on
+    the retimed solution's own path (its re-solve at shorter durations straightens corners, so that path's optimum
+    is shorter: up to RETIME_ROUNDS more rounds while it shortens, on QPs up to fastest.MAX_VARS); and the
+    finer-grid candidate (compiler.fastest)."""
     from compiler import fastest  # it builds on this module
 
-    if max(fr.n_vars for fr in base.sol.frames) > fastest.MAX_VARS:
-        return None
-    try:
-        return fastest.fine_timed(grid, base, limits, scene, tube, radii, r_obs, margin, names, pool, timings,
-                                  report)
-    except InfeasibleError as exc:
-        log.info("fastest, finer grid: %s", exc)
-        return None
+    found = [default]
+    current = base
+    small = max(fr.n_vars for fr in base.sol.frames) <= fastest.MAX_VARS
+    for r in range(1 + RETIME_ROUNDS):
+        try:
+            found.append(_timed(grid, sm, current, limits, True, iterations, radii, margin, timings))
+        except InfeasibleError as exc:
+            log.info("fastest: %s; flying the default timing", exc)
+        if r == RETIME_ROUNDS or current.fast is None or not small:
+            break
+        d = _steps(np.maximum(current.fast, base.floor))
+        again = timewarp.optimal_durations(full_ctrl(grid, sm.solve(d, "retime")), d, limits)  # solve reused
+        if again is None or again.sum() >= (1 - SQUEEZE) * current.fast.sum():
+            break
+        current = replace(current, fast=again)
+    if small:
+        try:
+            fine = fastest.fine_timed(grid, sm, base, limits, scene, tube, radii, r_obs, margin, names, pool,
+                                      timings, report)
+        except InfeasibleError as exc:
+            log.info("fastest, finer grid: %s", exc)
+        else:
+            if fine is not None:
+                found.append((*fine, base.extra))
+    log.debug("fastest candidates: %s s", ", ".join(f"{c[1][-1]:.3f}" for c in found))
+    best = min(found, key=lambda c: c[1][-1])
+    optimum = fastest.flown_optimum(best[0], limits)
+    return best[0], best[1], {**best[2], "optimal_duration": optimum} if optimum is not None else best[2]
 
 
 def _check_room(

@@ -14,7 +14,6 @@ from math import factorial
 
 import numpy as np
 from toppra import algorithm, constraint
-from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
 from toppra.interpolator import AbstractGeometricPath
 
 from core import bezier
@@ -27,7 +26,12 @@ GRID_PER_STEP = (8, 4, 2)
 #: Cap on the squared path speed where nobody moves (keeps toppra's LPs bounded).
 MAX_PATH_SPEED2 = 1e6
 #: Sides of the polygon that stands for the disc |a| ≤ amax in toppra's acceleration rows.
-SIDES = 24
+SIDES = 16
+#: toppra first runs on the drones that can bind hardest at each gridpoint, this many; rounds adding the
+#: drones its answer breaks (CUT_TOL of amax).
+FIRST_DRONES = 4
+CUT_ROUNDS = 8
+CUT_TOL = 1e-6
 
 
 def weights(u: np.ndarray, order: int) -> np.ndarray:
@@ -81,41 +85,66 @@ class SpeedNormConstraint(constraint.LinearConstraint):
         return None, None, None, None, None, None, np.stack([np.zeros_like(ub), ub], axis=1)
 
 
-class BallAccelerationConstraint(constraint.LinearConstraint):
-    """|a_i| ≤ amax for every drone i, linear in toppra's (u, x) = (s̈, ṡ²).
+def disc_rows(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
+    """Rows (…, SIDES, 2) on (u, x) = (s̈, ṡ²) whose values ≤ amax stand for |X'·u + X''·x| ≤ amax, from path
+    derivatives d1 = X', d2 = X'' (…, 3).
 
-    a_i = X_i'(s)·u + X_i''(s)·x lies in the plane spanned by X_i' and X_i''; in an orthonormal basis (e1, e2) of
-    that plane |a_i| ≤ amax is a disc, and the polygon of SIDES tangent lines cos θ·(e1·a) + sin θ·(e2·a) ≤
-    `scale`·amax encloses it (scale 1: a relaxation by at most 1/cos(π/SIDES)) or lies inside it (scale
-    cos(π/SIDES): conservative by that much). The rows F_i (u, x) ≤ g_i differ per gridpoint (v = (u, x))."""
+    The acceleration lies in the plane spanned by X' and X''; in an orthonormal basis (e1, e2) of that plane
+    |a| ≤ amax is a disc and the SIDES tangent lines cos θ·(e1·a) + sin θ·(e2·a) ≤ amax enclose it: a relaxation
+    by at most 1/cos(π/SIDES) − 1 (2 % of amax at 16 sides)."""
+    p1 = np.linalg.norm(d1, axis=-1)  # e1 = X'/|X'| (any unit vector where X' = 0)
+    e1 = d1 / np.maximum(p1, 1e-300)[..., None]
+    r1 = np.where(p1 > 0, np.sum(d2 * e1, axis=-1), 0.0)
+    r2 = np.sqrt(np.maximum(np.sum(d2**2, axis=-1) - r1**2, 0.0))
+    theta = 2 * np.pi * np.arange(SIDES) / SIDES
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([c * p1[..., None], c * r1[..., None] + s * r2[..., None]], axis=-1)
 
-    def __init__(self, amax: float, scale: float = 1.0) -> None:
+
+class RowsConstraint(constraint.LinearConstraint):
+    """Given rows F (N + 1, k, 2) on v = (u, x) at every gridpoint: F_i v ≤ g (toppra's canonical linear form)."""
+
+    def __init__(self, F: np.ndarray, g: float) -> None:
         super().__init__()
-        self.amax, self.scale = amax, scale
+        self.F, self.g = F, g
 
     def compute_constraint_params(self, path: AbstractGeometricPath, gridpoints: np.ndarray, *args, **kwargs):
         n = len(gridpoints)
-        d1 = path(gridpoints, 1).reshape(n, -1, 3)
-        d2 = path(gridpoints, 2).reshape(n, -1, 3)
-        p1 = np.linalg.norm(d1, axis=2)  # |X'|: e1 = X'/|X'| (any unit vector where X' = 0)
-        e1 = d1 / np.maximum(p1, 1e-300)[..., None]
-        r1 = np.where(p1 > 0, np.sum(d2 * e1, axis=2), 0.0)
-        r2 = np.sqrt(np.maximum(np.sum(d2**2, axis=2) - r1**2, 0.0))
-        theta = 2 * np.pi * np.arange(SIDES) / SIDES
-        c, s = np.cos(theta), np.sin(theta)
-        F = np.stack([c[None, None, :] * p1[..., None],
-                      c[None, None, :] * r1[..., None] + s[None, None, :] * r2[..., None]], axis=3)
-        F = F.reshape(n, -1, 2)  # (N + 1, drones × SIDES, 2) on v = (u, x)
         eye = np.broadcast_to(np.eye(2), (n, 2, 2))
-        g = np.full(F.shape[:2], self.scale * self.amax)
-        params = (eye[:, 0], eye[:, 1], np.zeros((n, 2)), F, g, None, None)
-        if self.discretization_type == constraint.DiscretizationType.Interpolation:
-            return canlinear_colloc_to_interpolate(*params, gridpoints)
-        return params
+        return eye[:, 0], eye[:, 1], np.zeros((n, 2)), self.F, np.full(self.F.shape[:2], self.g), None, None
 
 
 def toppra_durations(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> np.ndarray | None:
-    """Time-optimal flight duration of every step for the stacked path (None if toppra fails at every grid)."""
+    """Time-optimal flight duration of every step for the stacked path under a relaxation of the limits, fast
+    (None if toppra fails at every grid): the retiming seed of the default's time stages.
+
+    Speed is the exact per-drone norm; acceleration is bounded per axis by amax (up to √2 too fast where two axes
+    accelerate at once) at the gridpoints only (collocation): the result is optimistic, the compiler's stretches
+    restore |a| ≤ amax. `optimal_durations` is the optimum under the verifier's limits. toppra's reachability
+    sets fail now and then on large stacked paths (FailUncontrollable); a coarser grid is then tried."""
+    path = StackedPath(ctrl, durations)
+    acc = constraint.JointAccelerationConstraint(
+        np.full(path.dof, limits.amax), discretization_scheme=constraint.DiscretizationType.Collocation
+    )
+    t = path.boundaries
+    for per_step in GRID_PER_STEP:
+        frac = np.arange(per_step) / per_step
+        grid = np.concatenate([(t[:-1, None] + durations[:, None] * frac[None, :]).reshape(-1), [t[-1]]])
+        instance = algorithm.TOPPRA([SpeedNormConstraint(limits.vmax), acc], path, gridpoints=grid,
+                                    solver_wrapper="seidel")
+        _, sd, _ = instance.compute_parameterization(0.0, 0.0)
+        if sd is None or np.any(~np.isfinite(sd)):
+            log.info("toppra: %s with %d grid points per step", instance.problem_data.return_code, per_step)
+            continue
+        dt = 2 * np.diff(grid) / np.maximum(sd[:-1] + sd[1:], 1e-12)  # constant path acceleration in between
+        if np.all(np.isfinite(dt)):
+            return dt.reshape(-1, per_step).sum(axis=1)
+    log.warning("toppra found no parametrisation; the plan keeps the uniform stretch")
+    return None
+
+
+def optimal_durations(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> np.ndarray | None:
+    """Time-optimal flight duration of every step under the verifier's limits (toppra_profile; None if it fails)."""
     prof = toppra_profile(ctrl, durations, limits)
     return None if prof is None else np.diff(prof.at(np.concatenate([[0.0], np.cumsum(durations)])))
 
@@ -145,22 +174,56 @@ class Profile:
 def toppra_profile(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> Profile | None:
     """Time-optimal parametrisation of the stacked path (None if toppra fails at every grid).
 
-    The limits are the verifier's, per drone: |v| ≤ vmax exactly, |a| ≤ amax as a polygon of SIDES tangent lines
-    around the disc of reachable accelerations (at most 1/cos(π/SIDES) − 1 = 0.9 % more acceleration: within
-    0.5 % of the optimum, never slower than it), at toppra's gridpoints. toppra's reachability sets fail now and
-    then on large stacked paths (FailUncontrollable); a coarser grid is then tried."""
+    The limits are the verifier's, per drone: |v| ≤ vmax exactly, |a| ≤ amax as the SIDES tangent lines around
+    the disc of reachable accelerations (disc_rows: within 1 % of the optimum, never slower than it). Each stage
+    keeps its path acceleration u_i up to the next gridpoint, so the rows hold at both ends of every stage
+    (toppra's interpolation scheme: checking only at gridpoints lets a path that starts at rest jump to full
+    speed). Rows are added as needed: toppra runs on the drones that bind so far, the result is checked against
+    every drone's rows, and the drones it breaks join (at most CUT_ROUNDS rounds; the answer breaks no row, so it
+    is the optimum of the whole set). toppra's reachability sets fail now and then on large stacked paths
+    (FailUncontrollable); a coarser grid is then tried."""
     path = StackedPath(ctrl, durations)
-    acc = BallAccelerationConstraint(limits.amax)
-    acc.set_discretization_type(constraint.DiscretizationType.Interpolation)
     t = path.boundaries
     for per_step in GRID_PER_STEP:
         frac = np.arange(per_step) / per_step
         grid = np.concatenate([(t[:-1, None] + durations[:, None] * frac[None, :]).reshape(-1), [t[-1]]])
-        instance = algorithm.TOPPRA([SpeedNormConstraint(limits.vmax), acc], path, gridpoints=grid,
-                                    solver_wrapper="seidel")
-        _, sd, _ = instance.compute_parameterization(0.0, 0.0)
-        if sd is None or np.any(~np.isfinite(sd)):
-            log.info("toppra: %s with %d grid points per step", instance.problem_data.return_code, per_step)
+        n = len(grid)
+        d1 = path(grid, 1).reshape(n, -1, 3)
+        d2 = path(grid, 2).reshape(n, -1, 3)
+        delta = np.concatenate([np.diff(grid), [0.0]])
+        nxt = np.minimum(np.arange(n) + 1, n - 1)
+        reach = np.linalg.norm(d1, axis=2) + np.linalg.norm(d2, axis=2)  # (N+1, drones): how hard each can bind
+        active = np.zeros(reach.shape, dtype=bool)
+        active[np.arange(n)[:, None], np.argsort(-reach, axis=1)[:, :FIRST_DRONES]] = True
+        active &= reach > 0
+        sd = None
+        for _ in range(CUT_ROUNDS):
+            gi, di = np.nonzero(active)
+            here = disc_rows(d1[gi, di], d2[gi, di])  # (r, S, 2) at s_i
+            ahead = disc_rows(d1[nxt[gi], di], d2[nxt[gi], di])  # at s_{i+1}, in (u_i, x_i): x_{i+1} = x_i + 2Δ_i u_i
+            ahead = np.stack([ahead[..., 0] + 2 * delta[gi, None] * ahead[..., 1], ahead[..., 1]], axis=-1)
+            width = max(int(active.sum(axis=1).max()), 1)
+            F = np.zeros((n, width, 2 * SIDES, 2))
+            F[gi, np.cumsum(active, axis=1)[gi, di] - 1] = np.concatenate([here, ahead], axis=1)
+            instance = algorithm.TOPPRA(
+                [SpeedNormConstraint(limits.vmax), RowsConstraint(F.reshape(n, -1, 2), limits.amax)], path,
+                gridpoints=grid, solver_wrapper="seidel")
+            sdd, sd, _ = instance.compute_parameterization(0.0, 0.0)
+            if sd is None or np.any(~np.isfinite(sd)):
+                log.info("toppra: %s with %d grid points per step", instance.problem_data.return_code, per_step)
+                sd = None
+                break
+            u = np.concatenate([sdd, [0.0]])
+            x = np.asarray(sd) ** 2
+            acc = np.maximum(np.linalg.norm(d1 * u[:, None, None] + d2 * x[:, None, None], axis=2),
+                             np.linalg.norm(d1[nxt] * u[:, None, None] + d2[nxt] * (x + 2 * delta * u)[:, None, None],
+                                            axis=2))
+            broken = acc > limits.amax * (1 + CUT_TOL)  # the true norm: a drone inside its polygon may show here
+            log.debug("toppra: %d more drone rows", int((broken & ~active).sum()))
+            if not np.any(broken & ~active):
+                break
+            active |= broken
+        if sd is None:
             continue
         dt = 2 * np.diff(grid) / np.maximum(sd[:-1] + sd[1:], 1e-12)  # constant path acceleration in between
         if np.all(np.isfinite(dt)):
