@@ -179,8 +179,8 @@ def toppra_profile(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> P
     keeps its path acceleration u_i up to the next gridpoint, so the rows hold at both ends of every stage
     (toppra's interpolation scheme: checking only at gridpoints lets a path that starts at rest jump to full
     speed). Rows are added as needed: toppra runs on the drones that bind so far, the result is checked against
-    every drone's rows, and the drones it breaks join (at most CUT_ROUNDS rounds; the answer breaks no row, so it
-    is the optimum of the whole set). toppra's reachability sets fail now and then on large stacked paths
+    every drone's rows, and the drones it breaks join (the last of CUT_ROUNDS rounds takes every drone; the answer
+    breaks no row, so it is the optimum of the whole set). toppra's reachability sets fail now and then on large stacked paths
     (FailUncontrollable); a coarser grid is then tried."""
     path = StackedPath(ctrl, durations)
     t = path.boundaries
@@ -197,7 +197,9 @@ def toppra_profile(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> P
         active[np.arange(n)[:, None], np.argsort(-reach, axis=1)[:, :FIRST_DRONES]] = True
         active &= reach > 0
         sd = None
-        for _ in range(CUT_ROUNDS):
+        for r in range(CUT_ROUNDS):
+            if r == CUT_ROUNDS - 1:  # the last round: every drone's rows
+                active = reach > 0
             gi, di = np.nonzero(active)
             here = disc_rows(d1[gi, di], d2[gi, di])  # (r, S, 2) at s_i
             ahead = disc_rows(d1[nxt[gi], di], d2[nxt[gi], di])  # at s_{i+1}, in (u_i, x_i): x_{i+1} = x_i + 2Δ_i u_i
@@ -220,7 +222,7 @@ def toppra_profile(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> P
                                             axis=2))
             broken = acc > limits.amax * (1 + CUT_TOL)  # the true norm: a drone inside its polygon may show here
             log.debug("toppra: %d more drone rows", int((broken & ~active).sum()))
-            if not np.any(broken & ~active):
+            if not np.any(broken & ~active) or r == CUT_ROUNDS - 1:
                 break
             active |= broken
         if sd is None:
