@@ -44,8 +44,12 @@ TRACK_WEIGHT = 0.25
 RETRACK = 2
 #: Samples per piece for the pull.
 SAMPLES = 12
-#: Largest QP (variables in one frame) this stage is tried on: beyond it the finer grid costs more than it gains.
+#: Largest QP (variables in one frame) `fastest` re-solves at toppra's optimum of the retimed path on (beyond it
+#: each round costs a solve of a large QP), and the largest it tries this finer grid on (measured: it wins on the
+#: 2–3-drone scenes and the lattice missions of 2–20 drones, ≤ 900 variables, and loses on aviary_3d (1680) and
+#: aviary_3d_8 (2736), where it costs 6 solves of its twice finer QP).
 MAX_VARS = 20_000
+FINE_VARS = 1_000
 #: The candidate is fitted this far below the limits: its pieces are short and their peaks sharp, so the fit's 33
 #: samples per piece can miss a little of a peak that the verifier finds (measured: 0.1 % of amax).
 HEADROOM = 0.99

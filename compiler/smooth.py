@@ -134,28 +134,39 @@ def _fastest(
     limits: Limits, scene: Scene | None, tube: float | None, iterations: int, radii: np.ndarray, r_obs: np.ndarray,
     margin: float, names: list[str], pool: qp.Pool, timings: dict[str, float], report: Callable[[str, float], None],
 ) -> tuple[list[Trajectory], np.ndarray, dict[str, float]]:
-    """The shortest of: the default's flight; the time pipeline from toppra's retiming; the same from toppra on
-    the retimed solution's own path (its re-solve at shorter durations straightens corners, so that path's optimum
-    is shorter: up to RETIME_ROUNDS more rounds while it shortens, on QPs up to fastest.MAX_VARS); and the
-    finer-grid candidate (compiler.fastest)."""
+    """The shortest of: the default's flight; the time pipeline from toppra's retiming; the same from toppra's
+    optimum on the retimed solution's own path (a re-solve at shorter durations straightens corners, so its path's
+    optimum is shorter: up to RETIME_ROUNDS re-solves while it shortens, on QPs up to fastest.MAX_VARS); and the
+    finer-grid candidate (compiler.fastest, on QPs up to fastest.FINE_VARS). The result reports toppra's optimum
+    along its own paths."""
     from compiler import fastest  # it builds on this module
 
     found = [default]
-    current = base
-    small = max(fr.n_vars for fr in base.sol.frames) <= fastest.MAX_VARS
-    for r in range(1 + RETIME_ROUNDS):
-        try:
-            found.append(_timed(grid, sm, current, limits, True, iterations, radii, margin, timings))
-        except InfeasibleError as exc:
-            log.info("fastest: %s; flying the default timing", exc)
-        if r == RETIME_ROUNDS or current.fast is None or not small:
-            break
-        d = _steps(np.maximum(current.fast, base.floor))
-        again = timewarp.optimal_durations(full_ctrl(grid, sm.solve(d, "retime")), d, limits)  # solve reused
-        if again is None or again.sum() >= (1 - SQUEEZE) * current.fast.sum():
-            break
-        current = replace(current, fast=again)
-    if small:
+    largest = max(fr.n_vars for fr in base.sol.frames)
+    small = largest <= fastest.MAX_VARS
+    try:
+        found.append(_timed(grid, sm, base, limits, True, iterations, radii, margin, timings))
+    except InfeasibleError as exc:
+        log.info("fastest: %s; flying the default timing", exc)
+    if small and base.fast is not None:
+        # re-solve at toppra's durations of the last solve's own path while that path's optimum shortens, then
+        # the time pipeline from there
+        d = _steps(np.maximum(base.fast, base.floor))
+        seed = None
+        for r in range(RETIME_ROUNDS):
+            sol = sm.solve(d, "retime" if r == 0 else f"retime{r + 1}")  # the first: reused from the pipeline above
+            again = timewarp.optimal_durations(full_ctrl(grid, sol), d, limits)
+            if again is None or (seed is not None and again.sum() >= (1 - SQUEEZE) * seed.sum()):
+                break
+            seed = again
+            d = _steps(np.maximum(again, base.floor))
+        if seed is not None:
+            try:
+                found.append(_timed(grid, sm, replace(base, fast=seed), limits, True, iterations, radii, margin,
+                                    timings))
+            except InfeasibleError as exc:
+                log.info("fastest, retimed path: %s", exc)
+    if largest <= fastest.FINE_VARS:
         try:
             fine = fastest.fine_timed(grid, sm, base, limits, scene, tube, radii, r_obs, margin, names, pool,
                                       timings, report)

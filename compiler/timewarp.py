@@ -180,8 +180,8 @@ def toppra_profile(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> P
     (toppra's interpolation scheme: checking only at gridpoints lets a path that starts at rest jump to full
     speed). Rows are added as needed: toppra runs on the drones that bind so far, the result is checked against
     every drone's rows, and the drones it breaks join (the last of CUT_ROUNDS rounds takes every drone; the answer
-    breaks no row, so it is the optimum of the whole set). toppra's reachability sets fail now and then on large stacked paths
-    (FailUncontrollable); a coarser grid is then tried."""
+    breaks no row, so it is the optimum of the whole set). toppra's reachability sets fail now and then on large
+    stacked paths (FailUncontrollable); a coarser grid is then tried."""
     path = StackedPath(ctrl, durations)
     t = path.boundaries
     for per_step in GRID_PER_STEP:
