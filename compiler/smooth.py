@@ -134,38 +134,31 @@ def _fastest(
     limits: Limits, scene: Scene | None, tube: float | None, iterations: int, radii: np.ndarray, r_obs: np.ndarray,
     margin: float, names: list[str], pool: qp.Pool, timings: dict[str, float], report: Callable[[str, float], None],
 ) -> tuple[list[Trajectory], np.ndarray, dict[str, float]]:
-    """The shortest of: the default's flight; the time pipeline from toppra's retiming; the same from toppra's
-    optimum on the retimed solution's own path (a re-solve at shorter durations straightens corners, so its path's
-    optimum is shorter: up to RETIME_ROUNDS re-solves while it shortens, on QPs up to fastest.MAX_VARS); and the
+    """The shortest of: the default's flight; the time pipeline from toppra's optimum along the retimed solution's
+    own path (a re-solve at shorter durations straightens corners, so its path's optimum is shorter: up to
+    RETIME_ROUNDS re-solves while it shortens, on QPs up to fastest.MAX_VARS; beyond, from toppra's seed); and the
     finer-grid candidate (compiler.fastest, on QPs up to fastest.FINE_VARS). The result reports toppra's optimum
     along its own paths."""
     from compiler import fastest  # it builds on this module
 
     found = [default]
     largest = max(fr.n_vars for fr in base.sol.frames)
-    small = largest <= fastest.MAX_VARS
-    try:
-        found.append(_timed(grid, sm, base, limits, True, iterations, radii, margin, timings))
-    except InfeasibleError as exc:
-        log.info("fastest: %s; flying the default timing", exc)
-    if small and base.fast is not None:
-        # re-solve at toppra's durations of the last solve's own path while that path's optimum shortens, then
-        # the time pipeline from there
+    seed = None
+    if largest <= fastest.MAX_VARS and base.fast is not None:
+        # re-solve at toppra's optimum of the last solve's own path while that optimum shortens
         d = _steps(np.maximum(base.fast, base.floor))
-        seed = None
         for r in range(RETIME_ROUNDS):
-            sol = sm.solve(d, "retime" if r == 0 else f"retime{r + 1}")  # the first: reused from the pipeline above
+            sol = sm.solve(d, "retime" if r == 0 else f"retime{r + 1}")  # the first: the default's, if it retimed
             again = timewarp.optimal_durations(full_ctrl(grid, sol), d, limits)
             if again is None or (seed is not None and again.sum() >= (1 - SQUEEZE) * seed.sum()):
                 break
             seed = again
             d = _steps(np.maximum(again, base.floor))
-        if seed is not None:
-            try:
-                found.append(_timed(grid, sm, replace(base, fast=seed), limits, True, iterations, radii, margin,
-                                    timings))
-            except InfeasibleError as exc:
-                log.info("fastest, retimed path: %s", exc)
+    try:  # the time pipeline from the last retiming (else from toppra's seed of the schedule-timed solve)
+        found.append(_timed(grid, sm, base if seed is None else replace(base, fast=seed), limits, True, iterations,
+                            radii, margin, timings))
+    except InfeasibleError as exc:
+        log.info("fastest: %s; flying the default timing", exc)
     if largest <= fastest.FINE_VARS:
         try:
             fine = fastest.fine_timed(grid, sm, base, limits, scene, tube, radii, r_obs, margin, names, pool,
