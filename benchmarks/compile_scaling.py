@@ -6,6 +6,8 @@ planned by the prioritized planner (mapf.planning, the scalable mode). For every
 three ways — linear baseline, smooth (default: the plan's pace) and smooth --fastest — and the compile
 time, flight duration (beside the makespan, the uniform stretch and toppra's joint time-optimum), peak |a|, pieces
 and bytes are printed and written to benchmarks/results/compile_scaling.{json,md}.
+The fastest flight's toppra optimum is along its own flown paths under the verifier's limits (|a| ≤ amax per drone,
+held at both ends of every toppra stage); until issue 10f it was the schedule-timed path with |a| bounded per axis.
 
 A second table, same run: every shipped 3D or 2D scene of maps/ planned with SMT-CBS^R (its own margin) and
 compiled by default and with --fastest: makespan, flights and their ratios, toppra's optimum, margins in metres.

@@ -6,7 +6,7 @@ time when speed binds, and the ∫‖a‖² cost alone picks a profile 1.22× sl
 step is split into SUBSTEPS equal steps (the same actions, so corridors and relative units keep their meaning),
 each drone's pieces are cut at those steps as far as its poly4d memory allows, the steps get the flight times of
 toppra's time-optimal profile of the schedule-timed smoothing, and the QP's cost adds a pull of every piece
-towards that profile (positions along the base path at toppra's times). The result is one more `--fastest`
+towards that profile (positions along the coarse path at toppra's times). The result is one more `--fastest`
 candidate, stretched like the others until it meets the limits; the shortest flight wins.
 """
 
@@ -45,11 +45,14 @@ RETRACK = 2
 #: Samples per piece for the pull.
 SAMPLES = 12
 #: Largest QP (variables in one frame) `fastest` re-solves at toppra's optimum of the retimed path on (beyond it
-#: each round costs a solve of a large QP), and the largest it tries this finer grid on (measured: it wins on the
-#: 2–3-drone scenes and the lattice missions of 2–20 drones, ≤ 900 variables, and loses on aviary_3d (1680) and
-#: aviary_3d_8 (2736), where it costs 6 solves of its twice finer QP).
+#: each round costs a solve of a large QP). The finer grid runs when the best flight so far is more than FINE_RATIO
+#: × toppra's optimum along its own paths, on QPs up to FINE_VARS, or up to MAX_VARS when retiming found nothing
+#: faster than the default (it costs some 10 solves of a QP with up to twice the pieces; measured: it wins on the
+#: 2–3-drone scenes, the 2–50-drone lattice missions and hall_3d, and loses where retiming already gained, on
+#: aviary_3d and aviary_3d_8).
 MAX_VARS = 20_000
 FINE_VARS = 1_000
+FINE_RATIO = 1.10
 #: The candidate is fitted this far below the limits: its pieces are short and their peaks sharp, so the fit's 33
 #: samples per piece can miss a little of a peak that the verifier finds (measured: 0.1 % of amax).
 HEADROOM = 0.99
@@ -166,14 +169,15 @@ class Warped:
 
 
 def fine_timed(
-    grid: StepGrid, coarse: smooth.Smoother, base: smooth.Base, limits: Limits, scene: Scene | None,
+    grid: StepGrid, coarse: smooth.Smoother, start: smooth.Solved, limits: Limits, scene: Scene | None,
     tube: float | None, radii: np.ndarray, r_obs: np.ndarray, margin: float, names: list[str], pool: qp.Pool,
     timings: dict[str, float], report: Callable[[str, float], None],
 ) -> tuple[list[Trajectory], np.ndarray] | None:
-    """The fine-grid candidate: trajectories and the flight times of `grid`'s boundaries (None if toppra fails)."""
+    """The fine-grid candidate from the path of `start` (a solve on `grid`): trajectories and the flight times of
+    `grid`'s boundaries (None if toppra fails)."""
     t0 = time.perf_counter()
     fit = Limits(limits.vmax * HEADROOM, limits.amax * HEADROOM)
-    warped = Warped.of(smooth.full_ctrl(grid, base.sol), base.durations, limits, SUBSTEPS)
+    warped = Warped.of(smooth.full_ctrl(grid, start), start.durations, limits, SUBSTEPS)
     if warped is None:
         return None
     fine = subdivide(grid, SUBSTEPS)

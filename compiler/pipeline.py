@@ -46,7 +46,8 @@ class CompileResult:
     """The compiled plan: drones, shared duration and time warp, limits, margins and what it cost to compute.
 
     `uniform_duration` is the flight time a uniform stretch of the schedule-timed smoothing would need to meet the
-    limits; `optimal_duration` the joint time-optimal flight time toppra found for the schedule-timed smoothed path;
+    limits; `optimal_duration` the joint time-optimal flight time toppra found for the schedule-timed smoothed path
+    (acceleration bounded per axis: a relaxation), with `fastest` along the flown paths under the verifier's limits;
     `schedule_sha256` hashes boOX's text of the schedule (the CLI replaces it by the hash of the file it read)."""
 
     mode: Mode

@@ -136,9 +136,10 @@ def _fastest(
 ) -> tuple[list[Trajectory], np.ndarray, dict[str, float]]:
     """The shortest of: the default's flight; the time pipeline from toppra's optimum along the retimed solution's
     own path (a re-solve at shorter durations straightens corners, so its path's optimum is shorter: up to
-    RETIME_ROUNDS re-solves while it shortens, on QPs up to fastest.MAX_VARS; beyond, from toppra's seed); and the
-    finer-grid candidate (compiler.fastest, on QPs up to fastest.FINE_VARS). The result reports toppra's optimum
-    along its own paths."""
+    RETIME_ROUNDS re-solves while it shortens, on QPs up to fastest.MAX_VARS; beyond, from toppra's seed); and,
+    when the best so far flies more than fastest.FINE_RATIO × its own optimum, the finer-grid candidate
+    (compiler.fastest; on QPs up to FINE_VARS, or up to MAX_VARS when retiming found nothing faster than the
+    default). The result reports toppra's optimum along its own flown paths."""
     from compiler import fastest  # it builds on this module
 
     found = [default]
@@ -159,18 +160,21 @@ def _fastest(
                             radii, margin, timings))
     except InfeasibleError as exc:
         log.info("fastest: %s; flying the default timing", exc)
-    if largest <= fastest.FINE_VARS:
+    best = min(found, key=lambda c: c[1][-1])
+    optimum = fastest.flown_optimum(best[0], limits)
+    far = optimum is None or best[1][-1] > fastest.FINE_RATIO * optimum
+    if far and (largest <= fastest.FINE_VARS or (largest <= fastest.MAX_VARS and best is default)):
         try:
-            fine = fastest.fine_timed(grid, sm, base, limits, scene, tube, radii, r_obs, margin, names, pool,
+            fine = fastest.fine_timed(grid, sm, base.sol, limits, scene, tube, radii, r_obs, margin, names, pool,
                                       timings, report)
         except InfeasibleError as exc:
             log.info("fastest, finer grid: %s", exc)
         else:
-            if fine is not None:
+            if fine is not None and fine[1][-1] < best[1][-1]:
                 found.append((*fine, base.extra))
+                best = found[-1]
+                optimum = fastest.flown_optimum(best[0], limits)
     log.debug("fastest candidates: %s s", ", ".join(f"{c[1][-1]:.3f}" for c in found))
-    best = min(found, key=lambda c: c[1][-1])
-    optimum = fastest.flown_optimum(best[0], limits)
     return best[0], best[1], {**best[2], "optimal_duration": optimum} if optimum is not None else best[2]
 
 
