@@ -6,8 +6,11 @@ time when speed binds, and the ∫‖a‖² cost alone picks a profile 1.22× sl
 step is split into SUBSTEPS equal steps (the same actions, so corridors and relative units keep their meaning),
 each drone's pieces are cut at those steps as far as its poly4d memory allows, the steps get the flight times of
 toppra's time-optimal profile of the schedule-timed smoothing, and the QP's cost adds a pull of every piece
-towards that profile (positions along the coarse path at toppra's times). The result is one more `--fastest`
-candidate, stretched like the others until it meets the limits; the shortest flight wins.
+towards that profile (positions along the coarse path at toppra's times). Corners held inside their corridors
+cannot follow a profile made for another path, so toppra then runs on the fine solution's own path and the QP
+tracks that (RETRACK rounds). The result is one more `--fastest` candidate, stretched like the others until it
+meets the limits; the shortest flight wins. SUBSTEPS, TRACK_WEIGHT and RETRACK were chosen by a sweep over the
+small shipped scenes and the 2–20-drone lattice missions (2–4 substeps, weights 0.25–3000, 0–3 rounds).
 """
 
 from __future__ import annotations
