@@ -225,7 +225,9 @@ def fine_timed(
 def flown_optimum(trajs: list[Trajectory], limits: Limits) -> float | None:
     """toppra's joint time-optimal flight time along the paths of `trajs` (timewarp.toppra_profile, the
     verifier's |v| and |a| limits), the drones' pieces split at the union of their boundaries."""
-    bounds = np.unique(np.round(np.concatenate([t.starts for t in trajs]), 9))
+    # whole µs: the boundaries are whole ms, and float noise between drones must not leave steps of 1e-9 s (their
+    # split control points would show rounding as huge derivatives)
+    bounds = np.unique(np.rint(np.concatenate([t.starts for t in trajs]) * 1e6)) / 1e6
     durations = np.diff(bounds)
     mid = (bounds[:-1] + bounds[1:]) / 2
     ctrl = np.empty((len(trajs), len(durations), 3, _P))
