@@ -49,10 +49,10 @@ RETRACK = 2
 SAMPLES = 12
 #: Largest QP (variables in one frame) `fastest` re-solves at toppra's optimum of the retimed path on (beyond it
 #: each round costs a solve of a large QP). The finer grid runs when the best flight so far is more than FINE_RATIO
-#: × toppra's optimum along its own paths, on QPs up to FINE_VARS, or up to MAX_VARS when retiming found nothing
-#: faster than the default (it costs some 10 solves of a QP with up to twice the pieces; measured: it wins on the
-#: 2–3-drone scenes, the 2–50-drone lattice missions and hall_3d, and loses where retiming already gained, on
-#: aviary_3d and aviary_3d_8).
+#: × toppra's optimum along its own paths, on QPs up to FINE_VARS, or up to MAX_VARS unless the swarm is one
+#: coupled QP that retiming already sped up (it costs some 10 solves of a QP with up to twice the pieces; measured:
+#: it wins on the 2–3-drone scenes, the 2–50-drone lattice missions and hall_3d, whose retiming found nothing,
+#: and loses on aviary_3d and aviary_3d_8, one coupled QP each that retiming sped up by 7 % and 29 %).
 MAX_VARS = 20_000
 FINE_VARS = 1_000
 FINE_RATIO = 1.10

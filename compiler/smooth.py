@@ -138,8 +138,8 @@ def _fastest(
     own path (a re-solve at shorter durations straightens corners, so its path's optimum is shorter: up to
     RETIME_ROUNDS re-solves while it shortens, on QPs up to fastest.MAX_VARS; beyond, from toppra's seed); and,
     when the best so far flies more than fastest.FINE_RATIO × its own optimum, the finer-grid candidate
-    (compiler.fastest; on QPs up to FINE_VARS, or up to MAX_VARS when retiming found nothing faster than the
-    default). The result reports toppra's optimum along its own flown paths."""
+    (compiler.fastest; on QPs up to FINE_VARS, or up to MAX_VARS unless the swarm is one coupled QP that retiming
+    already sped up). The result reports toppra's optimum along its own flown paths."""
     from compiler import fastest  # it builds on this module
 
     found = [default]
@@ -163,7 +163,8 @@ def _fastest(
     best = min(found, key=lambda c: c[1][-1])
     optimum = fastest.flown_optimum(best[0], limits)
     far = optimum is None or best[1][-1] > fastest.FINE_RATIO * optimum
-    if far and (largest <= fastest.FINE_VARS or (largest <= fastest.MAX_VARS and best is default)):
+    coupled = len(base.sol.frames) == 1 and best is not default  # one coupled swarm that retiming sped up
+    if far and (largest <= fastest.FINE_VARS or (largest <= fastest.MAX_VARS and not coupled)):
         try:
             fine = fastest.fine_timed(grid, sm, base.sol, limits, scene, tube, radii, r_obs, margin, names, pool,
                                       timings, report)
