@@ -28,7 +28,7 @@ import dataclasses
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -92,6 +92,8 @@ REFINE_POWERS = (1.0,)
 #: Re-solves of the final stage at whole-millisecond durations (bisection on the uniform stretch).
 FINAL_ROUNDS = 4
 FINAL_SPREAD = 0.03
+#: `fastest`: rounds of toppra on the retimed solution's own path.
+RETIME_ROUNDS = 3
 _P = bezier.SIZE
 _U = np.linspace(0, 1, 33)
 
@@ -145,13 +147,8 @@ def smooth_trajectories(
         base = _base(grid, smoother, limits, timings, report)
         result = _timed(grid, smoother, base, limits, False, iterations, radii, margin, timings)
         if fastest:  # the fastest flight found, never slower than the default's (same schedule-timed solve)
-            try:
-                fast = _timed(grid, smoother, base, limits, True, iterations, radii, margin, timings)
-            except InfeasibleError as exc:
-                log.info("fastest: %s; flying the default timing", exc)
-            else:
-                if fast[1][-1] < result[1][-1]:
-                    result = fast
+            result = _fastest(grid, smoother, base, result, limits, scene, tube, iterations, radii, r_obs, margin,
+                              names, pool, timings, report)
         return result
 
 
@@ -171,6 +168,57 @@ def _settle(grid: StepGrid, sm: Smoother) -> StepGrid:
     if np.array_equal(act, grid.active):
         return grid
     return dataclasses.replace(grid, active=act)
+
+
+def _fastest(
+    grid: StepGrid, sm: Smoother, base: Base, default: tuple[list[Trajectory], np.ndarray, dict[str, float]],
+    limits: Limits, scene: Scene | None, tube: float | None, iterations: int, radii: np.ndarray, r_obs: np.ndarray,
+    margin: float, names: list[str], pool: qp.Pool, timings: dict[str, float], report: Callable[[str, float], None],
+) -> tuple[list[Trajectory], np.ndarray, dict[str, float]]:
+    """The shortest of: the default's flight; the time pipeline from toppra's optimum along the retimed solution's
+    own path (a re-solve at shorter durations straightens corners, so its path's optimum is shorter: up to
+    RETIME_ROUNDS re-solves while it shortens, on QPs up to fastest.MAX_VARS; beyond, from toppra's seed); and,
+    when the best so far flies more than fastest.FINE_RATIO × its own optimum, the finer-grid candidate
+    (compiler.fastest; on QPs up to FINE_VARS, or up to MAX_VARS unless the swarm is one coupled QP that retiming
+    already sped up). The result reports toppra's optimum along its own flown paths."""
+    from compiler import fastest, timewarp  # fastest builds on this module; toppra only where retiming is asked for
+
+    found = [default]
+    largest = max(fr.n_vars for fr in base.sol.frames)
+    seed = None
+    fast = base.fast()
+    if largest <= fastest.MAX_VARS and fast is not None:
+        # re-solve at toppra's optimum of the last solve's own path while that optimum shortens
+        d = _steps(np.maximum(fast, base.floor))
+        for r in range(RETIME_ROUNDS):
+            sol = sm.solve(d, "retime" if r == 0 else f"retime{r + 1}")  # the first: the default's, if it retimed
+            again = timewarp.optimal_durations(full_ctrl(grid, sol), d, limits)
+            if again is None or (seed is not None and again.sum() >= (1 - SQUEEZE) * seed.sum()):
+                break
+            seed = again
+            d = _steps(np.maximum(again, base.floor))
+    try:  # the time pipeline from the last retiming (else from toppra's seed of the schedule-timed solve)
+        found.append(_timed(grid, sm, base if seed is None else replace(base, _fast=(seed,)), limits, True, iterations,
+                            radii, margin, timings))
+    except InfeasibleError as exc:
+        log.info("fastest: %s; flying the default timing", exc)
+    best = min(found, key=lambda c: c[1][-1])
+    optimum = fastest.flown_optimum(best[0], limits)
+    far = optimum is None or best[1][-1] > fastest.FINE_RATIO * optimum
+    coupled = len(base.sol.frames) == 1 and best is not default  # one coupled swarm that retiming sped up
+    if far and (largest <= fastest.FINE_VARS or (largest <= fastest.MAX_VARS and not coupled)):
+        try:
+            fine = fastest.fine_timed(grid, sm, base.sol, limits, scene, tube, radii, r_obs, margin, names, pool,
+                                      timings, report)
+        except InfeasibleError as exc:
+            log.info("fastest, finer grid: %s", exc)
+        else:
+            if fine is not None and fine[1][-1] < best[1][-1]:
+                found.append((*fine, base.extra))
+                best = found[-1]
+                optimum = fastest.flown_optimum(best[0], limits)
+    log.debug("fastest candidates: %s s", ", ".join(f"{c[1][-1]:.3f}" for c in found))
+    return best[0], best[1], {**best[2], "optimal_duration": optimum} if optimum is not None else best[2]
 
 
 def _check_room(
@@ -288,6 +336,10 @@ class Smoother:
                 self._cache[durations[k].tobytes()] = (self.relative, self.layout.cuts, sol)
         return [found[k] for k in range(len(durations))]
 
+    def assemble(self, fr: Frame) -> tuple[Assembled, np.ndarray]:
+        """The frame's QP with every constraint's rows, and its seed (compiler.fastest adds a cost term)."""
+        return assemble(fr, [*self.cons, self.relative])
+
     def _solve_batch(self, durations: list[np.ndarray], stage: str) -> list[Solved]:
         t0 = time.perf_counter()
         while True:  # one layout for every candidate: refining for one may cut pieces another was framed with
@@ -295,7 +347,7 @@ class Smoother:
             frs_all = [self.frames(d) for d in durations]
             if np.array_equal(self.layout.cuts, layout.cuts):
                 break
-        problems = [[assemble(fr, [*self.cons, self.relative]) for fr in frs] for frs in frs_all]
+        problems = [[self.assemble(fr) for fr in frs] for frs in frs_all]
         self.timings[f"{stage}_build"] = self.timings.get(f"{stage}_build", 0.0) + time.perf_counter() - t0
         t0 = time.perf_counter()
         assert self.pool is not None
