@@ -523,9 +523,10 @@ def _timed(
         log.debug("candidate: %.3f s at peaks %.3f of the limits", c[1].sum(), _uniform_alpha(sm, c[0], limits, 1.0))
     best = min(candidates, key=lambda c: _predicted(sm, c, limits))
     sol, durations = best
-    known = sol if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0 else None
     # by default the plan's pace: no shorter than its makespan (steps may differ: one warp shared by all drones)
     lo_alpha = max(float(np.max(floor / durations)), 0.0 if fastest else float(pace / durations.sum()))
+    # flown as solved only if it meets the limits and needs no stretch to the pace or the compressed floor
+    known = sol if lo_alpha <= 1.0 and _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0 else None
     big = max(fr.n_vars for fr in sol.frames) > CHEAP_VARS
     sol, durations = _final(sm, limits, durations, max(_uniform_alpha(sm, sol, limits), lo_alpha), lo_alpha, known, big)
     timings["cost"] = sol.cost
