@@ -15,6 +15,7 @@ import numpy as np
 
 from core.errors import InputError
 from sim.commands import Command, GoTo, Land, Takeoff
+from sim.dynamics import yaw_of
 from sim.faults import Faults
 from sim.localisation import DEFAULT_LOCALISATION, Localisation
 from sim.params import CRAZYFLIE_21, Vehicle
@@ -29,8 +30,8 @@ MAX_DURATION = 3600.0  # s
 class FlownStates:
     """What n drones did, sampled at every planner tick (100 Hz), k samples.
 
-    t (k,) s; pos, vel (n, k, 3) true state, m and m/s, world frame; yaw (n, k) rad; est_pos, est_vel (n, k, 3) the
-    state estimate the controller saw (the filter's output); sp_pos, sp_vel, sp_acc (n, k, 3) the planner's
+    t (k,) s; pos, vel (n, k, 3) true state, m and m/s, world frame; yaw (n, k) true, rad; est_pos, est_vel (n, k, 3)
+    the state estimate the controller saw (the filter's output); sp_pos, sp_vel, sp_acc (n, k, 3) the planner's
     set-points (held at their last value while idle); motors_on (n, k) bool; vbat (n, k) V. Sample j is the
     state at t[j] and the set-point the planner produced at t[j].
     """
@@ -113,7 +114,7 @@ def _record_state(records: dict[str, list[np.ndarray]], swarm: Swarm) -> None:
     records["t"].append(np.array(swarm.t))
     records["pos"].append(swarm.dynamics.pos.copy())
     records["vel"].append(swarm.dynamics.vel.copy())
-    records["yaw"].append(swarm.yaw)
+    records["yaw"].append(yaw_of(swarm.dynamics.quat))  # the true yaw, as pos is the true position
     records["est_pos"].append(swarm.est_pos.copy())
     records["est_vel"].append(swarm.est_vel.copy())
     records["vbat"].append(swarm.vbat)

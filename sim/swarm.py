@@ -14,7 +14,7 @@ from sim.commands import Command
 from sim.controller import Mellinger
 from sim.downwash import downwash_acceleration
 from sim.dynamics import Dynamics, roll_pitch_of, yaw_of
-from sim.estimator import ExactEstimator, KalmanEstimator
+from sim.estimator import FLYING_HYSTERESIS, ExactEstimator, KalmanEstimator
 from sim.faults import Faults
 from sim.localisation import DEFAULT_LOCALISATION, Localisation, anchors_around, preset
 from sim.memory import TRAJECTORY_MEMORY_SIZE
@@ -67,10 +67,11 @@ class Swarm:
         self.thrust_noise = 0.0 if self.ideal else vehicle.quad.thrust_noise
         self.estimator: ExactEstimator | KalmanEstimator = (
             ExactEstimator(self.n) if self.ideal else
-            KalmanEstimator(self.dynamics.pos.copy(), self.localisation,
+            KalmanEstimator(self.dynamics.pos.copy(), self.dynamics.quat, self.localisation,
                             anchors_around(positions) if anchors is None else np.asarray(anchors, dtype=float),
-                            self.period, self.rng))
+                            self.period, self.rng, self.substeps))
         self.est_pos, self.est_vel = self.dynamics.pos.copy(), self.dynamics.vel.copy()
+        self.last_thrust = np.full(self.n, -np.inf)  # s, when each drone's motors last ran (the supervisor's isFlying)
         self.sp_pos = self.est_pos.copy()
         self.sp_vel = np.zeros((self.n, 3))
         self.sp_acc = np.zeros((self.n, 3))
@@ -86,14 +87,19 @@ class Swarm:
         return self.ticks * self.period
 
     @property
+    def est_quat(self) -> np.ndarray:
+        """The estimated attitude (n, 4) (w, x, y, z): the filter's, or the true one for ideal drones."""
+        return self.estimator.q if isinstance(self.estimator, KalmanEstimator) else self.dynamics.quat
+
+    @property
     def yaw(self) -> np.ndarray:
-        """Attitude yaw (n,) rad; the attitude estimate is exact."""
-        return yaw_of(self.dynamics.quat)
+        """Estimated yaw (n,) rad (stateEstimate.yaw; the planner's yaw when idle)."""
+        return yaw_of(self.est_quat)
 
     @property
     def roll_pitch(self) -> tuple[np.ndarray, np.ndarray]:
-        """Attitude roll and pitch (n,) rad."""
-        return roll_pitch_of(self.dynamics.quat)
+        """Estimated roll and pitch (n,) rad (stateEstimate.roll/pitch)."""
+        return roll_pitch_of(self.est_quat)
 
     @property
     def vbat(self) -> np.ndarray:
@@ -114,15 +120,20 @@ class Swarm:
         """Restart a drone's estimator at its true position (kalman.resetEstimation)."""
         which = np.zeros(self.n, dtype=bool)
         which[drone] = True
-        self.estimator.reset(which, self.dynamics.pos, self.dynamics.vel)
+        self.estimator.reset(which, self.dynamics.pos, self.dynamics.quat)
         self.est_pos[drone], self.est_vel[drone] = self.dynamics.pos[drone], 0.0
 
-    def external_position(self, drone: int, pos: np.ndarray, sigma: float) -> None:
-        """An external position (m) for one drone from the link (extpos, extpose), fused at the next tick with σ
-        `sigma` m; a non-finite one is dropped, as the firmware's estimator would be poisoned by it."""
+    def external_position(self, drone: int, pos: np.ndarray, sigma: float, quat: np.ndarray | None = None) -> None:
+        """An external position (m) for one drone from the link (extpos), fused at the next tick with σ `sigma` m,
+        and for a pose (extpose) its orientation `quat` (w, x, y, z) with σ locSrv.extQuatStdDev; a non-finite one
+        is dropped, as the firmware's estimator would be poisoned by it."""
         pos = np.asarray(pos, dtype=float)
+        if quat is not None:
+            quat = np.asarray(quat, dtype=float)
+            norm = float(np.linalg.norm(quat)) if quat.shape == (4,) and np.all(np.isfinite(quat)) else 0.0
+            quat = quat / norm if norm > 0.5 else None  # an unusable orientation: the position alone
         if pos.shape == (3,) and np.all(np.isfinite(pos)) and sigma > 0:
-            self.estimator.external(drone, pos, sigma)
+            self.estimator.external(drone, pos, sigma, quat)
 
     def tick(self) -> None:
         """One planner period: new set-points at `t`, then the controller and physics sub-steps."""
@@ -143,21 +154,32 @@ class Swarm:
             for k, i in enumerate(index):
                 self.planners[i].remember(flat.pos[k].copy(), flat.vel[k].copy(), float(flat.yaw[k]))
         self.motors_on = active
+        self.last_thrust[active] = t
         self.controller.reset(~active)
         self.controller.set_target(self.sp_pos, self.sp_vel, self.sp_acc, sp_jerk, self.sp_yaw, sp_yaw_rate)
         dyn = self.dynamics
         self._disturb()
-        vel_before = dyn.vel.copy()
+        vel_before, rot_before = dyn.vel.copy(), dyn.rot
+        kalman = self.estimator if isinstance(self.estimator, KalmanEstimator) else None
+        gyro_sum = np.zeros((self.n, 3))
         for _ in range(self.substeps):
-            thrust, torque = self.controller.update(self.dt, self.est_pos, self.est_vel, dyn.rot, dyn.omega)
+            if kalman is None:  # the ideal drone: the true attitude and rates
+                rot, gyro = dyn.rot, dyn.omega
+            else:  # the firmware's: the filter's attitude (held between ticks) and the gyro's reading
+                rot, gyro = kalman.rot, kalman.gyro(dyn.omega)
+                gyro_sum += gyro
+            thrust, torque = self.controller.update(self.dt, self.est_pos, self.est_vel, rot, gyro)
             cmd = dyn.motor_targets(thrust, torque)
             cmd[~active] = 0.0
             dyn.step(self.dt, cmd)
             if self.ideal:
                 self.est_pos, self.est_vel = dyn.pos.copy(), dyn.vel.copy()
-        if isinstance(self.estimator, KalmanEstimator):
-            acc = (dyn.vel - vel_before) / self.period
-            self.est_pos, self.est_vel = self.estimator.step(dyn.pos, acc, dyn.rot)
+        if kalman is not None:  # the accelerometer reads the tick's mean specific force, in the body frame
+            force = (dyn.vel - vel_before) / self.period
+            force[:, 2] += GRAVITY
+            force = np.einsum("nji,nj->ni", 0.5 * (rot_before + dyn.rot), force)
+            flying = t - self.last_thrust < FLYING_HYSTERESIS
+            self.est_pos, self.est_vel = kalman.step(dyn.pos, force, gyro_sum / self.substeps, flying, active)
         self.flight_time += active * self.period
         self.ticks += 1
 

@@ -71,17 +71,18 @@ def test_the_estimate_is_smooth_and_errs_by_the_systems_accuracy() -> None:
 
 
 def test_reported_variance_settles_after_a_reset() -> None:
-    """The preflight check needs kalman.varP* to settle: the filter's own covariance, not a constant."""
+    """The preflight check needs kalman.varP* to settle: the filter's own covariance, not a constant. From the
+    firmware's initial σ (100 m sideways) it takes a few seconds of ranges, the attitude's covariance with it."""
     from sim.swarm import Swarm
 
     swarm = Swarm(np.array(STARTS[:2], dtype=float), localisation="lps-twr", seed=0)
-    for _ in range(100):
+    for _ in range(400):
         swarm.tick()
     settled = swarm.estimator.variance.copy()
     assert np.all((settled > 1e-5) & (settled < 0.01))
     swarm.reset_estimation(0)
     assert swarm.estimator.variance[0, 0] > settled[0, 0]
-    for _ in range(100):
+    for _ in range(400):
         swarm.tick()
     assert np.abs(swarm.estimator.variance - settled).max() < 0.001
 
