@@ -317,10 +317,13 @@ class SimSwarm:
         """External positions (extpos, extpose and their packed forms) go to the drone's estimator."""
         data, channel = packet.data, packet.channel
         found: list[tuple[float, float, float]] = []
+        orientation = None  # an extpose's quaternion (w, x, y, z), fused by the filter (mm_pose.c)
         if channel == _EXT_POSITION and len(data) >= _POSITION.size:
             found.append(_POSITION.unpack_from(data))
         elif channel == _GENERIC and data[:1] == bytes([_EXT_POSE]) and len(data) >= 1 + _POSE.size:
-            found.append(_POSE.unpack_from(data, 1)[:3])
+            x, y, z, qx, qy, qz, qw = _POSE.unpack_from(data, 1)
+            found.append((x, y, z))
+            orientation = np.array([qw, qx, qy, qz])
         elif channel == _EXT_POSITION_PACKED or (channel == _GENERIC and data[:1] == bytes([_EXT_POSE_PACKED])):
             item = _POSITION_ITEM if channel == _EXT_POSITION_PACKED else _POSE_ITEM
             body = data if channel == _EXT_POSITION_PACKED else data[1:]
@@ -333,8 +336,8 @@ class SimSwarm:
             now = time.monotonic()
             count, first, last, gap = self._external.get(drone.index, (0, now, now, 0.0))
             self._external[drone.index] = (count + 1, first, now, max(gap, now - last))
-        for pos in found:
-            self.swarm.external_position(drone.index, np.array(pos), sigma)
+        for pos in found:  # packed poses: the positions only (their compressed orientations are not decoded)
+            self.swarm.external_position(drone.index, np.array(pos), sigma, orientation)
 
     def external_received(self) -> dict[int, tuple[int, float, float]]:
         """Per drone that received any: (external-position packets received, their rate in Hz, the largest gap

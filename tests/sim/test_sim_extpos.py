@@ -46,11 +46,11 @@ def test_extpose_and_packed_positions_are_fused_by_id(make_swarm, connect) -> No
     assert np.linalg.norm(swarm.snapshot().est_pos[1] - [0.7, 0.1, 0.0]) < 0.02
     # channel 2: packed positions in mm, the item for another id ignored
     packed = struct.pack("<Bhhh", other, 5000, 5000, 5000) + struct.pack("<Bhhh", mine, 300, -200, 100)
-    _stream(lambda: _raw(scf.cf, 2, packed), 1.2)
+    _stream(lambda: _raw(scf.cf, 2, packed), 2.5)  # the EKF's step response to a 0.5 m jump settles in ≈ 2 s
     assert np.linalg.norm(swarm.snapshot().est_pos[1] - [0.3, -0.2, 0.1]) < 0.02
     # generic channel, EXT_POSE_PACKED (type 9): id, mm, compressed quaternion
     pose = bytes([9]) + struct.pack("<BhhhI", mine, 500, 0, 0, 0)
-    _stream(lambda: _raw(scf.cf, 1, pose), 1.2)
+    _stream(lambda: _raw(scf.cf, 1, pose), 2.5)
     assert np.linalg.norm(swarm.snapshot().est_pos[1] - [0.5, 0.0, 0.0]) < 0.02
 
 
