@@ -54,6 +54,16 @@ PLAN_TIMEOUT = 240.0  # s
 #: Localisation presets flown (sim.localisation): the full run, and --quick.
 LOCALISATIONS = ("mocap", "lps-twr", "lps-tdoa")
 QUICK_LOCALISATIONS = ("mocap",)
+#: The error breakdown (full run, motion capture, linear and smooth at equal timing): the simulator with one
+#: source of error after another switched off, to see what the smoothed flights' error is made of.
+AS_SIMULATED = "as simulated"
+VARIANTS: dict[str, dict[str, Any]] = {
+    AS_SIMULATED: {},
+    "no thrust noise": {"thrust_noise": 0.0},
+    "exact estimate": {"exact_estimate": True},
+    "exact estimate, no thrust noise": {"noise": 0.0},
+    "ideal, no downwash": {"noise": 0.0, "downwash": False},
+}
 
 
 @dataclass(frozen=True)
@@ -98,6 +108,7 @@ class Flown:
     flights: tuple[FlownTrack, ...]
     missions: tuple[Mission, ...]
     step_times: np.ndarray  # flight times at which schedule steps begin (the corners)
+    variant: str = "as simulated"  # the simulator as it is, or a breakdown variant (VARIANTS)
 
     def row(self) -> dict[str, object]:
         m = self.metrics
@@ -107,6 +118,7 @@ class Flown:
             "method": self.method,
             "timing": self.timing,
             "localisation": self.localisation,
+            "variant": self.variant,
             "drones": len(m.drones),
             "mean_error": _r(m.tracking.avg),
             "mse": _r(m.tracking.mse),
@@ -214,12 +226,13 @@ def _linear_steps(rows: np.ndarray, warp: TimeWarp, t0: float) -> list[object]:
     return out
 
 
-def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: str
+def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: str, **sim: Any
                ) -> tuple[np.ndarray, Any, float, tuple[Mission, ...], np.ndarray, dict[str, float]]:
     """Fly every drone by `method` at `timing` ("equal": the smooth bundle's time warp for every method;
     "native": goto at schedule time, linear as its own bundle), pad to pad as `mapfly go` flies it. Returns
     flight times (since T0), the sim's states, the plan's end (s), the verified motion per drone (with its pads),
-    the flight times of the schedule's steps and when each stage of the flight began (s since T0)."""
+    the flight times of the schedule's steps and when each stage of the flight began (s since T0). `sim` are
+    further options of sim.fastforward.fly (the error breakdown's switches)."""
     from sim.commands import DefineTrajectory, StartTrajectory, TrajectoryKind
     from sim.fastforward import fly
     from sim.localisation import box_anchors
@@ -258,15 +271,21 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
         c += own
     arena = bundle.scene.arena if bundle.scene is not None else None  # Loco anchors in the arena's corners
     anchors = None if arena is None else box_anchors(arena.lo, arena.hi)
-    states = fly(cmds, pads, localisation=localisation, seed=SEED, duration=last, anchors=anchors)
+    if "thrust_noise" in sim:  # the Crazyflie with another thrust noise
+        from sim.params import CRAZYFLIE_21
+
+        sim = {k: v for k, v in sim.items() if k != "thrust_noise"} | {"vehicle": replace(
+            CRAZYFLIE_21, quad=replace(CRAZYFLIE_21.quad, thrust_noise=sim["thrust_noise"]))}
+    states = fly(cmds, pads, localisation=localisation, seed=SEED, duration=last, anchors=anchors, **sim)
     timeline = started | {k: v - t0 for k, v in stages.items()}
     return states.t - t0, states, end, ms, warp.flight_time(step_starts), timeline
 
 
 def evaluate_method(method: str, timing: str, scenario: str, bundles: dict[str, Any], localisation: str,
-                    scene: Scene | None) -> Flown:
-    """Fly and measure one method at one timing on one scenario (true positions: what the drones really did)."""
-    t, states, end, ms, steps, timeline = fly_method(method, timing, bundles, localisation)
+                    scene: Scene | None, variant: str = AS_SIMULATED) -> Flown:
+    """Fly and measure one method at one timing on one scenario (true positions: what the drones really did),
+    with the simulator as it is or with one of the breakdown's VARIANTS."""
+    t, states, end, ms, steps, timeline = fly_method(method, timing, bundles, localisation, **VARIANTS[variant])
     flights = tuple(FlownTrack(m.name, t, states.pos[i], states.vel[i]) for i, m in enumerate(ms))
     metrics = evaluate_flights(flights, ms, scene, end, arrival_hold=SETTLE_AFTER, timeline=timeline)
     w = (t >= 0) & (t <= end)
@@ -276,20 +295,23 @@ def evaluate_method(method: str, timing: str, scenario: str, bundles: dict[str, 
     setpoint_off = np.concatenate([np.linalg.norm(states.sp_pos[i][w] - m.intent.position(t[w]), axis=1)
                                    for i, m in enumerate(ms)])
     return Flown(scenario, method, timing, localisation, metrics, peak, float(to_setpoint.mean()),
-                 float(setpoint_off.mean()), flights, ms, steps)
+                 float(setpoint_off.mean()), flights, ms, steps, variant)
 
 
-def hover_avg(localisation: str) -> float:
-    """The seed's hover figure for a localisation preset: six drones hover 10 s at 1 m; mean over drones of the
-    logged estimate's mean distance from its centre (m)."""
+def hover(localisation: str) -> dict[str, float]:
+    """The hover figures of a localisation preset: six drones hover 10 s at 1 m. `avg` is the seed's (mean over
+    drones of the logged estimate's mean distance from its centre), `error` Crazyswarm's (the true position's
+    mean distance from the set-point), m."""
     from sim.commands import Takeoff
     from sim.fastforward import fly
 
     starts = [[x, y, 0.0] for x in (0.0, 1.5, 3.0) for y in (0.0, 1.5)]
     flown = fly([[Takeoff(0.0, 1.0, 1.5)]] * len(starts), starts, localisation=localisation, seed=SEED,
                 duration=12.0)
-    est = flown.est_pos[:, flown.t >= 2.0]
-    return float(np.linalg.norm(est - est.mean(axis=1, keepdims=True), axis=2).mean())
+    w = flown.t >= 2.0
+    est = flown.est_pos[:, w]
+    return {"avg": float(np.linalg.norm(est - est.mean(axis=1, keepdims=True), axis=2).mean()),
+            "error": float(np.linalg.norm(flown.pos[:, w] - flown.sp_pos[:, w], axis=2).mean())}
 
 
 METHOD_COLOURS = {"goto": "#c0392b", "linear": "#e67e22", "smooth": "#2471a3"}
@@ -383,7 +405,7 @@ def summary_figure(rows: list[dict[str, object]], localisations: tuple[str, ...]
     localisation, annotated; then the closest approach flown (truth). Failures marked."""
     from matplotlib.figure import Figure
 
-    equal = [r for r in rows if r["timing"] == "equal"]
+    equal = [r for r in rows if r["timing"] == "equal" and r.get("variant", AS_SIMULATED) == AS_SIMULATED]
     scen = list(dict.fromkeys(str(r["scenario"]) for r in equal))
     fig = Figure(figsize=(13, 4.2 * (len(localisations) + 1)), dpi=100, layout="constrained")
     width = 0.27
@@ -424,9 +446,11 @@ def summary_figure(rows: list[dict[str, object]], localisations: tuple[str, ...]
     return fig
 
 
-def run_scenario(s: Scenario, localisations: tuple[str, ...], boarded: dict[str, Schedule]) -> list[Flown | Failed]:
+def run_scenario(s: Scenario, localisations: tuple[str, ...], boarded: dict[str, Schedule],
+                 breakdown: bool = False) -> list[Flown | Failed]:
     """Plan (or reuse the boarded variant's schedule, as the seed flew the same sequence), compile, fly every
-    method at equal timing and goto/linear also at their native timing, with each localisation, and measure."""
+    method at equal timing and goto/linear also at their native timing, with each localisation, and measure;
+    with `breakdown` also linear and smooth at equal timing with motion capture in every VARIANTS."""
     pb = load(s)
     if not s.board and s.scene in boarded:
         schedule = Schedule(pb, boarded[s.scene].plans)
@@ -443,12 +467,19 @@ def run_scenario(s: Scenario, localisations: tuple[str, ...], boarded: dict[str,
                     out.append(Failed(s.name, m, timing, loc, bundle))
                 else:
                     out.append(evaluate_method(m, timing, s.name, bundles, loc, pb.scene))
+    if breakdown and not isinstance(bundles["smooth"], str):
+        for variant in list(VARIANTS)[1:]:
+            for m in ("linear", "smooth"):
+                out.append(evaluate_method(m, "equal", s.name, bundles, "mocap", pb.scene, variant))
     return out
 
 
-def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hover: dict[str, float],
+def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hover: dict[str, dict[str, float]],
              elapsed: float) -> str:
-    """The results page: per localisation the equal-timing headline, the native-timing table, every figure."""
+    """The results page: per localisation the equal-timing headline, the native-timing table, every figure; the
+    error breakdown if it was flown."""
+    variants = [r for r in rows if r.get("variant", AS_SIMULATED) != AS_SIMULATED]
+    rows = [r for r in rows if r.get("variant", AS_SIMULATED) == AS_SIMULATED]
 
     def f(x: object, d: int = 3) -> str:
         return "—" if x is None else f"{float(x):.{d}f}"  # type: ignore[arg-type]
@@ -468,9 +499,12 @@ def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hove
            "separation ellipsoid-normalised (≥ 1 safe); clearance = obstacle sphere to nearest box or wall",
            "(≥ 0 safe); flight s = the plan's duration; settle s = until every drone stays within 0.1 m of its",
            "goal; peak acc from the true velocity.", "",
-           "Hover calibration (six drones, 10 s at 1 m; the logged estimate's mean distance from its centre): "
-           + ", ".join(f"{k} {v * 100:.2f} cm" for k, v in hover.items())
-           + " (the seed's Loco flights: 3.1–4.1 cm).", "",
+           "Hover calibration (six drones, 10 s at 1 m after a 1.5 s take-off; AVG = the logged estimate's mean",
+           "distance from its centre, the seed's figure; error = the true position's mean distance from the",
+           "set-point, Crazyswarm's): "
+           + ", ".join(f"{k} AVG {v['avg'] * 100:.2f} cm, error {v['error'] * 100:.2f} cm" for k, v in hover.items())
+           + ". Published: the seed's Loco (TWR) AVG 3.1–4.1 cm; Crazyswarm's motion-capture hover error 0.58 cm.",
+           "",
            f"Total run time {elapsed:.0f} s.", ""]
     for loc in localisations:
         sub = [r for r in rows if r["localisation"] == loc]
@@ -520,7 +554,31 @@ def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hove
                        f"{f(r['min_separation'], 2)} | {f(r['min_clearance'])} | {f(r['planned_duration'], 1)} | "
                        f"{f(r['duration'], 1)} | {f(r['peak_acceleration'], 2)} |")
         out.append("")
+    if variants:
+        out += breakdown_table(rows, variants)
     return "\n".join(out)
+
+
+def breakdown_table(rows: list[dict[str, object]], variants: list[dict[str, object]]) -> list[str]:
+    """The error breakdown: mean error of linear and smooth (equal timing, motion capture) with one source of error
+    after another switched off, and their ratio."""
+    out = ["## What the error is made of (motion capture, equal timing)", "",
+           "Linear and smooth flown again with sources of error switched off: the thrust noise (motor turbulence),",
+           "the estimator (the controller gets the true state and rates), both (the ideal drone, downwash still",
+           "on), and the ideal drone without downwash (what is left is the controller's own lag behind the",
+           "set-point, jerk feed-forward included). Mean error (m) linear / smooth, and smooth / linear.", "",
+           "| scenario | " + " | ".join(VARIANTS) + " |", "|---|" + "---|" * len(VARIANTS)]
+    every = [r for r in rows if r["localisation"] == "mocap" and r["timing"] == "equal"] + variants
+    for scen in dict.fromkeys(str(r["scenario"]) for r in variants):
+        cells = []
+        for v in VARIANTS:
+            by = {r["method"]: r["mean_error"] for r in every
+                  if r["scenario"] == scen and r.get("variant", AS_SIMULATED) == v}
+            li, sm = by.get("linear"), by.get("smooth")
+            ratio = f"{sm / li:.2f}" if isinstance(li, float) and isinstance(sm, float) and li else "—"
+            cells.append("—" if li is None or sm is None else f"{li:.4f} / {sm:.4f} ({ratio})")
+        out.append(f"| {scen} | " + " | ".join(cells) + " |")
+    return [*out, ""]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -539,17 +597,18 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     with Progress(console=err, transient=True) as bar:
         task = bar.add_task("flying scenarios", total=len(scenarios) + 1)
-        from sim.localisation import PRESETS
+        from sim.localisation import PRESETS, Measures
 
-        hover = {loc: hover_avg(loc) for loc in PRESETS}  # every preset: a few seconds, and the calibration line
+        hovered = {loc: hover(loc) for loc, p in PRESETS.items()  # the calibration line; 'external' has no
+                   if p.measures is not Measures.EXTERNAL}  # onboard measurement: without packets it drifts away
         bar.advance(task)
         boarded: dict[str, Schedule] = {}
         for s in scenarios:
             bar.update(task, description=f"flying {s.name}")
-            runs = run_scenario(s, localisations, boarded)
+            runs = run_scenario(s, localisations, boarded, breakdown=not args.quick)
             flown += runs
             first = [r for r in runs if isinstance(r, Flown) and r.localisation == localisations[0]
-                     and r.timing == "equal"]
+                     and r.timing == "equal" and r.variant == AS_SIMULATED]
             slug = s.name.replace(" ", "_").replace(",", "")
             if first:
                 title = (f"{s.name}: {len(first[0].missions)} drones, equal timing "
@@ -559,11 +618,11 @@ def main(argv: list[str] | None = None) -> int:
     elapsed = time.perf_counter() - started
     rows = [r.row() for r in flown]
     save_figure(summary_figure(rows, localisations), out / "tracking_summary.png")
-    page = markdown(rows, localisations, hover, elapsed)
+    page = markdown(rows, localisations, hovered, elapsed)
     atomic_write_text(out / "tracking.md", page)
-    atomic_write_text(out / "tracking.json", json.dumps({"hover_avg": hover, "runs": rows}, indent=1) + "\n")
+    atomic_write_text(out / "tracking.json", json.dumps({"hover": hovered, "runs": rows}, indent=1) + "\n")
     if args.json:
-        json.dump({"hover_avg": hover, "runs": rows}, sys.stdout, indent=1)
+        json.dump({"hover": hovered, "runs": rows}, sys.stdout, indent=1)
         sys.stdout.write("\n")
     else:
         sys.stdout.write(page + "\n")

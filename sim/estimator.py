@@ -44,6 +44,7 @@ ATTITUDE_REVERSION = 0.001  # per prediction, on the ground (the Lighthouse deck
 MAX_COVARIANCE, MIN_COVARIANCE = 100.0, 1e-6
 MAX_POSITION, MAX_VELOCITY = 100.0, 10.0  # m, m/s: kalman_supervisor.c's bounds
 EXT_QUAT_STD = 4.5e-3  # rad, locSrv.extQuatStdDev
+SWITCHED_ON = 3.0  # s the simulated drones' filters have run before the simulation starts
 FLYING_HYSTERESIS = 2.0  # s of low thrust before the supervisor says the drone no longer flies
 TWR_HISTORY, TWR_OUTLIER = 32, 4.0  # lpsTwrTag.c: ranges kept per anchor, rejection at 4 σ of them
 TDOA_INTEGRATOR = 300.0  # ms, outlierFilterTdoa.c's integrator; it opens below 10 %, closes above 90 %
@@ -51,9 +52,9 @@ TDOA_INTEGRATOR = 300.0  # ms, outlierFilterTdoa.c's integrator; it opens below 
 # The simulated BMI088 (see the module docstring for the sources).
 GYRO_DENSITY = np.radians(0.014)  # rad/s/√Hz
 GYRO_BANDWIDTH = 80.0  # Hz, the firmware's gyro low-pass cut-off
-GYRO_BIAS = np.radians(0.02)  # rad/s, σ per axis of the offset left after the still-calibration
+GYRO_BIAS = np.radians(0.014)  # rad/s, σ per axis of the offset left after the still-calibration
 ACC_DENSITY = 175e-6 * GRAVITY  # m/s²/√Hz
-ACC_BIAS = 0.020 * GRAVITY  # m/s², σ per axis of the zero-g offset
+ACC_BIAS = 0.010 * GRAVITY  # m/s², σ per axis of the zero-g offset
 ACC_VIBRATION = 0.1  # m/s², σ of the propellers' vibration in a 10 ms mean while the motors run (assumed)
 
 _SKEW = np.zeros((3, 3, 3))  # v @ _SKEW = [v]×, the cross-product matrix
@@ -147,6 +148,15 @@ class KalmanEstimator:
         self.tdoa_last_ms = np.zeros(n)
         self._drone = np.arange(n)
         self._external: list[tuple[int, np.ndarray, float, np.ndarray | None]] = []  # received since the last tick
+        self._switched_on(pos, quat)
+
+    def _switched_on(self, pos: np.ndarray, quat: np.ndarray) -> None:
+        """The drones were switched on a while ago: SWITCHED_ON s of the filter running on the floor, still, so
+        it has settled from the firmware's initial σ (which takes it seconds, as kalman.resetEstimation does)."""
+        force = np.einsum("nji,j->ni", quat_to_rot(quat), np.array([0.0, 0.0, GRAVITY]))
+        still, zero = np.zeros(len(pos), dtype=bool), np.zeros((len(pos), 3))
+        for _ in range(round(SWITCHED_ON / self.dt)):
+            self.step(pos, force, self.gyro(zero), still, still)
 
     @property
     def variance(self) -> np.ndarray:

@@ -68,20 +68,21 @@ def fly(
     vehicle: Vehicle = CRAZYFLIE_21,
     downwash: bool = True,
     anchors: np.ndarray | None = None,
+    exact_estimate: bool = False,
 ) -> FlownStates:
     """Fly `plan[i]` (commands with their times, s) on drone i starting at `initial_positions[i]` (m).
 
     Commands run at the first planner tick at or after their time `t`, planned from `t` exactly, as the server
     stamps a received packet. `duration` (s) defaults to the end of the last takeoff/land/go_to or the end of
     the last started trajectory, plus one second. `DefineTrajectory.data` is written to memory first.
-    `noise`, `localisation`, `downwash` and `anchors` are the Swarm's (sim.swarm.Swarm): noise 0 flies ideal
-    drones.
+    `noise`, `localisation`, `downwash`, `anchors` and `exact_estimate` are the Swarm's (sim.swarm.Swarm):
+    noise 0 flies ideal drones.
     """
     positions = np.asarray(initial_positions, dtype=float)
     if len(plan) != len(positions):
         raise InputError(f"plan: {len(plan)} command lists for {len(positions)} drones")
     swarm = Swarm(positions, noise=noise, localisation=localisation, seed=seed, vehicle=vehicle, faults=faults,
-                  downwash=downwash, anchors=anchors)
+                  downwash=downwash, anchors=anchors, exact_estimate=exact_estimate)
     queues = [sorted(commands, key=lambda c: c.t) for commands in plan]
     cursors = [0] * swarm.n
     last_command = max((c.t for q in queues for c in q), default=0.0)

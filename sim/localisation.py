@@ -73,7 +73,7 @@ PRESETS: dict[str, Localisation] = {
     "mocap": Localisation("mocap", Measures.POSITION, noise=0.0005, filter_sigma=0.01, latency=3),
     "lighthouse": Localisation("lighthouse", Measures.POSITION, noise=0.001, filter_sigma=0.01, every=2,
                                bias=0.01, bias_time=5.0),
-    "lps-twr": Localisation("lps-twr", Measures.RANGE, noise=0.14, filter_sigma=0.25, bias=0.03),
+    "lps-twr": Localisation("lps-twr", Measures.RANGE, noise=0.12, filter_sigma=0.25, bias=0.03),
     "lps-tdoa": Localisation("lps-tdoa", Measures.RANGE_DIFFERENCE, noise=0.06, filter_sigma=0.15, per_update=2,
                              bias=0.08),
     "external": Localisation("external", Measures.EXTERNAL, noise=0.0, filter_sigma=0.01),

@@ -23,7 +23,7 @@ class Quadrotor:
     #: Relative σ of each motor's thrust error (air turbulence, propeller and motor variation), an
     #: Ornstein–Uhlenbeck walk with the correlation time below; calibrated so that a hovering drone with
     #: motion capture keeps Crazyswarm's 0.58 cm mean error (Preiss et al. 2017). 0 for the ideal drone.
-    thrust_noise: float = 0.012
+    thrust_noise: float = 0.008
     thrust_noise_time: float = 0.05  # s
 
     def allocation(self) -> np.ndarray:

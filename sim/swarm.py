@@ -29,7 +29,9 @@ class Swarm:
     measurement σ (positions, or ranges for Loco), None keeps the preset's calibrated value, and 0 makes ideal
     drones: the estimate is the true state and the motors have no thrust noise. `downwash` switches the drones'
     airflow on each other (sim.downwash). `anchors` (k, 3) m places the Loco anchors (default: around the starts,
-    `sim.localisation.anchors_around`; `box_anchors(arena)` when the flight space is known).
+    `sim.localisation.anchors_around`; `box_anchors(arena)` when the flight space is known). `exact_estimate`
+    gives the controller the true state (and rates) whatever the noise: an experiment's switch, to tell the
+    estimator's share of an error from the rest.
     """
 
     def __init__(
@@ -43,6 +45,7 @@ class Swarm:
         faults: Faults | None = None,
         downwash: bool = True,
         anchors: np.ndarray | None = None,
+        exact_estimate: bool = False,
     ) -> None:
         positions = np.asarray(positions, dtype=float)
         if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) == 0:
@@ -63,10 +66,11 @@ class Swarm:
         loc = preset(localisation) if isinstance(localisation, str) else localisation
         self.localisation = loc if noise is None else loc.with_noise(noise)
         self.ideal = noise == 0
+        self.exact = self.ideal or exact_estimate
         self.downwash = downwash
         self.thrust_noise = 0.0 if self.ideal else vehicle.quad.thrust_noise
         self.estimator: ExactEstimator | KalmanEstimator = (
-            ExactEstimator(self.n) if self.ideal else
+            ExactEstimator(self.n) if self.exact else
             KalmanEstimator(self.dynamics.pos.copy(), self.dynamics.quat, self.localisation,
                             anchors_around(positions) if anchors is None else np.asarray(anchors, dtype=float),
                             self.period, self.rng, self.substeps))
@@ -163,7 +167,7 @@ class Swarm:
         kalman = self.estimator if isinstance(self.estimator, KalmanEstimator) else None
         gyro_sum = np.zeros((self.n, 3))
         for _ in range(self.substeps):
-            if kalman is None:  # the ideal drone: the true attitude and rates
+            if kalman is None:  # the exact estimate: the true attitude and rates
                 rot, gyro = dyn.rot, dyn.omega
             else:  # the firmware's: the filter's attitude (held between ticks) and the gyro's reading
                 rot, gyro = kalman.rot, kalman.gyro(dyn.omega)
@@ -172,7 +176,7 @@ class Swarm:
             cmd = dyn.motor_targets(thrust, torque)
             cmd[~active] = 0.0
             dyn.step(self.dt, cmd)
-            if self.ideal:
+            if self.exact:
                 self.est_pos, self.est_vel = dyn.pos.copy(), dyn.vel.copy()
         if kalman is not None:  # the accelerometer reads the tick's mean specific force, in the body frame
             force = (dyn.vel - vel_before) / self.period

@@ -36,11 +36,11 @@ def _row(method: str, mean: float | None, timing: str = "equal", **kw: object) -
 def test_headline_ratios_native_table_and_failures(bench) -> None:
     rows = [_row("goto", 0.05, setpoint_deviation=0.04), _row("linear", 0.02), _row("smooth", 0.004),
             _row("goto", 0.06, "native", planned_duration=4.0), _row("linear", 0.04, "native", planned_duration=4.0)]
-    md = bench.markdown(rows, ("mocap",), {"mocap": 0.0058}, 1.0)
+    md = bench.markdown(rows, ("mocap",), {"mocap": {"avg": 0.0031, "error": 0.0058}}, 1.0)
     assert ("| s | 2 | 8.2 | 0.050 | 0.020 | 0.004 | 0.20 | 0.08 | 0.010 / 0.010 / 0.010 | 0.040 / 0.000 / 0.000 "
             "| 2.00 / 2.00 / 2.00 | 0.100 | yes |") in md
     assert "| s | 4.0 | 0.060 | 4.0 | 0.040 | 8.2 | 0.004 | 0.10 | 0.07 |" in md
-    assert "mocap 0.58 cm" in md
+    assert "mocap AVG 0.31 cm, error 0.58 cm" in md
     failed = bench.Failed("s", "smooth", "equal", "mocap", "compile smooth: infeasible").row()
     md = bench.markdown([*rows[:2], failed, *rows[3:]], ("mocap",), {}, 1.0)
     assert ("| s | 2 | — | 0.050 | 0.020 | — | — | — | 0.010 / 0.010 / — | 0.040 / 0.000 / — | 2.00 / 2.00 / — "
