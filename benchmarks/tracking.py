@@ -59,7 +59,6 @@ QUICK_LOCALISATIONS = ("mocap",)
 AS_SIMULATED = "as simulated"
 VARIANTS: dict[str, dict[str, Any]] = {
     AS_SIMULATED: {},
-    "no thrust noise": {"thrust_noise": 0.0},
     "exact estimate": {"exact_estimate": True},
     "exact estimate, no thrust noise": {"noise": 0.0},
     "ideal, no downwash": {"noise": 0.0, "downwash": False},
@@ -271,11 +270,6 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
         c += own
     arena = bundle.scene.arena if bundle.scene is not None else None  # Loco anchors in the arena's corners
     anchors = None if arena is None else box_anchors(arena.lo, arena.hi)
-    if "thrust_noise" in sim:  # the Crazyflie with another thrust noise
-        from sim.params import CRAZYFLIE_21
-
-        sim = {k: v for k, v in sim.items() if k != "thrust_noise"} | {"vehicle": replace(
-            CRAZYFLIE_21, quad=replace(CRAZYFLIE_21.quad, thrust_noise=sim["thrust_noise"]))}
     states = fly(cmds, pads, localisation=localisation, seed=SEED, duration=last, anchors=anchors, **sim)
     timeline = started | {k: v - t0 for k, v in stages.items()}
     return states.t - t0, states, end, ms, warp.flight_time(step_starts), timeline
@@ -467,7 +461,7 @@ def run_scenario(s: Scenario, localisations: tuple[str, ...], boarded: dict[str,
                     out.append(Failed(s.name, m, timing, loc, bundle))
                 else:
                     out.append(evaluate_method(m, timing, s.name, bundles, loc, pb.scene))
-    if breakdown and not isinstance(bundles["smooth"], str):
+    if breakdown and s.board and not isinstance(bundles["smooth"], str):  # the boarded twin says it for both
         for variant in list(VARIANTS)[1:]:
             for m in ("linear", "smooth"):
                 out.append(evaluate_method(m, "equal", s.name, bundles, "mocap", pb.scene, variant))
@@ -505,7 +499,7 @@ def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hove
            + ", ".join(f"{k} AVG {v['avg'] * 100:.2f} cm, error {v['error'] * 100:.2f} cm" for k, v in hover.items())
            + ". Published: the seed's Loco (TWR) AVG 3.1–4.1 cm; Crazyswarm's motion-capture hover error 0.58 cm.",
            "",
-           f"Total run time {elapsed:.0f} s.", ""]
+           f"Total run time {elapsed:.0f} s.", "", *targets(rows)]
     for loc in localisations:
         sub = [r for r in rows if r["localisation"] == loc]
         eq = [r for r in sub if r["timing"] == "equal"]
@@ -559,14 +553,46 @@ def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hove
     return "\n".join(out)
 
 
+def targets(rows: list[dict[str, object]]) -> list[str]:
+    """Issue 12's targets judged on this run (motion capture, equal timing): smooth ≤ 0.30 × linear and ≤ 0.20 ×
+    goto in every scenario, no smoothed flight below separation 1 or clearance 0 in truth."""
+    eq = [r for r in rows if r["localisation"] == "mocap" and r["timing"] == "equal"]
+    by = {(str(r["scenario"]), str(r["method"])): r for r in eq}
+    scen = list(dict.fromkeys(str(r["scenario"]) for r in eq))
+    ratio: dict[str, list[float]] = {"linear": [], "goto": []}
+    for sc in scen:
+        sm = by.get((sc, "smooth"), {}).get("mean_error")
+        for m in ratio:
+            base = by.get((sc, m), {}).get("mean_error")
+            if isinstance(sm, float) and isinstance(base, float) and base > 0:
+                ratio[m].append(sm / base)
+    smooth = [by[(sc, "smooth")] for sc in scen if (sc, "smooth") in by]
+    if not smooth or not ratio["linear"] or not ratio["goto"]:
+        return []
+    unsafe = [str(r["scenario"]) for r in smooth if "failed" in r or not r["safe"]]
+    worst_sep = min(float(r["min_separation"]) for r in smooth if r.get("min_separation") is not None)  # type: ignore[arg-type]
+    worst_clear = min(float(r["min_clearance"]) for r in smooth if r.get("min_clearance") is not None)  # type: ignore[arg-type]
+
+    def met(ok: bool) -> str:
+        return "met" if ok else "**not met**"
+
+    lin, goto = ratio["linear"], ratio["goto"]
+    return ["## Targets (issue 12; motion capture, equal timing)", "",
+            f"- smooth ≤ 0.30 × linear in every scenario: {min(lin):.2f}–{max(lin):.2f}, {met(max(lin) <= 0.30)}.",
+            f"- smooth ≤ 0.20 × goto in every scenario: {min(goto):.2f}–{max(goto):.2f}, {met(max(goto) <= 0.20)}.",
+            f"- no smoothed flight below separation 1 or clearance 0 in truth: closest {worst_sep:.2f}, clearance "
+            f"{worst_clear:.3f} m, {met(not unsafe and worst_sep >= 1.0 and worst_clear >= 0.0)}.", ""]
+
+
 def breakdown_table(rows: list[dict[str, object]], variants: list[dict[str, object]]) -> list[str]:
     """The error breakdown: mean error of linear and smooth (equal timing, motion capture) with one source of error
     after another switched off, and their ratio."""
     out = ["## What the error is made of (motion capture, equal timing)", "",
-           "Linear and smooth flown again with sources of error switched off: the thrust noise (motor turbulence),",
-           "the estimator (the controller gets the true state and rates), both (the ideal drone, downwash still",
-           "on), and the ideal drone without downwash (what is left is the controller's own lag behind the",
-           "set-point, jerk feed-forward included). Mean error (m) linear / smooth, and smooth / linear.", "",
+           "Linear and smooth flown again with sources of error switched off one after another: the estimator (the",
+           "controller gets the true state and rates; the thrust noise stays), then the thrust noise too (the ideal",
+           "drone, downwash still on), then the downwash (what is left is the controller's own lag behind the",
+           "set-point, jerk feed-forward included). Mean error (m) linear / smooth, and smooth / linear; the",
+           "no-board twins fly the same paths and are left out.", "",
            "| scenario | " + " | ".join(VARIANTS) + " |", "|---|" + "---|" * len(VARIANTS)]
     every = [r for r in rows if r["localisation"] == "mocap" and r["timing"] == "equal"] + variants
     for scen in dict.fromkeys(str(r["scenario"]) for r in variants):
@@ -578,6 +604,16 @@ def breakdown_table(rows: list[dict[str, object]], variants: list[dict[str, obje
             ratio = f"{sm / li:.2f}" if isinstance(li, float) and isinstance(sm, float) and li else "—"
             cells.append("—" if li is None or sm is None else f"{li:.4f} / {sm:.4f} ({ratio})")
         out.append(f"| {scen} | " + " | ".join(cells) + " |")
+    mean = {v: [float(r["mean_error"]) for r in every if r.get("variant", AS_SIMULATED) == v  # type: ignore[arg-type]
+                and r["method"] == "smooth" and r["mean_error"] is not None and r["scenario"] in
+                {x["scenario"] for x in variants}] for v in VARIANTS}
+    if all(mean.values()):
+        m = {v: float(np.mean(x)) for v, x in mean.items()}
+        names = list(VARIANTS)
+        parts = [("the estimator", m[names[0]] - m[names[1]]), ("the thrust noise", m[names[1]] - m[names[2]]),
+                 ("the downwash", m[names[2]] - m[names[3]]), ("the controller's lag", m[names[3]])]
+        out += ["", f"Smooth's mean error, {m[names[0]] * 100:.2f} cm over these scenarios, splits as: "
+                + ", ".join(f"{k} {v * 100:.2f} cm" for k, v in parts) + " (differences of the means)."]
     return [*out, ""]
 
 

@@ -11,19 +11,24 @@ localisation system's measurements (`sim.localisation`) are fused as scalar upda
 positions (mm_position.c), ranges (mm_distance.c, after lpsTwrTag.c's outlier rejection) or range differences
 (mm_tdoa.c with outlierFilterTdoa.c's integrator), and the extpos/extpose packets received over the link
 (`external`, crtp_localization_service.c: the pose's orientation as three attitude-error updates, mm_pose.c).
-After the updates the attitude error is moved into the quaternion and its covariance rotated (kalmanCoreFinalize);
-the covariance is kept symmetric and bounded (1e-6 ≤ diagonal, entries ≤ 100) and a state out of bounds
-(|position| > 100 m, |velocity| > 10 m/s, kalman_supervisor.c) restarts the filter. The controller sees the
-filter's position, velocity and attitude, held between ticks as the firmware's stabilizer sees them, and the
-gyro's rates at 500 Hz. `ExactEstimator` is the ideal drone's (noise 0): the true state at every step.
+After the updates the attitude error is moved into the quaternion and its covariance rotated (kalmanCoreFinalize;
+as there, an error below 0.1 mrad on every axis is dropped, not applied: small tilt errors in flight stay); the
+covariance is kept symmetric and bounded (1e-6 ≤ diagonal, entries ≤ 100) and a state out of bounds (|position|
+> 100 m, |velocity| > 10 m/s, kalman_supervisor.c) restarts the filter. The controller sees the filter's position,
+velocity and attitude, held between ticks as the firmware's stabilizer sees them, and the gyro's rates at 500 Hz.
+The simulated drones were switched on a while ago: their filters start after 3 s on the floor (SWITCHED_ON), while
+kalman.resetEstimation restarts one from the firmware's initial σ (100 m sideways), which takes seconds to settle.
+`ExactEstimator` is the ideal drone's (noise 0): the true state at every step.
 
 The IMU (Bosch BMI088 data sheet BST-BMI088-DS001, typical values): gyro noise density 0.014 °/s/√Hz after the
 firmware's 80 Hz low-pass; zero-rate offset ±1 °/s, which the firmware's still-calibration removes (sensors_
-bmi088_bmp3xx.c), leaving the offset's drift with temperature (0.015 °/s/K over a few kelvin of warm-up: σ 0.1
-°/s here); accelerometer noise density 175 µg/√Hz and zero-g offset ±20 mg per axis (σ 20 mg here), of which the
-firmware's accScale calibration at rest removes the vertical part at hover (simulated as the firmware does it,
-a scale so the still reading is 1 g). Propeller vibration adds to the accelerometer in flight (ACC_VIBRATION, an
-assumption: σ 0.1 m/s² per 10 ms mean after the 30 Hz low-pass).
+bmi088_bmp3xx.c), leaving the calibration's own residual (the gyro's noise in its 116 Hz band averaged over the
+512 still samples: σ 0.014 °/s; its drift with temperature, 0.015 °/s/K, is left out); accelerometer noise
+density 175 µg/√Hz and zero-g offset ±20 mg (taken as 2 σ: σ 10 mg per axis), of which the firmware's accScale
+calibration at rest removes the vertical part at hover (simulated as the firmware does it, a scale so the still
+reading is 1 g); on the floor the horizontal offset tilts the estimate (the filter explains it by gravity).
+Propeller vibration adds to the accelerometer in flight (ACC_VIBRATION, an assumption: σ 0.1 m/s² per 10 ms mean
+after the 30 Hz low-pass). Which figures these choices calibrate to: sim.localisation.CALIBRATION.
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ LOOP_HZ = 1000  # the estimator task's loop, where process noise is added
 INITIAL_SIGMA = np.array([100.0, 100.0, 1.0, 0.01, 0.01, 0.01, 0.01, 0.01, 0.01])  # m, m/s, rad after a reset
 ATTITUDE_REVERSION = 0.001  # per prediction, on the ground (the Lighthouse deck turns it off)
 MAX_COVARIANCE, MIN_COVARIANCE = 100.0, 1e-6
+SYMMETRISE_EVERY = 100  # ticks between removals of P's rounding asymmetry (the firmware does it every update)
 MAX_POSITION, MAX_VELOCITY = 100.0, 10.0  # m, m/s: kalman_supervisor.c's bounds
 EXT_QUAT_STD = 4.5e-3  # rad, locSrv.extQuatStdDev
 SWITCHED_ON = 3.0  # s the simulated drones' filters have run before the simulation starts
@@ -52,9 +58,9 @@ TDOA_INTEGRATOR = 300.0  # ms, outlierFilterTdoa.c's integrator; it opens below 
 # The simulated BMI088 (see the module docstring for the sources).
 GYRO_DENSITY = np.radians(0.014)  # rad/s/√Hz
 GYRO_BANDWIDTH = 80.0  # Hz, the firmware's gyro low-pass cut-off
-GYRO_BIAS = np.radians(0.014)  # rad/s, σ per axis of the offset left after the still-calibration
+GYRO_BIAS = np.radians(0.014)  # rad/s, σ per axis of the offset the still-calibration leaves
 ACC_DENSITY = 175e-6 * GRAVITY  # m/s²/√Hz
-ACC_BIAS = 0.010 * GRAVITY  # m/s², σ per axis of the zero-g offset
+ACC_BIAS = 0.010 * GRAVITY  # m/s², σ per axis of the zero-g offset (the data sheet's typical ±20 mg as 2 σ)
 ACC_VIBRATION = 0.1  # m/s², σ of the propellers' vibration in a 10 ms mean while the motors run (assumed)
 
 _SKEW = np.zeros((3, 3, 3))  # v @ _SKEW = [v]×, the cross-product matrix
@@ -136,6 +142,7 @@ class KalmanEstimator:
         self.gyro_sigma = GYRO_DENSITY * np.sqrt(GYRO_BANDWIDTH * np.pi / 2)
         self.acc_sigma = ACC_DENSITY / np.sqrt(2 * dt)
         self.substeps = substeps
+        self._gyro_noise, self._gyro_next = np.zeros((0, n, 3)), 0
         # the localisation system's true errors and the firmware's outlier filters
         width = 3 if loc.measures in (Measures.POSITION, Measures.EXTERNAL) else len(anchors)
         self.meas_bias = rng.normal(0.0, loc.bias, size=(n, width))
@@ -191,7 +198,11 @@ class KalmanEstimator:
     def gyro(self, omega: np.ndarray) -> np.ndarray:
         """One 500 Hz gyro reading (n, 3) rad/s of the true body rates `omega`: what the controller and, averaged
         over the tick, the filter get."""
-        return omega + self.gyro_bias + self.gyro_sigma * self.rng.standard_normal(omega.shape)
+        k = self._gyro_next
+        if k == len(self._gyro_noise):  # a tick's worth of readings' noise drawn at once
+            self._gyro_noise, k = self.gyro_sigma * self.rng.standard_normal((self.substeps, *omega.shape)), 0
+        self._gyro_next = k + 1
+        return omega + self.gyro_bias + self._gyro_noise[k]
 
     def step(self, pos: np.ndarray, force: np.ndarray, gyro: np.ndarray, flying: np.ndarray,
              motors_on: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -383,13 +394,17 @@ class KalmanEstimator:
             self.P[:, :, 6:9] = self.P[:, :, 6:9] @ np.transpose(J, (0, 2, 1))
         self.S[:, 6:9] = 0.0
         self.rot = quat_to_rot(self.q)
-        P = 0.5 * (self.P + np.transpose(self.P, (0, 2, 1)))
+        P = self.P
+        if self.ticks % SYMMETRISE_EVERY == 0:  # the updates keep P symmetric to rounding; the rounding is removed
+            P = 0.5 * (P + np.transpose(P, (0, 2, 1)))
         if not P.max() <= MAX_COVARIANCE:  # also NaN
             P = np.minimum(np.nan_to_num(P, nan=MAX_COVARIANCE), MAX_COVARIANCE)
         diagonal = P.reshape(-1, 81)[:, _DIAGONAL]
         if diagonal.min() < MIN_COVARIANCE:
             np.maximum(diagonal, MIN_COVARIANCE, out=diagonal)
         self.P = P
+        if np.abs(self.S[:, :6]).max() <= MAX_VELOCITY:  # within both bounds (MAX_VELOCITY < MAX_POSITION)
+            return
         out = (np.abs(self.S[:, :3]).max(axis=1) > MAX_POSITION) | (np.abs(self.S[:, 3:6]).max(axis=1) > MAX_VELOCITY)
         if out.any():
             truth = self.history[self.ticks % len(self.history)]

@@ -12,14 +12,17 @@ match published measurements (see `CALIBRATION` and sim/README.md):
                 system is precise locally, its accuracy is set by calibration distortions). No flight figure was
                 gathered; the preset sits between motion capture and Loco.
     lps-twr     Loco Positioning two-way ranging: one range per 10 ms, anchors in turn; the filter assumes the
-                firmware's σ 0.25 m (lpsTwrTag.c). The seed's Loco flights (thesis §5.1): hover AVG 3.1–4.1 cm of
-                the logged estimate around its centre. This is the default.
+                firmware's σ 0.25 m and drops ranges off by 4 σ of the anchor's last 32 (lpsTwrTag.c). The seed's
+                Loco flights (thesis §5.1): hover AVG 3.1–4.1 cm of the logged estimate around its centre. This is
+                the default.
     lps-tdoa    Loco TDoA: two range differences per 10 ms; the filter assumes σ 0.15 m (the firmware's TDoA
-                setting); per-anchor errors at the 10 cm level commonly reported for UWB TDoA.
+                setting) and its outlier integrator (outlierFilterTdoa.c); per-anchor errors at the 10 cm level
+                commonly reported for UWB TDoA.
     external    nothing onboard: the drone fuses only the external positions it receives over the link
-                (cflib's extpos/extpose packets, CRTP port 6), with σ locSrv.extPosStdDev (0.01 m), as a
-                motion-capture lab flies; without packets the estimate drifts on the IMU alone and its variance
-                grows, so the preflight's convergence check refuses it. Any preset fuses such packets too.
+                (cflib's extpos/extpose packets, CRTP port 6), with σ locSrv.extPosStdDev (0.01 m), an extpose's
+                orientation too (σ locSrv.extQuatStdDev 4.5 mrad), as a motion-capture lab flies; without packets
+                the estimate drifts on the IMU alone and its variance grows, so the preflight's convergence check
+                refuses it. Any preset fuses such packets too.
 """
 
 from __future__ import annotations
@@ -82,9 +85,10 @@ DEFAULT_LOCALISATION = "lps-twr"
 
 #: Published hover figures each preset is calibrated against (tests/sim/test_sim_estimator.py checks them).
 CALIBRATION = {
-    "mocap": "Crazyswarm (Preiss et al., ICRA 2017): hover error 0.58 cm at 100 Hz position updates",
+    "mocap": "Crazyswarm (Preiss et al., ICRA 2017): hover error 0.58 cm at 100 Hz position updates; with the firmware"
+             " EKF the simulated hover error is 0.6–0.7 cm (thrust noise calibrated; the floor is the filter's own)",
     "lighthouse": "uncalibrated (no published flight figure gathered): 1 mm jitter, 1 cm wandering error",
-    "lps-twr": "the seed's Loco flights (thesis §5.1): hover AVG 3.1–4.1 cm of the logged estimate",
+    "lps-twr": "the seed's Loco flights (thesis §5.1): hover AVG 3.1–4.1 cm of the logged estimate (simulated ≈ 3.6)",
     "lps-tdoa": "UWB TDoA accuracy at the 10 cm level (commonly reported); uncalibrated against a hover figure",
     "external": "no error of its own: the error is the packets' (sim.mocap states the simulated source's)",
 }

@@ -22,6 +22,8 @@ def _filter(localisation: str = "mocap", seed: int = 0) -> KalmanEstimator:
     est = KalmanEstimator(HOVER.copy(), LEVEL, preset(localisation), box_anchors([-2, -2, 0], [2, 2, 3]), 0.01,
                           np.random.default_rng(seed), 5)
     est.acc_bias[:], est.acc_scale[:], est.gyro_bias[:] = 0.0, 1.0, 0.0  # unbiased sensors unless a test says
+    est.q[:], est.S[:, 3:] = LEVEL, 0.0  # and no tilt left from the biased sensors it was switched on with
+    est._finalize()
     return est
 
 
