@@ -499,7 +499,7 @@ def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hove
            + ", ".join(f"{k} AVG {v['avg'] * 100:.2f} cm, error {v['error'] * 100:.2f} cm" for k, v in hover.items())
            + ". Published: the seed's Loco (TWR) AVG 3.1–4.1 cm; Crazyswarm's motion-capture hover error 0.58 cm.",
            "",
-           f"Total run time {elapsed:.0f} s.", "", *targets(rows)]
+           f"Total run time {elapsed:.0f} s.", "", *targets(rows, variants)]
     for loc in localisations:
         sub = [r for r in rows if r["localisation"] == loc]
         eq = [r for r in sub if r["timing"] == "equal"]
@@ -550,12 +550,29 @@ def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hove
         out.append("")
     if variants:
         out += breakdown_table(rows, variants)
+        out += reading(rows, hover)
     return "\n".join(out)
 
 
-def targets(rows: list[dict[str, object]]) -> list[str]:
+def reading(rows: list[dict[str, object]], hover: dict[str, dict[str, float]]) -> list[str]:
+    """What the breakdown says about the ratio target: how low smooth would have to go against the hover error."""
+    linear = [float(r["mean_error"]) for r in rows if r["localisation"] == "mocap" and r["timing"] == "equal"  # type: ignore[arg-type]
+              and r["method"] == "linear" and r["mean_error"] is not None]
+    if not linear or "mocap" not in hover:
+        return []
+    need = 0.30 * min(linear), 0.30 * max(linear)
+    return [f"Reading: smooth ≤ 0.30 × linear asks for a smooth mean error of {need[0] * 100:.2f}–{need[1] * 100:.2f} "
+            f"cm here, while a drone merely hovering with motion capture errs by {hover['mocap']['error'] * 100:.2f} "
+            "cm in this simulator (Crazyswarm measured 0.58 cm on real Crazyflies). The ratio is reachable only",
+            "with the estimator's error taken away (the exact-estimate column), i.e. by simulating a drone that",
+            "hovers better than a real one; with the firmware's filter a smoothed flight cannot err much less than",
+            "the same drone does hovering.", ""]
+
+
+def targets(rows: list[dict[str, object]], variants: list[dict[str, object]] | None = None) -> list[str]:
     """Issue 12's targets judged on this run (motion capture, equal timing): smooth ≤ 0.30 × linear and ≤ 0.20 ×
-    goto in every scenario, no smoothed flight below separation 1 or clearance 0 in truth."""
+    goto in every scenario, no smoothed flight below separation 1 or clearance 0 in truth; and the first ratio
+    again with the exact estimate, if the breakdown was flown."""
     eq = [r for r in rows if r["localisation"] == "mocap" and r["timing"] == "equal"]
     by = {(str(r["scenario"]), str(r["method"])): r for r in eq}
     scen = list(dict.fromkeys(str(r["scenario"]) for r in eq))
@@ -581,7 +598,20 @@ def targets(rows: list[dict[str, object]]) -> list[str]:
             f"- smooth ≤ 0.30 × linear in every scenario: {min(lin):.2f}–{max(lin):.2f}, {met(max(lin) <= 0.30)}.",
             f"- smooth ≤ 0.20 × goto in every scenario: {min(goto):.2f}–{max(goto):.2f}, {met(max(goto) <= 0.20)}.",
             f"- no smoothed flight below separation 1 or clearance 0 in truth: closest {worst_sep:.2f}, clearance "
-            f"{worst_clear:.3f} m, {met(not unsafe and worst_sep >= 1.0 and worst_clear >= 0.0)}.", ""]
+            f"{worst_clear:.3f} m, {met(not unsafe and worst_sep >= 1.0 and worst_clear >= 0.0)}.",
+            *_exact_ratio(variants or []), ""]
+
+
+def _exact_ratio(variants: list[dict[str, object]]) -> list[str]:
+    """The smooth / linear range with the exact estimate (the breakdown's first variant), as a target line."""
+    exact = list(VARIANTS)[1]
+    by = {(str(r["scenario"]), str(r["method"])): r["mean_error"] for r in variants if r.get("variant") == exact}
+    ratios = [float(sm) / float(li) for (sc, m), sm in by.items() if m == "smooth"  # type: ignore[arg-type]
+              if isinstance(sm, float) and isinstance(li := by.get((sc, "linear")), float) and li > 0]
+    if not ratios:
+        return []
+    return [f"- the same smooth / linear with the {exact} (the controller given the true state; breakdown "
+            f"below): {min(ratios):.2f}–{max(ratios):.2f}."]
 
 
 def breakdown_table(rows: list[dict[str, object]], variants: list[dict[str, object]]) -> list[str]:
