@@ -16,8 +16,10 @@ as there, an error below 0.1 mrad on every axis is dropped, not applied: small t
 covariance is kept symmetric and bounded (1e-6 ≤ diagonal, entries ≤ 100) and a state out of bounds (|position|
 > 100 m, |velocity| > 10 m/s, kalman_supervisor.c) restarts the filter. The controller sees the filter's position,
 velocity and attitude, held between ticks as the firmware's stabilizer sees them, and the gyro's rates at 500 Hz.
-The simulated drones were switched on a while ago: their filters start after 3 s on the floor (SWITCHED_ON), while
-kalman.resetEstimation restarts one from the firmware's initial σ (100 m sideways), which takes seconds to settle.
+The simulated drones were switched on a while ago: their filters start after 3 s on the floor (SWITCHED_ON).
+kalman.resetEstimation restarts one at the true position with σ 0.1 m, as if kalman.initialX/Y/Z had been set to
+the pad (the firmware's default 100 m sideways leaves a post-reset transient of tens of centimetres with Loco,
+which the uploader's variance-only convergence check does not wait out); velocity and attitude σ are the firmware's.
 `ExactEstimator` is the ideal drone's (noise 0): the true state at every step.
 
 The IMU (Bosch BMI088 data sheet BST-BMI088-DS001, typical values): gyro noise density 0.014 °/s/√Hz after the
@@ -44,7 +46,7 @@ from sim.params import GRAVITY
 PROC_NOISE_ACC = np.array([0.5, 0.5, 1.0])  # m/s², procNoiseAcc_xy, _xy, _z
 MEAS_NOISE_GYRO = np.array([0.1, 0.1, 0.1])  # rad/s, measNoiseGyro_rollpitch, _rollpitch, _yaw
 LOOP_HZ = 1000  # the estimator task's loop, where process noise is added
-INITIAL_SIGMA = np.array([100.0, 100.0, 1.0, 0.01, 0.01, 0.01, 0.01, 0.01, 0.01])  # m, m/s, rad after a reset
+INITIAL_SIGMA = np.array([0.1, 0.1, 0.1, 0.01, 0.01, 0.01, 0.01, 0.01, 0.01])  # m (the pad), m/s, rad: a reset
 ATTITUDE_REVERSION = 0.001  # per prediction, on the ground (the Lighthouse deck turns it off)
 MAX_COVARIANCE, MIN_COVARIANCE = 100.0, 1e-6
 SYMMETRISE_EVERY = 100  # ticks between removals of P's rounding asymmetry (the firmware does it every update)
@@ -159,7 +161,7 @@ class KalmanEstimator:
 
     def _switched_on(self, pos: np.ndarray, quat: np.ndarray) -> None:
         """The drones were switched on a while ago: SWITCHED_ON s of the filter running on the floor, still, so
-        it has settled from the firmware's initial σ (which takes it seconds, as kalman.resetEstimation does)."""
+        its covariance has settled from the initial σ (the attitude's takes seconds)."""
         force = np.einsum("nji,j->ni", quat_to_rot(quat), np.array([0.0, 0.0, GRAVITY]))
         still, zero = np.zeros(len(pos), dtype=bool), np.zeros((len(pos), 3))
         for _ in range(round(SWITCHED_ON / self.dt)):
@@ -177,7 +179,7 @@ class KalmanEstimator:
 
     def reset(self, which: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> None:
         """kalman.resetEstimation: restart the selected drones' filters at their true position, at rest, level at
-        their true yaw, with the firmware's initial σ."""
+        their true yaw, with INITIAL_SIGMA."""
         w, z = quat[which, 0], quat[which, 3]
         half = 0.5 * np.arctan2(2 * (w * z + quat[which, 1] * quat[which, 2]),
                                 1 - 2 * (quat[which, 2] ** 2 + z * z))

@@ -71,8 +71,8 @@ def test_the_estimate_is_smooth_and_errs_by_the_systems_accuracy() -> None:
 
 
 def test_reported_variance_settles_after_a_reset() -> None:
-    """The preflight check needs kalman.varP* to settle: the filter's own covariance, not a constant. From the
-    firmware's initial σ (100 m sideways) it takes a few seconds of ranges, the attitude's covariance with it."""
+    """The preflight check needs kalman.varP* to settle: the filter's own covariance, not a constant; with the
+    attitude's covariance it takes a few seconds of ranges."""
     from sim.swarm import Swarm
 
     swarm = Swarm(np.array(STARTS[:2], dtype=float), localisation="lps-twr", seed=0)
