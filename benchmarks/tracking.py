@@ -54,6 +54,15 @@ PLAN_TIMEOUT = 240.0  # s
 #: Localisation presets flown (sim.localisation): the full run, and --quick.
 LOCALISATIONS = ("mocap", "lps-twr", "lps-tdoa")
 QUICK_LOCALISATIONS = ("mocap",)
+#: The error breakdown (full run, motion capture, linear and smooth at equal timing): the simulator with one
+#: source of error after another switched off, to see what the smoothed flights' error is made of.
+AS_SIMULATED = "as simulated"
+VARIANTS: dict[str, dict[str, Any]] = {
+    AS_SIMULATED: {},
+    "exact estimate": {"exact_estimate": True},
+    "exact estimate, no thrust noise": {"noise": 0.0},
+    "ideal, no downwash": {"noise": 0.0, "downwash": False},
+}
 
 
 @dataclass(frozen=True)
@@ -98,6 +107,7 @@ class Flown:
     flights: tuple[FlownTrack, ...]
     missions: tuple[Mission, ...]
     step_times: np.ndarray  # flight times at which schedule steps begin (the corners)
+    variant: str = "as simulated"  # the simulator as it is, or a breakdown variant (VARIANTS)
 
     def row(self) -> dict[str, object]:
         m = self.metrics
@@ -107,6 +117,7 @@ class Flown:
             "method": self.method,
             "timing": self.timing,
             "localisation": self.localisation,
+            "variant": self.variant,
             "drones": len(m.drones),
             "mean_error": _r(m.tracking.avg),
             "mse": _r(m.tracking.mse),
@@ -214,12 +225,13 @@ def _linear_steps(rows: np.ndarray, warp: TimeWarp, t0: float) -> list[object]:
     return out
 
 
-def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: str
+def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: str, **sim: Any
                ) -> tuple[np.ndarray, Any, float, tuple[Mission, ...], np.ndarray, dict[str, float]]:
     """Fly every drone by `method` at `timing` ("equal": the smooth bundle's time warp for every method;
     "native": goto at schedule time, linear as its own bundle), pad to pad as `mapfly go` flies it. Returns
     flight times (since T0), the sim's states, the plan's end (s), the verified motion per drone (with its pads),
-    the flight times of the schedule's steps and when each stage of the flight began (s since T0)."""
+    the flight times of the schedule's steps and when each stage of the flight began (s since T0). `sim` are
+    further options of sim.fastforward.fly (the error breakdown's switches)."""
     from sim.commands import DefineTrajectory, StartTrajectory, TrajectoryKind
     from sim.fastforward import fly
     from sim.localisation import box_anchors
@@ -258,15 +270,16 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
         c += own
     arena = bundle.scene.arena if bundle.scene is not None else None  # Loco anchors in the arena's corners
     anchors = None if arena is None else box_anchors(arena.lo, arena.hi)
-    states = fly(cmds, pads, localisation=localisation, seed=SEED, duration=last, anchors=anchors)
+    states = fly(cmds, pads, localisation=localisation, seed=SEED, duration=last, anchors=anchors, **sim)
     timeline = started | {k: v - t0 for k, v in stages.items()}
     return states.t - t0, states, end, ms, warp.flight_time(step_starts), timeline
 
 
 def evaluate_method(method: str, timing: str, scenario: str, bundles: dict[str, Any], localisation: str,
-                    scene: Scene | None) -> Flown:
-    """Fly and measure one method at one timing on one scenario (true positions: what the drones really did)."""
-    t, states, end, ms, steps, timeline = fly_method(method, timing, bundles, localisation)
+                    scene: Scene | None, variant: str = AS_SIMULATED) -> Flown:
+    """Fly and measure one method at one timing on one scenario (true positions: what the drones really did),
+    with the simulator as it is or with one of the breakdown's VARIANTS."""
+    t, states, end, ms, steps, timeline = fly_method(method, timing, bundles, localisation, **VARIANTS[variant])
     flights = tuple(FlownTrack(m.name, t, states.pos[i], states.vel[i]) for i, m in enumerate(ms))
     metrics = evaluate_flights(flights, ms, scene, end, arrival_hold=SETTLE_AFTER, timeline=timeline)
     w = (t >= 0) & (t <= end)
@@ -276,20 +289,23 @@ def evaluate_method(method: str, timing: str, scenario: str, bundles: dict[str, 
     setpoint_off = np.concatenate([np.linalg.norm(states.sp_pos[i][w] - m.intent.position(t[w]), axis=1)
                                    for i, m in enumerate(ms)])
     return Flown(scenario, method, timing, localisation, metrics, peak, float(to_setpoint.mean()),
-                 float(setpoint_off.mean()), flights, ms, steps)
+                 float(setpoint_off.mean()), flights, ms, steps, variant)
 
 
-def hover_avg(localisation: str) -> float:
-    """The seed's hover figure for a localisation preset: six drones hover 10 s at 1 m; mean over drones of the
-    logged estimate's mean distance from its centre (m)."""
+def hover(localisation: str) -> dict[str, float]:
+    """The hover figures of a localisation preset: six drones hover 10 s at 1 m. `avg` is the seed's (mean over
+    drones of the logged estimate's mean distance from its centre), `error` Crazyswarm's (the true position's
+    mean distance from the set-point), m."""
     from sim.commands import Takeoff
     from sim.fastforward import fly
 
     starts = [[x, y, 0.0] for x in (0.0, 1.5, 3.0) for y in (0.0, 1.5)]
     flown = fly([[Takeoff(0.0, 1.0, 1.5)]] * len(starts), starts, localisation=localisation, seed=SEED,
                 duration=12.0)
-    est = flown.est_pos[:, flown.t >= 2.0]
-    return float(np.linalg.norm(est - est.mean(axis=1, keepdims=True), axis=2).mean())
+    w = flown.t >= 2.0
+    est = flown.est_pos[:, w]
+    return {"avg": float(np.linalg.norm(est - est.mean(axis=1, keepdims=True), axis=2).mean()),
+            "error": float(np.linalg.norm(flown.pos[:, w] - flown.sp_pos[:, w], axis=2).mean())}
 
 
 METHOD_COLOURS = {"goto": "#c0392b", "linear": "#e67e22", "smooth": "#2471a3"}
@@ -383,7 +399,7 @@ def summary_figure(rows: list[dict[str, object]], localisations: tuple[str, ...]
     localisation, annotated; then the closest approach flown (truth). Failures marked."""
     from matplotlib.figure import Figure
 
-    equal = [r for r in rows if r["timing"] == "equal"]
+    equal = [r for r in rows if r["timing"] == "equal" and r.get("variant", AS_SIMULATED) == AS_SIMULATED]
     scen = list(dict.fromkeys(str(r["scenario"]) for r in equal))
     fig = Figure(figsize=(13, 4.2 * (len(localisations) + 1)), dpi=100, layout="constrained")
     width = 0.27
@@ -424,9 +440,11 @@ def summary_figure(rows: list[dict[str, object]], localisations: tuple[str, ...]
     return fig
 
 
-def run_scenario(s: Scenario, localisations: tuple[str, ...], boarded: dict[str, Schedule]) -> list[Flown | Failed]:
+def run_scenario(s: Scenario, localisations: tuple[str, ...], boarded: dict[str, Schedule],
+                 breakdown: bool = False) -> list[Flown | Failed]:
     """Plan (or reuse the boarded variant's schedule, as the seed flew the same sequence), compile, fly every
-    method at equal timing and goto/linear also at their native timing, with each localisation, and measure."""
+    method at equal timing and goto/linear also at their native timing, with each localisation, and measure;
+    with `breakdown` also linear and smooth at equal timing with motion capture in every VARIANTS."""
     pb = load(s)
     if not s.board and s.scene in boarded:
         schedule = Schedule(pb, boarded[s.scene].plans)
@@ -443,12 +461,19 @@ def run_scenario(s: Scenario, localisations: tuple[str, ...], boarded: dict[str,
                     out.append(Failed(s.name, m, timing, loc, bundle))
                 else:
                     out.append(evaluate_method(m, timing, s.name, bundles, loc, pb.scene))
+    if breakdown and s.board and not isinstance(bundles["smooth"], str):  # the boarded twin says it for both
+        for variant in list(VARIANTS)[1:]:
+            for m in ("linear", "smooth"):
+                out.append(evaluate_method(m, "equal", s.name, bundles, "mocap", pb.scene, variant))
     return out
 
 
-def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hover: dict[str, float],
+def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hover: dict[str, dict[str, float]],
              elapsed: float) -> str:
-    """The results page: per localisation the equal-timing headline, the native-timing table, every figure."""
+    """The results page: per localisation the equal-timing headline, the native-timing table, every figure; the
+    error breakdown if it was flown."""
+    variants = [r for r in rows if r.get("variant", AS_SIMULATED) != AS_SIMULATED]
+    rows = [r for r in rows if r.get("variant", AS_SIMULATED) == AS_SIMULATED]
 
     def f(x: object, d: int = 3) -> str:
         return "—" if x is None else f"{float(x):.{d}f}"  # type: ignore[arg-type]
@@ -468,10 +493,13 @@ def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hove
            "separation ellipsoid-normalised (≥ 1 safe); clearance = obstacle sphere to nearest box or wall",
            "(≥ 0 safe); flight s = the plan's duration; settle s = until every drone stays within 0.1 m of its",
            "goal; peak acc from the true velocity.", "",
-           "Hover calibration (six drones, 10 s at 1 m; the logged estimate's mean distance from its centre): "
-           + ", ".join(f"{k} {v * 100:.2f} cm" for k, v in hover.items())
-           + " (the seed's Loco flights: 3.1–4.1 cm).", "",
-           f"Total run time {elapsed:.0f} s.", ""]
+           "Hover calibration (six drones, 10 s at 1 m after a 1.5 s take-off; AVG = the logged estimate's mean",
+           "distance from its centre, the seed's figure; error = the true position's mean distance from the",
+           "set-point, Crazyswarm's): "
+           + ", ".join(f"{k} AVG {v['avg'] * 100:.2f} cm, error {v['error'] * 100:.2f} cm" for k, v in hover.items())
+           + ". Published: the seed's Loco (TWR) AVG 3.1–4.1 cm; Crazyswarm's motion-capture hover error 0.58 cm.",
+           "",
+           f"Total run time {elapsed:.0f} s.", "", *targets(rows, variants)]
     for loc in localisations:
         sub = [r for r in rows if r["localisation"] == loc]
         eq = [r for r in sub if r["timing"] == "equal"]
@@ -520,7 +548,103 @@ def markdown(rows: list[dict[str, object]], localisations: tuple[str, ...], hove
                        f"{f(r['min_separation'], 2)} | {f(r['min_clearance'])} | {f(r['planned_duration'], 1)} | "
                        f"{f(r['duration'], 1)} | {f(r['peak_acceleration'], 2)} |")
         out.append("")
+    if variants:
+        out += breakdown_table(rows, variants)
+        out += reading(rows, hover)
     return "\n".join(out)
+
+
+def reading(rows: list[dict[str, object]], hover: dict[str, dict[str, float]]) -> list[str]:
+    """What the breakdown says about the ratio target: how low smooth would have to go against the hover error."""
+    linear = [float(r["mean_error"]) for r in rows if r["localisation"] == "mocap" and r["timing"] == "equal"  # type: ignore[arg-type]
+              and r["method"] == "linear" and r["mean_error"] is not None]
+    if not linear or "mocap" not in hover:
+        return []
+    need = 0.30 * min(linear), 0.30 * max(linear)
+    return [f"Reading: smooth ≤ 0.30 × linear asks for a smooth mean error of {need[0] * 100:.2f}–{need[1] * 100:.2f} "
+            f"cm here, while a drone merely hovering with motion capture errs by {hover['mocap']['error'] * 100:.2f} "
+            "cm in this simulator (Crazyswarm measured 0.58 cm on real Crazyflies). The ratio is reachable only",
+            "with the estimator's error taken away (the exact-estimate column), i.e. by simulating a drone that",
+            "hovers better than a real one; with the firmware's filter a smoothed flight cannot err much less than",
+            "the same drone does hovering.", ""]
+
+
+def targets(rows: list[dict[str, object]], variants: list[dict[str, object]] | None = None) -> list[str]:
+    """Issue 12's targets judged on this run (motion capture, equal timing): smooth ≤ 0.30 × linear and ≤ 0.20 ×
+    goto in every scenario, no smoothed flight below separation 1 or clearance 0 in truth; and the first ratio
+    again with the exact estimate, if the breakdown was flown."""
+    eq = [r for r in rows if r["localisation"] == "mocap" and r["timing"] == "equal"]
+    by = {(str(r["scenario"]), str(r["method"])): r for r in eq}
+    scen = list(dict.fromkeys(str(r["scenario"]) for r in eq))
+    ratio: dict[str, list[float]] = {"linear": [], "goto": []}
+    for sc in scen:
+        sm = by.get((sc, "smooth"), {}).get("mean_error")
+        for m in ratio:
+            base = by.get((sc, m), {}).get("mean_error")
+            if isinstance(sm, float) and isinstance(base, float) and base > 0:
+                ratio[m].append(sm / base)
+    smooth = [by[(sc, "smooth")] for sc in scen if (sc, "smooth") in by]
+    if not smooth or not ratio["linear"] or not ratio["goto"]:
+        return []
+    unsafe = [str(r["scenario"]) for r in smooth if "failed" in r or not r["safe"]]
+    worst_sep = min(float(r["min_separation"]) for r in smooth if r.get("min_separation") is not None)  # type: ignore[arg-type]
+    worst_clear = min(float(r["min_clearance"]) for r in smooth if r.get("min_clearance") is not None)  # type: ignore[arg-type]
+
+    def met(ok: bool) -> str:
+        return "met" if ok else "**not met**"
+
+    lin, goto = ratio["linear"], ratio["goto"]
+    return ["## Targets (issue 12; motion capture, equal timing)", "",
+            f"- smooth ≤ 0.30 × linear in every scenario: {min(lin):.2f}–{max(lin):.2f}, {met(max(lin) <= 0.30)}.",
+            f"- smooth ≤ 0.20 × goto in every scenario: {min(goto):.2f}–{max(goto):.2f}, {met(max(goto) <= 0.20)}.",
+            f"- no smoothed flight below separation 1 or clearance 0 in truth: closest {worst_sep:.2f}, clearance "
+            f"{worst_clear:.3f} m, {met(not unsafe and worst_sep >= 1.0 and worst_clear >= 0.0)}.",
+            *_exact_ratio(variants or []), ""]
+
+
+def _exact_ratio(variants: list[dict[str, object]]) -> list[str]:
+    """The smooth / linear range with the exact estimate (the breakdown's first variant), as a target line."""
+    exact = list(VARIANTS)[1]
+    by = {(str(r["scenario"]), str(r["method"])): r["mean_error"] for r in variants if r.get("variant") == exact}
+    ratios = [float(sm) / float(li) for (sc, m), sm in by.items() if m == "smooth"  # type: ignore[arg-type]
+              if isinstance(sm, float) and isinstance(li := by.get((sc, "linear")), float) and li > 0]
+    if not ratios:
+        return []
+    return [f"- the same smooth / linear with the {exact} (the controller given the true state; breakdown "
+            f"below): {min(ratios):.2f}–{max(ratios):.2f}."]
+
+
+def breakdown_table(rows: list[dict[str, object]], variants: list[dict[str, object]]) -> list[str]:
+    """The error breakdown: mean error of linear and smooth (equal timing, motion capture) with one source of error
+    after another switched off, and their ratio."""
+    out = ["## What the error is made of (motion capture, equal timing)", "",
+           "Linear and smooth flown again with sources of error switched off one after another: the estimator (the",
+           "controller gets the true state and rates; the thrust noise stays), then the thrust noise too (the ideal",
+           "drone, downwash still on), then the downwash (what is left is the controller's own lag behind the",
+           "set-point, jerk feed-forward included). Mean error (m) linear / smooth, and smooth / linear; the",
+           "no-board twins fly the same paths and are left out.", "",
+           "| scenario | " + " | ".join(VARIANTS) + " |", "|---|" + "---|" * len(VARIANTS)]
+    every = [r for r in rows if r["localisation"] == "mocap" and r["timing"] == "equal"] + variants
+    for scen in dict.fromkeys(str(r["scenario"]) for r in variants):
+        cells = []
+        for v in VARIANTS:
+            by = {r["method"]: r["mean_error"] for r in every
+                  if r["scenario"] == scen and r.get("variant", AS_SIMULATED) == v}
+            li, sm = by.get("linear"), by.get("smooth")
+            ratio = f"{sm / li:.2f}" if isinstance(li, float) and isinstance(sm, float) and li else "—"
+            cells.append("—" if li is None or sm is None else f"{li:.4f} / {sm:.4f} ({ratio})")
+        out.append(f"| {scen} | " + " | ".join(cells) + " |")
+    mean = {v: [float(r["mean_error"]) for r in every if r.get("variant", AS_SIMULATED) == v  # type: ignore[arg-type]
+                and r["method"] == "smooth" and r["mean_error"] is not None and r["scenario"] in
+                {x["scenario"] for x in variants}] for v in VARIANTS}
+    if all(mean.values()):
+        m = {v: float(np.mean(x)) for v, x in mean.items()}
+        names = list(VARIANTS)
+        parts = [("the estimator", m[names[0]] - m[names[1]]), ("the thrust noise", m[names[1]] - m[names[2]]),
+                 ("the downwash", m[names[2]] - m[names[3]]), ("the controller's lag", m[names[3]])]
+        out += ["", f"Smooth's mean error, {m[names[0]] * 100:.2f} cm over these scenarios, splits as: "
+                + ", ".join(f"{k} {v * 100:.2f} cm" for k, v in parts) + " (differences of the means)."]
+    return [*out, ""]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -539,17 +663,18 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     with Progress(console=err, transient=True) as bar:
         task = bar.add_task("flying scenarios", total=len(scenarios) + 1)
-        from sim.localisation import PRESETS
+        from sim.localisation import PRESETS, Measures
 
-        hover = {loc: hover_avg(loc) for loc in PRESETS}  # every preset: a few seconds, and the calibration line
+        hovered = {loc: hover(loc) for loc, p in PRESETS.items()  # the calibration line; 'external' has no
+                   if p.measures is not Measures.EXTERNAL}  # onboard measurement: without packets it drifts away
         bar.advance(task)
         boarded: dict[str, Schedule] = {}
         for s in scenarios:
             bar.update(task, description=f"flying {s.name}")
-            runs = run_scenario(s, localisations, boarded)
+            runs = run_scenario(s, localisations, boarded, breakdown=not args.quick)
             flown += runs
             first = [r for r in runs if isinstance(r, Flown) and r.localisation == localisations[0]
-                     and r.timing == "equal"]
+                     and r.timing == "equal" and r.variant == AS_SIMULATED]
             slug = s.name.replace(" ", "_").replace(",", "")
             if first:
                 title = (f"{s.name}: {len(first[0].missions)} drones, equal timing "
@@ -559,11 +684,11 @@ def main(argv: list[str] | None = None) -> int:
     elapsed = time.perf_counter() - started
     rows = [r.row() for r in flown]
     save_figure(summary_figure(rows, localisations), out / "tracking_summary.png")
-    page = markdown(rows, localisations, hover, elapsed)
+    page = markdown(rows, localisations, hovered, elapsed)
     atomic_write_text(out / "tracking.md", page)
-    atomic_write_text(out / "tracking.json", json.dumps({"hover_avg": hover, "runs": rows}, indent=1) + "\n")
+    atomic_write_text(out / "tracking.json", json.dumps({"hover": hovered, "runs": rows}, indent=1) + "\n")
     if args.json:
-        json.dump({"hover_avg": hover, "runs": rows}, sys.stdout, indent=1)
+        json.dump({"hover": hovered, "runs": rows}, sys.stdout, indent=1)
         sys.stdout.write("\n")
     else:
         sys.stdout.write(page + "\n")

@@ -15,6 +15,7 @@ import numpy as np
 
 from core.errors import InputError
 from sim.commands import Command, GoTo, Land, Takeoff
+from sim.dynamics import yaw_of
 from sim.faults import Faults
 from sim.localisation import DEFAULT_LOCALISATION, Localisation
 from sim.params import CRAZYFLIE_21, Vehicle
@@ -29,8 +30,8 @@ MAX_DURATION = 3600.0  # s
 class FlownStates:
     """What n drones did, sampled at every planner tick (100 Hz), k samples.
 
-    t (k,) s; pos, vel (n, k, 3) true state, m and m/s, world frame; yaw (n, k) rad; est_pos, est_vel (n, k, 3) the
-    state estimate the controller saw (the filter's output); sp_pos, sp_vel, sp_acc (n, k, 3) the planner's
+    t (k,) s; pos, vel (n, k, 3) true state, m and m/s, world frame; yaw (n, k) true, rad; est_pos, est_vel (n, k, 3)
+    the state estimate the controller saw (the filter's output); sp_pos, sp_vel, sp_acc (n, k, 3) the planner's
     set-points (held at their last value while idle); motors_on (n, k) bool; vbat (n, k) V. Sample j is the
     state at t[j] and the set-point the planner produced at t[j].
     """
@@ -67,20 +68,21 @@ def fly(
     vehicle: Vehicle = CRAZYFLIE_21,
     downwash: bool = True,
     anchors: np.ndarray | None = None,
+    exact_estimate: bool = False,
 ) -> FlownStates:
     """Fly `plan[i]` (commands with their times, s) on drone i starting at `initial_positions[i]` (m).
 
     Commands run at the first planner tick at or after their time `t`, planned from `t` exactly, as the server
     stamps a received packet. `duration` (s) defaults to the end of the last takeoff/land/go_to or the end of
     the last started trajectory, plus one second. `DefineTrajectory.data` is written to memory first.
-    `noise`, `localisation`, `downwash` and `anchors` are the Swarm's (sim.swarm.Swarm): noise 0 flies ideal
-    drones.
+    `noise`, `localisation`, `downwash`, `anchors` and `exact_estimate` are the Swarm's (sim.swarm.Swarm):
+    noise 0 flies ideal drones.
     """
     positions = np.asarray(initial_positions, dtype=float)
     if len(plan) != len(positions):
         raise InputError(f"plan: {len(plan)} command lists for {len(positions)} drones")
     swarm = Swarm(positions, noise=noise, localisation=localisation, seed=seed, vehicle=vehicle, faults=faults,
-                  downwash=downwash, anchors=anchors)
+                  downwash=downwash, anchors=anchors, exact_estimate=exact_estimate)
     queues = [sorted(commands, key=lambda c: c.t) for commands in plan]
     cursors = [0] * swarm.n
     last_command = max((c.t for q in queues for c in q), default=0.0)
@@ -113,7 +115,7 @@ def _record_state(records: dict[str, list[np.ndarray]], swarm: Swarm) -> None:
     records["t"].append(np.array(swarm.t))
     records["pos"].append(swarm.dynamics.pos.copy())
     records["vel"].append(swarm.dynamics.vel.copy())
-    records["yaw"].append(swarm.yaw)
+    records["yaw"].append(yaw_of(swarm.dynamics.quat))  # the true yaw, as pos is the true position
     records["est_pos"].append(swarm.est_pos.copy())
     records["est_vel"].append(swarm.est_vel.copy())
     records["vbat"].append(swarm.vbat)
