@@ -95,17 +95,19 @@ def run(sizes: list[int], seed: int) -> list[dict]:
 
 
 SCENES = ("aviary_4_1a", "aviary_4_1b", "aviary_4_1c", "foam_board_horizontal", "foam_board_vertical",
-          "aviary_3d", "aviary_3d_8", "hall_3d")
+          "aviary_3d", "aviary_3d_8", "hall_3d", "aviary_3d_margin", "aviary_3d_8_margin")
+#: Scenes SMT-CBS^R does not solve in 120 s with their margin: planned as the demo and benchmarks/tracking.py do.
+PRIORITIZED = ("aviary_3d_margin", "aviary_3d_8_margin")
 
 
 def scene_rows() -> list[dict]:
-    """Every shipped scene planned (SMT-CBS^R, 120 s) and compiled both ways."""
+    """Every shipped scene planned (SMT-CBS^R, 120 s; prioritized for PRIORITIZED) and compiled both ways."""
     from formats.scene import load_scene
 
     rows = []
     for name in SCENES:
         pb = load_scene(ROOT / "maps" / f"{name}.yaml")
-        res = plan(pb, timeout=120)
+        res = plan(pb, algorithm="prioritized" if name in PRIORITIZED else "smtcbsr", timeout=120)
         row: dict = {"scene": name, "drones": pb.n_agents, "margin": pb.margin, "plan_status": res.status,
                      "plan_seconds": round(res.seconds, 2)}
         if res.schedule is None:
