@@ -24,11 +24,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from compiler import qp, smooth, timewarp
-from compiler.constraints import Constraint, Continuity, Corridor, Halfspaces, Relative, Rest
-from compiler.corridor import corridors
 from compiler.grid import StepGrid
 from compiler.layout import Frame, Layout, coarsest
-from compiler.relative import relative_units
 from core import bezier
 from core.model import Limits, Scene
 from core.trajectory import MAX_POLY4D_PIECES, Trajectory
@@ -184,12 +181,8 @@ def fine_timed(
     if warped is None:
         return None
     fine = subdivide(grid, SUBSTEPS)
-    corr = corridors(fine, r_obs + margin, scene, tube)
-    units, _ = relative_units(fine, corr, radii, margin)
-    seg = np.stack([fine.seg0, fine.seg1])
-    cons: list[Constraint] = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)),
-                              Halfspaces(corr)]
-    sm = Tracked(fine, cons, Relative(units, fine.p0), coarsest(fine), names, timings, report)
+    cons, relative, _, _ = smooth.grid_constraints(fine, r_obs, radii, margin, scene, tube)
+    sm = Tracked(fine, cons, relative, coarsest(fine), names, timings, report)
     sm.target = warped
     sm.pool = pool
     d0 = smooth._steps(np.diff(warped.tau))

@@ -121,16 +121,8 @@ def smooth_trajectories(
     names = [a.name for a in pb.agents]
 
     def setup(g: StepGrid) -> tuple[Smoother, Units, Units]:
-        t0 = time.perf_counter()
-        corr = corridors(g, r_obs + margin, scene, tube)
-        timings["corridors"] = timings.get("corridors", 0.0) + time.perf_counter() - t0
-        t0 = time.perf_counter()
-        units, holds = relative_units(g, corr, radii, margin)
-        timings["units"] = timings.get("units", 0.0) + time.perf_counter() - t0
-        seg = np.stack([g.seg0, g.seg1])
-        cons: list[Constraint] = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)),
-                                  Halfspaces(corr)]
-        return Smoother(g, cons, Relative(units, g.p0), coarsest(g), names, timings, report), units, holds
+        cons, relative, units, holds = grid_constraints(g, r_obs, radii, margin, scene, tube, timings)
+        return Smoother(g, cons, relative, coarsest(g), names, timings, report), units, holds
 
     smoother, units, holds = setup(grid)
     _check_room(grid, units, holds, radii, r_obs, scene, margin, names)
@@ -150,6 +142,25 @@ def smooth_trajectories(
             result = _fastest(grid, smoother, base, result, limits, scene, tube, iterations, radii, r_obs, margin,
                               names, pool, timings, report)
         return result
+
+
+def grid_constraints(
+    g: StepGrid, r_obs: np.ndarray, radii: np.ndarray, margin: float, scene: Scene | None, tube: float | None,
+    timings: dict[str, float] | None = None,
+) -> tuple[list[Constraint], Relative, Units, Units]:
+    """The QP's rows on grid `g` (rest, continuity, corridors, obstacle halfspaces; the relative rows of its units)
+    and its units and holds; `timings` accumulates the corridors' and the units' seconds."""
+    t0 = time.perf_counter()
+    corr = corridors(g, r_obs + margin, scene, tube)
+    t1 = time.perf_counter()
+    units, holds = relative_units(g, corr, radii, margin)
+    if timings is not None:
+        timings["corridors"] = timings.get("corridors", 0.0) + t1 - t0
+        timings["units"] = timings.get("units", 0.0) + time.perf_counter() - t1
+    seg = np.stack([g.seg0, g.seg1])
+    cons: list[Constraint] = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)),
+                              Halfspaces(corr)]
+    return cons, Relative(units, g.p0), units, holds
 
 
 def _settle(grid: StepGrid, sm: Smoother) -> StepGrid:
@@ -523,10 +534,9 @@ def _timed(
         log.debug("candidate: %.3f s at peaks %.3f of the limits", c[1].sum(), _uniform_alpha(sm, c[0], limits, 1.0))
     best = min(candidates, key=lambda c: _predicted(sm, c, limits))
     sol, durations = best
+    known = sol if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0 else None
     # by default the plan's pace: no shorter than its makespan (steps may differ: one warp shared by all drones)
     lo_alpha = max(float(np.max(floor / durations)), 0.0 if fastest else float(pace / durations.sum()))
-    # flown as solved only if it meets the limits and needs no stretch to the pace or the compressed floor
-    known = sol if lo_alpha <= 1.0 and _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0 else None
     big = max(fr.n_vars for fr in sol.frames) > CHEAP_VARS
     sol, durations = _final(sm, limits, durations, max(_uniform_alpha(sm, sol, limits), lo_alpha), lo_alpha, known, big)
     timings["cost"] = sol.cost
@@ -565,11 +575,12 @@ def _final(
 ) -> tuple[Solved, np.ndarray]:
     """Re-solve at exactly the durations flown (whole ms: C³ in flight time): the uniform stretch α ≥ lo_alpha of
     `base`, corrected by the re-solved peaks (they move with α) until the smallest α tried that meets the limits.
-    `known`: the solution at `base` itself when it meets the limits (α = 1; flown unless α is SQUEEZE shorter).
+    `known`: the solution at `base` itself when it meets the limits (α = 1; flown unless α is SQUEEZE shorter, and
+    only if α = 1 is allowed: lo_alpha ≤ 1, else it would fly short of the pace or the compressed floor).
     With `spread` (a large QP: each solve counts) each round also tries α·(1 − FINAL_SPREAD) in the same batch (the
     re-solved peaks often fall faster than 1/α), and the rounds stop once less than SQUEEZE is left to gain."""
     good: tuple[float, Solved, np.ndarray, float] | None = None
-    if known is not None:
+    if known is not None and lo_alpha <= 1.0:
         good = (1.0, known, base, _uniform_alpha(sm, known, limits, margin=1.0))
     bad, bad_ratio = 0.0, np.inf
     for r in range(FINAL_ROUNDS):

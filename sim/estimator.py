@@ -92,6 +92,17 @@ def rotate_by(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out / np.sqrt((out * out).sum(axis=1))[:, None]
 
 
+def _scalar_update(S: np.ndarray, P: np.ndarray, ph: np.ndarray, innovation: np.ndarray, var: np.ndarray,
+                   accept: np.ndarray | None = None) -> None:
+    """kalmanCoreScalarUpdate in place on states S (n, 9) and covariances P (n, 9, 9), given P hᵀ (n, 9), the
+    innovations (n,) and h P hᵀ + R (n,); only the drones in `accept` (n,) if given."""
+    gain = ph / var[:, None]
+    if accept is not None:
+        gain *= accept[:, None]
+    S += gain * innovation[:, None]
+    P -= gain[:, :, None] * ph[:, None, :]
+
+
 def _rotation_jacobian(d: np.ndarray) -> np.ndarray:
     """I − [d]× + [d]×²/2 (n, 3, 3), with [d]×² = d dᵀ − |d|² I: the second-order covariance rotation of Mueller,
     Hehn and D'Andrea 2016 for half-angles d (n, 3)."""
@@ -262,11 +273,7 @@ class KalmanEstimator:
     def _gain(self, ph: np.ndarray, innovation: np.ndarray, sigma: float | np.ndarray, hph: np.ndarray,
               accept: np.ndarray | None = None) -> None:
         """Apply a scalar update given P hᵀ (n, 9) and h P hᵀ (n,)."""
-        gain = ph / (hph + sigma * sigma)[:, None]
-        if accept is not None:
-            gain *= accept[:, None]
-        self.S += gain * innovation[:, None]
-        self.P -= gain[:, :, None] * ph[:, None, :]
+        _scalar_update(self.S, self.P, ph, innovation, hph + sigma * sigma, accept)
 
     def _wander(self) -> None:
         """Advance the measurement bias's Ornstein–Uhlenbeck walk by one update."""
@@ -359,18 +366,14 @@ class KalmanEstimator:
             P, S = self.P[idx], self.S[idx]
             for axis in range(3):
                 ph = P[:, :, axis].copy()
-                gain = ph / (ph[:, axis] + sigma * sigma)[:, None]
-                S += gain * (z[:, axis] - S[:, axis])[:, None]
-                P -= gain[:, :, None] * ph[:, None, :]
+                _scalar_update(S, P, ph, z[:, axis] - S[:, axis], ph[:, axis] + sigma * sigma)
             posed = [i for i, b in enumerate(batch) if b[3] is not None]
             if posed:
                 error = self._orientation_error(self.q[idx[posed]], np.array([batch[i][3] for i in posed]))
                 Pp, Sp = P[posed], S[posed]
-                for axis in range(3):
+                for axis in range(3):  # the firmware's innovation: the residual itself
                     ph = Pp[:, :, 6 + axis].copy()
-                    gain = ph / (ph[:, 6 + axis] + EXT_QUAT_STD**2)[:, None]
-                    Sp += gain * error[:, axis, None]  # the firmware's innovation: the residual itself
-                    Pp -= gain[:, :, None] * ph[:, None, :]
+                    _scalar_update(Sp, Pp, ph, error[:, axis], ph[:, 6 + axis] + EXT_QUAT_STD**2)
                 P[posed], S[posed] = Pp, Sp
             self.P[idx], self.S[idx] = P, S
 
