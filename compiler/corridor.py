@@ -1,10 +1,11 @@
 """Obstacle-free convex corridors, one per drone and step, around the scheduled straight segment.
 
 A corridor is a segment-aligned box whose every point lies within `margin` (in tube mode: the tube radius) of the
-segment ∩ the arena shrunk by the obstacle radius ∩ one halfspace per inflated obstacle box that reaches near
-(the supporting plane at the closest points of the segment and the inflated box). Being near its segment also
-tells which drones can meet at all (separation.nearby_pairs). All 8 control points of a piece inside its
-corridor keep the whole piece inside (convex hull property).
+segment ∩ the arena shrunk by the obstacle radius ∩ one halfspace per obstacle box that reaches near (the box's
+supporting plane at its point nearest to the segment, moved out by the obstacle radius: exact at edges and
+corners, where a box inflated on every axis would reach beyond the rounded envelope the schedule keeps). Being
+near its segment also tells which drones can meet at all (relative.nearby_pairs). All 8 control points of a piece
+inside its corridor keep the whole piece inside (convex hull property).
 """
 
 from __future__ import annotations
@@ -63,15 +64,17 @@ def _obstacle_halfspaces(
     di, ds, dk = np.nonzero(reach)
     if len(di) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
-    blo = scene.obstacle_lo[dk] - r[di, None]
-    bhi = scene.obstacle_hi[dk] + r[di, None]
+    blo, bhi = scene.obstacle_lo[dk], scene.obstacle_hi[dk]
     p, q = segment_box_closest(a[di, ds], b[di, ds], blo, bhi)
     d = p - q
     dist = np.linalg.norm(d, axis=1)
-    # Touching or cutting segments keep a face normal (the verifier names the drone and step that fails).
+    # The box lies behind the plane through its point q nearest to the segment, so points r beyond that plane keep
+    # r from the whole box; the segment is on that side (its nearest point p is, and it runs parallel to the plane
+    # or away from it). Touching segments keep a face normal (the verifier names the drone and step that fails).
     face = _outward_face(p, blo, bhi)
     nrm = np.where(dist[:, None] > 1e-9, d / np.maximum(dist, 1e-12)[:, None], face)
-    off = np.einsum("hk,hk->h", nrm, q) + np.minimum(OBSTACLE_SLACK, dist / 2)
+    room = np.maximum(dist - r[di], 0.0)
+    off = np.einsum("hk,hk->h", nrm, q) + r[di] + np.minimum(OBSTACLE_SLACK, room / 2)
     # Never cut the segment itself: the offset stays at or below both ends' projections.
     off = np.minimum(off, np.minimum(np.einsum("hk,hk->h", nrm, a[di, ds]), np.einsum("hk,hk->h", nrm, b[di, ds])))
     return di, ds, nrm, off

@@ -38,8 +38,9 @@ SUBSTEPS = 2
 RESERVE = 4
 #: Layouts tried, each keeping more pieces free on the drones the last one made compressed.
 LAYOUT_TRIES = 3
-#: Weight of the pull towards toppra's profile per sample point (the QP's cost is scaled to a typical piece ≈ 1).
-TRACK_WEIGHT = 0.25
+#: Weight of the pull towards toppra's profile per sample point: a position error e costs TRACK_WEIGHT·(e / T²)²
+#: over a piece of the frame's median duration T, against ≈ ‖a‖² for the smoothing cost (smooth.assemble).
+TRACK_WEIGHT = 4.2e4
 #: Rounds of toppra on the fine solution's own path, each followed by a solve tracking it.
 RETRACK = 2
 #: Samples per piece for the pull.
@@ -124,8 +125,9 @@ class Tracked(smooth.Smoother):
         k = fr.n_pieces
         t = fr.t0[:, None] + fr.T[:, None] * _U[None, :]  # (K, S)
         y = self.target(np.repeat(fr.piece_drone, SAMPLES), t.reshape(-1), fr.times).reshape(k, SAMPLES, 3)
-        h = TRACK_WEIGHT / SAMPLES * (_W0.T @ _W0)  # (8, 8) per axis
-        g = -TRACK_WEIGHT / SAMPLES * np.einsum("sl,ksa->kla", _W0, y)  # (K, 8, 3)
+        w = smooth.COST_SCALE * TRACK_WEIGHT / SAMPLES / float(np.median(fr.T)) ** 4  # e costs as an accel e / T²
+        h = w * (_W0.T @ _W0)  # (8, 8) per axis
+        g = -w * np.einsum("sl,ksa->kla", _W0, y)  # (K, 8, 3)
         var = np.arange(fr.n_vars).reshape(k, _P, 3)
         rows = np.broadcast_to(var[:, :, None, :], (k, _P, _P, 3)).reshape(-1)
         cols = np.broadcast_to(var[:, None, :, :], (k, _P, _P, 3)).reshape(-1)

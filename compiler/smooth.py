@@ -56,6 +56,13 @@ SNAP_REF_PIECE = 0.5
 COST_MIN_FRACTION = 0.25
 #: Weight pulling the solution towards the seed (keeps the QP strictly convex where the cost is flat).
 REG = 1e-6
+#: The cost's unit: a piece flown at 1 m/s² costs ≈ COST_SCALE. Clarabel (its tolerances, equilibration bounds and
+#: regularisation fixed) stops early on this QP at small objective scales — the fixed rest points make its own
+#: objective a constant ~1e11× the cost that matters — and returned "almost solved" points at twice the optimal
+#: cost, with peaks up to 5.7× the limits at the plan's pace on aviary_3d_8_margin. Measured on its QPs and those
+#: of aviary_3d, hall_3d and 50 drones: solved to within 0.1 % of the optimum in the fewest iterations at 1e6–1e10,
+#: inaccurate at 1–1e4, failing at 1e12.
+COST_SCALE = 1e8
 #: Shortest piece (s) of a drone whose trajectory goes into the compressed format (int16 mm control points show
 #: their rounding in |v| and |a| as 7·0.5 mm/T and 42·1 mm/T²).
 MIN_STEP_COMPRESSED = 0.3
@@ -406,7 +413,7 @@ def assemble(fr: Frame, cons: list[Constraint]) -> tuple[Assembled, np.ndarray]:
     # minimiser unchanged and the peaks scale exactly (|v| by 1/α, |a| by 1/α²) — the final stretch is predictable
     snap = SNAP_WEIGHT * (t_med / SNAP_REF_PIECE) ** 4
     h = (ACCEL_WEIGHT / t_cost**3) * bezier.cost_hessian(2) + (snap / t_cost**7) * bezier.cost_hessian(4)
-    h = h / np.median(h.max(axis=(1, 2)))  # a typical piece at unit scale; the pull to the seed stays below it
+    h = COST_SCALE * h / t_med  # ∫‖a‖² dt over a median piece: ≈ 1 at 1 m/s², then scaled for the solver
     rows = np.broadcast_to(var[:, :, None, :], (k, _P, _P, 3))
     cols = np.broadcast_to(var[:, None, :, :], (k, _P, _P, 3))
     vals = np.broadcast_to(h[..., None], (k, _P, _P, 3))

@@ -43,9 +43,10 @@ def test_bad_input_is_exit_2(tmp_path, capsys) -> None:
 
 
 def _long_line(tmp_path: Path, n: int) -> list[str]:
-    """A bare boOX problem: one drone along n edges of a line, a short wait after every move (2n - 1 actions)."""
+    """A bare boOX problem: one drone along n edges of a diagonal line, a short wait after every move (2n - 1
+    actions; diagonal: on an axis-aligned line the compressed format stores the two still axes for free)."""
     (tmp_path / "line.mapR").write_text(
-        f"Locations: {n + 1}\n" + "".join(f"{k}: {0.2 * k:.3f}, 0.000\n" for k in range(n + 1))
+        f"Locations: {n + 1}\n" + "".join(f"{k}: {0.15 * k:.3f}, {0.1 * k:.3f}\n" for k in range(n + 1))
         + f"Vertices: {n + 1}\nEdges: {n}\n" + "".join(f"{{{k},{k + 1}}}\n" for k in range(n))
     )
     (tmp_path / "line.kruR").write_text(

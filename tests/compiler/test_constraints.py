@@ -102,6 +102,19 @@ def test_dense_mission_flies_at_the_plan_pace_with_its_margins() -> None:
         compile_schedule(sch, margin=0.02)
 
 
+def test_prioritized_mission_keeps_its_margin_at_the_plan_pace() -> None:
+    """aviary_3d_8_margin as the demo plans it (prioritized, 3 cm margin): drones yield to each other in steps of
+    1–240 ms, so its QP spans piece durations 0.015–1.3 s. Solved to its optimum it flies the plan's pace (solved
+    only roughly, at an objective scale the solver stopped early at, it flew 1.26 × the makespan)."""
+    pb = load_scene(ROOT / "maps" / "aviary_3d_8_margin.yaml")
+    sch = read_schedule(ROOT / "tests" / "data" / "schedules" / "aviary_3d_8_margin.schedule", pb)
+    r = compile_schedule(sch)
+    v = r.verification
+    assert v.ok and v.margin == pytest.approx(0.03)
+    assert r.duration <= 1.10 * sch.makespan
+    assert v.min_separation >= 1.0 and v.min_clearance >= 0.03 - 1e-3
+
+
 def test_without_the_relative_rows_the_dense_mission_collides(monkeypatch: pytest.MonkeyPatch) -> None:
     """The mutation the suite must catch: drop the relative rows and the verifier refuses the plan."""
     monkeypatch.setattr(Relative, "rows", lambda self, fr: _no_rows())

@@ -1,14 +1,16 @@
-"""Geometric primitives of the compiler against brute force: segment distances, segment–box closest points."""
+"""Geometric primitives of the compiler against brute force: segment distances, segment–box closest points, and
+the obstacle halfspaces of the corridors."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from compiler.corridor import segment_box_closest
+from compiler.corridor import _obstacle_halfspaces, segment_box_closest
 from compiler.relative import closest_points
+from core.model import Box, Scene
 
 coords = st.lists(st.floats(-2, 2, allow_nan=False), min_size=12, max_size=12)
 
@@ -41,6 +43,30 @@ def test_segment_box_closest_points(v: list[float]) -> None:
     brute = np.linalg.norm(pts - np.clip(pts, lo, hi), axis=1).min()
     assert abs(np.linalg.norm(p - q) - brute) <= 1e-3
     assert np.all(q >= lo - 1e-12) and np.all(q <= hi + 1e-12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(coords, st.floats(0.05, 0.3))
+@example([1.15, -0.5, 1.15, 1.15, 1.5, 1.15, 0.0, 0.0, 0.0, 0.9, 0.9, 0.9], 0.2)  # along an edge, 0.212 from it
+def test_obstacle_halfspace_keeps_the_radius_from_the_whole_box(v: list[float], r: float) -> None:
+    """For a segment that keeps r from a box (a schedule that validates), the corridor’s halfspace holds both ends
+    (the seed is feasible) and every point it admits keeps r from the box — also past an edge or a corner, where
+    the box inflated by r on every axis reaches beyond the rounded envelope the schedule keeps."""
+    a, b = np.array(v[:3]), np.array(v[3:6])
+    lo = np.minimum(v[6:9], v[9:12])
+    hi = lo + 0.1 + np.abs(np.array(v[9:12]) - np.array(v[6:9]))
+    p, q = segment_box_closest(a[None], b[None], lo[None], hi[None])
+    if np.linalg.norm(p - q) < r + 1e-6:
+        return  # the schedule itself would come too close: refused before any QP
+    scene = Scene(Box([-5.0, -5.0, -5.0], [5.0, 5.0, 5.0]), (Box(lo, hi),))
+    seg = lambda x: x[None, None]  # noqa: E731 - one drone, one step
+    _, _, nrm, off = _obstacle_halfspaces(seg(a), seg(b), seg(np.minimum(a, b) - 9), seg(np.maximum(a, b) + 9),
+                                          np.array([r]), scene)
+    assert len(off) == 1
+    n, o = nrm[0], float(off[0])
+    assert n @ a >= o - 1e-9 and n @ b >= o - 1e-9
+    support = float(np.maximum(n * lo, n * hi).sum())  # the box's farthest reach along n
+    assert o - support >= r - 1e-9  # distance from the halfspace to the box
 
 
 def test_verifier_separation_is_exact_against_brute_force() -> None:
