@@ -57,11 +57,11 @@ COST_MIN_FRACTION = 0.25
 #: Weight pulling the solution towards the seed (keeps the QP strictly convex where the cost is flat).
 REG = 1e-6
 #: The cost's unit: a piece flown at 1 m/s² costs ≈ COST_SCALE. Clarabel (its tolerances, equilibration bounds and
-#: regularisation fixed) stops early on this QP at small objective scales — the fixed rest points make its own
-#: objective a constant ~1e11× the cost that matters — and returned "almost solved" points at twice the optimal
-#: cost, with peaks up to 5.7× the limits at the plan's pace on aviary_3d_8_margin. Measured on its QPs and those
-#: of aviary_3d, hall_3d and 50 drones: solved to within 0.1 % of the optimum in the fewest iterations at 1e6–1e10,
-#: inaccurate at 1–1e4, failing at 1e12.
+#: regularisation fixed) stops early on this QP at small objective scales — with the rest points substituted out
+#: its own objective carries a constant ≈ 4e9 × the optimal cost (aviary_3d_8_margin) — and returned "almost
+#: solved" points at up to twice the optimal cost, 5.7× over the limits at the plan's pace there. Measured on the
+#: QPs of that scene, aviary_3d, hall_3d and 50 drones: within 0.1 % of the best objective, in the fewest
+#: iterations, at 1e6–1e10; inaccurate at 1–1e4, failing at 1e12.
 COST_SCALE = 1e8
 #: Shortest piece (s) of a drone whose trajectory goes into the compressed format (int16 mm control points show
 #: their rounding in |v| and |a| as 7·0.5 mm/T and 42·1 mm/T²).
