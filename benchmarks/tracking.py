@@ -571,8 +571,9 @@ def reading(rows: list[dict[str, object]], hover: dict[str, dict[str, float]]) -
 
 def targets(rows: list[dict[str, object]], variants: list[dict[str, object]] | None = None) -> list[str]:
     """Issue 12's targets judged on this run (motion capture, equal timing): smooth ≤ 0.30 × linear and ≤ 0.20 ×
-    goto in every scenario, no smoothed flight below separation 1 or clearance 0 in truth; and the first ratio
-    again with the exact estimate, if the breakdown was flown."""
+    goto in every scenario, no smoothed flight below separation 1 or clearance 0 in truth; the first ratio again
+    with the exact estimate, if the breakdown was flown; and issue 10's: the smoothed flight no more than 10 %
+    longer than the linear baseline's own (native timing)."""
     eq = [r for r in rows if r["localisation"] == "mocap" and r["timing"] == "equal"]
     by = {(str(r["scenario"]), str(r["method"])): r for r in eq}
     scen = list(dict.fromkeys(str(r["scenario"]) for r in eq))
@@ -593,13 +594,20 @@ def targets(rows: list[dict[str, object]], variants: list[dict[str, object]] | N
     def met(ok: bool) -> str:
         return "met" if ok else "**not met**"
 
+    native = {str(r["scenario"]): r for r in rows
+              if r["localisation"] == "mocap" and r["timing"] == "native" and r["method"] == "linear"}
+    longer = {str(r["scenario"]): float(r["planned_duration"]) / float(native[str(r["scenario"])]["planned_duration"])  # type: ignore[arg-type]
+              for r in smooth if str(r["scenario"]) in native}
     lin, goto = ratio["linear"], ratio["goto"]
-    return ["## Targets (issue 12; motion capture, equal timing)", "",
+    slowest = max(longer, key=longer.__getitem__) if longer else None
+    return ["## Targets (motion capture; issue 12: equal timing, issue 10: flight time)", "",
             f"- smooth ≤ 0.30 × linear in every scenario: {min(lin):.2f}–{max(lin):.2f}, {met(max(lin) <= 0.30)}.",
             f"- smooth ≤ 0.20 × goto in every scenario: {min(goto):.2f}–{max(goto):.2f}, {met(max(goto) <= 0.20)}.",
             f"- no smoothed flight below separation 1 or clearance 0 in truth: closest {worst_sep:.2f}, clearance "
             f"{worst_clear:.3f} m, {met(not unsafe and worst_sep >= 1.0 and worst_clear >= 0.0)}.",
-            *_exact_ratio(variants or []), ""]
+            *_exact_ratio(variants or []),
+            *([f"- issue 10: the smoothed flight ≤ 1.10 × the linear baseline's own (native timing): up to "
+               f"{longer[slowest]:.3f} × ({slowest}), {met(longer[slowest] <= 1.10)}."] if slowest else []), ""]
 
 
 def _exact_ratio(variants: list[dict[str, object]]) -> list[str]:
