@@ -624,7 +624,8 @@ def _uniform_alpha(sm: Smoother, sol: Solved, limits: Limits, margin: float = FI
 
 
 def _short_piece_floor(sm: Smoother, durations: np.ndarray) -> np.ndarray:
-    """Per step the duration that makes every piece of a compressed drone last at least MIN_STEP_COMPRESSED."""
+    """Per step the shortest duration at which every piece of a compressed drone still lasts MIN_STEP_COMPRESSED
+    (its steps scaled alike): below `durations` where its pieces are longer, above where they are shorter."""
     floor = np.zeros_like(durations)
     piece_of = sm.layout.piece_of()
     for i in range(sm.grid.active.shape[0]):
@@ -633,7 +634,7 @@ def _short_piece_floor(sm: Smoother, durations: np.ndarray) -> np.ndarray:
         steps = np.flatnonzero(piece_of[i] >= 0)
         k = piece_of[i, steps]
         pd = np.bincount(k, weights=durations[steps])
-        scale = np.maximum(MIN_STEP_COMPRESSED / pd, 1.0)[k]
+        scale = (MIN_STEP_COMPRESSED / pd)[k]
         floor[steps] = np.maximum(floor[steps], durations[steps] * scale)
     return floor
 
