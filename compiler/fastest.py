@@ -46,12 +46,14 @@ RETRACK = 2
 #: Samples per piece for the pull.
 SAMPLES = 12
 #: Largest QP (variables in one frame) `fastest` re-solves at toppra's optimum of the retimed path on (beyond it
-#: each round costs a solve of a large QP). The finer grid runs when the best flight so far is more than FINE_RATIO
+#: each round costs a solve of a large QP: measured, 100 drones' 35.7k-variable QP flies 26.70 s in 22 s of compile
+#: against 27.80 s in 10 s without the rounds; 200 drones' 100k variables 41.71 s in 141 s against 42.56 s in 31 s).
+#: The finer grid runs when the best flight so far is more than FINE_RATIO
 #: × toppra's optimum along its own paths, on QPs up to FINE_VARS, or up to MAX_VARS unless the swarm is one
 #: coupled QP that retiming already sped up (it costs some 10 solves of a QP with up to twice the pieces; measured:
 #: it wins on the 2–3-drone scenes, the 2–50-drone lattice missions and hall_3d, whose retiming found nothing,
 #: and loses on aviary_3d and aviary_3d_8, one coupled QP each that retiming sped up by 7 % and 29 %).
-MAX_VARS = 20_000
+MAX_VARS = 50_000
 FINE_VARS = 1_000
 FINE_RATIO = 1.10
 #: The candidate is fitted this far below the limits: its pieces are short and their peaks sharp, so the fit's 33
