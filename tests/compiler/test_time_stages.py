@@ -5,7 +5,7 @@ meets the limits flies without another solve."""
 from __future__ import annotations
 
 import numpy as np
-from _compiler_cases import crossing
+from _compiler_cases import crossing, grid_roadmap
 
 from compiler import compile_schedule, qp, smooth
 from compiler.constraints import Continuity, Corridor, Halfspaces, Relative, Rest
@@ -162,3 +162,30 @@ def test_settled_drones_keep_every_relative_row_of_the_grid_they_fly(monkeypatch
     got = sm.relative.units
     for name in ("i", "j", "s0", "s1"):
         assert np.array_equal(getattr(got, name), getattr(units, name))
+
+
+def test_a_compressed_drones_floor_lets_its_steps_shrink_to_the_shortest_piece() -> None:
+    """The floor is the shortest each step may fly with every piece of a compressed drone still MIN_STEP_COMPRESSED
+    long: below the steps' own durations where the pieces are longer (else --fastest could not shorten any step
+    of a compressed drone's window: 100 drones flew their 38 s makespan against toppra's 24 s)."""
+    rm = grid_roadmap(41, 1, spacing=0.5)
+    pb = Problem(rm, (Agent("a", 0, 40, 1.0, CRAZYFLIE_BODY, 0.15),), Scene(Box([-1, -1, 0], [21, 1, 2])))
+    plan, t = [], 0.0
+    for k in range(40):  # 40 moves of 1 s with a 0.2 s wait after each: 79 pieces, compressed
+        plan.append(Action(k, k + 1, t, t + 1.0))
+        t += 1.0
+        if k < 39:
+            plan.append(Action(k + 1, k + 1, t, t + 0.2))
+            t += 0.2
+    grid = step_grid(Schedule(pb, (tuple(plan),)))
+    corr = corridors(grid, np.array([0.15]), pb.scene, None)
+    units, _ = relative_units(grid, corr, np.array([CRAZYFLIE_BODY.radii]), 0.0)
+    seg = np.stack([grid.seg0, grid.seg1])
+    cons = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)), Halfspaces(corr)]
+    sm = smooth.Smoother(grid, cons, Relative(units, grid.p0), coarsest(grid), ["a"], {}, lambda s, f: None)
+    durations = smooth._steps(grid.durations, up=True)
+    assert sm.compressed(0)
+    floor = smooth._short_piece_floor(sm, durations)
+    long = durations > smooth.MIN_STEP_COMPRESSED  # the moves; the 0.2 s waits are single-step pieces
+    assert np.allclose(floor, smooth.MIN_STEP_COMPRESSED)  # every piece is one step here
+    assert np.all(floor[long] < durations[long]) and np.all(floor[~long] > durations[~long])
