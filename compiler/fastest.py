@@ -193,7 +193,7 @@ def fine_timed(
     _fitting_layout(sm, fine, coarse, d0)
     timings["fine_setup"] = time.perf_counter() - t0
     floor = np.maximum(smooth._short_piece_floor(sm, d0), 1e-3)
-    durations = smooth._steps(np.maximum(d0, floor))
+    durations = smooth._steps(np.maximum(d0, floor), up=True)
     sol = sm.solve(durations, "fine")
     candidates = [(sol, durations)]
     for it in range(RETRACK):
@@ -202,7 +202,7 @@ def fine_timed(
         if again is None:
             break
         sm.target = again
-        durations = smooth._steps(np.maximum(np.diff(again.tau), floor))
+        durations = smooth._steps(np.maximum(np.diff(again.tau), floor), up=True)
         sol = sm.solve(durations, f"fine_retrack{it + 1}")
         candidates.append((sol, durations))
     candidates += smooth._refine(fine, sm, fit, sol, durations, floor, "fine_refine", smooth.REFINE,

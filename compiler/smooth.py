@@ -207,14 +207,14 @@ def _fastest(
     fast = base.fast()
     if largest <= fastest.MAX_VARS and fast is not None:
         # re-solve at toppra's optimum of the last solve's own path while that optimum shortens
-        d = _steps(np.maximum(fast, base.floor))
+        d = _steps(np.maximum(fast, base.floor), up=True)
         for r in range(RETIME_ROUNDS):
             sol = sm.solve(d, "retime" if r == 0 else f"retime{r + 1}")  # the first: the default's, if it retimed
             again = timewarp.optimal_durations(full_ctrl(grid, sol), d, limits)
             if again is None or (seed is not None and again.sum() >= (1 - SQUEEZE) * seed.sum()):
                 break
             seed = again
-            d = _steps(np.maximum(again, base.floor))
+            d = _steps(np.maximum(again, base.floor), up=True)
     try:  # the time pipeline from the last retiming (else from toppra's seed of the schedule-timed solve)
         found.append(_timed(grid, sm, base if seed is None else replace(base, _fast=(seed,)), limits, True, iterations,
                             radii, margin, timings))
@@ -528,7 +528,7 @@ def _timed(
         retime = min(_predicted(sm, c, limits) for c in candidates) > near * pace
     fast = base.fast() if retime else None
     if fast is not None:
-        durations = _steps(np.maximum(fast, floor))
+        durations = _steps(np.maximum(fast, floor), up=True)
         sol = sm.solve(durations, "retime")
         for it in range(iterations):
             t0 = time.perf_counter()
@@ -569,7 +569,7 @@ def _refine(
         if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0:
             break
         demand = np.maximum(_step_demand(grid, sm, sol, limits) * FIT_MARGIN, 1.0)
-        tries = [_steps(np.maximum(durations * demand**k, floor)) for k in powers]
+        tries = [_steps(np.maximum(durations * demand**k, floor), up=True) for k in powers]
         found = list(zip(sm.solve_many(tries, f"{stage}{r + 1}"), tries, strict=True))
         out += found
         sol, durations = min(found, key=lambda c: _predicted(sm, c, limits))
