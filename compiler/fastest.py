@@ -10,7 +10,8 @@ towards that profile (positions along the coarse path at toppra's times). Corner
 cannot follow a profile made for another path, so toppra then runs on the fine solution's own path and the QP
 tracks that (RETRACK rounds). The result is one more `--fastest` candidate, stretched like the others until it
 meets the limits; the shortest flight wins. SUBSTEPS, TRACK_WEIGHT and RETRACK were chosen by a sweep over the
-small shipped scenes and the 2–20-drone lattice missions (2–4 substeps, weights 0.25–3000, 0–3 rounds).
+small shipped scenes and the 2–20-drone lattice missions (2–4 substeps, weights 0.25–3000 in that sweep's
+cost unit, where 0.25 equals today's TRACK_WEIGHT, 0–3 rounds).
 """
 
 from __future__ import annotations
@@ -51,8 +52,9 @@ SAMPLES = 12
 #: The finer grid runs when the best flight so far is more than FINE_RATIO
 #: × toppra's optimum along its own paths, on QPs up to FINE_VARS, or up to MAX_VARS unless the swarm is one
 #: coupled QP that retiming already sped up (it costs some 10 solves of a QP with up to twice the pieces; measured:
-#: it wins on the 2–3-drone scenes, the 2–50-drone lattice missions and hall_3d, whose retiming found nothing,
-#: and loses on aviary_3d and aviary_3d_8, one coupled QP each that retiming sped up by 7 % and 29 %).
+#: it won on the 2–3-drone scenes, the 2–50-drone lattice missions and hall_3d, whose retiming found nothing,
+#: and lost on aviary_3d and aviary_3d_8, one coupled QP each that retiming sped up by 7 % and 29 %, when measured
+#: before the QP was solved to its optimum; on hall_3d retiming now wins, and the finer grid does no better).
 MAX_VARS = 50_000
 FINE_VARS = 1_000
 FINE_RATIO = 1.10
@@ -61,7 +63,7 @@ FINE_RATIO = 1.10
 HEADROOM = 0.99
 _P = bezier.SIZE
 _U = (np.arange(SAMPLES) + 0.5) / SAMPLES
-_W0 = timewarp.weights(_U, 0)
+_W0 = bezier.derivative_weights(_U, 0)
 
 
 def subdivide(grid: StepGrid, k: int) -> StepGrid:
@@ -169,7 +171,7 @@ class Warped:
         bounds = np.concatenate([[0.0], np.cumsum(self.durations)])
         b = np.clip(np.searchsorted(bounds, s, side="right") - 1, 0, len(self.durations) - 1)
         u = np.clip((s - bounds[b]) / self.durations[b], 0.0, 1.0)
-        return np.einsum("saj,sj->sa", self.ctrl[drone, b], timewarp.weights(u, 0))
+        return np.einsum("saj,sj->sa", self.ctrl[drone, b], bezier.derivative_weights(u, 0))
 
 
 def fine_timed(
@@ -193,7 +195,7 @@ def fine_timed(
     _fitting_layout(sm, fine, coarse, d0)
     timings["fine_setup"] = time.perf_counter() - t0
     floor = np.maximum(smooth._short_piece_floor(sm, d0), 1e-3)
-    durations = smooth._steps(np.maximum(d0, floor), up=True)
+    durations = smooth._floored(d0, floor)
     sol = sm.solve(durations, "fine")
     candidates = [(sol, durations)]
     for it in range(RETRACK):
@@ -202,7 +204,7 @@ def fine_timed(
         if again is None:
             break
         sm.target = again
-        durations = smooth._steps(np.maximum(np.diff(again.tau), floor), up=True)
+        durations = smooth._floored(np.diff(again.tau), floor)
         sol = sm.solve(durations, f"fine_retrack{it + 1}")
         candidates.append((sol, durations))
     candidates += smooth._refine(fine, sm, fit, sol, durations, floor, "fine_refine", smooth.REFINE,

@@ -207,14 +207,14 @@ def _fastest(
     fast = base.fast()
     if largest <= fastest.MAX_VARS and fast is not None:
         # re-solve at toppra's optimum of the last solve's own path while that optimum shortens
-        d = _steps(np.maximum(fast, base.floor), up=True)
+        d = _floored(fast, base.floor)
         for r in range(RETIME_ROUNDS):
             sol = sm.solve(d, "retime" if r == 0 else f"retime{r + 1}")  # the first: the default's, if it retimed
             again = timewarp.optimal_durations(full_ctrl(grid, sol), d, limits)
             if again is None or (seed is not None and again.sum() >= (1 - SQUEEZE) * seed.sum()):
                 break
             seed = again
-            d = _steps(np.maximum(again, base.floor), up=True)
+            d = _floored(again, base.floor)
     try:  # the time pipeline from the last retiming (else from toppra's seed of the schedule-timed solve)
         found.append(_timed(grid, sm, base if seed is None else replace(base, _fast=(seed,)), limits, True, iterations,
                             radii, margin, timings))
@@ -496,7 +496,7 @@ def _base(grid: StepGrid, sm: Smoother, limits: Limits, timings: dict[str, float
     once only when its QP is cheap (reported beside the flight), else when a timing stage asks for it."""
     sched_d = _steps(grid.durations, up=True)
     sm.frames(sched_d)  # refine the layout first: whether a drone is compressed depends on it
-    sched_d = _steps(np.maximum(sched_d, _short_piece_floor(sm, sched_d)), up=True)
+    sched_d = _floored(sched_d, _short_piece_floor(sm, sched_d))
     sol = sm.solve(sched_d, "schedule")
     extra = {"uniform_duration": float(_uniform_alpha(sm, sol, limits) * sched_d.sum())}
     base = Base(grid, limits, sched_d, sol, np.maximum(_short_piece_floor(sm, sched_d), 1e-3), extra, timings,
@@ -528,7 +528,7 @@ def _timed(
         retime = min(_predicted(sm, c, limits) for c in candidates) > near * pace
     fast = base.fast() if retime else None
     if fast is not None:
-        durations = _steps(np.maximum(fast, floor), up=True)
+        durations = _floored(fast, floor)
         sol = sm.solve(durations, "retime")
         for it in range(iterations):
             t0 = time.perf_counter()
@@ -569,7 +569,7 @@ def _refine(
         if _uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0:
             break
         demand = np.maximum(_step_demand(grid, sm, sol, limits) * FIT_MARGIN, 1.0)
-        tries = [_steps(np.maximum(durations * demand**k, floor), up=True) for k in powers]
+        tries = [_floored(durations * demand**k, floor) for k in powers]
         found = list(zip(sm.solve_many(tries, f"{stage}{r + 1}"), tries, strict=True))
         out += found
         sol, durations = min(found, key=lambda c: _predicted(sm, c, limits))
@@ -597,7 +597,7 @@ def _final(
         tries = []
         for a in alphas:
             durations = _steps(base * a, up=True)
-            tries.append(_steps(np.maximum(durations, _short_piece_floor(sm, durations)), up=True))
+            tries.append(_floored(durations, _short_piece_floor(sm, durations)))
         sols = sm.solve_many(tries, "final" if r == 0 else f"final{r + 1}")
         for a, durations, sol in zip(alphas, tries, sols, strict=True):
             ratio = _uniform_alpha(sm, sol, limits, margin=1.0)
@@ -642,6 +642,12 @@ def _short_piece_floor(sm: Smoother, durations: np.ndarray) -> np.ndarray:
 def _steps(durations: np.ndarray, up: bool = False) -> np.ndarray:
     """Step durations whose boundaries are whole milliseconds (each step ≥ 1 ms; `up`: none gets shorter)."""
     return np.diff(quantise_ms(np.concatenate([[0.0], np.cumsum(durations)]), up=up))
+
+
+def _floored(durations: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """Whole-millisecond step durations, none shorter than `durations` or the compressed drones' `floor` (rounded
+    up: to the nearest ms a step could fall short of its floor, and the final stage would then refuse it)."""
+    return _steps(np.maximum(durations, floor), up=True)
 
 
 def _piece_peaks(sm: Smoother, sol: Solved) -> dict[int, tuple[np.ndarray, np.ndarray]]:

@@ -33,8 +33,6 @@ CUT_ROUNDS = 8
 CUT_TOL = 1e-6
 
 
-weights = bezier.derivative_weights
-
 
 class StackedPath(AbstractGeometricPath):
     """All drones' curves, control points ctrl (n, m, 3, 8) over step durations (m,), as one path of 3n dof."""
@@ -60,7 +58,7 @@ class StackedPath(AbstractGeometricPath):
         ss = np.atleast_1d(np.asarray(path_positions, dtype=float))
         k = np.clip(np.searchsorted(self._t, ss, side="right") - 1, 0, len(self._d) - 1)
         u = np.clip((ss - self._t[k]) / self._d[k], 0.0, 1.0)
-        w = weights(u, order) / self._d[k, None] ** order  # (N, 8)
+        w = bezier.derivative_weights(u, order) / self._d[k, None] ** order  # (N, 8)
         out = np.einsum("snaj,sj->sna", self._ctrl[k], w).reshape(len(ss), -1)
         return out[0] if np.ndim(path_positions) == 0 else out
 

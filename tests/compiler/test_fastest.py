@@ -10,6 +10,7 @@ from _compiler_cases import crossing
 from compiler import compile_schedule, fastest, timewarp
 from compiler.grid import step_grid
 from compiler.layout import SEED, coarsest
+from core import bezier
 from core.model import Limits
 from core.trajectory import MAX_POLY4D_PIECES, Trajectory
 
@@ -63,7 +64,7 @@ def test_toppra_adds_every_drone_that_binds() -> None:
     arc = []
     for k in range(m):
         pts = np.stack([r * np.cos(w * (k + u)), r * np.sin(w * (k + u)), np.ones_like(u)], axis=1)
-        arc.append(np.linalg.lstsq(timewarp.weights(u, 0), pts, rcond=None)[0].T)
+        arc.append(np.linalg.lstsq(bezier.derivative_weights(u, 0), pts, rcond=None)[0].T)
     lines = [[_line([k, y, 1], [k + 1, y, 1]) for k in range(m)] for y in range(5)]
     ctrl = np.array([*lines, arc])  # (6, m, 3, 8)
     lim = Limits(vmax=1.0, amax=0.5)
