@@ -51,7 +51,7 @@ _MAX_LAG = 0.25  # s behind wall-clock after which the simulation stops trying t
 
 @dataclass(frozen=True)
 class TruthLog:
-    """What the drones really did, every planner tick: unix wall time (k,) s of each tick, true position and
+    """What the drones really did, every planner tick: unix wall time (k,) s each tick stands for, true position and
     velocity (n, k, 3); the estimate's counterpart is what cflib logs as stateEstimate."""
 
     unix: np.ndarray
@@ -148,6 +148,7 @@ class SimSwarm:
         self._threads: list[threading.Thread] = []
         self._t0 = 0.0
         self._started = 0.0
+        self._unix_minus_monotonic = 0.0
         self._busy = 0.0
         self._truth: tuple[list[float], list[np.ndarray], list[np.ndarray]] = ([], [], [])
         #: per drone: external-position packets received, wall time of the first and last, largest gap (s)
@@ -175,6 +176,7 @@ class SimSwarm:
             self._close_sockets()
             raise OSError(f"cannot bind UDP port {port}: {exc.strerror or exc}") from exc
         self._t0 = self._started = time.monotonic()
+        self._unix_minus_monotonic = time.time() - self._t0
         self._threads = [
             threading.Thread(target=self._receive_loop, name="sim-rx", daemon=True),
             threading.Thread(target=self._simulation_loop, name="sim-step", daemon=True),
@@ -373,7 +375,9 @@ class SimSwarm:
             with self._lock:
                 began = time.perf_counter()
                 self.swarm.tick()
-                self._truth[0].append(time.time())
+                # the wall time this state stands for, as its log packets stamp it: a tick run late under load
+                # is still the state at its own simulated instant
+                self._truth[0].append(self._unix_minus_monotonic + self._t0 + self.swarm.t)
                 self._truth[1].append(self.swarm.dynamics.pos.copy())
                 self._truth[2].append(self.swarm.dynamics.vel.copy())
                 outgoing = self._log_packets()

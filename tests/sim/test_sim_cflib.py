@@ -178,3 +178,22 @@ def test_supervisor_reports_flight_and_disarm_cuts_motors(make_swarm, connect) -
     time.sleep(0.3)
     assert not within(WAIT, lambda: cf.supervisor.is_armed)
     assert not swarm.snapshot().motors_on[0]
+
+
+def test_truth_keeps_the_simulated_clock_when_a_tick_runs_late(make_swarm) -> None:
+    """A tick run late (a loaded machine) is still the state at its own simulated instant: the truth log is stamped
+    on the clock the drones' log packets use, one planner period apart, so it lines up with the logged estimate."""
+    swarm = make_swarm(1)
+    tick, calls = swarm.swarm.tick, [0]
+
+    def slow_tick() -> None:
+        calls[0] += 1
+        if calls[0] == 20:
+            time.sleep(0.1)  # well under the simulator's skip-ahead lag: it catches up instead
+        tick()
+
+    swarm.swarm.tick = slow_tick
+    time.sleep(0.5)
+    truth = swarm.truth()
+    assert calls[0] > 40 and len(truth.unix) > 40
+    assert np.allclose(np.diff(truth.unix), swarm.swarm.period, atol=1e-6)
