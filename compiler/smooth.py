@@ -6,7 +6,10 @@ corridor and obstacle halfspaces, and every nearby pair's relative motion in its
 relative rows couple two drones, so drones are solved together per connected component of the pair graph
 (components in parallel). The layout starts with one piece per action and is refined only where the seed — every
 piece rest-to-rest along its segment — breaks a relative row, so each QP has a feasible point by construction
-and no step is ever flown rest-to-rest on purpose. Cost: ∫‖a‖² + 5e-3 ∫‖snap‖² (Hönig et al. 2018).
+and no step is ever flown rest-to-rest on purpose. A drone that refinement would push out of poly4d (more pieces
+than its memory holds in that format) keeps one piece per action, as long as its QP keeps every row without the
+seed (`Smoother.relax`); should a solve there fail, the timing starts again on the refined layout.
+Cost: ∫‖a‖² + 5e-3 ∫‖snap‖² (Hönig et al. 2018).
 
 With a whole-swarm QP a drone that arrives early settles into its goal: its window runs on SETTLE s into the hold.
 
@@ -143,11 +146,22 @@ def smooth_trajectories(
         smoother.layout = Layout(cuts | smoother.layout.cuts, grid.active)
     with qp.Pool(workers) as pool:
         smoother.pool = pool
-        base = _base(grid, smoother, limits, timings, report)
-        result = _timed(grid, smoother, base, limits, False, iterations, radii, margin, timings)
-        if fastest:  # the fastest flight found, never slower than the default's (same schedule-timed solve)
-            result = _fastest(grid, smoother, base, result, limits, scene, tube, iterations, radii, r_obs, margin,
-                              names, pool, timings, report)
+
+        def timed(relax: bool) -> tuple[list[Trajectory], np.ndarray, dict[str, float]]:
+            base = _base(grid, smoother, limits, timings, report, relax)
+            result = _timed(grid, smoother, base, limits, False, iterations, radii, margin, timings)
+            if fastest:  # the fastest flight found, never slower than the default's (same schedule-timed solve)
+                result = _fastest(grid, smoother, base, result, limits, scene, tube, iterations, radii, r_obs,
+                                  margin, names, pool, timings, report)
+            return result
+
+        try:
+            result = timed(relax=True)
+        except RelaxFailed as exc:
+            log.info("%s: timing again on the refined layout", exc)
+            timings["relax_failed"] = 1.0
+            smoother.unrelax()
+            result = timed(relax=False)
         return result
 
 
@@ -302,6 +316,10 @@ class Solved:
         raise KeyError(i)
 
 
+class RelaxFailed(Exception):
+    """A QP of the relaxed layout (Smoother.relax) failed: the seed is no fallback there."""
+
+
 class Smoother:
     """Solves the coupled QPs at given step durations, refining the layout wherever the seed breaks a row."""
 
@@ -310,6 +328,9 @@ class Smoother:
         self.grid, self.cons, self.relative, self.layout = grid, cons, relative, layout
         self.names, self.timings, self.report = names, timings, report
         self.pool: qp.Pool | None = None
+        #: drones whose relative refinement is withheld (relax), and the refined layout to go back to
+        self.unrefined = np.zeros(grid.active.shape[0], dtype=bool)
+        self._refined: Layout | None = None
         self._cache: dict[bytes, tuple[Relative, np.ndarray, Solved]] = {}
         self.components = components(grid, relative.units)
 
@@ -318,15 +339,41 @@ class Smoother:
         first = int(np.argmax(self.grid.active[i]))
         return int(self.layout.n_pieces[i]) + (first > 0) > MAX_POLY4D_PIECES
 
+    def relax(self) -> None:
+        """Withhold the relative refinement from the drones it made compressed. Their units' rows lose
+        the seed as a feasible point, but the QP has kept them anyway in every case measured (hall_3d: both its
+        compressed drones, 181 rows the seed breaks; 200 drones: 33). With one piece per action a drone often fits
+        poly4d again (exact joints), and otherwise has fewer of the short pieces whose MIN_STEP_COMPRESSED floor
+        slows the whole shared warp. A failed solve raises RelaxFailed (the caller times again after `unrelax`)."""
+        drones = [i for i in range(self.grid.active.shape[0]) if self.grid.active[i].any() and self.compressed(i)]
+        if not drones:
+            return
+        self._refined = self.layout
+        cuts = self.layout.cuts.copy()
+        cuts[drones] = coarsest(self.grid).cuts[drones]
+        self.layout = Layout(cuts, self.layout.active)
+        self.unrefined[drones] = True
+        self.timings["relaxed_drones"] = float(len(drones))
+
+    def unrelax(self) -> None:
+        """Back to the refined layout, where every QP has its seed."""
+        if self._refined is not None:
+            self.layout, self._refined = self._refined, None
+        self.unrefined[:] = False
+
     def frames(self, durations: np.ndarray) -> list[Frame]:
-        """Frames of every component, the layout refined until the seed satisfies every relative row."""
+        """Frames of every component, the layout refined until the seed satisfies every relative row (but those
+        of the drones `relax` left unrefined)."""
         t0 = time.perf_counter()
+        units = self.relative.units
+        kept = self.unrefined[units.i] | self.unrefined[units.j]
         for _ in range(self.grid.n_steps + 1):
             frs = [frame(self.grid, self.layout, c, durations) for c in self.components]
-            bad = np.zeros(len(self.relative.units), dtype=bool)
+            bad = np.zeros(len(units), dtype=bool)
             for fr in frs:
                 rows = self.relative.rows(fr)
                 bad[rows.tag[rows.violated(fr.seed())]] = True
+            bad &= ~kept
             if not bad.any():
                 break
             self.layout = refine(self.layout, self.relative.units, bad)
@@ -380,6 +427,8 @@ class Smoother:
                 sol = next(sols)
                 x = sol.x
                 if x is None or np.any(prob.violated(x, 1e-6)):
+                    if self.unrefined[fr.drones].any():
+                        raise RelaxFailed(f"the relaxed layout's QP {sol.status} at stage {stage}")
                     # Numerically failed (the QP is feasible by construction): fly the feasible seed, and say so.
                     who = ", ".join(self.names[i] for i in fr.drones[:5])
                     log.warning("smoothing QP %s for drones %s…: flying their seed (rest-to-rest pieces)", sol.status,
@@ -491,11 +540,14 @@ class Base:
 
 
 def _base(grid: StepGrid, sm: Smoother, limits: Limits, timings: dict[str, float],
-          report: Callable[[str, float], None]) -> Base:
-    """Solve at the schedule's own step durations (whole ms, the compressed drones' floor applied); retime it at
-    once only when its QP is cheap (reported beside the flight), else when a timing stage asks for it."""
+          report: Callable[[str, float], None], relax: bool) -> Base:
+    """Solve at the schedule's own step durations (whole ms, the compressed drones' floor applied; with `relax`
+    on Smoother.relax's layout); retime it at once only when its QP is cheap (reported beside the flight), else
+    when a timing stage asks for it."""
     sched_d = _steps(grid.durations, up=True)
     sm.frames(sched_d)  # refine the layout first: whether a drone is compressed depends on it
+    if relax:
+        sm.relax()
     sched_d = _floored(sched_d, _short_piece_floor(sm, sched_d))
     sol = sm.solve(sched_d, "schedule")
     extra = {"uniform_duration": float(_uniform_alpha(sm, sol, limits) * sched_d.sum())}

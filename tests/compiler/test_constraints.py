@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from _compiler_cases import crossing
 
-from compiler import InfeasibleError, compile_schedule, smooth
+from compiler import InfeasibleError, compile_schedule, qp, smooth
 from compiler.constraints import Continuity, Corridor, Halfspaces, Relative, Rest
 from compiler.corridor import corridors
 from compiler.grid import step_grid
@@ -18,8 +18,8 @@ from compiler.relative import pair_radii, relative_units
 from compiler.verify import verify
 from core import bezier
 from core.errors import InputError
-from core.model import CRAZYFLIE_BODY, Limits
-from core.trajectory import Trajectory
+from core.model import CRAZYFLIE_BODY, Limits, Schedule
+from core.trajectory import Trajectory, TrajectoryFormat
 from formats.boox import read_schedule
 from formats.scene import load_scene
 
@@ -113,6 +113,45 @@ def test_prioritized_mission_keeps_its_margin_at_the_plan_pace() -> None:
     assert v.ok and v.margin == pytest.approx(0.03)
     assert r.duration <= 1.10 * sch.makespan
     assert v.min_separation >= 1.0 and v.min_clearance >= 0.03 - 1e-3
+
+
+def _hall() -> Schedule:
+    """hall_3d's schedule as the demo plans it (SMT-CBS^R, twenty drones)."""
+    pb = load_scene(ROOT / "maps" / "hall_3d.yaml")
+    return read_schedule(ROOT / "tests" / "data" / "schedules" / "hall_3d.schedule", pb)
+
+
+def test_hall_keeps_every_drone_poly4d_where_its_qp_needs_no_refinement() -> None:
+    """hall_3d as the demo plans it: the relative refinement would cut two drones into 37 and 39 pieces (compressed:
+    int16 mm points, pieces of 0.3 s or more); left with one piece per action (Smoother.relax) their QP still keeps
+    every row, so all twenty drones fly poly4d with exact joints at the plan's pace."""
+    sch = _hall()
+    r = compile_schedule(sch)
+    v = r.verification
+    assert v.ok and r.timings["relaxed_drones"] == 2 and "relax_failed" not in r.timings
+    assert all(d.format == TrajectoryFormat.POLY4D for d in r.drones)
+    assert v.max_jump <= 1e-3 and v.max_accel_jump <= 0.02
+    assert r.duration <= 1.10 * sch.makespan and v.min_separation >= 1.0
+
+
+def test_a_failed_relaxed_solve_times_again_on_the_refined_layout(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without its seed a relaxed QP has no fallback: when one fails, the compile starts its timing again on the
+    refined layout, where the seed is feasible (here the first batch of solves is made to fail)."""
+    calls = [0]
+    solve_many = qp.Pool.solve_many
+
+    def failing_first(self: qp.Pool, qps: list[qp.QP]) -> list[qp.QPSolution]:
+        calls[0] += 1
+        if calls[0] == 1:
+            return [qp.QPSolution(qp.QPStatus.NUMERICAL, None, 0, 0.0) for _ in qps]
+        return solve_many(self, qps)
+
+    monkeypatch.setattr(qp.Pool, "solve_many", failing_first)
+    sch = _hall()
+    r = compile_schedule(sch)
+    assert r.verification.ok and r.timings["relax_failed"] == 1 and "seed_fallbacks" not in r.timings
+    assert sum(d.format == TrajectoryFormat.COMPRESSED for d in r.drones) == 2  # the refined layout's two
+    assert r.duration <= 1.10 * sch.makespan
 
 
 def test_without_the_relative_rows_the_dense_mission_collides(monkeypatch: pytest.MonkeyPatch) -> None:
