@@ -9,7 +9,9 @@ toppra's time-optimal profile of the schedule-timed smoothing, and the QP's cost
 towards that profile (positions along the coarse path at toppra's times). Corners held inside their corridors
 cannot follow a profile made for another path, so toppra then runs on the fine solution's own path and the QP
 tracks that (RETRACK rounds). The result is one more `--fastest` candidate, stretched like the others until it
-meets the limits; the shortest flight wins. SUBSTEPS, TRACK_WEIGHT and RETRACK were chosen by a sweep over the
+meets the limits; the shortest flight wins. Drones the relative refinement would make compressed keep their fine
+layout unrefined while the QP keeps every row (smooth.Smoother.relax; if a solve fails, the stages run again on
+the refined layout). SUBSTEPS, TRACK_WEIGHT and RETRACK were chosen by a sweep over the
 small shipped scenes and the 2–20-drone lattice missions (2–4 substeps, weights 0.25–3000 in that sweep's
 cost unit, where 0.25 equals today's TRACK_WEIGHT, 0–3 rounds).
 """
@@ -46,17 +48,14 @@ TRACK_WEIGHT = 4.2e4
 RETRACK = 2
 #: Samples per piece for the pull.
 SAMPLES = 12
-#: Largest QP (variables in one frame) `fastest` re-solves at toppra's optimum of the retimed path on (beyond it
-#: each round costs a solve of a large QP: measured, 100 drones' 35.7k-variable QP flies 26.70 s in 22 s of compile
-#: against 27.80 s in 10 s without the rounds; 200 drones' 100k variables 41.71 s in 141 s against 42.56 s in 31 s).
-#: The finer grid runs when the best flight so far is more than FINE_RATIO
-#: × toppra's optimum along its own paths, on QPs up to FINE_VARS, or up to MAX_VARS unless the swarm is one
-#: coupled QP that retiming already sped up (it costs some 10 solves of a QP with up to twice the pieces; measured:
-#: it won on the 2–3-drone scenes, the 2–50-drone lattice missions and hall_3d, whose retiming found nothing,
-#: and lost on aviary_3d and aviary_3d_8, one coupled QP each that retiming sped up by 7 % and 29 %, when measured
-#: before the QP was solved to its optimum; on hall_3d retiming now wins, and the finer grid does no better).
-MAX_VARS = 50_000
-FINE_VARS = 1_000
+#: Largest QP (variables in one frame) on which `fastest` re-solves at toppra's optimum of the retimed path while
+#: that shortens, and tries the finer grid when the best flight so far is more than FINE_RATIO × toppra's optimum
+#: along its own paths (some 10 solves of a QP with up to twice the pieces, for one more candidate: the shortest
+#: flies). Beyond it each costs solves of a large QP, and `fastest` keeps retiming from toppra's seed alone.
+#: Measured, with compressed drones relaxed (smooth.Smoother.relax): the finer grid wins on the 2–3-drone scenes,
+#: the 2–50-drone lattice missions, hall_3d (15.80 s against retiming's 17.06 s; with its two drones compressed it
+#: did no better) and 200 drones' 100k-variable QP (36.69 s against 39.88 s from toppra's seed alone).
+MAX_VARS = 150_000
 FINE_RATIO = 1.10
 #: The candidate is fitted this far below the limits: its pieces are short and their peaks sharp, so the fit's 33
 #: samples per piece can miss a little of a peak that the verifier finds (measured: 0.1 % of amax).
@@ -189,11 +188,26 @@ def fine_timed(
     fine = subdivide(grid, SUBSTEPS)
     cons, relative, _, _ = smooth.grid_constraints(fine, r_obs, radii, margin, scene, tube)
     sm = Tracked(fine, cons, relative, coarsest(fine), names, timings, report)
-    sm.target = warped
     sm.pool = pool
     d0 = smooth._steps(np.diff(warped.tau))
     _fitting_layout(sm, fine, coarse, d0)
     timings["fine_setup"] = time.perf_counter() - t0
+
+    def timed(relax: bool) -> tuple[smooth.Solved, np.ndarray]:
+        if relax:
+            timings["fine_relaxed_drones"] = float(sm.relax())
+        return _fine_flight(sm, fine, warped, fit, limits, d0)
+
+    sol, durations = smooth.relaxed(sm, timed, timings, "fine_relax_failed")
+    flight = np.concatenate([[0.0], np.cumsum(durations)])
+    return smooth._trajectories(fine, sm, sol, flight), flight[::SUBSTEPS]
+
+
+def _fine_flight(sm: Tracked, fine: StepGrid, warped: Warped, fit: Limits, limits: Limits,
+                 d0: np.ndarray) -> tuple[smooth.Solved, np.ndarray]:
+    """The fine grid's time stages from toppra's profile `warped` (step durations d0): track it, retrack toppra on
+    the solution's own path, refine, final; the solution and its step durations."""
+    sm.target = warped
     floor = np.maximum(smooth._short_piece_floor(sm, d0), 1e-3)
     durations = smooth._floored(d0, floor)
     sol = sm.solve(durations, "fine")
@@ -215,10 +229,8 @@ def fine_timed(
     sol, durations = min(candidates, key=lambda c: smooth._predicted(sm, c, fit))
     known = sol if smooth._uniform_alpha(sm, sol, fit, margin=1.0) <= 1.0 else None
     lo_alpha = float(np.max(floor / durations))
-    sol, durations = smooth._final(sm, fit, durations, max(smooth._uniform_alpha(sm, sol, fit), lo_alpha),
-                                   lo_alpha, known, False)
-    flight = np.concatenate([[0.0], np.cumsum(durations)])
-    return smooth._trajectories(fine, sm, sol, flight), flight[::SUBSTEPS]
+    return smooth._final(sm, fit, durations, max(smooth._uniform_alpha(sm, sol, fit), lo_alpha), lo_alpha, known,
+                         False)
 
 
 def flown_optimum(trajs: list[Trajectory], limits: Limits) -> float | None:

@@ -32,6 +32,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -106,6 +107,7 @@ FINAL_SPREAD = 0.03
 RETIME_ROUNDS = 3
 _P = bezier.SIZE
 _U = np.linspace(0, 1, 33)
+_T = TypeVar("_T")
 
 
 def smooth_trajectories(
@@ -155,14 +157,19 @@ def smooth_trajectories(
                                   margin, names, pool, timings, report)
             return result
 
-        try:
-            result = timed(relax=True)
-        except RelaxFailed as exc:
-            log.info("%s: timing again on the refined layout", exc)
-            timings["relax_failed"] = 1.0
-            smoother.unrelax()
-            result = timed(relax=False)
-        return result
+        return relaxed(smoother, timed, timings, "relax_failed")
+
+
+def relaxed(sm: Smoother, run: Callable[[bool], _T], timings: dict[str, float], key: str) -> _T:
+    """`run(True)`, which relaxes `sm`'s layout (Smoother.relax), or if a solve there fails (timings[key] = 1),
+    `run(False)` on the refined layout, where every QP has its seed."""
+    try:
+        return run(True)
+    except RelaxFailed as exc:
+        log.info("%s: timing again on the refined layout", exc)
+        timings[key] = 1.0
+        sm.unrelax()
+        return run(False)
 
 
 def grid_constraints(
@@ -211,8 +218,7 @@ def _fastest(
     own path (a re-solve at shorter durations straightens corners, so its path's optimum is shorter: up to
     RETIME_ROUNDS re-solves while it shortens, on QPs up to fastest.MAX_VARS; beyond, from toppra's seed); and,
     when the best so far flies more than fastest.FINE_RATIO × its own optimum, the finer-grid candidate
-    (compiler.fastest; on QPs up to FINE_VARS, or up to MAX_VARS unless the swarm is one coupled QP that retiming
-    already sped up). The result reports toppra's optimum along its own flown paths."""
+    (compiler.fastest; on QPs up to MAX_VARS). The result reports toppra's optimum along its own flown paths."""
     from compiler import fastest, timewarp  # fastest builds on this module; toppra only where retiming is asked for
 
     found = [default]
@@ -237,8 +243,7 @@ def _fastest(
     best = min(found, key=lambda c: c[1][-1])
     optimum = fastest.flown_optimum(best[0], limits)
     far = optimum is None or best[1][-1] > fastest.FINE_RATIO * optimum
-    coupled = len(base.sol.frames) == 1 and best is not default  # one coupled swarm that retiming sped up
-    if far and (largest <= fastest.FINE_VARS or (largest <= fastest.MAX_VARS and not coupled)):
+    if far and largest <= fastest.MAX_VARS:
         try:
             fine = fastest.fine_timed(grid, sm, base.sol, limits, scene, tube, radii, r_obs, margin, names, pool,
                                       timings, report)
@@ -339,21 +344,21 @@ class Smoother:
         first = int(np.argmax(self.grid.active[i]))
         return int(self.layout.n_pieces[i]) + (first > 0) > MAX_POLY4D_PIECES
 
-    def relax(self) -> None:
-        """Withhold the relative refinement from the drones it made compressed. Their units' rows lose
+    def relax(self) -> int:
+        """Withhold the relative refinement from the drones it made compressed; how many. Their units' rows lose
         the seed as a feasible point, but the QP has kept them anyway in every case measured (hall_3d: both its
         compressed drones, 181 rows the seed breaks; 200 drones: 33). With one piece per action a drone often fits
         poly4d again (exact joints), and otherwise has fewer of the short pieces whose MIN_STEP_COMPRESSED floor
         slows the whole shared warp. A failed solve raises RelaxFailed (the caller times again after `unrelax`)."""
         drones = [i for i in range(self.grid.active.shape[0]) if self.grid.active[i].any() and self.compressed(i)]
         if not drones:
-            return
+            return 0
         self._refined = self.layout
         cuts = self.layout.cuts.copy()
         cuts[drones] = coarsest(self.grid).cuts[drones]
         self.layout = Layout(cuts, self.layout.active)
         self.unrefined[drones] = True
-        self.timings["relaxed_drones"] = float(len(drones))
+        return len(drones)
 
     def unrelax(self) -> None:
         """Back to the refined layout, where every QP has its seed."""
@@ -547,7 +552,7 @@ def _base(grid: StepGrid, sm: Smoother, limits: Limits, timings: dict[str, float
     sched_d = _steps(grid.durations, up=True)
     sm.frames(sched_d)  # refine the layout first: whether a drone is compressed depends on it
     if relax:
-        sm.relax()
+        timings["relaxed_drones"] = float(sm.relax())
     sched_d = _floored(sched_d, _short_piece_floor(sm, sched_d))
     sol = sm.solve(sched_d, "schedule")
     extra = {"uniform_duration": float(_uniform_alpha(sm, sol, limits) * sched_d.sum())}
@@ -648,7 +653,8 @@ def _final(
         alphas = [alpha, alpha * (1 - FINAL_SPREAD)] if spread else [alpha]
         tries = []
         for a in alphas:
-            durations = _steps(base * a, up=True)
+            durations = _steps(base * a)  # boundaries to the nearest ms: each step rounded up added 40 ms to
+            # aviary_3d_8_margin's 4.83 s `--fastest` flight of 473 steps
             tries.append(_floored(durations, _short_piece_floor(sm, durations)))
         sols = sm.solve_many(tries, "final" if r == 0 else f"final{r + 1}")
         for a, durations, sol in zip(alphas, tries, sols, strict=True):

@@ -134,6 +134,17 @@ def test_hall_keeps_every_drone_poly4d_where_its_qp_needs_no_refinement() -> Non
     assert r.duration <= 1.10 * sch.makespan and v.min_separation >= 1.0
 
 
+def test_hall_fastest_flies_within_a_tenth_of_its_time_optimum() -> None:
+    """hall_3d's `--fastest`: the finer grid's drones relaxed like the coarse ones, so none is floored at 0.3 s
+    pieces; the flight is within 1.10 × toppra's optimum along its own flown paths (1.16 from retiming alone)."""
+    sch = _hall()
+    r = compile_schedule(sch, fastest=True)
+    assert r.verification.ok and r.optimal_duration is not None
+    assert r.timings["fine_relaxed_drones"] > 0 and "fine_relax_failed" not in r.timings
+    assert r.duration <= 1.10 * r.optimal_duration
+    assert r.verification.min_separation >= 1.0 and r.verification.min_clearance >= 0.03 - 1e-3
+
+
 def test_a_failed_relaxed_solve_times_again_on_the_refined_layout(monkeypatch: pytest.MonkeyPatch) -> None:
     """Without its seed a relaxed QP has no fallback: when one fails, the compile starts its timing again on the
     refined layout, where the seed is feasible (here the first batch of solves is made to fail)."""
