@@ -563,10 +563,10 @@ def reading(rows: list[dict[str, object]], hover: dict[str, dict[str, float]]) -
     need = 0.30 * min(linear), 0.30 * max(linear)
     return [f"Reading: smooth ≤ 0.30 × linear asks for a smooth mean error of {need[0] * 100:.2f}–{need[1] * 100:.2f} "
             f"cm here, while a drone merely hovering with motion capture errs by {hover['mocap']['error'] * 100:.2f} "
-            "cm in this simulator (Crazyswarm measured 0.58 cm on real Crazyflies). The ratio is reachable only",
-            "with the estimator's error taken away (the exact-estimate column), i.e. by simulating a drone that",
-            "hovers better than a real one; with the firmware's filter a smoothed flight cannot err much less than",
-            "the same drone does hovering.", ""]
+            "cm in this simulator (Crazyswarm measured 0.58 cm on real Crazyflies). Only with the estimator's",
+            "error taken away (the exact-estimate column, its range in the targets above) does the ratio come",
+            "near 0.30, i.e. by simulating a drone that hovers better than a real one; with the firmware's filter",
+            "a smoothed flight cannot err much less than the same drone does hovering.", ""]
 
 
 def targets(rows: list[dict[str, object]], variants: list[dict[str, object]] | None = None) -> list[str]:
