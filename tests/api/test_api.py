@@ -14,7 +14,9 @@ import mapfly
 from analysis.runs import load_run
 from compiler.pipeline import CompileOptions, CompileResult, compile_schedule
 from core.errors import InputError
+from formats.boox import write_schedule
 from formats.bundle import Bundle
+from mapfly.cli import main
 from uploader.fastflight import fly_bundle
 from uploader.flight import FlightOptions, RunResult
 
@@ -119,3 +121,16 @@ def test_fly_passes_the_uploaders_subset_through(compiled: CompileResult, tmp_pa
 def test_evaluate_refuses_a_run_without_a_folder() -> None:
     with pytest.raises(InputError, match="no run folder"):
         mapfly.evaluate(RunResult(ok=False, stage="preflight", reason="refused", drones=()))
+
+
+def test_the_api_and_the_cli_fly_the_same_dense_plan(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """aviary_3d_8's SMT-CBS^R plan compiled in memory (exact times) and from its 1 ms-rounded schedule file through
+    `mapfly compile` flies the same within 1 % (once 54.6 s against 29.8 s on a lab plan)."""
+    planned = mapfly.plan(mapfly.load(scene=MAPS / "aviary_3d_8.yaml"))
+    api = mapfly.compile(planned.schedule)
+    write_schedule(planned.schedule, tmp_path / "plan.schedule")
+    capsys.readouterr()
+    assert main(["compile", "--scene", str(MAPS / "aviary_3d_8.yaml"), str(tmp_path / "plan.schedule"),
+                 "-o", str(tmp_path / "b"), "--json"]) == 0
+    cli = json.loads(capsys.readouterr().out)["duration"]
+    assert cli == pytest.approx(api.duration, rel=0.01)
