@@ -11,9 +11,9 @@ cannot follow a profile made for another path, so toppra then runs on the fine s
 tracks that (RETRACK rounds). The result is one more `--fastest` candidate, stretched like the others until it
 meets the limits; the shortest flight wins. Drones the relative refinement would make compressed keep their fine
 layout unrefined while the QP keeps every row (smooth.Smoother.relax; if a solve fails, the stages run again on
-the refined layout). SUBSTEPS, TRACK_WEIGHT and RETRACK were chosen by a sweep over the
-small shipped scenes and the 2–20-drone lattice missions (2–4 substeps, weights 0.25–3000 in that sweep's
-cost unit, where 0.25 equals today's TRACK_WEIGHT, 0–3 rounds).
+the refined layout). SUBSTEPS, TRACK_WEIGHT and RETRACK were chosen by a sweep over the small shipped scenes and
+the 2–20-drone lattice missions (2–4 substeps, weights 0.25–3000 in that sweep's cost unit, where 0.25 equals
+today's TRACK_WEIGHT, 0–3 rounds).
 """
 
 from __future__ import annotations

@@ -653,8 +653,9 @@ def _final(
         alphas = [alpha, alpha * (1 - FINAL_SPREAD)] if spread else [alpha]
         tries = []
         for a in alphas:
-            durations = _steps(base * a)  # boundaries to the nearest ms: each step rounded up added 40 ms to
-            # aviary_3d_8_margin's 4.83 s `--fastest` flight of 473 steps
+            # boundaries to the nearest ms: each step rounded up added 40 ms to aviary_3d_8_margin's 4.83 s
+            # `--fastest` flight of 473 steps
+            durations = _steps(base * a)
             tries.append(_floored(durations, _short_piece_floor(sm, durations)))
         sols = sm.solve_many(tries, "final" if r == 0 else f"final{r + 1}")
         for a, durations, sol in zip(alphas, tries, sols, strict=True):
