@@ -127,6 +127,7 @@ class Approach:
     distance: float
     contact: float  # m: the distance at which they touch (a pair's summed radii along that line; 0 for a box)
     stage: str = ""  # the stage of the flight it happened in (take-off, trajectory, landing, …)
+    box: int | None = None  # for an obstacle approach to a box: its index in the scene's order (None for a wall)
 
     def to_json(self) -> dict[str, object]:
         return {"what": self.what, "time": _num(self.time), "distance": _num(self.distance),
@@ -272,8 +273,9 @@ def evaluate_flights(
             k = int(np.argmin(gaps))
             clearance = float(gaps[k])
             if obstacle is None or clearance < obstacle.distance:
-                what = f"{m.name} and {_nearest_surface(scene, f.position[k], floor=not on_pad[k])}"
-                obstacle = Approach(what, float(f.t[k]), clearance, 0.0, stage_at(float(f.t[k]), timeline, duration))
+                surface, box = _nearest_surface(scene, f.position[k], floor=not on_pad[k])
+                obstacle = Approach(f"{m.name} and {surface}", float(f.t[k]), clearance, 0.0,
+                                    stage_at(float(f.t[k]), timeline, duration), box)
         drones.append(
             DroneMetrics(
                 name=m.name,
@@ -316,9 +318,9 @@ def evaluate_flights(
     )
 
 
-def _nearest_surface(scene: Scene, point: np.ndarray, floor: bool = True) -> str:
+def _nearest_surface(scene: Scene, point: np.ndarray, floor: bool = True) -> tuple[str, int | None]:
     """Which box (numbered from 1 in the scene's order, with its corners) or arena wall (the floor, the z min
-    wall, left out without `floor`) is nearest a point."""
+    wall, left out without `floor`) is nearest a point, in words, and the box's index (None for a wall)."""
     walls = np.concatenate([point - scene.arena.lo, scene.arena.hi - point])
     if not floor:
         walls[2] = np.inf
@@ -330,8 +332,8 @@ def _nearest_surface(scene: Scene, point: np.ndarray, floor: bool = True) -> str
         b = int(np.argmin(gaps))
         if gaps[b] <= to_wall:
             box = scene.obstacles[b]
-            return f"box {b + 1} ({_corner(box.lo)}–{_corner(box.hi)})"
-    return f"the arena's {'xyz'[wall % 3]} {'min' if wall < 3 else 'max'} wall"
+            return f"box {b + 1} ({_corner(box.lo)}–{_corner(box.hi)})", b
+    return f"the arena's {'xyz'[wall % 3]} {'min' if wall < 3 else 'max'} wall", None
 
 
 def _corner(p: np.ndarray) -> str:
