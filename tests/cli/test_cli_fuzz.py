@@ -30,6 +30,7 @@ BASE = {
     "sim": ["--drones", "2"],
     "eval": ["{run}"],
     "plot": ["{bundle}", "-o", "{tmp}/x.png"],
+    "view": ["{run}", "-o", "{tmp}/x.html"],
     "demo": ["--out", "{tmp}/out"],
     "status": ["--uris", "udp://127.0.0.1:9"],
     "land": ["--uris", "udp://127.0.0.1:9", "--duration", "3"],
@@ -118,7 +119,7 @@ def test_every_option_takes_every_absurd_value_in_stride(capsys: pytest.CaptureF
 @pytest.mark.usefixtures("guarded")
 @pytest.mark.parametrize("value", ["", "/", "/dev/null", "missing", "{binary}", "{folder}", "x" * 300])
 @pytest.mark.parametrize(("command", "index"), [("validate", 2), ("compile", 2), ("go", 0), ("eval", 0),
-                                                ("plot", 0)])
+                                                ("plot", 0), ("view", 0)])
 def test_every_positional_takes_absurd_paths_in_stride(capsys: pytest.CaptureFixture[str], tmp_path: Path,
                                                        bundle: Path, run_dir: Path, command: str, index: int,
                                                        value: str) -> None:
