@@ -73,6 +73,20 @@ def test_a_runs_marks_are_its_verdicts(run_dir: Path) -> None:
     assert data["verdict"][0].startswith(("SAFE", "UNSAFE"))
 
 
+def test_a_drone_that_did_not_fly_has_only_its_plan(run_dir: Path, tmp_path: Path) -> None:
+    """A run of a subset (the other drones grounded, no log): the grounded drone keeps its plan, nothing flown."""
+    root = tmp_path / "subset"
+    shutil.copytree(run_dir, root)
+    meta = json.loads((root / "run.json").read_text())
+    grounded = meta["drones"][1]
+    (root / grounded["log"]).unlink()
+    grounded["log"] = None
+    (root / "run.json").write_text(json.dumps(meta))
+    drones = load_view(root)["drones"]
+    assert drones[1]["estimate"] is None and drones[1]["truth"] is None and drones[1]["plan"] is not None
+    assert drones[0]["truth"] is not None
+
+
 def test_an_obstacle_mark_names_its_box() -> None:
     """The worst clearance carries the index of the box it names, so the page can highlight that box."""
     warp = TimeWarp.identity(4.0)
@@ -208,6 +222,9 @@ def test_a_mark_is_one_click_away_in_chromium(browser: Any, run_dir: Path, tmp_p
     browser.find_element("css selector", '.mark[data-mark="closest_pair"]').click()
     assert browser.execute_script("return window.mapflyView.time()") == pytest.approx(mark["time"], abs=1e-9)
     assert _changed(before, _canvas(browser)) > 0.05  # the camera went to the pair
+    shown = _canvas(browser)
+    browser.find_element("css selector", "#drones li").click()  # only drone 1: the others fade
+    assert _changed(shown, _canvas(browser)) > 1e-3
     browser.find_element("id", "play").click()
     browser.execute_async_script("setTimeout(arguments[0], 300)")
     assert browser.execute_script("return window.mapflyView.time()") > mark["time"] + 0.1  # playing
