@@ -10,6 +10,7 @@ compiled trajectories sampled at the evaluation grid.
 
 from __future__ import annotations
 
+import base64
 import json
 from importlib import resources
 from pathlib import Path
@@ -29,7 +30,9 @@ from uploader.pads import bundle_pads
 SAMPLE_RATE = 25.0
 #: The template's placeholder for the scene data (a JSON object inside a <script type="application/json">).
 PLACEHOLDER = "/*MAPFLY_SCENE*/{}"
-#: Decimals kept of positions (mm) and times (ms) in the page.
+#: Resolution (m) of the drawn tracks' positions (`sampled`).
+QUANTUM = 1e-3
+#: Decimals kept of the other positions (mm) and times (ms) in the page.
 _DECIMALS = 3
 
 
@@ -38,13 +41,25 @@ def _round(a: np.ndarray) -> list[Any]:
 
 
 def sampled(t: np.ndarray, position: np.ndarray, rate: float = SAMPLE_RATE) -> dict[str, Any]:
-    """A track resampled on a uniform grid from its first to its last time: {"t0", "dt", "xyz": flat [x, y, z, …]}."""
+    """A track resampled on a uniform grid from its first to its last time, {"t0", "dt", "n", "origin", "step",
+    "xyz16"}: position = origin + step × the little-endian uint16 triples base64-encoded in xyz16 (1 mm steps up
+    to a 65 m span, coarser beyond: the page is half the size of decimal text and decodes faster)."""
     ts = np.asarray(t, dtype=float)
     p = np.asarray(position, dtype=float).reshape(-1, 3)
     n = max(2, int(np.ceil((ts[-1] - ts[0]) * rate)) + 1)
     grid = np.linspace(ts[0], ts[-1], n)
     xyz = np.stack([np.interp(grid, ts, p[:, a]) for a in range(3)], axis=1)
-    return {"t0": round(float(ts[0]), _DECIMALS), "dt": float(grid[1] - grid[0]), "xyz": _round(xyz.reshape(-1))}
+    origin = xyz.min(axis=0)
+    step = max(QUANTUM, float(np.ptp(xyz, axis=0).max()) / np.iinfo(np.uint16).max)
+    q = np.rint((xyz - origin) / step).astype("<u2")
+    return {"t0": round(float(ts[0]), _DECIMALS), "dt": float(grid[1] - grid[0]), "n": n,
+            "origin": origin.tolist(), "step": step, "xyz16": base64.b64encode(q.tobytes()).decode("ascii")}
+
+
+def unpacked(track: dict[str, Any]) -> np.ndarray:
+    """The positions (n, 3) of a `sampled` track, as the page decodes them."""
+    q = np.frombuffer(base64.b64decode(track["xyz16"]), dtype="<u2").reshape(-1, 3)
+    return np.asarray(track["origin"]) + track["step"] * q
 
 
 def _scene(scene: Scene | None) -> dict[str, Any]:
@@ -105,7 +120,7 @@ def bundle_view(bundle: Bundle) -> dict[str, Any]:
     drones = _planned(bundle)
     for d, pad, landing in zip(drones, pads.pads, pads.landings, strict=True):
         d.update(pad=_round(pad), landing=_round(landing))
-    return {"kind": "bundle", "title": f"bundle {bundle.path.resolve().name} ({bundle.mode}): {len(names)} drones, "
+    return {"kind": "bundle", "title": f"{bundle.path.resolve().name}: bundle of {len(names)} drones ({bundle.mode}), "
             f"{bundle.duration:.2f} s flight", "duration": bundle.duration, "time": [0.0, bundle.duration],
             "timeline": {}, "primary": "plan", **_scene(bundle.scene), "drones": drones,
             "marks": _marks(metrics, flights, names, bundle.scene, "plan"), "verdict": None}
@@ -135,7 +150,7 @@ def run_view(run: Run, uncertainty: float = DEFAULT_UNCERTAINTY) -> dict[str, An
     start = min([0.0, *(float(f.t[0]) for f in shown)])
     end = max([run.bundle.duration, *(float(f.t[-1]) for f in shown)])
     flights = {f.name: f for f in (run.truth if truth is not None else run.flights)}
-    return {"kind": "run", "title": f"run {run.path.resolve().name} ({run.bundle.mode}): {len(names)} drones, "
+    return {"kind": "run", "title": f"{run.path.resolve().name}: run of {len(names)} drones ({run.bundle.mode}), "
             f"outcome {run.meta.get('outcome', '?')}", "duration": run.bundle.duration,
             "time": [round(start, _DECIMALS), round(end, _DECIMALS)], "timeline": run.timeline, "primary": source,
             **_scene(run.bundle.scene), "drones": drones,

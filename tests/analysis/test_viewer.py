@@ -19,7 +19,7 @@ from analysis.evaluate import FlownTrack, Mission, evaluate_flights
 from analysis.reference import ScheduleIntent, TimeWarp
 from analysis.runs import load_run
 from analysis.verdict import judge_run
-from analysis.viewer import bundle_view, load_view, sampled, view_html
+from analysis.viewer import bundle_view, load_view, sampled, unpacked, view_html
 from core.model import Box, Scene
 from formats.bundle import read_bundle
 from mapfly import exitcodes
@@ -100,13 +100,16 @@ def test_an_obstacle_mark_names_its_box() -> None:
     assert m.closest_obstacle is not None and m.closest_obstacle.box == 1 and "box 2" in m.closest_obstacle.what
 
 
-def test_tracks_are_resampled_on_a_uniform_grid() -> None:
-    t = np.array([0.0, 0.5, 2.0])
-    p = np.array([[0.0, 0, 0], [1.0, 0, 0], [1.0, 3.0, 0]])
+def test_tracks_are_resampled_on_a_uniform_grid_to_the_millimetre() -> None:
+    t = np.array([-1.0, -0.5, 1.0])
+    p = np.array([[0.0, -2, 0.3], [1.0, -2, 0.3], [1.0, 1.0, 0.3]]) + 0.0004
     s = sampled(t, p, rate=2.0)
-    xyz = np.array(s["xyz"]).reshape(-1, 3)
-    assert s["t0"] == 0.0 and s["dt"] == pytest.approx(0.5) and len(xyz) == 5
-    assert xyz[:, 0].tolist() == [0.0, 1.0, 1.0, 1.0, 1.0] and xyz[-1].tolist() == [1.0, 3.0, 0.0]
+    xyz = unpacked(s)
+    assert s["t0"] == -1.0 and s["dt"] == pytest.approx(0.5) and s["n"] == len(xyz) == 5
+    want = np.array([[0, -2, .3], [1, -2, .3], [1, -1, .3], [1, 0, .3], [1, 1, .3]]) + 0.0004
+    assert np.abs(xyz - want).max() <= 0.5e-3
+    wide = unpacked(sampled(t, p * 100, rate=2.0))  # a 300 m span: steps of 300 m / 65535, still within half a step
+    assert np.abs(wide[[0, 1, 4]] - p * 100).max() <= 0.5 * 300 / 65535 + 1e-9
 
 
 def test_the_page_needs_no_network_and_keeps_its_data_inside_the_script(bundle_dir: Path) -> None:
