@@ -229,8 +229,11 @@ def test_a_mark_is_one_click_away_in_chromium(browser: Any, run_dir: Path, tmp_p
     browser.find_element("css selector", "#drones li").click()  # only drone 1: the others fade
     assert _changed(shown, _canvas(browser)) > 1e-3
     browser.find_element("id", "play").click()
-    browser.execute_async_script("setTimeout(arguments[0], 300)")
-    assert browser.execute_script("return window.mapflyView.time()") > mark["time"] + 0.1  # playing
+    moved = browser.execute_async_script(  # playing: the clock runs (polled, however loaded the machine is)
+        f"const done = arguments[0], t0 = performance.now(); (function poll() {{"
+        f" if (window.mapflyView.time() > {mark['time']} + 0.05 || performance.now() - t0 > 20000) done("
+        f"window.mapflyView.time()); else setTimeout(poll, 20); }})()")
+    assert moved > mark["time"] + 0.05
     assert _errors(browser) == []
 
 
