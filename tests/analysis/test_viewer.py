@@ -27,7 +27,7 @@ from mapfly.cli import main
 
 CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 #: Size of the browser window (CSS px); the scene's canvas is right of the 300 px side panel, above the 40 px bar.
-WINDOW = (1100, 700)
+WINDOW = (900, 560)
 
 
 @pytest.fixture(scope="module")
@@ -190,18 +190,25 @@ def _changed(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean(np.any(np.abs(a - b) > 8, axis=2)))
 
 
-def test_the_page_renders_moves_turns_and_zooms_in_chromium(browser: Any, run_dir: Path, tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def run_page(run_dir: Path) -> tuple[Path, dict[str, Any]]:
+    """The run's page as `mapfly view` writes it, and its data."""
+    page = run_dir.parent / "run.html"
+    assert main(["view", str(run_dir), "-o", str(page)]) == exitcodes.OK
+    return page, load_view(run_dir)
+
+
+def test_the_page_renders_moves_turns_and_zooms_in_chromium(browser: Any, run_page: tuple[Path, dict[str, Any]]
+                                                            ) -> None:
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.actions.wheel_input import ScrollOrigin
 
-    page = tmp_path / "run.html"
-    assert main(["view", str(run_dir), "-o", str(page)]) == exitcodes.OK
-    data = load_view(run_dir)
+    page, data = run_page
     mid = data["duration"] / 2
     _open(browser, page, "t=0")
     start = _canvas(browser)
     inked = np.mean(np.any(start < 235, axis=2))
-    colours = len(np.unique(start.reshape(-1, 3) // 16, axis=0))
+    colours = len(np.unique((start // 16) @ np.array([256, 16, 1])))  # distinct colours, 16 levels a channel
     assert inked > 0.02 and colours > 20, (inked, colours)  # not blank: arena, box, tracks, bodies
     browser.execute_script(f"window.mapflyView.setTime({mid})")
     assert _changed(start, _canvas(browser)) > 1e-3  # the drones moved
@@ -216,10 +223,9 @@ def test_the_page_renders_moves_turns_and_zooms_in_chromium(browser: Any, run_di
     assert _errors(browser) == []
 
 
-def test_a_mark_is_one_click_away_in_chromium(browser: Any, run_dir: Path, tmp_path: Path) -> None:
-    page = tmp_path / "run.html"
-    assert main(["view", str(run_dir), "-o", str(page)]) == exitcodes.OK
-    mark = load_view(run_dir)["marks"]["closest_pair"]
+def test_a_mark_is_one_click_away_in_chromium(browser: Any, run_page: tuple[Path, dict[str, Any]]) -> None:
+    page, data = run_page
+    mark = data["marks"]["closest_pair"]
     _open(browser, page, "t=0")
     before = _canvas(browser)
     browser.find_element("css selector", '.mark[data-mark="closest_pair"]').click()
