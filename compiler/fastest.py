@@ -10,7 +10,7 @@ towards that profile (positions along the coarse path at toppra's times). Corner
 cannot follow a profile made for another path, so toppra then runs on the fine solution's own path and the QP
 tracks that (RETRACK rounds). The result is one more `--fastest` candidate, stretched like the others until it
 meets the limits; the shortest flight wins. Drones the relative refinement would make compressed keep their fine
-layout unrefined while the QP keeps every row (smooth.Smoother.relax; if a solve fails, the stages run again on
+layout unrefined while the QP keeps every row (smoother.Smoother.relax; if a solve fails, the stages run again on
 the refined layout). SUBSTEPS, TRACK_WEIGHT and RETRACK were chosen by a sweep over the small shipped scenes and
 the 2–20-drone lattice missions (2–4 substeps, weights 0.25–3000 in that sweep's cost unit, where 0.25 equals
 today's TRACK_WEIGHT, 0–3 rounds).
@@ -21,16 +21,36 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
 
-from compiler import qp, smooth, timewarp
+from compiler import qp, timewarp, timing
+from compiler.errors import InfeasibleError
+from compiler.flight import Swarm, Timed
 from compiler.grid import StepGrid
 from compiler.layout import Frame, Layout, coarsest
+from compiler.smoother import COST_SCALE, Assembled, Smoother, Solved, full_ctrl, grid_constraints, relaxed
+from compiler.timing import (
+    REFINE_STRETCH,
+    SQUEEZE,
+    Base,
+    Candidate,
+    Stage,
+    final,
+    floored,
+    largest,
+    peaks,
+    predicted,
+    short_piece_floor,
+    steps,
+    stretch,
+    trajectories,
+    uniform_alpha,
+)
 from core import bezier
-from core.model import Limits, Scene
+from core.model import Limits
 from core.trajectory import MAX_POLY4D_PIECES, Trajectory
 
 log = logging.getLogger(__name__)
@@ -42,7 +62,7 @@ RESERVE = 4
 #: Layouts tried, each keeping more pieces free on the drones the last one made compressed.
 LAYOUT_TRIES = 3
 #: Weight of the pull towards toppra's profile per sample point: a position error e costs TRACK_WEIGHT·(e / T²)²
-#: over a piece of the frame's median duration T, against ≈ ‖a‖² for the smoothing cost (smooth.assemble).
+#: over a piece of the frame's median duration T, against ≈ ‖a‖² for the smoothing cost (smoother.assemble).
 TRACK_WEIGHT = 4.2e4
 #: Rounds of toppra on the fine solution's own path, each followed by a solve tracking it.
 RETRACK = 2
@@ -52,7 +72,7 @@ SAMPLES = 12
 #: that shortens, and tries the finer grid when the best flight so far is more than FINE_RATIO × toppra's optimum
 #: along its own paths (some 10 solves of a QP with up to twice the pieces, for one more candidate: the shortest
 #: flies). Beyond it each costs solves of a large QP, and `fastest` keeps retiming from toppra's seed alone.
-#: Measured, with compressed drones relaxed (smooth.Smoother.relax): the finer grid wins on the 2–3-drone scenes,
+#: Measured, with compressed drones relaxed (smoother.Smoother.relax): the finer grid wins on the 2–3-drone scenes,
 #: the 2–50-drone lattice missions, hall_3d (15.80 s against retiming's 17.06 s; with its two drones compressed it
 #: did no better) and 200 drones' 100k-variable QP (36.69 s against 39.88 s from toppra's seed alone).
 MAX_VARS = 150_000
@@ -60,6 +80,8 @@ FINE_RATIO = 1.10
 #: The candidate is fitted this far below the limits: its pieces are short and their peaks sharp, so the fit's 33
 #: samples per piece can miss a little of a peak that the verifier finds (measured: 0.1 % of amax).
 HEADROOM = 0.99
+#: Rounds of toppra on the retimed solution's own path.
+RETIME_ROUNDS = 3
 _P = bezier.SIZE
 _U = (np.arange(SAMPLES) + 0.5) / SAMPLES
 _W0 = bezier.derivative_weights(_U, 0)
@@ -102,7 +124,7 @@ def fine_layout(grid: StepGrid, keep: np.ndarray) -> Layout:
     return Layout(cuts, lay.active)
 
 
-def _fitting_layout(sm: Tracked, grid: StepGrid, coarse: smooth.Smoother, durations: np.ndarray) -> None:
+def _fitting_layout(sm: Tracked, grid: StepGrid, coarse: Smoother, durations: np.ndarray) -> None:
     """Give `sm` the finest layout whose relative refinement keeps poly4d every drone that is poly4d on the coarse
     grid (a compressed drone's pieces last ≥ 0.3 s: extra pieces would slow the flight)."""
     keep = np.full(grid.active.shape[0], RESERVE)
@@ -118,17 +140,17 @@ def _fitting_layout(sm: Tracked, grid: StepGrid, coarse: smooth.Smoother, durati
     sm.frames(durations)
 
 
-class Tracked(smooth.Smoother):
+class Tracked(Smoother):
     """A Smoother whose cost also pulls every piece towards `target` (drone, flight time) → position."""
 
     target: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
-    def assemble(self, fr: Frame) -> tuple[smooth.Assembled, np.ndarray]:
+    def assemble(self, fr: Frame) -> tuple[Assembled, np.ndarray]:
         prob, seed = super().assemble(fr)
         k = fr.n_pieces
         t = fr.t0[:, None] + fr.T[:, None] * _U[None, :]  # (K, S)
         y = self.target(np.repeat(fr.piece_drone, SAMPLES), t.reshape(-1), fr.times).reshape(k, SAMPLES, 3)
-        w = smooth.COST_SCALE * TRACK_WEIGHT / SAMPLES / float(np.median(fr.T)) ** 4  # e costs as an accel e / T²
+        w = COST_SCALE * TRACK_WEIGHT / SAMPLES / float(np.median(fr.T)) ** 4  # e costs as an accel e / T²
         h = w * (_W0.T @ _W0)  # (8, 8) per axis
         g = -w * np.einsum("sl,ksa->kla", _W0, y)  # (K, 8, 3)
         var = np.arange(fr.n_vars).reshape(k, _P, 3)
@@ -137,7 +159,7 @@ class Tracked(smooth.Smoother):
         vals = np.broadcast_to(h[None, :, :, None], (k, _P, _P, 3)).reshape(-1)
         q = prob.qp
         P = q.P + sp.csc_matrix((vals, (rows, cols)), shape=q.P.shape)
-        return smooth.Assembled(qp.QP(P, q.q + g.reshape(-1), q.A, q.l, q.u), prob.rows), seed
+        return Assembled(qp.QP(P, q.q + g.reshape(-1), q.A, q.l, q.u), prob.rows), seed
 
 
 @dataclass(frozen=True, eq=False)
@@ -173,64 +195,105 @@ class Warped:
         return np.einsum("saj,sj->sa", self.ctrl[drone, b], bezier.derivative_weights(u, 0))
 
 
-def fine_timed(
-    grid: StepGrid, coarse: smooth.Smoother, start: smooth.Solved, limits: Limits, scene: Scene | None,
-    tube: float | None, radii: np.ndarray, r_obs: np.ndarray, margin: float, names: list[str], pool: qp.Pool,
-    timings: dict[str, float], report: Callable[[str, float], None],
-) -> tuple[list[Trajectory], np.ndarray] | None:
-    """The fine-grid candidate from the path of `start` (a solve on `grid`): trajectories and the flight times of
-    `grid`'s boundaries (None if toppra fails)."""
+def fastest(sm: Smoother, start: Base, default: Timed, iterations: int, swarm: Swarm) -> Timed:
+    """The shortest of: the default's flight; the time pipeline from toppra's optimum along the retimed solution's
+    own path (a re-solve at shorter durations straightens corners, so its path's optimum is shorter: up to
+    RETIME_ROUNDS re-solves while it shortens, on QPs up to MAX_VARS; beyond, from toppra's seed); and, when the
+    best so far flies more than FINE_RATIO × its own optimum, the finer-grid candidate (on QPs up to MAX_VARS).
+    The result reports toppra's optimum along its own flown paths."""
+    found = [default]
+    big = largest(start.sol)
+    fast = start.fast()
+    seed = _retimed_seed(sm, start, fast) if big <= MAX_VARS and fast is not None else None
+    try:  # the time pipeline from the last retiming (else from toppra's seed of the schedule-timed solve)
+        found.append(timing.timed(sm, start if seed is None else start.retimed_from(seed), True, iterations, swarm))
+    except InfeasibleError as exc:
+        log.info("fastest: %s; flying the default timing", exc)
+    best = min(found, key=lambda c: c.duration)
+    optimum = flown_optimum(best.trajectories, start.limits)
+    far = optimum is None or best.duration > FINE_RATIO * optimum
+    if far and big <= MAX_VARS:
+        try:
+            fine = fine_timed(sm, start.sol, start.limits, swarm)
+        except InfeasibleError as exc:
+            log.info("fastest, finer grid: %s", exc)
+        else:
+            if fine is not None and fine.duration < best.duration:
+                found.append(fine)
+                best = fine
+                optimum = flown_optimum(best.trajectories, start.limits)
+    log.debug("fastest candidates: %s s", ", ".join(f"{c.duration:.3f}" for c in found))
+    return replace(best, optimal_duration=optimum)
+
+
+def _retimed_seed(sm: Smoother, start: Base, fast: np.ndarray) -> np.ndarray | None:
+    """toppra's optimum along the path re-solved at toppra's optimum `fast`, while that shortens (None: never)."""
+    seed = None
+    d = floored(fast, start.floor)
+    for r in range(RETIME_ROUNDS):
+        sol = sm.solve(d, Stage.RETIME.label(r + 1))  # the first: the default's, if it retimed
+        again = timewarp.optimal_durations(full_ctrl(sm.grid, sol), d, start.limits)
+        if again is None or (seed is not None and again.sum() >= (1 - SQUEEZE) * seed.sum()):
+            break
+        seed = again
+        d = floored(again, start.floor)
+    return seed
+
+
+def fine_timed(coarse: Smoother, start: Solved, limits: Limits, swarm: Swarm) -> Timed | None:
+    """The fine-grid candidate from the path of `start` (a solve on `coarse`'s grid): trajectories and the flight
+    times of that grid's boundaries (None if toppra fails)."""
     t0 = time.perf_counter()
+    grid, rec = coarse.grid, coarse.rec
     fit = Limits(limits.vmax * HEADROOM, limits.amax * HEADROOM)
-    warped = Warped.of(smooth.full_ctrl(grid, start), start.durations, limits, SUBSTEPS)
+    warped = Warped.of(full_ctrl(grid, start), start.durations, limits, SUBSTEPS)
     if warped is None:
         return None
     fine = subdivide(grid, SUBSTEPS)
-    cons, relative, _, _ = smooth.grid_constraints(fine, r_obs, radii, margin, scene, tube)
-    sm = Tracked(fine, cons, relative, coarsest(fine), names, timings, report)
-    sm.pool = pool
-    d0 = smooth._steps(np.diff(warped.tau))
+    cons, relative, _, _ = grid_constraints(fine, swarm)
+    sm = Tracked(fine, cons, relative, coarsest(fine), swarm.names, rec)
+    sm.pool = coarse.pool
+    d0 = steps(np.diff(warped.tau))
     _fitting_layout(sm, fine, coarse, d0)
-    timings["fine_setup"] = time.perf_counter() - t0
+    rec.timings["fine_setup"] = time.perf_counter() - t0
 
-    def timed(relax: bool) -> tuple[smooth.Solved, np.ndarray]:
+    def timed(relax: bool) -> Candidate:
         if relax:
-            timings["fine_relaxed_drones"] = float(sm.relax())
-        return _fine_flight(sm, fine, warped, fit, limits, d0)
+            rec.diagnostics.fine_relaxed_drones = sm.relax()
+        return _fine_flight(sm, warped, fit, limits, d0)
 
-    sol, durations = smooth.relaxed(sm, timed, timings, "fine_relax_failed")
-    flight = np.concatenate([[0.0], np.cumsum(durations)])
-    return smooth._trajectories(fine, sm, sol, flight), flight[::SUBSTEPS]
+    def failed() -> None:
+        rec.diagnostics.fine_relax_failed = True
+
+    best = relaxed(sm, timed, failed)
+    flight = np.concatenate([[0.0], np.cumsum(best.durations)])
+    return Timed(trajectories(sm, best.sol, flight), flight[::SUBSTEPS])
 
 
-def _fine_flight(sm: Tracked, fine: StepGrid, warped: Warped, fit: Limits, limits: Limits,
-                 d0: np.ndarray) -> tuple[smooth.Solved, np.ndarray]:
+def _fine_flight(sm: Tracked, warped: Warped, fit: Limits, limits: Limits, d0: np.ndarray) -> Candidate:
     """The fine grid's time stages from toppra's profile `warped` (step durations d0): track it, retrack toppra on
-    the solution's own path, refine, final; the solution and its step durations."""
+    the solution's own path, refine, final."""
     sm.target = warped
-    floor = np.maximum(smooth._short_piece_floor(sm, d0), 1e-3)
-    durations = smooth._floored(d0, floor)
-    sol = sm.solve(durations, "fine")
-    candidates = [(sol, durations)]
+    floor = np.maximum(short_piece_floor(sm, d0), 1e-3)
+    durations = floored(d0, floor)
+    sol = sm.solve(durations, Stage.FINE.label())
+    candidates = [Candidate(sol, durations)]
     for it in range(RETRACK):
         # toppra again, on the fine solution's own path: a profile its pieces can follow (corners within the tubes)
-        again = Warped.of(smooth.full_ctrl(fine, sol), durations, limits, 1)
+        again = Warped.of(full_ctrl(sm.grid, sol), durations, limits, 1)
         if again is None:
             break
         sm.target = again
-        durations = smooth._floored(np.diff(again.tau), floor)
-        sol = sm.solve(durations, f"fine_retrack{it + 1}")
-        candidates.append((sol, durations))
-    candidates += smooth._refine(fine, sm, fit, sol, durations, floor, "fine_refine", smooth.REFINE,
-                                 smooth.REFINE_POWERS)
+        durations = floored(np.diff(again.tau), floor)
+        sol = sm.solve(durations, Stage.FINE_RETRACK.label(it + 1))
+        candidates.append(Candidate(sol, durations))
+    candidates += stretch(sm, candidates[-1], fit, floor, Stage.FINE_REFINE, REFINE_STRETCH)
     for c in candidates:
-        log.debug("fine candidate: %.3f s at peaks %.3f of the fit (v %.3f, a %.3f)", c[1].sum(),
-                  smooth._uniform_alpha(sm, c[0], fit, 1.0), *smooth._peaks(sm, c[0]))
-    sol, durations = min(candidates, key=lambda c: smooth._predicted(sm, c, fit))
-    known = sol if smooth._uniform_alpha(sm, sol, fit, margin=1.0) <= 1.0 else None
-    lo_alpha = float(np.max(floor / durations))
-    return smooth._final(sm, fit, durations, max(smooth._uniform_alpha(sm, sol, fit), lo_alpha), lo_alpha, known,
-                         False)
+        log.debug("fine candidate: %.3f s at peaks %.3f of the fit (v %.3f, a %.3f)", c.durations.sum(),
+                  uniform_alpha(sm, c.sol, fit, 1.0), *peaks(sm, c.sol))
+    best = min(candidates, key=lambda c: predicted(sm, c, fit))
+    lo_alpha = float(np.max(floor / best.durations))
+    return final(sm, best, fit, max(uniform_alpha(sm, best.sol, fit), lo_alpha), lo_alpha, False)
 
 
 def flown_optimum(trajs: list[Trajectory], limits: Limits) -> float | None:

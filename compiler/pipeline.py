@@ -2,18 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NoReturn, TypedDict, Unpack
 
 import numpy as np
 
 from compiler import linear
 from compiler.budget import pack
+from compiler.diagnostics import CompileProgress, Diagnostics, Recorder
 from compiler.errors import InfeasibleError
+from compiler.flight import Swarm, Timed
 from compiler.grid import StepGrid, quantise_ms, step_grid
+from compiler.options import CompileOptions
 from compiler.verify import Tube, Verification, verify
 from core.errors import InputError
 from core.model import MAX_MARGIN, Limits, Scene, Schedule
@@ -25,20 +29,7 @@ from mapf.validate import validate
 #: Default tube radius (m) around the scheduled segments when the scene has no obstacle boxes.
 DEFAULT_TUBE = 0.1
 
-CompileProgress = Callable[[str, float], None]
-
-
-@dataclass(frozen=True)
-class CompileOptions:
-    """How to compile, as one typed value (the keyword arguments of `compile_schedule`, which documents each)."""
-
-    mode: Mode | str = Mode.SMOOTH
-    limits: Limits | None = None
-    fastest: bool = False
-    tube: float | None = None
-    iterations: int = 0
-    workers: int | None = None
-    margin: float | None = None
+__all__ = ["CompileOptions", "CompileProgress", "CompileResult", "OptionFields", "compile_schedule"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +56,7 @@ class CompileResult:
     optimal_duration: float | None = None
     iterations: int = 0
     timings: dict[str, float] = field(default_factory=dict)
+    diagnostics: Diagnostics = field(default_factory=Diagnostics)
 
     @property
     def margins(self) -> Margins:
@@ -123,6 +115,7 @@ class CompileResult:
             "format": [d.format for d in self.drones],
             "seconds": round(self.seconds, 4),
             "timings": {k: round(t, 4) for k, t in self.timings.items()},
+            "diagnostics": dataclasses.asdict(self.diagnostics),
         }
 
 
@@ -130,105 +123,125 @@ def _round(x: float | None) -> float | None:
     return None if x is None or not np.isfinite(x) else round(float(x), 6)
 
 
+class OptionFields(TypedDict, total=False):
+    """CompileOptions' fields, as keywords of compile_schedule."""
+
+    mode: Mode | str
+    limits: Limits | None
+    fastest: bool
+    tube: float | None
+    iterations: int
+    workers: int | None
+    margin: float | None
+
+
 def compile_schedule(
-    schedule: Schedule,
-    mode: Mode | str = Mode.SMOOTH,
-    limits: Limits | None = None,
-    fastest: bool = False,
-    tube: float | None = None,
-    iterations: int = 0,
-    workers: int | None = None,
-    progress: CompileProgress | None = None,
-    margin: float | None = None,
+    schedule: Schedule, options: CompileOptions | None = None, *, progress: CompileProgress | None = None,
+    **fields: Unpack[OptionFields],
 ) -> CompileResult:
-    """Compile a schedule into verified per-drone trajectories that fit the drones' memory.
+    """Compile a schedule into verified per-drone trajectories that fit the drones' memory: how, as `options` (a
+    CompileOptions) or its fields as keywords (they replace those of `options`).
 
     The schedule is checked first (a colliding one raises InputError).
 
     mode "smooth": QP smoothing in Bézier control points + shared toppra time warp; "linear": the schedule itself.
     `limits` default to the problem's, else Limits(); without a scene (free space unknown) every piece stays in a
     tube of radius `tube` (default 0.1 m) around its scheduled segment, and with a scene only if `tube` is given;
+    `fastest` flies the shortest flight found (else the plan's pace where the limits allow);
     `iterations` re-fits the relative planes and re-solves; `workers` caps QP processes (None = automatic);
     `margin` (m, default the problem's) is kept beyond every envelope and obstacle radius — a schedule whose own
-    motion does not keep it is refused (InfeasibleError) before any QP.
+    motion does not keep it is refused (InfeasibleError) before any QP. `progress(stage, fraction)` follows the
+    stages.
     Raises InfeasibleError naming the drone and step when nothing verifiable exists."""
     t_start = time.perf_counter()
-    if mode not in set(Mode):
-        raise InputError(f"mode: expected 'smooth' or 'linear', got {mode!r}")
-    mode = Mode(mode)
+    opts = dataclasses.replace(options or CompileOptions(), **fields)
+    mode = _check(opts)
+    # the schedule as its boOX file says it (whole ms): the library and `mapfly compile FILE` fly the same plan
+    schedule = parse_schedule(format_schedule(schedule), schedule.problem, "<schedule>")
+    pb = schedule.problem
+    margin_m = pb.margin if opts.margin is None else float(opts.margin)
+    if not (np.isfinite(margin_m) and 0 <= margin_m <= MAX_MARGIN):
+        raise InputError(f"margin: expected metres in 0..{MAX_MARGIN:g}, got {opts.margin}")
+    lim = opts.limits or pb.limits or Limits()
+    tube_r = opts.tube if opts.tube is not None else (DEFAULT_TUBE if pb.scene is None else None)
+    rec = Recorder(report=progress or (lambda stage, frac: None))
+    _validated(schedule, rec)
+    t0 = time.perf_counter()
+    grid = step_grid(schedule)
+    rec.timings["grid"] = time.perf_counter() - t0
+    rec.report("grid", 1.0)
+    if mode is Mode.LINEAR:
+        alpha = max(1.0, linear.schedule_speed(grid) / lim.vmax)
+        flight = quantise_ms(grid.times * alpha)
+        timed = Timed(linear.linear_trajectories(grid, flight), flight)
+    else:
+        from compiler.smooth import smooth_trajectories
+
+        timed = smooth_trajectories(grid, Swarm.of(pb, margin_m, tube_r), lim, opts, rec)
+    t0 = time.perf_counter()
+    drones = _pack_all(schedule, timed.trajectories)
+    rec.timings["pack"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ver = _verify(drones, Tube(tube_r, timed.flight, grid.seg0, grid.seg1) if tube_r is not None else None,
+                  lim, pb.scene, mode is Mode.SMOOTH, margin_m)
+    rec.timings["verify"] = time.perf_counter() - t0
+    rec.report("verify", 1.0)
+    if not ver.ok:
+        _refuse(ver, drones, grid, timed.flight)
+    return CompileResult(
+        mode=mode,
+        drones=tuple(drones),
+        makespan=schedule.makespan,
+        duration=float(max(d.trajectory.duration for d in drones)),
+        time_warp=np.stack([grid.times, timed.flight], axis=1),
+        limits=lim,
+        scene=pb.scene,
+        tube=tube_r,
+        verification=ver,
+        schedule_sha256=hashlib.sha256(format_schedule(schedule).encode()).hexdigest(),
+        seconds=time.perf_counter() - t_start,
+        uniform_duration=timed.uniform_duration,
+        optimal_duration=timed.optimal_duration,
+        iterations=opts.iterations if mode is Mode.SMOOTH else 0,
+        timings=rec.timings,
+        diagnostics=rec.diagnostics,
+    )
+
+
+def _check(opts: CompileOptions) -> Mode:
+    """The options' mode, once every field is checked (InputError naming the field)."""
+    if opts.mode not in set(Mode):
+        raise InputError(f"mode: expected 'smooth' or 'linear', got {opts.mode!r}")
+    tube, iterations, workers = opts.tube, opts.iterations, opts.workers
     if tube is not None and not (np.isfinite(tube) and tube > 0):
         raise InputError(f"tube: expected a radius > 0 in m, got {tube}")
     if not (isinstance(iterations, int) and iterations >= 0):
         raise InputError(f"iterations: expected a whole number >= 0, got {iterations!r}")
     if workers is not None and not (isinstance(workers, int) and workers >= 1):
         raise InputError(f"workers: expected a whole number >= 1 or None, got {workers!r}")
-    # the schedule as its boOX file says it (whole ms): the library and `mapfly compile FILE` fly the same plan
-    schedule = parse_schedule(format_schedule(schedule), schedule.problem, "<schedule>")
-    pb = schedule.problem
-    margin_m = pb.margin if margin is None else float(margin)
-    if not (np.isfinite(margin_m) and 0 <= margin_m <= MAX_MARGIN):
-        raise InputError(f"margin: expected metres in 0..{MAX_MARGIN:g}, got {margin}")
-    lim = limits or pb.limits or Limits()
-    scene = pb.scene
-    tube_r = tube if tube is not None else (DEFAULT_TUBE if scene is None else None)
-    timings: dict[str, float] = {}
-    report = progress or (lambda stage, frac: None)
+    return Mode(opts.mode)
 
+
+def _validated(schedule: Schedule, rec: Recorder) -> None:
+    """Refuse a colliding schedule (InputError naming the first pair)."""
     t0 = time.perf_counter()
     check = validate(schedule)
     if not check.valid:
         c = check.collisions[0]
-        names = [a.name for a in pb.agents]
+        names = [a.name for a in schedule.problem.agents]
         raise InputError(
             f"schedule has {len(check.collisions)} collision(s), first agents {names[c.agent_a]} and "
             f"{names[c.agent_b]} at t = {c.time:.3f} s (separation {c.separation:.3f}); compile a validated schedule"
         )
-    timings["validate"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    grid = step_grid(schedule)
-    timings["grid"] = time.perf_counter() - t0
-    report("grid", 1.0)
-    extra: dict[str, float] = {}
-    if mode is Mode.LINEAR:
-        alpha = max(1.0, linear.schedule_speed(grid) / lim.vmax)
-        flight = quantise_ms(grid.times * alpha)
-        trajs = linear.linear_trajectories(grid, flight)
-    else:
-        from compiler.smooth import smooth_trajectories
+    rec.timings["validate"] = time.perf_counter() - t0
 
-        trajs, flight, extra = smooth_trajectories(
-            grid, schedule, lim, scene, tube_r, fastest, iterations, workers, timings, report, margin_m
-        )
-    t0 = time.perf_counter()
-    drones = _pack_all(schedule, trajs)
-    timings["pack"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ver = _verify(drones, schedule, grid, flight, lim, scene, tube_r, mode is Mode.SMOOTH, margin_m)
-    timings["verify"] = time.perf_counter() - t0
-    report("verify", 1.0)
-    if not ver.ok:
-        f = ver.failures[0]
-        step = int(np.clip(np.searchsorted(flight, f.time, side="right") - 1, 0, grid.n_steps - 1))
-        more = f" (and {len(ver.failures) - 1} more failed checks)" if len(ver.failures) > 1 else ""
-        raise InfeasibleError(f"verification failed at t = {f.time:.3f} s: {f.what}{more}", drones[f.drone].name, step)
-    warp = np.stack([grid.times, flight], axis=1)
-    return CompileResult(
-        mode=mode,
-        drones=tuple(drones),
-        makespan=schedule.makespan,
-        duration=float(max(d.trajectory.duration for d in drones)),
-        time_warp=warp,
-        limits=lim,
-        scene=scene,
-        tube=tube_r,
-        verification=ver,
-        schedule_sha256=hashlib.sha256(format_schedule(schedule).encode()).hexdigest(),
-        seconds=time.perf_counter() - t_start,
-        uniform_duration=extra.get("uniform_duration"),
-        optimal_duration=extra.get("optimal_duration"),
-        iterations=iterations if mode is Mode.SMOOTH else 0,
-        timings=timings,
-    )
+
+def _refuse(ver: Verification, drones: list[BundleDrone], grid: StepGrid, flight: np.ndarray) -> NoReturn:
+    """Raise InfeasibleError for the first failed check (its drone and step)."""
+    f = ver.failures[0]
+    step = int(np.clip(np.searchsorted(flight, f.time, side="right") - 1, 0, grid.n_steps - 1))
+    more = f" (and {len(ver.failures) - 1} more failed checks)" if len(ver.failures) > 1 else ""
+    raise InfeasibleError(f"verification failed at t = {f.time:.3f} s: {f.what}{more}", drones[f.drone].name, step)
 
 
 def _pack_all(schedule: Schedule, trajs: list[Trajectory]) -> list[BundleDrone]:
@@ -257,17 +270,8 @@ def _pack_all(schedule: Schedule, trajs: list[Trajectory]) -> list[BundleDrone]:
 
 
 def _verify(
-    drones: list[BundleDrone],
-    schedule: Schedule,
-    grid: StepGrid,
-    flight: np.ndarray,
-    lim: Limits,
-    scene: Scene | None,
-    tube_r: float | None,
-    smooth: bool,
-    margin: float,
+    drones: list[BundleDrone], tube: Tube | None, lim: Limits, scene: Scene | None, smooth: bool, margin: float
 ) -> Verification:
-    tube = Tube(tube_r, flight, grid.seg0, grid.seg1) if tube_r is not None else None
     return verify(
         [d.trajectory for d in drones],
         np.array([d.body_radii for d in drones]),

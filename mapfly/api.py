@@ -79,8 +79,7 @@ def compile(schedule: Schedule, options: CompileOptions | None = None, *,
     `progress(stage, fraction)` follows the stages. Write the bundle with `.write(path)`."""
     from compiler.pipeline import CompileOptions, compile_schedule
 
-    chosen = options or CompileOptions()
-    return compile_schedule(schedule, progress=progress, **vars(chosen))
+    return compile_schedule(schedule, options or CompileOptions(), progress=progress)
 
 
 def _bundle(bundle: Bundle | str | Path) -> Bundle:

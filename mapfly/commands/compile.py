@@ -75,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from compiler import InfeasibleError, compile_schedule
+    from compiler.options import CompileOptions
     from core.files import check_output_folder, read_text
     from formats.boox import parse_schedule
     from formats.bundle import MANIFEST
@@ -95,17 +96,11 @@ def run(args: argparse.Namespace) -> int:
         check_output_folder(args.output, MANIFEST)  # before compiling, which can take minutes
         status.update("compiling…")
         try:
-            result = compile_schedule(
-                schedule,
-                mode=args.mode,
-                limits=_limits(args, problem.limits),
-                fastest=args.fastest,
-                tube=args.tube,
-                iterations=args.iterations,
-                workers=args.workers,
-                margin=args.margin,
-                progress=lambda stage, frac: status.update(f"compiling: {stage}…"),
-            )
+            options = CompileOptions(mode=args.mode, limits=_limits(args, problem.limits), fastest=args.fastest,
+                                     tube=args.tube, iterations=args.iterations, workers=args.workers,
+                                     margin=args.margin)
+            result = compile_schedule(schedule, options,
+                                      progress=lambda stage, frac: status.update(f"compiling: {stage}…"))
         except InfeasibleError as exc:
             print(f"mapfly compile: infeasible: {exc}", file=sys.stderr)
             return exitcodes.INFEASIBLE

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 import json
 from dataclasses import fields
 from pathlib import Path
@@ -12,7 +11,7 @@ import pytest
 
 import mapfly
 from analysis.runs import load_run
-from compiler.pipeline import CompileOptions, CompileResult, compile_schedule
+from compiler.pipeline import CompileOptions, CompileResult, OptionFields
 from core.errors import InputError
 from formats.boox import write_schedule
 from formats.bundle import Bundle
@@ -75,8 +74,7 @@ def test_the_fast_forward_flight_keeps_flights_timeline_and_lands(compiled: Comp
 
 
 def test_compile_options_are_compile_schedules_keywords() -> None:
-    keywords = {p.name for p in inspect.signature(compile_schedule).parameters.values()
-                if p.kind is p.KEYWORD_ONLY or p.default is not p.empty} - {"progress"}
+    keywords = set(OptionFields.__optional_keys__ | OptionFields.__required_keys__)
     assert {f.name for f in fields(CompileOptions)} == keywords
 
 

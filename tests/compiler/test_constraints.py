@@ -9,9 +9,11 @@ import numpy as np
 import pytest
 from _compiler_cases import crossing
 
-from compiler import InfeasibleError, compile_schedule, qp, smooth
+from compiler import InfeasibleError, compile_schedule, qp, smoother, timing
 from compiler.constraints import Continuity, Corridor, Halfspaces, Relative, Rest
 from compiler.corridor import corridors
+from compiler.diagnostics import Recorder
+from compiler.flight import Swarm
 from compiler.grid import step_grid
 from compiler.layout import coarsest
 from compiler.relative import pair_radii, relative_units
@@ -45,10 +47,10 @@ def _setup(schedule, margin: float = 0.0):
 
 def test_the_seed_satisfies_every_row_once_the_layout_is_refined() -> None:
     grid, _, units, cons, rel = _setup(_dense())
-    sm = smooth.Smoother(grid, cons, rel, coarsest(grid), [str(i) for i in range(8)], {}, lambda *a: None)
-    durations = smooth._steps(grid.durations * 1.3, up=True)  # any shared durations
+    sm = smoother.Smoother(grid, cons, rel, coarsest(grid), [str(i) for i in range(8)], Recorder())
+    durations = timing.steps(grid.durations * 1.3, up=True)  # any shared durations
     frs = sm.frames(durations)
-    assert len(units) > 50 and sm.timings.get("refined_units", 0) > 0  # the coarsest layout breaks some rows
+    assert len(units) > 50 and sm.rec.diagnostics.refined_units > 0  # the coarsest layout breaks some rows
     for fr in frs:
         for c in [*cons, rel]:
             rows = c.rows(fr)
@@ -59,8 +61,8 @@ def test_points_that_satisfy_the_relative_rows_keep_the_pair_apart() -> None:
     """Random points: wherever a sub-interval's 8 rows hold, the whole relative curve there (sampled) stays at
     scaled distance ≥ the bound — the convex hull argument the safety rests on."""
     grid, radii, units, cons, rel = _setup(_dense())
-    sm = smooth.Smoother(grid, cons, rel, coarsest(grid), [str(i) for i in range(8)], {}, lambda *a: None)
-    fr = sm.frames(smooth._steps(grid.durations, up=True))[0]
+    sm = smoother.Smoother(grid, cons, rel, coarsest(grid), [str(i) for i in range(8)], Recorder())
+    fr = sm.frames(timing.steps(grid.durations, up=True))[0]
     rows = rel.rows(fr)
     rng = np.random.default_rng(3)
     held = 0
@@ -128,7 +130,7 @@ def test_hall_keeps_every_drone_poly4d_where_its_qp_needs_no_refinement() -> Non
     sch = _hall()
     r = compile_schedule(sch)
     v = r.verification
-    assert v.ok and r.timings["relaxed_drones"] == 2 and "relax_failed" not in r.timings
+    assert v.ok and r.diagnostics.relaxed_drones == 2 and not r.diagnostics.relax_failed
     assert all(d.format == TrajectoryFormat.POLY4D for d in r.drones)
     assert v.max_jump <= 1e-3 and v.max_accel_jump <= 0.02
     assert r.duration <= 1.10 * sch.makespan and v.min_separation >= 1.0
@@ -140,7 +142,7 @@ def test_hall_fastest_flies_within_a_tenth_of_its_time_optimum() -> None:
     sch = _hall()
     r = compile_schedule(sch, fastest=True)
     assert r.verification.ok and r.optimal_duration is not None
-    assert r.timings["fine_relaxed_drones"] > 0 and "fine_relax_failed" not in r.timings
+    assert r.diagnostics.fine_relaxed_drones > 0 and not r.diagnostics.fine_relax_failed
     assert r.duration <= 1.10 * r.optimal_duration
     assert r.verification.min_separation >= 1.0 and r.verification.min_clearance >= 0.03 - 1e-3
 
@@ -160,7 +162,7 @@ def test_a_failed_relaxed_solve_times_again_on_the_refined_layout(monkeypatch: p
     monkeypatch.setattr(qp.Pool, "solve_many", failing_first)
     sch = _hall()
     r = compile_schedule(sch)
-    assert r.verification.ok and r.timings["relax_failed"] == 1 and "seed_fallbacks" not in r.timings
+    assert r.verification.ok and r.diagnostics.relax_failed and r.diagnostics.seed_fallbacks == 0
     assert sum(d.format == TrajectoryFormat.COMPRESSED for d in r.drones) == 2  # the refined layout's two
     assert r.duration <= 1.10 * sch.makespan
 
@@ -181,14 +183,14 @@ def _no_rows():
 def test_reseparation_moves_planes_and_never_raises_the_cost() -> None:
     sch = _dense()
     grid, radii, units, cons, rel = _setup(sch)
-    sm = smooth.Smoother(grid, cons, rel, coarsest(grid), [str(i) for i in range(8)], {}, lambda *a: None)
+    sm = smoother.Smoother(grid, cons, rel, coarsest(grid), [str(i) for i in range(8)], Recorder())
     from compiler import qp
 
-    durations = smooth._steps(grid.durations, up=True)
+    durations = timing.steps(grid.durations, up=True)
     with qp.Pool(1) as pool:
         sm.pool = pool
         sol = sm.solve(durations, "a")
-        new = smooth.reseparate(sm, sol, radii, 0.0)
+        new = smoother.reseparate(sm, sol, Swarm(sm.names, radii, np.zeros(len(radii)), 0.0, None, None))
         moved = np.any(np.abs(new.w - units.w) > 1e-9, axis=1)
         assert moved.sum() > 0
         sm.relative = Relative(new, grid.p0)

@@ -7,16 +7,17 @@ from __future__ import annotations
 import numpy as np
 from _compiler_cases import crossing, grid_roadmap
 
-from compiler import compile_schedule, qp, smooth
+from compiler import compile_schedule, qp, smooth, smoother, timing
 from compiler.constraints import Continuity, Corridor, Halfspaces, Relative, Rest
 from compiler.corridor import corridors
+from compiler.diagnostics import Recorder
 from compiler.grid import step_grid
 from compiler.layout import coarsest
 from compiler.relative import relative_units
 from core.model import CRAZYFLIE_BODY, Action, Agent, Box, Limits, Problem, Roadmap, Scene, Schedule
 
 
-def _smoother(stages: list[str] | None = None) -> tuple[smooth.Smoother, np.ndarray, Limits]:
+def _smoother(stages: list[str] | None = None) -> tuple[smoother.Smoother, np.ndarray, Limits]:
     sch = crossing()
     pb = sch.problem
     grid = step_grid(sch)
@@ -26,8 +27,8 @@ def _smoother(stages: list[str] | None = None) -> tuple[smooth.Smoother, np.ndar
     seg = np.stack([grid.seg0, grid.seg1])
     cons = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)), Halfspaces(corr)]
     report = (lambda s, f: stages.append(s)) if stages is not None else (lambda s, f: None)
-    sm = smooth.Smoother(grid, cons, Relative(units, grid.p0), coarsest(grid), ["1", "2"], {}, report)
-    return sm, smooth._steps(grid.durations, up=True), pb.limits or Limits()
+    sm = smoother.Smoother(grid, cons, Relative(units, grid.p0), coarsest(grid), ["1", "2"], Recorder(report=report))
+    return sm, timing.steps(grid.durations, up=True), pb.limits or Limits()
 
 
 def _compile(**kw: object) -> tuple[object, list[str]]:
@@ -40,7 +41,7 @@ def test_fastest_starts_from_the_defaults_solves() -> None:
     assert "retime" in first  # the crossing is far from its pace: the default retimes too
     fast, stages = _compile(fastest=True)
     assert stages.count("schedule") == 1 and stages.count("toppra") == 1  # the schedule-timed solve, once
-    assert stages.count("retime") == 1 and fast.timings["reused_solves"] >= 2  # toppra's rounds, once
+    assert stages.count("retime") == 1 and fast.diagnostics.reused_solves >= 2  # toppra's rounds, once
     assert fast.verification.ok and fast.duration <= default.duration + 1e-9
 
 
@@ -55,7 +56,7 @@ def test_a_batch_solves_as_each_alone_and_an_unchanged_solve_is_reused() -> None
             assert abs(sol.cost - ref.cost) <= 1e-9 * abs(ref.cost)
             for i in ref.ctrl:
                 assert np.allclose(sol.ctrl[i], ref.ctrl[i], atol=1e-9)
-        assert sm.solve(d, "c") is both[0] and sm.timings["reused_solves"] == 1
+        assert sm.solve(d, "c") is both[0] and sm.rec.diagnostics.reused_solves == 1
         sm.relative = Relative(sm.relative.units, sm.relative.hold)  # other rows (same content): solved again
         assert sm.solve(d, "d") is not both[0]
 
@@ -67,14 +68,14 @@ def test_a_candidate_meeting_the_limits_flies_without_another_solve() -> None:
         sm.pool = pool
         base = d * 4.0
         known = sm.solve(base, "known")
-        assert smooth._uniform_alpha(sm, known, limits, margin=1.0) < 0.5  # slow enough to meet the limits
+        assert timing.uniform_alpha(sm, known, limits, margin=1.0) < 0.5  # slow enough to meet the limits
         del stages[:]
-        sol, flown = smooth._final(sm, limits, base, 0.99, 0.0, known, False)  # 1 % to gain: not worth a solve
-        assert sol is known and flown is base and stages == []
+        flown = timing.final(sm, timing.Candidate(known, base), limits, 0.99, 0.0, False)  # 1 %: not worth a solve
+        assert flown.sol is known and flown.durations is base and stages == []
         for spread in (False, True):  # far to gain: solved (two stretches per round with spread) and shorter
-            sol, flown = smooth._final(sm, limits, base, 0.5, 0.0, known, spread)
-            assert "final" in stages and flown.sum() < 0.6 * base.sum()
-            assert smooth._uniform_alpha(sm, sol, limits, margin=1.0) <= 1.0
+            flown = timing.final(sm, timing.Candidate(known, base), limits, 0.5, 0.0, spread)
+            assert "final" in stages and flown.durations.sum() < 0.6 * base.sum()
+            assert timing.uniform_alpha(sm, flown.sol, limits, margin=1.0) <= 1.0
 
 
 def test_without_iterative_refinement_the_rows_still_hold(monkeypatch) -> None:
@@ -82,7 +83,7 @@ def test_without_iterative_refinement_the_rows_still_hold(monkeypatch) -> None:
     still satisfy every row and reach the same cost (measured on 100 and 200 drones; here forced on a small one)."""
     sm, d, _ = _smoother()
     fr = sm.frames(d)[0]
-    prob, _ = smooth.assemble(fr, [*sm.cons, sm.relative])
+    prob, _ = smoother.assemble(fr, [*sm.cons, sm.relative])
     ref = qp.solve(prob.qp)
     monkeypatch.setattr(qp, "HUGE", 0)
     fast = qp.solve(prob.qp)
@@ -98,7 +99,7 @@ def test_toppra_runs_only_where_a_stage_needs_it_once_the_qp_is_big(monkeypatch)
     fast_limits = Limits(vmax=20.0, amax=100.0)  # the crossing's own pace meets these
     cheap, stages = _compile(limits=fast_limits)
     assert "toppra" in stages and cheap.optimal_duration is not None
-    monkeypatch.setattr(smooth, "CHEAP_VARS", 0)
+    monkeypatch.setattr(timing, "CHEAP_VARS", 0)
     at_pace, stages = _compile(limits=fast_limits)
     assert "toppra" not in stages and at_pace.optimal_duration is None
     assert at_pace.duration == cheap.duration and at_pace.verification.ok
@@ -123,9 +124,10 @@ def test_a_drone_settles_into_its_goal_where_the_flight_and_its_format_allow(mon
     monkeypatch.setattr(smooth, "MAX_POLY4D_PIECES", int(sm.layout.n_pieces[0]))  # one more would not fit
     assert smooth._settle(grid, sm) is grid
     monkeypatch.setattr(smooth, "MAX_POLY4D_PIECES", 1)  # already compressed: a piece of SETTLE s costs nothing
+    monkeypatch.setattr(smoother, "MAX_POLY4D_PIECES", 1)
     assert np.array_equal(smooth._settle(grid, sm).active, settled.active)
     monkeypatch.undo()
-    monkeypatch.setattr(smooth, "CHEAP_VARS", 0)  # settling is for whole-swarm QPs: here forced on a small one
+    monkeypatch.setattr(timing, "CHEAP_VARS", 0)  # settling is for whole-swarm QPs: here forced on a small one
     r, _ = _compile()
     assert r.verification.ok and [d.n_pieces for d in r.drones] == [3, 3]  # drone 1 settles in one more piece
 
@@ -144,10 +146,10 @@ def _settling_pair() -> Schedule:
 def test_settled_drones_keep_every_relative_row_of_the_grid_they_fly(monkeypatch) -> None:
     """After settling, the smoother's relative rows are the units of the settled grid: a pair in which one drone
     settles is constrained there (before, a pair of holds), not left with the units of the unsettled grid."""
-    seen: list[smooth.Smoother] = []
-    base = smooth._base
-    monkeypatch.setattr(smooth, "_base", lambda grid, sm, *a: seen.append(sm) or base(grid, sm, *a))
-    monkeypatch.setattr(smooth, "CHEAP_VARS", 0)
+    seen: list[smoother.Smoother] = []
+    base = timing.base
+    monkeypatch.setattr(timing, "base", lambda sm, *a: seen.append(sm) or base(sm, *a))
+    monkeypatch.setattr(timing, "CHEAP_VARS", 0)
     sch = _settling_pair()
     r = compile_schedule(sch)
     assert r.verification.ok
@@ -182,10 +184,10 @@ def test_a_compressed_drones_floor_lets_its_steps_shrink_to_the_shortest_piece()
     units, _ = relative_units(grid, corr, np.array([CRAZYFLIE_BODY.radii]), 0.0)
     seg = np.stack([grid.seg0, grid.seg1])
     cons = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)), Halfspaces(corr)]
-    sm = smooth.Smoother(grid, cons, Relative(units, grid.p0), coarsest(grid), ["a"], {}, lambda s, f: None)
-    durations = smooth._steps(grid.durations, up=True)
+    sm = smoother.Smoother(grid, cons, Relative(units, grid.p0), coarsest(grid), ["a"], Recorder())
+    durations = timing.steps(grid.durations, up=True)
     assert sm.compressed(0)
-    floor = smooth._short_piece_floor(sm, durations)
-    long = durations > smooth.MIN_STEP_COMPRESSED  # the moves; the 0.2 s waits are single-step pieces
-    assert np.allclose(floor, smooth.MIN_STEP_COMPRESSED)  # every piece is one step here
+    floor = timing.short_piece_floor(sm, durations)
+    long = durations > timing.MIN_STEP_COMPRESSED  # the moves; the 0.2 s waits are single-step pieces
+    assert np.allclose(floor, timing.MIN_STEP_COMPRESSED)  # every piece is one step here
     assert np.all(floor[long] < durations[long]) and np.all(floor[~long] > durations[~long])
