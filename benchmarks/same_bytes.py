@@ -74,19 +74,19 @@ def schedule_of(name: str, problem: Problem, how: str) -> Schedule | None:
     return res.schedule
 
 
-def digests(schedule: Schedule, fastest: bool) -> tuple[list[str], float]:
-    """`file sha256` lines of the compiled bundle (or one `error ...` line), and the compile's seconds."""
+def digests(schedule: Schedule, fastest: bool) -> tuple[list[str], float, float]:
+    """`file sha256` lines of the compiled bundle (or one `error ...` line), the compile's seconds and the flight's."""
     t0 = time.perf_counter()
     try:
         res = compile_schedule(schedule, fastest=fastest)
     except InfeasibleError as exc:
-        return [f"error {exc}"], time.perf_counter() - t0
+        return [f"error {exc}"], time.perf_counter() - t0, float("nan")
     seconds = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp) / "bundle"
         res.write(folder)
         lines = [f"{p.name} {hashlib.sha256(p.read_bytes()).hexdigest()}" for p in sorted(folder.iterdir())]
-    return lines, seconds
+    return lines, seconds, res.duration
 
 
 def main() -> None:
@@ -106,9 +106,10 @@ def main() -> None:
             lines.append(f"{name} default planner-failed")
             continue
         for label in ("default",) if args.skip_fastest else ("default", "fastest"):
-            found, seconds = digests(sch, label == "fastest")
+            found, seconds, flight = digests(sch, label == "fastest")
             lines += [f"{name} {label} {x}" for x in found]
-            print(f"{name} {label}: {len(found)} files, {seconds:.1f} s", file=sys.stderr, flush=True)
+            print(f"{name} {label}: {len(found)} files, compile {seconds:.1f} s, flight {flight:.3f} s",
+                  file=sys.stderr, flush=True)
     text = "\n".join(lines) + "\n"
     out = args.out or (None if args.check else DEFAULT_OUT)
     if out is not None:

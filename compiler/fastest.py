@@ -3,38 +3,37 @@
 One degree-7 piece per action cannot follow a time-optimal profile (cruise at vmax, bang-bang acceleration): the
 best single rest-to-rest piece needs 1.18× the bang-bang time when acceleration binds and up to 1.38× the cruise
 time when speed binds, and the ∫‖a‖² cost alone picks a profile 1.22× slower than bang-bang. Here every schedule
-step is split into SUBSTEPS equal steps (the same actions, so corridors and relative units keep their meaning),
+step is split into substeps equal steps (the same actions, so corridors and relative units keep their meaning),
 each drone's pieces are cut at those steps as far as its poly4d memory allows, the steps get the flight times of
 toppra's time-optimal profile of the schedule-timed smoothing, and the QP's cost adds a pull of every piece
 towards that profile (positions along the coarse path at toppra's times). Corners held inside their corridors
 cannot follow a profile made for another path, so toppra then runs on the fine solution's own path and the QP
-tracks that (RETRACK rounds). The result is one more `--fastest` candidate, stretched like the others until it
+tracks that (retrack rounds). The result is one more `--fastest` candidate, stretched like the others until it
 meets the limits; the shortest flight wins. Drones the relative refinement would make compressed keep their fine
 layout unrefined while the QP keeps every row (smoother.Smoother.relax; if a solve fails, the stages run again on
-the refined layout). SUBSTEPS, TRACK_WEIGHT and RETRACK were chosen by a sweep over the small shipped scenes and
+the refined layout). substeps, track_weight and retrack were chosen by a sweep over the small shipped scenes and
 the 2–20-drone lattice missions (2–4 substeps, weights 0.25–3000 in that sweep's cost unit, where 0.25 equals
-today's TRACK_WEIGHT, 0–3 rounds).
+today's track_weight, 0–3 rounds).
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
 
-from compiler import qp, timewarp, timing
+from compiler import knobs, timewarp, timing
 from compiler.errors import InfeasibleError
 from compiler.flight import Swarm, Timed
 from compiler.grid import StepGrid
 from compiler.layout import Frame, Layout, coarsest
-from compiler.smoother import COST_SCALE, Assembled, Smoother, Solved, full_ctrl, grid_constraints, relaxed
+from compiler.smoother import Smoother, Smoothing, Solved, full_ctrl, grid_problem, relaxed
 from compiler.timing import (
-    REFINE_STRETCH,
-    SQUEEZE,
     Base,
     Candidate,
     Stage,
@@ -55,35 +54,8 @@ from core.trajectory import MAX_POLY4D_PIECES, Trajectory
 
 log = logging.getLogger(__name__)
 
-#: Equal parts of every schedule step.
-SUBSTEPS = 2
-#: Pieces a poly4d drone keeps free for the relative refinement (it cuts partners at each other's cuts).
-RESERVE = 4
-#: Layouts tried, each keeping more pieces free on the drones the last one made compressed.
-LAYOUT_TRIES = 3
-#: Weight of the pull towards toppra's profile per sample point: a position error e costs TRACK_WEIGHT·(e / T²)²
-#: over a piece of the frame's median duration T, against ≈ ‖a‖² for the smoothing cost (smoother.assemble).
-TRACK_WEIGHT = 4.2e4
-#: Rounds of toppra on the fine solution's own path, each followed by a solve tracking it.
-RETRACK = 2
-#: Samples per piece for the pull.
-SAMPLES = 12
-#: Largest QP (variables in one frame) on which `fastest` re-solves at toppra's optimum of the retimed path while
-#: that shortens, and tries the finer grid when the best flight so far is more than FINE_RATIO × toppra's optimum
-#: along its own paths (some 10 solves of a QP with up to twice the pieces, for one more candidate: the shortest
-#: flies). Beyond it each costs solves of a large QP, and `fastest` keeps retiming from toppra's seed alone.
-#: Measured, with compressed drones relaxed (smoother.Smoother.relax): the finer grid wins on the 2–3-drone scenes,
-#: the 2–50-drone lattice missions, hall_3d (15.80 s against retiming's 17.06 s; with its two drones compressed it
-#: did no better) and 200 drones' 100k-variable QP (36.69 s against 39.88 s from toppra's seed alone).
-MAX_VARS = 150_000
-FINE_RATIO = 1.10
-#: The candidate is fitted this far below the limits: its pieces are short and their peaks sharp, so the fit's 33
-#: samples per piece can miss a little of a peak that the verifier finds (measured: 0.1 % of amax).
-HEADROOM = 0.99
-#: Rounds of toppra on the retimed solution's own path.
-RETIME_ROUNDS = 3
 _P = bezier.SIZE
-_U = (np.arange(SAMPLES) + 0.5) / SAMPLES
+_U = (np.arange(knobs.KNOBS.samples) + 0.5) / knobs.KNOBS.samples
 _W0 = bezier.derivative_weights(_U, 0)
 
 
@@ -124,42 +96,49 @@ def fine_layout(grid: StepGrid, keep: np.ndarray) -> Layout:
     return Layout(cuts, lay.active)
 
 
-def _fitting_layout(sm: Tracked, grid: StepGrid, coarse: Smoother, durations: np.ndarray) -> None:
-    """Give `sm` the finest layout whose relative refinement keeps poly4d every drone that is poly4d on the coarse
-    grid (a compressed drone's pieces last ≥ 0.3 s: extra pieces would slow the flight)."""
-    keep = np.full(grid.active.shape[0], RESERVE)
-    for _ in range(LAYOUT_TRIES):
-        sm.layout = fine_layout(grid, keep)
+def _fitting(problem: Smoothing, coarse: Smoother, durations: np.ndarray) -> Smoother:
+    """A smoother of `problem` on the finest layout whose relative refinement keeps poly4d every drone that is
+    poly4d on the coarse grid (a compressed drone's pieces last ≥ 0.3 s: extra pieces would slow the flight)."""
+    grid = problem.grid
+    keep = np.full(grid.active.shape[0], knobs.KNOBS.reserve)
+    for _ in range(knobs.KNOBS.layout_tries):
+        sm = Smoother(problem, fine_layout(grid, keep), coarse.solver, coarse.names)
         sm.frames(durations)
         over = np.array([sm.compressed(i) and not coarse.compressed(i) for i in range(len(keep))], dtype=bool)
         if not over.any():
-            return
+            return sm
         first = np.argmax(grid.active, axis=1) > 0
-        keep = np.where(over, keep + sm.layout.n_pieces + first - MAX_POLY4D_PIECES + RESERVE, keep)
-    sm.layout = coarsest(grid)  # no extra pieces at all
+        keep = np.where(over, keep + sm.layout.n_pieces + first - MAX_POLY4D_PIECES + knobs.KNOBS.reserve, keep)
+    sm = Smoother(problem, coarsest(grid), coarse.solver, coarse.names)  # no extra pieces at all
     sm.frames(durations)
+    return sm
 
 
-class Tracked(Smoother):
-    """A Smoother whose cost also pulls every piece towards `target` (drone, flight time) → position."""
+@dataclass(frozen=True, eq=False)
+class Pull:
+    """A cost term pulling every piece towards `target` (drone, flight time) → position, track_weight per sample."""
 
-    target: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+    target: Warped
 
-    def assemble(self, fr: Frame) -> tuple[Assembled, np.ndarray]:
-        prob, seed = super().assemble(fr)
-        k = fr.n_pieces
+    @cached_property
+    def key(self) -> bytes:
+        h = hashlib.sha256()
+        for a in (self.target.ctrl, self.target.durations, self.target.tau):
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.digest()
+
+    def terms(self, fr: Frame) -> tuple[sp.csc_matrix, np.ndarray]:
+        k, K = fr.n_pieces, knobs.KNOBS
         t = fr.t0[:, None] + fr.T[:, None] * _U[None, :]  # (K, S)
-        y = self.target(np.repeat(fr.piece_drone, SAMPLES), t.reshape(-1), fr.times).reshape(k, SAMPLES, 3)
-        w = COST_SCALE * TRACK_WEIGHT / SAMPLES / float(np.median(fr.T)) ** 4  # e costs as an accel e / T²
+        y = self.target(np.repeat(fr.piece_drone, K.samples), t.reshape(-1), fr.times).reshape(k, K.samples, 3)
+        w = K.cost_scale * K.track_weight / K.samples / float(np.median(fr.T)) ** 4  # e costs as an accel e / T²
         h = w * (_W0.T @ _W0)  # (8, 8) per axis
         g = -w * np.einsum("sl,ksa->kla", _W0, y)  # (K, 8, 3)
         var = np.arange(fr.n_vars).reshape(k, _P, 3)
         rows = np.broadcast_to(var[:, :, None, :], (k, _P, _P, 3)).reshape(-1)
         cols = np.broadcast_to(var[:, None, :, :], (k, _P, _P, 3)).reshape(-1)
         vals = np.broadcast_to(h[None, :, :, None], (k, _P, _P, 3)).reshape(-1)
-        q = prob.qp
-        P = q.P + sp.csc_matrix((vals, (rows, cols)), shape=q.P.shape)
-        return Assembled(qp.QP(P, q.q + g.reshape(-1), q.A, q.l, q.u), prob.rows), seed
+        return sp.csc_matrix((vals, (rows, cols)), shape=(fr.n_vars, fr.n_vars)), g.reshape(-1)
 
 
 @dataclass(frozen=True, eq=False)
@@ -198,21 +177,21 @@ class Warped:
 def fastest(sm: Smoother, start: Base, default: Timed, iterations: int, swarm: Swarm) -> Timed:
     """The shortest of: the default's flight; the time pipeline from toppra's optimum along the retimed solution's
     own path (a re-solve at shorter durations straightens corners, so its path's optimum is shorter: up to
-    RETIME_ROUNDS re-solves while it shortens, on QPs up to MAX_VARS; beyond, from toppra's seed); and, when the
-    best so far flies more than FINE_RATIO × its own optimum, the finer-grid candidate (on QPs up to MAX_VARS).
+    retime_rounds re-solves while it shortens, on QPs up to max_vars; beyond, from toppra's seed); and, when the
+    best so far flies more than fine_ratio × its own optimum, the finer-grid candidate (on QPs up to max_vars).
     The result reports toppra's optimum along its own flown paths."""
     found = [default]
     big = largest(start.sol)
     fast = start.fast()
-    seed = _retimed_seed(sm, start, fast) if big <= MAX_VARS and fast is not None else None
+    seed = _retimed_seed(sm, start, fast) if big <= knobs.KNOBS.max_vars and fast is not None else None
     try:  # the time pipeline from the last retiming (else from toppra's seed of the schedule-timed solve)
         found.append(timing.timed(sm, start if seed is None else start.retimed_from(seed), True, iterations, swarm))
     except InfeasibleError as exc:
         log.info("fastest: %s; flying the default timing", exc)
     best = min(found, key=lambda c: c.duration)
     optimum = flown_optimum(best.trajectories, start.limits)
-    far = optimum is None or best.duration > FINE_RATIO * optimum
-    if far and big <= MAX_VARS:
+    far = optimum is None or best.duration > knobs.KNOBS.fine_ratio * optimum
+    if far and big <= knobs.KNOBS.max_vars:
         try:
             fine = fine_timed(sm, start.sol, start.limits, swarm)
         except InfeasibleError as exc:
@@ -230,10 +209,10 @@ def _retimed_seed(sm: Smoother, start: Base, fast: np.ndarray) -> np.ndarray | N
     """toppra's optimum along the path re-solved at toppra's optimum `fast`, while that shortens (None: never)."""
     seed = None
     d = floored(fast, start.floor)
-    for r in range(RETIME_ROUNDS):
+    for r in range(knobs.KNOBS.retime_rounds):
         sol = sm.solve(d, Stage.RETIME.label(r + 1))  # the first: the default's, if it retimed
         again = timewarp.optimal_durations(full_ctrl(sm.grid, sol), d, start.limits)
-        if again is None or (seed is not None and again.sum() >= (1 - SQUEEZE) * seed.sum()):
+        if again is None or (seed is not None and again.sum() >= (1 - knobs.KNOBS.squeeze) * seed.sum()):
             break
         seed = again
         d = floored(again, start.floor)
@@ -245,16 +224,13 @@ def fine_timed(coarse: Smoother, start: Solved, limits: Limits, swarm: Swarm) ->
     times of that grid's boundaries (None if toppra fails)."""
     t0 = time.perf_counter()
     grid, rec = coarse.grid, coarse.rec
-    fit = Limits(limits.vmax * HEADROOM, limits.amax * HEADROOM)
-    warped = Warped.of(full_ctrl(grid, start), start.durations, limits, SUBSTEPS)
+    fit = Limits(limits.vmax * knobs.KNOBS.headroom, limits.amax * knobs.KNOBS.headroom)
+    warped = Warped.of(full_ctrl(grid, start), start.durations, limits, knobs.KNOBS.substeps)
     if warped is None:
         return None
-    fine = subdivide(grid, SUBSTEPS)
-    cons, relative, _, _ = grid_constraints(fine, swarm)
-    sm = Tracked(fine, cons, relative, coarsest(fine), swarm.names, rec)
-    sm.pool = coarse.pool
+    problem, _, _ = grid_problem(subdivide(grid, knobs.KNOBS.substeps), swarm)
     d0 = steps(np.diff(warped.tau))
-    _fitting_layout(sm, fine, coarse, d0)
+    sm = _fitting(problem, coarse, d0)
     rec.timings["fine_setup"] = time.perf_counter() - t0
 
     def timed(relax: bool) -> Candidate:
@@ -267,27 +243,28 @@ def fine_timed(coarse: Smoother, start: Solved, limits: Limits, swarm: Swarm) ->
 
     best = relaxed(sm, timed, failed)
     flight = np.concatenate([[0.0], np.cumsum(best.durations)])
-    return Timed(trajectories(sm, best.sol, flight), flight[::SUBSTEPS])
+    return Timed(trajectories(sm, best.sol, flight), flight[::knobs.KNOBS.substeps])
 
 
-def _fine_flight(sm: Tracked, warped: Warped, fit: Limits, limits: Limits, d0: np.ndarray) -> Candidate:
-    """The fine grid's time stages from toppra's profile `warped` (step durations d0): track it, retrack toppra on
-    the solution's own path, refine, final."""
-    sm.target = warped
+def _fine_flight(sm: Smoother, warped: Warped, fit: Limits, limits: Limits, d0: np.ndarray) -> Candidate:
+    """The fine grid's time stages from toppra's profile `warped` (step durations d0): track it (its cost pulled
+    towards that profile), retrack toppra on the solution's own path, refine, final."""
+    plain = sm.problem
+    sm.use(replace(plain, costs=(Pull(warped),)))
     floor = np.maximum(short_piece_floor(sm, d0), 1e-3)
     durations = floored(d0, floor)
     sol = sm.solve(durations, Stage.FINE.label())
     candidates = [Candidate(sol, durations)]
-    for it in range(RETRACK):
+    for it in range(knobs.KNOBS.retrack):
         # toppra again, on the fine solution's own path: a profile its pieces can follow (corners within the tubes)
         again = Warped.of(full_ctrl(sm.grid, sol), durations, limits, 1)
         if again is None:
             break
-        sm.target = again
+        sm.use(replace(plain, costs=(Pull(again),)))
         durations = floored(np.diff(again.tau), floor)
         sol = sm.solve(durations, Stage.FINE_RETRACK.label(it + 1))
         candidates.append(Candidate(sol, durations))
-    candidates += stretch(sm, candidates[-1], fit, floor, Stage.FINE_REFINE, REFINE_STRETCH)
+    candidates += stretch(sm, candidates[-1], fit, floor, Stage.FINE_REFINE, knobs.KNOBS.refine)
     for c in candidates:
         log.debug("fine candidate: %.3f s at peaks %.3f of the fit (v %.3f, a %.3f)", c.durations.sum(),
                   uniform_alpha(sm, c.sol, fit, 1.0), *peaks(sm, c.sol))

@@ -18,7 +18,7 @@ from compiler.errors import InfeasibleError
 from compiler.flight import Swarm, Timed
 from compiler.grid import StepGrid, quantise_ms, step_grid
 from compiler.options import CompileOptions
-from compiler.verify import Tube, Verification, verify
+from compiler.verify import Fleet, Tube, Verification, verify
 from core.errors import InputError
 from core.model import MAX_MARGIN, Limits, Scene, Schedule
 from core.trajectory import Mode, Trajectory
@@ -165,19 +165,8 @@ def compile_schedule(
     lim = opts.limits or pb.limits or Limits()
     tube_r = opts.tube if opts.tube is not None else (DEFAULT_TUBE if pb.scene is None else None)
     rec = Recorder(report=progress or (lambda stage, frac: None))
-    _validated(schedule, rec)
-    t0 = time.perf_counter()
-    grid = step_grid(schedule)
-    rec.timings["grid"] = time.perf_counter() - t0
-    rec.report("grid", 1.0)
-    if mode is Mode.LINEAR:
-        alpha = max(1.0, linear.schedule_speed(grid) / lim.vmax)
-        flight = quantise_ms(grid.times * alpha)
-        timed = Timed(linear.linear_trajectories(grid, flight), flight)
-    else:
-        from compiler.smooth import smooth_trajectories
-
-        timed = smooth_trajectories(grid, Swarm.of(pb, margin_m, tube_r), lim, opts, rec)
+    grid = _grid(schedule, rec)
+    timed = _timed(grid, mode, Swarm.of(pb, margin_m, tube_r), lim, opts, rec)
     t0 = time.perf_counter()
     drones = _pack_all(schedule, timed.trajectories)
     rec.timings["pack"] = time.perf_counter() - t0
@@ -220,6 +209,29 @@ def _check(opts: CompileOptions) -> Mode:
     if workers is not None and not (isinstance(workers, int) and workers >= 1):
         raise InputError(f"workers: expected a whole number >= 1 or None, got {workers!r}")
     return Mode(opts.mode)
+
+
+def _timed(
+    grid: StepGrid, mode: Mode, swarm: Swarm, lim: Limits, opts: CompileOptions, rec: Recorder
+) -> Timed:
+    """The flight: the schedule at a uniform pace within the limits (linear), else smoothed and timed."""
+    if mode is Mode.LINEAR:
+        alpha = max(1.0, linear.schedule_speed(grid) / lim.vmax)
+        flight = quantise_ms(grid.times * alpha)
+        return Timed(linear.linear_trajectories(grid, flight), flight)
+    from compiler.smooth import smooth_trajectories
+
+    return smooth_trajectories(grid, swarm, lim, opts, rec)
+
+
+def _grid(schedule: Schedule, rec: Recorder) -> StepGrid:
+    """The schedule's step grid, once the schedule is checked (a colliding one raises InputError)."""
+    _validated(schedule, rec)
+    t0 = time.perf_counter()
+    grid = step_grid(schedule)
+    rec.timings["grid"] = time.perf_counter() - t0
+    rec.report("grid", 1.0)
+    return grid
 
 
 def _validated(schedule: Schedule, rec: Recorder) -> None:
@@ -272,16 +284,4 @@ def _pack_all(schedule: Schedule, trajs: list[Trajectory]) -> list[BundleDrone]:
 def _verify(
     drones: list[BundleDrone], tube: Tube | None, lim: Limits, scene: Scene | None, smooth: bool, margin: float
 ) -> Verification:
-    return verify(
-        [d.trajectory for d in drones],
-        np.array([d.body_radii for d in drones]),
-        np.array([d.obstacle_radius for d in drones]),
-        np.array([d.start for d in drones]),
-        np.array([d.goal for d in drones]),
-        lim,
-        scene,
-        tube,
-        smooth=smooth,
-        margin=margin,
-        compressed=[d.format == "compressed" for d in drones],
-    )
+    return verify([d.trajectory for d in drones], Fleet.of(drones, margin), lim, scene, tube, smooth)

@@ -18,6 +18,8 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
+from compiler import knobs
+
 
 @dataclass(frozen=True, eq=False)
 class QP:
@@ -143,7 +145,7 @@ class Pool:
         """Solutions in the order of `qps`."""
         workers = self.workers
         if workers is None:
-            workers = min(os.cpu_count() or 1, 2) if sum(q.n_vars for q in qps) > 20_000 else 1
+            workers = min(os.cpu_count() or 1, 2) if sum(q.n_vars for q in qps) > knobs.KNOBS.cheap_vars else 1
         if workers <= 1 or len(qps) < 2:
             return [solve(q) for q in qps]
         if self._pool is None:

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from compiler.verify import Tube, Verification, verify
+from compiler.verify import Fleet, Tube, Verification, verify
 from core.errors import InputError
-from core.trajectory import Mode, TrajectoryFormat
+from core.trajectory import Mode
 from formats.bundle import MANIFEST, Bundle, content_digests
 
 #: Largest difference (s) between the manifest's duration and the longest trajectory (compressed pieces are
@@ -63,19 +63,8 @@ def recheck(bundle: Bundle) -> Recheck:
     if abs(longest - bundle.duration) > DURATION_TOL:
         raise InputError(f"duration {bundle.duration:g} s, but the trajectories' pieces add up to {longest:.3f} s",
                          where)
-    v = verify(
-        [d.trajectory for d in bundle.drones],
-        np.array([d.body_radii for d in bundle.drones]),
-        np.array([d.obstacle_radius for d in bundle.drones]),
-        np.array([d.start for d in bundle.drones]),
-        np.array([d.goal for d in bundle.drones]),
-        bundle.manifest.limits,
-        bundle.scene,
-        _tube(bundle),
-        smooth=bundle.mode is Mode.SMOOTH,
-        margin=bundle.manifest.margins.margin,
-        compressed=[d.format is TrajectoryFormat.COMPRESSED for d in bundle.drones],
-    )
+    v = verify([d.trajectory for d in bundle.drones], Fleet.of(bundle.drones, bundle.manifest.margins.margin),
+               bundle.manifest.limits, bundle.scene, _tube(bundle), smooth=bundle.mode is Mode.SMOOTH)
     if not v.ok:
         f = v.failures[0]
         more = f" (and {len(v.failures) - 1} more)" if len(v.failures) > 1 else ""

@@ -2,7 +2,7 @@
 compiler.timing, and for `fastest` compiler.fastest).
 
 The schedule is refused before any QP when its own motion does not keep the margin. With a whole-swarm QP a drone
-that arrives early settles into its goal: its window runs on SETTLE s into the hold. The timing runs on the
+that arrives early settles into its goal: its window runs on settle s into the hold. The timing runs on the
 relaxed layout (Smoother.relax), and again on the refined one should a relaxed solve fail.
 """
 
@@ -12,7 +12,7 @@ import dataclasses
 
 import numpy as np
 
-from compiler import qp, timing
+from compiler import knobs, qp, timing
 from compiler.corridor import segment_clearance
 from compiler.diagnostics import Recorder
 from compiler.errors import InfeasibleError
@@ -21,18 +21,10 @@ from compiler.grid import StepGrid
 from compiler.layout import Layout, coarsest
 from compiler.options import CompileOptions
 from compiler.relative import Units, margin_metres, pair_radii, too_close
-from compiler.smoother import Smoother, grid_constraints, relaxed
+from compiler.smoother import Smoother, Solver, grid_problem, relaxed
 from core.model import Limits
 from core.rounding import rounded
 from core.trajectory import MAX_POLY4D_PIECES
-
-#: With a whole-swarm QP (more than CHEAP_VARS variables) each drone's window runs on this long (s) into its hold
-#: at the goal (StepGrid.active), where the flight has the time and the extra piece keeps its format: it may come
-#: to rest after the scheduled arrival, inside the goal's corridor and every relative row, instead of braking hard
-#: into it (200 drones at the plan's pace: 45 pieces over the limits, up to 1.36 of them, most of them last pieces,
-#: without it; none with it). Not for small QPs: there a pace stage is cheap, and foam_board_vertical flies 7.85 s
-#: settled against 7.66 s.
-SETTLE = 0.5
 
 
 def smooth_trajectories(
@@ -44,22 +36,18 @@ def smooth_trajectories(
     Raises InfeasibleError before any QP when the schedule itself does not keep the margin (m) from another drone
     or an obstacle, naming the pair (or drone), the time and the room there."""
 
-    def setup(g: StepGrid) -> tuple[Smoother, Units, Units]:
-        cons, relative, units, holds = grid_constraints(g, swarm, rec)
-        return Smoother(g, cons, relative, coarsest(g), swarm.names, rec), units, holds
-
-    smoother, units, holds = setup(grid)
+    problem, units, holds = grid_problem(grid, swarm, rec)
     _check_room(grid, units, holds, swarm)
     rec.report("corridors", 1.0)
-    frs = smoother.frames(timing.steps(grid.durations, up=True))  # the refined layout tells which drones may settle
-    settled = _settle(grid, smoother) if max(fr.n_vars for fr in frs) > timing.CHEAP_VARS else grid
-    if settled is not grid:
-        cuts = smoother.layout.cuts
-        grid = settled
-        smoother, _, _ = setup(grid)
-        smoother.layout = Layout(cuts | smoother.layout.cuts, grid.active)
     with qp.Pool(options.workers) as pool:
-        smoother.pool = pool
+        solver = Solver(pool, rec)
+        smoother = Smoother(problem, coarsest(grid), solver, swarm.names)
+        frs = smoother.frames(timing.steps(grid.durations, up=True))  # the refined layout: which drones may settle
+        settled = _settle(grid, smoother) if max(fr.n_vars for fr in frs) > knobs.KNOBS.cheap_vars else grid
+        if settled is not grid:
+            problem, _, _ = grid_problem(settled, swarm, rec)
+            layout = Layout(smoother.layout.cuts | coarsest(settled).cuts, settled.active)
+            smoother = Smoother(problem, layout, solver, swarm.names)
 
         def timed(relax: bool) -> Timed:
             start = timing.base(smoother, limits, relax)
@@ -78,18 +66,18 @@ def smooth_trajectories(
 
 
 def _settle(grid: StepGrid, sm: Smoother) -> StepGrid:
-    """The grid with each drone's window run on SETTLE s into its hold at the goal (whole steps), where the flight
+    """The grid with each drone's window run on settle s into its hold at the goal (whole steps), where the flight
     has that time left and the extra piece keeps the drone's format (poly4d stays within its pieces)."""
     act = grid.active.copy()
     n_pieces = sm.layout.n_pieces
     for i in np.flatnonzero(act.any(axis=1)).tolist():
         end = int(np.flatnonzero(act[i])[-1]) + 1
         first = int(np.argmax(act[i]))
-        if grid.times[end] + SETTLE > grid.times[-1] + 1e-9:
+        if grid.times[end] + knobs.KNOBS.settle > grid.times[-1] + 1e-9:
             continue
         if not sm.compressed(i) and int(n_pieces[i]) + 1 + (first > 0) > MAX_POLY4D_PIECES:
             continue
-        act[i, end:] = grid.times[end:-1] < grid.times[end] + SETTLE - 1e-9
+        act[i, end:] = grid.times[end:-1] < grid.times[end] + knobs.KNOBS.settle - 1e-9
     if np.array_equal(act, grid.active):
         return grid
     return dataclasses.replace(grid, active=act)

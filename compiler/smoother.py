@@ -15,16 +15,18 @@ Cost: ∫‖a‖² + 5e-3 ∫‖snap‖² (Hönig et al. 2018).
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TypeVar
+from functools import cached_property
+from typing import NamedTuple, Protocol, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
 
-from compiler import qp
+from compiler import knobs, qp
 from compiler.constraints import Constraint, Continuity, Corridor, Halfspaces, Relative, Rest, Rows
 from compiler.corridor import corridors
 from compiler.diagnostics import Recorder
@@ -37,22 +39,6 @@ from core.trajectory import MAX_POLY4D_PIECES
 
 log = logging.getLogger(__name__)
 
-ACCEL_WEIGHT = 1.0
-#: Snap weight (Hönig et al. 2018: 5e-3 in seconds) at a frame whose median piece lasts SNAP_REF_PIECE s.
-SNAP_WEIGHT = 5e-3
-SNAP_REF_PIECE = 0.5
-#: Pieces shorter than this fraction of the frame's median piece are weighted as if that long in the cost
-#: (constraints stay exact): keeps the 1/T⁷ snap term of millisecond pieces from swamping the QP's scaling.
-COST_MIN_FRACTION = 0.25
-#: Weight pulling the solution towards the seed (keeps the QP strictly convex where the cost is flat).
-REG = 1e-6
-#: The cost's unit: a piece flown at 1 m/s² costs ≈ COST_SCALE. Clarabel (its tolerances, equilibration bounds and
-#: regularisation fixed) stops early on this QP at small objective scales — with the rest points substituted out
-#: its own objective carries a constant ≈ 4e9 × the optimal cost (aviary_3d_8_margin) — and returned "almost
-#: solved" points at up to twice the optimal cost, 5.7× over the limits at the plan's pace there. Measured on the
-#: QPs of that scene, aviary_3d, hall_3d and 50 drones: within 0.1 % of the best objective, in the fewest
-#: iterations, at 1e6–1e10; inaccurate at 1–1e4, failing at 1e12.
-COST_SCALE = 1e8
 _P = bezier.SIZE
 _T = TypeVar("_T")
 
@@ -69,11 +55,9 @@ def relaxed(sm: Smoother, run: Callable[[bool], _T], failed: Callable[[], None])
         return run(False)
 
 
-def grid_constraints(
-    g: StepGrid, swarm: Swarm, rec: Recorder | None = None
-) -> tuple[list[Constraint], Relative, Units, Units]:
-    """The QP's rows on grid `g` (rest, continuity, corridors, obstacle halfspaces; the relative rows of its units)
-    and its units and holds; `rec` times the corridors and the units."""
+def grid_problem(g: StepGrid, swarm: Swarm, rec: Recorder | None = None) -> tuple[Smoothing, Units, Units]:
+    """The smoothing problem on grid `g` (rows: rest, continuity, corridors, obstacle halfspaces; the relative rows
+    of its units) and its units and holds; `rec` times the corridors and the units."""
     t0 = time.perf_counter()
     corr = corridors(g, swarm.r_obs + swarm.margin, swarm.scene, swarm.tube)
     t1 = time.perf_counter()
@@ -82,9 +66,8 @@ def grid_constraints(
         rec.add("corridors", t1 - t0)
         rec.add("units", time.perf_counter() - t1)
     seg = np.stack([g.seg0, g.seg1])
-    cons: list[Constraint] = [Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)),
-                              Halfspaces(corr)]
-    return cons, Relative(units, g.p0), units, holds
+    cons = (Rest(), Continuity(), Corridor(corr, seg.min(axis=0), seg.max(axis=0)), Halfspaces(corr))
+    return Smoothing(g, cons, Relative(units, g.p0)), units, holds
 
 
 @dataclass
@@ -113,19 +96,128 @@ class RelaxFailed(Exception):
     """A QP of the relaxed layout (Smoother.relax) failed: the seed is no fallback there."""
 
 
-class Smoother:
-    """Solves the coupled QPs at given step durations, refining the layout wherever the seed breaks a row."""
+class CostTerm(Protocol):
+    """An extra term of the QP's cost: per frame the (P, q) added to the smoothing cost; `key` identifies it by
+    value (the solver's cache)."""
 
-    def __init__(self, grid: StepGrid, cons: list[Constraint], relative: Relative, layout: Layout,
-                 names: list[str], rec: Recorder) -> None:
-        self.grid, self.cons, self.relative, self.layout = grid, cons, relative, layout
-        self.names, self.rec = names, rec
-        self.pool: qp.Pool | None = None
+    @property
+    def key(self) -> bytes: ...
+
+    def terms(self, fr: Frame) -> tuple[sp.csc_matrix, np.ndarray]: ...
+
+
+@dataclass(frozen=True, eq=False)
+class Smoothing:
+    """The smoothing problem, immutable: the step grid, the QP's rows (`cons` and the relative rows) and extra cost
+    terms; its drones grouped by coupling, and `key`, which identifies it by value."""
+
+    grid: StepGrid
+    cons: tuple[Constraint, ...]
+    relative: Relative
+    costs: tuple[CostTerm, ...] = ()
+
+    @cached_property
+    def components(self) -> list[np.ndarray]:
+        return components(self.grid, self.relative.units)
+
+    @cached_property
+    def key(self) -> bytes:
+        h = hashlib.sha256()
+        u = self.relative.units
+        for a in (self.grid.times, self.grid.active, u.i, u.j, u.s0, u.s1, u.w, u.rhs):
+            h.update(np.ascontiguousarray(a).tobytes())
+        for c in self.costs:
+            h.update(c.key)
+        return h.digest()
+
+    def assemble(self, fr: Frame) -> tuple[Assembled, np.ndarray]:
+        """The frame's QP with every constraint's rows and every cost term, and its seed."""
+        prob, seed = assemble(fr, [*self.cons, self.relative])
+        for c in self.costs:
+            P, q = c.terms(fr)
+            prob = Assembled(qp.QP(prob.qp.P + P, prob.qp.q + q, prob.qp.A, prob.qp.l, prob.qp.u), prob.rows)
+        return prob, seed
+
+
+class Refined(NamedTuple):
+    """A refined layout, its frames at the durations it was refined for, and how many units cut it."""
+
+    layout: Layout
+    frames: list[Frame]
+    units: int
+
+
+def refined(problem: Smoothing, layout: Layout, durations: np.ndarray, kept: np.ndarray) -> Refined:
+    """`layout` refined until the seed at `durations` satisfies every relative row of `problem` (but those of the
+    units `kept`)."""
+    units = problem.relative.units
+    count = 0
+    for _ in range(problem.grid.n_steps + 1):
+        frs = [frame(problem.grid, layout, c, durations) for c in problem.components]
+        bad = np.zeros(len(units), dtype=bool)
+        for fr in frs:
+            rows = problem.relative.rows(fr)
+            bad[rows.tag[rows.violated(fr.seed())]] = True
+        bad &= ~kept
+        if not bad.any():
+            break
+        layout = refine(layout, units, bad)
+        count += int(bad.sum())
+    return Refined(layout, frs, count)
+
+
+class Solver:
+    """Solves frame QPs in a process pool, and remembers every solve by value (problem, layout, durations): one
+    whose inputs are unchanged is not repeated (the default and `fastest` share toppra's retiming and its rounds)."""
+
+    def __init__(self, pool: qp.Pool, rec: Recorder) -> None:
+        self.pool, self.rec = pool, rec
+        self._cache: dict[tuple[bytes, bytes, bytes], Solved] = {}
+
+    def known(self, key: tuple[bytes, bytes, bytes]) -> Solved | None:
+        """The solve made with these inputs, if any (counted as reused)."""
+        hit = self._cache.get(key)
+        if hit is not None:
+            self.rec.diagnostics.reused_solves += 1
+        return hit
+
+    def remember(self, key: tuple[bytes, bytes, bytes], sol: Solved) -> None:
+        self._cache[key] = sol
+
+    def solve(self, qps: list[qp.QP], stage: str) -> list[qp.QPSolution]:
+        """Solutions of `qps` in order, timed and reported as `stage`."""
+        t0 = time.perf_counter()
+        sols = self.pool.solve_many(qps)
+        self.rec.add(f"{stage}_solve", time.perf_counter() - t0)
+        self.rec.report(stage, 1.0)
+        return sols
+
+
+class Smoother:
+    """Solves a smoothing problem at given step durations, refining its layout wherever the seed breaks a row (the
+    layout and the problem change only through its methods)."""
+
+    def __init__(self, problem: Smoothing, layout: Layout, solver: Solver, names: list[str]) -> None:
+        self.problem, self.layout, self.solver, self.names = problem, layout, solver, names
         #: drones whose relative refinement is withheld (relax), and the refined layout to go back to
-        self.unrefined = np.zeros(grid.active.shape[0], dtype=bool)
+        self.unrefined = np.zeros(problem.grid.active.shape[0], dtype=bool)
         self._refined: Layout | None = None
-        self._cache: dict[bytes, tuple[Relative, np.ndarray, Solved]] = {}
-        self.components = components(grid, relative.units)
+
+    @property
+    def grid(self) -> StepGrid:
+        return self.problem.grid
+
+    @property
+    def relative(self) -> Relative:
+        return self.problem.relative
+
+    @property
+    def rec(self) -> Recorder:
+        return self.solver.rec
+
+    def use(self, problem: Smoothing) -> None:
+        """Solve `problem` from now on (the same grid: re-fitted relative rows, other cost terms)."""
+        self.problem = problem
 
     def compressed(self, i: int) -> bool:
         """Whether drone i's pieces (with a hold before its window) overflow poly4d (stored as int16 mm)."""
@@ -136,7 +228,7 @@ class Smoother:
         """Withhold the relative refinement from the drones it made compressed; how many. Their units' rows lose
         the seed as a feasible point, but the QP has kept them anyway in every case measured (hall_3d: both its
         compressed drones, 181 rows the seed breaks; 200 drones: 33). With one piece per action a drone often fits
-        poly4d again (exact joints), and otherwise has fewer of the short pieces whose MIN_STEP_COMPRESSED floor
+        poly4d again (exact joints), and otherwise has fewer of the short pieces whose min_step_compressed floor
         slows the whole shared warp. A failed solve raises RelaxFailed (the caller times again after `unrelax`)."""
         drones = [i for i in range(self.grid.active.shape[0]) if self.grid.active[i].any() and self.compressed(i)]
         if not drones:
@@ -155,22 +247,13 @@ class Smoother:
         self.unrefined[:] = False
 
     def frames(self, durations: np.ndarray) -> list[Frame]:
-        """Frames of every component, the layout refined until the seed satisfies every relative row (but those
-        of the drones `relax` left unrefined)."""
+        """Frames of every component at `durations`, the layout refined first (`refined`; the units of the drones
+        `relax` left unrefined kept as they are)."""
         t0 = time.perf_counter()
         units = self.relative.units
-        kept = self.unrefined[units.i] | self.unrefined[units.j]
-        for _ in range(self.grid.n_steps + 1):
-            frs = [frame(self.grid, self.layout, c, durations) for c in self.components]
-            bad = np.zeros(len(units), dtype=bool)
-            for fr in frs:
-                rows = self.relative.rows(fr)
-                bad[rows.tag[rows.violated(fr.seed())]] = True
-            bad &= ~kept
-            if not bad.any():
-                break
-            self.layout = refine(self.layout, self.relative.units, bad)
-            self.rec.diagnostics.refined_units += int(bad.sum())
+        self.layout, frs, count = refined(self.problem, self.layout, durations,
+                                          self.unrefined[units.i] | self.unrefined[units.j])
+        self.rec.diagnostics.refined_units += count
         self.rec.add("layout", time.perf_counter() - t0)
         return frs
 
@@ -179,24 +262,17 @@ class Smoother:
 
     def solve_many(self, durations: list[np.ndarray], stage: str) -> list[Solved]:
         """Solve at several step durations in one batch (a pool of two processes solves two whole-swarm QPs at
-        once: speculative candidates cost one solve's wall time). A solve whose inputs are unchanged (durations,
-        relative rows, layout) is not repeated: the default and `fastest` share toppra's retiming and its rounds."""
-        found: dict[int, Solved] = {}
-        for k, d in enumerate(durations):
-            hit = self._cache.get(d.tobytes())
-            if hit is not None and hit[0] is self.relative and np.array_equal(hit[1], self.layout.cuts):
-                found[k] = hit[2]
+        once: speculative candidates cost one solve's wall time); a solve already made is not repeated."""
+        found = {k: hit for k, d in enumerate(durations) if (hit := self.solver.known(self._key(d))) is not None}
         todo = [k for k in range(len(durations)) if k not in found]
-        self.rec.diagnostics.reused_solves += len(found)
         if todo:
             for k, sol in zip(todo, self._solve_batch([durations[k] for k in todo], stage), strict=True):
                 found[k] = sol
-                self._cache[durations[k].tobytes()] = (self.relative, self.layout.cuts, sol)
+                self.solver.remember(self._key(durations[k]), sol)  # at the layout it was solved on
         return [found[k] for k in range(len(durations))]
 
-    def assemble(self, fr: Frame) -> tuple[Assembled, np.ndarray]:
-        """The frame's QP with every constraint's rows, and its seed (compiler.fastest adds a cost term)."""
-        return assemble(fr, [*self.cons, self.relative])
+    def _key(self, durations: np.ndarray) -> tuple[bytes, bytes, bytes]:
+        return self.problem.key, self.layout.cuts.tobytes(), durations.tobytes()
 
     def _solve_batch(self, durations: list[np.ndarray], stage: str) -> list[Solved]:
         t0 = time.perf_counter()
@@ -205,33 +281,32 @@ class Smoother:
             frs_all = [self.frames(d) for d in durations]
             if np.array_equal(self.layout.cuts, layout.cuts):
                 break
-        problems = [[self.assemble(fr) for fr in frs] for frs in frs_all]
+        problems = [[self.problem.assemble(fr) for fr in frs] for frs in frs_all]
         self.rec.add(f"{stage}_build", time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        assert self.pool is not None
-        sols = iter(self.pool.solve_many([p.qp for probs in problems for p, _ in probs]))
-        self.rec.add(f"{stage}_solve", time.perf_counter() - t0)
-        self.rec.report(stage, 1.0)
+        sols = iter(self.solver.solve([p.qp for probs in problems for p, _ in probs], stage))
         out = []
         for d, frs, probs in zip(durations, frs_all, problems, strict=True):
             ctrl: dict[int, np.ndarray] = {}
             cost = 0.0
             for fr, (prob, x_seed) in zip(frs, probs, strict=True):
-                sol = next(sols)
-                x = sol.x
-                if x is None or np.any(prob.violated(x, 1e-6)):
-                    if self.unrefined[fr.drones].any():
-                        raise RelaxFailed(f"the relaxed layout's QP {sol.status} at stage {stage}")
-                    # Numerically failed (the QP is feasible by construction): fly the feasible seed, and say so.
-                    who = ", ".join(self.names[i] for i in fr.drones[:5])
-                    log.warning("smoothing QP %s for drones %s…: flying their seed (rest-to-rest pieces)", sol.status,
-                                who)
-                    self.rec.diagnostics.seed_fallbacks += 1
-                    x = x_seed
+                x = self._checked(next(sols), fr, prob, x_seed, stage)
                 cost += float(0.5 * x @ (prob.qp.P @ x) + prob.qp.q @ x)
                 ctrl.update(to_ctrl(fr, x))
             out.append(Solved(ctrl, frs, d, cost))
         return out
+
+    def _checked(self, sol: qp.QPSolution, fr: Frame, prob: Assembled, x_seed: np.ndarray, stage: str) -> np.ndarray:
+        """The solution's point, or where it failed or breaks a row, the seed (RelaxFailed on a relaxed layout)."""
+        x = sol.x
+        if x is not None and not np.any(prob.violated(x, 1e-6)):
+            return x
+        if self.unrefined[fr.drones].any():
+            raise RelaxFailed(f"the relaxed layout's QP {sol.status} at stage {stage}")
+        # Numerically failed (the QP is feasible by construction): fly the feasible seed, and say so.
+        who = ", ".join(self.names[i] for i in fr.drones[:5])
+        log.warning("smoothing QP %s for drones %s…: flying their seed (rest-to-rest pieces)", sol.status, who)
+        self.rec.diagnostics.seed_fallbacks += 1
+        return x_seed
 
 
 @dataclass(frozen=True, eq=False)
@@ -250,23 +325,23 @@ def assemble(fr: Frame, cons: list[Constraint]) -> tuple[Assembled, np.ndarray]:
     k, n = fr.n_pieces, fr.n_vars
     var = np.arange(n).reshape(k, _P, 3)
     t_med = float(np.median(fr.T))
-    t_cost = np.maximum(fr.T, COST_MIN_FRACTION * t_med)[:, None, None]
+    t_cost = np.maximum(fr.T, knobs.KNOBS.cost_min_fraction * t_med)[:, None, None]
     # snap weighed at the frame's own time scale: a uniform stretch scales every term alike, so it leaves the
     # minimiser unchanged and the peaks scale exactly (|v| by 1/α, |a| by 1/α²) — the final stretch is predictable
-    snap = SNAP_WEIGHT * (t_med / SNAP_REF_PIECE) ** 4
-    h = (ACCEL_WEIGHT / t_cost**3) * bezier.cost_hessian(2) + (snap / t_cost**7) * bezier.cost_hessian(4)
-    h = COST_SCALE * h / t_med  # ∫‖a‖² dt over a median piece: ≈ 1 at 1 m/s², then scaled for the solver
+    snap = knobs.KNOBS.snap_weight * (t_med / knobs.KNOBS.snap_ref_piece) ** 4
+    h = (knobs.KNOBS.accel_weight / t_cost**3) * bezier.cost_hessian(2) + (snap / t_cost**7) * bezier.cost_hessian(4)
+    h = knobs.KNOBS.cost_scale * h / t_med  # ∫‖a‖² dt over a median piece: ≈ 1 at 1 m/s², then scaled for the solver
     rows = np.broadcast_to(var[:, :, None, :], (k, _P, _P, 3))
     cols = np.broadcast_to(var[:, None, :, :], (k, _P, _P, 3))
     vals = np.broadcast_to(h[..., None], (k, _P, _P, 3))
     diag = np.arange(n)
     P = sp.csc_matrix(
-        (np.concatenate([vals.reshape(-1), np.full(n, REG)]),
+        (np.concatenate([vals.reshape(-1), np.full(n, knobs.KNOBS.reg)]),
          (np.concatenate([rows.reshape(-1), diag]), np.concatenate([cols.reshape(-1), diag]))),
         shape=(n, n),
     )
     seed = fr.seed()
-    q = -REG * seed
+    q = -knobs.KNOBS.reg * seed
     blocks = [c.rows(fr) for c in cons]
     offs = np.cumsum([0] + [b.n_rows for b in blocks])
     stacked = Rows(

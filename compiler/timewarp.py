@@ -163,6 +163,21 @@ class Profile:
         return np.minimum(self.s[k] + self.sd[k] * dt + 0.5 * u * dt**2, self.s[k + 1])
 
 
+def _stage_rows(d1: np.ndarray, d2: np.ndarray, active: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """The |a| rows (N+1, width·2·SIDES, 2) of the `active` drones (N+1, drones) at both ends of every stage, from
+    the path's derivatives d1, d2 (N+1, drones, 3) at the gridpoints, Δ = delta apart."""
+    n = len(d1)
+    nxt = np.minimum(np.arange(n) + 1, n - 1)
+    gi, di = np.nonzero(active)
+    here = disc_rows(d1[gi, di], d2[gi, di])  # (r, S, 2) at s_i
+    ahead = disc_rows(d1[nxt[gi], di], d2[nxt[gi], di])  # at s_{i+1}, in (u_i, x_i): x_{i+1} = x_i + 2Δ_i u_i
+    ahead = np.stack([ahead[..., 0] + 2 * delta[gi, None] * ahead[..., 1], ahead[..., 1]], axis=-1)
+    width = max(int(active.sum(axis=1).max()), 1)
+    F = np.zeros((n, width, 2 * SIDES, 2))
+    F[gi, np.cumsum(active, axis=1)[gi, di] - 1] = np.concatenate([here, ahead], axis=1)
+    return F.reshape(n, -1, 2)
+
+
 def toppra_profile(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> Profile | None:
     """Time-optimal parametrisation of the stacked path (None if toppra fails at every grid).
 
@@ -192,16 +207,9 @@ def toppra_profile(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> P
         for r in range(CUT_ROUNDS):
             if r == CUT_ROUNDS - 1:  # the last round: every drone's rows
                 active = reach > 0
-            gi, di = np.nonzero(active)
-            here = disc_rows(d1[gi, di], d2[gi, di])  # (r, S, 2) at s_i
-            ahead = disc_rows(d1[nxt[gi], di], d2[nxt[gi], di])  # at s_{i+1}, in (u_i, x_i): x_{i+1} = x_i + 2Δ_i u_i
-            ahead = np.stack([ahead[..., 0] + 2 * delta[gi, None] * ahead[..., 1], ahead[..., 1]], axis=-1)
-            width = max(int(active.sum(axis=1).max()), 1)
-            F = np.zeros((n, width, 2 * SIDES, 2))
-            F[gi, np.cumsum(active, axis=1)[gi, di] - 1] = np.concatenate([here, ahead], axis=1)
             instance = algorithm.TOPPRA(
-                [SpeedNormConstraint(limits.vmax), RowsConstraint(F.reshape(n, -1, 2), limits.amax)], path,
-                gridpoints=grid, solver_wrapper="seidel")
+                [SpeedNormConstraint(limits.vmax), RowsConstraint(_stage_rows(d1, d2, active, delta), limits.amax)],
+                path, gridpoints=grid, solver_wrapper="seidel")
             sdd, sd, _ = instance.compute_parameterization(0.0, 0.0)
             if sd is None or np.any(~np.isfinite(sd)):
                 log.info("toppra: %s with %d grid points per step", instance.problem_data.return_code, per_step)

@@ -7,7 +7,7 @@ time-optimal durations of that motion, `Base.fast`, computed at once only for ch
 them); `stretch` lengthens just the steps over the limits, overshooting (several stretches solved in one batch);
 `final` re-solves at a uniform stretch of the best candidate, in whole milliseconds, so the flown pieces are C³ in
 flight time exactly (the stretch corrected by the re-solved peaks; a candidate that already meets the limits is
-flown as solved unless the stretch would save SQUEEZE of its flight); `predicted` ranks candidates by the flight a
+flown as solved unless the stretch would save squeeze of its flight); `predicted` ranks candidates by the flight a
 uniform stretch to the limits would give. `timed` composes them into the default pipeline: the plan's pace when it
 meets the limits, else `pace` stretches, then `retime` (re-solve at toppra's durations) only when the pace stays
 far off (with `fastest` always; `refine` then stretches the steps still over the limits), then `final`. By default
@@ -23,6 +23,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from compiler import knobs
 from compiler.constraints import Relative
 from compiler.diagnostics import Recorder
 from compiler.errors import InfeasibleError
@@ -35,35 +36,6 @@ from core.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
 
-#: Shortest piece (s) of a drone whose trajectory goes into the compressed format (int16 mm control points show
-#: their rounding in |v| and |a| as 7·0.5 mm/T and 42·1 mm/T²).
-MIN_STEP_COMPRESSED = 0.3
-COMPRESSED_HEADROOM = 0.95
-#: The fit aims this much below the limits (the verifier samples more densely than the fit).
-FIT_MARGIN = 1.005
-#: By default toppra's retiming is tried only when stretching the steps over the limits leaves the flight longer
-#: than NEAR_PACE times the plan's pace — FAR_PACE when the largest QP has more than CHEAP_VARS variables (at 200
-#: drones retiming saves 2 % of the flight for 3 more solves of the whole swarm's QP, +15 s; on aviary_3d_8 it
-#: makes 7.12 s of 7.80 s for 1 s).
-NEAR_PACE = 1.02
-FAR_PACE = 1.15
-CHEAP_VARS = 20_000
-#: The final stage re-solves a candidate that already meets the limits only for a flight this much shorter.
-SQUEEZE = 0.03
-#: Rounds that stretch just the steps over the limits and solve again (after toppra's retiming; by default at the
-#: plan's pace one round, then the final uniform stretch: at 200 drones a second round saves 2 % of the flight
-#: for one more solve of the whole swarm, 4–5 s).
-REFINE = 3
-PACE_ROUNDS = 1
-#: Those steps stretch by their demand to these powers, one candidate each. At the plan's pace an overshoot that
-#: meets the limits at once (measured at 100 drones: power 1 takes 3 rounds to meet them, 2 one round at 1.04×
-#: the makespan); after toppra's retiming, which is far over the limits, the power-2 overshoot is lost to the final
-#: stretch (20 drones: 17.3 s against 15.9 s; power 1.5 meets the limits at once at 16.5 s), so power 1 there.
-PACE_POWERS = (2.0, 3.0)
-REFINE_POWERS = (1.0,)
-#: Re-solves of the final stage at whole-millisecond durations (bisection on the uniform stretch).
-FINAL_ROUNDS = 4
-FINAL_SPREAD = 0.03
 
 
 _P = bezier.SIZE
@@ -98,20 +70,6 @@ class Candidate:
 
     sol: Solved
     durations: np.ndarray
-
-
-@dataclass(frozen=True)
-class Stretch:
-    """How a stretch stage runs: up to `rounds` rounds, each solving the steps over the limits stretched by their
-    demand to each of `powers`."""
-
-    rounds: int
-    powers: tuple[float, ...]
-
-
-#: The pace stage (at the plan's pace) and the refine stage (after toppra's retiming); see PACE_ROUNDS, REFINE.
-PACE = Stretch(PACE_ROUNDS, PACE_POWERS)
-REFINE_STRETCH = Stretch(REFINE, REFINE_POWERS)
 
 
 @dataclass(eq=False)
@@ -164,7 +122,7 @@ def base(sm: Smoother, limits: Limits, relax: bool) -> Base:
     sol = sm.solve(sched_d, Stage.SCHEDULE.label())
     uniform = float(uniform_alpha(sm, sol, limits) * sched_d.sum())
     out = Base(sm.grid, limits, sched_d, sol, np.maximum(short_piece_floor(sm, sched_d), 1e-3), uniform, sm.rec)
-    if largest(sol) <= CHEAP_VARS:
+    if largest(sol) <= knobs.KNOBS.cheap_vars:
         out.fast()
     return out
 
@@ -186,14 +144,14 @@ def timed(sm: Smoother, start: Base, fastest: bool, iterations: int, swarm: Swar
             # the plan's pace already meets the limits: fly the schedule's own timing
             return flown(sm, sched)
         # stretch just the steps over the limits; toppra's retiming only if that stays far from the plan's pace
-        candidates += stretch(sm, sched, limits, start.floor, Stage.PACE, PACE)
-        near = NEAR_PACE if largest(sched.sol) <= CHEAP_VARS else FAR_PACE
+        candidates += stretch(sm, sched, limits, start.floor, Stage.PACE, knobs.KNOBS.pace)
+        near = knobs.KNOBS.near_pace if largest(sched.sol) <= knobs.KNOBS.cheap_vars else knobs.KNOBS.far_pace
         retime = min(predicted(sm, c, limits) for c in candidates) > near * sched.durations.sum()
     fast = start.fast() if retime else None
     if fast is not None:
         retimed = _retimed(sm, floored(fast, start.floor), iterations, swarm)
         candidates.append(retimed)
-        candidates += stretch(sm, retimed, limits, start.floor, Stage.REFINE, REFINE_STRETCH)
+        candidates += stretch(sm, retimed, limits, start.floor, Stage.REFINE, knobs.KNOBS.refine)
     for c in candidates:
         log.debug("candidate: %.3f s at peaks %.3f of the limits", c.durations.sum(),
                   uniform_alpha(sm, c.sol, limits, 1.0))
@@ -202,7 +160,7 @@ def timed(sm: Smoother, start: Base, fastest: bool, iterations: int, swarm: Swar
     pace = 0.0 if fastest else float(sched.durations.sum() / best.durations.sum())
     lo_alpha = max(float(np.max(start.floor / best.durations)), pace)
     alpha = max(uniform_alpha(sm, best.sol, limits), lo_alpha)
-    return flown(sm, final(sm, best, limits, alpha, lo_alpha, largest(best.sol) > CHEAP_VARS))
+    return flown(sm, final(sm, best, limits, alpha, lo_alpha, largest(best.sol) > knobs.KNOBS.cheap_vars))
 
 
 def _retimed(sm: Smoother, durations: np.ndarray, iterations: int, swarm: Swarm) -> Candidate:
@@ -210,7 +168,7 @@ def _retimed(sm: Smoother, durations: np.ndarray, iterations: int, swarm: Swarm)
     sol = sm.solve(durations, Stage.RETIME.label())
     for it in range(iterations):
         t0 = time.perf_counter()
-        sm.relative = Relative(reseparate(sm, sol, swarm), sm.grid.p0)
+        sm.use(replace(sm.problem, relative=Relative(reseparate(sm, sol, swarm), sm.grid.p0)))
         sm.rec.timings[f"reseparate{it + 1}"] = time.perf_counter() - t0
         sol = sm.solve(durations, Stage.ITERATION.label(it + 1))
     return Candidate(sol, durations)
@@ -229,7 +187,7 @@ def predicted(sm: Smoother, candidate: Candidate, limits: Limits) -> float:
 
 
 def stretch(
-    sm: Smoother, start: Candidate, limits: Limits, floor: np.ndarray, stage: Stage, how: Stretch
+    sm: Smoother, start: Candidate, limits: Limits, floor: np.ndarray, stage: Stage, how: knobs.Stretch
 ) -> list[Candidate]:
     """Up to `how.rounds` rounds, each stretching only the steps whose pieces exceed the limits, by their own ratio
     to each of `how.powers` (solved together: the re-solve moves some of the peak into the neighbouring
@@ -240,7 +198,7 @@ def stretch(
     for r in range(how.rounds):
         if uniform_alpha(sm, at.sol, limits, margin=1.0) <= 1.0:
             break
-        demand = np.maximum(step_demand(sm, at.sol, limits) * FIT_MARGIN, 1.0)
+        demand = np.maximum(step_demand(sm, at.sol, limits) * knobs.KNOBS.fit_margin, 1.0)
         tries = [floored(at.durations * demand**k, floor) for k in how.powers]
         found = [Candidate(s, d) for s, d in zip(sm.solve_many(tries, stage.label(r + 1)), tries, strict=True)]
         out += found
@@ -253,19 +211,20 @@ def final(
 ) -> Candidate:
     """Re-solve at exactly the durations flown (whole ms: C³ in flight time): the uniform stretch α ≥ lo_alpha of
     `best`, corrected by the re-solved peaks (they move with α) until the smallest α tried that meets the limits.
-    When `best` meets the limits it counts as α = 1 (flown unless α is SQUEEZE shorter, and only if α = 1 is
+    When `best` meets the limits it counts as α = 1 (flown unless α is squeeze shorter, and only if α = 1 is
     allowed: lo_alpha ≤ 1, else it would fly short of the pace or the compressed floor).
-    With `spread` (a large QP: each solve counts) each round also tries α·(1 − FINAL_SPREAD) in the same batch (the
-    re-solved peaks often fall faster than 1/α), and the rounds stop once less than SQUEEZE is left to gain."""
+    With `spread` (a large QP: each solve counts) each round also tries α·(1 − final_spread) in the same batch (the
+    re-solved peaks often fall faster than 1/α), and the rounds stop once less than squeeze is left to gain."""
     good: tuple[float, Candidate, float] | None = None
     ratio = uniform_alpha(sm, best.sol, limits, margin=1.0)
     if ratio <= 1.0 and lo_alpha <= 1.0:
         good = (1.0, best, ratio)
     bad, bad_ratio = 0.0, np.inf
-    for r in range(FINAL_ROUNDS):
-        if good is not None and (alpha >= good[0] * (1 - SQUEEZE if r == 0 or spread else 0.99) or alpha <= bad):
+    K = knobs.KNOBS
+    for r in range(K.final_rounds):
+        if good is not None and (alpha >= good[0] * (1 - K.squeeze if r == 0 or spread else 0.99) or alpha <= bad):
             break
-        alphas = [alpha, alpha * (1 - FINAL_SPREAD)] if spread else [alpha]
+        alphas = [alpha, alpha * (1 - K.final_spread)] if spread else [alpha]
         tries = [_final_steps(sm, best.durations * a) for a in alphas]
         sols = sm.solve_many(tries, Stage.FINAL.label(r + 1))
         for a, durations, sol in zip(alphas, tries, sols, strict=True):
@@ -277,11 +236,11 @@ def final(
             elif a > bad:
                 bad, bad_ratio = a, ratio
         if good is None:
-            alpha = bad * bad_ratio * FIT_MARGIN
+            alpha = bad * bad_ratio * K.fit_margin
         else:
-            alpha = max(lo_alpha, good[0] * good[2] * FIT_MARGIN, (good[0] + bad) / 2)
+            alpha = max(lo_alpha, good[0] * good[2] * K.fit_margin, (good[0] + bad) / 2)
     if good is None:
-        raise InfeasibleError(f"the smoothed plan stays {bad_ratio:.3f}× over the limits after {FINAL_ROUNDS} "
+        raise InfeasibleError(f"the smoothed plan stays {bad_ratio:.3f}× over the limits after {K.final_rounds} "
                               "stretches")
     return good[1]
 
@@ -293,14 +252,14 @@ def _final_steps(sm: Smoother, durations: np.ndarray) -> np.ndarray:
     return floored(d, short_piece_floor(sm, d))
 
 
-def uniform_alpha(sm: Smoother, sol: Solved, limits: Limits, margin: float = FIT_MARGIN) -> float:
+def uniform_alpha(sm: Smoother, sol: Solved, limits: Limits, margin: float = knobs.KNOBS.fit_margin) -> float:
     """The uniform stretch (≥ 1 only if needed, < 1 allowed) that brings the peaks to the limits."""
     v, a = peaks(sm, sol)
     return max(v / limits.vmax, np.sqrt(a / limits.amax)) * margin
 
 
 def short_piece_floor(sm: Smoother, durations: np.ndarray) -> np.ndarray:
-    """Per step the shortest duration at which every piece of a compressed drone still lasts MIN_STEP_COMPRESSED
+    """Per step the shortest duration at which every piece of a compressed drone still lasts min_step_compressed
     (its steps scaled alike): below `durations` where its pieces are longer, above where they are shorter."""
     floor = np.zeros_like(durations)
     piece_of = sm.layout.piece_of()
@@ -310,7 +269,7 @@ def short_piece_floor(sm: Smoother, durations: np.ndarray) -> np.ndarray:
         steps = np.flatnonzero(piece_of[i] >= 0)
         k = piece_of[i, steps]
         pd = np.bincount(k, weights=durations[steps])
-        scale = (MIN_STEP_COMPRESSED / pd)[k]
+        scale = (knobs.KNOBS.min_step_compressed / pd)[k]
         floor[steps] = np.maximum(floor[steps], durations[steps] * scale)
     return floor
 
@@ -331,7 +290,7 @@ def piece_peaks(sm: Smoother, sol: Solved) -> dict[int, tuple[np.ndarray, np.nda
 
     Compressed drones are sampled as stored: control points rounded to whole mm, which shows in |a| on short
     pieces (the rounding does not scale with a stretch, so a fit on it holds for the stored bytes), and their
-    peaks count 1 / COMPRESSED_HEADROOM higher: they are fitted with headroom, the poly4d drones to the limits.
+    peaks count 1 / compressed_headroom higher: they are fitted with headroom, the poly4d drones to the limits.
     Measured once per solve and layout (which drones are compressed depends on it; the timing stages ask often)."""
     if sol.peaks is not None and sol.peaks[0] is sm.layout:
         return sol.peaks[1]
@@ -343,7 +302,7 @@ def piece_peaks(sm: Smoother, sol: Solved) -> dict[int, tuple[np.ndarray, np.nda
             pts = np.rint(pts * 1000.0) / 1000.0
         v = np.einsum("kaj,uj->kua", pts, _BASIS1) / t
         a = np.einsum("kaj,uj->kua", pts, _BASIS2) / t**2
-        scale = 1.0 / COMPRESSED_HEADROOM if sm.compressed(i) else 1.0
+        scale = 1.0 / knobs.KNOBS.compressed_headroom if sm.compressed(i) else 1.0
         out[i] = scale * np.linalg.norm(v, axis=2).max(axis=1), scale * np.linalg.norm(a, axis=2).max(axis=1)
     sol.peaks = (sm.layout, out)
     return out

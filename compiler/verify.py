@@ -2,23 +2,29 @@
 
 Checks every pair's ellipsoidal separation, every drone's clearance to every box and the arena (or its tube around
 the scheduled segments when there are no boxes), |v| and |a| against the limits, continuity at joints, and start
-and end at the scheduled start and goal. Failures are values (drone, time, what), never silently dropped.
+and end at the scheduled start and goal. Failures are data (the check, drone(s), time, value and limit, with the
+sentence made from them), never silently dropped.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
 from compiler.relative import margin_metres
 from core.bodies import separation_radii
 from core.model import Limits, Scene
-from core.trajectory import Trajectory, power_basis
+from core.trajectory import Trajectory, TrajectoryFormat, power_basis
+from formats.bundle import BundleDrone
 
 #: Pairs whose sample boxes are this far apart (normalised) are not sampled in detail.
 FAR = 1.5
+#: The separation check screens samples in chunks of CHUNK, pairs in batches of BATCH (memory).
+CHUNK = 32
+BATCH = 1024
 #: Sampling period (s): the firmware's planner runs at 100 Hz.
 SAMPLE_DT = 0.01
 #: Allowed shortfall of the normalised separation (1.0 = touching): ~1 mm on the 0.24 m horizontal radius.
@@ -34,17 +40,68 @@ ACC_TOL = 2e-2
 #: the end velocity 7(P7 − P6)/T by ≤ 7 mm/T and the acceleration 42(P7 − 2P6 + P5)/T² by ≤ 84 mm/T² per side
 #: and axis.
 ROUND_M = 1e-3
+#: |v| (m/s) and |a| (m/s²) allowed at the ends of a smoothed trajectory (at rest).
+REST_V = 1e-3
+REST_A = 1e-2
 #: The firmware planner's tick (s): a velocity step of Δv there is a set-point acceleration of Δv / tick.
 PLANNER_TICK = 0.01
 
 
+class Check(StrEnum):
+    """What a failure violates (units: m/s, m/s², m; separation normalised, 1.0 = touching)."""
+
+    SPEED = "speed"
+    ACCELERATION = "acceleration"
+    POSITION_JUMP = "position jump"
+    VELOCITY_JUMP = "velocity jump"
+    ACCELERATION_JUMP = "acceleration jump"
+    START = "start"
+    GOAL = "goal"
+    REST_SPEED = "speed at rest"
+    REST_ACCELERATION = "acceleration at rest"
+    SEPARATION = "separation"
+    CLEARANCE = "clearance"
+    TUBE = "tube"
+
+
+_UNIT = {Check.SPEED: "m/s", Check.ACCELERATION: "m/s²", Check.REST_SPEED: "m/s", Check.REST_ACCELERATION: "m/s²"}
+
+
 @dataclass(frozen=True)
 class Failure:
-    """One violated check: which drone (index), when (flight time, s) and what."""
+    """One violated check: which (`check`), which drone (index; `other`: the second drone of a pair), when (flight
+    time, s), the value measured and the limit it breaks (separation and clearance: the least allowed, else the
+    most); `what` is the sentence made from them."""
 
     drone: int
     time: float
-    what: str
+    check: Check
+    value: float
+    limit: float
+    other: int | None = None
+
+    @property
+    def what(self) -> str:
+        v, lim, c = self.value, self.limit, self.check
+        if c in (Check.SPEED, Check.ACCELERATION):
+            return f"{c} {v:.3f} {_UNIT[c]} exceeds the limit {lim:g} {_UNIT[c]}"
+        if c in (Check.REST_SPEED, Check.REST_ACCELERATION):
+            return f"not at rest at its ends ({c} {v:.4f} {_UNIT[c]}, allowed {lim:g} {_UNIT[c]})"
+        if c is Check.POSITION_JUMP:
+            return f"position jumps by {v:.4f} m at a joint"
+        if c is Check.VELOCITY_JUMP:
+            return f"not smooth at a joint: velocity jumps {v * 1000:.1f} mm/s (allowed {lim * 1000:.1f} mm/s)"
+        if c is Check.ACCELERATION_JUMP:
+            return f"not smooth at a joint: acceleration jumps {v:.3f} m/s² (allowed {lim:.3f} m/s²)"
+        if c in (Check.START, Check.GOAL):
+            return f"{'starts' if c is Check.START else 'ends'} {v:.4f} m from its scheduled {c}"
+        if c is Check.SEPARATION:
+            return f"separation {v:.3f} from drone #{self.other} (at least {lim:.3f})"
+        if c is Check.CLEARANCE:
+            if v < 0:
+                return f"obstacle sphere {-v:.3f} m into a box or the arena wall"
+            return f"obstacle sphere {v:.3f} m from a box or the arena wall, inside the {lim:g} m margin"
+        return f"{v:.3f} m from its scheduled segment (tube {lim} m)"
 
 
 @dataclass(frozen=True)
@@ -92,25 +149,35 @@ def sample_times(trajectories: Sequence[Trajectory], dt: float = SAMPLE_DT) -> n
     return np.unique(np.concatenate([uniform, *(t.starts for t in trajectories)]))
 
 
+@dataclass(frozen=True, eq=False)
+class Fleet:
+    """The drones verified: envelope radii (n, 3), obstacle radii (n,), scheduled starts and goals (n, 3), which
+    are stored compressed (int16 mm: their joint tolerance includes the rounding) and the margin (m) kept beyond
+    every pair's envelope (its radii grown by it) and beyond every obstacle radius."""
+
+    radii: np.ndarray
+    obstacle_radius: np.ndarray
+    starts: np.ndarray
+    goals: np.ndarray
+    compressed: Sequence[bool] | None = None
+    margin: float = 0.0
+
+    @classmethod
+    def of(cls, drones: Sequence[BundleDrone], margin: float) -> Fleet:
+        """The fleet of a bundle's (or a compile's) drones."""
+        return cls(np.array([d.body_radii for d in drones]), np.array([d.obstacle_radius for d in drones]),
+                   np.array([d.start for d in drones]), np.array([d.goal for d in drones]),
+                   [d.format == TrajectoryFormat.COMPRESSED for d in drones], margin)
+
+
 def verify(
-    trajectories: Sequence[Trajectory],
-    radii: np.ndarray,
-    obstacle_radius: np.ndarray,
-    starts: np.ndarray,
-    goals: np.ndarray,
-    limits: Limits,
-    scene: Scene | None,
-    tube: Tube | None = None,
+    trajectories: Sequence[Trajectory], fleet: Fleet, limits: Limits, scene: Scene | None, tube: Tube | None = None,
     smooth: bool = True,
-    dt: float = SAMPLE_DT,
-    margin: float = 0.0,
-    compressed: Sequence[bool] | None = None,
 ) -> Verification:
-    """Check emitted trajectories (one per drone, in problem order); `smooth=False` skips |a|, rest and joint
-    continuity checks. `margin` (m) is kept beyond every pair's envelope (its radii grown by it) and beyond every
-    obstacle radius; `compressed` marks drones stored as int16 mm (their joint tolerance includes the rounding)."""
+    """Check emitted trajectories (one per drone of `fleet`, in problem order); `smooth=False` skips |a|, rest and
+    joint continuity checks."""
     n = len(trajectories)
-    ts = sample_times(trajectories, dt)
+    ts = sample_times(trajectories, SAMPLE_DT)
     samples = [t.eval_orders(ts, (0, 1, 2) if smooth else (0, 1), axes=3) for t in trajectories]
     pos = np.stack([s[0] for s in samples])  # (n, T, 3)
     vel = np.stack([s[1] for s in samples])
@@ -119,24 +186,25 @@ def verify(
 
     speed = np.linalg.norm(vel, axis=2)
     max_speed = float(speed.max())
-    _limit(fails, speed, limits.vmax, ts, "speed", "m/s")
-    packed = list(compressed) if compressed is not None else [False] * n
+    _limit(fails, speed, limits.vmax, ts, Check.SPEED)
+    packed = list(fleet.compressed) if fleet.compressed is not None else [False] * n
+    margin = fleet.margin
     joints = [_joint_jumps(t) for t in trajectories]  # per drone (k − 1, 3): position, velocity, acceleration
     jumps = np.array([j.max(axis=0) if len(j) else np.zeros(3) for j in joints])  # (n, 3)
     max_jump, max_acc_jump = float(jumps[:, 1].max()), float(jumps[:, 2].max())
     if acc is not None:  # smooth
         accel = np.linalg.norm(acc, axis=2)
         max_accel = float(accel.max())
-        _limit(fails, accel, limits.amax, ts, "acceleration", "m/s²")
+        _limit(fails, accel, limits.amax, ts, Check.ACCELERATION)
         for i, t in enumerate(trajectories):
             _continuity(fails, i, t, joints[i], packed[i])
     else:
         max_accel = max(max_jump, _end_step(trajectories)) / PLANNER_TICK
     for i in np.flatnonzero(jumps[:, 0] > POS_TOL).tolist():
-        fails.append(Failure(i, 0.0, f"position jumps by {jumps[i, 0]:.4f} m at a joint"))
-    _ends(fails, trajectories, starts, goals, smooth)
+        fails.append(Failure(i, 0.0, Check.POSITION_JUMP, float(jumps[i, 0]), POS_TOL))
+    _ends(fails, trajectories, fleet.starts, fleet.goals, smooth)
 
-    radii = np.asarray(radii, dtype=float)
+    radii = np.asarray(fleet.radii, dtype=float)
     sep_m = None
     if margin > 0:
         _separation(fails, pos, radii, ts, grow=margin)
@@ -145,18 +213,18 @@ def verify(
         min_sep, sep_m = _separation(fails, pos, radii, ts)
     min_clear = None
     if scene is not None:
-        min_clear = _clearance(fails, pos, np.asarray(obstacle_radius, dtype=float), scene, ts, margin)
+        min_clear = _clearance(fails, pos, np.asarray(fleet.obstacle_radius, dtype=float), scene, ts, margin)
     max_tube = _tube(fails, pos, ts, tube) if tube is not None else None
     fails.sort(key=lambda f: (f.time, f.drone))
     return Verification(min_sep, min_clear, max_tube, max_speed, max_accel, max_jump, tuple(fails[: 20 * max(n, 1)]),
                         max_acc_jump, margin, sep_m)
 
 
-def _limit(fails: list[Failure], norm: np.ndarray, bound: float, ts: np.ndarray, what: str, unit: str) -> None:
+def _limit(fails: list[Failure], norm: np.ndarray, bound: float, ts: np.ndarray, check: Check) -> None:
     over = norm > bound * (1 + LIMIT_TOL)
     for i in np.flatnonzero(over.any(axis=1)).tolist():
         k = int(np.argmax(norm[i]))
-        fails.append(Failure(i, float(ts[k]), f"{what} {norm[i, k]:.3f} {unit} exceeds the limit {bound:g} {unit}"))
+        fails.append(Failure(i, float(ts[k]), check, float(norm[i, k]), bound))
 
 
 def _joint_jumps(traj: Trajectory) -> np.ndarray:
@@ -192,8 +260,10 @@ def _continuity(fails: list[Failure], i: int, traj: Trajectory, j: np.ndarray, c
     if len(bad):
         k = int(bad[0])
         t = traj.starts[1:-1]
-        fails.append(Failure(i, float(t[k]), f"not smooth at a joint: velocity jumps {j[k, 1] * 1000:.1f} mm/s, "
-                             f"acceleration {j[k, 2]:.3f} m/s² (allowed {vel[k] * 1000:.1f} mm/s, {acc[k]:.3f} m/s²)"))
+        if j[k, 1] > vel[k]:
+            fails.append(Failure(i, float(t[k]), Check.VELOCITY_JUMP, float(j[k, 1]), float(vel[k])))
+        else:
+            fails.append(Failure(i, float(t[k]), Check.ACCELERATION_JUMP, float(j[k, 2]), float(acc[k])))
 
 
 def _end_step(trajectories: Sequence[Trajectory]) -> float:
@@ -209,21 +279,23 @@ def _ends(
     for i, t in enumerate(trajs):
         p0 = t.eval(np.array([0.0]))[0, :3]
         p1 = t.eval(np.array([t.duration]))[0, :3]
-        if np.linalg.norm(p0 - starts[i]) > POS_TOL:
-            fails.append(Failure(i, 0.0, f"starts at {np.round(p0, 4).tolist()}, not at {starts[i].tolist()}"))
-        if np.linalg.norm(p1 - goals[i]) > POS_TOL:
-            fails.append(Failure(i, t.duration, f"ends at {np.round(p1, 4).tolist()}, not at {goals[i].tolist()}"))
+        off0, off1 = float(np.linalg.norm(p0 - starts[i])), float(np.linalg.norm(p1 - goals[i]))
+        if off0 > POS_TOL:
+            fails.append(Failure(i, 0.0, Check.START, off0, POS_TOL))
+        if off1 > POS_TOL:
+            fails.append(Failure(i, t.duration, Check.GOAL, off1, POS_TOL))
         if smooth:
             ends = np.array([0.0, t.duration])
-            v = np.linalg.norm(t.eval(ends, 1)[:, :3], axis=1).max()
-            a = np.linalg.norm(t.eval(ends, 2)[:, :3], axis=1).max()
-            if v > 1e-3 or a > 1e-2:
-                fails.append(Failure(i, 0.0, f"not at rest at its ends (|v| {v:.4f} m/s, |a| {a:.4f} m/s²)"))
+            v = float(np.linalg.norm(t.eval(ends, 1)[:, :3], axis=1).max())
+            a = float(np.linalg.norm(t.eval(ends, 2)[:, :3], axis=1).max())
+            if v > REST_V:
+                fails.append(Failure(i, 0.0, Check.REST_SPEED, v, REST_V))
+            elif a > REST_A:
+                fails.append(Failure(i, 0.0, Check.REST_ACCELERATION, a, REST_A))
 
 
 def _separation(
-    fails: list[Failure] | None, pos: np.ndarray, radii: np.ndarray, ts: np.ndarray, grow: float = 0.0,
-    chunk: int = 32, batch: int = 1024,
+    fails: list[Failure] | None, pos: np.ndarray, radii: np.ndarray, ts: np.ndarray, grow: float = 0.0
 ) -> tuple[float, float | None]:
     """Smallest normalised distance over all pairs and samples (drones hold their last point after the end).
 
@@ -235,6 +307,7 @@ def _separation(
     n, t_len, _ = pos.shape
     if n < 2:
         return float("inf"), None
+    chunk, batch = CHUNK, BATCH
     n_chunks = -(-t_len // chunk)
     padded = np.concatenate([pos, np.repeat(pos[:, -1:], n_chunks * chunk - t_len, axis=1)], axis=1)
     blocks = padded.reshape(n, n_chunks, chunk, 3)
@@ -269,10 +342,10 @@ def _separation(
         d = (pos[ii[q]] - pos[jj[q]]) / c[q]
         dist = np.sqrt(np.einsum("tk,tk->t", d, d))
         best[q], when[q] = dist.min(), int(dist.argmin())
-    if fails is not None:
-        what = "separation" if grow == 0 else f"separation (envelope grown by the {grow:g} m margin)"
+    if fails is not None:  # with `grow`: the envelope grown by the margin
         for q in np.flatnonzero(best < 1 - SEP_TOL).tolist():
-            fails.append(Failure(int(ii[q]), float(ts[when[q]]), f"{what} {best[q]:.3f} from drone #{int(jj[q])}"))
+            fails.append(Failure(int(ii[q]), float(ts[when[q]]), Check.SEPARATION, float(best[q]), 1 - SEP_TOL,
+                                 int(jj[q])))
     worst = np.argsort(best)[:64]  # the pairs that come closest
     gap = margin_metres(pos[jj[worst], when[worst]] - pos[ii[worst], when[worst]], c[worst] - grow)
     return float(best.min()), float(gap.min())
@@ -284,11 +357,7 @@ def _clearance(
     gaps = np.stack([scene.clearance(p) for p in pos]) - r[:, None]  # (n, T)
     for i in np.flatnonzero(gaps.min(axis=1) < margin - POS_TOL).tolist():
         k = int(np.argmin(gaps[i]))
-        if gaps[i, k] < 0:
-            fails.append(Failure(i, float(ts[k]), f"obstacle sphere {-gaps[i, k]:.3f} m into a box or the arena wall"))
-        else:
-            fails.append(Failure(i, float(ts[k]), f"obstacle sphere {gaps[i, k]:.3f} m from a box or the arena wall, "
-                                 f"inside the {margin:g} m margin"))
+        fails.append(Failure(i, float(ts[k]), Check.CLEARANCE, float(gaps[i, k]), margin))
     return float(gaps.min())
 
 
@@ -301,7 +370,7 @@ def _tube(fails: list[Failure], pos: np.ndarray, ts: np.ndarray, tube: Tube) -> 
     dist = np.minimum(right, _seg_dist(pos, tube.seg0[:, kl], tube.seg1[:, kl]))
     for i in np.flatnonzero(dist.max(axis=1) > tube.radius + POS_TOL).tolist():
         k = int(np.argmax(dist[i]))
-        fails.append(Failure(i, float(ts[k]), f"{dist[i, k]:.3f} m from its scheduled segment (tube {tube.radius} m)"))
+        fails.append(Failure(i, float(ts[k]), Check.TUBE, float(dist[i, k]), tube.radius))
     return float(dist.max())
 
 

@@ -3,6 +3,7 @@ pair apart, and a dense mission compiles at the plan's pace with its margins (mu
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ from compiler.flight import Swarm
 from compiler.grid import step_grid
 from compiler.layout import coarsest
 from compiler.relative import pair_radii, relative_units
-from compiler.verify import verify
+from compiler.verify import Check, Fleet, verify
 from core import bezier
 from core.errors import InputError
 from core.model import CRAZYFLIE_BODY, Limits, Schedule
@@ -45,9 +46,15 @@ def _setup(schedule, margin: float = 0.0):
     return grid, radii, units, cons, Relative(units, grid.p0)
 
 
+def _smoother(grid, cons, rel) -> smoother.Smoother:
+    problem = smoother.Smoothing(grid, tuple(cons), rel)
+    names = [str(i) for i in range(8)]
+    return smoother.Smoother(problem, coarsest(grid), smoother.Solver(qp.Pool(1), Recorder()), names)
+
+
 def test_the_seed_satisfies_every_row_once_the_layout_is_refined() -> None:
     grid, _, units, cons, rel = _setup(_dense())
-    sm = smoother.Smoother(grid, cons, rel, coarsest(grid), [str(i) for i in range(8)], Recorder())
+    sm = _smoother(grid, cons, rel)
     durations = timing.steps(grid.durations * 1.3, up=True)  # any shared durations
     frs = sm.frames(durations)
     assert len(units) > 50 and sm.rec.diagnostics.refined_units > 0  # the coarsest layout breaks some rows
@@ -61,7 +68,7 @@ def test_points_that_satisfy_the_relative_rows_keep_the_pair_apart() -> None:
     """Random points: wherever a sub-interval's 8 rows hold, the whole relative curve there (sampled) stays at
     scaled distance ≥ the bound — the convex hull argument the safety rests on."""
     grid, radii, units, cons, rel = _setup(_dense())
-    sm = smoother.Smoother(grid, cons, rel, coarsest(grid), [str(i) for i in range(8)], Recorder())
+    sm = _smoother(grid, cons, rel)
     fr = sm.frames(timing.steps(grid.durations, up=True))[0]
     rows = rel.rows(fr)
     rng = np.random.default_rng(3)
@@ -183,17 +190,16 @@ def _no_rows():
 def test_reseparation_moves_planes_and_never_raises_the_cost() -> None:
     sch = _dense()
     grid, radii, units, cons, rel = _setup(sch)
-    sm = smoother.Smoother(grid, cons, rel, coarsest(grid), [str(i) for i in range(8)], Recorder())
+    sm = _smoother(grid, cons, rel)
     from compiler import qp
 
     durations = timing.steps(grid.durations, up=True)
-    with qp.Pool(1) as pool:
-        sm.pool = pool
+    with qp.Pool(1):
         sol = sm.solve(durations, "a")
         new = smoother.reseparate(sm, sol, Swarm(sm.names, radii, np.zeros(len(radii)), 0.0, None, None))
         moved = np.any(np.abs(new.w - units.w) > 1e-9, axis=1)
         assert moved.sum() > 0
-        sm.relative = Relative(new, grid.p0)
+        sm.use(replace(sm.problem, relative=Relative(new, grid.p0)))
         again = sm.solve(durations, "b")
     assert again.cost <= sol.cost + 1e-6 * abs(sol.cost)
     r = compile_schedule(sch, iterations=1)
@@ -223,8 +229,9 @@ def test_verifier_fails_a_velocity_jump_at_a_joint() -> None:
     ctrl[:, 2] = 1.0
     t = Trajectory.from_bezier(ctrl, np.array([2.0, 2.0]))
     ends = np.array([[0.0, 0, 1]]), np.array([[1.0, 0, 1]])
-    v = verify([t], np.array([CRAZYFLIE_BODY.radii]), np.array([0.15]), *ends, Limits(), None)
-    assert any("not smooth at a joint" in f.what for f in v.failures)
+    v = verify([t], Fleet(np.array([CRAZYFLIE_BODY.radii]), np.array([0.15]), *ends), Limits(), None)
+    jump = [f for f in v.failures if f.check is Check.VELOCITY_JUMP]
+    assert len(jump) == 1 and jump[0].time == 2.0 and jump[0].value > jump[0].limit and "not smooth" in jump[0].what
 
 
 def test_the_library_and_the_file_compile_the_same_flight() -> None:
@@ -254,7 +261,11 @@ def test_verifier_keeps_the_margin_itself() -> None:
     ends = np.array([[0.5, 0.2, 1.0], [0.8, 0.2, 1.0]])
     radii = np.array([CRAZYFLIE_BODY.radii] * 2)
     scene = Scene(Box([0, 0, 0], [2, 2, 2]))
-    args = (trajs, radii, np.array([0.15, 0.15]), ends, ends, Limits(), scene)
-    assert verify(*args).ok
-    whats = " ".join(f.what for f in verify(*args, margin=0.1).failures)
-    assert "margin" in whats and "separation" in whats and "from a box or the arena wall" in whats
+    fleet = Fleet(radii, np.array([0.15, 0.15]), ends, ends)
+    assert verify(trajs, fleet, Limits(), scene).ok
+    found = {f.check: f for f in verify(trajs, replace(fleet, margin=0.1), Limits(), scene).failures}
+    assert set(found) == {Check.SEPARATION, Check.CLEARANCE}
+    assert (found[Check.SEPARATION].drone, found[Check.SEPARATION].other) == (0, 1)
+    assert found[Check.SEPARATION].value < found[Check.SEPARATION].limit < 1.0
+    clear = found[Check.CLEARANCE]
+    assert clear.value == pytest.approx(0.05) and clear.limit == 0.1 and "inside the 0.1 m margin" in clear.what

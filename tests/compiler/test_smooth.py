@@ -10,7 +10,7 @@ from _compiler_cases import crossing, grid_roadmap
 
 from compiler import InfeasibleError, compile_schedule
 from compiler.budget import pack
-from compiler.verify import verify
+from compiler.verify import Check, Fleet, verify
 from core.errors import InputError
 from core.model import CRAZYFLIE_BODY, Action, Agent, Box, Limits, Problem, Scene, Schedule
 from core.trajectory import Trajectory
@@ -145,7 +145,8 @@ def test_verifier_catches_collisions_and_limits() -> None:
     a = Trajectory.from_bezier(ctrl, np.array([0.2]))  # 1 m in 0.2 s: far too fast
     radii = np.array([CRAZYFLIE_BODY.radii] * 2)
     ends = np.array([[0.0, 0.0, 1.0]] * 2), np.array([[1.0, 0.0, 1.0]] * 2)
-    v = verify([a, a], radii, np.array([0.15, 0.15]), *ends, Limits(), None)
-    whats = " ".join(f.what for f in v.failures)
-    assert not v.ok and "separation 0.000" in whats and "speed" in whats
+    v = verify([a, a], Fleet(radii, np.array([0.15, 0.15]), *ends), Limits(), None)
+    sep = [f for f in v.failures if f.check is Check.SEPARATION]
+    assert not v.ok and len(sep) == 1 and sep[0].value == 0.0 and (sep[0].drone, sep[0].other) == (0, 1)
+    assert any(f.check is Check.SPEED and f.value > f.limit == Limits().vmax for f in v.failures)
     assert v.min_separation == 0.0

@@ -1,5 +1,5 @@
 """compiler/ reads as a package: its modules import one another one way (no cycle, lazy imports too), none uses
-another's private names."""
+another's private names, and no function is over MAX_LINES lines or takes more than MAX_PARAMS parameters."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = ROOT / "compiler"
+MAX_LINES = 60
+MAX_PARAMS = 6
 
 
 def _modules() -> dict[str, ast.Module]:
@@ -67,3 +69,23 @@ def private_uses(mods: dict[str, ast.Module]) -> list[str]:
 def test_no_module_uses_another_modules_private_names() -> None:
     assert private_uses(_modules()) == []
 
+
+def oversized(mods: dict[str, ast.Module]) -> list[str]:
+    """Functions (methods too) over MAX_LINES lines (docstring included) or over MAX_PARAMS parameters (self, cls
+    not counted; *args and **kwargs count one each)."""
+    bad = []
+    for m, tree in mods.items():
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                continue
+            a = node.args
+            params = [p.arg for p in a.posonlyargs + a.args + a.kwonlyargs if p.arg not in ("self", "cls")]
+            n_params = len(params) + (a.vararg is not None) + (a.kwarg is not None)
+            lines = (node.end_lineno or node.lineno) - node.lineno + 1
+            if lines > MAX_LINES or n_params > MAX_PARAMS:
+                bad.append(f"{m}.{node.name}: {lines} lines, {n_params} parameters")
+    return bad
+
+
+def test_no_function_is_over_sixty_lines_or_six_parameters() -> None:
+    assert oversized(_modules()) == []
