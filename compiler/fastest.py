@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import cached_property
 
@@ -179,30 +180,53 @@ def fastest(sm: Smoother, start: Base, default: Timed, iterations: int, swarm: S
     own path (a re-solve at shorter durations straightens corners, so its path's optimum is shorter: up to
     retime_rounds re-solves while it shortens, on QPs up to max_vars; beyond, from toppra's seed); and, when the
     best so far flies more than fine_ratio × its own optimum, the finer-grid candidate (on QPs up to max_vars).
+    On QPs of more than fine_first_vars variables the finer grid goes first (it won on every such case measured),
+    and the retimed pipeline runs only if the best is still that far from its optimum.
     The result reports toppra's optimum along its own flown paths."""
-    found = [default]
     big = largest(start.sol)
-    fast = start.fast()
-    seed = _retimed_seed(sm, start, fast) if big <= knobs.KNOBS.max_vars and fast is not None else None
-    try:  # the time pipeline from the last retiming (else from toppra's seed of the schedule-timed solve)
-        found.append(timing.timed(sm, start if seed is None else start.retimed_from(seed), True, iterations, swarm))
-    except InfeasibleError as exc:
-        log.info("fastest: %s; flying the default timing", exc)
-    best = min(found, key=lambda c: c.duration)
+
+    def fine() -> Timed | None:
+        return fine_timed(sm, start.sol, start.limits, swarm) if big <= knobs.KNOBS.max_vars else None
+
+    def retimed() -> Timed:
+        return _retimed(sm, start, iterations, swarm)
+
+    first, second = (fine, retimed) if knobs.KNOBS.fine_first_vars < big <= knobs.KNOBS.max_vars else (retimed, fine)
+    best = _shorter(default, _tried(first))
     optimum = flown_optimum(best.trajectories, start.limits)
-    far = optimum is None or best.duration > knobs.KNOBS.fine_ratio * optimum
-    if far and big <= knobs.KNOBS.max_vars:
-        try:
-            fine = fine_timed(sm, start.sol, start.limits, swarm)
-        except InfeasibleError as exc:
-            log.info("fastest, finer grid: %s", exc)
-        else:
-            if fine is not None and fine.duration < best.duration:
-                found.append(fine)
-                best = fine
-                optimum = flown_optimum(best.trajectories, start.limits)
-    log.debug("fastest candidates: %s s", ", ".join(f"{c.duration:.3f}" for c in found))
+    if _far(best, optimum):
+        other = _shorter(best, _tried(second))
+        if other is not best:
+            best, optimum = other, flown_optimum(other.trajectories, start.limits)
+    log.debug("fastest: %.3f s (optimum %s)", best.duration, optimum)
     return replace(best, optimal_duration=optimum)
+
+
+def _retimed(sm: Smoother, start: Base, iterations: int, swarm: Swarm) -> Timed:
+    """The time pipeline from the last retiming of the path (else from toppra's seed of the schedule-timed solve)."""
+    fast = start.fast()
+    big = largest(start.sol)
+    seed = _retimed_seed(sm, start, fast) if big <= knobs.KNOBS.max_vars and fast is not None else None
+    return timing.timed(sm, start if seed is None else start.retimed_from(seed), True, iterations, swarm)
+
+
+def _tried(run: Callable[[], Timed | None]) -> Timed | None:
+    """A candidate, or None if it has none (InfeasibleError: logged)."""
+    try:
+        return run()
+    except InfeasibleError as exc:
+        log.info("fastest: %s", exc)
+        return None
+
+
+def _shorter(best: Timed, other: Timed | None) -> Timed:
+    """`other` if it flies shorter than `best`, else `best`."""
+    return other if other is not None and other.duration < best.duration else best
+
+
+def _far(best: Timed, optimum: float | None) -> bool:
+    """Whether a flight is more than fine_ratio × its own optimum (or that is unknown)."""
+    return optimum is None or best.duration > knobs.KNOBS.fine_ratio * optimum
 
 
 def _retimed_seed(sm: Smoother, start: Base, fast: np.ndarray) -> np.ndarray | None:

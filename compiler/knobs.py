@@ -42,6 +42,7 @@ class Knobs:
     retime_rounds: int = 3  # re-solves at toppra's optimum of the last solve's path, while that shortens
     max_vars: int = 150_000  # largest QP on which those re-solves and the finer grid run
     fine_ratio: float = 1.10  # the finer grid runs when the best flight is more than this × its own optimum
+    fine_first_vars: int = 10_000  # on larger QPs the finer grid goes first, the retimed pipeline only if still far
     substeps: int = 2  # the finer grid: equal parts of every schedule step
     reserve: int = 4  # pieces a poly4d drone keeps free on the finer grid for the relative refinement
     layout_tries: int = 3  # finer layouts tried, each keeping more pieces free where the last went compressed

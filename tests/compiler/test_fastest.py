@@ -3,11 +3,13 @@ the finer-grid candidate, and the flight near the optimum along its own paths.""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from _compiler_cases import crossing
 
-from compiler import compile_schedule, fastest, timewarp
+from compiler import compile_schedule, fastest, knobs, timewarp
 from compiler.grid import step_grid
 from compiler.layout import SEED, coarsest
 from core import bezier
@@ -111,3 +113,23 @@ def test_fastest_flies_near_the_optimum_along_its_own_paths() -> None:
     assert fast.verification.ok and fast.duration <= default.duration
     assert fast.optimal_duration is not None
     assert fast.optimal_duration <= fast.duration <= 1.10 * fast.optimal_duration
+
+
+def test_on_large_qps_the_finer_grid_goes_first_and_the_retiming_only_while_far(monkeypatch) -> None:
+    """Above Knobs.fine_first_vars the finer grid runs first, and the retimed pipeline (its toppra rounds and
+    solves) only when the finer grid's flight is still more than fine_ratio × its optimum; the flight is the one
+    the other order finds when the finer grid wins (here forced on the crossing: its QP is small)."""
+    sch = crossing()
+    stages: list[str] = []
+    both = compile_schedule(sch, fastest=True, progress=lambda s, f: stages.append(s))
+    assert "fine" in stages and "retime2" in stages  # the small-QP order: the retimed pipeline, then the finer grid
+    monkeypatch.setattr(knobs, "KNOBS", replace(knobs.KNOBS, fine_first_vars=0))
+    del stages[:]
+    first = compile_schedule(sch, fastest=True, progress=lambda s, f: stages.append(s))
+    assert stages.index("fine") < stages.index("verify") and "retime2" not in stages
+    assert first.verification.ok and first.duration <= both.duration + 1e-9
+    assert first.optimal_duration is not None and first.duration <= knobs.KNOBS.fine_ratio * first.optimal_duration
+    monkeypatch.setattr(knobs, "KNOBS", replace(knobs.KNOBS, fine_first_vars=0, fine_ratio=0.5))  # always far
+    del stages[:]
+    again = compile_schedule(sch, fastest=True, progress=lambda s, f: stages.append(s))
+    assert stages.index("fine") < stages.index("retime2") and again.duration <= first.duration + 1e-9
