@@ -3,19 +3,22 @@ pair apart, and a dense mission compiles at the plan's pace with its margins (mu
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 from _compiler_cases import crossing
 
-from compiler import InfeasibleError, compile_schedule, qp, smooth
+from compiler import InfeasibleError, compile_schedule, qp, smoother, timing
 from compiler.constraints import Continuity, Corridor, Halfspaces, Relative, Rest
 from compiler.corridor import corridors
+from compiler.diagnostics import Recorder
+from compiler.flight import Swarm
 from compiler.grid import step_grid
 from compiler.layout import coarsest
 from compiler.relative import pair_radii, relative_units
-from compiler.verify import verify
+from compiler.verify import Check, Fleet, verify
 from core import bezier
 from core.errors import InputError
 from core.model import CRAZYFLIE_BODY, Limits, Schedule
@@ -43,12 +46,18 @@ def _setup(schedule, margin: float = 0.0):
     return grid, radii, units, cons, Relative(units, grid.p0)
 
 
+def _smoother(grid, cons, rel) -> smoother.Smoother:
+    problem = smoother.Smoothing(grid, tuple(cons), rel)
+    names = [str(i) for i in range(8)]
+    return smoother.Smoother(problem, coarsest(grid), smoother.Solver(qp.Pool(1), Recorder()), names)
+
+
 def test_the_seed_satisfies_every_row_once_the_layout_is_refined() -> None:
     grid, _, units, cons, rel = _setup(_dense())
-    sm = smooth.Smoother(grid, cons, rel, coarsest(grid), [str(i) for i in range(8)], {}, lambda *a: None)
-    durations = smooth._steps(grid.durations * 1.3, up=True)  # any shared durations
+    sm = _smoother(grid, cons, rel)
+    durations = timing.steps(grid.durations * 1.3, up=True)  # any shared durations
     frs = sm.frames(durations)
-    assert len(units) > 50 and sm.timings.get("refined_units", 0) > 0  # the coarsest layout breaks some rows
+    assert len(units) > 50 and sm.rec.diagnostics.refined_units > 0  # the coarsest layout breaks some rows
     for fr in frs:
         for c in [*cons, rel]:
             rows = c.rows(fr)
@@ -59,8 +68,8 @@ def test_points_that_satisfy_the_relative_rows_keep_the_pair_apart() -> None:
     """Random points: wherever a sub-interval's 8 rows hold, the whole relative curve there (sampled) stays at
     scaled distance ≥ the bound — the convex hull argument the safety rests on."""
     grid, radii, units, cons, rel = _setup(_dense())
-    sm = smooth.Smoother(grid, cons, rel, coarsest(grid), [str(i) for i in range(8)], {}, lambda *a: None)
-    fr = sm.frames(smooth._steps(grid.durations, up=True))[0]
+    sm = _smoother(grid, cons, rel)
+    fr = sm.frames(timing.steps(grid.durations, up=True))[0]
     rows = rel.rows(fr)
     rng = np.random.default_rng(3)
     held = 0
@@ -128,7 +137,7 @@ def test_hall_keeps_every_drone_poly4d_where_its_qp_needs_no_refinement() -> Non
     sch = _hall()
     r = compile_schedule(sch)
     v = r.verification
-    assert v.ok and r.timings["relaxed_drones"] == 2 and "relax_failed" not in r.timings
+    assert v.ok and r.diagnostics.relaxed_drones == 2 and not r.diagnostics.relax_failed
     assert all(d.format == TrajectoryFormat.POLY4D for d in r.drones)
     assert v.max_jump <= 1e-3 and v.max_accel_jump <= 0.02
     assert r.duration <= 1.10 * sch.makespan and v.min_separation >= 1.0
@@ -140,7 +149,7 @@ def test_hall_fastest_flies_within_a_tenth_of_its_time_optimum() -> None:
     sch = _hall()
     r = compile_schedule(sch, fastest=True)
     assert r.verification.ok and r.optimal_duration is not None
-    assert r.timings["fine_relaxed_drones"] > 0 and "fine_relax_failed" not in r.timings
+    assert r.diagnostics.fine_relaxed_drones > 0 and not r.diagnostics.fine_relax_failed
     assert r.duration <= 1.10 * r.optimal_duration
     assert r.verification.min_separation >= 1.0 and r.verification.min_clearance >= 0.03 - 1e-3
 
@@ -160,7 +169,7 @@ def test_a_failed_relaxed_solve_times_again_on_the_refined_layout(monkeypatch: p
     monkeypatch.setattr(qp.Pool, "solve_many", failing_first)
     sch = _hall()
     r = compile_schedule(sch)
-    assert r.verification.ok and r.timings["relax_failed"] == 1 and "seed_fallbacks" not in r.timings
+    assert r.verification.ok and r.diagnostics.relax_failed and r.diagnostics.seed_fallbacks == 0
     assert sum(d.format == TrajectoryFormat.COMPRESSED for d in r.drones) == 2  # the refined layout's two
     assert r.duration <= 1.10 * sch.makespan
 
@@ -181,17 +190,16 @@ def _no_rows():
 def test_reseparation_moves_planes_and_never_raises_the_cost() -> None:
     sch = _dense()
     grid, radii, units, cons, rel = _setup(sch)
-    sm = smooth.Smoother(grid, cons, rel, coarsest(grid), [str(i) for i in range(8)], {}, lambda *a: None)
+    sm = _smoother(grid, cons, rel)
     from compiler import qp
 
-    durations = smooth._steps(grid.durations, up=True)
-    with qp.Pool(1) as pool:
-        sm.pool = pool
+    durations = timing.steps(grid.durations, up=True)
+    with qp.Pool(1):
         sol = sm.solve(durations, "a")
-        new = smooth.reseparate(sm, sol, radii, 0.0)
+        new = smoother.reseparate(sm, sol, Swarm(sm.names, radii, np.zeros(len(radii)), 0.0, None, None))
         moved = np.any(np.abs(new.w - units.w) > 1e-9, axis=1)
         assert moved.sum() > 0
-        sm.relative = Relative(new, grid.p0)
+        sm.use(replace(sm.problem, relative=Relative(new, grid.p0)))
         again = sm.solve(durations, "b")
     assert again.cost <= sol.cost + 1e-6 * abs(sol.cost)
     r = compile_schedule(sch, iterations=1)
@@ -221,8 +229,9 @@ def test_verifier_fails_a_velocity_jump_at_a_joint() -> None:
     ctrl[:, 2] = 1.0
     t = Trajectory.from_bezier(ctrl, np.array([2.0, 2.0]))
     ends = np.array([[0.0, 0, 1]]), np.array([[1.0, 0, 1]])
-    v = verify([t], np.array([CRAZYFLIE_BODY.radii]), np.array([0.15]), *ends, Limits(), None)
-    assert any("not smooth at a joint" in f.what for f in v.failures)
+    v = verify([t], Fleet(np.array([CRAZYFLIE_BODY.radii]), np.array([0.15]), *ends), Limits(), None)
+    jump = [f for f in v.failures if f.check is Check.VELOCITY_JUMP]
+    assert len(jump) == 1 and jump[0].time == 2.0 and jump[0].value > jump[0].limit and "not smooth" in jump[0].what
 
 
 def test_the_library_and_the_file_compile_the_same_flight() -> None:
@@ -252,7 +261,11 @@ def test_verifier_keeps_the_margin_itself() -> None:
     ends = np.array([[0.5, 0.2, 1.0], [0.8, 0.2, 1.0]])
     radii = np.array([CRAZYFLIE_BODY.radii] * 2)
     scene = Scene(Box([0, 0, 0], [2, 2, 2]))
-    args = (trajs, radii, np.array([0.15, 0.15]), ends, ends, Limits(), scene)
-    assert verify(*args).ok
-    whats = " ".join(f.what for f in verify(*args, margin=0.1).failures)
-    assert "margin" in whats and "separation" in whats and "from a box or the arena wall" in whats
+    fleet = Fleet(radii, np.array([0.15, 0.15]), ends, ends)
+    assert verify(trajs, fleet, Limits(), scene).ok
+    found = {f.check: f for f in verify(trajs, replace(fleet, margin=0.1), Limits(), scene).failures}
+    assert set(found) == {Check.SEPARATION, Check.CLEARANCE}
+    assert (found[Check.SEPARATION].drone, found[Check.SEPARATION].other) == (0, 1)
+    assert found[Check.SEPARATION].value < found[Check.SEPARATION].limit < 1.0
+    clear = found[Check.CLEARANCE]
+    assert clear.value == pytest.approx(0.05) and clear.limit == 0.1 and "inside the 0.1 m margin" in clear.what
