@@ -9,6 +9,7 @@ thesis indents with two spaces, boOX with four) and raise InputError naming the 
 from __future__ import annotations
 
 import logging
+import math
 import os
 import re
 from collections.abc import Iterator
@@ -318,9 +319,49 @@ def _check_actions(cur: _Lines, agent: Agent, roadmap: Roadmap,
                         prev[0] if prev is not None else block_line)
 
 
+_BOUNDS = rf"Makespan\s+bounds\s*\[\s*({_NUM})\s*,\s*({_NUM})\s*\]"
+
+
+@dataclass(frozen=True)
+class MakespanBounds:
+    """What the planner proved about a schedule's makespan (s): the optimum lies in [lower, upper]; upper is the
+    schedule's own makespan, lower == upper when it is optimal."""
+
+    lower: float
+    upper: float
+
+    @property
+    def gap(self) -> float:
+        """(upper − lower) / lower: how much longer than optimal the schedule can be."""
+        return (self.upper - self.lower) / self.lower if self.lower > 0 else 0.0
+
+
+def _read_bounds(cur: _Lines) -> MakespanBounds | None:
+    """The optional `Makespan bounds [lower, upper]` line after the schedules (this project's; boOX writes none)."""
+    nxt = cur.peek()
+    if nxt is None or not nxt.startswith("Makespan"):
+        return None
+    line, m = cur.match(_BOUNDS, "'Makespan bounds [<lower>, <upper>]'")
+    lower, upper = float(m.group(1)), float(m.group(2))
+    if not 0 <= lower <= upper:
+        raise cur.error(f"makespan bounds: expected 0 <= lower <= upper, got [{lower}, {upper}]", line)
+    return MakespanBounds(lower, upper)
+
+
+def parse_bounds(text: str, file: str = "<string>") -> MakespanBounds | None:
+    """The makespan bounds a schedule text carries (None for boOX's own files, which have none)."""
+    cur = _Lines.of(text, file)
+    for i, (_, s) in enumerate(cur.items):
+        if s.startswith("Makespan"):
+            cur.pos = i
+            return _read_bounds(cur)
+    return None
+
+
 def parse_schedule(text: str, problem: Problem, file: str = "<string>") -> Schedule:
     """A schedule from boOX's output text, one block per agent, matched by kruhobot id: the agent's name, or its
-    1-based position when the names are not all kruhobot ids (as format_schedule writes them)."""
+    1-based position when the names are not all kruhobot ids (as format_schedule writes them). An optional
+    `Makespan bounds [lower, upper]` line may follow (see parse_bounds)."""
     cur = _Lines.of(text, file)
     by_name = {kid: i for i, kid in enumerate(_kruhobot_ids(problem, warn=False))}
     plans: list[list[Action] | None] = [None] * problem.n_agents
@@ -332,6 +373,7 @@ def parse_schedule(text: str, problem: Problem, file: str = "<string>") -> Sched
             raise cur.error(f"second schedule for kruhobot {kid}", line)
         _check_actions(cur, problem.agents[i], problem.roadmap, actions, line)
         plans[i] = [Action(u, v, t0, t1) for _, u, v, t0, t1 in actions]
+    _read_bounds(cur)
     cur.end()
     missing = [kid for kid, i in by_name.items() if plans[i] is None]
     if missing:
@@ -347,8 +389,10 @@ def read_schedule(path: str | os.PathLike[str], problem: Problem) -> Schedule:
     return parse_schedule(read_text(path), problem, str(path))
 
 
-def format_schedule(schedule: Schedule) -> str:
-    """boOX's schedule text: 4-space indents, times with 3 decimals, blocks in problem order named by kruhobot id."""
+def format_schedule(schedule: Schedule, lower_bound: float | None = None) -> str:
+    """boOX's schedule text: 4-space indents, times with 3 decimals, blocks in problem order named by kruhobot id;
+    with a proven lower bound on the optimal makespan, a last line `Makespan bounds [lower, upper]` (lower rounded
+    down, upper up, to 1 ms, so that both stay true of the printed schedule)."""
     ids = _kruhobot_ids(schedule.problem)
     out = ["Kruhobot schedules ["]
     for kid, plan in zip(ids, schedule.plans, strict=True):
@@ -356,9 +400,13 @@ def format_schedule(schedule: Schedule) -> str:
         out += [f"        {a.u} --> {a.v} [{a.t0:.3f}, {a.t1:.3f}]" for a in plan]
         out.append("    }")
     out.append("]")
+    if lower_bound is not None:
+        upper = math.ceil(round(schedule.makespan * 1000, 6)) / 1000
+        lower = min(math.floor(round(lower_bound * 1000, 6)) / 1000, upper)
+        out.append(f"Makespan bounds [{lower:.3f}, {upper:.3f}]")
     return "\n".join(out) + "\n"
 
 
-def write_schedule(schedule: Schedule, path: str | os.PathLike[str]) -> None:
+def write_schedule(schedule: Schedule, path: str | os.PathLike[str], lower_bound: float | None = None) -> None:
     """Write boOX's schedule text atomically (see format_schedule)."""
-    atomic_write_text(path, format_schedule(schedule))
+    atomic_write_text(path, format_schedule(schedule, lower_bound))

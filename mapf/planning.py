@@ -20,7 +20,7 @@ from mapf.status import PlanningError, PlanStatus
 
 if TYPE_CHECKING:
     from core.model import Problem, Schedule
-    from mapf.smtcbsr import SearchProgress
+    from mapf.smtcbsr import SearchProgress, SearchResult
 
 log = logging.getLogger(__name__)
 log.addHandler(logging.NullHandler())
@@ -30,14 +30,22 @@ ALGORITHMS = ("smtcbsr", "prioritized")
 PLAN_SLACK = 0.005
 
 GUARANTEES = {
-    "smtcbsr": "makespan-optimal to 1 ms (SMT-CBS^R, waits at conflict-interval ends)",
+    "smtcbsr": "makespan-optimal to 1 ms (SMT-CBS^R, waits at conflict-interval ends); on timeout or Ctrl-C the "
+               "best plan found with a proven lower bound and its gap",
     "prioritized": "feasible (prioritized, no optimality bound)",
 }
+#: The guarantee of a plan SMT-CBS^R proved optimal.
+OPTIMAL = "makespan-optimal to 1 ms (SMT-CBS^R, waits at conflict-interval ends)"
 
 
 @dataclass(frozen=True)
 class PlanResult:
-    """Outcome of planning: a PlanStatus (solved, timeout, unsolvable), the schedule when solved, its guarantee."""
+    """Outcome of planning: a PlanStatus (solved, timeout, unsolvable), the schedule when solved, its guarantee.
+
+    `lower_bound` (s) is a proven lower bound on the optimal makespan (None from prioritized planning); with a
+    schedule, `gap` is how much longer than optimal it can be, (makespan − lower bound) / lower bound (0 when
+    optimal). A search stopped by its timeout or by Ctrl-C (`interrupted`) that has a validated plan is solved,
+    not optimal: status timeout means no plan at all."""
 
     status: PlanStatus
     schedule: Schedule | None
@@ -48,19 +56,30 @@ class PlanResult:
     seconds: float
     algorithm: str
     stats: dict[str, Any] = field(default_factory=dict)
+    lower_bound: float | None = None
+    interrupted: bool = False
 
     @property
     def solved(self) -> bool:
         return self.status == PlanStatus.SOLVED
 
+    @property
+    def gap(self) -> float | None:
+        if self.makespan is None or self.lower_bound is None or not self.lower_bound > 0:
+            return None
+        return max(self.makespan - self.lower_bound, 0.0) / self.lower_bound
+
     def to_json(self) -> dict[str, Any]:
         """The `mapfly plan --json` record."""
+        gap = self.gap
         return {
             "solved": self.solved, "optimal": self.optimal,
             "makespan": None if self.makespan is None else round(self.makespan, 6),
+            "lower_bound": None if self.lower_bound is None else round(self.lower_bound, 6),
+            "gap": None if gap is None else round(gap, 6),
             "sum_of_costs": None if self.sum_of_costs is None else round(self.sum_of_costs, 6),
             "seconds": round(self.seconds, 6), "status": self.status, "algorithm": self.algorithm,
-            "guarantee": self.guarantee, "reason": self.stats.get("reason"),
+            "guarantee": self.guarantee, "interrupted": self.interrupted, "reason": self.stats.get("reason"),
         }
 
 
@@ -167,7 +186,7 @@ def plan(
     `margin` (m, default the problem's) is kept beyond every pair's envelope (see `with_margin`); the schedule
     returned belongs to `problem` itself."""
     from core.model import MAX_MARGIN, Schedule
-    from mapf import prioritized, smtcbsr
+    from mapf import prioritized
     from mapf.validate import validate
 
     margin = problem.margin if margin is None else margin
@@ -185,17 +204,22 @@ def plan(
         log.info("unsolvable: %s", reason)
         return PlanResult(PlanStatus.UNSOLVABLE, None, False, guarantee, None, None, time.perf_counter() - t0,
                           algorithm, {"reason": reason})
+    lower: float | None = None
+    optimal = interrupted = False
     if algorithm == "smtcbsr":
-        res = smtcbsr.search(problem, timeout=timeout, progress=progress)
+        res = _anytime(problem, timeout, progress)
         status, schedule, stats = res.status, res.schedule, res.stats.as_dict()
+        lower, optimal, interrupted = res.lower_bound, res.optimal, res.interrupted
         if status == PlanStatus.UNSOLVABLE:
             stats["reason"] = "no makespan bound is satisfiable: no agent can move"
+        elif schedule is not None and not optimal:
+            status = PlanStatus.SOLVED  # the incumbent, validated below, with its proven gap
     else:
         pres = prioritized.plan_prioritized(problem, timeout=timeout, progress=progress)
         status, schedule, stats = pres.status, pres.schedule, pres.stats
     seconds = time.perf_counter() - t0
     if schedule is None:
-        return PlanResult(status, None, False, guarantee, None, None, seconds, algorithm, stats)
+        return PlanResult(status, None, False, guarantee, None, None, seconds, algorithm, stats, lower, interrupted)
     check = validate(schedule)
     schedule = Schedule(original, schedule.plans)
     if not check.valid:
@@ -204,6 +228,29 @@ def plan(
             f"{algorithm} returned a schedule with {len(check.collisions)} collision(s), first agents "
             f"{problem.agents[c.agent_a].name}, {problem.agents[c.agent_b].name} at t={c.time:.3f}"
         )
-    optimal = algorithm == "smtcbsr"
+    if algorithm == "smtcbsr":
+        guarantee = OPTIMAL if optimal else bound_text(check.makespan, lower)
     return PlanResult(PlanStatus.SOLVED, schedule, optimal, guarantee, check.makespan, check.sum_of_costs, seconds,
-                      algorithm, stats)
+                      algorithm, stats, lower, interrupted)
+
+
+def bound_text(makespan: float, lower: float | None) -> str:
+    """"optimum ≥ L s (proven), gap g %" for an unproven plan."""
+    if lower is None or not lower > 0:
+        return "feasible (no lower bound proven yet)"
+    gap = max(makespan - lower, 0.0) / lower
+    return f"optimum ≥ {lower:.3f} s (proven), gap {100 * gap:.1f} %"
+
+
+def _anytime(problem: Problem, timeout: float | None, progress: SearchProgress | None) -> SearchResult:
+    """SMT-CBS^R with the prioritized plan as its first incumbent (when prioritized finds one in time)."""
+    from mapf import prioritized, smtcbsr
+    from mapf.validate import validate
+
+    t0 = time.monotonic()
+    incumbent = None
+    pres = prioritized.plan_prioritized(problem, timeout=timeout)
+    if pres.schedule is not None and validate(pres.schedule).valid:
+        incumbent = pres.schedule
+    left = None if timeout is None else max(timeout - (time.monotonic() - t0), 1e-3)
+    return smtcbsr.search(problem, timeout=left, progress=progress, incumbent=incumbent)

@@ -2,15 +2,20 @@
 
 For a makespan bound μ each agent gets a decision diagram (`mapf.mdd`); one Boolean per node, arc and goal stay.
 The formula says each agent leaves its start node and follows arcs until it stays at its goal. A model is decoded
-and checked exactly (`mapf.validate.find_collisions`); each collision becomes a clause forbidding the pair of actions
-and the ends of its conflict intervals become wait times. While the formula stays satisfiable the incremental
-solver keeps its learnt clauses; on UNSAT, new wait times rebuild the diagrams at the same bound, and without any,
-μ rises to the smallest next reachable time of any diagram. Optimal over waits at conflict-interval ends, as boOX,
-to 1 ms (wait times and bounds are rounded up by less).
+and checked exactly (`mapf.validate.find_collisions`); each collision becomes a family of clauses (`mapf.unsafe`:
+every pair of the two agents' actions on those edges whose start times collide as well, for the nodes that exist
+and those added later) and the ends of its conflict intervals become wait times. One incremental SAT solver serves
+the whole search: variables keep their identity across rebuilds, the clauses that depend on the bound are guarded
+by one assumption literal per build, and learnt clauses carry over. On UNSAT, new wait times rebuild the diagrams at
+the same bound, and without any, μ rises to the smallest next reachable time of any diagram: every bound refuted is
+a proven lower bound. Optimal over waits at conflict-interval ends, as boOX, to 1 ms (wait times and bounds are
+rounded up by less).
+
+Anytime: given an incumbent (the prioritized plan), the search stops as soon as the lower bound reaches it, and on
+timeout or Ctrl-C returns it with the lower bound proven so far.
 
 Beyond the paper, for speed in Python: partial diagrams (nodes only a few edge times late) are tried first at each
-bound — their models are models of the full formula, and UNSAT is only concluded in full; a collision also forbids
-the same-edge actions of each side at other times that hit the other's action; the SAT solver starts from
+bound — their models are models of the full formula, and UNSAT is only concluded in full; the SAT solver starts from
 polarities on the direct routes; and an agent's wait times at one vertex keep a minimum gap, which stops conflict
 ends from chasing each other up in ever smaller steps.
 """
@@ -31,6 +36,7 @@ from core.model import Action, Problem, Schedule
 from core.motion import clear_departure, min_separation
 from mapf.mdd import BOUND_EPS, DecisionDiagram, RoadmapGraph, build_diagram, node_keys
 from mapf.status import PlanningError, PlanStatus
+from mapf.unsafe import Family, Motion, UnsafeIntervals, family_pairs
 from mapf.validate import Collision, find_collisions
 
 log = logging.getLogger(__name__)
@@ -42,13 +48,16 @@ PLAN_TOL = 1.0e-6
 #: Wait times are rounded up to a multiple of this (s); well below the 1 ms of printed times.
 WAIT_QUANTUM = 1.0e-4
 #: Smallest gap between two wait times of an agent at a vertex, as a fraction of the median edge time, once
-#: conflict ends start to chase each other (see _Conflicts.new_waits).
+#: conflict ends start to chase each other (see _Waits.new_waits).
 LADDER_GAP = 0.2
 #: Makespan candidates closer than this (s) are tried as one bound: the printed schedule resolves 1 ms, and the
 #: sums of move times and rounded wait times otherwise give many candidates a fraction of a millisecond apart.
 BOUND_MERGE = 1.0e-3
 #: SAT solver (pysat name); chosen by measurement on empty-16-16 (see benchmarks/mapf_scaling.py).
 DEFAULT_SAT = "cadical195"
+
+#: Most pairs of actions the families forbid in one build (clauses; see _Forbidden.rebuild).
+FAMILY_PAIRS_PER_BUILD = 1_000_000
 
 #: Partial diagrams tried first at each bound: nodes at most this many (median) edge times late, then all.
 #: A model of a partial diagram is a model of the full one, so optimality is kept; UNSAT is only concluded in full.
@@ -67,6 +76,7 @@ class SearchStats:
     builds: int = 0
     iterations: int = 0
     conflicts: int = 0
+    families: int = 0
     clauses: int = 0
     variables: int = 0
     nodes: int = 0
@@ -75,34 +85,67 @@ class SearchStats:
     def as_dict(self) -> dict[str, object]:
         return {
             "bounds_tried": [round(b, 6) for b in self.bounds], "builds": self.builds, "iterations": self.iterations,
-            "conflicts": self.conflicts, "clauses": self.clauses, "variables": self.variables,
-            "nodes": self.nodes, "arcs": self.arcs,
-        }
+            "conflicts": self.conflicts, "families": self.families, "clauses": self.clauses,
+            "variables": self.variables, "nodes": self.nodes, "arcs": self.arcs}
 
 
 @dataclass(frozen=True)
 class SearchResult:
-    """What the search ended with: solved (with a schedule), timeout or unsolvable."""
+    """What the search ended with: solved (with a schedule), timeout or unsolvable.
+
+    `lower_bound` (s) is proven: no schedule has a smaller makespan (within the search's model, to 1 ms). A timed
+    out search still returns the incumbent it was given as `schedule`; `optimal` says the schedule is proven
+    makespan-optimal; `interrupted` that Ctrl-C stopped it."""
 
     status: PlanStatus
     schedule: Schedule | None
     stats: SearchStats
+    lower_bound: float = 0.0
+    optimal: bool = False
+    interrupted: bool = False
 
 
-# Identity of an action across rebuilds: (agent, tail node key, head node key); head -1 for staying at the goal.
-ActionKey = tuple[int, int, int]
+class _Vars:
+    """SAT variables that keep their identity across rebuilds: per agent, nodes by key, arcs by (tail, head)
+    variables, stays by their node's variable. New ones are numbered on from the last."""
+
+    def __init__(self, n_agents: int) -> None:
+        self.top = 0
+        empty = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+        self.nodes = [empty] * n_agents
+        self.arcs = [empty] * n_agents
+        self.stays = [empty] * n_agents
+
+    def intern(self, table: tuple[np.ndarray, np.ndarray], keys: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """Variables of unique `keys` (k,), new ones created: (variables, which are new, the grown table)."""
+        known, var = table
+        out = np.zeros(len(keys), np.int64)
+        found = np.zeros(len(keys), bool)
+        if len(known):
+            pos = np.minimum(np.searchsorted(known, keys), len(known) - 1)
+            found = known[pos] == keys
+            out[found] = var[pos[found]]
+        new = ~found
+        k = int(new.sum())
+        out[new] = self.top + 1 + np.arange(k)
+        self.top += k
+        if k:
+            merged = np.concatenate([known, keys[new]])
+            order = np.argsort(merged, kind="stable")
+            table = (merged[order], np.concatenate([var, out[new]])[order])
+        return out, new, table
 
 
 @dataclass(frozen=True, eq=False)
 class _Formula:
-    """Variable layout of one build: per agent the first variable of its nodes, arcs and stays."""
+    """One build: the diagrams and, aligned with them, the variables of every node, arc and stay."""
 
     diagrams: tuple[DecisionDiagram, ...]
-    node_base: np.ndarray
-    arc_base: np.ndarray
-    stay_base: np.ndarray
+    node_var: tuple[np.ndarray, ...]
+    arc_var: tuple[np.ndarray, ...]
+    stay_var: tuple[np.ndarray, ...]  # per agent, one per goal node (d.goal_nodes order)
     stay_of_node: tuple[np.ndarray, ...]  # per agent (n,) stay index of each node, -1 if not at the goal
-    n_vars: int
     positions: np.ndarray  # roadmap vertex positions (n, 3)
     _by_edge: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
@@ -118,88 +161,44 @@ class _Formula:
         want = u * len(self.positions) + v
         return order[np.searchsorted(code, want, "left"): np.searchsorted(code, want, "right")]
 
-    def vars_of(self, keys: np.ndarray) -> np.ndarray:
-        """Variables of many actions (k, 3) rows of (agent, tail key, head key or -1); 0 where not in the build."""
-        out = np.zeros(len(keys), dtype=np.int64)
-        for a, d in enumerate(self.diagrams):
-            rows = np.flatnonzero(keys[:, 0] == a)
-            if not rows.size or not d.n_nodes:
-                continue
-            tk, hk = keys[rows, 1], keys[rows, 2]
-            tail = np.minimum(np.searchsorted(d.key, tk), d.n_nodes - 1)
-            ok = d.key[tail] == tk
-            stay = hk < 0
-            s = self.stay_of_node[a][tail]
-            out[rows[ok & stay & (s >= 0)]] = self.stay_base[a] + s[ok & stay & (s >= 0)]
-            head = np.minimum(np.searchsorted(d.key, hk), d.n_nodes - 1)
-            ok &= ~stay & (d.key[head] == hk)
-            code = d.tail * d.n_nodes + d.head  # arcs are sorted by (tail, head)
-            want = tail * d.n_nodes + head
-            arc = np.minimum(np.searchsorted(code, want), max(d.n_arcs - 1, 0))
-            ok &= (d.n_arcs > 0) & (code[arc] == want) if d.n_arcs else np.zeros_like(ok)
-            out[rows[ok]] = self.arc_base[a] + arc[ok]
-        return out
-
-    def variants(self, key: ActionKey, other: tuple[np.ndarray, np.ndarray, float, float], c: np.ndarray,
-                 limit: float) -> list[ActionKey]:
-        """Actions of key's agent along the same edge (or waits, or stays at the same vertex) at any time of the
-        diagram that collide with the other's motion (p0, velocity, t0, t1): one collision forbids them all."""
-        a, tk, hk = key
+    def actions_on(self, a: int, edge: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Agent a's actions on an edge (u, v): its moves when u != v, else its waits and stays at u, as
+        (variables, start times, end times; inf for the stay at the goal)."""
         d = self.diagrams[a]
-        tail = d.find_node(tk)
-        u = int(d.vertex[tail])
-        if hk < 0:
-            nodes = d.goal_nodes
-            t0, t1 = d.time[nodes], np.full(len(nodes), np.inf)
-            vel = np.zeros((len(nodes), 3))
-            keys = [(a, int(k), -1) for k in d.key[nodes].tolist()]
-        else:
-            v = int(d.vertex[d.find_node(hk)])
-            arcs = self._arcs_on(a, u, v)
-            t0, t1 = d.time[d.tail[arcs]], d.time[d.head[arcs]]
-            step = self.positions[v] - self.positions[u]
-            vel = step[None, :] / (t1 - t0)[:, None]
-            keys = list(zip([a] * len(arcs), d.key[d.tail[arcs]].tolist(), d.key[d.head[arcs]].tolist(), strict=True))
-        k = len(t0)
-        qb, vb, tb0, tb1 = other
-        sep = min_separation(np.broadcast_to(self.positions[u], (k, 3)), vel, t0, t1, np.broadcast_to(qb, (k, 3)),
-                             np.broadcast_to(vb, (k, 3)), np.full(k, tb0), np.full(k, tb1),
-                             np.broadcast_to(c, (k, 3)))
-        return [keys[i] for i in np.flatnonzero(sep < limit).tolist()]
-
-    def var(self, key: ActionKey) -> int:
-        """Variable of an action in this build, or 0 when the diagrams do not contain it."""
-        a, tk, hk = key
-        d = self.diagrams[a]
-        tail = d.find_node(tk)
-        if tail < 0:
-            return 0
-        if hk < 0:
-            s = int(self.stay_of_node[a][tail])
-            return int(self.stay_base[a]) + s if s >= 0 else 0
-        head = d.find_node(hk)
-        arc = d.find_arc(tail, head) if head >= 0 else -1
-        return int(self.arc_base[a]) + arc if arc >= 0 else 0
+        u, v = edge
+        arcs = self._arcs_on(a, u, v)
+        var = self.arc_var[a][arcs]
+        t0, t1 = d.time[d.tail[arcs]], d.time[d.head[arcs]]
+        if u == v and len(d.goal_nodes):
+            goal = np.flatnonzero(d.vertex[d.goal_nodes] == u)
+            if len(goal):
+                var = np.concatenate([var, self.stay_var[a][goal]])
+                t0 = np.concatenate([t0, d.time[d.goal_nodes[goal]]])
+                t1 = np.concatenate([t1, np.full(len(goal), np.inf)])
+        return var, t0, t1
 
 
-def _encode(diagrams: tuple[DecisionDiagram, ...], positions: np.ndarray) -> tuple[_Formula, list[list[int]]]:
-    """Variables and clauses saying: each agent starts at its start node and follows arcs until it stays at its goal."""
+def _encode(vars_: _Vars, diagrams: tuple[DecisionDiagram, ...], positions: np.ndarray
+            ) -> tuple[_Formula, list[list[int]]]:
+    """The build's variables (kept from earlier builds where nodes and arcs are the same) and its clauses: each
+    agent starts at its start node and follows arcs until it stays at its goal."""
     clauses: list[list[int]] = []
-    node_base, arc_base, stay_base, stay_of = [], [], [], []
-    nxt = 1
-    for d in diagrams:
-        n, m, g = d.n_nodes, d.n_arcs, len(d.goal_nodes)
-        xb, eb, sb = nxt, nxt + n, nxt + n + m
-        nxt += n + m + g
-        node_base.append(xb)
-        arc_base.append(eb)
-        stay_base.append(sb)
+    node_var, arc_var, stay_var, stay_of = [], [], [], []
+    for a, d in enumerate(diagrams):
+        n, g = d.n_nodes, len(d.goal_nodes)
+        x, _, vars_.nodes[a] = vars_.intern(vars_.nodes[a], d.key)
+        code = (x[d.tail] << np.int64(31)) | x[d.head]
+        order = np.argsort(code, kind="stable")
+        e_sorted, _, vars_.arcs[a] = vars_.intern(vars_.arcs[a], code[order])
+        e = np.empty_like(e_sorted)
+        e[order] = e_sorted
+        s, _, vars_.stays[a] = vars_.intern(vars_.stays[a], x[d.goal_nodes])
         stay = np.full(n, -1, dtype=np.int64)
         stay[d.goal_nodes] = np.arange(g)
+        node_var.append(x)
+        arc_var.append(e)
+        stay_var.append(s)
         stay_of.append(stay)
-        x = xb + np.arange(n)
-        e = eb + np.arange(m)
-        s = sb + np.arange(g)
         clauses.append([int(x[d.start])])
         # An arc (or stay) implies its end nodes.
         imp = np.concatenate([
@@ -210,7 +209,7 @@ def _encode(diagrams: tuple[DecisionDiagram, ...], positions: np.ndarray) -> tup
         # A node in the plan is left by one of its arcs, or is the goal where the agent stays.
         owner = np.concatenate([np.arange(n), d.tail, d.goal_nodes])
         lits = np.concatenate([-x, e, s])
-        rank = np.concatenate([np.zeros(n, np.int64), np.ones(m, np.int64), np.full(g, 2, np.int64)])
+        rank = np.concatenate([np.zeros(n, np.int64), np.ones(len(e), np.int64), np.full(g, 2, np.int64)])
         order = np.lexsort((rank, owner))
         flat = lits[order].tolist()
         ends = np.cumsum(np.bincount(owner, minlength=n)).tolist()
@@ -218,57 +217,54 @@ def _encode(diagrams: tuple[DecisionDiagram, ...], positions: np.ndarray) -> tup
         for end in ends:
             clauses.append(flat[begin:end])
             begin = end
-    formula = _Formula(
-        diagrams, np.array(node_base), np.array(arc_base), np.array(stay_base), tuple(stay_of), nxt - 1, positions
-    )
+    formula = _Formula(diagrams, tuple(node_var), tuple(arc_var), tuple(stay_var), tuple(stay_of), positions)
     return formula, clauses
 
 
 def _phases(formula: _Formula, to_goal: list[np.ndarray], from_start: list[np.ndarray]) -> list[int]:
-    """Preferred polarity of every variable: true on one family of delay-free shortest paths, false elsewhere.
+    """Preferred polarity of the build's variables: true on one family of delay-free shortest paths, false elsewhere.
 
     Started there, the solver repairs conflicts near direct routes instead of wandering (plans without detours)."""
-    phases = -np.arange(1, formula.n_vars + 1)
+    out: list[np.ndarray] = []
     for a, d in enumerate(formula.diagrams):
         fs, tg = from_start[a], to_goal[a]
         direct = tg[d.vertex[d.start]]
         on = (np.abs(d.time - fs[d.vertex]) < 1e-6) & (np.abs(d.time + tg[d.vertex] - direct) < 1e-6)
         arcs = on[d.tail] & on[d.head] & (d.vertex[d.tail] != d.vertex[d.head])
-        xb, eb, sb = int(formula.node_base[a]), int(formula.arc_base[a]), int(formula.stay_base[a])
-        phases[xb - 1 + np.flatnonzero(on)] *= -1
-        phases[eb - 1 + np.flatnonzero(arcs)] *= -1
-        phases[sb - 1 + np.flatnonzero(on[d.goal_nodes])] *= -1
-    return phases.tolist()
+        out += [np.where(on, 1, -1) * formula.node_var[a], np.where(arcs, 1, -1) * formula.arc_var[a],
+                np.where(on[d.goal_nodes], 1, -1) * formula.stay_var[a]]
+    return np.concatenate(out).tolist() if out else []
 
 
 @dataclass(frozen=True)
 class _Decoded:
-    """One agent's decoded plan: actions, their identity keys, and the stay's key."""
+    """One agent's decoded plan: its actions and their edges, and per action (and the final stay) its variable."""
 
     actions: tuple[Action, ...]
-    keys: tuple[ActionKey, ...]  # len(actions) + 1: the last is the stay at the goal
+    variables: tuple[int, ...]  # len(actions) + 1: the last is the stay at the goal
 
 
 def _decode(formula: _Formula, model: np.ndarray, a: int) -> _Decoded:
     """Follow agent a's true arcs from its start node until a true stay."""
     d = formula.diagrams[a]
-    xb, eb, sb = int(formula.node_base[a]), int(formula.arc_base[a]), int(formula.stay_base[a])
+    x, e, s = formula.node_var[a], formula.arc_var[a], formula.stay_var[a]
     stay_of = formula.stay_of_node[a]
     node = d.start
     actions: list[Action] = []
-    keys: list[ActionKey] = []
+    variables: list[int] = []
     while True:
-        s = int(stay_of[node])
-        if s >= 0 and model[sb + s]:
-            keys.append((a, int(d.key[node]), -1))
-            return _Decoded(tuple(actions), tuple(keys))
+        k = int(stay_of[node])
+        if k >= 0 and model[s[k]]:
+            variables.append(int(s[k]))
+            return _Decoded(tuple(actions), tuple(variables))
         lo, hi = int(d.out_ptr[node]), int(d.out_ptr[node + 1])
-        true_arcs = np.flatnonzero(model[eb + lo: eb + hi])
-        if not true_arcs.size or not model[xb + node]:
+        true_arcs = np.flatnonzero(model[e[lo:hi]])
+        if not true_arcs.size or not model[x[node]]:
             raise PlanningError(f"SAT model breaks the diagram formula at agent {a}, node {node}")
-        head = int(d.head[lo + int(true_arcs[0])])
+        arc = lo + int(true_arcs[0])
+        head = int(d.head[arc])
         actions.append(Action(int(d.vertex[node]), int(d.vertex[head]), float(d.time[node]), float(d.time[head])))
-        keys.append((a, int(d.key[node]), int(d.key[head])))
+        variables.append(int(e[arc]))
         node = head
 
 
@@ -288,8 +284,8 @@ def _merge_waits(plan: tuple[Action, ...], end: float) -> tuple[Action, ...]:
     return tuple(out)
 
 
-class _Conflicts:
-    """Collisions seen so far, as forbidden action pairs, and the wait times they give each agent.
+class _Waits:
+    """The wait times collisions give each agent (ends of conflict intervals, and when the other has passed).
 
     Wait times matter only once the formula is UNSAT, so they are worked out then, for all new collisions at once."""
 
@@ -297,8 +293,6 @@ class _Conflicts:
         self.problem = problem
         self.min_gap = min_gap
         self._times: dict[tuple[int, int], list[float]] = {}  # (agent, vertex) -> sorted wait times
-        self.pairs: list[tuple[ActionKey, ActionKey]] = []
-        self._seen_pairs: set[tuple[ActionKey, ActionKey]] = set()
         self.waits: list[dict[int, tuple[int, float]]] = [{} for _ in problem.agents]  # node key -> (vertex, t)
         self._radii = np.array([ag.body.radii for ag in problem.agents])
         # Delay requests (agent, other agent, vertex, p0, velocity, duration, t_from, other's p0, velocity, t0, t1).
@@ -309,44 +303,11 @@ class _Conflicts:
         # the other's actions).
         self._whole: list[tuple[int, int, int, np.ndarray, np.ndarray, float, float, tuple[Action, ...]]] = []
 
-    def add(self, col: Collision, decoded: list[_Decoded]) -> tuple[ActionKey, ActionKey] | None:
-        """Record a collision: the pair of actions (None if already known) and the delays it asks for."""
-        ka = decoded[col.agent_a].keys[col.action_a]
-        kb = decoded[col.agent_b].keys[col.action_b]
-        pair = (ka, kb)
-        if pair in self._seen_pairs:
-            return None
-        self._seen_pairs.add(pair)
-        self.pairs.append(pair)
+    def request(self, col: Collision, decoded: list[_Decoded]) -> None:
+        """Record the delays a new collision asks of both agents (wait times, worked out on UNSAT)."""
         for me, k_me, other, k_other in ((col.agent_a, col.action_a, col.agent_b, col.action_b),
                                          (col.agent_b, col.action_b, col.agent_a, col.action_a)):
             self._request(me, decoded[me].actions, k_me, other, decoded[other].actions, k_other, col)
-        return pair
-
-    def generalise(
-        self, formula: _Formula, col: Collision, decoded: list[_Decoded], pair: tuple[ActionKey, ActionKey],
-    ) -> list[tuple[int, int]]:
-        """Variable pairs to forbid for a new collision: the pair itself, and each side's same-edge variants at
-        other times against the other side's action (recorded for rebuilds too)."""
-        ka, kb = pair
-        c = separation_radii(self._radii[col.agent_a], self._radii[col.agent_b])
-        limit = 1.0 - PLAN_TOL / float(c.min())
-        motion_a = self._motion(col.agent_a, decoded[col.agent_a].actions, col.action_a)
-        motion_b = self._motion(col.agent_b, decoded[col.agent_b].actions, col.action_b)
-        found = [pair]
-        found += [(x, kb) for x in formula.variants(ka, motion_b, c, limit) if x != ka]
-        found += [(ka, y) for y in formula.variants(kb, motion_a, c, limit) if y != kb]
-        out = []
-        for p in found:
-            if p is not pair:
-                if p in self._seen_pairs:
-                    continue
-                self._seen_pairs.add(p)
-                self.pairs.append(p)
-            va, vb = formula.var(p[0]), formula.var(p[1])
-            if va and vb:
-                out.append((va, vb))
-        return out
 
     def _motion(self, agent: int, plan: tuple[Action, ...], k: int) -> tuple[np.ndarray, np.ndarray, float, float]:
         """Position at start, velocity, start and end time of action k of a plan (k == len: staying forever)."""
@@ -450,6 +411,92 @@ class _Conflicts:
         return np.array(list(w.values()), dtype=float).reshape(-1, 2)
 
 
+class _Forbidden:
+    """The families of forbidden action pairs found so far (`mapf.unsafe`), as clauses on each build's variables."""
+
+    def __init__(self, problem: Problem, unsafe: bool = True) -> None:
+        self.problem = problem
+        self.unsafe = unsafe
+        self.intervals = UnsafeIntervals()
+        self.families: dict[tuple[object, ...], Family] = {}
+        self._pairs: list[list[int]] = []  # the colliding pairs themselves (variables keep their identity)
+        self._added: set[int] = set()
+        radii = np.array([ag.body.radii for ag in problem.agents])
+        self._c = separation_radii(radii[:, None, :], radii[None, :, :])
+
+    def _motion(self, agent: int, plan: tuple[Action, ...], k: int) -> tuple[tuple[int, int], Motion]:
+        """Edge (u, v; (u, u) when stationary) and motion of action k of a plan (k == len: staying forever)."""
+        pos = self.problem.roadmap.positions
+        if k >= len(plan):
+            v = plan[-1].v if plan else self.problem.agents[agent].start
+            t0 = plan[-1].t1 if plan else 0.0
+            return (v, v), Motion(pos[v], np.zeros(3), t0, np.inf, False)
+        act = plan[k]
+        if act.is_wait:
+            return (act.u, act.u), Motion(pos[act.u], np.zeros(3), act.t0, act.t1, False)
+        vel = (pos[act.v] - pos[act.u]) / (act.t1 - act.t0)
+        return (act.u, act.v), Motion(pos[act.u], vel, act.t0, act.t1, True)
+
+    def _clauses(self, pairs_a: np.ndarray, pairs_b: np.ndarray) -> list[list[int]]:
+        """Clauses forbidding the pairs, each pair once."""
+        lo, hi = np.minimum(pairs_a, pairs_b), np.maximum(pairs_a, pairs_b)
+        out = []
+        for va, vb, code in zip(lo.tolist(), hi.tolist(), ((lo << np.int64(32)) | hi).tolist(), strict=True):
+            if code not in self._added:
+                self._added.add(code)
+                out.append([-va, -vb])
+        return out
+
+    def _pairs_of(self, f: Family, formula: _Formula) -> tuple[np.ndarray, np.ndarray]:
+        va, sa, ea = formula.actions_on(f.a, f.ea)
+        vb, sb, eb = formula.actions_on(f.b, f.eb)
+        if not len(va) or not len(vb):
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        i, j = family_pairs(f, (sa, ea), (sb, eb))
+        return va[i], vb[j]
+
+    def add(self, col: Collision, decoded: list[_Decoded], formula: _Formula) -> list[list[int]] | None:
+        """Clauses for a new collision: its pair and its family on this build (None if the pair was forbidden)."""
+        a, b = col.agent_a, col.agent_b
+        pair = self._clauses(np.array([decoded[a].variables[col.action_a]]),
+                             np.array([decoded[b].variables[col.action_b]]))
+        if not pair:
+            return None
+        self._pairs += pair
+        if not self.unsafe:
+            return pair
+        ea, ma = self._motion(a, decoded[a].actions, col.action_a)
+        eb, mb = self._motion(b, decoded[b].actions, col.action_b)
+        c = self._c[a, b]
+        f = self.intervals.family(a, ea, ma, b, eb, mb, c * (1.0 - PLAN_TOL / float(c.min())))
+        key = (f.kind, f.a, f.ea, f.b, f.eb)
+        if key in self.families:
+            return pair
+        self.families[key] = f
+        return pair + self._clauses(*self._pairs_of(f, formula))
+
+    def rebuild(self, formula: _Formula, deadline: _Deadline) -> list[list[int]] | None:
+        """Every family's clauses on a new build, and the colliding pairs seen (None if time runs out first).
+
+        The newest families first, up to FAMILY_PAIRS_PER_BUILD pairs: leaving some out is sound (collisions are
+        still checked exactly and forbidden again when they recur), and keeps waits that multiply the nodes at a
+        vertex from multiplying the clauses by the square of that."""
+        codes = [(-np.array(self._pairs, dtype=np.int64).reshape(-1, 2)) @ np.array([1 << 32, 1], dtype=np.int64)]
+        total = 0
+        for k, f in enumerate(reversed(list(self.families.values()))):
+            if k % 256 == 0 and deadline.expired():
+                return None
+            va, vb = self._pairs_of(f, formula)
+            codes.append((np.minimum(va, vb) << np.int64(32)) | np.maximum(va, vb))
+            total += len(va)
+            if total > FAMILY_PAIRS_PER_BUILD:
+                log.debug("rebuild: %d of %d families applied (%d pairs)", k + 1, len(self.families), total)
+                break
+        code = np.unique(np.concatenate(codes))
+        self._added = set(code.tolist())
+        return (-np.stack([code >> np.int64(32), code & np.int64(0xFFFFFFFF)], axis=1)).tolist()
+
+
 class _Deadline:
     """Wall-clock budget, checked between SAT calls of a bounded number of conflicts (CaDiCaL cannot interrupt);
     between two calls `tick` reports progress, so that a long SAT search shows it is alive."""
@@ -464,12 +511,12 @@ class _Deadline:
     def expired(self) -> bool:
         return self.end is not None and time.monotonic() >= self.end
 
-    def solve(self, solver: Solver) -> bool | None:
+    def solve(self, solver: Solver, assumptions: list[int] | None = None) -> bool | None:
         """solver.solve(), or None when the budget runs out first. Short calls also let Ctrl-C through as a plain
         KeyboardInterrupt between them (inside one unlimited call pysat reports it as its own error)."""
         while not self.expired():
             solver.conf_budget(self.CONFLICTS_PER_CALL)
-            res = solver.solve_limited()
+            res = solver.solve_limited(assumptions=assumptions or [])
             if res is not None:
                 return res
             if self.tick is not None:
@@ -479,20 +526,30 @@ class _Deadline:
 
 def search(
     problem: Problem, timeout: float | None = None, progress: SearchProgress | None = None, sat: str = DEFAULT_SAT,
+    incumbent: Schedule | None = None, max_iterations: int | None = None, unsafe_intervals: bool = True,
 ) -> SearchResult:
-    """Makespan-optimal schedule by SMT-CBS^R; "unsolvable" only when no bound can ever be satisfied."""
+    """Makespan-optimal schedule by SMT-CBS^R; "unsolvable" only when no bound can ever be satisfied.
+
+    incumbent: a valid schedule of `problem` (the prioritized plan); the search returns it, proven optimal, once
+    the lower bound reaches its makespan, and unproven (status timeout, with the lower bound) when time runs out,
+    after `max_iterations` SAT calls, or on Ctrl-C. unsafe_intervals=False forbids only the colliding pair of each
+    collision (for comparison)."""
     stats = SearchStats()
-    bound = 0.0
+    state = {"bound": 0.0, "lower": 0.0}
 
     def tick() -> None:
         if progress is not None:
-            progress({"bound": bound, "clauses": stats.clauses, "conflicts": stats.conflicts,
-                      "iterations": stats.iterations})
+            progress({"bound": state["bound"], "lower_bound": state["lower"], "clauses": stats.clauses,
+                      "conflicts": stats.conflicts, "iterations": stats.iterations,
+                      "incumbent": incumbent.makespan if incumbent is not None else np.inf})
+
+    def stop(status: PlanStatus, interrupted: bool = False) -> SearchResult:
+        return SearchResult(status, incumbent, stats, state["lower"], False, interrupted)
 
     deadline = _Deadline(timeout, tick)
     agents = problem.agents
     if not agents:
-        return SearchResult(PlanStatus.SOLVED, Schedule(problem, ()), stats)
+        return SearchResult(PlanStatus.SOLVED, Schedule(problem, ()), stats, 0.0, True)
     graph = RoadmapGraph.of(problem.roadmap)
     verts = np.unique([v for ag in agents for v in (ag.start, ag.goal)])
     dist = graph.distances(verts)
@@ -500,78 +557,94 @@ def search(
     to_goal = [dist[row[ag.goal]] / ag.speed for ag in agents]
     from_start = [dist[row[ag.start]] / ag.speed for ag in agents]
     bound = max(float(tg[ag.start]) for tg, ag in zip(to_goal, agents, strict=True))
+    state["bound"] = state["lower"] = bound
     step = float(np.median(problem.roadmap.edge_lengths)) / min(ag.speed for ag in agents) if len(
         problem.roadmap.edges) else 1.0
-    conflicts = _Conflicts(problem, LADDER_GAP * step)
+    waits = _Waits(problem, LADDER_GAP * step)
+    forbidden = _Forbidden(problem, unsafe_intervals)
+    vars_ = _Vars(len(agents))
     small = problem.roadmap.n_vertices * len(agents) < PARTIAL_FROM
     delays = ([] if small else [f * step for f in DELAY_STEPS]) + [np.inf]
     level = 0
-
-    while True:
-        if not stats.bounds or stats.bounds[-1] != bound:
-            stats.bounds.append(bound)
-        diagrams = tuple(
-            build_diagram(graph, ag.speed, ag.start, ag.goal, to_goal[i], from_start[i], bound,
-                          conflicts.wait_array(i), delays[level])
-            for i, ag in enumerate(agents)
-        )
-        formula, clauses = _encode(diagrams, problem.roadmap.positions)
-        stats.builds += 1
-        stats.nodes = sum(d.n_nodes for d in diagrams)
-        stats.arcs = sum(d.n_arcs for d in diagrams)
-        stats.variables = formula.n_vars
-        if conflicts.pairs:
-            keys = np.array(conflicts.pairs, dtype=np.int64).reshape(-1, 6)
-            vars_a, vars_b = formula.vars_of(keys[:, :3]), formula.vars_of(keys[:, 3:])
-            both = (vars_a > 0) & (vars_b > 0)
-            clauses.extend(np.stack([-vars_a[both], -vars_b[both]], axis=1).tolist())
-        stats.clauses = len(clauses)
-        log.debug("bound %.3f: %d nodes, %d arcs, %d clauses", bound, stats.nodes, stats.arcs, stats.clauses)
-        if deadline.expired():
-            return SearchResult(PlanStatus.TIMEOUT, None, stats)
-        with Solver(name=sat, bootstrap_with=clauses) as solver:
-            del clauses
-            solver.set_phases(_phases(formula, to_goal, from_start))
-            while True:
-                tick()
-                res = deadline.solve(solver)
-                stats.iterations += 1
-                if res is None:
-                    return SearchResult(PlanStatus.TIMEOUT, None, stats)
-                if not res:
-                    break
-                model = np.zeros(formula.n_vars + 1, dtype=bool)
-                lits = np.array(solver.get_model(), dtype=np.int64)
-                model[lits[lits > 0]] = True
-                decoded = [_decode(formula, model, a) for a in range(len(agents))]
-                schedule = Schedule(problem, tuple(d.actions for d in decoded))
-                collisions, _ = find_collisions(schedule, PLAN_TOL)
-                if not collisions:
-                    makespan = schedule.makespan
-                    final = Schedule(problem, tuple(_merge_waits(d.actions, makespan) for d in decoded))
-                    return SearchResult(PlanStatus.SOLVED, final, stats)
-                added = new_clauses = 0
-                for col in collisions:
-                    pair = conflicts.add(col, decoded)
-                    if pair is None:
-                        continue
-                    added += 1
-                    for va, vb in conflicts.generalise(formula, col, decoded, pair):
-                        solver.add_clause([-va, -vb])
-                        new_clauses += 1
-                stats.conflicts += added
-                stats.clauses += new_clauses
-                if added == 0:
-                    raise PlanningError("SMT-CBS^R: a collision repeats an already forbidden pair of actions")
-        if level + 1 < len(delays):
-            level += 1  # the partial diagrams are UNSAT: allow later nodes before any conclusion
-            continue
-        fresh = conflicts.new_waits()
-        if any(t >= from_start[a][v] - BOUND_EPS and t + to_goal[a][v] <= bound + BOUND_EPS for a, v, t in fresh):
-            continue
-        above = [t + to_goal[a][v] for a, v, t in fresh if t >= from_start[a][v] - BOUND_EPS]
-        nxt = min([d.next_bound for d in diagrams] + above)
-        if not np.isfinite(nxt):
-            return SearchResult(PlanStatus.UNSOLVABLE, None, stats)
-        bound = float(nxt) + BOUND_MERGE  # candidates within BOUND_MERGE above the next one join it
-        level = 0
+    try:
+        while True:
+            if incumbent is not None and incumbent.makespan <= state["lower"] + BOUND_MERGE:
+                return SearchResult(PlanStatus.SOLVED, incumbent, stats, state["lower"], True)
+            if not stats.bounds or stats.bounds[-1] != bound:
+                stats.bounds.append(bound)
+            diagrams = tuple(
+                build_diagram(graph, ag.speed, ag.start, ag.goal, to_goal[i], from_start[i], bound,
+                              waits.wait_array(i), delays[level])
+                for i, ag in enumerate(agents)
+            )
+            formula, clauses = _encode(vars_, diagrams, problem.roadmap.positions)
+            family_clauses = forbidden.rebuild(formula, deadline)
+            if family_clauses is None:
+                return stop(PlanStatus.TIMEOUT)
+            clauses += family_clauses
+            del family_clauses
+            stats.builds += 1
+            stats.nodes = sum(d.n_nodes for d in diagrams)
+            stats.arcs = sum(d.n_arcs for d in diagrams)
+            stats.variables = vars_.top
+            stats.clauses = len(clauses)
+            log.debug("bound %.3f: %d nodes, %d arcs, %d clauses", bound, stats.nodes, stats.arcs, stats.clauses)
+            if deadline.expired():
+                return stop(PlanStatus.TIMEOUT)
+            with Solver(name=sat, bootstrap_with=clauses) as solver:
+                del clauses
+                solver.set_phases(_phases(formula, to_goal, from_start))
+                while True:
+                    tick()
+                    if max_iterations is not None and stats.iterations >= max_iterations:
+                        return stop(PlanStatus.TIMEOUT)
+                    res = deadline.solve(solver)
+                    stats.iterations += 1
+                    if res is None:
+                        return stop(PlanStatus.TIMEOUT)
+                    if not res:
+                        break
+                    model = np.zeros(vars_.top + 1, dtype=bool)
+                    lits = np.array(solver.get_model(), dtype=np.int64)
+                    model[lits[lits > 0]] = True
+                    decoded = [_decode(formula, model, a) for a in range(len(agents))]
+                    schedule = Schedule(problem, tuple(d.actions for d in decoded))
+                    collisions, _ = find_collisions(schedule, PLAN_TOL)
+                    if not collisions:
+                        makespan = schedule.makespan
+                        final = Schedule(problem, tuple(_merge_waits(d.actions, makespan) for d in decoded))
+                        stats.families = len(forbidden.families)
+                        if incumbent is not None and incumbent.makespan <= makespan:
+                            final = incumbent
+                        return SearchResult(PlanStatus.SOLVED, final, stats, min(state["lower"], final.makespan),
+                                            True)
+                    added = 0
+                    for col in collisions:
+                        new = forbidden.add(col, decoded, formula)
+                        if new is None:
+                            continue
+                        added += 1
+                        waits.request(col, decoded)
+                        solver.append_formula(new)
+                        stats.clauses += len(new)
+                    stats.conflicts += added
+                    stats.families = len(forbidden.families)
+                    if added == 0:
+                        raise PlanningError("SMT-CBS^R: a collision repeats an already forbidden pair of actions")
+            if level + 1 < len(delays):
+                level += 1  # the partial diagrams are UNSAT: allow later nodes before any conclusion
+                continue
+            fresh = waits.new_waits()
+            if any(t >= from_start[a][v] - BOUND_EPS and t + to_goal[a][v] <= bound + BOUND_EPS
+                   for a, v, t in fresh):
+                continue
+            above = [t + to_goal[a][v] for a, v, t in fresh if t >= from_start[a][v] - BOUND_EPS]
+            nxt = min([d.next_bound for d in diagrams] + above)
+            if not np.isfinite(nxt):
+                return SearchResult(PlanStatus.UNSOLVABLE, None, stats, np.inf)
+            state["lower"] = float(nxt)  # every makespan below the next candidate is refuted
+            bound = float(nxt) + BOUND_MERGE  # candidates within BOUND_MERGE above the next one join it
+            state["bound"] = bound
+            level = 0
+    except KeyboardInterrupt:
+        return stop(PlanStatus.TIMEOUT, interrupted=True)

@@ -67,7 +67,8 @@ def validate(schedule: Schedule) -> Validation:
 def plan(problem: Problem, algorithm: str = "smtcbsr", timeout: float | None = None, margin: float | None = None,
          progress: SearchProgress | None = None) -> PlanResult:
     """Collision-free schedules (makespan-optimal with smtcbsr) keeping `margin` (default the problem's); `progress`
-    gets the search's figures as it goes. See `mapf.planning.plan`."""
+    gets the search's figures as it goes. With smtcbsr, a `timeout` (or Ctrl-C) returns the best plan found:
+    `.optimal` False, `.lower_bound` proven and `.gap`. See `mapf.planning.plan`."""
     from mapf.planning import plan as _plan
 
     return _plan(problem, algorithm=algorithm, timeout=timeout, progress=progress, margin=margin)

@@ -44,13 +44,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_problem_args(parser)
     parser.add_argument("-o", "--output", metavar="SCHEDULE", required=True, help="schedule file to write")
     parser.add_argument("--algorithm", choices=ALGORITHMS, default="smtcbsr", help="planner (default: smtcbsr)")
-    parser.add_argument("--timeout", type=float, metavar="S", help="give up after S seconds of wall time (exit 3)")
+    parser.add_argument("--timeout", type=float, metavar="S",
+                        help="stop after S seconds of wall time: smtcbsr writes the best plan found with its proven "
+                        "lower bound and gap (Ctrl-C does the same); exit 3 only when there is no plan at all")
     parser.add_argument("--margin", type=float, metavar="M",
                         help="metres to keep beyond every pair's envelope, for the compiler to keep in flight "
                         "(default: the scene's defaults.margin, 0 for boOX files); the bodies are grown by "
                         "M/2 plus a few mm of room")
     parser.add_argument("--json", action="store_true",
-                        help='print {"solved", "optimal", "makespan", "sum_of_costs", "seconds", …} on stdout')
+                        help='print {"solved", "optimal", "makespan", "lower_bound", "gap", "sum_of_costs", '
+                        '"seconds", …} on stdout')
     parser.set_defaults(run=run)
 
 
@@ -69,7 +72,9 @@ class _ProgressLine:
         if now - self.t0 < PROGRESS_AFTER:
             return
         if "bound" in info:
-            text = (f"bound {info['bound']:.3f} s  clauses {int(info['clauses'])}  conflicts {int(info['conflicts'])}"
+            best = info.get("incumbent", math.inf)
+            text = (f"bound {info['bound']:.3f} s" + (f" (best plan {best:.3f} s)" if math.isfinite(best) else "")
+                    + f"  clauses {int(info['clauses'])}  conflicts {int(info['conflicts'])}"
                     f"  SAT calls {int(info['iterations'])}")
         else:
             text = f"round {int(info['round'])}: planned {int(info['planned'])}/{int(info['agents'])} agents"
@@ -92,7 +97,8 @@ class _ProgressLine:
 
 def _summary(result: PlanResult) -> str:
     if result.solved:
-        return (f"solved in {result.seconds:.2f} s: makespan {result.makespan:.3f}, sum of costs "
+        stopped = " (interrupted)" if result.interrupted else ""
+        return (f"solved in {result.seconds:.2f} s{stopped}: makespan {result.makespan:.3f}, sum of costs "
                 f"{result.sum_of_costs:.3f} — {result.guarantee}")
     why = result.stats.get("reason")
     return f"{result.status} after {result.seconds:.2f} s" + (f": {why}" if why else "")
@@ -118,10 +124,10 @@ def run(args: argparse.Namespace) -> int:
     finally:
         line.stop()
     if result.schedule is not None:
-        write_schedule(result.schedule, args.output)
+        write_schedule(result.schedule, args.output, result.lower_bound)
     if args.json:
         json.dump(result.to_json(), sys.stdout)
         sys.stdout.write("\n")
     else:
         err.print(f"mapfly plan: {_summary(result)}" + (f" → {args.output}" if result.solved else ""))
-    return _EXIT[result.status]
+    return exitcodes.INTERRUPTED if result.interrupted else _EXIT[result.status]

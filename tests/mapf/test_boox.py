@@ -229,3 +229,20 @@ def test_schedule_of_named_agents_uses_their_positions_as_ids() -> None:
     text = format_schedule(s)
     assert "schedule [1]: {" in text and "schedule [2]: {" in text
     assert parse_schedule(text, s.problem).plans == s.plans
+
+
+def test_schedule_bounds_line_round_trips_and_boox_files_have_none(tmp_path: Path) -> None:
+    """The planner's proven bounds ride on a last `Makespan bounds [lower, upper]` line; boOX's own files
+    (tests/data/boox) read as before, without bounds."""
+    from formats.boox import MakespanBounds, parse_bounds
+
+    pb = load_problem(DATA / "small00R.mapR", DATA / "small00R.kruR")
+    real = (DATA / "small00R.smtcbsRstar.schedule").read_text()
+    assert parse_bounds(real) is None
+    s = parse_schedule(real, pb)
+    text = format_schedule(s, lower_bound=8.0004)
+    assert text.splitlines()[-1] == f"Makespan bounds [8.000, {s.makespan:.3f}]"
+    assert parse_bounds(text) == MakespanBounds(8.0, float(f"{s.makespan:.3f}"))
+    assert parse_schedule(text, pb).makespan == s.makespan
+    with pytest.raises(InputError, match="lower <= upper"):
+        parse_schedule(text.replace("Makespan bounds [8.000,", "Makespan bounds [9.500,"), pb)

@@ -1,4 +1,5 @@
-"""`mapfly plan` end to end: schedule file in boOX's format, --json record, exit codes 0 / 2 / 3 / 4."""
+"""`mapfly plan` end to end: schedule file in boOX's format, --json record, exit codes 0 / 2 / 4 (3: no plan at all
+within the timeout, see test_anytime)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 import pytest
 from _plan_helpers import DATA, MAPS
 
-from formats.boox import load_problem, read_schedule
+from formats.boox import load_problem, parse_bounds, read_schedule
 from formats.scene import load_scene
 from mapf.validate import validate
 from mapfly.cli import main
@@ -58,11 +59,22 @@ def test_plan_unsolvable_exits_4(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert not out.exists()
 
 
-def test_plan_timeout_exits_3(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    big = ["--map", str(MAPS / "empty-16-16" / "map_empty-16-16-random_n3.mapR"),
-           "--agents", str(MAPS / "empty-16-16" / "scen1_k35.kruR")]
-    assert main(["plan", *big, "-o", str(tmp_path / "x.schedule"), "--timeout", "0.05", "--json"]) == 3
-    assert json.loads(capsys.readouterr().out)["status"] == "timeout"
+def test_plan_timeout_writes_the_best_plan_with_its_bounds(tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    """On --timeout smtcbsr still writes a validated plan (the prioritized one at worst) and both bounds: in the
+    --json record, in the summary and as the schedule file's last line."""
+    scene = MAPS / "aviary_3d_margin.yaml"
+    out = tmp_path / "m.schedule"
+    assert main(["plan", "--scene", str(scene), "-o", str(out), "--timeout", "1", "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    assert rec["solved"] is True and rec["status"] == "solved"
+    assert 0 < rec["lower_bound"] <= rec["makespan"] + 1e-9
+    assert rec["gap"] == pytest.approx((rec["makespan"] - rec["lower_bound"]) / rec["lower_bound"], abs=1e-6)
+    if not rec["optimal"]:
+        assert "(proven), gap" in rec["guarantee"] and rec["gap"] > 0
+    bounds = parse_bounds(out.read_text())
+    assert bounds is not None and bounds.lower <= rec["lower_bound"] and bounds.upper >= rec["makespan"] - 5e-4
+    assert validate(read_schedule(out, load_scene(scene))).valid
 
 
 def test_plan_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -90,12 +90,6 @@ def test_two_agents_with_one_goal_is_unsolvable(algorithm: str) -> None:
     assert "goals" in res.stats["reason"]
 
 
-def test_timeout_is_a_status() -> None:
-    pb = load_problem(MAPS / "empty-16-16" / "map_empty-16-16-random_n3.mapR", MAPS / "empty-16-16" / "scen1_k35.kruR")
-    res = plan(pb, timeout=0.05)
-    assert res.status == "timeout" and res.schedule is None and not res.optimal
-
-
 def test_bad_arguments_raise_input_errors() -> None:
     pb = problem(grid_roadmap(2, 2, 1), [(0, 3)])
     with pytest.raises(InputError, match="unknown algorithm"):
