@@ -20,6 +20,7 @@ import numpy as np
 from core.errors import InputError, ModelError
 from core.files import atomic_write_text, read_text
 from core.model import MAX_SPEED, MIN_SPEED, TIME_TOL, Action, Agent, Body, Problem, Roadmap, Schedule
+from mapf.teams import assign, teams_of
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -282,8 +283,10 @@ def _blocks(cur: _Lines) -> Iterator[tuple[int, str, list[tuple[int, int, int, f
 
 
 def _check_actions(cur: _Lines, agent: Agent, roadmap: Roadmap,
-                   actions: list[tuple[int, int, int, float, float]], block_line: int) -> None:
-    """The model's rules for one agent's plan, checked line by line so that each error names its line."""
+                   actions: list[tuple[int, int, int, float, float]], block_line: int,
+                   goals: tuple[int, ...] | None = None) -> None:
+    """The model's rules for one agent's plan, checked line by line so that each error names its line; `goals`
+    are the vertices it may end at (its team's goals; default its own goal)."""
     n = roadmap.n_vertices
     name = f"kruhobot {agent.name}"
     prev: tuple[int, int, int, float, float] | None = None
@@ -314,8 +317,9 @@ def _check_actions(cur: _Lines, agent: Agent, roadmap: Roadmap,
                 )
         prev = (line, u, v, t0, t1)
     end = prev[2] if prev is not None else agent.start
-    if end != agent.goal:
-        raise cur.error(f"{name}: plan ends at vertex {end}, expected its goal {agent.goal}",
+    if end not in (goals or (agent.goal,)):
+        want = f"its goal {agent.goal}" if not goals else f"one of its team's goals {sorted(goals)}"
+        raise cur.error(f"{name}: plan ends at vertex {end}, expected {want}",
                         prev[0] if prev is not None else block_line)
 
 
@@ -365,13 +369,14 @@ def parse_schedule(text: str, problem: Problem, file: str = "<string>") -> Sched
     cur = _Lines.of(text, file)
     by_name = {kid: i for i, kid in enumerate(_kruhobot_ids(problem, warn=False))}
     plans: list[list[Action] | None] = [None] * problem.n_agents
+    team_goals = {m: t.goals for t in teams_of(problem) for m in t.members}
     for line, kid, actions in _blocks(cur):
         if kid not in by_name:
             raise cur.error(f"schedule for unknown kruhobot {kid} (expected one of {', '.join(by_name)})", line)
         i = by_name[kid]
         if plans[i] is not None:
             raise cur.error(f"second schedule for kruhobot {kid}", line)
-        _check_actions(cur, problem.agents[i], problem.roadmap, actions, line)
+        _check_actions(cur, problem.agents[i], problem.roadmap, actions, line, team_goals.get(i))
         plans[i] = [Action(u, v, t0, t1) for _, u, v, t0, t1 in actions]
     _read_bounds(cur)
     cur.end()
@@ -379,6 +384,9 @@ def parse_schedule(text: str, problem: Problem, file: str = "<string>") -> Sched
     if missing:
         raise cur.error(f"no schedule for kruhobot(s) {', '.join(missing)}", max(cur.last_line, 1))
     try:
+        if team_goals:  # the schedule says which member took which goal
+            problem = assign(problem, {i: p[-1].v if p else problem.agents[i].start for i, p in enumerate(plans)
+                                       if i in team_goals})
         return Schedule(problem, tuple(tuple(p or ()) for p in plans))
     except ModelError as exc:  # every rule is checked line by line above; this names the file at least
         raise cur.error(exc.reason) from None

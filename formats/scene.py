@@ -69,6 +69,7 @@ from core.model import (
 )
 from formats.boox import DEFAULT_Z, parse_agents, parse_map
 from mapf.lattice import CLEARANCE_EPS, lattice_roadmap, segments_clear
+from mapf.teams import Team, TeamProblem, teams_of
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -219,6 +220,7 @@ class _AgentSpec:
     obstacle_radius: float
     uri: str | None
     pad: Node | None = None
+    team: str | None = None
 
 
 def _margin(ctx: _Ctx, node: Node | None) -> float:
@@ -252,11 +254,14 @@ def _obstacle_radius_for(body: Body) -> float:
 
 def _agent_specs(ctx: _Ctx, node: Node, defaults: tuple[float, Body, float | None]) -> list[_AgentSpec]:
     speed0, body0, orad0 = defaults
-    keys = {"name", "start", "goal", "speed", "body", "obstacle_radius", "uri", "pad"}
+    keys = {"name", "start", "goal", "speed", "body", "obstacle_radius", "uri", "pad", "team"}
     out = []
     for k, item in enumerate(_list(ctx, node, "agents")):
         what = f"agent {k + 1}"
-        m = _mapping(ctx, item, what, keys, {"start", "goal"})
+        m = _mapping(ctx, item, what, keys, {"start"})
+        if ("goal" in m) == ("team" in m):
+            raise ctx.error(item, f"{what}: expected exactly one of 'goal' or 'team' (a team's goals go to its "
+                            "members)")
         name = _string(ctx, m["name"], f"{what} name") if "name" in m else str(k + 1)
         speed = _number(ctx, m["speed"], f"agent {name} speed", positive=True) if "speed" in m else speed0
         body = _body(ctx, m["body"], f"agent {name} body") if "body" in m else body0
@@ -270,7 +275,9 @@ def _agent_specs(ctx: _Ctx, node: Node, defaults: tuple[float, Body, float | Non
         if uri is not None and not _URI.match(uri):
             raise ctx.error(m["uri"], f"agent {name} uri: expected a cflib URI (radio://, usb://, udp://, prrt:// or "
                             f"tcp://…), got {uri!r}")
-        out.append(_AgentSpec(item, name, m["start"], m["goal"], speed, body, orad, uri, m.get("pad")))
+        team = _string(ctx, m["team"], f"agent {name} team") if "team" in m else None
+        out.append(_AgentSpec(item, name, m["start"], m.get("goal", item), speed, body, orad, uri, m.get("pad"),
+                              team))
     return out
 
 
@@ -441,6 +448,49 @@ def _pads(ctx: _Ctx, scene: Scene | None, listed: Node | None, specs: list[_Agen
     return tuple(p for _, p in pads)
 
 
+def _teams(ctx: _Ctx, node: Node | None, specs: list[_AgentSpec], built: list[tuple[Node, Agent]],
+           roadmap: Roadmap, scene: Scene | None, linked: np.ndarray, clearance: np.ndarray | None,
+           taken: np.ndarray, widest: np.ndarray) -> tuple[Team, ...]:
+    """The scene's teams: each gets its goals (vertex ids, positions or {near: …}), as many as its members, and
+    its members (in file order) the goals in listed order; `built` is updated to that assignment."""
+    named = {s.team for s in specs if s.team is not None}
+    if node is None:
+        if named:
+            first = next(s for s in specs if s.team is not None)
+            raise ctx.error(first.node, f"agent {first.name}: team {first.team!r}, but the scene has no 'teams'")
+        return ()
+    if not isinstance(node, MappingNode):
+        raise ctx.error(node, "teams: expected a mapping {name: {goals: [...]}}")
+    out = []
+    radius = max((s.obstacle_radius for s in specs if s.team is not None), default=0.0)
+    ok = linked if clearance is None else linked & (clearance >= radius - CLEARANCE_EPS)
+    for key, item in node.value:
+        name = _string(ctx, key, "team name")
+        members = [i for i, s in enumerate(specs) if s.team == name]
+        goals_node = _mapping(ctx, item, f"team {name}", {"goals"}, {"goals"})["goals"]
+        goal_nodes = _list(ctx, goals_node, f"team {name} goals")
+        if not members:
+            raise ctx.error(key, f"team {name}: no agent has team: {name}")
+        if len(goal_nodes) != len(members):
+            raise ctx.error(goals_node, f"team {name}: expected as many goals as members ({len(members)}), got "
+                            f"{len(goal_nodes)}")
+        goals = []
+        for k, g in enumerate(goal_nodes):
+            v = _vertex(ctx, g, roadmap, f"team {name} goal {k + 1}", scene, ok & ~taken)
+            if v in goals:
+                raise ctx.error(g, f"team {name} goal {k + 1}: vertex {v} is already one of the team's goals")
+            goals.append(v)
+            taken |= np.linalg.norm((roadmap.positions - roadmap.positions[v]) / (2 * widest), axis=1) < 1
+        for i, v in zip(members, goals, strict=True):
+            built[i] = (built[i][0], dataclasses.replace(built[i][1], goal=v))
+        out.append(_model(ctx, item, partial(Team, name, tuple(members), tuple(goals))))
+    unknown = sorted(named - {t.name for t in out})
+    if unknown:
+        first = next(s for s in specs if s.team == unknown[0])
+        raise ctx.error(first.node, f"agent {first.name}: unknown team {unknown[0]!r}")
+    return tuple(out)
+
+
 def _warn_fast(ctx: _Ctx, agents: list[tuple[Node, Agent]], limits: Limits | None) -> None:
     """Warn (once, at the first such agent's line) when agents are faster than the vmax their flight will keep."""
     vmax = (limits or Limits()).vmax
@@ -464,7 +514,7 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
                          mark.line + 1 if mark is not None else None) from None
     if root is None:
         raise InputError("empty scene file: expected a mapping with 'roadmap' and 'agents'", file, 1)
-    keys = {"name", "arena", "obstacles", "roadmap", "limits", "defaults", "agents", "agents_file", "pads"}
+    keys = {"name", "arena", "obstacles", "roadmap", "limits", "defaults", "agents", "agents_file", "pads", "teams"}
     m = _mapping(ctx, root, "scene", keys, {"roadmap"})
     name = _string(ctx, m["name"], "name") if "name" in m else Path(file).stem
     obstacles = tuple(_box(ctx, b, f"obstacle {k + 1}") for k, b in enumerate(_list(ctx, m["obstacles"], "obstacles"))
@@ -503,11 +553,16 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
     for s in specs:
         ok = linked if clearance is None else linked & (clearance >= s.obstacle_radius - CLEARANCE_EPS)
         start = _vertex(ctx, s.start, roadmap, f"agent {s.name} start", scene, ok & ~taken["start"])
-        goal = _vertex(ctx, s.goal, roadmap, f"agent {s.name} goal", scene, ok & ~taken["goal"])
-        for end, v in (("start", start), ("goal", goal)):  # vertices where another end would touch this one
+        ends = [("start", start)]
+        goal = 0  # a team member's goal is set below
+        if s.team is None:
+            goal = _vertex(ctx, s.goal, roadmap, f"agent {s.name} goal", scene, ok & ~taken["goal"])
+            ends.append(("goal", goal))
+        for end, v in ends:  # vertices where another end would touch this one
             taken[end] |= np.linalg.norm((roadmap.positions - roadmap.positions[v]) / (2 * widest), axis=1) < 1
         agent = _model(ctx, s.node, partial(Agent, s.name, start, goal, s.speed, s.body, s.obstacle_radius, s.uri))
         built.append((s.node, agent))
+    teams = _teams(ctx, m.get("teams"), specs, built, roadmap, scene, linked, clearance, taken["goal"], widest)
     names: dict[str, Node] = {}
     for node, a in built:
         if a.name in names:
@@ -517,7 +572,11 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
     _check_clear(ctx, scene, roadmap, built, m["roadmap"], margin)
     pads = _pads(ctx, scene, m.get("pads"), specs, widest, margin)
     _warn_fast(ctx, built, limits)
-    return Problem(roadmap, tuple(a for _, a in built), scene and dataclasses.replace(scene, pads=pads), limits, margin)
+    agents = tuple(a for _, a in built)
+    sc = scene and dataclasses.replace(scene, pads=pads)
+    if teams:
+        return _model(ctx, m["teams"], lambda: TeamProblem(roadmap, agents, sc, limits, margin, teams))
+    return Problem(roadmap, agents, sc, limits, margin)
 
 
 def load_scene(path: str | os.PathLike[str]) -> Problem:
@@ -549,11 +608,17 @@ def scene_dict(problem: Problem) -> dict[str, Any]:
     if problem.limits is not None:
         out["limits"] = {"vmax": _num(problem.limits.vmax), "amax": _num(problem.limits.amax)}
     agents = []
-    for a in problem.agents:
+    team_of = {m: t.name for t in teams_of(problem) for m in t.members}
+    if team_of:
+        out["teams"] = {t.name: {"goals": list(t.goals)} for t in teams_of(problem)}
+    for i, a in enumerate(problem.agents):
         body = {"radius": _num(a.body.radii[0])} if a.body.is_sphere else {
             "ellipsoid": [_num(r) for r in a.body.radii]}
         item: dict[str, Any] = {"name": a.name, "start": a.start, "goal": a.goal, "speed": _num(a.speed),
                                 "body": body, "obstacle_radius": _num(a.obstacle_radius)}
+        if i in team_of:
+            del item["goal"]
+            item["team"] = team_of[i]
         if a.uri is not None:
             item["uri"] = a.uri
         own = [p for p in (sc.pads if sc is not None else ()) if p.drone == a.name]

@@ -103,10 +103,11 @@ class DecisionDiagram:
 
 
 def build_diagram(
-    graph: RoadmapGraph, speed: float, start: int, goal: int, to_goal: np.ndarray, from_start: np.ndarray,
-    bound: float, waits: np.ndarray, max_delay: float = np.inf,
+    graph: RoadmapGraph, speed: float, start: int, goal: int | np.ndarray, to_goal: np.ndarray,
+    from_start: np.ndarray, bound: float, waits: np.ndarray, max_delay: float = np.inf,
 ) -> DecisionDiagram:
-    """The decision diagram of one agent within `bound` (s).
+    """The decision diagram of one agent within `bound` (s); `goal` one vertex or the several a team member may
+    end at (to_goal then the shortest time to the nearest of them).
 
     to_goal, from_start (n,) are shortest times (s) to the goal and from the start; waits (k, 2) rows of
     (vertex, time) where the agent may end a wait (conflict interval ends). With a finite `max_delay` (s) only
@@ -171,5 +172,5 @@ def build_diagram(
     out_ptr = np.concatenate([[0], np.cumsum(np.bincount(tail, minlength=n))]).astype(np.int64)
     start_node = int(np.searchsorted(key, node_keys(np.array([start]), np.array([0.0]))[0]))
     return DecisionDiagram(
-        vertex, time, key, start_node, tail, head, out_ptr, np.flatnonzero(vertex == goal), float(next_bound)
+        vertex, time, key, start_node, tail, head, out_ptr, np.flatnonzero(np.isin(vertex, goal)), float(next_bound)
     )

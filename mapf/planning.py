@@ -69,10 +69,21 @@ class PlanResult:
             return None
         return max(self.makespan - self.lower_bound, 0.0) / self.lower_bound
 
+    @property
+    def assignment(self) -> dict[str, int]:
+        """Which team member took which goal vertex (empty without teams)."""
+        from mapf.teams import teams_of
+
+        if self.schedule is None:
+            return {}
+        pb = self.schedule.problem
+        return {pb.agents[m].name: pb.agents[m].goal for t in teams_of(pb) for m in t.members}
+
     def to_json(self) -> dict[str, Any]:
-        """The `mapfly plan --json` record."""
+        """The `mapfly plan --json` record (with "assignment" {drone: goal vertex} when the scene has teams)."""
         gap = self.gap
-        return {
+        extra = {"assignment": self.assignment} if self.assignment else {}
+        return extra | {
             "solved": self.solved, "optimal": self.optimal,
             "makespan": None if self.makespan is None else round(self.makespan, 6),
             "lower_bound": None if self.lower_bound is None else round(self.lower_bound, 6),
@@ -187,6 +198,7 @@ def plan(
     returned belongs to `problem` itself."""
     from core.model import MAX_MARGIN, Schedule
     from mapf import prioritized
+    from mapf.teams import assign, by_bottleneck, teams_of
     from mapf.validate import validate
 
     margin = problem.margin if margin is None else margin
@@ -215,13 +227,14 @@ def plan(
         elif schedule is not None and not optimal:
             status = PlanStatus.SOLVED  # the incumbent, validated below, with its proven gap
     else:
-        pres = prioritized.plan_prioritized(problem, timeout=timeout, progress=progress)
+        pres = prioritized.plan_prioritized(by_bottleneck(problem), timeout=timeout, progress=progress)
         status, schedule, stats = pres.status, pres.schedule, pres.stats
     seconds = time.perf_counter() - t0
     if schedule is None:
         return PlanResult(status, None, False, guarantee, None, None, seconds, algorithm, stats, lower, interrupted)
     check = validate(schedule)
-    schedule = Schedule(original, schedule.plans)
+    ends = {i: a.goal for i, a in enumerate(schedule.problem.agents)}
+    schedule = Schedule(assign(original, ends) if teams_of(original) else original, schedule.plans)
     if not check.valid:
         c = check.collisions[0]
         raise PlanningError(
@@ -245,11 +258,12 @@ def bound_text(makespan: float, lower: float | None) -> str:
 def _anytime(problem: Problem, timeout: float | None, progress: SearchProgress | None) -> SearchResult:
     """SMT-CBS^R with the prioritized plan as its first incumbent (when prioritized finds one in time)."""
     from mapf import prioritized, smtcbsr
+    from mapf.teams import by_bottleneck
     from mapf.validate import validate
 
     t0 = time.monotonic()
     incumbent = None
-    pres = prioritized.plan_prioritized(problem, timeout=timeout)
+    pres = prioritized.plan_prioritized(by_bottleneck(problem), timeout=timeout)
     if pres.schedule is not None and validate(pres.schedule).valid:
         incumbent = pres.schedule
     left = None if timeout is None else max(timeout - (time.monotonic() - t0), 1e-3)

@@ -36,6 +36,7 @@ from core.model import Action, Problem, Schedule
 from core.motion import clear_departure, min_separation
 from mapf.mdd import BOUND_EPS, DecisionDiagram, RoadmapGraph, build_diagram, node_keys
 from mapf.status import PlanningError, PlanStatus
+from mapf.teams import Team, assign, by_bottleneck, goal_sets, teams_of
 from mapf.unsafe import Family, Motion, UnsafeIntervals, family_pairs
 from mapf.validate import Collision, find_collisions
 
@@ -219,6 +220,21 @@ def _encode(vars_: _Vars, diagrams: tuple[DecisionDiagram, ...], positions: np.n
             begin = end
     formula = _Formula(diagrams, tuple(node_var), tuple(arc_var), tuple(stay_var), tuple(stay_of), positions)
     return formula, clauses
+
+
+def _one_member_per_goal(formula: _Formula, teams: tuple[Team, ...]) -> list[list[int]]:
+    """Each team goal is where at most one member stays (so, as many goals as members, exactly one)."""
+    out: list[list[int]] = []
+    for team in teams:
+        for g in team.goals:
+            stays = [formula.actions_on(m, (g, g))[0][np.isinf(formula.actions_on(m, (g, g))[2])]
+                     for m in team.members]
+            for i in range(len(stays)):
+                for j in range(i + 1, len(stays)):
+                    if len(stays[i]) and len(stays[j]):
+                        a, b = np.meshgrid(stays[i], stays[j], indexing="ij")
+                        out += (-np.stack([a.ravel(), b.ravel()], axis=1)).tolist()
+    return out
 
 
 def _phases(formula: _Formula, to_goal: list[np.ndarray], from_start: list[np.ndarray]) -> list[int]:
@@ -551,12 +567,16 @@ def search(
     if not agents:
         return SearchResult(PlanStatus.SOLVED, Schedule(problem, ()), stats, 0.0, True)
     graph = RoadmapGraph.of(problem.roadmap)
-    verts = np.unique([v for ag in agents for v in (ag.start, ag.goal)])
+    goals = goal_sets(problem)
+    verts = np.unique(np.concatenate([[ag.start for ag in agents], *goals]))
     dist = graph.distances(verts)
     row = {int(v): i for i, v in enumerate(verts.tolist())}
-    to_goal = [dist[row[ag.goal]] / ag.speed for ag in agents]
+    to_goal = [dist[[row[int(g)] for g in gs]].min(axis=0) / ag.speed for gs, ag in zip(goals, agents, strict=True)]
     from_start = [dist[row[ag.start]] / ag.speed for ag in agents]
     bound = max(float(tg[ag.start]) for tg, ag in zip(to_goal, agents, strict=True))
+    if teams_of(problem):  # no assignment beats the bottleneck one's longest shortest path
+        fixed = by_bottleneck(problem)
+        bound = max([bound] + [float(dist[row[a.goal], a.start]) / a.speed for a in fixed.agents])
     state["bound"] = state["lower"] = bound
     step = float(np.median(problem.roadmap.edge_lengths)) / min(ag.speed for ag in agents) if len(
         problem.roadmap.edges) else 1.0
@@ -573,11 +593,12 @@ def search(
             if not stats.bounds or stats.bounds[-1] != bound:
                 stats.bounds.append(bound)
             diagrams = tuple(
-                build_diagram(graph, ag.speed, ag.start, ag.goal, to_goal[i], from_start[i], bound,
+                build_diagram(graph, ag.speed, ag.start, goals[i], to_goal[i], from_start[i], bound,
                               waits.wait_array(i), delays[level])
                 for i, ag in enumerate(agents)
             )
             formula, clauses = _encode(vars_, diagrams, problem.roadmap.positions)
+            clauses += _one_member_per_goal(formula, teams_of(problem))
             family_clauses = forbidden.rebuild(formula, deadline)
             if family_clauses is None:
                 return stop(PlanStatus.TIMEOUT)
@@ -608,11 +629,13 @@ def search(
                     lits = np.array(solver.get_model(), dtype=np.int64)
                     model[lits[lits > 0]] = True
                     decoded = [_decode(formula, model, a) for a in range(len(agents))]
-                    schedule = Schedule(problem, tuple(d.actions for d in decoded))
+                    ends = {a: d.actions[-1].v for a, d in enumerate(decoded) if d.actions}
+                    assigned = assign(problem, ends) if teams_of(problem) else problem
+                    schedule = Schedule(assigned, tuple(d.actions for d in decoded))
                     collisions, _ = find_collisions(schedule, PLAN_TOL)
                     if not collisions:
                         makespan = schedule.makespan
-                        final = Schedule(problem, tuple(_merge_waits(d.actions, makespan) for d in decoded))
+                        final = Schedule(assigned, tuple(_merge_waits(d.actions, makespan) for d in decoded))
                         stats.families = len(forbidden.families)
                         if incumbent is not None and incumbent.makespan <= makespan:
                             final = incumbent

@@ -130,4 +130,7 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
     else:
         err.print(f"mapfly plan: {_summary(result)}" + (f" → {args.output}" if result.solved else ""))
+        if result.assignment:
+            err.print("mapfly plan: team goals: " + ", ".join(f"{k} → {v}" for k, v in result.assignment.items()),
+                      highlight=False)
     return exitcodes.INTERRUPTED if result.interrupted else _EXIT[result.status]
