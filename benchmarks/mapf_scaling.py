@@ -6,6 +6,9 @@
 (b) 3D: the aviary (1.8 × 1.8 × 2 m, lattice 0.3 m) and a 10 × 10 × 3 m hall with four boxes (lattice 0.6 m),
     26-connectivity, k drones with Crazyflie downwash ellipsoids at random distinct starts and goals (seeded,
     pairwise clear), planned by SMT-CBS^R (small k) and by prioritized SIPP (all k).
+(c) The shipped scenes as they are (3 cm margin where the scene keeps one) and the 10-drone team mission:
+    SMT-CBS^R as an anytime planner (prioritized plan first, then proven lower bounds) with both bounds and the
+    gap at the timeout, beside prioritized's makespan.
 Every schedule is validated exactly before it counts. Writes benchmarks/results/mapf_scaling.{md,json}.
 
     python benchmarks/mapf_scaling.py [--quick] [--timeout 60]
@@ -58,14 +61,23 @@ def random_agents(base: Problem, k: int, seed: int) -> Problem:
     return Problem(base.roadmap, agents, base.scene, base.limits)
 
 
+#: Section (c): shipped scenes planned as a user would.
+SCENES = ("aviary_3d", "aviary_3d_8", "aviary_3d_margin", "aviary_3d_8_margin", "hall_3d", "team_formation_10")
+
+
 def run_case(pb: Problem, algorithm: str, timeout: float) -> dict[str, object]:
     res = plan(pb, algorithm, timeout=timeout)
     return {"algorithm": algorithm, "status": res.status, "makespan": res.makespan, "sum_of_costs": res.sum_of_costs,
-            "seconds": round(res.seconds, 3), "optimal": res.optimal}
+            "seconds": round(res.seconds, 3), "optimal": res.optimal, "lower_bound": res.lower_bound,
+            "gap": res.gap}
 
 
 def _fmt(x: object, digits: int = 3) -> str:
     return "—" if x is None else f"{x:.{digits}f}" if isinstance(x, float) else str(x)
+
+
+def _pct(x: object) -> str:
+    return "—" if x is None else f"{100 * float(x):.1f} %"  # type: ignore[arg-type]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -103,6 +115,17 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{scene:10s} k={k:3d} {algorithm:11s} {row['status']:8s} makespan {_fmt(row['makespan'])} "
                       f"{row['seconds']:.2f} s", flush=True)
 
+    rows_c: list[dict[str, object]] = []
+    for scene in SCENES:
+        pb = load_scene(MAPS / f"{scene}.yaml")
+        smt, pri = run_case(pb, "smtcbsr", args.timeout), run_case(pb, "prioritized", args.timeout)
+        row = {"scene": scene, "agents": pb.n_agents, "margin": pb.margin, **smt,
+               "prioritized_makespan": pri["makespan"], "prioritized_seconds": pri["seconds"]}
+        rows_c.append(row)
+        print(f"{scene:18s} smtcbsr {row['status']} makespan {_fmt(row['makespan'])} lower bound "
+              f"{_fmt(row['lower_bound'])} optimal {row['optimal']} {row['seconds']:.2f} s; prioritized "
+              f"{_fmt(row['prioritized_makespan'])}", flush=True)
+
     md = ["# mapf_scaling", "",
           f"`python benchmarks/mapf_scaling.py{' --quick' if args.quick else ''}` — timeout {args.timeout:g} s "
           "per instance, wall time of `mapf.planning.plan` (validation included); 2 shared cores.", "",
@@ -116,9 +139,16 @@ def main(argv: list[str] | None = None) -> int:
            "|---|---|---|---|---|---|---|---|---|"]
     md += [f"| {r['scene']} | {r['vertices']} | {r['edges']} | {r['k']} | {r['algorithm']} | {r['status']} | "
            f"{_fmt(r['makespan'])} | {_fmt(r['sum_of_costs'])} | {r['seconds']:.2f} |" for r in rows_b]
+    md += ["", f"## (c) shipped scenes: SMT-CBS^R anytime (timeout {args.timeout:g} s), both bounds", "",
+           "| scene | agents | margin | status | optimal | makespan | lower bound (proven) | gap | seconds | "
+           "prioritized makespan | prioritized seconds |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    md += [f"| {r['scene']} | {r['agents']} | {r['margin']:g} | {r['status']} | {r['optimal']} | "
+           f"{_fmt(r['makespan'])} | {_fmt(r['lower_bound'])} | "
+           f"{_pct(r['gap'])} | {r['seconds']:.2f} | "
+           f"{_fmt(r['prioritized_makespan'])} | {r['prioritized_seconds']:.2f} |" for r in rows_c]
     args.out.mkdir(parents=True, exist_ok=True)
     for name, text in (("mapf_scaling.md", "\n".join(md) + "\n"),
-                       ("mapf_scaling.json", json.dumps({"empty_16_16": rows_a, "lattice_3d": rows_b,
+                       ("mapf_scaling.json", json.dumps({"empty_16_16": rows_a, "lattice_3d": rows_b, "scenes": rows_c,
                                                          "quick": args.quick, "timeout": args.timeout}, indent=1))):
         atomic_write_text(args.out / name, text)
     print("\n".join(md))

@@ -4,15 +4,17 @@ For a makespan bound μ each agent gets a decision diagram (`mapf.mdd`); one Boo
 The formula says each agent leaves its start node and follows arcs until it stays at its goal. A model is decoded
 and checked exactly (`mapf.validate.find_collisions`); each collision becomes a family of clauses (`mapf.unsafe`:
 every pair of the two agents' actions on those edges whose start times collide as well, for the nodes that exist
-and those added later) and the ends of its conflict intervals become wait times. One incremental SAT solver serves
-the whole search: variables keep their identity across rebuilds, the clauses that depend on the bound are guarded
-by one assumption literal per build, and learnt clauses carry over. On UNSAT, new wait times rebuild the diagrams at
+and those added later), and the ends of its conflict intervals become wait times. Within a build the SAT solver is
+incremental (learnt clauses carry over between models); variables keep their identity across builds, so the pairs
+and families found carry over to every later build. (One solver across builds, the bound's clauses guarded by an
+assumption literal, was several times slower with CaDiCaL here.) On UNSAT, new wait times rebuild the diagrams at
 the same bound, and without any, μ rises to the smallest next reachable time of any diagram: every bound refuted is
 a proven lower bound. Optimal over waits at conflict-interval ends, as boOX, to 1 ms (wait times and bounds are
 rounded up by less).
 
 Anytime: given an incumbent (the prioritized plan), the search stops as soon as the lower bound reaches it, and on
-timeout or Ctrl-C returns it with the lower bound proven so far.
+timeout or Ctrl-C returns it with the lower bound proven so far. Teams (`mapf.teams`): a member's diagram ends at any
+of its team's goals, and at most one member stays at each goal.
 
 Beyond the paper, for speed in Python: partial diagrams (nodes only a few edge times late) are tried first at each
 bound — their models are models of the full formula, and UNSAT is only concluded in full; the SAT solver starts from
@@ -590,6 +592,8 @@ def search(
         while True:
             if incumbent is not None and incumbent.makespan <= state["lower"] + BOUND_MERGE:
                 return SearchResult(PlanStatus.SOLVED, incumbent, stats, state["lower"], True)
+            if deadline.expired():  # building a large formula takes seconds: not once time is up
+                return stop(PlanStatus.TIMEOUT)
             if not stats.bounds or stats.bounds[-1] != bound:
                 stats.bounds.append(bound)
             diagrams = tuple(

@@ -1,5 +1,6 @@
-# aviary_3d_8.yaml with the default 3 cm margin (obstacle radius 0.12 m + 0.03 m: the same lattice), planned
-# with the prioritized planner (SMT-CBS^R does not finish on it within a minute). The tracking benchmark flies it.
+# aviary_3d_8.yaml with the default 3 cm margin (obstacle radius 0.12 m + 0.03 m: the same lattice). SMT-CBS^R
+# does not prove a plan optimal on it within a minute: with `--timeout` it returns the prioritized plan (8.028 s)
+# with its proven bound (optimum >= 7.098 s, gap 13.1 %). The tracking benchmark flies it.
 name: aviary_3d_8_margin
 arena: {lo: [0, 0, 0], hi: [1.8, 1.8, 2.0]}
 obstacles:

@@ -1,8 +1,9 @@
 # aviary_3d.yaml with the default 3 cm margin: six Crazyflies (downwash ellipsoid 0.12 x 0.12 x 0.30 m, obstacle
 # radius 0.12 m + 0.03 m margin = the same 0.15 m lattice) cross from the y = 0.15 m side at 0.55 m up to the far side
 # at 1.15 m, reversing their order. Every pair keeps 3 cm beyond its envelope, every drone 3 cm beyond its obstacle
-# sphere. SMT-CBS^R does not finish on it within a minute (the margin forbids the exactly-touching passes its optimal
-# plans use); `mapfly plan --algorithm prioritized` plans it in a fraction of a second (makespan 7.53 vs 7.10 s).
+# sphere. SMT-CBS^R does not prove a plan optimal on it within a minute (the margin forbids the exactly-touching
+# passes of the margin-free optimum); with `--timeout` it returns the prioritized plan (makespan 7.534 s, planned
+# in a fraction of a second) with its proven lower bound (optimum >= 7.098 s, gap 6.1 %).
 # Obstacles: a 0.4 x 0.4 x 1.2 m pillar in the middle and a duct hanging from the ceiling. Roadmap: a 3D lattice,
 # spacing 0.3 m, 26-connectivity, centred in the arena (layers z = 0.25 ... 1.75 m).
 name: aviary_3d_margin
