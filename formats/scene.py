@@ -13,6 +13,8 @@ defaults: {speed: 0.5, body: crazyflie | {radius: r} | {ellipsoid: [rx, ry, rz]}
            margin: 0.03}
 agents: [{name: cf1, start: 0 | [x, y, z] | {near: [x, y, z]}, goal: ..., speed?, body?, obstacle_radius?, uri?,
           pad?: [x, y] | [x, y, z]}]         # pad: where it takes off (z = 0 unless given); needs an arena
+teams: {formation: {goals: [g, ...]}}        # optional: members (agents with team: formation, no goal) take
+                                             #   the goals in any assignment, each goal one member
 agents_file: agents.kruR                     # instead of agents: boOX kruhobots on this roadmap
 pads: [[x, y], [x, y, z], ...]               # optional, with an arena: the pads drones take off from and land on
 ```
@@ -23,9 +25,11 @@ Without defaults an agent is a Crazyflie (core.model.CRAZYFLIE_BODY) at DEFAULT_
 radius is its own, else the defaults', else a sphere body's radius (CRAZYFLIE_OBSTACLE_RADIUS for an ellipsoid).
 `margin` (m, default DEFAULT_MARGIN) is kept beyond every pair's envelope and every obstacle radius by the plan
 and the compiled flight; with `agents_file` (boOX kruhobots: radius = envelope) it is 0.
-A start or goal given as a position snaps to the nearest vertex, which must lie within SNAP_TOL (1 cm); given as
-{near: [x, y, z]} it snaps to the nearest free vertex: with edges, clear for the agent, and farther from every other
-agent's start (goal) than two of the widest bodies touching.
+A team has as many goals as members (each a vertex id, a position or {near: …}); the problem is then a
+`mapf.teams.TeamProblem` whose members hold the goals in listed order (the fixed-goal mission) until a planner
+assigns them. A start or goal given as a position snaps to the nearest vertex, which must lie within SNAP_TOL
+(1 cm); given as {near: [x, y, z]} it snaps to the nearest free vertex: with edges, clear for the agent, and
+farther from every other agent's start (goal) than two of the widest bodies touching.
 A lattice's obstacle radius defaults to the largest of the agents' (with `agents_file` it must be given).
 With an arena, every edge must be clear for the widest agent and each start and goal for its agent, plus the
 margin (a lattice leaves out what is not) (edgeless
