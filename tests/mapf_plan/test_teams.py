@@ -105,3 +105,17 @@ def test_the_team_mission_compiles_and_flies_in_the_simulator(tmp_path: Path) ->
     run = mapfly.simulate(compiled.write(tmp_path / "bundle"), run_dir=tmp_path / "run", noise=0.0)
     assert run.ok and run.stage == "done"
     assert mapfly.evaluate(run).min_separation >= 0.99
+
+
+def test_plan_cli_names_the_assignment_and_validate_reads_it(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from mapfly.cli import main
+
+    out = tmp_path / "team.schedule"
+    assert main(["plan", "--scene", str(SCENE), "-o", str(out), "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    assert len(rec["assignment"]) == 10 and len(set(rec["assignment"].values())) == 10
+    assert set(rec["assignment"].values()) == set(teams_of(load_scene(SCENE))[0].goals)
+    assert main(["validate", "--scene", str(SCENE), str(out)]) == 0
