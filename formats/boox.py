@@ -9,6 +9,7 @@ thesis indents with two spaces, boOX with four) and raise InputError naming the 
 from __future__ import annotations
 
 import logging
+import math
 import os
 import re
 from collections.abc import Iterator
@@ -19,6 +20,7 @@ import numpy as np
 from core.errors import InputError, ModelError
 from core.files import atomic_write_text, read_text
 from core.model import MAX_SPEED, MIN_SPEED, TIME_TOL, Action, Agent, Body, Problem, Roadmap, Schedule
+from mapf.teams import assign, teams_of
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
@@ -281,8 +283,10 @@ def _blocks(cur: _Lines) -> Iterator[tuple[int, str, list[tuple[int, int, int, f
 
 
 def _check_actions(cur: _Lines, agent: Agent, roadmap: Roadmap,
-                   actions: list[tuple[int, int, int, float, float]], block_line: int) -> None:
-    """The model's rules for one agent's plan, checked line by line so that each error names its line."""
+                   actions: list[tuple[int, int, int, float, float]], block_line: int,
+                   goals: tuple[int, ...] | None = None) -> None:
+    """The model's rules for one agent's plan, checked line by line so that each error names its line; `goals`
+    are the vertices it may end at (its team's goals; default its own goal)."""
     n = roadmap.n_vertices
     name = f"kruhobot {agent.name}"
     prev: tuple[int, int, int, float, float] | None = None
@@ -313,30 +317,76 @@ def _check_actions(cur: _Lines, agent: Agent, roadmap: Roadmap,
                 )
         prev = (line, u, v, t0, t1)
     end = prev[2] if prev is not None else agent.start
-    if end != agent.goal:
-        raise cur.error(f"{name}: plan ends at vertex {end}, expected its goal {agent.goal}",
+    if end not in (goals or (agent.goal,)):
+        want = f"its goal {agent.goal}" if not goals else f"one of its team's goals {sorted(goals)}"
+        raise cur.error(f"{name}: plan ends at vertex {end}, expected {want}",
                         prev[0] if prev is not None else block_line)
+
+
+_BOUNDS = rf"Makespan\s+bounds\s*\[\s*({_NUM})\s*,\s*({_NUM})\s*\]"
+
+
+@dataclass(frozen=True)
+class MakespanBounds:
+    """What the planner proved about a schedule's makespan (s): the optimum lies in [lower, upper]; upper is the
+    schedule's own makespan, lower == upper when it is optimal."""
+
+    lower: float
+    upper: float
+
+    @property
+    def gap(self) -> float:
+        """(upper − lower) / lower: how much longer than optimal the schedule can be."""
+        return (self.upper - self.lower) / self.lower if self.lower > 0 else 0.0
+
+
+def _read_bounds(cur: _Lines) -> MakespanBounds | None:
+    """The optional `Makespan bounds [lower, upper]` line after the schedules (this project's; boOX writes none)."""
+    nxt = cur.peek()
+    if nxt is None or not nxt.startswith("Makespan"):
+        return None
+    line, m = cur.match(_BOUNDS, "'Makespan bounds [<lower>, <upper>]'")
+    lower, upper = float(m.group(1)), float(m.group(2))
+    if not 0 <= lower <= upper:
+        raise cur.error(f"makespan bounds: expected 0 <= lower <= upper, got [{lower}, {upper}]", line)
+    return MakespanBounds(lower, upper)
+
+
+def parse_bounds(text: str, file: str = "<string>") -> MakespanBounds | None:
+    """The makespan bounds a schedule text carries (None for boOX's own files, which have none)."""
+    cur = _Lines.of(text, file)
+    for i, (_, s) in enumerate(cur.items):
+        if s.startswith("Makespan"):
+            cur.pos = i
+            return _read_bounds(cur)
+    return None
 
 
 def parse_schedule(text: str, problem: Problem, file: str = "<string>") -> Schedule:
     """A schedule from boOX's output text, one block per agent, matched by kruhobot id: the agent's name, or its
-    1-based position when the names are not all kruhobot ids (as format_schedule writes them)."""
+    1-based position when the names are not all kruhobot ids (as format_schedule writes them). An optional
+    `Makespan bounds [lower, upper]` line may follow (see parse_bounds)."""
     cur = _Lines.of(text, file)
     by_name = {kid: i for i, kid in enumerate(_kruhobot_ids(problem, warn=False))}
     plans: list[list[Action] | None] = [None] * problem.n_agents
+    team_goals = {m: t.goals for t in teams_of(problem) for m in t.members}
     for line, kid, actions in _blocks(cur):
         if kid not in by_name:
             raise cur.error(f"schedule for unknown kruhobot {kid} (expected one of {', '.join(by_name)})", line)
         i = by_name[kid]
         if plans[i] is not None:
             raise cur.error(f"second schedule for kruhobot {kid}", line)
-        _check_actions(cur, problem.agents[i], problem.roadmap, actions, line)
+        _check_actions(cur, problem.agents[i], problem.roadmap, actions, line, team_goals.get(i))
         plans[i] = [Action(u, v, t0, t1) for _, u, v, t0, t1 in actions]
+    _read_bounds(cur)
     cur.end()
     missing = [kid for kid, i in by_name.items() if plans[i] is None]
     if missing:
         raise cur.error(f"no schedule for kruhobot(s) {', '.join(missing)}", max(cur.last_line, 1))
     try:
+        if team_goals:  # the schedule says which member took which goal
+            problem = assign(problem, {i: p[-1].v if p else problem.agents[i].start for i, p in enumerate(plans)
+                                       if i in team_goals})
         return Schedule(problem, tuple(tuple(p or ()) for p in plans))
     except ModelError as exc:  # every rule is checked line by line above; this names the file at least
         raise cur.error(exc.reason) from None
@@ -347,8 +397,10 @@ def read_schedule(path: str | os.PathLike[str], problem: Problem) -> Schedule:
     return parse_schedule(read_text(path), problem, str(path))
 
 
-def format_schedule(schedule: Schedule) -> str:
-    """boOX's schedule text: 4-space indents, times with 3 decimals, blocks in problem order named by kruhobot id."""
+def format_schedule(schedule: Schedule, lower_bound: float | None = None) -> str:
+    """boOX's schedule text: 4-space indents, times with 3 decimals, blocks in problem order named by kruhobot id;
+    with a proven lower bound on the optimal makespan, a last line `Makespan bounds [lower, upper]` (lower rounded
+    down, upper up, to 1 ms, so that both stay true of the printed schedule)."""
     ids = _kruhobot_ids(schedule.problem)
     out = ["Kruhobot schedules ["]
     for kid, plan in zip(ids, schedule.plans, strict=True):
@@ -356,9 +408,13 @@ def format_schedule(schedule: Schedule) -> str:
         out += [f"        {a.u} --> {a.v} [{a.t0:.3f}, {a.t1:.3f}]" for a in plan]
         out.append("    }")
     out.append("]")
+    if lower_bound is not None:
+        upper = math.ceil(round(schedule.makespan * 1000, 6)) / 1000
+        lower = min(math.floor(round(lower_bound * 1000, 6)) / 1000, upper)
+        out.append(f"Makespan bounds [{lower:.3f}, {upper:.3f}]")
     return "\n".join(out) + "\n"
 
 
-def write_schedule(schedule: Schedule, path: str | os.PathLike[str]) -> None:
+def write_schedule(schedule: Schedule, path: str | os.PathLike[str], lower_bound: float | None = None) -> None:
     """Write boOX's schedule text atomically (see format_schedule)."""
-    atomic_write_text(path, format_schedule(schedule))
+    atomic_write_text(path, format_schedule(schedule, lower_bound))
