@@ -10,6 +10,7 @@ UNSOLVABLE = 4  #: `plan`: proven to have no solution
 INFEASIBLE = 5  #: `compile`: no verified trajectory (the drone and step are named)
 PREFLIGHT_FAILED = 6  #: `go`: refused before take-off (unreachable drone, preflight check, upload); nothing flew
 FLIGHT_FAILED = 7  #: `go`: a drone failed in flight; the others were landed
+NOT_DOWN = 8  #: `go`: a drone that took off is not confirmed down (it may still fly): look before entering
 INTERRUPTED = 130  #: stopped by Ctrl-C or SIGTERM (drones in the air were told to land)
 PIPE_CLOSED = 141  #: the reader of stdout went away (`mapfly eval --json | head`); 128 + SIGPIPE, as Unix filters
 
@@ -23,6 +24,7 @@ MEANING = {
     INFEASIBLE: "compile: infeasible or unverifiable (drone and step named)",
     PREFLIGHT_FAILED: "go: refused before take-off",
     FLIGHT_FAILED: "go: a drone failed in flight",
+    NOT_DOWN: "go: a drone is not confirmed down (it may still be flying)",
     INTERRUPTED: "interrupted",
     PIPE_CLOSED: "stdout was closed by its reader (e.g. | head)",
 }

@@ -16,7 +16,9 @@ the drone's log timestamp mapped to the PC clock (`DroneClock`).
 from __future__ import annotations
 
 import enum
+import itertools
 import logging
+import signal
 import sys
 import threading
 import time
@@ -30,9 +32,11 @@ import numpy as np
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 
 from core.errors import InputError, UsageError
-from uploader import preflight
+from uploader import landnow, preflight
 from uploader.crazyflies import TRIGGERS, FirmwareParam
+from uploader.endings import LANDED_Z, Down, Ending, summary
 from uploader.errors import FlightError, LinkError, PreflightError
+from uploader.interrupts import EmergencyStop, Interrupts
 from uploader.link import HEALTH_WINDOW, CrazyflieLink
 from uploader.mocap import MocapStream
 from uploader.pads import GivenPads, Pads, bundle_margin, bundle_pads
@@ -54,9 +58,12 @@ class Outcome(StrEnum):
     LANDED = "landed early"
     INTERRUPTED = "interrupted"
     PENDING = "pending"  # in the run.json written while the run is under way
+    NOT_DOWN = "not confirmed down"  # whatever else happened: it may still be flying (DroneResult.ending)
+    STOPPED = "stopped in the air"  # the operator's emergency stop cut its motors above the floor
 
 
-OK, DRY_RUN, REFUSED, FAILED, LANDED, INTERRUPTED, PENDING = Outcome  # the short names the flight code uses
+#: the short names the flight code uses
+OK, DRY_RUN, REFUSED, FAILED, LANDED, INTERRUPTED, PENDING, NOT_DOWN, STOPPED = Outcome
 
 
 class Stage(StrEnum):
@@ -86,7 +93,7 @@ TO_LANDING_SPOTS, BACK_ABOVE_PADS, LANDING, DOWN = ("move to the landing spots",
 _FORMATS = {"poly4d": HighLevelCommander.TRAJECTORY_TYPE_POLY4D,
             "compressed": HighLevelCommander.TRAJECTORY_TYPE_POLY4D_COMPRESSED}
 _WATCH_PERIOD = 0.02  # s between two looks at every drone while flying
-LANDED_Z = 0.1  # m: a drone below this after landing is down
+_RETRY_PERIOD = 0.5  # s between two land commands to a drone not heard from
 _START_SWITCH_INTERVAL = 5e-5  # s, GIL switch interval while the start packets go out
 #: m: a set-point this far from the start has left it (a held go_to set-point sits on the start to float precision)
 LEAVE_M = 0.01
@@ -193,6 +200,7 @@ class FlightOptions:
     min_motion: float = 1.0  # s, the shortest take-off, move to start and landing
     start_deadline: float = 0.2  # s after which a drone whose trajectory start is not confirmed counts as lost
     close_timeout: float = 5.0  # s, the longest wait for the links to close
+    reach_time: float = 10.0  # s the landing goes on sending land to a drone it no longer hears from
     #: one thread back to back, or a thread per link; sequential measured less skew (tests/uploader/bench_start_skew.py)
     start_mode: Literal["sequential", "barrier"] = "sequential"
     group: int = 1  # group bit mask the swarm is put in and started with
@@ -208,9 +216,9 @@ class FlightOptions:
         if not 1 <= self.group <= 255 or not 0 <= self.trajectory_id <= 30:
             raise InputError(f"group, trajectory_id: expected a mask 1..255 and an id 0..30, got {self.group} and "
                              f"{self.trajectory_id}")
-        if not (self.min_motion > 0 and self.start_deadline > 0 and self.close_timeout > 0):
-            raise InputError("min_motion, start_deadline, close_timeout: expected positive seconds/metres, got "
-                             f"{self.min_motion}, {self.start_deadline}, {self.close_timeout}")
+        if not (self.min_motion > 0 and self.start_deadline > 0 and self.close_timeout > 0 and self.reach_time >= 0):
+            raise InputError("min_motion, start_deadline, close_timeout, reach_time: expected positive seconds/metres,"
+                             f" got {self.min_motion}, {self.start_deadline}, {self.close_timeout}, {self.reach_time}")
 
     def climb_time(self, climb: float) -> float:
         """Seconds of a take-off climbing `climb` m (the fast-forward flight uses the same timeline)."""
@@ -241,6 +249,8 @@ class DroneResult:
     log: str | None = None
     pad: tuple[float, float, float] | None = None  # where it sat before take-off (measured at the preflight)
     landing: tuple[float, float, float] | None = None  # the landing spot it was given
+    #: how it ended if it took off (uploader.endings): landed, not confirmed down (where, when) or stopped in the air
+    ending: str | None = None
 
 
 @dataclass(frozen=True)
@@ -263,8 +273,14 @@ class RunResult:
         """The `mapfly go --json` record."""
         return {"ok": self.ok, "run_dir": self.run_dir, "start_skew_ms": self.start_skew_ms,
                 "skew_source": self.skew_source, "reason": self.reason,
-                "drones": [{"name": d.name, "uri": d.uri, "outcome": d.outcome, "reason": d.reason}
-                           for d in self.drones]}
+                "drones": [{"name": d.name, "uri": d.uri, "outcome": d.outcome, "reason": d.reason,
+                            "ending": d.ending} for d in self.drones],
+                "not_confirmed_down": self.not_down}
+
+    @property
+    def not_down(self) -> list[str]:
+        """The drones that took off and are not confirmed down (they may still be flying)."""
+        return [d.name for d in self.drones if d.outcome == NOT_DOWN]
 
 
 @dataclass
@@ -283,6 +299,7 @@ class _Drone:
     started: float | None = None  # PC time of its start instant, once confirmed
     sits_at: np.ndarray | None = None  # (3,) where it sits before take-off: its estimate averaged at the preflight
     start_source: SkewSource | None = None  # DRONE (its own report) or SETPOINT (from its logged set-point)
+    ending: Ending | None = None  # how it ended, once it took off and the flight brought it down (or tried)
 
     @property
     def name(self) -> str:
@@ -328,6 +345,7 @@ class Flight:
         self.pads: Pads = bundle_pads(bundle, pads)  # where each drone sits before take-off and lands
         self._sat_on: np.ndarray | None = None  # (n, 3) where the drones sat at the preflight
         self._timeline: dict[str, float] = {}  # stage → PC monotonic s it began (its first time)
+        self.interrupts = Interrupts()  # which signal cut the flight; a second Ctrl-C while landing stops the motors
 
     def __enter__(self) -> Flight:
         return self
@@ -643,13 +661,16 @@ class Flight:
         self._require((Phase.AIRBORNE, Phase.FLYING), "land only when airborne")
         self._move_to_landing_spots()
         self._move_above_pads()
-        problems = self._bring_down([d for d in self.drones if d.outcome is None])
-        self._stop_all()
-        self.phase = Phase.DOWN
+        try:
+            self._bring_down([d for d in self.drones if d.outcome is None])
+        finally:
+            self._down()
+        problems = {d.name: str(d.ending) for d in self.drones if d.ending is not None and d.ending.down is not
+                    Down.LANDED}
         for d in self.drones:
             if d.outcome is None:
-                d.outcome, d.reason = (FAILED, problems[d.name]) if d.name in problems else (OK, None)
-                self.observer.status(d.name, "landed" if d.outcome == OK else d.reason or d.outcome)
+                d.outcome = FAILED if d.name in problems else OK
+        self._settle_outcomes()
         if problems:
             raise FlightError(problems)
 
@@ -695,15 +716,17 @@ class Flight:
 
     def disconnect(self) -> None:
         """Close the logs and the links, in parallel (cflib takes up to a second per link), waiting at most
-        close_timeout s; idempotent. Closing stops the motors: call it only on the ground."""
+        close_timeout s; idempotent. Closing stops the motors, except of a drone not confirmed down (which may
+        still fly): call it only on the ground."""
         if self.mocap is not None:  # the motors are off (or never ran): external position is no longer needed
             self.mocap.stop()
-        links = [d.link for d in self.drones if d.link is not None]
+        links = [(d.link, d.ending is None or d.ending.down is not Down.NOT_DOWN) for d in self.drones
+                 if d.link is not None]
         for d in self.drones:
             d.link = None
             if d.log is not None:
                 d.log.close()
-        closers = [threading.Thread(target=_close, args=(link,), name="mapfly-close", daemon=True) for link in links]
+        closers = [threading.Thread(target=_close, args=link, name="mapfly-close", daemon=True) for link in links]
         for th in closers:
             th.start()
         deadline = time.monotonic() + self.options.close_timeout
@@ -714,10 +737,11 @@ class Flight:
 
     # faults ---------------------------------------------------------------------------------------------------------
     def abort(self, reasons: Mapping[str, str], outcome: Outcome = FAILED, cause: str | None = None) -> None:
-        """Handle a failure in flight: mark the drones named in `reasons`, land or hold the rest, then land all;
-        the others' reason is `cause` (default: another drone failed).
-
-        A second KeyboardInterrupt while landing stops every motor at once."""
+        """The one abort path (a failed check, a geofence breach, an exception, Ctrl-C, SIGTERM, SIGHUP): mark the
+        drones named in `reasons`, land or hold the rest, then land all; the others' reason is `cause` (default:
+        another drone failed). No motor is cut in the air, except by the operator: a second Ctrl-C within
+        `uploader.interrupts.EMERGENCY_WINDOW` s while landing stops every motor at once (said when the first
+        Ctrl-C starts the landing)."""
         for d in self.drones:
             if d.name in reasons:
                 d.outcome, d.reason = outcome, reasons[d.name]
@@ -727,24 +751,49 @@ class Flight:
         if self.t0 is not None and self.aborted_at is None:
             self.aborted_at = time.monotonic() - self.t0
         try:
-            try:
-                if self.options.on_fault == "hover" and outcome == FAILED:
-                    self._hold_others(reasons)
-            except KeyboardInterrupt:
-                logger.warning("interrupted while holding: landing")
-            self._move_above_pads()
-            self._bring_down([d for d in self.drones if d.link is not None])
+            if self.options.on_fault == "hover" and outcome == FAILED:
+                self._hold_others(reasons)
         except KeyboardInterrupt:
-            logger.warning("interrupted while landing: stopping every motor")
+            logger.warning("interrupted while holding: landing")
+        ctrl_c = outcome == INTERRUPTED and self.interrupts.signal in (None, signal.SIGINT)
+        try:
+            with self.interrupts.landing(ctrl_c):
+                self._move_above_pads()
+                self._bring_down([d for d in self.drones if d.link is not None])
+        except EmergencyStop:
+            self._emergency_stop()
         finally:
-            self._stop_all()
-            self.phase = Phase.DOWN
+            self._down()
         default = cause or ("landed because another drone failed" if outcome == FAILED else None)
         for d in self.drones:
             if d.outcome is None:
                 d.outcome = LANDED if outcome == FAILED else outcome
                 d.reason = d.reason or default
-                self.observer.status(d.name, d.outcome)
+        self._settle_outcomes()
+
+    def _emergency_stop(self) -> None:
+        """The operator's emergency stop: cut every motor now; a drone not yet confirmed down was stopped in the
+        air (at its last height)."""
+        logger.warning("second Ctrl-C: emergency stop, every motor cut")
+        for d in self.drones:
+            if d.link is None:
+                continue
+            z, t = self._last_seen(d)
+            down = self._confirmed_down(d)
+            _stop(d)
+            if d.ending is None:
+                d.ending = Ending(Down.LANDED if down else Down.STOPPED if self._heard(d) else Down.NOT_DOWN, z, t)
+
+    def _settle_outcomes(self) -> None:
+        """A drone not confirmed down (or stopped in the air) has that outcome, whatever else happened to it (its
+        reason keeps why); every drone that took off shows its ending."""
+        for d in self.drones:
+            if d.ending is None:
+                continue
+            if d.ending.down is not Down.LANDED:
+                d.reason = "; ".join(r for r in (d.reason, str(d.ending)) if r)
+                d.outcome = NOT_DOWN if d.ending.down is Down.NOT_DOWN else STOPPED
+            self.observer.status(d.name, f"{d.outcome}: {d.ending}")
 
     def _hold_others(self, reasons: Mapping[str, str]) -> None:
         """Hold the healthy drones where they are for hover_time s (land the failed ones), then return."""
@@ -772,12 +821,24 @@ class Flight:
         sat = self._sat_on if self._sat_on is not None else self.pads.pads
         drones = tuple(DroneResult(d.name, d.uri, d.outcome or default,
                                    d.reason or (passed if d.outcome is None else None),
-                                   d.log.path.name if d.log is not None else None, _xyz(pad), _xyz(spot))
+                                   d.log.path.name if d.log is not None else None, _xyz(pad), _xyz(spot),
+                                   None if d.ending is None else str(d.ending))
                        for d, pad, spot in zip(self.drones, sat, self.pads.landings, strict=True))
         timeline = {} if self.t0 is None else {k: round(v - self.t0, 4) for k, v in self._timeline.items()}
         ok = stage == Stage.DONE and all(r.outcome in (OK, DRY_RUN) for r in drones)
         return RunResult(ok, stage, reason, drones, self.start_skew_ms, self.skew_source, self.started_at,
                          str(self.run.path) if self.run is not None else None, self.aborted_at, timeline)
+
+    def down_text(self) -> str:
+        """How the drones ended, for a run's reason: every drone landed, or which are not (uploader.endings)."""
+        endings = {d.name: d.ending for d in self.drones if d.ending is not None}
+        up = summary(endings)
+        if up is not None:
+            return up
+        stopped = [n for n, e in endings.items() if e.down is Down.STOPPED]
+        if stopped:
+            return f"emergency stop: drone(s) {', '.join(stopped)} stopped in the air, the others landed"
+        return "every drone was landed"
 
     # helpers --------------------------------------------------------------------------------------------------------
     def _t0(self) -> float:
@@ -870,21 +931,48 @@ class Flight:
             self.abort(reasons)
             raise FlightError(reasons)
 
-    def _bring_down(self, drones: Sequence[_Drone]) -> dict[str, str]:
-        """Land the drones and check each is down; one that is still up (and still heard from) gets the land
-        command once more, a lost packet being the likely cause. Returns why each drone still up is."""
-        pending = list(drones)
+    def _bring_down(self, drones: Sequence[_Drone]) -> None:
+        """Land the drones and confirm each down: a fresh estimate below LANDED_Z after its landing, and only then
+        its motors are stopped, on the floor. One still up gets land again (a lost packet being the likely
+        cause): once more while it is heard from, and for reach_time s while it is not (its trajectory runs on
+        board without the link). Never cuts a motor in the air; each drone ends `landed` or `not confirmed down`."""
         self._mark(LANDING)
-        for _attempt in range(2):
-            _pause(self._send_land(pending) + self.options.settle)
-            pending = [d for d in pending if d.link is not None and not _height(d.link) < LANDED_Z]
-            if not pending:
-                return {}
-            pending = [d for d in pending if d.link is not None and d.link.silent_for < self.options.limits.silence]
-        return {d.name: f"did not land (z = {_height(d.link):.2f} m)" for d in pending if d.link is not None}
+        pending = [d for d in drones if d.link is not None and d.ending is None]
+        give_up = time.monotonic() + self.options.reach_time
+        for attempt in itertools.count():
+            t_land = self._send_land(pending)
+            _pause(t_land + self.options.settle if attempt < 2 else _RETRY_PERIOD)
+            for d in pending:
+                if self._confirmed_down(d):
+                    _stop(d)  # on the floor: the firmware idles after a landing; this makes sure
+                    d.ending = Ending(Down.LANDED, *self._last_seen(d))
+            pending = [d for d in pending if d.ending is None]
+            if attempt >= 1:  # a drone heard from that did not land after two land commands will not
+                pending = [d for d in pending if not self._heard(d)]
+            if not pending or (attempt >= 1 and time.monotonic() > give_up):
+                break
+        for d in drones:
+            if d.link is not None and d.ending is None:
+                d.ending = Ending(Down.NOT_DOWN, *self._last_seen(d))
+                logger.warning("drone %s: %s", d.name, d.ending)
+
+    def _heard(self, d: _Drone) -> bool:
+        """Whether the drone's link is up and its state arrives."""
+        return d.link is not None and d.link.lost is None and d.link.silent_for < self.options.limits.silence
+
+    def _confirmed_down(self, d: _Drone) -> bool:
+        return d.link is not None and self._heard(d) and _height(d.link) < LANDED_Z
+
+    def _last_seen(self, d: _Drone) -> tuple[float, float | None]:
+        """The drone's last known height (m) and when it was seen (s since the planned synchronised start)."""
+        if d.link is None:
+            return float("nan"), None
+        t, state = d.link.state
+        return float(state[2]), (t - self.t0 if self.t0 is not None and np.isfinite(t) else None)
 
     def _send_land(self, drones: Sequence[_Drone]) -> float:
-        """Send land to the connected drones among `drones`; returns the landing duration used."""
+        """Send land to the connected drones among `drones` (over a fresh link driver to one whose link was lost);
+        returns the landing duration used. A send that fails is logged: the next attempt sends again."""
         targets = [d for d in drones if d.link is not None]
         heights = [_height(d.link) for d in targets if d.link is not None]
         top = max([h for h in heights if np.isfinite(h)], default=1.0)
@@ -893,18 +981,22 @@ class Flight:
             if d.link is None:
                 continue
             try:
-                d.link.hl.land(0.0, t_land, group_mask=0, yaw=0.0)
-            except Exception:  # cflib raises bare Exception on a dead link; fall back to stopping
-                logger.exception("drone %s: land failed, stopping its motors", d.name)
-                _stop(d)
+                if d.link.lost is None:
+                    d.link.hl.land(0.0, t_land, group_mask=0, yaw=0.0)
+                else:
+                    why = landnow.land_now([d.uri], t_land)[d.uri]
+                    if why is not None:
+                        logger.warning("drone %s: land over a fresh link failed: %s", d.name, why)
+            except Exception:  # cflib raises bare Exception on a dead link; the next attempt sends again
+                logger.exception("drone %s: land failed", d.name)
             self.observer.status(d.name, "landing")
         return t_land
 
-    def _stop_all(self) -> None:
-        for d in self.drones:
-            _stop(d)
+    def _down(self) -> None:
+        """The flight is over: the drones landed, or were tried for as long as the landing allows."""
         if self.phase.airborne:
             self._mark(DOWN)
+        self.phase = Phase.DOWN
 
     def _mark(self, stage: str, at: float | None = None) -> None:
         """Note when a stage of the flight began (its first time only)."""
@@ -921,9 +1013,9 @@ def _stop(d: _Drone) -> None:
         logger.exception("drone %s: stop failed", d.name)
 
 
-def _close(link: DroneLink) -> None:
+def _close(link: DroneLink, stop_motors: bool) -> None:
     try:
-        link.close()
+        link.close(stop_motors)
     except Exception:
         logger.exception("%s: closing the link failed", link.uri)
 

@@ -98,9 +98,13 @@ class CrazyflieLink:
                 self.close()
                 raise LinkError(self.uri, f"no answer within {self.timeout:g} s (is the drone on and in range?)")
 
-    def close(self) -> None:
-        """Close the link; cflib sends a zero set-point first, which stops the motors: only after landing."""
+    def close(self, stop_motors: bool = True) -> None:
+        """Close the link; cflib sends a zero set-point first, which stops the motors: only after landing. With
+        `stop_motors` False (a drone not confirmed down) the link closes without it: closing never cuts a motor
+        in the air."""
         self.set_sink(None)
+        if not stop_motors:  # shadows the method on this Crazyflie only, which closes for good
+            setattr(self._cf.commander, "send_setpoint", lambda *_args: None)  # noqa: B010
         self._cf.close_link()
 
     @property

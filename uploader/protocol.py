@@ -44,7 +44,9 @@ class DroneLink(Protocol):
 
     def connect(self) -> None: ...
 
-    def close(self) -> None: ...
+    def close(self, stop_motors: bool = True) -> None:
+        """Close the link; `stop_motors` False: without the zero set-point that cuts the motors (a drone in the
+        air)."""
 
     @property
     def lost(self) -> str | None: ...

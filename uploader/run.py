@@ -5,10 +5,7 @@
 from __future__ import annotations
 
 import logging
-import signal
-import threading
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from compiler.recheck import recheck
@@ -37,10 +34,11 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     """Fly the bundle at `bundle_dir` with the Crazyflies at `uris` and record the run folder.
 
     Never raises for a refused or failed flight: the RunResult says what happened (stage preflight, flight or
-    interrupted) and run.json records it. Any exception while airborne lands every drone; SIGINT and SIGTERM
-    raise KeyboardInterrupt meanwhile whatever handlers were set (a shell leaves SIGINT ignored in background
-    jobs), so either lands every drone. A bundle that is not what was compiled (digests) or fails the compiler's
-    checks on the bytes to upload raises InputError before anything connects. `pads` name pads beyond the scene's
+    interrupted) and run.json records it. Any exception while airborne lands every drone; SIGINT, SIGTERM and
+    SIGHUP raise KeyboardInterrupt meanwhile whatever handlers were set (a shell leaves SIGINT ignored in background
+    jobs), so each lands every drone (`uploader.interrupts`: a second Ctrl-C within 2 s cuts the motors). A
+    bundle that is not what was compiled (digests) or fails the compiler's checks on the bytes to upload raises
+    InputError before anything connects. `pads` name pads beyond the scene's
     (crazyflies.yaml's initial_position, as `uploader.pads.GivenPads`; the rest planned), `params` the firmware
     parameters set and read back per drone at the preflight; `only` flies those drones (uploader.subset: the
     others must stay clear on their pads, else PreflightError before anything connects). With `mocap` every
@@ -71,7 +69,7 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
 
 def sequence(flight: Flight) -> RunResult:
     """The steps, each failure turned into a RunResult; drones always landed and links always closed."""
-    with flight, _signals_as_interrupt():
+    with flight, flight.interrupts.flying():
         try:
             flight.connect()
             flight.preflight()
@@ -90,17 +88,17 @@ def sequence(flight: Flight) -> RunResult:
                 flight.abort({}, FAILED, cause="landed: a mistake in the input")
             raise
         except FlightError as exc:
-            return flight.result(Stage.FLIGHT, f"flight failed: {exc}")
+            return flight.result(Stage.FLIGHT, _ending(f"flight failed: {exc}", flight))
         except KeyboardInterrupt:
             flight.abort({}, outcome=INTERRUPTED)
-            return flight.result(Stage.INTERRUPTED, "interrupted: every drone was landed")
+            return flight.result(Stage.INTERRUPTED, f"interrupted: {flight.down_text()}")
         except Exception as exc:  # a bug or an unforeseen error: nobody stays in the air because of it
             logger.exception("unexpected error during the flight")
             what = f"{type(exc).__name__}: {exc}"
             if not flight.phase.airborne and flight.t0 is None:
                 return flight.result(Stage.PREFLIGHT, f"refused before take-off: unexpected error: {what}")
             flight.abort({}, FAILED, cause=f"landed: unexpected error: {what}")
-            return flight.result(Stage.FLIGHT, f"flight failed: unexpected error: {what}; every drone was landed")
+            return flight.result(Stage.FLIGHT, f"flight failed: unexpected error: {what}; {flight.down_text()}")
         return flight.result(Stage.DONE, None)
 
 
@@ -110,7 +108,9 @@ def record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
         "bundle_sha256": bundle.sha256,
         "mode": str(bundle.mode),
         "drones": [{"name": d.name, "uri": d.uri, "outcome": d.outcome, "log": d.log, "reason": d.reason,
-                    "pad": d.pad and list(d.pad), "landing": d.landing and list(d.landing)} for d in result.drones],
+                    "pad": d.pad and list(d.pad), "landing": d.landing and list(d.landing), "ending": d.ending}
+                   for d in result.drones],
+        "not_confirmed_down": result.not_down,
         "started_at": result.started_at,
         "start_skew_ms": result.start_skew_ms,
         "skew_source": result.skew_source,
@@ -123,16 +123,7 @@ def record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
     })
 
 
-@contextmanager
-def _signals_as_interrupt() -> Iterator[None]:
-    """Within the block SIGINT and SIGTERM raise KeyboardInterrupt, whatever was set before (only possible from
-    the main thread); the previous handlers come back after."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {sig: signal.signal(sig, signal.default_int_handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+def _ending(reason: str, flight: Flight) -> str:
+    """`reason`, followed by which drones are not confirmed down when some are not."""
+    text = flight.down_text()
+    return reason if text == "every drone was landed" else f"{reason}; {text}"

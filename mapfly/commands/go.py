@@ -22,12 +22,16 @@ if TYPE_CHECKING:
     from uploader import RunResult
 
 EPILOG = exitcodes.epilog(
-    exitcodes.OK, exitcodes.BAD_INPUT, exitcodes.PREFLIGHT_FAILED, exitcodes.FLIGHT_FAILED, exitcodes.INTERRUPTED,
+    exitcodes.OK, exitcodes.BAD_INPUT, exitcodes.PREFLIGHT_FAILED, exitcodes.FLIGHT_FAILED, exitcodes.NOT_DOWN,
+    exitcodes.INTERRUPTED,
     c0="every drone flew its whole trajectory and landed (dry run: every check and upload passed)",
     c2="bad input, or a bundle changed since it was compiled or failing the compiler's checks (file named)",
-    c6="refused before take-off (drone unreachable, check failed, upload mismatch): none flew",
+    c6="refused before take-off (drone unreachable or flown by another `go`, check failed, upload mismatch): "
+       "none flew",
     c7="a drone failed or dropped out in flight: the others were landed (or held, then landed)",
-    c130="interrupted (Ctrl-C or SIGTERM): every drone was landed")
+    c8="a drone that took off is NOT confirmed down (last height and time named): it may still be flying",
+    c130="interrupted (Ctrl-C, SIGTERM or SIGHUP): every drone was landed (the last line names any stopped in "
+         "the air by a second Ctrl-C)")
 _EXIT = {"preflight": exitcodes.PREFLIGHT_FAILED, "flight": exitcodes.FLIGHT_FAILED,
          "interrupted": exitcodes.INTERRUPTED}
 
@@ -71,10 +75,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "planned moment (group mask) and confirm each drone started (a lost start lands everybody); wait;\n"
         "land. Per drone a CSV log t,x,y,z,vx,vy,vz (t = s since the start) and run.json go to the run\n"
         "folder. A drone that drops out or fails makes the others land (or hover with --on-fault hover);\n"
-        "any error, Ctrl-C or SIGTERM in the air lands every drone. Drones map to the bundle's drones in\n"
-        "bundle order (--uris), by name (--crazyflies: robot NAME or cfNAME), or --sim starts simulated\n"
-        "drones on the floor below the bundle's start positions; with none of these, each drone flies on\n"
-        "the URI its scene gave it (carried in the bundle).",
+        "any error, Ctrl-C, SIGTERM or SIGHUP (a closed terminal) in the air lands every drone; a second\n"
+        "Ctrl-C within 2 s of the previous one while landing is an emergency stop: every motor is cut and the\n"
+        "drones fall (`mapfly stop` does the same from another terminal). `go` never cuts a motor in the air\n"
+        "by itself: a drone that does not land is sent land again, then reported not confirmed down (exit 8).\n"
+        "If `go` itself dies (killed, crashed), a watchdog process it started lands its drones within seconds\n"
+        "(`mapfly land` remains for the rest). A drone another `go` is flying is refused (a lock per URI).\n"
+        "A log that cannot be written (full disk) is one warning; the flight goes on.\n"
+        "Drones map to the bundle's drones in bundle order (--uris), by name (--crazyflies: robot NAME or\n"
+        "cfNAME), or --sim starts simulated drones on the floor below the bundle's start positions; with\n"
+        "none of these, each drone flies on the URI its scene gave it (carried in the bundle).",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -104,7 +114,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     _mocap.add_arguments(parser)
     parser.add_argument("--json", action="store_true",
                         help='print {"ok", "run_dir", "start_skew_ms", "skew_source", "reason", '
-                        '"drones": [{name, uri, outcome, reason}]} on stdout')
+                        '"drones": [{name, uri, outcome, reason, ending}], "not_confirmed_down": [names]} on stdout')
     parser.set_defaults(run=run)
 
 
@@ -130,11 +140,12 @@ def _report(result: RunResult, console: Console) -> None:
     from rich.table import Table
 
     table = Table(title_justify="left", title=f"run folder {result.run_dir}")
-    for col in ("drone", "uri", "outcome", "reason"):
+    for col in ("drone", "uri", "outcome", "reason", "ending"):
         table.add_column(col)
     for d in result.drones:
         style = "green" if d.outcome in ("ok", "dry-run") else "red"
-        table.add_row(escape(d.name), escape(d.uri), f"[{style}]{d.outcome}[/{style}]", escape(d.reason or ""))
+        table.add_row(escape(d.name), escape(d.uri), f"[{style}]{d.outcome}[/{style}]", escape(d.reason or ""),
+                      escape(d.ending or ""))
     console.print(table)
     if result.start_skew_ms is not None:
         how = {"drone": "the drones' own start instants",
@@ -203,4 +214,6 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
     else:
         _report(result, Console(soft_wrap=True))
+    if result.not_down:
+        return exitcodes.NOT_DOWN
     return exitcodes.OK if result.ok else _EXIT.get(result.stage, exitcodes.FLIGHT_FAILED)

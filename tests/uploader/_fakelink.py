@@ -89,6 +89,7 @@ class FakeDrone:
     reports_start: bool = True
     start_delay: float = 0.0  # s between receiving the start and starting
     raise_on: dict[str, BaseException] = field(default_factory=dict)  # command name → exception it raises
+    deaf_to: frozenset[str] = frozenset()  # commands it records but never executes (their packets lost)
     events: list[tuple[float, str, float]] = field(default_factory=list)
     memory: bytearray = field(default_factory=lambda: bytearray(4096))
     params: dict[str, float] = field(default_factory=dict)  # parameters set, as the drone holds them
@@ -155,6 +156,8 @@ class FakeCommander:
     def land(self, absolute_height_m: float, duration_s: float, group_mask: int = 0, yaw: float | None = 0.0
              ) -> None:
         self._d.command("land")
+        if "land" in self._d.deaf_to:
+            return
         p = self._d.at(time.monotonic())
         self._d.move(np.array([p[0], p[1], absolute_height_m]), duration_s)
 
@@ -191,10 +194,11 @@ class FakeLink:
     def connect(self) -> None:
         self._d.command("connect")
 
-    def close(self) -> None:
+    def close(self, stop_motors: bool = True) -> None:
         self._d.command("close")
         self._d.closed_at = time.monotonic()
-        self._d.halt()  # cflib's close sends a zero set-point: motors off
+        if stop_motors:
+            self._d.halt()  # cflib's close sends a zero set-point: motors off
 
     @property
     def lost(self) -> str | None:

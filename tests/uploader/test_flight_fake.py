@@ -15,7 +15,7 @@ from core.bodies import separation_radii
 from core.errors import UsageError
 from core.model import Box, Scene
 from uploader import Flight, FlightError, Phase, PreflightError
-from uploader.flight import FAILED, INTERRUPTED, LANDED, OK
+from uploader.flight import FAILED, INTERRUPTED, LANDED, NOT_DOWN, OK
 from uploader.pads import plan_pads
 
 
@@ -103,10 +103,17 @@ def test_a_command_that_raises_in_the_air_still_lands_the_swarm() -> None:
     _landed_then_closed(swarm)
 
 
-def test_a_drone_whose_land_command_fails_is_stopped_and_the_others_land() -> None:
+@pytest.mark.parametrize("fault", ["raises", "deaf"])
+def test_a_drone_that_does_not_land_is_never_cut_in_the_air_and_is_reported_up(fault: str) -> None:
+    """Its land command raises (a dead link) or is lost twice: it gets land again, its motors are never stopped
+    (nor its link closed with the zero set-point that stops them), it ends `not confirmed down` with its height;
+    the others land."""
     bundle = FakeBundle.line(3)
     swarm = FakeSwarm(bundle)
-    swarm.drones[0].raise_on["land"] = OSError("link dead")
+    if fault == "raises":
+        swarm.drones[0].raise_on["land"] = OSError("link dead")
+    else:
+        swarm.drones[0].deaf_to = frozenset({"land"})
     flight = _flight(bundle, swarm)
     with pytest.raises(RuntimeError), flight:
         flight.connect()
@@ -114,10 +121,15 @@ def test_a_drone_whose_land_command_fails_is_stopped_and_the_others_land() -> No
         flight.upload()
         flight.takeoff()
         raise RuntimeError("boom")
-    assert "stop" in swarm.commands(0)
+    assert swarm.commands(0).count("land") >= 2 and "stop" not in swarm.commands(0)
+    assert swarm.drones[0].motors_on and swarm.drones[0].height() > 0.4
+    first = flight.result("flight", None).drones[0]
+    assert first.outcome == NOT_DOWN and first.ending is not None
+    assert first.ending.startswith("not confirmed down (last seen at z = 0.5")
     for i in (1, 2):
         stops = [z for _, name, z in swarm.drones[i].events if name == "stop"]
         assert stops and max(stops) < 0.1
+    assert flight.down_text().startswith("1 drone(s) not confirmed down: 1 (not confirmed down")
 
 
 def test_leaving_the_flight_without_landing_lands_it() -> None:
