@@ -33,7 +33,7 @@ pytestmark = pytest.mark.realtime
 ROOT = Path(__file__).resolve().parents[2]
 
 #: Fast take-off and landing keep each flight short; the trajectory part is flown as compiled.
-QUICK = FlightOptions(takeoff_speed=0.8, land_speed=0.8, settle=0.3, log_rate=50)
+QUICK = FlightOptions(takeoff_speed=0.8, land_speed=0.8, settle=0.3, log_rate=50, reach_time=1.0)
 
 
 def _log(path: Path) -> np.ndarray:
@@ -101,18 +101,21 @@ def test_fly_follows_the_bundle_and_starts_in_sync(name, bundles, tmp_path) -> N
 
 
 def test_a_drone_silenced_mid_flight_lands_the_others(bundles, tmp_path, capsys) -> None:
-    """Drone 2 goes silent ~2 s into its trajectory: the others land, every log is intact, exit 7."""
+    """Drone 2 goes silent ~2 s into its trajectory (and flies on): the others land, every log is intact; drone
+    2 is not confirmed down (exit 8), with where and when it was last seen."""
     bundle = read_bundle(bundles["thesis4"])
     run_dir = tmp_path / "run"
     # Sim clock: ~1 s connect and preflight, then take-off (1.25 s), move to start (1 s), settles: start at ≈ 4.5 s.
     with simulate(bundle, noise=0.0, faults=Faults(silence={1: 6.5})) as sim:
         code = main(["go", str(bundles["thesis4"]), "--uris", *sim.uris, "--json", "--run-dir", str(run_dir)])
     out = json.loads(capsys.readouterr().out)
-    assert code == exitcodes.FLIGHT_FAILED
-    assert out["ok"] is False
+    assert code == exitcodes.NOT_DOWN
+    assert out["ok"] is False and out["not_confirmed_down"] == ["2"]
     assert "drone 2" in out["reason"] and "dropped out" in out["reason"]
     outcomes = {d["name"]: d["outcome"] for d in out["drones"]}
-    assert outcomes == {"1": "landed early", "2": "failed", "3": "landed early", "4": "landed early"}
+    assert outcomes == {"1": "landed early", "2": "not confirmed down", "3": "landed early", "4": "landed early"}
+    assert out["drones"][1]["ending"].startswith("not confirmed down (last seen at z = ")
+    assert all(out["drones"][i]["ending"].startswith("landed (z = ") for i in (0, 2, 3))
     meta = json.loads((run_dir / "run.json").read_text())
     assert meta["outcome"] == "failed" and meta["stage"] == "flight"
     assert 0 < meta["aborted_at"] < bundle.duration  # eval judges the flight up to here
@@ -222,7 +225,8 @@ def test_hover_on_fault_holds_the_others_then_lands_them(bundles, tmp_path) -> N
     with simulate(bundle, noise=0.0, faults=Faults(silence={1: 6.0})) as sim:
         result = fly(bundles["thesis4"], sim.uris, options, run_dir=tmp_path / "run")
     assert not result.ok and result.stage == "flight"
-    assert [d.outcome for d in result.drones] == ["landed early", "failed", "landed early", "landed early"]
+    assert [d.outcome for d in result.drones] == ["landed early", "not confirmed down", "landed early",
+                                                  "landed early"]
     silent_end = _log(tmp_path / "run" / "2.csv")[-1, 0]
     for name in ("1", "3", "4"):
         log = _log(tmp_path / "run" / f"{name}.csv")
@@ -231,10 +235,10 @@ def test_hover_on_fault_holds_the_others_then_lands_them(bundles, tmp_path) -> N
         assert log[-1, 3] < 0.1  # ... then landed
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP])
 def test_a_signal_in_flight_lands_every_drone(sig, bundles, tmp_path) -> None:
-    """SIGTERM, and SIGINT to a `go` started as a shell's background job (SIGINT ignored, as `cmd &` leaves it):
-    every drone lands, exit 130."""
+    """SIGTERM, SIGHUP (the terminal closed), and SIGINT to a `go` started as a shell's background job (SIGINT
+    ignored, as `cmd &` leaves it): each takes the abort path, every drone lands, exit 130."""
     run_dir = tmp_path / "run"
     cmd = [sys.executable, "-m", "mapfly", "go", str(bundles["thesis4"]), "--sim", "--sim-noise", "0", "--json",
            "--run-dir", str(run_dir)]
@@ -258,6 +262,7 @@ def test_a_signal_in_flight_lands_every_drone(sig, bundles, tmp_path) -> None:
     assert json.loads(out)["ok"] is False
     meta = json.loads((run_dir / "run.json").read_text())
     assert meta["stage"] == "interrupted" and [d["outcome"] for d in meta["drones"]] == ["interrupted"] * 4
+    assert all(d["ending"].startswith("landed (z = ") for d in meta["drones"]) and meta["not_confirmed_down"] == []
     for d in meta["drones"]:
         log = _log(run_dir / d["log"])
         assert log[:, 3].max() > 0.3 and log[-1, 3] < 0.1  # it was up, and it came down
