@@ -32,7 +32,7 @@ import numpy as np
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 
 from core.errors import InputError, UsageError
-from uploader import landnow, preflight
+from uploader import geofence, landnow, preflight
 from uploader.crazyflies import TRIGGERS, FirmwareParam
 from uploader.endings import LANDED_Z, Down, Ending, summary
 from uploader.errors import FlightError, LinkError, PreflightError
@@ -346,6 +346,11 @@ class Flight:
         self._sat_on: np.ndarray | None = None  # (n, 3) where the drones sat at the preflight
         self._timeline: dict[str, float] = {}  # stage → PC monotonic s it began (its first time)
         self.interrupts = Interrupts()  # which signal cut the flight; a second Ctrl-C while landing stops the motors
+        arena = getattr(getattr(bundle, "scene", None), "arena", None)  # watched from motors on to motors off
+        self.fence = geofence.Fence(None if arena is None else np.asarray(arena.lo, float),
+                                    None if arena is None else np.asarray(arena.hi, float),
+                                    self.options.limits.tracking_error)
+        self._phase_plan = geofence.PhasePlan("take-off")  # the motion planned for the phase now flown
 
     def __enter__(self) -> Flight:
         return self
@@ -556,6 +561,8 @@ class Flight:
         self._open_logs()
         for d in self.drones:
             self.observer.status(d.name, f"taking off to {d.plan.start[2]:.2f} m")
+        pads = np.array([s[:3] for s in states])
+        self._phase_plan = geofence.PhasePlan(TAKE_OFF, pads, self._tops(pads))
         self._watch(up_end)
         self._check_reached([np.array([s[0], s[1], d.plan.start[2]]) for d, s in zip(self.drones, states, strict=True)],
                             "did not reach its take-off height")
@@ -567,6 +574,8 @@ class Flight:
             raise UsageError("take off first")
         _, t_move = self._moves
         self._mark(MOVE_TO_START)
+        sat = np.array([self._link(d).state[1][:3] for d in self.drones])
+        self._phase_plan = geofence.PhasePlan(MOVE_TO_START, self._tops(sat), self._starts())
         for d in self.drones:
             x, y, z = (float(v) for v in d.plan.start[:3])
             self._link(d).hl.go_to(x, y, z, 0.0, t_move, group_mask=0)
@@ -588,6 +597,7 @@ class Flight:
             d.instant_before = self._link(d).start_instant
         self.phase = Phase.FLYING
         self._mark(TRAJECTORY, self.t0)
+        self._phase_plan = geofence.PhasePlan(TRAJECTORY)  # tracking follows the trajectory; the arena is watched
         times = send_start([self._link(d).hl for d in self.drones], self.t0, opts.start_mode, opts.trajectory_id,
                            opts.group)
         for d, t in zip(self.drones, times, strict=True):
@@ -686,6 +696,11 @@ class Flight:
         reach = max(float(np.linalg.norm(spot[:2] - np.asarray(d.plan.goal[:2], float))) for d, spot in moves)
         self._mark(TO_LANDING_SPOTS)
         t_move = self.options.move_time(reach)
+        goals = np.array([np.asarray(d.plan.goal[:3], float) for d in self.drones])
+        over = goals.copy()
+        for d, spot in moves:
+            over[self.drones.index(d), :2] = spot[:2]
+        self._phase_plan = geofence.PhasePlan(TO_LANDING_SPOTS, goals, over)
         for d, spot in moves:
             self._link(d).hl.go_to(float(spot[0]), float(spot[1]), float(d.plan.goal[2]), 0.0, t_move, group_mask=0)
             self.observer.status(d.name, "moving above its landing spot")
@@ -706,6 +721,7 @@ class Flight:
             return
         t_move = self.options.move_time(reach)
         self._mark(BACK_ABOVE_PADS)
+        self._phase_plan = geofence.PhasePlan(BACK_ABOVE_PADS)
         for d, x, y, z, _ in targets:
             try:
                 self._link(d).hl.go_to(x, y, z, 0.0, t_move, group_mask=0)
@@ -912,6 +928,8 @@ class Flight:
                     problem = self.mocap.flight_problem(d.name)
                 if problem is not None:
                     reasons[d.name] = problem
+            for name, why in self._fence_breaches().items():
+                reasons.setdefault(name, why)
             if reasons:
                 self.abort(reasons)
                 raise FlightError(reasons)
@@ -938,10 +956,12 @@ class Flight:
         board without the link). Never cuts a motor in the air; each drone ends `landed` or `not confirmed down`."""
         self._mark(LANDING)
         pending = [d for d in drones if d.link is not None and d.ending is None]
+        above = np.array([_position(d.link) if d.link is not None else np.full(3, np.nan) for d in self.drones])
+        self._phase_plan = geofence.PhasePlan(LANDING, above, np.column_stack([above[:, :2], np.zeros(len(above))]))
         give_up = time.monotonic() + self.options.reach_time
         for attempt in itertools.count():
             t_land = self._send_land(pending)
-            _pause(t_land + self.options.settle if attempt < 2 else _RETRY_PERIOD)
+            self._pause_fenced(t_land + self.options.settle if attempt < 2 else _RETRY_PERIOD)
             for d in pending:
                 if self._confirmed_down(d):
                     _stop(d)  # on the floor: the firmware idles after a landing; this makes sure
@@ -955,6 +975,32 @@ class Flight:
             if d.link is not None and d.ending is None:
                 d.ending = Ending(Down.NOT_DOWN, *self._last_seen(d))
                 logger.warning("drone %s: %s", d.name, d.ending)
+
+    def _fence_breaches(self) -> dict[str, str]:
+        """Why each drone breaches the geofence in the phase flown now (uploader.geofence)."""
+        pos = np.array([_position(d.link) if d.link is not None else np.full(3, np.nan) for d in self.drones])
+        found = geofence.breaches(pos, self.fence, self._phase_plan)
+        return {self.drones[i].name: why for i, why in found.items()}
+
+    def _pause_fenced(self, seconds: float) -> None:
+        """Wait while the drones come down, watching the geofence: a breach cannot abort the landing it happens
+        in, so it is a warning and part of the drone's reason (once per drone)."""
+        deadline = time.monotonic() + seconds
+        while (left := deadline - time.monotonic()) > 0:
+            found = self._fence_breaches()
+            for d in self.drones:
+                why = found.get(d.name)
+                if why is not None and "geofence" not in (d.reason or ""):
+                    logger.warning("drone %s: %s", d.name, why)
+                    d.reason = "; ".join(r for r in (d.reason, why) if r)
+            time.sleep(min(_WATCH_PERIOD, left))
+
+    def _tops(self, pads: np.ndarray) -> np.ndarray:
+        """(n, 3): above each of `pads` at its drone's start height (the top of its take-off column)."""
+        return np.column_stack([pads[:, :2], self._starts()[:, 2]])
+
+    def _starts(self) -> np.ndarray:
+        return np.array([np.asarray(d.plan.start[:3], float) for d in self.drones])
 
     def _heard(self, d: _Drone) -> bool:
         """Whether the drone's link is up and its state arrives."""

@@ -23,11 +23,22 @@ GAP = 0.02  # s between two repeats
 SETTLE = 0.1  # s after the last send for the link to report an error
 
 
+#: The protocol version a bare link driver assumes (it cannot ask): go_to_2 and the other version-2 commands
+#: exist from protocol 8 (firmware 2021.06) on; crazyflie-firmware master reports 12.
+PROTOCOL_VERSION = 12
+
+
+class _Platform:
+    def get_protocol_version(self) -> int:
+        return PROTOCOL_VERSION
+
+
 class _Driver:
-    """What HighLevelCommander needs of a Crazyflie (send_packet), over a bare link driver."""
+    """What HighLevelCommander needs of a Crazyflie (send_packet, the protocol version), over a bare link driver."""
 
     def __init__(self, driver: Any) -> None:
         self._driver = driver
+        self.platform = _Platform()
 
     def send_packet(self, pk: Any) -> None:
         self._driver.send_packet(pk)
