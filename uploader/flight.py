@@ -38,12 +38,14 @@ from uploader.endings import LANDED_Z, Down, Ending, summary
 from uploader.errors import FlightError, LinkError, PreflightError
 from uploader.interrupts import EmergencyStop, Interrupts
 from uploader.link import HEALTH_WINDOW, CrazyflieLink
+from uploader.locks import UriLocks
 from uploader.mocap import MocapStream
 from uploader.pads import GivenPads, Pads, bundle_margin, bundle_pads
 from uploader.protocol import Commander, DroneLink, LinkFactory, StateSink
 from uploader.runlog import RunFolder, StateLog
 from uploader.timing import sleep_until
 from uploader.verticals import Conflict, stage_separation
+from uploader.watchdog import Watchdog, WatchPlan
 
 logger = logging.getLogger(__name__)
 
@@ -319,8 +321,10 @@ class Flight:
                  options: FlightOptions | None = None, *, observer: Observer | None = None,
                  run: RunFolder | None = None, link_factory: LinkFactory = CrazyflieLink,
                  mocap: MocapStream | None = None, pads: GivenPads | None = None,
-                 params: Mapping[str, Sequence[FirmwareParam]] | None = None) -> None:
+                 params: Mapping[str, Sequence[FirmwareParam]] | None = None, watchdog: Watchdog | None = None
+                 ) -> None:
         self.bundle = bundle
+        self.watchdog = watchdog  # started at take-off: lands the drones if this process dies (uploader.watchdog)
         self.params = dict(params or {})  # drone → firmware parameters set (and read back) at the preflight
         self.mocap = mocap  # motion capture streamed to the drones from connect to disconnect, and checked
         self.options = options or FlightOptions()
@@ -346,6 +350,7 @@ class Flight:
         self._sat_on: np.ndarray | None = None  # (n, 3) where the drones sat at the preflight
         self._timeline: dict[str, float] = {}  # stage → PC monotonic s it began (its first time)
         self.interrupts = Interrupts()  # which signal cut the flight; a second Ctrl-C while landing stops the motors
+        self.locks = UriLocks({})  # one per drone URI from connect to disconnect: no other flight flies them
         arena = getattr(getattr(bundle, "scene", None), "arena", None)  # watched from motors on to motors off
         self.fence = geofence.Fence(None if arena is None else np.asarray(arena.lo, float),
                                     None if arena is None else np.asarray(arena.hi, float),
@@ -375,13 +380,19 @@ class Flight:
 
     # steps before take-off --------------------------------------------------------------------------------------
     def connect(self) -> None:
-        """Connect every drone in parallel and start its state and health logs."""
+        """Lock every drone's URI (`uploader.locks`: refused if another flight holds one), connect every drone in
+        parallel and start its state and health logs."""
         self._require((Phase.IDLE,), "connect once, first")
         opts = self.options
         if self.mocap is not None:  # every drone's rigid body found before any link opens
             why = self.mocap.match([d.name for d in self.drones], self.pads.pads, opts.limits.start_tolerance)
             if why:
                 self._refuse(why, PreflightError)
+
+        self.locks, taken = UriLocks.acquire([d.uri for d in self.drones])
+        if taken:
+            self.locks.release()
+            self._refuse({d.name: f"{d.uri}: {taken[d.uri]}" for d in self.drones if d.uri in taken}, PreflightError)
 
         def one(d: _Drone) -> None:
             self.observer.status(d.name, f"connecting {d.uri}")
@@ -548,6 +559,13 @@ class Flight:
         reach = max(float(np.linalg.norm(np.asarray(d.plan.start[:2]) - s[:2]))
                     for d, s in zip(self.drones, states, strict=True))
         t_move = opts.move_time(reach)
+        if self.watchdog is not None:
+            sat = self._sat_on if self._sat_on is not None else np.array([s[:3] for s in states])
+            spots = tuple((float(p[0]), float(p[1]), float(p[2])) for p in sat)
+            self.watchdog.arm(WatchPlan(tuple(d.uri for d in self.drones), spots,
+                                        tuple(float(d.plan.start[2]) for d in self.drones), t_move,
+                                        opts.land_time(max(float(d.plan.start[2]) for d in self.drones))),
+                              tuple(self.locks.fds.values()))
         self.phase = Phase.AIRBORNE
         for d in self.drones:
             self._link(d).hl.takeoff(float(d.plan.start[2]), t_up, group_mask=0, yaw=0.0)
@@ -600,6 +618,8 @@ class Flight:
         self._phase_plan = geofence.PhasePlan(TRAJECTORY)  # tracking follows the trajectory; the arena is watched
         times = send_start([self._link(d).hl for d in self.drones], self.t0, opts.start_mode, opts.trajectory_id,
                            opts.group)
+        if self.watchdog is not None:
+            self.watchdog.flying()
         for d, t in zip(self.drones, times, strict=True):
             d.sent_start = t
             d.confirm_by = self._confirm_deadline(d, t)
@@ -750,6 +770,9 @@ class Flight:
             th.join(max(0.0, deadline - time.monotonic()))
         if any(th.is_alive() for th in closers):
             logger.warning("a link did not close within %g s", self.options.close_timeout)
+        if self.watchdog is not None:
+            self.watchdog.done()
+        self.locks.release()
 
     # faults ---------------------------------------------------------------------------------------------------------
     def abort(self, reasons: Mapping[str, str], outcome: Outcome = FAILED, cause: str | None = None) -> None:
@@ -1043,6 +1066,8 @@ class Flight:
         if self.phase.airborne:
             self._mark(DOWN)
         self.phase = Phase.DOWN
+        if self.watchdog is not None:
+            self.watchdog.done()
 
     def _mark(self, stage: str, at: float | None = None) -> None:
         """Note when a stage of the flight began (its first time only)."""

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -48,6 +48,15 @@ def land_now(uris: Sequence[str], duration: float, *, stop: bool = False, repeat
              ) -> dict[str, str | None]:
     """Send land (descend to the floor in `duration` s) or stop to every URI; per URI None when sent, else why
     not (no driver for the URI, the link could not be opened)."""
+    if stop:
+        return send_now(uris, lambda hl: hl.stop(group_mask=0), repeats=repeats)
+    return send_now(uris, lambda hl: hl.land(0.0, duration, group_mask=0, yaw=0.0), repeats=repeats)
+
+
+def send_now(uris: Sequence[str], act: Callable[[HighLevelCommander], None], *, repeats: int = REPEATS
+             ) -> dict[str, str | None]:
+    """Call `act` with a high-level commander over a bare link driver to every URI, `repeats` times; per URI None
+    when sent, else why not."""
     init_drivers()
 
     def one(uri: str) -> str | None:
@@ -61,10 +70,7 @@ def land_now(uris: Sequence[str], duration: float, *, stop: bool = False, repeat
         try:
             hl = HighLevelCommander(_Driver(driver))
             for _ in range(repeats):
-                if stop:
-                    hl.stop(group_mask=0)
-                else:
-                    hl.land(0.0, duration, group_mask=0, yaw=0.0)
+                act(hl)
                 time.sleep(GAP)
             time.sleep(SETTLE)  # a refused or dead link reports itself meanwhile
         except Exception as exc:

@@ -20,6 +20,7 @@ from uploader.mocap import MocapStream
 from uploader.pads import GivenPads
 from uploader.protocol import LinkFactory
 from uploader.runlog import RunFolder
+from uploader.watchdog import Watchdog
 
 __all__ = ["fly", "read_bundle", "record", "sequence"]
 
@@ -53,8 +54,9 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
         chosen = subset.only(bundle, only, pads)
         bundle, pads = chosen.bundle, chosen.pads
     run = RunFolder.create(run_dir, bundle_dir)
+    watchdog = Watchdog(run.path / "watchdog.log") if link_factory is CrazyflieLink else None
     flight = Flight(bundle, uris, options, observer=observer, run=run, link_factory=link_factory, mocap=mocap,
-                    pads=pads, params=params)
+                    pads=pads, params=params, watchdog=watchdog)
     record(run, bundle, flight.result(Stage.RUNNING, "the run did not finish"))
     try:
         result = sequence(flight)

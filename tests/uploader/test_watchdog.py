@@ -1,0 +1,96 @@
+"""When `go` dies or two `go` want the same drones: a `go` subprocess flies a simulated swarm over cflib/UDP."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from formats.bundle import read_bundle
+from mapfly import exitcodes
+from mapfly.cli import main
+from sim.server import SimSwarm, find_free_base_port
+from uploader.locks import UriLocks
+from uploader.simlink import floor_positions
+
+pytestmark = pytest.mark.realtime
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _go(bundle: Path, uris: list[str], run_dir: Path) -> subprocess.Popen[str]:
+    cmd = [sys.executable, "-m", "mapfly", "go", str(bundle), "--uris", *uris, "--json", "--run-dir", str(run_dir)]
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+
+
+def _wait_trajectory(proc: subprocess.Popen[str], log: Path, at: float) -> None:
+    """Until `log` has a row `at` s into the trajectories."""
+    deadline = time.monotonic() + 60
+    while not (log.exists() and (rows := log.read_text().splitlines()[1:]) and float(rows[-1].split(",")[0]) > at):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+
+
+def test_a_go_killed_mid_flight_is_landed_by_its_watchdog_which_holds_the_locks_meanwhile(bundles, tmp_path) -> None:
+    """SIGKILL `go` 1 s into the trajectories: within a few seconds every simulated drone is down with its motors
+    off (in truth, not by any report), the drones stay locked while the watchdog lands them, and are free after."""
+    bundle = read_bundle(bundles["thesis4"])
+    with SimSwarm(positions=floor_positions(bundle), base_port=find_free_base_port(4), noise=0.0) as swarm:
+        uris = list(swarm.uris)
+        proc = _go(bundles["thesis4"], uris, tmp_path / "run")
+        try:
+            _wait_trajectory(proc, tmp_path / "run" / "1.csv", 1.0)
+            assert swarm.snapshot().pos[:, 2].min() > 0.5
+            proc.kill()
+            proc.wait(5)
+            killed = time.monotonic()
+            held, taken_meanwhile = UriLocks.acquire(uris)
+            held.release()
+            while time.monotonic() < killed + 10:
+                snap = swarm.snapshot()
+                if not any(snap.motors_on) and np.all(snap.pos[:, 2] < 0.05):
+                    break
+                time.sleep(0.05)
+            down_after = time.monotonic() - killed
+        finally:
+            proc.kill()
+        assert not any(snap.motors_on) and np.all(snap.pos[:, 2] < 0.05), snap.pos
+    assert down_after < 6.0
+    assert sorted(taken_meanwhile) == sorted(uris)  # the watchdog held the locks while it landed the drones
+    assert "landing" in (tmp_path / "run" / "watchdog.log").read_text()
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:  # freed once the watchdog is done
+        held, taken = UriLocks.acquire(uris)
+        held.release()
+        if not taken:
+            break
+        time.sleep(0.1)
+    assert not taken
+
+
+def test_a_second_go_is_refused_the_drones_a_first_go_is_flying(bundles, tmp_path, capsys) -> None:
+    """While one `go` flies, a second one on the same URIs is refused before any link opens (exit 6, naming the
+    other's pid); the first flight is unaffected, and its locks are free once it exits."""
+    bundle = read_bundle(bundles["thesis4"])
+    with SimSwarm(positions=floor_positions(bundle), base_port=find_free_base_port(4), noise=0.0) as swarm:
+        uris = list(swarm.uris)
+        proc = _go(bundles["thesis4"], uris, tmp_path / "first")
+        try:
+            _wait_trajectory(proc, tmp_path / "first" / "1.csv", 0.0)
+            code = main(["go", str(bundles["thesis4"]), "--uris", *uris, "--json", "--run-dir",
+                         str(tmp_path / "second")])
+            out, _ = proc.communicate(timeout=60)
+        finally:
+            proc.kill()
+    second = json.loads(capsys.readouterr().out)
+    assert code == exitcodes.PREFLIGHT_FAILED
+    assert f"another mapfly go (pid {proc.pid}) is flying this drone" in second["reason"]
+    assert proc.returncode == exitcodes.OK and json.loads(out)["ok"] is True
+    held, taken = UriLocks.acquire(uris)
+    held.release()
+    assert not taken

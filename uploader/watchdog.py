@@ -1,0 +1,168 @@
+"""A watchdog that outlives the flight process: if `mapfly go` dies with drones in the air (SIGKILL, a crash, an
+out-of-memory kill), the watchdog lands them within seconds; `mapfly land` remains for anything else.
+
+The flight starts `python -m uploader.watchdog` at take-off, in its own session (a closed terminal's SIGHUP
+does not reach it; `go` itself lands on SIGHUP), holding the flight's drone locks (`uploader.locks`) so no other
+flight takes the drones before they are down, and writes it one JSON line per change on a pipe:
+`{"arm": WatchPlan}` at take-off, `{"flying": true}` at the synchronised start, `{"done": true}` once the flight
+has brought its drones down. The pipe ending without "done" means the flight process died: the watchdog flies
+`land_unattended` and exits when the drones should be down, which frees the locks.
+
+Over UDP (the simulator) a second process reaches the drones at once. A Crazyradio is held by one process at a
+time: on real radios the watchdog reaches the drones only once the dying process has released the dongle (the
+kernel does so when the process has exited); it retries for RADIO_WAIT s. It sees no state (a bare link driver,
+no log download): it flies the plan it was given, open loop, and says what it did in the run folder's
+watchdog.log."""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import json
+import logging
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import IO, Any
+
+from cflib.crazyflie.high_level_commander import HighLevelCommander
+
+from uploader import landnow
+
+logger = logging.getLogger(__name__)
+
+#: s the watchdog keeps trying to open a drone's link (a Crazyradio is free only once the dying process exited).
+RADIO_WAIT = 10.0
+_RETRY = 0.2  # s between two tries
+_SETTLE = 0.5  # s after a move before the landing starts
+_EXIT_WAIT = 2.0  # s the flight waits for the watchdog to exit after "done"
+
+
+@dataclass(frozen=True)
+class WatchPlan:
+    """What the watchdog needs to land a flight's drones unattended: each drone's URI, the pad it sat on
+    [x, y, z] and its start height (m), the move and landing durations (s), and whether the trajectories run."""
+
+    uris: tuple[str, ...]
+    pads: tuple[tuple[float, float, float], ...]
+    heights: tuple[float, ...]
+    move_time: float
+    land_time: float
+    flying: bool = False
+
+
+def land_unattended(plan: WatchPlan) -> dict[str, str | None]:
+    """The one manoeuvre the watchdog flies when the flight process is gone (today the flight's abort manoeuvre;
+    the place to fly a verified contingency instead): before the trajectories, every drone back above its pad at
+    its start height (the checked move to start walked backwards), then every drone straight down. Returns per
+    URI None when the commands went out, else why not."""
+    if not plan.flying:
+        def above_pad(hl: HighLevelCommander, i: int) -> None:
+            x, y, _ = plan.pads[i]
+            hl.go_to(x, y, plan.heights[i], 0.0, plan.move_time, group_mask=0)
+
+        moved = _send(plan.uris, above_pad)
+        logger.warning("moved back above the pads: %s", moved)
+        time.sleep(plan.move_time + _SETTLE)
+    landed = _send(plan.uris, lambda hl, _i: hl.land(0.0, plan.land_time, group_mask=0, yaw=0.0))
+    logger.warning("sent land: %s", landed)
+    time.sleep(plan.land_time + _SETTLE)
+    return landed
+
+
+def _send(uris: Sequence[str], act: Callable[[HighLevelCommander, int], None]) -> dict[str, str | None]:
+    """Send `act(commander, index)` to every URI (landnow's bare drivers, repeated), retrying a link that does not
+    open for RADIO_WAIT s."""
+    result: dict[str, str | None] = {}
+    pending = list(range(len(uris)))
+    deadline = time.monotonic() + RADIO_WAIT
+    while pending:
+        for i in pending:
+            result[uris[i]] = landnow.send_now([uris[i]], functools.partial(_flipped, act, i))[uris[i]]
+        pending = [i for i in pending if result[uris[i]] is not None]
+        if not pending or time.monotonic() > deadline:
+            return result
+        time.sleep(_RETRY)
+    return result
+
+
+def _flipped(act: Callable[[HighLevelCommander, int], None], i: int, hl: HighLevelCommander) -> None:
+    act(hl, i)
+
+
+class Watchdog:
+    """The flight's side: starts the watchdog process at `arm`, tells it the phase, dismisses it at `done`."""
+
+    def __init__(self, log_file: Path | None = None) -> None:
+        self._log_file = log_file
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._pipe: IO[bytes] | None = None
+
+    def arm(self, plan: WatchPlan, keep_fds: Sequence[int] = ()) -> None:
+        """Start the watchdog for `plan` (it inherits `keep_fds`: the flight's lock files)."""
+        if self._proc is None:
+            log = self._log_file.open("ab") if self._log_file is not None else subprocess.DEVNULL
+            try:
+                self._proc = subprocess.Popen([sys.executable, "-m", "uploader.watchdog"], stdin=subprocess.PIPE,
+                                              stdout=subprocess.DEVNULL, stderr=log, start_new_session=True,
+                                              pass_fds=tuple(keep_fds))
+            finally:
+                if not isinstance(log, int):
+                    log.close()
+            self._pipe = self._proc.stdin
+        self._tell({"arm": asdict(plan)})
+
+    def flying(self) -> None:
+        self._tell({"flying": True})
+
+    def done(self) -> None:
+        """The drones are down (or the flight gave up on them): the watchdog exits without flying anything."""
+        if self._proc is None:
+            return
+        self._tell({"done": True})
+        if self._pipe is not None:
+            with contextlib.suppress(OSError):
+                self._pipe.close()
+            self._pipe = None
+        try:
+            self._proc.wait(_EXIT_WAIT)
+        except subprocess.TimeoutExpired:
+            logger.warning("the watchdog (pid %d) did not exit within %g s", self._proc.pid, _EXIT_WAIT)
+
+    def _tell(self, message: dict[str, Any]) -> None:
+        if self._pipe is None:
+            return
+        try:
+            self._pipe.write((json.dumps(message) + "\n").encode())
+            self._pipe.flush()
+        except OSError:  # the watchdog died: the flight goes on without one
+            logger.warning("the watchdog is gone: if this process dies, land the drones with `mapfly land`")
+            self._pipe = None
+
+
+def main() -> int:
+    """Read the flight's messages; land its drones if the pipe ends without "done"."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s watchdog: %(message)s")
+    plan: WatchPlan | None = None
+    flying = False
+    for line in sys.stdin:
+        message = json.loads(line)
+        if "done" in message:
+            return 0
+        if "arm" in message:
+            raw = message["arm"]
+            plan = WatchPlan(tuple(raw["uris"]), tuple(tuple(p) for p in raw["pads"]), tuple(raw["heights"]),
+                             raw["move_time"], raw["land_time"], raw["flying"])
+        flying = flying or bool(message.get("flying"))
+    if plan is None:
+        return 0
+    logger.warning("the flight process is gone with its drones in the air: landing %s", ", ".join(plan.uris))
+    land_unattended(WatchPlan(plan.uris, plan.pads, plan.heights, plan.move_time, plan.land_time, flying))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
