@@ -859,7 +859,8 @@ class Flight:
                   if stage == Stage.PREFLIGHT else None)
         sat = self._sat_on if self._sat_on is not None else self.pads.pads
         drones = tuple(DroneResult(d.name, d.uri, d.outcome or default,
-                                   d.reason or (passed if d.outcome is None else None),
+                                   _joined(d.reason or (passed if d.outcome is None else None),
+                                           None if d.log is None else d.log.problem),
                                    d.log.path.name if d.log is not None else None, _xyz(pad), _xyz(spot),
                                    None if d.ending is None else str(d.ending))
                        for d, pad, spot in zip(self.drones, sat, self.pads.landings, strict=True))
@@ -1089,6 +1090,11 @@ def _close(link: DroneLink, stop_motors: bool) -> None:
         link.close(stop_motors)
     except Exception:
         logger.exception("%s: closing the link failed", link.uri)
+
+
+def _joined(*parts: str | None) -> str | None:
+    """The parts given, joined by "; " (None when there are none)."""
+    return "; ".join(p for p in parts if p) or None
 
 
 def _xyz(p: np.ndarray) -> tuple[float, float, float] | None:

@@ -57,7 +57,7 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     watchdog = Watchdog(run.path / "watchdog.log") if link_factory is CrazyflieLink else None
     flight = Flight(bundle, uris, options, observer=observer, run=run, link_factory=link_factory, mocap=mocap,
                     pads=pads, params=params, watchdog=watchdog)
-    record(run, bundle, flight.result(Stage.RUNNING, "the run did not finish"))
+    record(run, bundle, flight.result(Stage.RUNNING, "the run did not finish"), final=False)
     try:
         result = sequence(flight)
     except InputError as exc:  # a mistake in the lab's files found on the drones (a parameter they lack)
@@ -104,8 +104,8 @@ def sequence(flight: Flight) -> RunResult:
         return flight.result(Stage.DONE, None)
 
 
-def record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
-    """Write run.json (ARCHITECTURE.md) for the result as it stands."""
+def record(run: RunFolder, bundle: Bundle, result: RunResult, final: bool = True) -> None:
+    """Write run.json (ARCHITECTURE.md) for the result as it stands (`final` False: while the run goes on)."""
     run.write_run({
         "bundle_sha256": bundle.sha256,
         "mode": str(bundle.mode),
@@ -122,7 +122,7 @@ def record(run: RunFolder, bundle: Bundle, result: RunResult) -> None:
         "aborted_at": result.aborted_at,
         "timeline": dict(result.timeline),
         "log_time": "drone log timestamp mapped to the PC monotonic clock; t = 0 at the planned synchronised start",
-    })
+    }, final)
 
 
 def _ending(reason: str, flight: Flight) -> str:

@@ -2,18 +2,22 @@
 
 CSV rows are `t,x,y,z,vx,vy,vz`: t in seconds since the synchronised start on the PC clock, from the drone's log
 timestamp mapped to the PC clock (`uploader.timing.DroneClock`); flushed at least every FLUSH_S so a crash of the
-program loses less than a second of log."""
+program loses less than a second of log. A log that can no longer be written (a full disk) is one warning
+naming the file and stops there (`StateLog.problem`: the flight goes on and its outcome says the log is
+incomplete); the run folder keeps RESERVE bytes aside so the final run.json is written even then."""
 
 from __future__ import annotations
 
 import datetime as dt
+import errno
 import json
+import logging
 import re
 import shutil
 import time
 from pathlib import Path
 from threading import Lock
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -26,6 +30,11 @@ TRUTH_DIR = "truth"
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
 #: Longest time a received row stays in the program's buffer before it is flushed to the file.
 FLUSH_S = 0.25
+#: Bytes a run folder sets aside at creation (file `.reserve`), freed to write the final run.json on a full disk.
+RESERVE = 64 * 1024
+_RESERVE_NAME = ".reserve"
+
+logger = logging.getLogger(__name__)
 
 
 def default_run_dir(root: str | Path = "runs") -> Path:
@@ -51,31 +60,49 @@ class StateLog:
     def __init__(self, path: Path) -> None:
         self.path = path
         self._lock = Lock()
-        self._file = path.open("w", buffering=1 << 16)
-        self._file.write(LOG_HEADER + "\n")
-        self._file.flush()
+        self.problem: str | None = None  # why the log stopped being written: it is incomplete
+        self._file: IO[str] | None = None
         self._last_t = -np.inf
         self._last_flush = time.monotonic()
         self.rows = 0
+        try:
+            self._file = path.open("w", buffering=1 << 16)
+            self._file.write(LOG_HEADER + "\n")
+            self._file.flush()
+        except OSError as exc:
+            self._fail(exc)
 
     def write(self, t: float, state: np.ndarray) -> None:
         """Append a row for time t (s since the synchronised start) and state [x, y, z, vx, vy, vz]."""
         with self._lock:
-            if self._file.closed or not t > self._last_t or not np.all(np.isfinite(state)):
+            if self._file is None or self._file.closed or self.problem is not None or not t > self._last_t \
+                    or not np.all(np.isfinite(state)):
                 return
             self._last_t = t
-            self._file.write(f"{t:.4f}," + ",".join(f"{v:.4f}" for v in state[:6]) + "\n")
-            self.rows += 1
-            now = time.monotonic()
-            if now - self._last_flush >= FLUSH_S:
-                self._file.flush()
-                self._last_flush = now
+            try:
+                self._file.write(f"{t:.4f}," + ",".join(f"{v:.4f}" for v in state[:6]) + "\n")
+                self.rows += 1
+                now = time.monotonic()
+                if now - self._last_flush >= FLUSH_S:
+                    self._file.flush()
+                    self._last_flush = now
+            except OSError as exc:
+                self._fail(exc)
 
     def close(self) -> None:
         """Flush and close (idempotent)."""
         with self._lock:
-            if not self._file.closed:
-                self._file.close()
+            if self._file is not None and not self._file.closed:
+                try:
+                    self._file.close()
+                except OSError as exc:
+                    self._fail(exc)
+
+    def _fail(self, exc: OSError) -> None:
+        """The log cannot be written any more: one warning naming the file; the rows after it are dropped."""
+        if self.problem is None:
+            self.problem = f"log incomplete: {self.path}: {exc.strerror or exc}"
+            logger.warning("%s; the flight goes on without it", self.problem)
 
 
 class RunFolder:
@@ -95,6 +122,7 @@ class RunFolder:
         try:
             root.mkdir(parents=True, exist_ok=True)
             shutil.copytree(bundle_dir, root / "bundle")
+            (root / _RESERVE_NAME).write_bytes(bytes(RESERVE))
         except OSError as exc:
             raise InputError(f"cannot create the run folder: {exc.strerror}", str(root)) from None
         return cls(root)
@@ -115,6 +143,16 @@ class RunFolder:
         with atomic_path(self.path / relative) as tmp:
             tmp.write_text(f"{LOG_HEADER}\n{body}\n")
 
-    def write_run(self, record: dict[str, Any]) -> None:
-        """(Re)write run.json atomically."""
-        write_json_atomic(self.path / "run.json", record)
+    def write_run(self, record: dict[str, Any], final: bool = True) -> None:
+        """(Re)write run.json atomically; `final` (the run's last word) first frees the reserve, and a full disk
+        frees it too, so the last run.json gets written even when the logs filled the disk."""
+        reserve = self.path / _RESERVE_NAME
+        if final:
+            reserve.unlink(missing_ok=True)
+        try:
+            write_json_atomic(self.path / "run.json", record)
+        except OSError as exc:
+            if exc.errno != errno.ENOSPC or not reserve.exists():
+                raise
+            reserve.unlink()
+            write_json_atomic(self.path / "run.json", record)

@@ -208,7 +208,10 @@ def run(args: argparse.Namespace) -> int:
         if args.sim and result.run_dir is not None:
             from mapfly.truth import write_truth
 
-            write_truth(result.run_dir, names, drones.swarm.truth(), result.started_at)
+            try:
+                write_truth(result.run_dir, names, drones.swarm.truth(), result.started_at)
+            except OSError as exc:  # a full disk: the flight's own record is written already
+                logging.getLogger("uploader").warning("truth logs not written: %s", exc.strerror or exc)
     if args.json:
         json.dump(result.to_json(), sys.stdout, indent=2)
         sys.stdout.write("\n")
