@@ -218,9 +218,11 @@ class FlightOptions:
         if not 1 <= self.group <= 255 or not 0 <= self.trajectory_id <= 30:
             raise InputError(f"group, trajectory_id: expected a mask 1..255 and an id 0..30, got {self.group} and "
                              f"{self.trajectory_id}")
-        if not (self.min_motion > 0 and self.start_deadline > 0 and self.close_timeout > 0 and self.reach_time >= 0):
-            raise InputError("min_motion, start_deadline, close_timeout, reach_time: expected positive seconds/metres,"
-                             f" got {self.min_motion}, {self.start_deadline}, {self.close_timeout}, {self.reach_time}")
+        if not (self.min_motion > 0 and self.start_deadline > 0 and self.close_timeout > 0):
+            raise InputError("min_motion, start_deadline, close_timeout: expected positive seconds/metres, got "
+                             f"{self.min_motion}, {self.start_deadline}, {self.close_timeout}")
+        if not 0 <= self.reach_time <= 600:
+            raise InputError(f"reach_time: expected 0..600 s, got {self.reach_time}")
 
     def climb_time(self, climb: float) -> float:
         """Seconds of a take-off climbing `climb` m (the fast-forward flight uses the same timeline)."""

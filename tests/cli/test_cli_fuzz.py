@@ -33,6 +33,7 @@ BASE = {
     "demo": ["--out", "{tmp}/out"],
     "status": ["--uris", "udp://127.0.0.1:9"],
     "land": ["--uris", "udp://127.0.0.1:9", "--duration", "3"],
+    "stop": ["--uris", "udp://127.0.0.1:9"],
     "hover": ["--sim", "1", "--time", "1"],
 }
 #: Options whose absurd values would only start long legitimate work (a real flight of --hover-time seconds is not

@@ -35,5 +35,6 @@ def test_run_result_json_keeps_its_strings() -> None:
     run = RunResult(False, Stage.FLIGHT, "x", (DroneResult("cf1", "radio://0", Outcome.LANDED),), 1.0, SkewSource.SEND)
     assert json.dumps(run.to_json()) == (
         '{"ok": false, "run_dir": null, "start_skew_ms": 1.0, "skew_source": "send", "reason": "x", '
-        '"drones": [{"name": "cf1", "uri": "radio://0", "outcome": "landed early", "reason": null}]}')
+        '"drones": [{"name": "cf1", "uri": "radio://0", "outcome": "landed early", "reason": null, "ending": null}], '
+        '"not_confirmed_down": []}')
     assert Stage("flight") is Stage.FLIGHT and run.stage == "flight"
