@@ -4,6 +4,8 @@ ends a flight in the air, every drone gets land and is down before its motors st
 from __future__ import annotations
 
 import dataclasses
+import os
+import signal
 import threading
 import time
 
@@ -15,8 +17,10 @@ from core.bodies import separation_radii
 from core.errors import UsageError
 from core.model import Box, Scene
 from uploader import Flight, FlightError, Phase, PreflightError
-from uploader.flight import FAILED, INTERRUPTED, LANDED, NOT_DOWN, OK
+from uploader.flight import FAILED, INTERRUPTED, LANDED, NOT_DOWN, OK, STOPPED
+from uploader.interrupts import EMERGENCY_HINT
 from uploader.pads import plan_pads
+from uploader.run import sequence
 
 
 def _landed_then_closed(swarm: FakeSwarm) -> None:
@@ -348,3 +352,33 @@ def test_firmware_params_are_set_and_read_back_before_anything_is_uploaded() -> 
     assert set(info.value.reasons) == {bundle.drones[1].name}
     assert swarm.drones[0].params == {"ring.effect": 7, "kalman.resetEstimation": 1}  # the trigger is not compared
     assert all("write" not in swarm.commands(i) for i in range(2))
+
+
+def test_a_second_ctrl_c_within_2_s_while_landing_is_the_emergency_stop(caplog: pytest.LogCaptureFixture) -> None:
+    """The first Ctrl-C lands the drones and says how to stop them; a second one 0.3 s into the landing cuts every
+    motor there and then: each drone ends `stopped in the air` at its height, and the run says so."""
+    bundle = FakeBundle.line(2, duration=5.0)
+    swarm = FakeSwarm(bundle)
+    flight = _flight(bundle, swarm, land_speed=0.25)  # 2 s down from 0.5 m
+
+    def press() -> None:
+        deadline = time.monotonic() + 10
+        while flight.phase is not Phase.FLYING and time.monotonic() < deadline:
+            time.sleep(0.005)
+        os.kill(os.getpid(), signal.SIGINT)
+        while "land" not in swarm.commands(0) and time.monotonic() < deadline:
+            time.sleep(0.005)
+        time.sleep(0.3)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    presser = threading.Thread(target=press, daemon=True)
+    presser.start()
+    result = sequence(flight)
+    presser.join(5)
+    assert [d.outcome for d in result.drones] == [STOPPED] * 2
+    for i, d in enumerate(result.drones):
+        stops = [z for _, name, z in swarm.drones[i].events if name == "stop"]
+        assert stops and 0.15 < stops[0] < 0.5  # cut on the way down, not on the floor
+        assert d.ending == f"stopped in the air (emergency stop at z = {stops[0]:.2f} m)"
+    assert result.reason is not None and "stopped in the air" in result.reason
+    assert EMERGENCY_HINT in caplog.text
