@@ -326,7 +326,7 @@ class Flight:
                  params: Mapping[str, Sequence[FirmwareParam]] | None = None, watchdog: Watchdog | None = None
                  ) -> None:
         self.bundle = bundle
-        self.watchdog = watchdog  # started at take-off: lands the drones if this process dies (uploader.watchdog)
+        self.watchdog = watchdog  # started at connect, armed at take-off: lands the drones if we die
         self.params = dict(params or {})  # drone → firmware parameters set (and read back) at the preflight
         self.mocap = mocap  # motion capture streamed to the drones from connect to disconnect, and checked
         self.options = options or FlightOptions()
@@ -395,6 +395,8 @@ class Flight:
         if taken:
             self.locks.release()
             self._refuse({d.name: f"{d.uri}: {taken[d.uri]}" for d in self.drones if d.uri in taken}, PreflightError)
+        if self.watchdog is not None:
+            self.watchdog.start(tuple(self.locks.fds.values()))
 
         def one(d: _Drone) -> None:
             self.observer.status(d.name, f"connecting {d.uri}")

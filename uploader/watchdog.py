@@ -1,7 +1,8 @@
 """A watchdog that outlives the flight process: if `mapfly go` dies with drones in the air (SIGKILL, a crash, an
 out-of-memory kill), the watchdog lands them within seconds; `mapfly land` remains for anything else.
 
-The flight starts `python -m uploader.watchdog` at take-off, in its own session (a closed terminal's SIGHUP
+The flight starts the watchdog process when it connects (its imports cost half a second of CPU, which the
+take-off must not share), in its own session (a closed terminal's SIGHUP
 does not reach it; `go` itself lands on SIGHUP), holding the flight's drone locks (`uploader.locks`) so no other
 flight takes the drones before they are down, and writes it one JSON line per change on a pipe:
 `{"arm": WatchPlan}` at take-off, `{"flying": true}` at the synchronised start, `{"done": true}` once the flight
@@ -39,6 +40,7 @@ RADIO_WAIT = 10.0
 _RETRY = 0.2  # s between two tries
 _SETTLE = 0.5  # s after a move before the landing starts
 _EXIT_WAIT = 2.0  # s the flight waits for the watchdog to exit after "done"
+_ENTRY = "import sys; from uploader.watchdog import main; sys.exit(main())"  # (-m would import this module twice)
 
 
 @dataclass(frozen=True)
@@ -94,25 +96,34 @@ def _flipped(act: Callable[[HighLevelCommander, int], None], i: int, hl: HighLev
 
 
 class Watchdog:
-    """The flight's side: starts the watchdog process at `arm`, tells it the phase, dismisses it at `done`."""
+    """The flight's side: starts the watchdog process, arms it at take-off, tells it the phase, dismisses it at
+    `done`."""
 
     def __init__(self, log_file: Path | None = None) -> None:
         self._log_file = log_file
         self._proc: subprocess.Popen[bytes] | None = None
         self._pipe: IO[bytes] | None = None
 
+    def start(self, keep_fds: Sequence[int] = ()) -> None:
+        """Start the watchdog process (once); it inherits `keep_fds`, the flight's lock files."""
+        if self._proc is not None:
+            return
+        log = self._log_file.open("ab") if self._log_file is not None else subprocess.DEVNULL
+        try:
+            self._proc = subprocess.Popen([sys.executable, "-c", _ENTRY], stdin=subprocess.PIPE,
+                                          stdout=subprocess.DEVNULL, stderr=log, start_new_session=True,
+                                          pass_fds=tuple(keep_fds))
+        except OSError as exc:  # no process to spare: the flight goes on without a watchdog
+            logger.warning("no watchdog (%s): if this process dies, land the drones with `mapfly land`", exc)
+            return
+        finally:
+            if not isinstance(log, int):
+                log.close()
+        self._pipe = self._proc.stdin
+
     def arm(self, plan: WatchPlan, keep_fds: Sequence[int] = ()) -> None:
-        """Start the watchdog for `plan` (it inherits `keep_fds`: the flight's lock files)."""
-        if self._proc is None:
-            log = self._log_file.open("ab") if self._log_file is not None else subprocess.DEVNULL
-            try:
-                self._proc = subprocess.Popen([sys.executable, "-m", "uploader.watchdog"], stdin=subprocess.PIPE,
-                                              stdout=subprocess.DEVNULL, stderr=log, start_new_session=True,
-                                              pass_fds=tuple(keep_fds))
-            finally:
-                if not isinstance(log, int):
-                    log.close()
-            self._pipe = self._proc.stdin
+        """From now on, land `plan`'s drones if the flight process dies (starting the watchdog if need be)."""
+        self.start(keep_fds)
         self._tell({"arm": asdict(plan)})
 
     def flying(self) -> None:
