@@ -836,7 +836,8 @@ class Flight:
             if d.ending.down is not Down.LANDED:
                 d.reason = "; ".join(r for r in (d.reason, str(d.ending)) if r)
                 d.outcome = NOT_DOWN if d.ending.down is Down.NOT_DOWN else STOPPED
-            self.observer.status(d.name, f"{d.outcome}: {d.ending}")
+            landed = d.ending.down is Down.LANDED
+            self.observer.status(d.name, ("landed" if d.outcome == OK else str(d.outcome)) if landed else str(d.ending))
 
     def _hold_others(self, reasons: Mapping[str, str]) -> None:
         """Hold the healthy drones where they are for hover_time s (land the failed ones), then return."""
