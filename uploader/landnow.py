@@ -3,24 +3,31 @@
 It opens only cflib's link driver for each URI (no TOC download, so it takes milliseconds, not seconds) and sends
 the high-level commander's land — to every group (mask 0) — `repeats` times, as Crazyswarm2 repeats its
 broadcasts against lost packets; `stop` cuts the motors instead (the emergency). The drones' own flight process,
-if any, sees its drones leave their trajectories and lands the rest itself."""
+if any, sees its drones leave their trajectories and lands the rest itself. It imports nothing of mapfly (only
+cflib): the watchdog (`uploader.watchdog`) runs on it in a process of its own that must start fast."""
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+import cflib.crtp
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 from cflib.crtp import get_link_driver
-
-from uploader.link import init_drivers
 
 REPEATS = 3
 GAP = 0.02  # s between two repeats
 SETTLE = 0.1  # s after the last send for the link to report an error
+
+
+@functools.cache
+def init_drivers() -> None:
+    """Register cflib's link drivers once per process (cflib appends to a global list on every call)."""
+    cflib.crtp.init_drivers()
 
 
 #: The protocol version a bare link driver assumes (it cannot ask): go_to_2 and the other version-2 commands

@@ -8,7 +8,6 @@ does not answer in time."""
 
 from __future__ import annotations
 
-import functools
 import logging
 import os
 import time
@@ -17,7 +16,6 @@ from collections.abc import Callable
 from pathlib import Path
 from threading import Event, Lock
 
-import cflib.crtp
 import numpy as np
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.high_level_commander import HighLevelCommander
@@ -26,6 +24,7 @@ from cflib.crazyflie.mem import MemoryElement
 from cflib.crazyflie.param import ParamTocElement
 
 from uploader.errors import LinkError
+from uploader.landnow import init_drivers
 from uploader.protocol import StateSink
 from uploader.timing import DroneClock
 
@@ -49,12 +48,6 @@ START_VAR = "sim.tStart"
 def default_cache_dir() -> Path:
     """Where cflib caches the drones' TOCs (by CRC), so a reconnect skips the download: ~/.cache/mapfly/cflib."""
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "mapfly" / "cflib"
-
-
-@functools.cache
-def init_drivers() -> None:
-    """Register cflib's link drivers once per process (cflib appends to a global list on every call)."""
-    cflib.crtp.init_drivers()
 
 
 class CrazyflieLink:

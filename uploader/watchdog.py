@@ -40,7 +40,10 @@ RADIO_WAIT = 10.0
 _RETRY = 0.2  # s between two tries
 _SETTLE = 0.5  # s after a move before the landing starts
 _EXIT_WAIT = 2.0  # s the flight waits for the watchdog to exit after "done"
-_ENTRY = "import sys; from uploader.watchdog import main; sys.exit(main())"  # (-m would import this module twice)
+#: The watchdog process: `uploader` as a bare package (its __init__ imports the whole uploader, half a second of
+#: CPU at connect that the flight must not share), so only this module and landnow load (cflib: 0.13 s).
+_ENTRY = ("import sys, types; pkg = types.ModuleType('uploader'); pkg.__path__ = [{folder!r}]; "
+          "sys.modules['uploader'] = pkg; from uploader.watchdog import main; sys.exit(main())")
 
 
 @dataclass(frozen=True)
@@ -110,7 +113,8 @@ class Watchdog:
             return
         log = self._log_file.open("ab") if self._log_file is not None else subprocess.DEVNULL
         try:
-            self._proc = subprocess.Popen([sys.executable, "-c", _ENTRY], stdin=subprocess.PIPE,
+            entry = _ENTRY.format(folder=str(Path(__file__).resolve().parent))
+            self._proc = subprocess.Popen([sys.executable, "-c", entry], stdin=subprocess.PIPE,
                                           stdout=subprocess.DEVNULL, stderr=log, start_new_session=True,
                                           pass_fds=tuple(keep_fds))
         except OSError as exc:  # no process to spare: the flight goes on without a watchdog

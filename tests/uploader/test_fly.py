@@ -101,12 +101,13 @@ def test_fly_follows_the_bundle_and_starts_in_sync(name, bundles, tmp_path) -> N
 
 
 def test_a_drone_silenced_mid_flight_lands_the_others(bundles, tmp_path, capsys) -> None:
-    """Drone 2 goes silent ~2 s into its trajectory (and flies on): the others land, every log is intact; drone
+    """Drone 2 goes silent 2-3 s into its trajectory (and flies on): the others land, every log is intact; drone
     2 is not confirmed down (exit 8), with where and when it was last seen."""
     bundle = read_bundle(bundles["thesis4"])
     run_dir = tmp_path / "run"
-    # Sim clock: ~1 s connect and preflight, then take-off (1.25 s), move to start (1 s), settles: start at ≈ 4.5 s.
-    with simulate(bundle, noise=0.0, faults=Faults(silence={1: 6.5})) as sim:
+    # Sim clock: the CLI's checks, connect and preflight (1-3 s under load), take-off (1.25 s), move to start (1 s),
+    # settles: start at ≈ 4.5-6 s; the 6 s trajectory is cut 2-3.5 s in.
+    with simulate(bundle, noise=0.0, faults=Faults(silence={1: 8.0})) as sim:
         code = main(["go", str(bundles["thesis4"]), "--uris", *sim.uris, "--json", "--run-dir", str(run_dir)])
     out = json.loads(capsys.readouterr().out)
     assert code == exitcodes.NOT_DOWN
@@ -222,7 +223,7 @@ def test_dry_run_uploads_and_verifies_without_taking_off(bundles, tmp_path) -> N
 def test_hover_on_fault_holds_the_others_then_lands_them(bundles, tmp_path) -> None:
     bundle = read_bundle(bundles["thesis4"])
     options = dataclasses.replace(QUICK, on_fault="hover", hover_time=1.5)
-    with simulate(bundle, noise=0.0, faults=Faults(silence={1: 6.0})) as sim:
+    with simulate(bundle, noise=0.0, faults=Faults(silence={1: 7.5})) as sim:
         result = fly(bundles["thesis4"], sim.uris, options, run_dir=tmp_path / "run")
     assert not result.ok and result.stage == "flight"
     assert [d.outcome for d in result.drones] == ["landed early", "not confirmed down", "landed early",
