@@ -12,6 +12,11 @@ Library API (the `mapfly go` command is a thin layer over it):
   and landing keep every pair apart by the bundle's margin (`Flight(..., pads=given)` flies from given pads).
 - `map_by_order(names, uris)`, `map_by_name(names, crazyflies_yaml)`, `map_by_bundle(bundle)`: which URI flies
   which drone.
+- How flights end: one abort path (`Flight.abort`) for every failure and signal (`uploader.interrupts`: SIGINT,
+  SIGTERM, SIGHUP; a second Ctrl-C within 2 s while landing is the emergency stop); motors cut only on the floor;
+  each drone's `ending` (`uploader.endings`: landed, not confirmed down, stopped in the air); the geofence in every
+  phase (`uploader.geofence`); a lock per drone URI (`uploader.locks`); a watchdog process that lands the drones if
+  the flying process dies (`uploader.watchdog`, started by `fly`; `Flight(..., watchdog=Watchdog())` in a script).
 
 A lab script, step by step (each step raises PreflightError before take-off, FlightError after):
 

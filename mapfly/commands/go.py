@@ -129,10 +129,12 @@ class _Board:
         }
 
     def status(self, name: str, text: str) -> None:
-        self._progress.update(self._tasks[name], status=text)
+        with contextlib.suppress(OSError):  # a closed terminal (SIGHUP) must not break the landing
+            self._progress.update(self._tasks[name], status=text)
 
     def upload(self, name: str, done: int, total: int) -> None:
-        self._progress.update(self._tasks[name], completed=done, total=total)
+        with contextlib.suppress(OSError):
+            self._progress.update(self._tasks[name], completed=done, total=total)
 
 
 def _report(result: RunResult, console: Console) -> None:
