@@ -752,7 +752,7 @@ class Flight:
             except Exception:
                 logger.exception("drone %s: go_to above its pad failed", d.name)
             self.observer.status(d.name, "moving back above its pad")
-        _pause(t_move + self.options.settle)
+        self._pause_fenced(t_move + self.options.settle)
 
     def disconnect(self) -> None:
         """Close the logs and the links, in parallel (cflib takes up to a second per link), waiting at most

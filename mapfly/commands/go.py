@@ -98,6 +98,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "--hover-time s, then lands)")
     parser.add_argument("--hover-time", type=float, default=10.0, metavar="S",
                         help="seconds to hold with --on-fault hover before landing (default %(default)s)")
+    parser.add_argument("--reach-time", type=float, default=10.0, metavar="S",
+                        help="seconds the landing goes on sending land to a drone it no longer hears from (its "
+                        "trajectory runs on board without the link) before reporting it not confirmed down "
+                        "(default %(default)s)")
     parser.add_argument("--log-rate", type=_log_rate, default=50.0, metavar="HZ",
                         help="state log rate, 1..100 Hz (default %(default)s)")
     parser.add_argument("--goto-start", action="store_true",
@@ -169,6 +173,8 @@ def run(args: argparse.Namespace) -> int:
     bundle = read_bundle(args.bundle)
     recheck(bundle)  # before any drone connects or simulator starts (fly() checks again, for library callers)
     names = [d.name for d in bundle.drones]
+    if not 0 <= args.reach_time <= 600:
+        raise InputError(f"--reach-time: expected 0..600 s, got {args.reach_time}")
     if not 0 <= args.hover_time <= MAX_HOVER:
         raise InputError(f"--hover-time: expected 0..{MAX_HOVER:g} s (a battery lasts minutes), got {args.hover_time}")
     _check_run_dir(args.run_dir)
@@ -184,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
 
         check_only(bundle, only, _fleet.given_pads(fleet, names))  # refused before anything connects
     options = FlightOptions(on_fault=args.on_fault, log_rate=args.log_rate, goto_start=args.goto_start,
-                            dry_run=args.dry_run, hover_time=args.hover_time,
+                            dry_run=args.dry_run, hover_time=args.hover_time, reach_time=args.reach_time,
                             limits=_fleet.limits(fleet) if fleet is not None else _fleet.limits(_fleet.Fleet({})))
     err = Console(stderr=True)
     with contextlib.ExitStack() as stack:

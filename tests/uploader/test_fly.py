@@ -108,7 +108,8 @@ def test_a_drone_silenced_mid_flight_lands_the_others(bundles, tmp_path, capsys)
     # Sim clock: the CLI's checks, connect and preflight (1-3 s under load), take-off (1.25 s), move to start (1 s),
     # settles: start at ≈ 4.5-6 s; the 6 s trajectory is cut 2-3.5 s in.
     with simulate(bundle, noise=0.0, faults=Faults(silence={1: 8.0})) as sim:
-        code = main(["go", str(bundles["thesis4"]), "--uris", *sim.uris, "--json", "--run-dir", str(run_dir)])
+        code = main(["go", str(bundles["thesis4"]), "--uris", *sim.uris, "--json", "--run-dir", str(run_dir),
+                     "--reach-time", "1"])
     out = json.loads(capsys.readouterr().out)
     assert code == exitcodes.NOT_DOWN
     assert out["ok"] is False and out["not_confirmed_down"] == ["2"]
