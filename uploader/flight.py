@@ -353,6 +353,7 @@ class Flight:
         self._timeline: dict[str, float] = {}  # stage → PC monotonic s it began (its first time)
         self.interrupts = Interrupts()  # which signal cut the flight; a second Ctrl-C while landing stops the motors
         self.locks = UriLocks({})  # one per drone URI from connect to disconnect: no other flight flies them
+        self._took_off = False  # motors went on: closing a link may cut them only once its drone is known down
         arena = getattr(getattr(bundle, "scene", None), "arena", None)  # watched from motors on to motors off
         self.fence = geofence.Fence(None if arena is None else np.asarray(arena.lo, float),
                                     None if arena is None else np.asarray(arena.hi, float),
@@ -571,6 +572,7 @@ class Flight:
                                         opts.land_time(max(float(d.plan.start[2]) for d in self.drones))),
                               tuple(self.locks.fds.values()))
         self.phase = Phase.AIRBORNE
+        self._took_off = True
         for d in self.drones:
             self._link(d).hl.takeoff(float(d.plan.start[2]), t_up, group_mask=0, yaw=0.0)
         now = time.monotonic()  # the timeline runs from when the take-off went out
@@ -760,8 +762,7 @@ class Flight:
         still fly): call it only on the ground."""
         if self.mocap is not None:  # the motors are off (or never ran): external position is no longer needed
             self.mocap.stop()
-        links = [(d.link, d.ending is None or d.ending.down is not Down.NOT_DOWN) for d in self.drones
-                 if d.link is not None]
+        links = [(d.link, self._may_stop(d)) for d in self.drones if d.link is not None]
         for d in self.drones:
             d.link = None
             if d.log is not None:
@@ -774,8 +775,7 @@ class Flight:
             th.join(max(0.0, deadline - time.monotonic()))
         if any(th.is_alive() for th in closers):
             logger.warning("a link did not close within %g s", self.options.close_timeout)
-        if self.watchdog is not None:
-            self.watchdog.done()
+        self._release_watchdog()
         self.locks.release()
 
     # faults ---------------------------------------------------------------------------------------------------------
@@ -1031,6 +1031,10 @@ class Flight:
     def _starts(self) -> np.ndarray:
         return np.array([np.asarray(d.plan.start[:3], float) for d in self.drones])
 
+    def _may_stop(self, d: _Drone) -> bool:
+        """Whether closing the drone's link may stop its motors: it never took off, or it is known down."""
+        return not self._took_off or (d.ending is not None and d.ending.down is not Down.NOT_DOWN)
+
     def _heard(self, d: _Drone) -> bool:
         """Whether the drone's link is up and its state arrives."""
         return d.link is not None and d.link.lost is None and d.link.silent_for < self.options.limits.silence
@@ -1072,8 +1076,21 @@ class Flight:
         if self.phase.airborne:
             self._mark(DOWN)
         self.phase = Phase.DOWN
-        if self.watchdog is not None:
+        self._release_watchdog()
+
+    def _release_watchdog(self) -> None:
+        """Dismiss the watchdog once every drone that took off is down (or stopped by the operator); else hand it
+        the drones not confirmed down, which it lands on its own."""
+        if self.watchdog is None:
+            return
+        if not self._took_off:
             self.watchdog.done()
+            return
+        down = [d.uri for d in self.drones if d.ending is not None and d.ending.down is not Down.NOT_DOWN]
+        if len(down) == len(self.drones):
+            self.watchdog.done()
+        else:
+            self.watchdog.hand_over(down)
 
     def _mark(self, stage: str, at: float | None = None) -> None:
         """Note when a stage of the flight began (its first time only)."""

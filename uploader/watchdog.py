@@ -6,8 +6,10 @@ take-off must not share), in its own session (a closed terminal's SIGHUP
 does not reach it; `go` itself lands on SIGHUP), holding the flight's drone locks (`uploader.locks`) so no other
 flight takes the drones before they are down, and writes it one JSON line per change on a pipe:
 `{"arm": WatchPlan}` at take-off, `{"flying": true}` at the synchronised start, `{"done": true}` once the flight
-has brought its drones down. The pipe ending without "done" means the flight process died: the watchdog flies
-`land_unattended` and exits when the drones should be down, which frees the locks.
+has brought its drones down, or `{"down": [uris]}` for those it did bring down before it hands the others over
+(not confirmed down, or its landing ended by an error). The pipe ending without "done" means the flight process
+died or handed over: the watchdog flies `land_unattended` for the drones not known down and exits when they
+should be down, which frees the locks.
 
 Over UDP (the simulator) a second process reaches the drones at once. A Crazyradio is held by one process at a
 time: on real radios the watchdog reaches the drones only once the dying process has released the dongle (the
@@ -133,6 +135,16 @@ class Watchdog:
     def flying(self) -> None:
         self._tell({"flying": True})
 
+    def hand_over(self, down: Sequence[str]) -> None:
+        """The flight ends without every drone confirmed down: the watchdog lands the drones not in `down` now."""
+        if self._pipe is None:
+            return
+        self._tell({"down": list(down)})
+        if self._pipe is not None:
+            with contextlib.suppress(OSError):
+                self._pipe.close()
+            self._pipe = None
+
     def done(self) -> None:
         """The drones are down (or the flight gave up on them): the watchdog exits without flying anything."""
         if self._proc is None:
@@ -172,7 +184,11 @@ def main() -> int:
             plan = WatchPlan(tuple(raw["uris"]), tuple(tuple(p) for p in raw["pads"]), tuple(raw["heights"]),
                              raw["move_time"], raw["land_time"], raw["flying"])
         flying = flying or bool(message.get("flying"))
-    if plan is None:
+        if plan is not None and "down" in message:
+            keep = [i for i, uri in enumerate(plan.uris) if uri not in set(message["down"])]
+            plan = WatchPlan(tuple(plan.uris[i] for i in keep), tuple(plan.pads[i] for i in keep),
+                             tuple(plan.heights[i] for i in keep), plan.move_time, plan.land_time, plan.flying)
+    if plan is None or not plan.uris:
         return 0
     logger.warning("the flight process is gone with its drones in the air: landing %s", ", ".join(plan.uris))
     land_unattended(WatchPlan(plan.uris, plan.pads, plan.heights, plan.move_time, plan.land_time, flying))
