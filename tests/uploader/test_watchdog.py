@@ -15,8 +15,10 @@ from formats.bundle import read_bundle
 from mapfly import exitcodes
 from mapfly.cli import main
 from sim.server import SimSwarm, find_free_base_port
+from uploader.landnow import send_now
 from uploader.locks import UriLocks
 from uploader.simlink import floor_positions
+from uploader.watchdog import Watchdog, WatchPlan
 
 pytestmark = pytest.mark.realtime
 
@@ -94,3 +96,23 @@ def test_a_second_go_is_refused_the_drones_a_first_go_is_flying(bundles, tmp_pat
     held, taken = UriLocks.acquire(uris)
     held.release()
     assert not taken
+
+
+def test_a_flight_that_hands_over_gets_only_the_drones_not_known_down_landed(tmp_path) -> None:
+    """The watchdog process told that drone 1 is down (the flight confirmed it) and then left: it lands drones 2
+    and 3, and sends nothing to drone 1 (here still hovering, so a land would show)."""
+    with SimSwarm(3, base_port=find_free_base_port(3), noise=0.0) as swarm:
+        uris = list(swarm.uris)
+        assert all(why is None for why in send_now(uris, lambda hl: hl.takeoff(0.8, 1.0, group_mask=0)).values())
+        time.sleep(1.5)
+        assert np.all(swarm.snapshot().pos[:, 2] > 0.7)
+        watchdog = Watchdog(tmp_path / "watchdog.log")
+        pads = tuple((float(p[0]), float(p[1]), 0.0) for p in swarm.snapshot().pos)
+        watchdog.arm(WatchPlan(tuple(uris), pads, (0.8,) * 3, 1.0, 1.0, flying=True))
+        watchdog.hand_over([uris[0]])
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(swarm.snapshot().motors_on[1:]):
+            time.sleep(0.05)
+        snap = swarm.snapshot()
+    assert np.all(snap.pos[1:, 2] < 0.05) and not any(snap.motors_on[1:])
+    assert snap.pos[0, 2] > 0.7 and snap.motors_on[0]
