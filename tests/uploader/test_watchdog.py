@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -77,7 +78,7 @@ def test_a_go_killed_mid_flight_is_landed_by_its_watchdog_which_holds_the_locks_
 
 def test_a_second_go_is_refused_the_drones_a_first_go_is_flying(bundles, tmp_path, capsys) -> None:
     """While one `go` flies, a second one on the same URIs is refused before any link opens (exit 6, naming the
-    other's pid); the first flight is unaffected, and its locks are free once it exits."""
+    other's pid); the first flight is unaffected (Ctrl-C then lands it), and its locks are free once it exits."""
     bundle = read_bundle(bundles["thesis4"])
     with SimSwarm(positions=floor_positions(bundle), base_port=find_free_base_port(4), noise=0.0) as swarm:
         uris = list(swarm.uris)
@@ -86,13 +87,16 @@ def test_a_second_go_is_refused_the_drones_a_first_go_is_flying(bundles, tmp_pat
             _wait_trajectory(proc, tmp_path / "first" / "1.csv", 0.0)
             code = main(["go", str(bundles["thesis4"]), "--uris", *uris, "--json", "--run-dir",
                          str(tmp_path / "second")])
+            proc.send_signal(signal.SIGINT)
             out, _ = proc.communicate(timeout=60)
         finally:
             proc.kill()
     second = json.loads(capsys.readouterr().out)
     assert code == exitcodes.PREFLIGHT_FAILED
     assert f"another mapfly go (pid {proc.pid}) is flying this drone" in second["reason"]
-    assert proc.returncode == exitcodes.OK and json.loads(out)["ok"] is True
+    assert proc.returncode == exitcodes.INTERRUPTED
+    first = json.loads(out)
+    assert [d["outcome"] for d in first["drones"]] == ["interrupted"] * 4 and first["not_confirmed_down"] == []
     held, taken = UriLocks.acquire(uris)
     held.release()
     assert not taken
