@@ -16,7 +16,9 @@ the drone's log timestamp mapped to the PC clock (`DroneClock`).
 from __future__ import annotations
 
 import enum
+import itertools
 import logging
+import signal
 import sys
 import threading
 import time
@@ -30,16 +32,20 @@ import numpy as np
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 
 from core.errors import InputError, UsageError
-from uploader import preflight
+from uploader import geofence, landnow, preflight
 from uploader.crazyflies import TRIGGERS, FirmwareParam
+from uploader.endings import LANDED_Z, Down, Ending, summary
 from uploader.errors import FlightError, LinkError, PreflightError
+from uploader.interrupts import EmergencyStop, Interrupts
 from uploader.link import HEALTH_WINDOW, CrazyflieLink
+from uploader.locks import UriLocks
 from uploader.mocap import MocapStream
 from uploader.pads import GivenPads, Pads, bundle_margin, bundle_pads
 from uploader.protocol import Commander, DroneLink, LinkFactory, StateSink
 from uploader.runlog import RunFolder, StateLog
 from uploader.timing import sleep_until
 from uploader.verticals import Conflict, stage_separation
+from uploader.watchdog import Watchdog, WatchPlan
 
 logger = logging.getLogger(__name__)
 
@@ -54,9 +60,12 @@ class Outcome(StrEnum):
     LANDED = "landed early"
     INTERRUPTED = "interrupted"
     PENDING = "pending"  # in the run.json written while the run is under way
+    NOT_DOWN = "not confirmed down"  # whatever else happened: it may still be flying (DroneResult.ending)
+    STOPPED = "stopped in the air"  # the operator's emergency stop cut its motors above the floor
 
 
-OK, DRY_RUN, REFUSED, FAILED, LANDED, INTERRUPTED, PENDING = Outcome  # the short names the flight code uses
+#: the short names the flight code uses
+OK, DRY_RUN, REFUSED, FAILED, LANDED, INTERRUPTED, PENDING, NOT_DOWN, STOPPED = Outcome
 
 
 class Stage(StrEnum):
@@ -86,7 +95,7 @@ TO_LANDING_SPOTS, BACK_ABOVE_PADS, LANDING, DOWN = ("move to the landing spots",
 _FORMATS = {"poly4d": HighLevelCommander.TRAJECTORY_TYPE_POLY4D,
             "compressed": HighLevelCommander.TRAJECTORY_TYPE_POLY4D_COMPRESSED}
 _WATCH_PERIOD = 0.02  # s between two looks at every drone while flying
-LANDED_Z = 0.1  # m: a drone below this after landing is down
+_RETRY_PERIOD = 0.5  # s between two land commands to a drone not heard from
 _START_SWITCH_INTERVAL = 5e-5  # s, GIL switch interval while the start packets go out
 #: m: a set-point this far from the start has left it (a held go_to set-point sits on the start to float precision)
 LEAVE_M = 0.01
@@ -193,6 +202,7 @@ class FlightOptions:
     min_motion: float = 1.0  # s, the shortest take-off, move to start and landing
     start_deadline: float = 0.2  # s after which a drone whose trajectory start is not confirmed counts as lost
     close_timeout: float = 5.0  # s, the longest wait for the links to close
+    reach_time: float = 10.0  # s the landing goes on sending land to a drone it no longer hears from
     #: one thread back to back, or a thread per link; sequential measured less skew (tests/uploader/bench_start_skew.py)
     start_mode: Literal["sequential", "barrier"] = "sequential"
     group: int = 1  # group bit mask the swarm is put in and started with
@@ -211,6 +221,8 @@ class FlightOptions:
         if not (self.min_motion > 0 and self.start_deadline > 0 and self.close_timeout > 0):
             raise InputError("min_motion, start_deadline, close_timeout: expected positive seconds/metres, got "
                              f"{self.min_motion}, {self.start_deadline}, {self.close_timeout}")
+        if not 0 <= self.reach_time <= 600:
+            raise InputError(f"reach_time: expected 0..600 s, got {self.reach_time}")
 
     def climb_time(self, climb: float) -> float:
         """Seconds of a take-off climbing `climb` m (the fast-forward flight uses the same timeline)."""
@@ -241,6 +253,8 @@ class DroneResult:
     log: str | None = None
     pad: tuple[float, float, float] | None = None  # where it sat before take-off (measured at the preflight)
     landing: tuple[float, float, float] | None = None  # the landing spot it was given
+    #: how it ended if it took off (uploader.endings): landed, not confirmed down (where, when) or stopped in the air
+    ending: str | None = None
 
 
 @dataclass(frozen=True)
@@ -263,8 +277,14 @@ class RunResult:
         """The `mapfly go --json` record."""
         return {"ok": self.ok, "run_dir": self.run_dir, "start_skew_ms": self.start_skew_ms,
                 "skew_source": self.skew_source, "reason": self.reason,
-                "drones": [{"name": d.name, "uri": d.uri, "outcome": d.outcome, "reason": d.reason}
-                           for d in self.drones]}
+                "drones": [{"name": d.name, "uri": d.uri, "outcome": d.outcome, "reason": d.reason,
+                            "ending": d.ending} for d in self.drones],
+                "not_confirmed_down": self.not_down}
+
+    @property
+    def not_down(self) -> list[str]:
+        """The drones that took off and are not confirmed down (they may still be flying)."""
+        return [d.name for d in self.drones if d.outcome == NOT_DOWN]
 
 
 @dataclass
@@ -283,6 +303,7 @@ class _Drone:
     started: float | None = None  # PC time of its start instant, once confirmed
     sits_at: np.ndarray | None = None  # (3,) where it sits before take-off: its estimate averaged at the preflight
     start_source: SkewSource | None = None  # DRONE (its own report) or SETPOINT (from its logged set-point)
+    ending: Ending | None = None  # how it ended, once it took off and the flight brought it down (or tried)
 
     @property
     def name(self) -> str:
@@ -302,8 +323,10 @@ class Flight:
                  options: FlightOptions | None = None, *, observer: Observer | None = None,
                  run: RunFolder | None = None, link_factory: LinkFactory = CrazyflieLink,
                  mocap: MocapStream | None = None, pads: GivenPads | None = None,
-                 params: Mapping[str, Sequence[FirmwareParam]] | None = None) -> None:
+                 params: Mapping[str, Sequence[FirmwareParam]] | None = None, watchdog: Watchdog | None = None
+                 ) -> None:
         self.bundle = bundle
+        self.watchdog = watchdog  # started at connect, armed at take-off: lands the drones if we die
         self.params = dict(params or {})  # drone → firmware parameters set (and read back) at the preflight
         self.mocap = mocap  # motion capture streamed to the drones from connect to disconnect, and checked
         self.options = options or FlightOptions()
@@ -328,6 +351,14 @@ class Flight:
         self.pads: Pads = bundle_pads(bundle, pads)  # where each drone sits before take-off and lands
         self._sat_on: np.ndarray | None = None  # (n, 3) where the drones sat at the preflight
         self._timeline: dict[str, float] = {}  # stage → PC monotonic s it began (its first time)
+        self.interrupts = Interrupts()  # which signal cut the flight; a second Ctrl-C while landing stops the motors
+        self.locks = UriLocks({})  # one per drone URI from connect to disconnect: no other flight flies them
+        self._took_off = False  # motors went on: closing a link may cut them only once its drone is known down
+        arena = getattr(getattr(bundle, "scene", None), "arena", None)  # watched from motors on to motors off
+        self.fence = geofence.Fence(None if arena is None else np.asarray(arena.lo, float),
+                                    None if arena is None else np.asarray(arena.hi, float),
+                                    self.options.limits.tracking_error)
+        self._phase_plan = geofence.PhasePlan("take-off")  # the motion planned for the phase now flown
 
     def __enter__(self) -> Flight:
         return self
@@ -352,13 +383,21 @@ class Flight:
 
     # steps before take-off --------------------------------------------------------------------------------------
     def connect(self) -> None:
-        """Connect every drone in parallel and start its state and health logs."""
+        """Lock every drone's URI (`uploader.locks`: refused if another flight holds one), connect every drone in
+        parallel and start its state and health logs."""
         self._require((Phase.IDLE,), "connect once, first")
         opts = self.options
         if self.mocap is not None:  # every drone's rigid body found before any link opens
             why = self.mocap.match([d.name for d in self.drones], self.pads.pads, opts.limits.start_tolerance)
             if why:
                 self._refuse(why, PreflightError)
+
+        self.locks, taken = UriLocks.acquire([d.uri for d in self.drones])
+        if taken:
+            self.locks.release()
+            self._refuse({d.name: f"{d.uri}: {taken[d.uri]}" for d in self.drones if d.uri in taken}, PreflightError)
+        if self.watchdog is not None:
+            self.watchdog.start(tuple(self.locks.fds.values()))
 
         def one(d: _Drone) -> None:
             self.observer.status(d.name, f"connecting {d.uri}")
@@ -525,7 +564,15 @@ class Flight:
         reach = max(float(np.linalg.norm(np.asarray(d.plan.start[:2]) - s[:2]))
                     for d, s in zip(self.drones, states, strict=True))
         t_move = opts.move_time(reach)
+        if self.watchdog is not None:
+            sat = self._sat_on if self._sat_on is not None else np.array([s[:3] for s in states])
+            spots = tuple((float(p[0]), float(p[1]), float(p[2])) for p in sat)
+            self.watchdog.arm(WatchPlan(tuple(d.uri for d in self.drones), spots,
+                                        tuple(float(d.plan.start[2]) for d in self.drones), t_move,
+                                        opts.land_time(max(float(d.plan.start[2]) for d in self.drones))),
+                              tuple(self.locks.fds.values()))
         self.phase = Phase.AIRBORNE
+        self._took_off = True
         for d in self.drones:
             self._link(d).hl.takeoff(float(d.plan.start[2]), t_up, group_mask=0, yaw=0.0)
         now = time.monotonic()  # the timeline runs from when the take-off went out
@@ -538,6 +585,8 @@ class Flight:
         self._open_logs()
         for d in self.drones:
             self.observer.status(d.name, f"taking off to {d.plan.start[2]:.2f} m")
+        pads = np.array([s[:3] for s in states])
+        self._phase_plan = geofence.PhasePlan(TAKE_OFF, pads, self._tops(pads))
         self._watch(up_end)
         self._check_reached([np.array([s[0], s[1], d.plan.start[2]]) for d, s in zip(self.drones, states, strict=True)],
                             "did not reach its take-off height")
@@ -549,6 +598,8 @@ class Flight:
             raise UsageError("take off first")
         _, t_move = self._moves
         self._mark(MOVE_TO_START)
+        sat = np.array([self._link(d).state[1][:3] for d in self.drones])
+        self._phase_plan = geofence.PhasePlan(MOVE_TO_START, self._tops(sat), self._starts())
         for d in self.drones:
             x, y, z = (float(v) for v in d.plan.start[:3])
             self._link(d).hl.go_to(x, y, z, 0.0, t_move, group_mask=0)
@@ -570,8 +621,11 @@ class Flight:
             d.instant_before = self._link(d).start_instant
         self.phase = Phase.FLYING
         self._mark(TRAJECTORY, self.t0)
+        self._phase_plan = geofence.PhasePlan(TRAJECTORY)  # tracking follows the trajectory; the arena is watched
         times = send_start([self._link(d).hl for d in self.drones], self.t0, opts.start_mode, opts.trajectory_id,
                            opts.group)
+        if self.watchdog is not None:
+            self.watchdog.flying()
         for d, t in zip(self.drones, times, strict=True):
             d.sent_start = t
             d.confirm_by = self._confirm_deadline(d, t)
@@ -643,13 +697,16 @@ class Flight:
         self._require((Phase.AIRBORNE, Phase.FLYING), "land only when airborne")
         self._move_to_landing_spots()
         self._move_above_pads()
-        problems = self._bring_down([d for d in self.drones if d.outcome is None])
-        self._stop_all()
-        self.phase = Phase.DOWN
+        try:
+            self._bring_down([d for d in self.drones if d.outcome is None])
+        finally:
+            self._down()
+        problems = {d.name: str(d.ending) for d in self.drones if d.ending is not None and d.ending.down is not
+                    Down.LANDED}
         for d in self.drones:
             if d.outcome is None:
-                d.outcome, d.reason = (FAILED, problems[d.name]) if d.name in problems else (OK, None)
-                self.observer.status(d.name, "landed" if d.outcome == OK else d.reason or d.outcome)
+                d.outcome = FAILED if d.name in problems else OK
+        self._settle_outcomes()
         if problems:
             raise FlightError(problems)
 
@@ -665,6 +722,11 @@ class Flight:
         reach = max(float(np.linalg.norm(spot[:2] - np.asarray(d.plan.goal[:2], float))) for d, spot in moves)
         self._mark(TO_LANDING_SPOTS)
         t_move = self.options.move_time(reach)
+        goals = np.array([np.asarray(d.plan.goal[:3], float) for d in self.drones])
+        over = goals.copy()
+        for d, spot in moves:
+            over[self.drones.index(d), :2] = spot[:2]
+        self._phase_plan = geofence.PhasePlan(TO_LANDING_SPOTS, goals, over)
         for d, spot in moves:
             self._link(d).hl.go_to(float(spot[0]), float(spot[1]), float(d.plan.goal[2]), 0.0, t_move, group_mask=0)
             self.observer.status(d.name, "moving above its landing spot")
@@ -685,25 +747,27 @@ class Flight:
             return
         t_move = self.options.move_time(reach)
         self._mark(BACK_ABOVE_PADS)
+        self._phase_plan = geofence.PhasePlan(BACK_ABOVE_PADS)
         for d, x, y, z, _ in targets:
             try:
                 self._link(d).hl.go_to(x, y, z, 0.0, t_move, group_mask=0)
             except Exception:
                 logger.exception("drone %s: go_to above its pad failed", d.name)
             self.observer.status(d.name, "moving back above its pad")
-        _pause(t_move + self.options.settle)
+        self._pause_fenced(t_move + self.options.settle)
 
     def disconnect(self) -> None:
         """Close the logs and the links, in parallel (cflib takes up to a second per link), waiting at most
-        close_timeout s; idempotent. Closing stops the motors: call it only on the ground."""
+        close_timeout s; idempotent. Closing stops the motors, except of a drone not confirmed down (which may
+        still fly): call it only on the ground."""
         if self.mocap is not None:  # the motors are off (or never ran): external position is no longer needed
             self.mocap.stop()
-        links = [d.link for d in self.drones if d.link is not None]
+        links = [(d.link, self._may_stop(d)) for d in self.drones if d.link is not None]
         for d in self.drones:
             d.link = None
             if d.log is not None:
                 d.log.close()
-        closers = [threading.Thread(target=_close, args=(link,), name="mapfly-close", daemon=True) for link in links]
+        closers = [threading.Thread(target=_close, args=link, name="mapfly-close", daemon=True) for link in links]
         for th in closers:
             th.start()
         deadline = time.monotonic() + self.options.close_timeout
@@ -711,13 +775,16 @@ class Flight:
             th.join(max(0.0, deadline - time.monotonic()))
         if any(th.is_alive() for th in closers):
             logger.warning("a link did not close within %g s", self.options.close_timeout)
+        self._release_watchdog()
+        self.locks.release()
 
     # faults ---------------------------------------------------------------------------------------------------------
     def abort(self, reasons: Mapping[str, str], outcome: Outcome = FAILED, cause: str | None = None) -> None:
-        """Handle a failure in flight: mark the drones named in `reasons`, land or hold the rest, then land all;
-        the others' reason is `cause` (default: another drone failed).
-
-        A second KeyboardInterrupt while landing stops every motor at once."""
+        """The one abort path (a failed check, a geofence breach, an exception, Ctrl-C, SIGTERM, SIGHUP): mark the
+        drones named in `reasons`, land or hold the rest, then land all; the others' reason is `cause` (default:
+        another drone failed). No motor is cut in the air, except by the operator: a second Ctrl-C within
+        `uploader.interrupts.EMERGENCY_WINDOW` s while landing stops every motor at once (said when the first
+        Ctrl-C starts the landing)."""
         for d in self.drones:
             if d.name in reasons:
                 d.outcome, d.reason = outcome, reasons[d.name]
@@ -727,24 +794,50 @@ class Flight:
         if self.t0 is not None and self.aborted_at is None:
             self.aborted_at = time.monotonic() - self.t0
         try:
-            try:
-                if self.options.on_fault == "hover" and outcome == FAILED:
-                    self._hold_others(reasons)
-            except KeyboardInterrupt:
-                logger.warning("interrupted while holding: landing")
-            self._move_above_pads()
-            self._bring_down([d for d in self.drones if d.link is not None])
+            if self.options.on_fault == "hover" and outcome == FAILED:
+                self._hold_others(reasons)
         except KeyboardInterrupt:
-            logger.warning("interrupted while landing: stopping every motor")
+            logger.warning("interrupted while holding: landing")
+        ctrl_c = outcome == INTERRUPTED and self.interrupts.signal in (None, signal.SIGINT)
+        try:
+            with self.interrupts.landing(ctrl_c):
+                self._move_above_pads()
+                self._bring_down([d for d in self.drones if d.link is not None])
+        except EmergencyStop:
+            self._emergency_stop()
         finally:
-            self._stop_all()
-            self.phase = Phase.DOWN
+            self._down()
         default = cause or ("landed because another drone failed" if outcome == FAILED else None)
         for d in self.drones:
             if d.outcome is None:
                 d.outcome = LANDED if outcome == FAILED else outcome
                 d.reason = d.reason or default
-                self.observer.status(d.name, d.outcome)
+        self._settle_outcomes()
+
+    def _emergency_stop(self) -> None:
+        """The operator's emergency stop: cut every motor now; a drone not yet confirmed down was stopped in the
+        air (at its last height)."""
+        logger.warning("second Ctrl-C: emergency stop, every motor cut")
+        for d in self.drones:
+            if d.link is None:
+                continue
+            z, t = self._last_seen(d)
+            down = self._confirmed_down(d)
+            _stop(d)
+            if d.ending is None:
+                d.ending = Ending(Down.LANDED if down else Down.STOPPED if self._heard(d) else Down.NOT_DOWN, z, t)
+
+    def _settle_outcomes(self) -> None:
+        """A drone not confirmed down (or stopped in the air) has that outcome, whatever else happened to it (its
+        reason keeps why); every drone that took off shows its ending."""
+        for d in self.drones:
+            if d.ending is None:
+                continue
+            if d.ending.down is not Down.LANDED:
+                d.reason = "; ".join(r for r in (d.reason, str(d.ending)) if r)
+                d.outcome = NOT_DOWN if d.ending.down is Down.NOT_DOWN else STOPPED
+            landed = d.ending.down is Down.LANDED
+            self.observer.status(d.name, ("landed" if d.outcome == OK else str(d.outcome)) if landed else str(d.ending))
 
     def _hold_others(self, reasons: Mapping[str, str]) -> None:
         """Hold the healthy drones where they are for hover_time s (land the failed ones), then return."""
@@ -771,13 +864,26 @@ class Flight:
                   if stage == Stage.PREFLIGHT else None)
         sat = self._sat_on if self._sat_on is not None else self.pads.pads
         drones = tuple(DroneResult(d.name, d.uri, d.outcome or default,
-                                   d.reason or (passed if d.outcome is None else None),
-                                   d.log.path.name if d.log is not None else None, _xyz(pad), _xyz(spot))
+                                   _joined(d.reason or (passed if d.outcome is None else None),
+                                           None if d.log is None else d.log.problem),
+                                   d.log.path.name if d.log is not None else None, _xyz(pad), _xyz(spot),
+                                   None if d.ending is None else str(d.ending))
                        for d, pad, spot in zip(self.drones, sat, self.pads.landings, strict=True))
         timeline = {} if self.t0 is None else {k: round(v - self.t0, 4) for k, v in self._timeline.items()}
         ok = stage == Stage.DONE and all(r.outcome in (OK, DRY_RUN) for r in drones)
         return RunResult(ok, stage, reason, drones, self.start_skew_ms, self.skew_source, self.started_at,
                          str(self.run.path) if self.run is not None else None, self.aborted_at, timeline)
+
+    def down_text(self) -> str:
+        """How the drones ended, for a run's reason: every drone landed, or which are not (uploader.endings)."""
+        endings = {d.name: d.ending for d in self.drones if d.ending is not None}
+        up = summary(endings)
+        if up is not None:
+            return up
+        stopped = [n for n, e in endings.items() if e.down is Down.STOPPED]
+        if stopped:
+            return f"emergency stop: drone(s) {', '.join(stopped)} stopped in the air, the others landed"
+        return "every drone was landed"
 
     # helpers --------------------------------------------------------------------------------------------------------
     def _t0(self) -> float:
@@ -851,6 +957,8 @@ class Flight:
                     problem = self.mocap.flight_problem(d.name)
                 if problem is not None:
                     reasons[d.name] = problem
+            for name, why in self._fence_breaches().items():
+                reasons.setdefault(name, why)
             if reasons:
                 self.abort(reasons)
                 raise FlightError(reasons)
@@ -870,21 +978,80 @@ class Flight:
             self.abort(reasons)
             raise FlightError(reasons)
 
-    def _bring_down(self, drones: Sequence[_Drone]) -> dict[str, str]:
-        """Land the drones and check each is down; one that is still up (and still heard from) gets the land
-        command once more, a lost packet being the likely cause. Returns why each drone still up is."""
-        pending = list(drones)
+    def _bring_down(self, drones: Sequence[_Drone]) -> None:
+        """Land the drones and confirm each down: a fresh estimate below LANDED_Z after its landing, and only then
+        its motors are stopped, on the floor. One still up gets land again (a lost packet being the likely
+        cause): once more while it is heard from, and for reach_time s while it is not (its trajectory runs on
+        board without the link). Never cuts a motor in the air; each drone ends `landed` or `not confirmed down`."""
         self._mark(LANDING)
-        for _attempt in range(2):
-            _pause(self._send_land(pending) + self.options.settle)
-            pending = [d for d in pending if d.link is not None and not _height(d.link) < LANDED_Z]
-            if not pending:
-                return {}
-            pending = [d for d in pending if d.link is not None and d.link.silent_for < self.options.limits.silence]
-        return {d.name: f"did not land (z = {_height(d.link):.2f} m)" for d in pending if d.link is not None}
+        pending = [d for d in drones if d.link is not None and d.ending is None]
+        above = np.array([_position(d.link) if d.link is not None else np.full(3, np.nan) for d in self.drones])
+        self._phase_plan = geofence.PhasePlan(LANDING, above, np.column_stack([above[:, :2], np.zeros(len(above))]))
+        give_up = time.monotonic() + self.options.reach_time
+        for attempt in itertools.count():
+            t_land = self._send_land(pending)
+            self._pause_fenced(t_land + self.options.settle if attempt < 2 else _RETRY_PERIOD)
+            for d in pending:
+                if self._confirmed_down(d):
+                    _stop(d)  # on the floor: the firmware idles after a landing; this makes sure
+                    d.ending = Ending(Down.LANDED, *self._last_seen(d))
+            pending = [d for d in pending if d.ending is None]
+            if attempt >= 1:  # a drone heard from that did not land after two land commands will not
+                pending = [d for d in pending if not self._heard(d)]
+            if not pending or (attempt >= 1 and time.monotonic() > give_up):
+                break
+        for d in drones:
+            if d.link is not None and d.ending is None:
+                d.ending = Ending(Down.NOT_DOWN, *self._last_seen(d))
+                logger.warning("drone %s: %s", d.name, d.ending)
+
+    def _fence_breaches(self) -> dict[str, str]:
+        """Why each drone breaches the geofence in the phase flown now (uploader.geofence)."""
+        pos = np.array([_position(d.link) if d.link is not None else np.full(3, np.nan) for d in self.drones])
+        found = geofence.breaches(pos, self.fence, self._phase_plan)
+        return {self.drones[i].name: why for i, why in found.items()}
+
+    def _pause_fenced(self, seconds: float) -> None:
+        """Wait while the drones come down, watching the geofence: a breach cannot abort the landing it happens
+        in, so it is a warning and part of the drone's reason (once per drone)."""
+        deadline = time.monotonic() + seconds
+        while (left := deadline - time.monotonic()) > 0:
+            found = self._fence_breaches()
+            for d in self.drones:
+                why = found.get(d.name)
+                if why is not None and "geofence" not in (d.reason or ""):
+                    logger.warning("drone %s: %s", d.name, why)
+                    d.reason = "; ".join(r for r in (d.reason, why) if r)
+            time.sleep(min(_WATCH_PERIOD, left))
+
+    def _tops(self, pads: np.ndarray) -> np.ndarray:
+        """(n, 3): above each of `pads` at its drone's start height (the top of its take-off column)."""
+        return np.column_stack([pads[:, :2], self._starts()[:, 2]])
+
+    def _starts(self) -> np.ndarray:
+        return np.array([np.asarray(d.plan.start[:3], float) for d in self.drones])
+
+    def _may_stop(self, d: _Drone) -> bool:
+        """Whether closing the drone's link may stop its motors: it never took off, or it is known down."""
+        return not self._took_off or (d.ending is not None and d.ending.down is not Down.NOT_DOWN)
+
+    def _heard(self, d: _Drone) -> bool:
+        """Whether the drone's link is up and its state arrives."""
+        return d.link is not None and d.link.lost is None and d.link.silent_for < self.options.limits.silence
+
+    def _confirmed_down(self, d: _Drone) -> bool:
+        return d.link is not None and self._heard(d) and _height(d.link) < LANDED_Z
+
+    def _last_seen(self, d: _Drone) -> tuple[float, float | None]:
+        """The drone's last known height (m) and when it was seen (s since the planned synchronised start)."""
+        if d.link is None:
+            return float("nan"), None
+        t, state = d.link.state
+        return float(state[2]), (t - self.t0 if self.t0 is not None and np.isfinite(t) else None)
 
     def _send_land(self, drones: Sequence[_Drone]) -> float:
-        """Send land to the connected drones among `drones`; returns the landing duration used."""
+        """Send land to the connected drones among `drones` (over a fresh link driver to one whose link was lost);
+        returns the landing duration used. A send that fails is logged: the next attempt sends again."""
         targets = [d for d in drones if d.link is not None]
         heights = [_height(d.link) for d in targets if d.link is not None]
         top = max([h for h in heights if np.isfinite(h)], default=1.0)
@@ -893,18 +1060,37 @@ class Flight:
             if d.link is None:
                 continue
             try:
-                d.link.hl.land(0.0, t_land, group_mask=0, yaw=0.0)
-            except Exception:  # cflib raises bare Exception on a dead link; fall back to stopping
-                logger.exception("drone %s: land failed, stopping its motors", d.name)
-                _stop(d)
+                if d.link.lost is None:
+                    d.link.hl.land(0.0, t_land, group_mask=0, yaw=0.0)
+                else:
+                    why = landnow.land_now([d.uri], t_land)[d.uri]
+                    if why is not None:
+                        logger.warning("drone %s: land over a fresh link failed: %s", d.name, why)
+            except Exception:  # cflib raises bare Exception on a dead link; the next attempt sends again
+                logger.exception("drone %s: land failed", d.name)
             self.observer.status(d.name, "landing")
         return t_land
 
-    def _stop_all(self) -> None:
-        for d in self.drones:
-            _stop(d)
+    def _down(self) -> None:
+        """The flight is over: the drones landed, or were tried for as long as the landing allows."""
         if self.phase.airborne:
             self._mark(DOWN)
+        self.phase = Phase.DOWN
+        self._release_watchdog()
+
+    def _release_watchdog(self) -> None:
+        """Dismiss the watchdog once every drone that took off is down (or stopped by the operator); else hand it
+        the drones not confirmed down, which it lands on its own."""
+        if self.watchdog is None:
+            return
+        if not self._took_off:
+            self.watchdog.done()
+            return
+        down = [d.uri for d in self.drones if d.ending is not None and d.ending.down is not Down.NOT_DOWN]
+        if len(down) == len(self.drones):
+            self.watchdog.done()
+        else:
+            self.watchdog.hand_over(down)
 
     def _mark(self, stage: str, at: float | None = None) -> None:
         """Note when a stage of the flight began (its first time only)."""
@@ -921,11 +1107,16 @@ def _stop(d: _Drone) -> None:
         logger.exception("drone %s: stop failed", d.name)
 
 
-def _close(link: DroneLink) -> None:
+def _close(link: DroneLink, stop_motors: bool) -> None:
     try:
-        link.close()
+        link.close(stop_motors)
     except Exception:
         logger.exception("%s: closing the link failed", link.uri)
+
+
+def _joined(*parts: str | None) -> str | None:
+    """The parts given, joined by "; " (None when there are none)."""
+    return "; ".join(p for p in parts if p) or None
 
 
 def _xyz(p: np.ndarray) -> tuple[float, float, float] | None:

@@ -3,31 +3,49 @@
 It opens only cflib's link driver for each URI (no TOC download, so it takes milliseconds, not seconds) and sends
 the high-level commander's land — to every group (mask 0) — `repeats` times, as Crazyswarm2 repeats its
 broadcasts against lost packets; `stop` cuts the motors instead (the emergency). The drones' own flight process,
-if any, sees its drones leave their trajectories and lands the rest itself."""
+if any, sees its drones leave their trajectories and lands the rest itself. It imports nothing of mapfly (only
+cflib): the watchdog (`uploader.watchdog`) runs on it in a process of its own that must start fast."""
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+import cflib.crtp
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 from cflib.crtp import get_link_driver
-
-from uploader.link import init_drivers
 
 REPEATS = 3
 GAP = 0.02  # s between two repeats
 SETTLE = 0.1  # s after the last send for the link to report an error
 
 
+@functools.cache
+def init_drivers() -> None:
+    """Register cflib's link drivers once per process (cflib appends to a global list on every call)."""
+    cflib.crtp.init_drivers()
+
+
+#: The protocol version a bare link driver assumes (it cannot ask): go_to_2 and the other version-2 commands
+#: exist from protocol 8 (firmware 2021.06) on; crazyflie-firmware master reports 12.
+PROTOCOL_VERSION = 12
+
+
+class _Platform:
+    def get_protocol_version(self) -> int:
+        return PROTOCOL_VERSION
+
+
 class _Driver:
-    """What HighLevelCommander needs of a Crazyflie (send_packet), over a bare link driver."""
+    """What HighLevelCommander needs of a Crazyflie (send_packet, the protocol version), over a bare link driver."""
 
     def __init__(self, driver: Any) -> None:
         self._driver = driver
+        self.platform = _Platform()
 
     def send_packet(self, pk: Any) -> None:
         self._driver.send_packet(pk)
@@ -37,6 +55,15 @@ def land_now(uris: Sequence[str], duration: float, *, stop: bool = False, repeat
              ) -> dict[str, str | None]:
     """Send land (descend to the floor in `duration` s) or stop to every URI; per URI None when sent, else why
     not (no driver for the URI, the link could not be opened)."""
+    if stop:
+        return send_now(uris, lambda hl: hl.stop(group_mask=0), repeats=repeats)
+    return send_now(uris, lambda hl: hl.land(0.0, duration, group_mask=0, yaw=0.0), repeats=repeats)
+
+
+def send_now(uris: Sequence[str], act: Callable[[HighLevelCommander], None], *, repeats: int = REPEATS
+             ) -> dict[str, str | None]:
+    """Call `act` with a high-level commander over a bare link driver to every URI, `repeats` times; per URI None
+    when sent, else why not."""
     init_drivers()
 
     def one(uri: str) -> str | None:
@@ -50,10 +77,7 @@ def land_now(uris: Sequence[str], duration: float, *, stop: bool = False, repeat
         try:
             hl = HighLevelCommander(_Driver(driver))
             for _ in range(repeats):
-                if stop:
-                    hl.stop(group_mask=0)
-                else:
-                    hl.land(0.0, duration, group_mask=0, yaw=0.0)
+                act(hl)
                 time.sleep(GAP)
             time.sleep(SETTLE)  # a refused or dead link reports itself meanwhile
         except Exception as exc:

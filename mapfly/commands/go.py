@@ -22,12 +22,16 @@ if TYPE_CHECKING:
     from uploader import RunResult
 
 EPILOG = exitcodes.epilog(
-    exitcodes.OK, exitcodes.BAD_INPUT, exitcodes.PREFLIGHT_FAILED, exitcodes.FLIGHT_FAILED, exitcodes.INTERRUPTED,
+    exitcodes.OK, exitcodes.BAD_INPUT, exitcodes.PREFLIGHT_FAILED, exitcodes.FLIGHT_FAILED, exitcodes.NOT_DOWN,
+    exitcodes.INTERRUPTED,
     c0="every drone flew its whole trajectory and landed (dry run: every check and upload passed)",
     c2="bad input, or a bundle changed since it was compiled or failing the compiler's checks (file named)",
-    c6="refused before take-off (drone unreachable, check failed, upload mismatch): none flew",
+    c6="refused before take-off (drone unreachable or flown by another `go`, check failed, upload mismatch): "
+       "none flew",
     c7="a drone failed or dropped out in flight: the others were landed (or held, then landed)",
-    c130="interrupted (Ctrl-C or SIGTERM): every drone was landed")
+    c8="a drone that took off is NOT confirmed down (last height and time named): it may still be flying",
+    c130="interrupted (Ctrl-C, SIGTERM or SIGHUP): every drone was landed (the last line names any stopped in "
+         "the air by a second Ctrl-C)")
 _EXIT = {"preflight": exitcodes.PREFLIGHT_FAILED, "flight": exitcodes.FLIGHT_FAILED,
          "interrupted": exitcodes.INTERRUPTED}
 
@@ -71,10 +75,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "planned moment (group mask) and confirm each drone started (a lost start lands everybody); wait;\n"
         "land. Per drone a CSV log t,x,y,z,vx,vy,vz (t = s since the start) and run.json go to the run\n"
         "folder. A drone that drops out or fails makes the others land (or hover with --on-fault hover);\n"
-        "any error, Ctrl-C or SIGTERM in the air lands every drone. Drones map to the bundle's drones in\n"
-        "bundle order (--uris), by name (--crazyflies: robot NAME or cfNAME), or --sim starts simulated\n"
-        "drones on the floor below the bundle's start positions; with none of these, each drone flies on\n"
-        "the URI its scene gave it (carried in the bundle).",
+        "any error, Ctrl-C, SIGTERM or SIGHUP (a closed terminal) in the air lands every drone; a second\n"
+        "Ctrl-C within 2 s of the previous one while landing is an emergency stop: every motor is cut and the\n"
+        "drones fall (`mapfly stop` does the same from another terminal). `go` never cuts a motor in the air\n"
+        "by itself: a drone that does not land is sent land again, then reported not confirmed down (exit 8).\n"
+        "If `go` itself dies (killed, crashed), a watchdog process it started lands its drones within seconds\n"
+        "(`mapfly land` remains for the rest). A drone another `go` is flying is refused (a lock per URI).\n"
+        "A log that cannot be written (full disk) is one warning; the flight goes on.\n"
+        "Drones map to the bundle's drones in bundle order (--uris), by name (--crazyflies: robot NAME or\n"
+        "cfNAME), or --sim starts simulated drones on the floor below the bundle's start positions; with\n"
+        "none of these, each drone flies on the URI its scene gave it (carried in the bundle).",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -88,6 +98,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "--hover-time s, then lands)")
     parser.add_argument("--hover-time", type=float, default=10.0, metavar="S",
                         help="seconds to hold with --on-fault hover before landing (default %(default)s)")
+    parser.add_argument("--reach-time", type=float, default=10.0, metavar="S",
+                        help="seconds the landing goes on sending land to a drone it no longer hears from (its "
+                        "trajectory runs on board without the link) before reporting it not confirmed down "
+                        "(default %(default)s)")
     parser.add_argument("--log-rate", type=_log_rate, default=50.0, metavar="HZ",
                         help="state log rate, 1..100 Hz (default %(default)s)")
     parser.add_argument("--goto-start", action="store_true",
@@ -104,7 +118,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     _mocap.add_arguments(parser)
     parser.add_argument("--json", action="store_true",
                         help='print {"ok", "run_dir", "start_skew_ms", "skew_source", "reason", '
-                        '"drones": [{name, uri, outcome, reason}]} on stdout')
+                        '"drones": [{name, uri, outcome, reason, ending}], "not_confirmed_down": [names]} on stdout')
     parser.set_defaults(run=run)
 
 
@@ -119,10 +133,12 @@ class _Board:
         }
 
     def status(self, name: str, text: str) -> None:
-        self._progress.update(self._tasks[name], status=text)
+        with contextlib.suppress(OSError):  # a closed terminal (SIGHUP) must not break the landing
+            self._progress.update(self._tasks[name], status=text)
 
     def upload(self, name: str, done: int, total: int) -> None:
-        self._progress.update(self._tasks[name], completed=done, total=total)
+        with contextlib.suppress(OSError):
+            self._progress.update(self._tasks[name], completed=done, total=total)
 
 
 def _report(result: RunResult, console: Console) -> None:
@@ -130,11 +146,12 @@ def _report(result: RunResult, console: Console) -> None:
     from rich.table import Table
 
     table = Table(title_justify="left", title=f"run folder {result.run_dir}")
-    for col in ("drone", "uri", "outcome", "reason"):
+    for col in ("drone", "uri", "outcome", "reason", "ending"):
         table.add_column(col)
     for d in result.drones:
         style = "green" if d.outcome in ("ok", "dry-run") else "red"
-        table.add_row(escape(d.name), escape(d.uri), f"[{style}]{d.outcome}[/{style}]", escape(d.reason or ""))
+        table.add_row(escape(d.name), escape(d.uri), f"[{style}]{d.outcome}[/{style}]", escape(d.reason or ""),
+                      escape(d.ending or ""))
     console.print(table)
     if result.start_skew_ms is not None:
         how = {"drone": "the drones' own start instants",
@@ -156,6 +173,8 @@ def run(args: argparse.Namespace) -> int:
     bundle = read_bundle(args.bundle)
     recheck(bundle)  # before any drone connects or simulator starts (fly() checks again, for library callers)
     names = [d.name for d in bundle.drones]
+    if not 0 <= args.reach_time <= 600:
+        raise InputError(f"--reach-time: expected 0..600 s, got {args.reach_time}")
     if not 0 <= args.hover_time <= MAX_HOVER:
         raise InputError(f"--hover-time: expected 0..{MAX_HOVER:g} s (a battery lasts minutes), got {args.hover_time}")
     _check_run_dir(args.run_dir)
@@ -171,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
 
         check_only(bundle, only, _fleet.given_pads(fleet, names))  # refused before anything connects
     options = FlightOptions(on_fault=args.on_fault, log_rate=args.log_rate, goto_start=args.goto_start,
-                            dry_run=args.dry_run, hover_time=args.hover_time,
+                            dry_run=args.dry_run, hover_time=args.hover_time, reach_time=args.reach_time,
                             limits=_fleet.limits(fleet) if fleet is not None else _fleet.limits(_fleet.Fleet({})))
     err = Console(stderr=True)
     with contextlib.ExitStack() as stack:
@@ -197,10 +216,15 @@ def run(args: argparse.Namespace) -> int:
         if args.sim and result.run_dir is not None:
             from mapfly.truth import write_truth
 
-            write_truth(result.run_dir, names, drones.swarm.truth(), result.started_at)
+            try:
+                write_truth(result.run_dir, names, drones.swarm.truth(), result.started_at)
+            except OSError as exc:  # a full disk: the flight's own record is written already
+                logging.getLogger("uploader").warning("truth logs not written: %s", exc.strerror or exc)
     if args.json:
         json.dump(result.to_json(), sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
         _report(result, Console(soft_wrap=True))
+    if result.not_down:
+        return exitcodes.NOT_DOWN
     return exitcodes.OK if result.ok else _EXIT.get(result.stage, exitcodes.FLIGHT_FAILED)
