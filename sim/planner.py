@@ -13,6 +13,7 @@ from enum import Enum
 
 import numpy as np
 
+from core import hlcommander
 from sim import pptraj
 from sim.commands import (
     Command,
@@ -47,16 +48,6 @@ class Definition:
     offset: int
     n_pieces: int
     kind: TrajectoryKind
-
-
-def normalize_radians(angle: float) -> float:
-    """Wrap an angle to [-π, π) (firmware normalize_radians)."""
-    return float((angle + np.pi) % (2 * np.pi) - np.pi)
-
-
-def shortest_signed_angle(start: float, goal: float) -> float:
-    """Signed angle (rad) of the shortest rotation from `start` to `goal`."""
-    return normalize_radians(goal - start)
 
 
 class Planner:
@@ -152,13 +143,8 @@ class Planner:
         landing = isinstance(command, Land)
         if (not landing and self.state is not State.IDLE) or (landing and self.state is State.LANDING):
             return False
-        goal_yaw = self.last_yaw if command.use_current_yaw else command.yaw
-        curr_yaw = normalize_radians(self.last_yaw)
-        goal_yaw = curr_yaw + shortest_signed_angle(curr_yaw, normalize_radians(goal_yaw))
-        start = np.append(self.last_pos, curr_yaw)
-        end = np.append(self.last_pos[:2], [command.height, goal_yaw])
-        zero = np.zeros(4)
-        coeffs = pptraj.poly7_nojerk(command.duration, (start, zero, zero), (end, zero, zero))
+        coeffs = hlcommander.vertical(self.last_pos, self.last_yaw, command.height, command.yaw,
+                                      command.use_current_yaw, command.duration)
         piece = pptraj.Piece(coeffs=coeffs, duration=command.duration)
         return self._fly(pptraj.Trajectory((piece,), t_begin=command.t), State.LANDING if landing else State.FLYING)
 
@@ -171,22 +157,8 @@ class Planner:
         else:
             pos, vel, acc = goal.pos[0], goal.vel[0], goal.acc[0]
             yaw, yaw_rate = float(goal.yaw[0]), float(goal.yaw_rate[0])
-        target = np.array([command.x, command.y, command.z])
-        target_yaw = command.yaw
-        if command.relative:
-            target, target_yaw = target + pos, target_yaw + yaw
-        curr_yaw = normalize_radians(yaw)
-        delta_yaw = shortest_signed_angle(curr_yaw, normalize_radians(target_yaw))
-        start_value = np.append(pos, curr_yaw)
-        end_value = np.append(target, curr_yaw + delta_yaw)
-        if command.linear:
-            rate = np.append((target - pos) / command.duration, delta_yaw / command.duration)
-            start = (start_value, rate, np.zeros(4))
-            end = (end_value, rate, np.zeros(4))
-        else:
-            start = (start_value, np.append(vel, yaw_rate), np.append(acc, 0.0))
-            end = (end_value, np.zeros(4), np.zeros(4))
-        coeffs = pptraj.poly7_nojerk(command.duration, start, end)
+        coeffs = hlcommander.go_to(pos, vel, acc, yaw, yaw_rate, np.array([command.x, command.y, command.z]),
+                                   command.yaw, command.duration, command.relative, command.linear)
         piece = pptraj.Piece(coeffs=coeffs, duration=command.duration)
         return self._fly(pptraj.Trajectory(pieces=(piece,), t_begin=command.t), State.FLYING)
 
@@ -213,8 +185,8 @@ class Planner:
             start = pptraj.evaluate_one(initial.coeffs, command.t - initial.origin)
             shift_yaw = 0.0
             if command.relative_yaw and not compressed:
-                traj_yaw = normalize_radians(float(start.yaw[0]))
-                shift_yaw = shortest_signed_angle(traj_yaw, normalize_radians(self.last_yaw))
+                traj_yaw = hlcommander.normalize_radians(float(start.yaw[0]))
+                shift_yaw = hlcommander.shortest_signed_angle(traj_yaw, hlcommander.normalize_radians(self.last_yaw))
             trajectory = pptraj.Trajectory(
                 pieces=pieces,
                 t_begin=command.t,

@@ -123,36 +123,6 @@ def constant(pos: np.ndarray, yaw: float) -> np.ndarray:
     return out
 
 
-def poly7_nojerk(
-    duration: float,
-    start: tuple[np.ndarray, np.ndarray, np.ndarray],
-    end: tuple[np.ndarray, np.ndarray, np.ndarray],
-) -> np.ndarray:
-    """Degree-7 polynomials matching position, velocity, acceleration and zero jerk at both ends.
-
-    `start` and `end` are (value, first, second derivative) arrays of shape (4,) for x, y, z, yaw; returns
-    (4, 8). The closed form is the firmware's poly7_nojerk; with zero end derivatives it is the rest-to-rest
-    profile p0 + Δ(35s⁴ − 84s⁵ + 70s⁶ − 20s⁷), s = t / T.
-    """
-    x0, dx0, ddx0 = (np.asarray(a, dtype=float) for a in start)
-    xf, dxf, ddxf = (np.asarray(a, dtype=float) for a in end)
-    out = np.zeros((AXES, SIZE))
-    if duration <= 0.0:
-        out[:, 0], out[:, 1], out[:, 2] = xf, dxf, ddxf / 2
-        return out
-    t = duration
-    out[:, 0] = x0
-    out[:, 1] = dx0
-    out[:, 2] = ddx0 / 2
-    out[:, 4] = -(5 * (14 * x0 - 14 * xf + 8 * t * dx0 + 6 * t * dxf + 2 * t**2 * ddx0 - t**2 * ddxf)) / (2 * t**4)
-    out[:, 5] = (84 * x0 - 84 * xf + 45 * t * dx0 + 39 * t * dxf + 10 * t**2 * ddx0 - 7 * t**2 * ddxf) / t**5
-    out[:, 6] = -(140 * x0 - 140 * xf + 72 * t * dx0 + 68 * t * dxf + 15 * t**2 * ddx0 - 13 * t**2 * ddxf) / (
-        2 * t**6
-    )
-    out[:, 7] = (2 * (10 * x0 - 10 * xf + 5 * t * dx0 + 5 * t * dxf + t**2 * ddx0 - t**2 * ddxf)) / t**7
-    return out
-
-
 def bezier_to_poly(points: np.ndarray, duration: float) -> np.ndarray:
     """Power-basis coefficients (8,) in seconds of a Bézier curve with 1–8 control points over `duration`."""
     points = np.asarray(points, dtype=float)
