@@ -4,7 +4,8 @@ BUNDLE/manifest.json, <drone>.csv (Crazyswarm CSV of the flown pieces), <drone>.
 offset 0). `Manifest` is the manifest's schema: `Manifest.to_json` writes it and `read_bundle` reads it back,
 checking everything and raising InputError naming the file on any defect. The manifest carries a sha256 of each
 drone's .bin and digests of its own content (`seal`), so a bundle changed after it was compiled can be told
-(`compiler.recheck`).
+(`compiler.recheck`). An optional `contingency` entry names BUNDLE/contingency.json and its sha256: what every
+drone does on an abort (`formats.contingency`); bundles without it still read (`Manifest.contingency` None).
 """
 
 from __future__ import annotations
@@ -22,7 +23,9 @@ from core.errors import InputError, MapflyError
 from core.files import atomic_folder
 from core.model import Box, Limits, Pad, Scene
 from core.trajectory import MEMORY_BYTES, POLY4D_BYTES, Mode, Trajectory, TrajectoryFormat
+from formats import contingency as _contingency
 from formats import crazyswarm_csv
+from formats.contingency import Contingency
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
@@ -93,6 +96,13 @@ class Manifest:
     time_warp: np.ndarray
     drones: tuple[BundleDrone, ...]
     timing: Timing = Timing()
+    contingency: Contingency | None = None
+
+    def contingency_bytes(self) -> bytes | None:
+        """contingency.json as written (compact JSON), or None without a contingency."""
+        if self.contingency is None:
+            return None
+        return (json.dumps(self.contingency.to_json(), separators=(",", ":")) + "\n").encode()
 
     @property
     def notes(self) -> list[str]:
@@ -147,6 +157,9 @@ class Manifest:
                        "iterations": t.iterations},
             "notes": self.notes,
             "drones": drones,
+            **({} if (data := self.contingency_bytes()) is None or self.contingency is None else
+               {"contingency": {"file": _contingency.FILE, "sha256": hashlib.sha256(data).hexdigest(),
+                                "instants": self.contingency.n_instants}}),
         }
 
 
@@ -196,6 +209,8 @@ def write_bundle(manifest: Manifest, path: str | Path) -> Path:
         for d, (csv, bin_) in zip(manifest.drones, manifest.file_names(), strict=True):
             (tmp / csv).write_text(crazyswarm_csv.format_trajectory(d.trajectory))
             (tmp / bin_).write_bytes(d.data)
+        if (data := manifest.contingency_bytes()) is not None:
+            (tmp / _contingency.FILE).write_bytes(data)
         (tmp / MANIFEST).write_text(json.dumps(sealed, indent=1) + "\n")
     return Path(path)
 
@@ -275,6 +290,7 @@ def read_bundle(path: str | Path) -> Bundle:
         time_warp=warp,
         drones=drones,
         timing=_timing(man.get("timing"), where),
+        contingency=_read_contingency(root, man.get("contingency"), len(drones), where, files),
     )
     return Bundle(path=root, manifest=manifest, raw=man, sha256=bundle_sha256(raw, files))
 
@@ -324,6 +340,29 @@ def _drone(root: Path, d: object, where: str, files: dict[str, bytes]) -> Bundle
         trajectory=traj,
         schedule=_array(d["schedule"], (None, 8), where, "schedule"),
     )
+
+
+def _read_contingency(root: Path, entry: object, n_drones: int, where: str, files: dict[str, bytes]
+                      ) -> Contingency | None:
+    """The contingency the manifest names (its file's sha256 checked; the bytes are added to `files`), or None."""
+    if entry is None:
+        return None
+    if not isinstance(entry, dict) or entry.get("file") != _contingency.FILE or \
+            not isinstance(entry.get("sha256"), str):
+        raise InputError(f"contingency: expected {{\"file\": \"{_contingency.FILE}\", \"sha256\": …}}", where)
+    path = root / _contingency.FILE
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror}", str(path)) from None
+    if hashlib.sha256(data).hexdigest() != entry["sha256"]:
+        raise InputError("changed since it was compiled (sha256 no longer matches the manifest's)", str(path))
+    files[_contingency.FILE] = data
+    try:
+        obj = json.loads(data)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"not valid JSON: {exc}", str(path)) from None
+    return Contingency.from_json(obj, n_drones, str(path))
 
 
 def _choice(kind: type[Mode] | type[TrajectoryFormat], value: object, where: str, what: str) -> Any:
