@@ -22,9 +22,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
+from compiler.errors import InfeasibleError
 from compiler.verify import LIMIT_TOL, POS_TOL, SAMPLE_DT, SEP_TOL
 from core import hlcommander
 from core.bodies import separation_radii
@@ -368,3 +370,36 @@ def _path_clear(hold: np.ndarray, spot: np.ndarray, radius: float, scene: Scene 
     path = [np.linspace(a, b, max(2, int(np.ceil(np.linalg.norm(b - a) / 0.01)) + 1))
             for a, b in ((hold, above), (above, spot))]
     return bool(_clearance(np.concatenate(path)[None], scene).min() >= radius)
+
+
+class DroneRecord(Protocol):
+    """What a fleet needs of one drone (formats.bundle.BundleDrone)."""
+
+    @property
+    def trajectory(self) -> Trajectory: ...
+    @property
+    def body_radii(self) -> np.ndarray: ...
+    @property
+    def obstacle_radius(self) -> float: ...
+
+
+def for_bundle(drones: Sequence[DroneRecord], limits: Limits, scene: Scene | None, margin: float) -> Fleet:
+    """The fleet of a bundle's (or a compile's) drone records, in bundle order."""
+    return Fleet(tuple(d.trajectory for d in drones), np.array([d.body_radii for d in drones], float).reshape(-1, 3),
+                 np.array([d.obstacle_radius for d in drones], float), limits, scene, margin)
+
+
+def planned(fleet: Fleet, names: Sequence[str], allow_unsafe: bool = False) -> tuple[Contingency, ContingencyCheck]:
+    """Plan and check the fleet's contingency; InfeasibleError naming the instant and the pair (or drone) when it
+    is not safe, unless `allow_unsafe` (the check then says what is not)."""
+    contingency, rejected = plan(fleet)
+    result = check(fleet, contingency)
+    if not result.ok and not allow_unsafe:
+        why = result.describe(names)
+        gap = result.unsafe[0]
+        cause = next((u for u in rejected if u.instant >= gap.instant - 1e-9), None)
+        if cause is not None:
+            other = f" and drone {names[cause.b]}" if cause.b is not None else ""
+            why += f"; at t = {cause.instant:.2f} s the brake of drone {names[cause.a]}{other}: {cause.what}"
+        raise InfeasibleError(why + " (compile with --unsafe-aborts to write it anyway)", names[gap.a])
+    return contingency, result

@@ -10,8 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from compiler import linear
+from compiler import contingency, linear
 from compiler.budget import pack
+from compiler.contingency import ContingencyCheck
 from compiler.errors import InfeasibleError
 from compiler.grid import StepGrid, quantise_ms, step_grid
 from compiler.verify import Tube, Verification, verify
@@ -20,6 +21,7 @@ from core.model import MAX_MARGIN, Limits, Scene, Schedule
 from core.trajectory import Mode, Trajectory
 from formats.boox import format_schedule, parse_schedule
 from formats.bundle import Bundle, BundleDrone, Manifest, Margins, Timing, read_bundle, write_bundle
+from formats.contingency import Contingency
 from mapf.validate import validate
 
 #: Default tube radius (m) around the scheduled segments when the scene has no obstacle boxes.
@@ -39,6 +41,7 @@ class CompileOptions:
     iterations: int = 0
     workers: int | None = None
     margin: float | None = None
+    unsafe_aborts: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +68,8 @@ class CompileResult:
     optimal_duration: float | None = None
     iterations: int = 0
     timings: dict[str, float] = field(default_factory=dict)
+    contingency: Contingency | None = None  # what every drone does on an abort (compiler.contingency)
+    contingency_check: ContingencyCheck | None = None
 
     @property
     def margins(self) -> Margins:
@@ -92,6 +97,7 @@ class CompileResult:
             time_warp=self.time_warp,
             drones=self.drones,
             timing=Timing(self.uniform_duration, self.optimal_duration, self.iterations),
+            contingency=self.contingency,
         )
 
     def write(self, path: str | Path) -> Bundle:
@@ -123,6 +129,8 @@ class CompileResult:
             "format": [d.format for d in self.drones],
             "seconds": round(self.seconds, 4),
             "timings": {k: round(t, 4) for k, t in self.timings.items()},
+            "contingency": None if self.contingency_check is None else
+            self.contingency_check.to_json([d.name for d in self.drones]),
         }
 
 
@@ -140,6 +148,7 @@ def compile_schedule(
     workers: int | None = None,
     progress: CompileProgress | None = None,
     margin: float | None = None,
+    unsafe_aborts: bool = False,
 ) -> CompileResult:
     """Compile a schedule into verified per-drone trajectories that fit the drones' memory.
 
@@ -150,7 +159,8 @@ def compile_schedule(
     tube of radius `tube` (default 0.1 m) around its scheduled segment, and with a scene only if `tube` is given;
     `iterations` re-fits the relative planes and re-solves; `workers` caps QP processes (None = automatic);
     `margin` (m, default the problem's) is kept beyond every envelope and obstacle radius — a schedule whose own
-    motion does not keep it is refused (InfeasibleError) before any QP.
+    motion does not keep it is refused (InfeasibleError) before any QP. The abort contingency
+    (`compiler.contingency`) is planned and verified too: one not safe is refused unless `unsafe_aborts`.
     Raises InfeasibleError naming the drone and step when nothing verifiable exists."""
     t_start = time.perf_counter()
     if mode not in set(Mode):
@@ -211,6 +221,11 @@ def compile_schedule(
         step = int(np.clip(np.searchsorted(flight, f.time, side="right") - 1, 0, grid.n_steps - 1))
         more = f" (and {len(ver.failures) - 1} more failed checks)" if len(ver.failures) > 1 else ""
         raise InfeasibleError(f"verification failed at t = {f.time:.3f} s: {f.what}{more}", drones[f.drone].name, step)
+    t0 = time.perf_counter()
+    fleet = contingency.for_bundle(drones, lim, scene, margin_m)
+    abort_plan, abort_check = contingency.planned(fleet, [d.name for d in drones], unsafe_aborts)
+    timings["contingency"] = time.perf_counter() - t0
+    report("contingency", 1.0)
     warp = np.stack([grid.times, flight], axis=1)
     return CompileResult(
         mode=mode,
@@ -228,6 +243,8 @@ def compile_schedule(
         optimal_duration=extra.get("optimal_duration"),
         iterations=iterations if mode is Mode.SMOOTH else 0,
         timings=timings,
+        contingency=abort_plan,
+        contingency_check=abort_check,
     )
 
 

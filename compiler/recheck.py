@@ -4,7 +4,9 @@ The manifest's content digests and each .bin's sha256 must match; then `compiler
 trajectories decoded from the very bytes that will be uploaded (separation, clearance or tube, limits, start and
 end at the manifest's start and goal, the margin it was compiled with, joint continuity), and every trajectory
 must last the manifest's duration. Anything that does
-not hold raises InputError naming the file and what changed.
+not hold raises InputError naming the file and what changed. The abort contingency, when the bundle has one, is
+verified again too (`compiler.contingency.check`); its result is data (`Recheck.contingency`): `mapfly verify`
+prints it and `mapfly go` refuses a bundle whose contingency is missing or not safe unless told otherwise.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from compiler import contingency
+from compiler.contingency import ContingencyCheck
 from compiler.verify import Tube, Verification, verify
 from core.errors import InputError
 from core.trajectory import Mode, TrajectoryFormat
@@ -30,12 +34,22 @@ class Recheck:
 
     verification: Verification
     duration: float
+    contingency: ContingencyCheck | None = None  # None: the bundle has no abort contingency (an older mapfly)
+    names: tuple[str, ...] = ()
 
     def to_json(self) -> dict[str, object]:
         v = self.verification
         return {"ok": True, "duration": _num(self.duration), "min_separation": _num(v.min_separation),
                 "min_clearance": _num(v.min_clearance), "max_tube": _num(v.max_tube),
-                "max_speed": _num(v.max_speed), "max_accel": _num(v.max_accel)}
+                "max_speed": _num(v.max_speed), "max_accel": _num(v.max_accel),
+                "contingency": None if self.contingency is None else self.contingency.to_json(self.names)}
+
+    @property
+    def contingency_problem(self) -> str | None:
+        """Why the bundle cannot abort safely (no contingency, or one that fails its check), or None."""
+        if self.contingency is None:
+            return "the bundle has no abort contingency (compiled by an older mapfly): compile it again"
+        return None if self.contingency.ok else self.contingency.describe(self.names)
 
 
 def _num(x: float | None) -> float | None:
@@ -82,7 +96,12 @@ def recheck(bundle: Bundle) -> Recheck:
         entry = man["drones"][f.drone]
         raise InputError(f"drone {bundle.drones[f.drone].name} fails the compiler's checks at t = {f.time:.3f} s: "
                          f"{f.what}{more}", str(root / entry["bin"]))
-    return Recheck(v, longest)
+    abort = bundle.manifest.contingency
+    names = tuple(d.name for d in bundle.drones)
+    checked = None if abort is None else contingency.check(
+        contingency.for_bundle(bundle.drones, bundle.manifest.limits, bundle.scene, bundle.manifest.margins.margin),
+        abort)
+    return Recheck(v, longest, checked, names)
 
 
 def _tube(bundle: Bundle) -> Tube | None:

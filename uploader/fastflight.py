@@ -21,9 +21,11 @@ from sim.commands import Command, DefineTrajectory, GoTo, Land, StartTrajectory,
 from sim.fastforward import FlownStates
 from sim.fastforward import fly as fly_fast_forward
 from sim.localisation import box_anchors
+from uploader import contingency
 from uploader.flight import (
     DOWN,
     FAILED,
+    INTERRUPTED,
     LANDED_Z,
     LANDING,
     MOVE_TO_START,
@@ -93,9 +95,11 @@ def landing(goals: np.ndarray, landings: np.ndarray, options: FlightOptions, flo
     return commands, down + t_land + 2 * options.settle, stages
 
 
-def timeline(bundle: Bundle, options: FlightOptions, pads: np.ndarray, landings: np.ndarray) -> Timeline:
+def timeline(bundle: Bundle, options: FlightOptions, pads: np.ndarray, landings: np.ndarray,
+             abort_at: float | None = None) -> Timeline:
     """`Flight`'s whole sequence as timed commands: take-off and move to start (`takeoff`), the trajectories from
-    t0, then `landing`; each stage followed by `options.settle` s of rest."""
+    t0, then `landing`; each stage followed by `options.settle` s of rest. With `abort_at` (s since t0) the flight
+    is aborted then, as `Flight.abort` does it (`uploader.contingency.fast_forward`), unless its landing began."""
     starts = np.array([d.start for d in bundle.drones], dtype=float)
     goals = np.array([d.goal for d in bundle.drones], dtype=float)
     commands, t0, started = takeoff(starts, pads, options)
@@ -103,21 +107,34 @@ def timeline(bundle: Bundle, options: FlightOptions, pads: np.ndarray, landings:
         kind = TrajectoryKind.COMPRESSED if d.format is TrajectoryFormat.COMPRESSED else TrajectoryKind.POLY4D
         own += [DefineTrajectory(0.0, options.trajectory_id, 0, d.n_pieces, kind, d.data),
                 StartTrajectory(t0, options.trajectory_id)]
-    down, end, stages = landing(goals, landings, options, t0 + bundle.duration + options.settle)
-    for own, last in zip(commands, down, strict=True):
-        own += last
+    flown = t0 + bundle.duration + options.settle
+    if abort_at is not None and t0 + abort_at < flown:
+        t_move = -started[MOVE_TO_START] - options.settle
+        after, down, end = contingency.fast_forward(bundle.manifest.contingency, options, pads, starts, t0, t_move,
+                                                    abort_at)
+        commands = [[c for c in own if c.t < t0 + abort_at or isinstance(c, DefineTrajectory)] + extra
+                    for own, extra in zip(commands, after, strict=True)]
+        stages = {LANDING: down, DOWN: end - options.settle}
+        end += options.settle
+    else:
+        last_commands, end, stages = landing(goals, landings, options, flown)
+        for own, last in zip(commands, last_commands, strict=True):
+            own += last
     return Timeline(tuple(tuple(c) for c in commands), t0, end, started |
                     {k: round(v - t0, 4) for k, v in stages.items()})
 
 
 def fly_bundle(bundle: Bundle, options: FlightOptions | None = None, *, run_dir: str | Path | None = None,
-               localisation: str | None = None, noise: float | None = None, seed: int = 0
-               ) -> tuple[RunResult, FlownStates, Timeline]:
+               localisation: str | None = None, noise: float | None = None, seed: int = 0,
+               abort_at: float | None = None) -> tuple[RunResult, FlownStates, Timeline]:
     """Fly `bundle` in fast-forward and write its run folder (default runs/<UTC timestamp>/); returns the run's
-    result (a drone not down at the end failed), the simulator's states and the timeline flown."""
+    result (a drone not down at the end failed), the simulator's states and the timeline flown. `abort_at` (s
+    since the synchronised start) aborts the flight then, as Ctrl-C does (stage interrupted, drones down
+    interrupted)."""
     options = options or FlightOptions()
     pads = bundle_pads(bundle)
-    plan = timeline(bundle, options, pads.pads, pads.landings)
+    plan = timeline(bundle, options, pads.pads, pads.landings, abort_at)
+    aborted = abort_at is not None and plan.t0 + abort_at < plan.end  # before the motors are off
     extra: dict[str, object] = {} if localisation is None else {"localisation": localisation}
     if bundle.scene is not None:  # Loco anchors in the corners of the flight space, as `mapfly go --sim` has them
         extra["anchors"] = box_anchors(bundle.scene.arena.lo, bundle.scene.arena.hi)
@@ -133,12 +150,15 @@ def fly_bundle(bundle: Bundle, options: FlightOptions | None = None, *, run_dir:
         z = float(states.pos[i, -1, 2])
         down = z < LANDED_Z and not states.motors_on[i, -1]
         why = None if down else f"did not land (z = {z:.2f} m)"
-        drones.append(DroneResult(d.name, URI, OK if down else FAILED, why, log, _xyz(pads.pads[i]),
-                                  _xyz(pads.landings[i])))
-    ok = all(d.outcome == OK for d in drones)
-    result = RunResult(ok=ok, stage=Stage.DONE if ok else Stage.FLIGHT, reason=None if ok else "a drone did not land",
-                       drones=tuple(drones), start_skew_ms=0.0, skew_source=SkewSource.DRONE,
-                       started_at=time.time(), run_dir=str(run.path), timeline=plan.stages)
+        outcome = (INTERRUPTED if aborted else OK) if down else FAILED
+        drones.append(DroneResult(d.name, URI, outcome, why, log, _xyz(pads.pads[i]), _xyz(pads.landings[i])))
+    landed = all(d.outcome != FAILED for d in drones)
+    stage = (Stage.INTERRUPTED if aborted else Stage.DONE) if landed else Stage.FLIGHT
+    reason = None if stage is Stage.DONE else "interrupted: every drone was landed" if landed else \
+        "a drone did not land"
+    result = RunResult(ok=stage is Stage.DONE, stage=stage, reason=reason, drones=tuple(drones), start_skew_ms=0.0,
+                       skew_source=SkewSource.DRONE, started_at=time.time(), run_dir=str(run.path),
+                       aborted_at=abort_at if aborted else None, timeline=plan.stages)
     record(run, bundle, result)
     return result, states, plan
 

@@ -30,7 +30,7 @@ import numpy as np
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 
 from core.errors import InputError, UsageError
-from uploader import preflight
+from uploader import contingency, preflight
 from uploader.crazyflies import TRIGGERS, FirmwareParam
 from uploader.errors import FlightError, LinkError, PreflightError
 from uploader.link import HEALTH_WINDOW, CrazyflieLink
@@ -197,6 +197,7 @@ class FlightOptions:
     start_mode: Literal["sequential", "barrier"] = "sequential"
     group: int = 1  # group bit mask the swarm is put in and started with
     trajectory_id: int = 1
+    unsafe_aborts: bool = False  # fly a bundle whose abort contingency is missing or not verified safe
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.log_rate <= 100.0:
@@ -732,7 +733,7 @@ class Flight:
                     self._hold_others(reasons)
             except KeyboardInterrupt:
                 logger.warning("interrupted while holding: landing")
-            self._move_above_pads()
+            contingency.fly(self)  # the bundle's verified brake and move above the landing spots (or back above pads)
             self._bring_down([d for d in self.drones if d.link is not None])
         except KeyboardInterrupt:
             logger.warning("interrupted while landing: stopping every motor")

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from compiler.recheck import recheck
 from core.errors import InputError
-from formats.bundle import Bundle, read_bundle
+from formats.bundle import MANIFEST, Bundle, read_bundle
 from uploader import subset
 from uploader.crazyflies import FirmwareParam
 from uploader.errors import FlightError, PreflightError
@@ -24,7 +24,7 @@ from uploader.pads import GivenPads
 from uploader.protocol import LinkFactory
 from uploader.runlog import RunFolder
 
-__all__ = ["fly", "read_bundle", "record", "sequence"]
+__all__ = ["fly", "read_bundle", "recheck_for_flight", "record", "sequence"]
 
 logger = logging.getLogger(__name__)
 
@@ -45,10 +45,11 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     parameters set and read back per drone at the preflight; `only` flies those drones (uploader.subset: the
     others must stay clear on their pads, else PreflightError before anything connects). With `mocap` every
     drone's rigid body is streamed to it as external position from connect to disconnect, and checked
-    (uploader.mocap)."""
+    (uploader.mocap). A bundle without a verified abort contingency is refused (InputError) unless
+    `options.unsafe_aborts`."""
     options = options or FlightOptions()
     bundle = read_bundle(bundle_dir)
-    recheck(bundle)
+    recheck_for_flight(bundle, options.unsafe_aborts)
     if only is not None:  # the others stay on their pads, checked clear of every flown drone's whole flight
         if not isinstance(uris, Mapping):
             uris = dict(zip([d.name for d in bundle.drones], uris, strict=True))
@@ -67,6 +68,17 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
         result = flight.result(Stage.INTERRUPTED, "interrupted while disconnecting")
     record(run, bundle, result)
     return result
+
+
+def recheck_for_flight(bundle: Bundle, unsafe_aborts: bool = False) -> None:
+    """`compiler.recheck.recheck`, and refuse (InputError naming the manifest) a bundle whose abort contingency is
+    missing or not verified safe, unless `unsafe_aborts` (then a warning)."""
+    problem = recheck(bundle).contingency_problem
+    if problem is None:
+        return
+    if not unsafe_aborts:
+        raise InputError(f"{problem}; `mapfly go --unsafe-aborts` flies it anyway", str(bundle.path / MANIFEST))
+    logger.warning("flying without a verified abort contingency: %s", problem)
 
 
 def sequence(flight: Flight) -> RunResult:

@@ -41,6 +41,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--mode", choices=("smooth", "linear"), default="smooth", help="default: smooth")
     parser.add_argument("--fastest", action="store_true",
                         help="let the time warp fly steps faster than the schedule (joint time-optimal)")
+    parser.add_argument("--unsafe-aborts", action="store_true",
+                        help="write the bundle even when the abort contingency is not safe at some instant (named); "
+                        "`mapfly go` then refuses it without its own --unsafe-aborts")
     parser.add_argument("--tube", type=float, metavar="M",
                         help=f"tube radius around scheduled segments (default {DEFAULT_TUBE} m without a scene)")
     parser.add_argument("--iterations", type=int, default=0, metavar="N",
@@ -73,6 +76,7 @@ def _limits(args: argparse.Namespace, default: Limits | None) -> Limits | None:
 
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
+    from rich.markup import escape
 
     from compiler import InfeasibleError, compile_schedule
     from core.files import check_output_folder, read_text
@@ -104,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
                 iterations=args.iterations,
                 workers=args.workers,
                 margin=args.margin,
+                unsafe_aborts=args.unsafe_aborts,
                 progress=lambda stage, frac: status.update(f"compiling: {stage}…"),
             )
         except InfeasibleError as exc:
@@ -140,4 +145,7 @@ def run(args: argparse.Namespace) -> int:
               + (f"; compressed format: drones {formats}" if formats else "")
               + (f"; tube {result.tube} m" if result.tube else "")
               + f"; {result.seconds:.2f} s")
+    if result.contingency_check is not None:
+        line = result.contingency_check.describe([d.name for d in result.drones])
+        out.print(line if result.contingency_check.ok else f"[red]{escape(line)}[/red]")
     return exitcodes.OK

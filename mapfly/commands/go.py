@@ -94,6 +94,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="fly each drone to its start instead of refusing one that is not there "
                         "(the moves are not collision-checked)")
     parser.add_argument("--dry-run", action="store_true", help="everything but take off: connect, check, upload")
+    parser.add_argument("--unsafe-aborts", action="store_true",
+                        help="fly a bundle without a verified abort contingency (compiled by an older mapfly, or "
+                        "with --unsafe-aborts); an abort then lands each drone from where it is")
     parser.add_argument("--run-dir", metavar="DIR", help="run folder (default runs/<UTC timestamp>/)")
     parser.add_argument("--sim-noise", type=float, default=None, metavar="M",
                         help="with --sim: the positioning system's measurement σ in m (default: the simulator's "
@@ -148,13 +151,14 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn
 
-    from compiler.recheck import recheck
     from uploader import FlightOptions, fly, read_bundle
     from uploader.pads import bundle_pads
+    from uploader.run import recheck_for_flight
 
     logging.getLogger("cflib").addHandler(logging.NullHandler())  # its tracebacks become our one-line reasons
     bundle = read_bundle(args.bundle)
-    recheck(bundle)  # before any drone connects or simulator starts (fly() checks again, for library callers)
+    # before any drone connects or simulator starts (fly() checks again, for library callers)
+    recheck_for_flight(bundle, args.unsafe_aborts)
     names = [d.name for d in bundle.drones]
     if not 0 <= args.hover_time <= MAX_HOVER:
         raise InputError(f"--hover-time: expected 0..{MAX_HOVER:g} s (a battery lasts minutes), got {args.hover_time}")
@@ -171,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
 
         check_only(bundle, only, _fleet.given_pads(fleet, names))  # refused before anything connects
     options = FlightOptions(on_fault=args.on_fault, log_rate=args.log_rate, goto_start=args.goto_start,
-                            dry_run=args.dry_run, hover_time=args.hover_time,
+                            dry_run=args.dry_run, hover_time=args.hover_time, unsafe_aborts=args.unsafe_aborts,
                             limits=_fleet.limits(fleet) if fleet is not None else _fleet.limits(_fleet.Fleet({})))
     err = Console(stderr=True)
     with contextlib.ExitStack() as stack:

@@ -18,23 +18,27 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "verification: separation of every pair, clearance (or the tube), speed and acceleration limits, start\n"
         "and end at each drone's start and goal, and the manifest's duration = the pieces' sum. `mapfly go`\n"
         "does the same before anything connects. Also lists where each drone must stand before take-off\n"
-        "(its pad: below its start unless another drone's column is there) and where it will land.",
+        "(its pad: below its start unless another drone's column is there) and where it will land, and\n"
+        "verifies the abort contingency again (what every drone does if the flight is aborted at any\n"
+        "instant of its trajectories: brake, move above a landing spot, land), naming an unsafe instant and pair.",
         epilog=exitcodes.epilog(exitcodes.OK, exitcodes.INVALID, exitcodes.BAD_INPUT, exitcodes.INTERRUPTED,
                                 c0="the bundle is as compiled and passes every check",
-                                c1="a drone has no safe pad or landing spot (named): `mapfly go` would refuse it",
+                                c1="a drone has no safe pad or landing spot, or the abort contingency is missing or "
+                                "not safe (named): `mapfly go` would refuse it",
                                 c2="unreadable, changed since it was compiled, or failing a check (file named)"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("bundle", metavar="BUNDLE", help="bundle folder written by `mapfly compile`")
     parser.add_argument("--json", action="store_true",
                         help='print {"ok", "duration", "min_separation", "min_clearance", "max_tube", "max_speed", '
-                        '"max_accel", "pads", "landing_spots"} on stdout')
+                        '"max_accel", "contingency", "pads", "landing_spots"} on stdout')
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
     from rich.console import Console
+    from rich.markup import escape
 
     from compiler.recheck import recheck
     from formats.bundle import read_bundle
@@ -42,10 +46,14 @@ def run(args: argparse.Namespace) -> int:
 
     with Console(stderr=True).status("verifying…"):  # shown on a terminal only; large bundles take a second
         bundle = read_bundle(args.bundle)
-        figures = recheck(bundle).to_json()
+        checked = recheck(bundle)
+        figures = checked.to_json()
         pads = bundle_pads(bundle)
+    aborts = checked.contingency_problem
+    ok = pads.problem is None and aborts is None
     if args.json:
-        json.dump({"bundle": args.bundle, "drones": len(bundle.drones), **figures, "ok": pads.problem is None,
+        json.dump({"bundle": args.bundle, "drones": len(bundle.drones), **figures, "ok": ok,
+                   "contingency_problem": aborts,
                    "pads": {d.name: [round(float(v), 3) for v in p] for d, p in zip(bundle.drones, pads.pads,
                                                                                     strict=True)},
                    "landing_spots": {d.name: [round(float(v), 3) for v in p]
@@ -54,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
                    f"drone {bundle.drones[pads.problem[0]].name}: {pads.problem[1]}"},
                   sys.stdout, indent=2)
         sys.stdout.write("\n")
-        return exitcodes.OK if pads.problem is None else exitcodes.INVALID
+        return exitcodes.OK if ok else exitcodes.INVALID
 
     def show(key: str, unit: str) -> str:
         value = figures[key]
@@ -71,7 +79,10 @@ def run(args: argparse.Namespace) -> int:
                                           f"{pad[1]:.2f})")
         if not np.allclose(spot[:2], d.goal[:2]):
             Console(soft_wrap=True).print(f"drone {d.name}: lands beside its goal, at ({spot[0]:.2f}, {spot[1]:.2f})")
+    if checked.contingency is not None and checked.contingency.ok:
+        Console(soft_wrap=True).print(checked.contingency.describe([d.name for d in bundle.drones]))
+    if aborts is not None:
+        Console(soft_wrap=True).print(f"[red]{escape(aborts)}[/red]")
     if pads.problem is not None:
         Console(soft_wrap=True).print(f"[red]drone {bundle.drones[pads.problem[0]].name}: {pads.problem[1]}[/red]")
-        return exitcodes.INVALID
-    return exitcodes.OK
+    return exitcodes.OK if ok else exitcodes.INVALID

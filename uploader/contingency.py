@@ -1,0 +1,169 @@
+"""Fly the bundle's abort contingency: at the moment of an abort, every drone's verified brake and move to above its
+landing spot (`formats.contingency`, planned and checked by `compiler.contingency`), as timed go_to commands.
+
+During the trajectories an abort at trajectory time τ flies the first instant k at or after τ + LEAD: the
+trajectories run on until times[k], then every drone gets go_to(hold, brake), then (after `settle`) the move at its
+hold height to above its landing spot, and after another `settle` the flight lands them all straight down
+(`Flight._bring_down`), the descent `compiler.contingency` verified. If a drone is lost (no link) it keeps
+flying its trajectory on board, so the others fly on with it to the end and take the last instant's manoeuvre:
+the one verified to keep clear of a lost drone hovering at its goal (`ContingencyCheck.lost`). Before the
+trajectories (take-off, move to start) every drone goes back above its pad (`Flight._move_above_pads`: the
+checked climb reversed); once the landing has begun it goes on. `moves` and `landing_at` are the same plan for
+the fast-forward simulator (`uploader.fastflight`).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from core import hlcommander
+from formats.contingency import Contingency
+from sim.commands import Command, GoTo, Land, Stop
+
+if TYPE_CHECKING:
+    from uploader.flight import Flight, FlightOptions
+
+logger = logging.getLogger(__name__)
+
+#: s from the abort to the earliest instant flown: time to send every drone its go_to.
+LEAD = 0.03
+_SLICE = 0.02  # s, sleeps are cut into slices this long (Ctrl-C is seen at once)
+
+
+@dataclass(frozen=True)
+class Move:
+    """A go_to for drone `drone` (bundle index) at `at` s since the synchronised start: to `target` (3,) in
+    `duration` s; `what` it is, for the operator."""
+
+    at: float
+    drone: int
+    target: np.ndarray
+    duration: float
+    what: str
+
+
+def instant(contingency: Contingency, tau: float, lost: bool) -> int:
+    """The instant flown for an abort at trajectory time `tau` (s): the first at or after tau + LEAD, or the
+    last (the trajectories' end) when a drone is lost."""
+    return contingency.n_instants - 1 if lost else contingency.at(tau + LEAD)
+
+
+def moves(contingency: Contingency, k: int) -> list[Move]:
+    """Instant k's go_to commands in time order: the brakes at its instant, then the moves above the spots."""
+    at = float(contingency.times[k])
+    out = [Move(at, i, contingency.hold[k, i], float(contingency.brake[k]), "braking")
+           for i in range(contingency.hold.shape[1])]
+    if contingency.move[k] > 0:
+        later = at + float(contingency.brake[k]) + contingency.settle
+        out += [Move(later, i, np.array([s[0], s[1], h[2]]), float(contingency.move[k]),
+                     "moving above its landing spot")
+                for i, (h, s) in enumerate(zip(contingency.hold[k], contingency.spot[k], strict=True))]
+    return out
+
+
+def landing_at(contingency: Contingency, k: int) -> float:
+    """When (s since the synchronised start) instant k's drones rest above their spots, ready to land."""
+    c = contingency
+    return float(c.times[k] + c.brake[k] + c.settle + (c.move[k] + c.settle if c.move[k] > 0 else 0.0))
+
+
+def fly(flight: Flight) -> None:
+    """Bring an aborted flight's drones to above where they land, for `Flight._bring_down` to land them."""
+    from uploader.flight import LANDING, TO_LANDING_SPOTS, Phase
+
+    contingency = getattr(getattr(flight.bundle, "manifest", None), "contingency", None)
+    if flight.phase is not Phase.FLYING or flight.t0 is None:
+        flight._move_above_pads()  # before the trajectories: the checked move to start, walked backwards
+        return
+    if LANDING in flight._timeline:
+        return  # the landing is under way: it goes on
+    if TO_LANDING_SPOTS in flight._timeline:  # the nominal moves above the landing spots: let them end
+        reach = max((float(np.linalg.norm(spot[:2] - np.asarray(d.plan.goal[:2], float)))
+                     for d, spot in zip(flight.drones, flight.pads.landings, strict=True)), default=0.0)
+        _pause_until(flight._timeline[TO_LANDING_SPOTS] + flight.options.move_time(reach) + flight.options.settle)
+        return
+    if contingency is None:
+        logger.warning("the bundle has no abort contingency: landing every drone where it is")
+        return
+    t0 = flight.t0
+    lost = [d.name for d in flight.drones if d.link is None or d.link.lost is not None]
+    k = instant(contingency, time.monotonic() - t0, bool(lost))
+    if lost:
+        logger.warning("drone(s) %s lost: the others fly on with them to the end of the trajectories, then land",
+                       ", ".join(lost))
+    for m in moves(contingency, k):
+        _pause_until(t0 + m.at)
+        late = time.monotonic() - (t0 + m.at)
+        if late > contingency.jitter:
+            logger.warning("drone %s: abort go_to sent %.3f s late (verified up to %.3f s)",
+                           flight.drones[m.drone].name, late, contingency.jitter)
+        _go_to(flight, m)
+    _pause_until(t0 + landing_at(contingency, k))
+
+
+def _go_to(flight: Flight, m: Move) -> None:
+    d = flight.drones[m.drone]
+    if d.link is None or d.link.lost is not None:
+        return
+    x, y, z = (float(v) for v in m.target)
+    try:
+        d.link.hl.go_to(x, y, z, 0.0, m.duration, group_mask=0)
+    except Exception:  # a dead link: the others must still get theirs
+        logger.exception("drone %s: abort go_to failed", d.name)
+    flight.observer.status(d.name, m.what)
+
+
+def _pause_until(deadline: float) -> None:
+    """Sleep until PC monotonic `deadline` in short slices, so Ctrl-C is seen at once."""
+    while (left := deadline - time.monotonic()) > 0:
+        time.sleep(min(_SLICE, left))
+
+
+def fast_forward(contingency: Contingency | None, options: FlightOptions, pads: np.ndarray, starts: np.ndarray,
+                 t0: float, t_move: float, abort_at: float) -> tuple[list[list[Command]], float, float]:
+    """What `Flight.abort` sends after an abort at `abort_at` s since the synchronised start, as timed commands
+    for the fast-forward simulator (s since motors on, the synchronised start at `t0`) for drones that took off
+    from `pads` (n, 3) to `starts` (n, 3) and moved there in `t_move` s: back above the pads before the
+    trajectories, the contingency's instant during them. Returns the commands, when the landing begins and when
+    every motor is off (s since motors on)."""
+    at = t0 + abort_at
+    up_end = t0 - t_move - options.settle  # the take-off's end, when the move to start begins
+    n = len(pads)
+    out: list[list[Command]] = [[] for _ in range(n)]
+    if abort_at >= 0 and contingency is not None:
+        k = instant(contingency, abort_at, lost=False)
+        for m in moves(contingency, k):
+            x, y, z = (float(v) for v in m.target)
+            out[m.drone].append(GoTo(t0 + m.at, x, y, z, 0.0, m.duration))
+        down = t0 + landing_at(contingency, k)
+        top = float(contingency.hold[k, :, 2].max())
+    elif abort_at < 0 and at >= up_end:  # moving to the starts (or resting there): back above the pads
+        tops = np.column_stack([pads[:, :2], starts[:, 2]])
+        now = np.array([_go_to_at(a, b, t_move, at - up_end) for a, b in zip(tops, starts, strict=True)])
+        reach = float(np.linalg.norm(now[:, :2] - pads[:, :2], axis=1).max())
+        down = at
+        if reach >= 0.01:  # uploader.flight.LEAVE_M
+            move = options.move_time(reach)
+            for own, p, z in zip(out, pads, now[:, 2], strict=True):
+                own.append(GoTo(at, float(p[0]), float(p[1]), float(z), 0.0, move))
+            down = at + move + options.settle
+        top = float(starts[:, 2].max())
+    else:  # taking off (or no contingency): land where it is
+        down, top = at, float(starts[:, 2].max())
+    t_land = options.land_time(top)
+    for own in out:
+        own += [Land(down, 0.0, t_land), Stop(down + t_land + options.settle)]
+    return out, down, down + t_land + options.settle
+
+
+def _go_to_at(frm: np.ndarray, to: np.ndarray, duration: float, t: float) -> np.ndarray:
+    """Where a rest-to-rest go_to from `frm` to `to` over `duration` s is `t` s after it began."""
+    zero = np.zeros(3)
+    coeffs = hlcommander.go_to(frm, zero, zero, 0.0, 0.0, to, 0.0, duration)
+    tau = float(np.clip(t, 0.0, duration))
+    return coeffs[:3] @ tau ** np.arange(8)
