@@ -1,21 +1,24 @@
 """Contingencies for aborts: per abort instant on a grid over the trajectories, a brake-and-descend manoeuvre built
 from the firmware's own go_to and land polynomials (`core.hlcommander`), verified like the nominal flight.
 
-An abort at trajectory time τ lets the trajectories run on to the next grid instant τ_k ≥ τ (safe: the swarm
-stays on its shared, verified timeline), then every drone brakes with go_to(hold, T_b) to the point its own
-trajectory reaches at τ_k + T_b / 2 (one common instant, so the holds are a verified configuration of the swarm),
-rests, moves at its hold height to above a landing spot where the floor below it is not free (a drone above
-another: lowest drones keep theirs first, the others take the nearest safe spot of a 0.3 m grid), rests, and
-lands straight down. `check` samples each instant every 10 ms from the exact polynomials: every pair's
-separation with the margin, every obstacle sphere plus the margin clear of the boxes, the arena's side walls
-and its ceiling (the floor is where it lands), |v| and |a| within the limits; the brake both received on time
-and `JITTER` s late. What no candidate makes safe is named (instant, pair) in `ContingencyCheck.unsafe`.
+An abort at trajectory time τ lets the trajectories run on to the next instant τ_k ≥ τ of the contingency (safe:
+the swarm stays on its shared, verified timeline), then every drone brakes with go_to(hold, T_b) to the point its
+own trajectory reaches at τ_k + T_b / 2 (one common instant, so the holds are a verified configuration of the
+swarm), rests, moves at its hold height to above a landing spot where the floor below it is not free (a drone
+above another: the lowest drones keep theirs, the others take the nearest safe spot of a 0.3 m grid), rests, and
+lands straight down. The instants are every `GRID_DT` s and the trajectories' end; an instant where no brake of
+`BRAKES` verifies is left out (an abort then flies on to the next one), and a gap longer than `MAX_WAIT` is
+refused. `check` samples each instant every 10 ms from the exact polynomials: every pair's separation with the
+margin, every obstacle sphere plus the margin clear of the boxes, the arena's side walls and its ceiling (the
+floor is where it lands), |v| and |a| within the limits during the brake and the move; the brake both received
+on time and `JITTER` s late. The landing is timed by `Flight` (`FlightOptions.land_time`, 0.3 m/s on average)
+and checked for separation and clearance like the nominal landing. What is not safe is named (instant, pair) in
+`ContingencyCheck.unsafe`.
 
-A drone whose link is lost does not brake: it flies its trajectory on board and then hovers at its goal.
-`check` also measures every other drone's contingency against that continuation (ordered pairs: drone a
-braking and landing, drone b on its nominal plan and hovering at its goal until a's landing ends), which covers
-any set of lost drones (two lost drones fly the verified nominal plan); pairs that would come too close are
-`ContingencyCheck.lost`, reported, not refused (a drone lost mid-air cannot be commanded away either way).
+A drone whose link is lost cannot brake: it flies its trajectory on board and then hovers at its goal. The
+others then fly on with it to the end and take the last instant's manoeuvre, which `check` also verifies
+against every drone hovering at its goal instead (ordered pairs: a landing, b hovering; any set of lost drones is
+covered, two lost drones flying the verified plan).
 """
 
 from __future__ import annotations
@@ -27,11 +30,11 @@ from typing import Protocol
 import numpy as np
 
 from compiler.errors import InfeasibleError
-from compiler.verify import LIMIT_TOL, POS_TOL, SAMPLE_DT, SEP_TOL
+from compiler.verify import FAR, LIMIT_TOL, POS_TOL, SAMPLE_DT, SEP_TOL
 from core import hlcommander
 from core.bodies import separation_radii
 from core.model import Limits, Scene
-from core.trajectory import Trajectory
+from core.trajectory import Trajectory, power_basis
 from formats.contingency import Contingency
 
 #: s between two abort instants on the trajectory grid.
@@ -46,6 +49,10 @@ MOVE_SPEED, LAND_SPEED, MIN_MOTION = 0.3, 0.3, 1.0
 MAX_WAIT = 2.0
 #: Peak acceleration of the firmware's rest-to-rest profile over Δ m in T s is PEAK_ACCEL · Δ / T² (7.513…).
 PEAK_ACCEL = 7.52
+#: Its peak speed is PEAK_SPEED · Δ / T (35/16).
+PEAK_SPEED = 2.1875
+#: m beyond the obstacle radius and margin within which a box is checked sample by sample.
+FAR_M = 0.1
 #: Landing-spot grid step (m) and the farthest (m) a spot may be from below the hold point.
 STEP, REACH = 0.3, 1.8
 
@@ -64,7 +71,8 @@ class Unsafe:
 class ContingencyCheck:
     """The contingency's verification: worst figures over every instant (separation normalised, 1 = touching, of
     the envelope not grown by the margin; clearance m beyond the obstacle radius), the longest manoeuvre from an
-    instant to down (s), what is unsafe (refused) and the pairs a lost drone would come too close to (reported)."""
+    instant to down (s), what is unsafe (refused), and the worst separation (with the margin) of the last instant's
+    manoeuvre from drones hovering at their goals (a lost drone)."""
 
     instants: int
     min_separation: float
@@ -73,7 +81,6 @@ class ContingencyCheck:
     max_accel: float
     longest: float
     unsafe: tuple[Unsafe, ...]
-    lost: tuple[Unsafe, ...]
     lost_separation: float
 
     @property
@@ -93,8 +100,7 @@ class ContingencyCheck:
                 "min_clearance": num(self.min_clearance), "max_speed": num(self.max_speed),
                 "max_accel": num(self.max_accel), "longest": num(self.longest),
                 "unsafe": [item(u) for u in self.unsafe[:20]], "unsafe_count": len(self.unsafe),
-                "lost_separation": num(self.lost_separation), "lost": [item(u) for u in self.lost[:20]],
-                "lost_count": len(self.lost)}
+                "lost_separation": num(self.lost_separation)}
 
     def describe(self, names: Sequence[str]) -> str:
         """One line: the figures, or the first unsafe instant and pair."""
@@ -106,8 +112,7 @@ class ContingencyCheck:
         clear = "" if self.min_clearance is None else f", clearance {self.min_clearance:.3f} m"
         return (f"abort contingency verified at {self.instants} instants: separation {self.min_separation:.2f}"
                 f"{clear}, |v| {self.max_speed:.2f} m/s, |a| {self.max_accel:.2f} m/s², down within "
-                f"{self.longest:.1f} s; {len(self.lost)} instant-pairs come close to a lost drone's plan "
-                f"(worst {self.lost_separation:.2f})")
+                f"{self.longest:.1f} s; from a lost drone at its goal {self.lost_separation:.2f}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,20 +151,18 @@ def plan(fleet: Fleet, dt: float = GRID_DT) -> tuple[Contingency, tuple[Unsafe, 
     rejected: list[Unsafe] = []
     for tau in times.tolist():
         first: tuple[Unsafe, ...] = ()
+        last = tau == times[-1]  # kept even if unsafe (`check` names it): an abort after the end needs one
         for brake in BRAKES:
             hold = np.round(fleet.state(min(tau + brake / 2, duration))[0], 4)
             spot = np.round(_spots(hold, fleet), 4)
-            move, land = _durations(hold, spot, fleet.limits.amax)
-            unsafe = _measure(fleet, tau, brake, hold, spot, move, land, SETTLE, JITTER, lost=False).unsafe
-            if not unsafe:
+            move, land = _durations(hold, spot, fleet.limits)
+            unsafe = _measure(fleet, tau, brake, hold, spot, move, land, SETTLE, JITTER, lost=last).unsafe
+            if not unsafe or (last and brake == BRAKES[-1]):
                 kept.append((tau, brake, hold, spot, move, land))
                 break
             first = first or unsafe
         else:
             rejected += first
-    if not kept:
-        kept.append((duration, BRAKES[0], fleet.state(duration)[0], _spots(fleet.state(duration)[0], fleet),
-                     *_durations(fleet.state(duration)[0], _spots(fleet.state(duration)[0], fleet), fleet.limits.amax)))
     cols = list(zip(*kept, strict=True))
     return Contingency(times=np.array(cols[0]), brake=np.array(cols[1]), hold=np.array(cols[2]),
                        spot=np.array(cols[3]), move=np.array(cols[4]), land=np.array(cols[5]), settle=SETTLE,
@@ -171,9 +174,8 @@ def check(fleet: Fleet, contingency: Contingency) -> ContingencyCheck:
     if contingency.hold.shape[1] != len(fleet.trajectories) or contingency.settle <= contingency.jitter:
         return ContingencyCheck(contingency.n_instants, np.nan, None, np.nan, np.nan, np.nan,
                                 (Unsafe(0.0, 0, None, "the contingency does not match the drones or its timing"),),
-                                (), np.nan)
+                                np.nan)
     unsafe: list[Unsafe] = []
-    lost: list[Unsafe] = []
     sep, clear, speed, accel, lost_sep, longest = np.inf, np.inf, 0.0, 0.0, np.inf, 0.0
     edges = np.concatenate([[0.0], contingency.times])
     for k in np.flatnonzero(np.diff(edges) > MAX_WAIT + 1e-6).tolist():
@@ -185,20 +187,19 @@ def check(fleet: Fleet, contingency: Contingency) -> ContingencyCheck:
     for k, tau in enumerate(contingency.times.tolist()):
         row = (float(contingency.brake[k]), contingency.hold[k], contingency.spot[k], float(contingency.move[k]),
                float(contingency.land[k]))
-        figures = _measure(fleet, tau, *row, contingency.settle, contingency.jitter)
+        figures = _measure(fleet, tau, *row, contingency.settle, contingency.jitter,
+                           lost=k == contingency.n_instants - 1)
         unsafe += figures.unsafe
-        lost += figures.lost
         sep, speed, accel = min(sep, figures.separation), max(speed, figures.speed), max(accel, figures.accel)
         clear, lost_sep = min(clear, figures.clearance), min(lost_sep, figures.lost_separation)
         longest = max(longest, contingency.end(k) + tau - (contingency.times[k - 1] if k else 0.0))
     return ContingencyCheck(contingency.n_instants, sep, None if fleet.scene is None else clear, speed, accel,
-                            longest, tuple(unsafe), tuple(lost), lost_sep)
+                            longest, tuple(unsafe), lost_sep)
 
 
 @dataclass(frozen=True)
 class _Figures:
     unsafe: tuple[Unsafe, ...]
-    lost: tuple[Unsafe, ...]
     separation: float
     clearance: float
     speed: float
@@ -214,16 +215,15 @@ def _measure(fleet: Fleet, tau: float, brake: float, hold: np.ndarray, spot: np.
     r_obs = np.asarray(fleet.obstacle_radius, float)
     unsafe: list[Unsafe] = []
     sep, clear, speed, accel, lost_sep = np.inf, np.inf, 0.0, 0.0, np.inf
-    lost_found: list[Unsafe] = []
     for late in (0.0, jitter) if jitter > 0 else (0.0,):
         start = min(tau + late, fleet.duration)
-        trajs = _manoeuvre(fleet.state(start), hold, spot, brake, move, land, settle - late)
-        end = max(t.duration for t in trajs)
-        ts = np.linspace(0.0, end, int(np.ceil(end / SAMPLE_DT)) + 1)
-        samples = [t.eval_orders(ts, (0, 1, 2), axes=3) for t in trajs]
-        pos = np.stack([s[0] for s in samples])  # (n, T, 3)
-        v = np.linalg.norm(np.stack([s[1] for s in samples]), axis=2)
-        a = np.linalg.norm(np.stack([s[2] for s in samples]), axis=2)
+        coeffs, durations = _manoeuvre(fleet.state(start), hold, spot, brake, move, land, settle - late)
+        starts = np.concatenate([[0.0], np.cumsum(durations)])
+        ts = np.linspace(0.0, starts[-1], int(np.ceil(starts[-1] / SAMPLE_DT)) + 1)
+        pos, vel, acc = _sample(coeffs, starts, ts)  # (n, T, 3) each
+        flying = ts <= starts[-2] + 1e-9  # the landing is Flight's own (its speeds), like the nominal one
+        v = np.linalg.norm(vel[:, flying], axis=2)
+        a = np.linalg.norm(acc[:, flying], axis=2)
         speed, accel = max(speed, float(v.max())), max(accel, float(a.max()))
         for i in np.flatnonzero(v.max(axis=1) > fleet.limits.vmax * (1 + LIMIT_TOL)).tolist():
             unsafe.append(Unsafe(tau, i, None, f"speed {v[i].max():.2f} m/s exceeds the limit {fleet.limits.vmax:g}"))
@@ -231,83 +231,120 @@ def _measure(fleet: Fleet, tau: float, brake: float, hold: np.ndarray, spot: np.
             unsafe.append(Unsafe(tau, i, None, f"acceleration {a[i].max():.2f} m/s² exceeds the limit "
                                  f"{fleet.limits.amax:g}"))
         if fleet.scene is not None:
-            gaps = _clearance(pos, fleet.scene) - r_obs[:, None]
+            gaps = _clearance_min(pos, fleet.scene, r_obs + fleet.margin + FAR_M) - r_obs
             clear = min(clear, float(gaps.min()))
-            for i in np.flatnonzero(gaps.min(axis=1) < fleet.margin - POS_TOL).tolist():
-                g = float(gaps[i].min())
-                unsafe.append(Unsafe(tau, i, None, f"obstacle sphere {g:.3f} m from a box or the arena wall (margin "
-                                     f"{fleet.margin:g} m)"))
+            for i in np.flatnonzero(gaps < fleet.margin - POS_TOL).tolist():
+                unsafe.append(Unsafe(tau, i, None, f"obstacle sphere {gaps[i]:.3f} m from a box or the arena wall "
+                                     f"(margin {fleet.margin:g} m)"))
         if n > 1:
             ii, jj = np.triu_indices(n, 1)
-            dist = _pair_distance(pos[ii], pos[jj], radii[ii], radii[jj], fleet.margin)  # (p,)
-            sep = min(sep, float(_pair_distance(pos[ii], pos[jj], radii[ii], radii[jj], 0.0).min()))
+            dist, raw = _pair_distance(pos, pos, ii, jj, radii, radii, fleet.margin)  # (p,)
+            sep = min(sep, float(raw.min()))
             for q in np.flatnonzero(dist < 1 - SEP_TOL).tolist():
                 unsafe.append(Unsafe(tau, int(ii[q]), int(jj[q]), f"separation {dist[q]:.3f} (envelope grown by the "
                                      f"{fleet.margin:g} m margin)"))
             if lost and late == 0.0:
                 lost_sep, lost_found = _lost(fleet, tau, pos, ts, radii)
-    return _Figures(tuple(unsafe), tuple(lost_found), sep, clear, speed, accel, lost_sep)
+                unsafe += lost_found
+    return _Figures(tuple(unsafe), sep, clear, speed, accel, lost_sep)
 
 
 def _lost(fleet: Fleet, tau: float, pos: np.ndarray, ts: np.ndarray, radii: np.ndarray
           ) -> tuple[float, list[Unsafe]]:
     """Drone a flying its contingency from `tau` (pos (n, T, 3) at `ts` s after it) against drone b flying its
     nominal plan on from `tau` and hovering at its goal: the worst normalised separation with the margin, and
-    the ordered pairs below 1."""
+    the ordered pairs below 1 (named at `tau`)."""
     n = len(pos)
     nominal = fleet.positions(tau + ts)  # (n, T, 3)
     a, b = np.nonzero(~np.eye(n, dtype=bool))
-    dist = _pair_distance(pos[a], nominal[b], radii[a], radii[b], fleet.margin)
+    dist = _pair_distance(pos, nominal, a, b, radii, radii, fleet.margin)[0]
     bad = np.flatnonzero(dist < 1 - SEP_TOL)
-    return float(dist.min()), [Unsafe(tau, int(a[q]), int(b[q]), f"separation {dist[q]:.3f} from drone b flying on "
-                                      "lost") for q in bad.tolist()]
+    return float(dist.min()), [Unsafe(tau, int(a[q]), int(b[q]), f"separation {dist[q]:.3f} (envelope grown by the "
+                                      f"{fleet.margin:g} m margin) with the other drone "
+                                      "lost, hovering at its goal") for q in bad.tolist()]
 
 
-def _pair_distance(pa: np.ndarray, pb: np.ndarray, ra: np.ndarray, rb: np.ndarray, grow: float) -> np.ndarray:
-    """Smallest ellipsoid-normalised distance (p,) of pairs sampled at positions pa, pb (p, T, 3)."""
-    c = separation_radii(ra, rb) + grow  # (p, 3)
-    d = (pa - pb) / c[:, None, :]
-    return np.sqrt(np.einsum("ptk,ptk->pt", d, d).min(axis=1))
+def _pair_distance(pa: np.ndarray, pb: np.ndarray, ia: np.ndarray, ib: np.ndarray, ra: np.ndarray, rb: np.ndarray,
+                   grow: float) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest ellipsoid-normalised distance (p,) of the pairs (pa[ia[q]], pb[ib[q]]) of drones sampled at
+    positions pa, pb (n, T, 3) with radii ra, rb (n, 3), with the envelope grown by `grow` m and not. A pair
+    whose sample boxes are FAR apart (grown) gets that bound, as `compiler.verify` skips them (its distance is at
+    least that)."""
+    raw_c = separation_radii(ra[ia], rb[ib])  # (p, 3)
+    c = raw_c + grow
+    alo, ahi, blo, bhi = pa.min(axis=1), pa.max(axis=1), pb.min(axis=1), pb.max(axis=1)
+    gap = np.maximum(np.maximum(blo[ib] - ahi[ia], alo[ia] - bhi[ib]), 0.0)
+    grown = np.linalg.norm(gap / c, axis=1)
+    raw = np.linalg.norm(gap / raw_c, axis=1)
+    for q in np.flatnonzero(grown < FAR).tolist():
+        d = pa[ia[q]] - pb[ib[q]]  # (T, 3)
+        grown[q] = np.sqrt(np.einsum("tk,tk->t", d / c[q], d / c[q]).min())
+        raw[q] = np.sqrt(np.einsum("tk,tk->t", d / raw_c[q], d / raw_c[q]).min())
+    return grown, raw
 
 
-def _clearance(pos: np.ndarray, scene: Scene) -> np.ndarray:
-    """Distance (n, T) of each sample to the nearest box, side wall or the ceiling (not the floor: it lands there)."""
+def _clearance_min(pos: np.ndarray, scene: Scene, reach: np.ndarray) -> np.ndarray:
+    """Per drone (n,) the smallest distance of its samples (n, T, 3) to a box, a side wall or the ceiling (not the
+    floor: it lands there); boxes farther than `reach` (n,) m from a drone's sample box count as that far."""
     lo, hi = scene.arena.lo, scene.arena.hi
-    walls = np.minimum(np.minimum(pos[..., :2] - lo[:2], hi[:2] - pos[..., :2]).min(axis=-1), hi[2] - pos[..., 2])
+    out = np.minimum(np.minimum(pos[..., :2].min(axis=1) - lo[:2], hi[:2] - pos[..., :2].max(axis=1)).min(axis=1),
+                     hi[2] - pos[..., 2].max(axis=1))
     if not scene.obstacles:
-        return walls
-    gap = np.maximum(np.maximum(scene.obstacle_lo - pos[..., None, :], pos[..., None, :] - scene.obstacle_hi), 0.0)
-    return np.minimum(walls, np.linalg.norm(gap, axis=-1).min(axis=-1))
-
-
-def _manoeuvre(state: tuple[np.ndarray, np.ndarray, np.ndarray], hold: np.ndarray, spot: np.ndarray, brake: float,
-               move: float, land: float, settle: float) -> list[Trajectory]:
-    """Per drone, the firmware's polynomials from `state` (n, 3 each): brake (go_to to hold), rest `settle` s,
-    the move at the hold height to above the spot (when move > 0), rest, land onto the spot."""
-    out = []
-    zero = np.zeros(3)
-    for p, v, a, h, s in zip(*state, hold, spot, strict=True):
-        pieces = [(hlcommander.go_to(p, v, a, 0.0, 0.0, h, 0.0, brake), brake)]
-        if settle > 0:
-            pieces.append((hlcommander.go_to(h, zero, zero, 0.0, 0.0, h, 0.0, settle), settle))
-        top = h
-        if move > 0:
-            top = np.array([s[0], s[1], h[2]])
-            pieces += [(hlcommander.go_to(h, zero, zero, 0.0, 0.0, top, 0.0, move), move),
-                       (hlcommander.go_to(top, zero, zero, 0.0, 0.0, top, 0.0, SETTLE), SETTLE)]
-        pieces.append((hlcommander.vertical(top, 0.0, float(s[2]), 0.0, False, land), land))
-        out.append(Trajectory(np.stack([c for c, _ in pieces]), np.array([d for _, d in pieces])))
+        return out
+    blo, bhi = pos.min(axis=1), pos.max(axis=1)  # (n, 3)
+    box_gap = np.linalg.norm(np.maximum(np.maximum(scene.obstacle_lo[None] - bhi[:, None],
+                                                   blo[:, None] - scene.obstacle_hi[None]), 0.0), axis=-1)  # (n, B)
+    out = np.minimum(out, np.where(box_gap >= reach[:, None], box_gap, np.inf).min(axis=1))
+    for i, b in zip(*np.nonzero(box_gap < reach[:, None]), strict=True):
+        g = np.maximum(np.maximum(scene.obstacle_lo[b] - pos[i], pos[i] - scene.obstacle_hi[b]), 0.0)
+        out[i] = min(out[i], float(np.linalg.norm(g, axis=1).min()))
     return out
 
 
-def _durations(hold: np.ndarray, spot: np.ndarray, amax: float) -> tuple[float, float]:
-    """The move's duration (0 when every spot is below its hold) and the landing's (s): `Flight`'s timing, made
-    long enough for the rest-to-rest profile (peak acceleration 7.5 Δ / T²) to keep within `amax`."""
+def _manoeuvre(state: tuple[np.ndarray, np.ndarray, np.ndarray], hold: np.ndarray, spot: np.ndarray, brake: float,
+               move: float, land: float, settle: float) -> tuple[np.ndarray, np.ndarray]:
+    """The firmware's polynomials (n, k, 4, 8) of every drone from `state` (n, 3 each), all with the same piece
+    durations (k,): brake (go_to to hold), rest `settle` s, the move at the hold height to above the spot (when
+    move > 0), rest, land onto the spot."""
+    zero = np.zeros(3)
+    durations = [brake] + ([settle] if settle > 0 else []) + ([move, SETTLE] if move > 0 else []) + [land]
+    out = []
+    for p, v, a, h, s in zip(*state, hold, spot, strict=True):
+        pieces = [hlcommander.go_to(p, v, a, 0.0, 0.0, h, 0.0, brake)]
+        if settle > 0:
+            pieces.append(hlcommander.go_to(h, zero, zero, 0.0, 0.0, h, 0.0, settle))
+        top = h
+        if move > 0:
+            top = np.array([s[0], s[1], h[2]])
+            pieces += [hlcommander.go_to(h, zero, zero, 0.0, 0.0, top, 0.0, move),
+                       hlcommander.go_to(top, zero, zero, 0.0, 0.0, top, 0.0, SETTLE)]
+        pieces.append(hlcommander.vertical(top, 0.0, float(s[2]), 0.0, False, land))
+        out.append(np.stack(pieces))
+    return np.stack(out), np.array(durations)
+
+
+def _sample(coeffs: np.ndarray, starts: np.ndarray, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions, velocities, accelerations (n, T, 3) of pieces (n, k, 4, 8) starting at `starts` (k + 1,) at
+    times `ts` (T,), every drone on the same pieces' clock (the last piece held at its end)."""
+    k = np.clip(np.searchsorted(starts, ts, side="right") - 1, 0, len(starts) - 2)
+    tau = np.clip(ts - starts[k], 0.0, np.diff(starts)[k])
+    c = coeffs[:, k, :3]  # (n, T, 3, 8)
+    out = []
+    for order in (0, 1, 2):
+        basis = power_basis(tau, order)  # (T, 8)
+        out.append(np.einsum("ntak,tk->nta", c, basis))
+    return out[0], out[1], out[2]
+
+
+def _durations(hold: np.ndarray, spot: np.ndarray, limits: Limits) -> tuple[float, float]:
+    """The move's duration (0 when every spot is below its hold), long enough for the rest-to-rest profile to keep
+    within the limits (peak speed 2.1875 Δ / T, acceleration 7.52 Δ / T²), and the landing's (s), as
+    `Flight.land_time` times it (average 0.3 m/s)."""
     reach = float(np.linalg.norm(spot[:, :2] - hold[:, :2], axis=1).max())
-    move = max(MIN_MOTION, reach / MOVE_SPEED, np.sqrt(PEAK_ACCEL * reach / amax)) if reach > 1e-4 else 0.0
-    drop = float((hold[:, 2] - spot[:, 2]).max())
-    land = max(MIN_MOTION, drop / LAND_SPEED, np.sqrt(PEAK_ACCEL * drop / amax))
-    return round(float(move) * 1.01, 3), round(float(land) * 1.01, 3)
+    move = max(MIN_MOTION, reach / MOVE_SPEED, np.sqrt(PEAK_ACCEL * reach / limits.amax),
+               PEAK_SPEED * reach / limits.vmax) * 1.01 if reach > 1e-4 else 0.0
+    land = max(MIN_MOTION, float(hold[:, 2].max()) / LAND_SPEED)
+    return round(float(move), 3), round(land, 3)
 
 
 def _offsets() -> np.ndarray:
@@ -369,7 +406,7 @@ def _path_clear(hold: np.ndarray, spot: np.ndarray, radius: float, scene: Scene 
     above = np.array([spot[0], spot[1], hold[2]])
     path = [np.linspace(a, b, max(2, int(np.ceil(np.linalg.norm(b - a) / 0.01)) + 1))
             for a, b in ((hold, above), (above, spot))]
-    return bool(_clearance(np.concatenate(path)[None], scene).min() >= radius)
+    return bool(_clearance_min(np.concatenate(path)[None], scene, np.array([radius + FAR_M]))[0] >= radius)
 
 
 class DroneRecord(Protocol):
