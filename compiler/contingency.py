@@ -133,7 +133,8 @@ class Fleet:
 
     def state(self, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Nominal positions, velocities, accelerations (n, 3) at trajectory time `tau` (held after the end)."""
-        out = [t.eval_orders(np.array([tau]), (0, 1, 2), axes=3) for t in self.trajectories]
+        out = [t.eval_orders(np.array([max(tau, t.duration + 1e-9) if tau >= t.duration - 1e-9 else tau]),
+                             (0, 1, 2), axes=3) for t in self.trajectories]  # at rest from its end on
         return tuple(np.stack([o[d][0] for o in out]) for d in range(3))  # type: ignore[return-value]
 
     def positions(self, ts: np.ndarray) -> np.ndarray:
@@ -146,7 +147,7 @@ def plan(fleet: Fleet, dt: float = GRID_DT) -> tuple[Contingency, tuple[Unsafe, 
     shortest brake that verifies. Instants where none does are left out (an abort then flies on to the next one:
     the swarm stays on its verified plan meanwhile) and returned with why the shortest brake failed."""
     duration = fleet.duration
-    times = np.unique(np.round(np.append(np.arange(0.0, duration, dt), duration), 4))
+    times = np.unique(np.append(np.round(np.arange(0.0, duration, dt), 4), np.ceil(duration * 1e4) / 1e4))  # the end
     kept: list[tuple[float, float, np.ndarray, np.ndarray, float, float]] = []
     rejected: list[Unsafe] = []
     for tau in times.tolist():
