@@ -71,7 +71,7 @@ def test_landing_straight_down_is_refused_naming_the_instant_and_the_pair(stacke
                                move=np.zeros_like(c.move))
     check = planner.check(_fleet(stacked), down)
     assert not check.ok
-    pairs = [u for u in check.unsafe if u.b is not None]
+    pairs = [u for u in check.unsafe if u.b is not None and "lost" not in u.what]  # with every drone obeying
     assert pairs and {pairs[0].a, pairs[0].b} == {0, 1} and "separation" in pairs[0].what
     assert "abort contingency not safe at t = " in check.describe(["1", "2"])
 
