@@ -142,14 +142,16 @@ class Fleet:
         return np.stack([t.eval_orders(ts, (0,), axes=3)[0] for t in self.trajectories])
 
 
-def plan(fleet: Fleet, dt: float = GRID_DT) -> tuple[Contingency, tuple[Unsafe, ...]]:
+def plan(fleet: Fleet, dt: float = GRID_DT) -> tuple[Contingency, tuple[Unsafe, ...], tuple[_Figures, ...]]:
     """A contingency for abort instants every `dt` s over the trajectories and at their end: per instant the
     shortest brake that verifies. Instants where none does are left out (an abort then flies on to the next one:
-    the swarm stays on its verified plan meanwhile) and returned with why the shortest brake failed."""
+    the swarm stays on its verified plan meanwhile) and returned with why the shortest brake failed; and each
+    kept instant's figures, as `check` measures them."""
     duration = fleet.duration
     times = np.unique(np.append(np.round(np.arange(0.0, duration, dt), 4), np.ceil(duration * 1e4) / 1e4))  # the end
     kept: list[tuple[float, float, np.ndarray, np.ndarray, float, float]] = []
     rejected: list[Unsafe] = []
+    figures: list[_Figures] = []
     for tau in times.tolist():
         first: tuple[Unsafe, ...] = ()
         last = tau == times[-1]  # kept even if unsafe (`check` names it): an abort after the end needs one
@@ -157,9 +159,11 @@ def plan(fleet: Fleet, dt: float = GRID_DT) -> tuple[Contingency, tuple[Unsafe, 
             hold = np.round(fleet.state(min(tau + brake / 2, duration))[0], 4)
             spot = np.round(_spots(hold, fleet), 4)
             move, land = _durations(hold, spot, fleet.limits)
-            unsafe = _measure(fleet, tau, brake, hold, spot, move, land, SETTLE, JITTER, lost=last).unsafe
+            measured = _measure(fleet, tau, brake, hold, spot, move, land, SETTLE, JITTER, lost=last)
+            unsafe = measured.unsafe
             if not unsafe or (last and brake == BRAKES[-1]):
                 kept.append((tau, brake, hold, spot, move, land))
+                figures.append(measured)
                 break
             first = first or unsafe
         else:
@@ -167,11 +171,12 @@ def plan(fleet: Fleet, dt: float = GRID_DT) -> tuple[Contingency, tuple[Unsafe, 
     cols = list(zip(*kept, strict=True))
     return Contingency(times=np.array(cols[0]), brake=np.array(cols[1]), hold=np.array(cols[2]),
                        spot=np.array(cols[3]), move=np.array(cols[4]), land=np.array(cols[5]), settle=SETTLE,
-                       jitter=JITTER), tuple(rejected)
+                       jitter=JITTER), tuple(rejected), tuple(figures)
 
 
-def check(fleet: Fleet, contingency: Contingency) -> ContingencyCheck:
-    """Verify every instant of `contingency` against `fleet` (see the module docstring)."""
+def check(fleet: Fleet, contingency: Contingency, measured: Sequence[_Figures] | None = None) -> ContingencyCheck:
+    """Verify every instant of `contingency` against `fleet` (see the module docstring); `measured` are its
+    instants' figures when `plan` has just measured them."""
     if contingency.hold.shape[1] != len(fleet.trajectories) or contingency.settle <= contingency.jitter:
         return ContingencyCheck(contingency.n_instants, np.nan, None, np.nan, np.nan, np.nan,
                                 (Unsafe(0.0, 0, None, "the contingency does not match the drones or its timing"),),
@@ -188,8 +193,8 @@ def check(fleet: Fleet, contingency: Contingency) -> ContingencyCheck:
     for k, tau in enumerate(contingency.times.tolist()):
         row = (float(contingency.brake[k]), contingency.hold[k], contingency.spot[k], float(contingency.move[k]),
                float(contingency.land[k]))
-        figures = _measure(fleet, tau, *row, contingency.settle, contingency.jitter,
-                           lost=k == contingency.n_instants - 1)
+        figures = measured[k] if measured is not None else _measure(
+            fleet, tau, *row, contingency.settle, contingency.jitter, lost=k == contingency.n_instants - 1)
         unsafe += figures.unsafe
         sep, speed, accel = min(sep, figures.separation), max(speed, figures.speed), max(accel, figures.accel)
         clear, lost_sep = min(clear, figures.clearance), min(lost_sep, figures.lost_separation)
@@ -430,8 +435,8 @@ def for_bundle(drones: Sequence[DroneRecord], limits: Limits, scene: Scene | Non
 def planned(fleet: Fleet, names: Sequence[str], allow_unsafe: bool = False) -> tuple[Contingency, ContingencyCheck]:
     """Plan and check the fleet's contingency; InfeasibleError naming the instant and the pair (or drone) when it
     is not safe, unless `allow_unsafe` (the check then says what is not)."""
-    contingency, rejected = plan(fleet)
-    result = check(fleet, contingency)
+    contingency, rejected, measured = plan(fleet)
+    result = check(fleet, contingency, measured)
     if not result.ok and not allow_unsafe:
         why = result.describe(names)
         gap = result.unsafe[0]

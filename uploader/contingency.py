@@ -6,7 +6,8 @@ trajectories run on until times[k], then every drone gets go_to(hold, brake), th
 hold height to above its landing spot, and after another `settle` the flight lands them all straight down
 (`Flight._bring_down`), the descent `compiler.contingency` verified. If a drone is lost (no link) it keeps
 flying its trajectory on board, so the others fly on with it to the end and take the last instant's manoeuvre:
-the one verified to keep clear of a lost drone hovering at its goal (`ContingencyCheck.lost`). Before the
+the one verified to keep clear of a lost drone hovering at its goal (`ContingencyCheck.lost_separation`).
+`--on-fault hover` holds at the hold points (a configuration of the verified plan) before moving on. Before the
 trajectories (take-off, move to start) every drone goes back above its pad (`Flight._move_above_pads`: the
 checked climb reversed); once the landing has begun it goes on. `moves` and `landing_at` are the same plan for
 the fast-forward simulator (`uploader.fastflight`).
@@ -53,42 +54,50 @@ def instant(contingency: Contingency, tau: float, lost: bool) -> int:
     return contingency.n_instants - 1 if lost else contingency.at(tau + LEAD)
 
 
-def moves(contingency: Contingency, k: int) -> list[Move]:
-    """Instant k's go_to commands in time order: the brakes at its instant, then the moves above the spots."""
+def moves(contingency: Contingency, k: int, hover: float = 0.0) -> list[Move]:
+    """Instant k's go_to commands in time order: the brakes at its instant, then (`hover` s later than planned) the
+    moves above the spots."""
     at = float(contingency.times[k])
     out = [Move(at, i, contingency.hold[k, i], float(contingency.brake[k]), "braking")
            for i in range(contingency.hold.shape[1])]
     if contingency.move[k] > 0:
-        later = at + float(contingency.brake[k]) + contingency.settle
+        later = at + float(contingency.brake[k]) + contingency.settle + hover
         out += [Move(later, i, np.array([s[0], s[1], h[2]]), float(contingency.move[k]),
                      "moving above its landing spot")
                 for i, (h, s) in enumerate(zip(contingency.hold[k], contingency.spot[k], strict=True))]
     return out
 
 
-def landing_at(contingency: Contingency, k: int) -> float:
-    """When (s since the synchronised start) instant k's drones rest above their spots, ready to land."""
+def landing_at(contingency: Contingency, k: int, hover: float = 0.0) -> float:
+    """When (s since the synchronised start) instant k's drones rest above their spots, ready to land (held
+    `hover` s longer at the hold points)."""
     c = contingency
-    return float(c.times[k] + c.brake[k] + c.settle + (c.move[k] + c.settle if c.move[k] > 0 else 0.0))
+    return float(c.times[k] + c.brake[k] + c.settle + hover + (c.move[k] + c.settle if c.move[k] > 0 else 0.0))
 
 
-def fly(flight: Flight) -> None:
-    """Bring an aborted flight's drones to above where they land, for `Flight._bring_down` to land them."""
+def covers(flight: Flight) -> bool:
+    """Whether an abort now flies the bundle's contingency (during the trajectories, before the landing)."""
     from uploader.flight import LANDING, TO_LANDING_SPOTS, Phase
 
-    contingency = getattr(getattr(flight.bundle, "manifest", None), "contingency", None)
-    if flight.phase is not Phase.FLYING or flight.t0 is None:
-        flight._move_above_pads()  # before the trajectories: the checked move to start, walked backwards
-        return
-    if LANDING in flight._timeline:
-        return  # the landing is under way: it goes on
-    if TO_LANDING_SPOTS in flight._timeline:  # the nominal moves above the landing spots: let them end
-        reach = max((float(np.linalg.norm(spot[:2] - np.asarray(d.plan.goal[:2], float)))
-                     for d, spot in zip(flight.drones, flight.pads.landings, strict=True)), default=0.0)
-        _pause_until(flight._timeline[TO_LANDING_SPOTS] + flight.options.move_time(reach) + flight.options.settle)
-        return
-    if contingency is None:
-        logger.warning("the bundle has no abort contingency: landing every drone where it is")
+    return (flight.phase is Phase.FLYING and flight.t0 is not None and _contingency(flight) is not None
+            and LANDING not in flight._timeline and TO_LANDING_SPOTS not in flight._timeline)
+
+
+def fly(flight: Flight, hover: float = 0.0) -> None:
+    """Bring an aborted flight's drones to above where they land, for `Flight._bring_down` to land them; with
+    `hover` (s, `--on-fault hover`) they hold that long at the contingency's verified hold points first."""
+    from uploader.flight import LANDING, TO_LANDING_SPOTS, Phase
+
+    contingency = _contingency(flight)
+    if not covers(flight) or contingency is None or flight.t0 is None:
+        if flight.phase is not Phase.FLYING:
+            flight._move_above_pads()  # before the trajectories: the checked move to start, walked backwards
+        elif TO_LANDING_SPOTS in flight._timeline and LANDING not in flight._timeline:  # let those moves end
+            reach = max((float(np.linalg.norm(spot[:2] - np.asarray(d.plan.goal[:2], float)))
+                         for d, spot in zip(flight.drones, flight.pads.landings, strict=True)), default=0.0)
+            _pause_until(flight._timeline[TO_LANDING_SPOTS] + flight.options.move_time(reach) + flight.options.settle)
+        elif contingency is None:
+            logger.warning("the bundle has no abort contingency: landing every drone where it is")
         return
     t0 = flight.t0
     lost = [d.name for d in flight.drones if d.link is None or d.link.lost is not None]
@@ -96,14 +105,18 @@ def fly(flight: Flight) -> None:
     if lost:
         logger.warning("drone(s) %s lost: the others fly on with them to the end of the trajectories, then land",
                        ", ".join(lost))
-    for m in moves(contingency, k):
+    for m in moves(contingency, k, hover):
         _pause_until(t0 + m.at)
         late = time.monotonic() - (t0 + m.at)
         if late > contingency.jitter:
             logger.warning("drone %s: abort go_to sent %.3f s late (verified up to %.3f s)",
                            flight.drones[m.drone].name, late, contingency.jitter)
         _go_to(flight, m)
-    _pause_until(t0 + landing_at(contingency, k))
+    _pause_until(t0 + landing_at(contingency, k, hover))
+
+
+def _contingency(flight: Flight) -> Contingency | None:
+    return getattr(getattr(flight.bundle, "manifest", None), "contingency", None)
 
 
 def _go_to(flight: Flight, m: Move) -> None:

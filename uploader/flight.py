@@ -727,13 +727,16 @@ class Flight:
             return
         if self.t0 is not None and self.aborted_at is None:
             self.aborted_at = time.monotonic() - self.t0
+        hover = self.options.hover_time if self.options.on_fault == "hover" and outcome == FAILED else 0.0
         try:
             try:
-                if self.options.on_fault == "hover" and outcome == FAILED:
+                if hover and not contingency.covers(self):
                     self._hold_others(reasons)
+                    hover = 0.0
             except KeyboardInterrupt:
                 logger.warning("interrupted while holding: landing")
-            contingency.fly(self)  # the bundle's verified brake and move above the landing spots (or back above pads)
+            # the bundle's verified brake (held `hover` s) and move above the landing spots, or back above the pads
+            contingency.fly(self, hover)
             self._bring_down([d for d in self.drones if d.link is not None])
         except KeyboardInterrupt:
             logger.warning("interrupted while landing: stopping every motor")
