@@ -125,15 +125,17 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
 
 
 def simulate(bundle: Bundle | str | Path, *, options: FlightOptions | None = None, run_dir: str | Path | None = None,
-             localisation: str | None = None, noise: float | None = None, seed: int = 0) -> RunResult:
+             localisation: str | None = None, noise: float | None = None, seed: int = 0,
+             abort_at: float | None = None) -> RunResult:
     """Fly a bundle in the fast-forward simulator (no UDP, many times faster than real time) on the timeline `fly`
     flies: from the pads, take-off, move to the starts, the trajectories, landing. Writes the same run folder as
     `fly(…, sim=True)` (logs, truth/) and returns the same RunResult. `localisation` is a preset of
-    sim.localisation, `noise` its measurement σ in m (0: ideal drones)."""
+    sim.localisation, `noise` its measurement σ in m (0: ideal drones); `abort_at` (s since the synchronised
+    start, negative before it) aborts the flight then as Ctrl-C does (the bundle's contingency)."""
     from uploader.fastflight import fly_bundle
 
     result, _, _ = fly_bundle(_bundle(bundle), options, run_dir=run_dir, localisation=localisation, noise=noise,
-                              seed=seed)
+                              seed=seed, abort_at=abort_at)
     return result
 
 
