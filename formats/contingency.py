@@ -57,6 +57,12 @@ class Contingency:
         return float(self.brake[k] + self.settle + (self.move[k] + self.settle if self.move[k] > 0 else 0.0)
                      + self.land[k])
 
+    def only(self, drones: list[int]) -> Contingency:
+        """The contingency of some drones (indices, in their new order): their manoeuvres are their own, so every
+        pair among them stays as verified."""
+        return Contingency(self.times, self.brake, self.move, self.land, self.hold[:, drones], self.spot[:, drones],
+                           self.settle, self.jitter)
+
     def to_json(self) -> dict[str, Any]:
         """The contingency.json object."""
         def rows(a: np.ndarray) -> list:

@@ -116,7 +116,9 @@ def fly(flight: Flight, hover: float = 0.0) -> None:
 
 
 def _contingency(flight: Flight) -> Contingency | None:
-    return getattr(getattr(flight.bundle, "manifest", None), "contingency", None)
+    """The bundle's contingency when it is for the drones flown."""
+    c = getattr(getattr(flight.bundle, "manifest", None), "contingency", None)
+    return c if isinstance(c, Contingency) and c.hold.shape[1] == len(flight.drones) else None
 
 
 def _go_to(flight: Flight, m: Move) -> None:

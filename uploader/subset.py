@@ -49,7 +49,9 @@ def only(bundle: Bundle, names: Sequence[str], pads: GivenPads | None = None) ->
     keep = [i for i, n in enumerate(order) if n in names]
     rest = [i for i in range(len(order)) if i not in keep]
     kept = tuple(bundle.drones[i] for i in keep)
-    sub = dataclasses.replace(bundle, manifest=dataclasses.replace(bundle.manifest, drones=kept))
+    abort = bundle.manifest.contingency  # the flown drones' own manoeuvres (not checked against the grounded ones)
+    sub = dataclasses.replace(bundle, manifest=dataclasses.replace(
+        bundle.manifest, drones=kept, contingency=None if abort is None else abort.only(list(keep))))
     sub_pads = full.pads[keep]
     landings = bundle_pads(sub, GivenPads.at([order[i] for i in keep], sub_pads)).landings
     for k, i in enumerate(keep):
