@@ -95,8 +95,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "(the moves are not collision-checked)")
     parser.add_argument("--dry-run", action="store_true", help="everything but take off: connect, check, upload")
     parser.add_argument("--unsafe-aborts", action="store_true",
-                        help="fly a bundle without a verified abort contingency (compiled by an older mapfly, or "
-                        "with --unsafe-aborts); an abort then lands each drone from where it is")
+                        help="fly a bundle without a verified abort contingency: without one (an older mapfly's) "
+                        "an abort lands each drone where it is; one compiled with --unsafe-aborts is flown as it is")
     parser.add_argument("--run-dir", metavar="DIR", help="run folder (default runs/<UTC timestamp>/)")
     parser.add_argument("--sim-noise", type=float, default=None, metavar="M",
                         help="with --sim: the positioning system's measurement σ in m (default: the simulator's "
