@@ -16,6 +16,7 @@ from formats.bundle import Bundle, read_bundle
 from formats.scene import load_scene
 from mapf.planning import plan
 from mapfly.truth import write_truth
+from uploader import contingency
 from uploader.fastflight import fly_bundle
 from uploader.flight import INTERRUPTED, Flight, FlightOptions, Stage
 from uploader.run import record
@@ -89,3 +90,17 @@ def test_ctrl_c_over_cflib_brakes_and_lands_the_stacked_drones_apart(tmp_path) -
     assert write_truth(run.path, [d.name for d in bundle.drones], truth, out.started_at) == 2
     separation, _ = _truth(tmp_path / "run", out.aborted_at or 0.0)
     assert separation >= 1.0, separation
+
+
+def test_an_abort_flies_the_next_instant_and_with_a_drone_lost_the_last(aviary) -> None:
+    c = aviary.manifest.contingency
+    assert c is not None
+    k = contingency.instant(c, 1.01, lost=False)
+    assert c.times[k] >= 1.01 + contingency.LEAD and (k == 0 or c.times[k - 1] < 1.01 + contingency.LEAD)
+    assert contingency.instant(c, 1.01, lost=True) == c.n_instants - 1  # the others fly on with it to the end
+    brakes = [m for m in contingency.moves(c, k) if m.what == "braking"]
+    assert [m.drone for m in brakes] == list(range(len(aviary.drones))) and {m.at for m in brakes} == {c.times[k]}
+    held = contingency.moves(c, k, hover=2.0)
+    later = [m.at for m in held if m.what != "braking"]
+    assert all(t == pytest.approx(c.times[k] + c.brake[k] + c.settle + 2.0) for t in later)
+    assert contingency.landing_at(c, k, 2.0) == pytest.approx(contingency.landing_at(c, k) + 2.0)
