@@ -2,9 +2,10 @@
 landing spot (`formats.contingency`, planned and checked by `compiler.contingency`), as timed go_to commands.
 
 During the trajectories an abort at trajectory time τ flies the first instant k at or after τ + LEAD: the
-trajectories run on until times[k], then every drone gets go_to(hold, brake), then (after `settle`) the move at its
-hold height to above its landing spot, and after another `settle` the flight lands them all straight down
-(`Flight._bring_down`), the descent `compiler.contingency` verified. If a drone is lost (no link) it keeps
+trajectories run on until times[k] (on each drone's own clock: its reported start instant), then every drone gets
+go_to(hold, brake), then (after `settle`) the move at its hold height to above its landing spot, and after
+another `settle` the flight lands them all straight down (`Flight._bring_down`), the descent
+`compiler.contingency` verified. If a drone is lost (no link) it keeps
 flying its trajectory on board, so the others fly on with it to the end and take the last instant's manoeuvre:
 the one verified to keep clear of a lost drone hovering at its goal (`ContingencyCheck.lost_separation`).
 `--on-fault hover` holds at the hold points (a configuration of the verified plan) before moving on. Before the
@@ -33,6 +34,9 @@ logger = logging.getLogger(__name__)
 
 #: s from the abort to the earliest instant flown: time to send every drone its go_to.
 LEAD = 0.03
+#: s after the instant on a drone's own clock (its reported start instant) its brake is sent: never early, and
+#: well inside the lateness `compiler.contingency` verifies (JITTER).
+SEND_AFTER = 0.01
 _SLICE = 0.02  # s, sleeps are cut into slices this long (Ctrl-C is seen at once)
 
 
@@ -105,14 +109,16 @@ def fly(flight: Flight, hover: float = 0.0) -> None:
     if lost:
         logger.warning("drone(s) %s lost: the others fly on with them to the end of the trajectories, then land",
                        ", ".join(lost))
-    for m in moves(contingency, k, hover):
-        _pause_until(t0 + m.at)
-        late = time.monotonic() - (t0 + m.at)
+    # each drone's own trajectory clock: its confirmed start instant (else the planned one), received a little late
+    base = [(d.started if d.started is not None else t0) + SEND_AFTER for d in flight.drones]
+    for m in sorted(moves(contingency, k, hover), key=lambda m: base[m.drone] + m.at):
+        _pause_until(base[m.drone] + m.at)
+        late = time.monotonic() - (base[m.drone] - SEND_AFTER + m.at)
         if late > contingency.jitter:
             logger.warning("drone %s: abort go_to sent %.3f s late (verified up to %.3f s)",
                            flight.drones[m.drone].name, late, contingency.jitter)
         _go_to(flight, m)
-    _pause_until(t0 + landing_at(contingency, k, hover))
+    _pause_until(max(base) + landing_at(contingency, k, hover))
 
 
 def _contingency(flight: Flight) -> Contingency | None:
