@@ -373,35 +373,31 @@ def _spots(hold: np.ndarray, fleet: Fleet) -> np.ndarray:
     placed: list[int] = []
     offsets = _offsets()
     for i in np.argsort(hold[:, 2], kind="stable").tolist():
-        cand = np.column_stack([hold[i, :2] + offsets, np.full(len(offsets), floor)])
+        cand = np.column_stack([hold[i, :2] + offsets, np.full(len(offsets), floor)])  # (K, 3)
+        over = np.column_stack([cand[:, :2], np.full(len(cand), hold[i, 2])])
+        ok = np.ones(len(cand), bool)
+        if placed:
+            p = np.array(placed)
+            p_over = np.column_stack([spots[p, :2], hold[p, 2]])
+            c = separation_radii(np.broadcast_to(fleet.radii[i], (len(p), 3)), fleet.radii[p]) + fleet.margin
+            ok = (_segments_apart(np.broadcast_to(hold[i], over.shape), over, hold[p], p_over, c)
+                  & _segments_apart(over, cand, p_over, spots[p], c))
         radius = float(fleet.obstacle_radius[i]) + fleet.margin
-        for spot in cand:
-            spots[i] = spot
-            idx = [*placed, i]
-            over = np.column_stack([spots[idx, :2], hold[idx, 2]])
-            if _stage_ok(hold[idx], over, fleet.radii[idx], fleet.margin) and \
-                    _stage_ok(over, spots[idx], fleet.radii[idx], fleet.margin) and \
-                    _path_clear(hold[i], spot, radius, fleet.scene):
-                break
-        else:
-            spots[i] = np.array([hold[i, 0], hold[i, 1], floor])
+        spots[i] = next((spot for spot in cand[ok] if _path_clear(hold[i], spot, radius, fleet.scene)),
+                        np.array([hold[i, 0], hold[i, 1], floor]))
         placed.append(i)
     return spots
 
 
-def _stage_ok(frm: np.ndarray, to: np.ndarray, radii: np.ndarray, grow: float) -> bool:
-    """Whether drones moving straight from frm to to (n, 3) on one shared monotone profile keep every pair apart,
-    the envelopes grown by `grow` m (exact: each pair's relative motion is a straight segment)."""
-    n = len(frm)
-    if n < 2:
-        return True
-    ii, jj = np.triu_indices(n, 1)
-    c = separation_radii(radii[ii], radii[jj]) + grow
-    r0, r1 = (frm[ii] - frm[jj]) / c, (to[ii] - to[jj]) / c
-    d = r1 - r0
-    dd = np.einsum("pk,pk->p", d, d)
-    u = np.clip(np.divide(-np.einsum("pk,pk->p", r0, d), dd, out=np.zeros_like(dd), where=dd > 0), 0.0, 1.0)
-    return bool(np.linalg.norm(r0 + u[:, None] * d, axis=1).min() >= 1 + SEP_TOL)
+def _segments_apart(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Per candidate k (a0, a1: (K, 3)), whether a drone moving straight from a0[k] to a1[k] keeps apart from every
+    drone j moving from b0[j] to b1[j] (m, 3) on the same monotone profile, envelope radii c (m, 3) (exact: the
+    relative motion is a straight segment)."""
+    r0 = (a0[:, None] - b0[None]) / c[None]  # (K, m, 3)
+    d = (a1[:, None] - b1[None]) / c[None] - r0
+    dd = np.einsum("kmx,kmx->km", d, d)
+    u = np.clip(np.divide(-np.einsum("kmx,kmx->km", r0, d), dd, out=np.zeros_like(dd), where=dd > 0), 0.0, 1.0)
+    return np.linalg.norm(r0 + u[..., None] * d, axis=2).min(axis=1) >= 1 + SEP_TOL
 
 
 def _path_clear(hold: np.ndarray, spot: np.ndarray, radius: float, scene: Scene | None) -> bool:
