@@ -19,3 +19,4 @@ class CompileOptions:
     iterations: int = 0
     workers: int | None = None
     margin: float | None = None
+    unsafe_aborts: bool = False

@@ -11,8 +11,9 @@ from typing import NoReturn, TypedDict, Unpack
 
 import numpy as np
 
-from compiler import linear
+from compiler import contingency, linear
 from compiler.budget import pack
+from compiler.contingency import ContingencyCheck
 from compiler.diagnostics import CompileProgress, Diagnostics, Recorder
 from compiler.errors import InfeasibleError
 from compiler.flight import Swarm, Timed
@@ -24,6 +25,7 @@ from core.model import MAX_MARGIN, Limits, Scene, Schedule
 from core.trajectory import Mode, Trajectory
 from formats.boox import format_schedule, parse_schedule
 from formats.bundle import Bundle, BundleDrone, Manifest, Margins, Timing, read_bundle, write_bundle
+from formats.contingency import Contingency
 from mapf.validate import validate
 
 #: Default tube radius (m) around the scheduled segments when the scene has no obstacle boxes.
@@ -57,6 +59,8 @@ class CompileResult:
     iterations: int = 0
     timings: dict[str, float] = field(default_factory=dict)
     diagnostics: Diagnostics = field(default_factory=Diagnostics)
+    contingency: Contingency | None = None  # what every drone does on an abort (compiler.contingency)
+    contingency_check: ContingencyCheck | None = None
 
     @property
     def margins(self) -> Margins:
@@ -84,6 +88,7 @@ class CompileResult:
             time_warp=self.time_warp,
             drones=self.drones,
             timing=Timing(self.uniform_duration, self.optimal_duration, self.iterations),
+            contingency=self.contingency,
         )
 
     def write(self, path: str | Path) -> Bundle:
@@ -116,6 +121,8 @@ class CompileResult:
             "seconds": round(self.seconds, 4),
             "timings": {k: round(t, 4) for k, t in self.timings.items()},
             "diagnostics": dataclasses.asdict(self.diagnostics),
+            "contingency": None if self.contingency_check is None else
+            self.contingency_check.to_json([d.name for d in self.drones]),
         }
 
 
@@ -133,6 +140,7 @@ class OptionFields(TypedDict, total=False):
     iterations: int
     workers: int | None
     margin: float | None
+    unsafe_aborts: bool
 
 
 def compile_schedule(
@@ -140,9 +148,8 @@ def compile_schedule(
     **fields: Unpack[OptionFields],
 ) -> CompileResult:
     """Compile a schedule into verified per-drone trajectories that fit the drones' memory: how, as `options` (a
-    CompileOptions) or its fields as keywords (they replace those of `options`).
-
-    The schedule is checked first (a colliding one raises InputError).
+    CompileOptions) or its fields as keywords (they replace those of `options`). The schedule is checked first (a
+    colliding one raises InputError).
 
     mode "smooth": QP smoothing in Bézier control points + shared toppra time warp; "linear": the schedule itself.
     `limits` default to the problem's, else Limits(); without a scene (free space unknown) every piece stays in a
@@ -150,9 +157,9 @@ def compile_schedule(
     `fastest` flies the shortest flight found (else the plan's pace where the limits allow);
     `iterations` re-fits the relative planes and re-solves; `workers` caps QP processes (None = automatic);
     `margin` (m, default the problem's) is kept beyond every envelope and obstacle radius — a schedule whose own
-    motion does not keep it is refused (InfeasibleError) before any QP. `progress(stage, fraction)` follows the
-    stages.
-    Raises InfeasibleError naming the drone and step when nothing verifiable exists."""
+    motion does not keep it is refused (InfeasibleError) before any QP; the abort contingency (`compiler.contingency`)
+    is planned and verified too, one not safe refused unless `unsafe_aborts`. `progress(stage, fraction)` follows the
+    stages. Raises InfeasibleError naming the drone and step when nothing verifiable exists."""
     t_start = time.perf_counter()
     opts = dataclasses.replace(options or CompileOptions(), **fields)
     mode = _check(opts)
@@ -177,10 +184,9 @@ def compile_schedule(
     rec.report("verify", 1.0)
     if not ver.ok:
         _refuse(ver, drones, grid, timed.flight)
+    abort_plan, abort_check = _abort_plan(drones, lim, pb.scene, margin_m, opts.unsafe_aborts, rec)
     return CompileResult(
-        mode=mode,
-        drones=tuple(drones),
-        makespan=schedule.makespan,
+        mode=mode, drones=tuple(drones), makespan=schedule.makespan,
         duration=float(max(d.trajectory.duration for d in drones)),
         time_warp=np.stack([grid.times, timed.flight], axis=1),
         limits=lim,
@@ -194,7 +200,20 @@ def compile_schedule(
         iterations=opts.iterations if mode is Mode.SMOOTH else 0,
         timings=rec.timings,
         diagnostics=rec.diagnostics,
+        contingency=abort_plan,
+        contingency_check=abort_check,
     )
+
+
+def _abort_plan(drones: list[BundleDrone], lim: Limits, scene: Scene | None, margin_m: float, unsafe: bool,
+                rec: Recorder) -> tuple[Contingency | None, ContingencyCheck | None]:
+    """The abort contingency of the verified trajectories and its check (refused when unsafe, unless `unsafe`)."""
+    t0 = time.perf_counter()
+    fleet = contingency.for_bundle(drones, lim, scene, margin_m)
+    out = contingency.planned(fleet, [d.name for d in drones], unsafe)
+    rec.timings["contingency"] = time.perf_counter() - t0
+    rec.report("contingency", 1.0)
+    return out
 
 
 def _check(opts: CompileOptions) -> Mode:

@@ -32,7 +32,7 @@ import numpy as np
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 
 from core.errors import InputError, UsageError
-from uploader import geofence, landnow, preflight
+from uploader import contingency, geofence, landnow, preflight
 from uploader.crazyflies import TRIGGERS, FirmwareParam
 from uploader.endings import LANDED_Z, Down, Ending, summary
 from uploader.errors import FlightError, LinkError, PreflightError
@@ -207,6 +207,7 @@ class FlightOptions:
     start_mode: Literal["sequential", "barrier"] = "sequential"
     group: int = 1  # group bit mask the swarm is put in and started with
     trajectory_id: int = 1
+    unsafe_aborts: bool = False  # fly a bundle whose abort contingency is missing or not verified safe
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.log_rate <= 100.0:
@@ -793,15 +794,19 @@ class Flight:
             return
         if self.t0 is not None and self.aborted_at is None:
             self.aborted_at = time.monotonic() - self.t0
+        hover = self.options.hover_time if self.options.on_fault == "hover" and outcome == FAILED else 0.0
         try:
-            if self.options.on_fault == "hover" and outcome == FAILED:
+            if hover and not contingency.covers(self):
                 self._hold_others(reasons)
+                hover = 0.0
         except KeyboardInterrupt:
             logger.warning("interrupted while holding: landing")
         ctrl_c = outcome == INTERRUPTED and self.interrupts.signal in (None, signal.SIGINT)
         try:
             with self.interrupts.landing(ctrl_c):
-                self._move_above_pads()
+                # the bundle's verified brake (held `hover` s) and move above the landing spots, or back above
+                # the pads before the trajectories; then the landing, confirmed
+                contingency.fly(self, hover)
                 self._bring_down([d for d in self.drones if d.link is not None])
         except EmergencyStop:
             self._emergency_stop()
