@@ -19,6 +19,8 @@ from core.errors import InputError
 from mapf.status import PlanningError, PlanStatus
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from core.model import Problem, Schedule
     from mapf.smtcbsr import SearchProgress, SearchResult
 
@@ -94,14 +96,16 @@ class PlanResult:
         }
 
 
-def unsolvable_reason(problem: Problem) -> str | None:
-    """Why no schedule can exist, when that is plain without search; else None."""
+def unsolvable_reason(problem: Problem, margin: float = 0.0) -> str | None:
+    """Why no schedule can exist, when that is plain without search; else None. `margin` (m) is the planning
+    margin the bodies are grown by (`with_margin`), named with its share of a distance the ends lack."""
     import numpy as np
 
     from core.bodies import separation_radii
     from mapf.mdd import RoadmapGraph
     from mapf.validate import DIST_TOL
 
+    bare, problem = problem, with_margin(problem, margin)
     agents = problem.agents
     if not agents:
         return None
@@ -121,9 +125,36 @@ def unsolvable_reason(problem: Problem) -> str | None:
         sep = np.linalg.norm((pos[verts[j]] - pos[verts[i]]) / c, axis=1)
         bad = np.flatnonzero(sep < 1.0 - DIST_TOL / c.min(axis=1))
         if bad.size:
-            a, b = agents[i[bad[0]]], agents[j[bad[0]]]
-            return f"agents {a.name} and {b.name}: {what} closer than their separation (they would collide)"
+            return _too_close(bare, what, verts, int(i[bad[0]]), int(j[bad[0]]), float(sep[bad[0]]), margin)
     return _line_order(problem)
+
+
+def _too_close(bare: Problem, what: str, verts: np.ndarray, ia: int, ib: int, sep: float, margin: float) -> str:
+    """Two ends too close: their vertices, distance, the distance needed (the envelope and the margin's share of
+    it) and the fix. `sep` is their distance in the grown bodies' separation norm (< 1)."""
+    import numpy as np
+
+    from core.bodies import separation_radii
+
+    a, b = bare.agents[ia], bare.agents[ib]
+    pos = bare.roadmap.positions
+    d = pos[verts[ib]] - pos[verts[ia]]
+    dist = float(np.linalg.norm(d))
+    need = dist / sep if sep > 0 else float("nan")
+    envelope = (dist / float(np.linalg.norm(d / separation_radii(a.body.radii, b.body.radii)))
+                if dist > 0 else float("nan"))
+    where = (f"{what[:-1]} vertices {verts[ia]} at {pos[verts[ia]].round(3).tolist()} and {verts[ib]} at "
+             f"{pos[verts[ib]].round(3).tolist()}")
+    if dist == 0:
+        return (f"agents {a.name} and {b.name}: {what} at the same vertex {verts[ia]} ({pos[verts[ia]].tolist()}), "
+                f"so they would collide; give each its own {what[:-1]}, or write {{near: [x, y, z]}} to snap to a "
+                "free vertex")
+    share = (f" = {envelope:.3f} m where the bodies' envelopes touch + {need - envelope:.3f} m from the "
+             f"{margin:g} m margin (and the planner's {PLAN_SLACK:g} m slack per body)" if margin > 0 else "")
+    return (f"agents {a.name} and {b.name}: {where} are {dist:.3f} m apart, closer than the {need:.3f} m their "
+            f"bodies need in that direction{share}, so they would collide; move them apart, or write "
+            "{near: [x, y, z]} to snap to a free vertex"
+            + (", or lower the margin (defaults: {margin: …} in the scene)" if margin > 0 else ""))
 
 
 def _line_order(problem: Problem) -> str | None:
@@ -211,7 +242,7 @@ def plan(
         raise InputError(f"timeout: expected a positive number of seconds, got {timeout}")
     t0 = time.perf_counter()
     guarantee = GUARANTEES[algorithm]
-    reason = unsolvable_reason(problem)
+    reason = unsolvable_reason(original, margin)
     if reason is not None:
         log.info("unsolvable: %s", reason)
         return PlanResult(PlanStatus.UNSOLVABLE, None, False, guarantee, None, None, time.perf_counter() - t0,

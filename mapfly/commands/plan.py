@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         json.dump(result.to_json(), sys.stdout)
         sys.stdout.write("\n")
     else:
-        err.print(f"mapfly plan: {_summary(result)}" + (f" → {args.output}" if result.solved else ""))
+        err.print(f"mapfly plan: {_summary(result)}" + (f" → {args.output}" if result.solved else ""), markup=False)
         if result.assignment:
             err.print("mapfly plan: team goals: " + ", ".join(f"{k} → {v}" for k, v in result.assignment.items()),
                       highlight=False)
