@@ -297,9 +297,35 @@ def _inside(scene: Scene | None, p: np.ndarray) -> str:
     return ""
 
 
-def _vertex(ctx: _Ctx, node: Node, roadmap: Roadmap, what: str, scene: Scene | None, free: np.ndarray) -> int:
+def _lattice_hint(roadmap_node: Node, roadmap: Roadmap, scene: Scene | None, reach: float) -> Callable[[np.ndarray],
+                                                                                                         str]:
+    """For a lattice roadmap, what a missed position needs told: where its vertices are (and why, without `inset`),
+    how near the point is to a wall or box against the `reach` (obstacle radius + margin) a vertex keeps, the fix."""
+    lat = roadmap_node.value if isinstance(roadmap_node, MappingNode) else []
+    node = next((v for k, v in lat if isinstance(k, ScalarNode) and k.value == "lattice"), None)
+    if node is None or scene is None or roadmap.n_vertices == 0:
+        return lambda p: ""
+    inset = isinstance(node, MappingNode) and any(k.value == "inset" for k, _ in node.value)
+    axes = [np.unique(roadmap.positions[:, k]) for k in range(3)]
+    lines = ", ".join(f"{'xyz'[k]} = {ax[0]:.3g}" + (f", {ax[1]:.3g} … {ax[-1]:.3g}" if len(ax) > 1 else "")
+                      for k, ax in enumerate(axes))
+    why = ("from arena lo + inset" if inset else
+           f"without 'inset' centred in the arena, at least {reach:g} m (obstacle radius + margin) from each wall")
+
+    def hint(p: np.ndarray) -> str:
+        gap = float(scene.clearance(p[None])[0])
+        near = (f"; {p.tolist()} is {gap:.3g} m from the nearest wall or box, closer than the {reach:g} m every vertex "
+                "keeps, so no vertex can be there" if gap < reach - CLEARANCE_EPS else "")
+        return (f"; lattice vertices sit on grid lines {why}: {lines}{near}; set the lattice's inset "
+                f"(m from arena lo, ≥ {reach:g}) to move the grid lines")
+    return hint
+
+
+def _vertex(ctx: _Ctx, node: Node, roadmap: Roadmap, what: str, scene: Scene | None, free: np.ndarray,
+            hint: Callable[[np.ndarray], str] = lambda p: "") -> int:
     """A vertex id, a position [x, y, z] snapped to the nearest vertex within SNAP_TOL, or {near: [x, y, z]}: the
-    nearest vertex where `free` (clear for the agent, not another agent's end) holds."""
+    nearest vertex where `free` (clear for the agent, not another agent's end) holds. `hint(p)` tells a missed
+    position where the roadmap's vertices are (`_lattice_hint`)."""
     n = roadmap.n_vertices
     near_node = None
     if isinstance(node, MappingNode):
@@ -319,8 +345,8 @@ def _vertex(ctx: _Ctx, node: Node, roadmap: Roadmap, what: str, scene: Scene | N
             where = _inside(scene, p)
             miss = (f"{p.tolist()}{where}, and no vertex lies within {SNAP_TOL} m of it" if where
                     else f"no vertex within {SNAP_TOL} m of {p.tolist()}")
-            raise ctx.error(node, f"{what}: {miss} (nearest {v} at {near}, {dist[v]:.3g} m away; write the vertex id, "
-                            "or {near: [x, y, z]} to snap to the nearest free vertex)")
+            raise ctx.error(node, f"{what}: {miss} (nearest {v} at {near}, {dist[v]:.3g} m away){hint(p)}; write the "
+                            "vertex id, or {near: [x, y, z]} to snap to the nearest free vertex")
         return v
     v = _integer(ctx, node, f"{what} (a vertex id, [x, y, z] or {{near: [x, y, z]}})")
     if v >= n:
@@ -554,13 +580,14 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
     linked = np.bincount(roadmap.edges.ravel(), minlength=roadmap.n_vertices) > 0
     clearance = scene.clearance(roadmap.positions) if scene is not None else None
     widest = np.max([sp.body.radii for sp in specs], axis=0) if specs else np.ones(3)
+    hint = _lattice_hint(m["roadmap"], roadmap, scene, radius + margin if radius is not None else 0.0)
     for s in specs:
         ok = linked if clearance is None else linked & (clearance >= s.obstacle_radius - CLEARANCE_EPS)
-        start = _vertex(ctx, s.start, roadmap, f"agent {s.name} start", scene, ok & ~taken["start"])
+        start = _vertex(ctx, s.start, roadmap, f"agent {s.name} start", scene, ok & ~taken["start"], hint)
         ends = [("start", start)]
         goal = 0  # a team member's goal is set below
         if s.team is None:
-            goal = _vertex(ctx, s.goal, roadmap, f"agent {s.name} goal", scene, ok & ~taken["goal"])
+            goal = _vertex(ctx, s.goal, roadmap, f"agent {s.name} goal", scene, ok & ~taken["goal"], hint)
             ends.append(("goal", goal))
         for end, v in ends:  # vertices where another end would touch this one
             taken[end] |= np.linalg.norm((roadmap.positions - roadmap.positions[v]) / (2 * widest), axis=1) < 1
