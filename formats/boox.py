@@ -300,7 +300,8 @@ def _check_actions(cur: _Lines, agent: Agent, roadmap: Roadmap,
             if abs(t0) > 1e-9:
                 raise cur.error(f"{name}: first action starts at {t0}, expected 0.000", line)
             if u != agent.start:
-                raise cur.error(f"{name}: first action leaves vertex {u}, expected its start {agent.start}", line)
+                raise cur.error(f"{name}: first action leaves vertex {u}{_at(roadmap, u)}, expected its start "
+                                f"{agent.start}{_at(roadmap, agent.start)}{_OTHER_SCENE}", line)
         else:
             if abs(t0 - prev[4]) > 1e-9:
                 kind = "overlaps" if t0 < prev[4] else "leaves a gap after"
@@ -318,9 +319,20 @@ def _check_actions(cur: _Lines, agent: Agent, roadmap: Roadmap,
         prev = (line, u, v, t0, t1)
     end = prev[2] if prev is not None else agent.start
     if end not in (goals or (agent.goal,)):
-        want = f"its goal {agent.goal}" if not goals else f"one of its team's goals {sorted(goals)}"
-        raise cur.error(f"{name}: plan ends at vertex {end}, expected {want}",
+        want = (f"its goal {agent.goal}{_at(roadmap, agent.goal)}" if not goals
+                else f"one of its team's goals {sorted(goals)}")
+        raise cur.error(f"{name}: plan ends at vertex {end}{_at(roadmap, end)}, expected {want}{_OTHER_SCENE}",
                         prev[0] if prev is not None else block_line)
+
+
+#: What a schedule whose ends are not its agents' means, and the fix.
+_OTHER_SCENE = (": this schedule does not match the scene it is read with (planned for another scene, roadmap or "
+                "agents?); plan it for this scene with `mapfly plan`, or pass the scene it was planned for")
+
+
+def _at(roadmap: Roadmap, v: int) -> str:
+    """' (at [x, y, z])': where vertex v lies, to tell a schedule for another scene by its positions."""
+    return f" (at {roadmap.positions[v].round(3).tolist()})"
 
 
 _BOUNDS = rf"Makespan\s+bounds\s*\[\s*({_NUM})\s*,\s*({_NUM})\s*\]"

@@ -39,3 +39,13 @@ def test_start_near_a_wall_says_where_lattice_vertices_go(tmp_path: Path, capsys
              "without 'inset' centred in the arena, at least 0.18 m (obstacle radius + margin) from each wall",
              "x = 0.25, 0.75 … 2.75", "z = 0.25, 0.75 … 1.75", "is 0.15 m from the nearest wall or box",
              "set the lattice's inset", "{near: [x, y, z]}")
+
+
+def test_schedule_for_another_scene_says_so(capsys: pytest.CaptureFixture[str]) -> None:
+    """The thesis 4.1b schedule read with scene 4.1a: the file, the line, both positions and the fix."""
+    from _cli_helpers import MAPS, SCHEDULE
+
+    rc, _, err = run(capsys, "validate", "--scene", str(MAPS / "aviary_4_1a.yaml"), SCHEDULE)
+    assert rc == exitcodes.BAD_INPUT
+    one_line(err, f"{SCHEDULE}:8: kruhobot 1: plan ends at vertex 7 (at [1.6, 1.0, 1.0]), expected its goal 8 "
+             "(at [1.6, 1.6, 1.0])", "does not match the scene", "mapfly plan")
