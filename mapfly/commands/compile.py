@@ -18,6 +18,7 @@ from mapfly.commands._defaults import MAX_MARGIN
 from mapfly.commands._problem import add_problem_args, load_problem_from_args
 
 if TYPE_CHECKING:
+    from compiler.pipeline import CompileResult
     from core.model import Limits
 
 
@@ -121,9 +122,7 @@ def run(args: argparse.Namespace) -> int:
     clearance = "n/a" if v.min_clearance is None else f"{rounded(v.min_clearance, 3):.3f} m"
     gap = "" if v.separation_m is None else f" = {rounded(v.separation_m, 3):.3f} m outside the envelopes"
     out.print(f"{args.output}: {len(result.drones)} drones, mode {result.mode}, duration {result.duration:.3f} s "
-              f"(makespan {result.makespan:.3f} s" + (f", uniform stretch {result.uniform_duration:.3f} s"
-                                                       if result.uniform_duration else "")
-              + (f", time-optimal {result.optimal_duration:.3f} s" if result.optimal_duration else "") + ")")
+              f"({_pace(result)})")
     out.print(f"margins (asked {v.margin:g} m): separation {v.min_separation:.3f} (1.0 = touching){gap}, "
               f"clearance {clearance} beyond the obstacle radius, "
               f"|v| {v.max_speed:.3f} / {result.limits.vmax:g} m/s, |a| {v.max_accel:.3f} / {result.limits.amax:g} m/s²"
@@ -136,3 +135,19 @@ def run(args: argparse.Namespace) -> int:
               + (f"; tube {result.tube} m" if result.tube else "")
               + f"; {result.seconds:.2f} s")
     return exitcodes.OK
+
+
+def _pace(result: CompileResult) -> str:
+    """Why the flight lasts what it does, against the schedule's makespan and the two reference timings."""
+    if result.duration > result.makespan + 5e-4:
+        why = f"the schedule's makespan {result.makespan:.3f} s, slowed where it broke the |v| or |a| limits"
+    elif result.duration < result.makespan - 5e-4:
+        why = f"faster than the schedule's makespan {result.makespan:.3f} s (--fastest)"
+    else:
+        why = "the schedule's makespan: its pace meets the limits; never shorter without --fastest"
+    if result.uniform_duration:
+        why += (f"; every step scaled alike until |v| or |a| reaches its limit would fly "
+                f"{result.uniform_duration:.3f} s")
+    if result.optimal_duration:
+        why += f"; time-optimal along the same paths (toppra, what --fastest aims at): {result.optimal_duration:.3f} s"
+    return why

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -49,3 +50,18 @@ def test_schedule_for_another_scene_says_so(capsys: pytest.CaptureFixture[str]) 
     assert rc == exitcodes.BAD_INPUT
     one_line(err, f"{SCHEDULE}:8: kruhobot 1: plan ends at vertex 7 (at [1.6, 1.0, 1.0]), expected its goal 8 "
              "(at [1.6, 1.6, 1.0])", "does not match the scene", "mapfly plan")
+
+
+def test_compile_explains_its_durations(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The thesis plan meets the limits at its own pace: the line says why it flies its makespan and what the
+    uniform stretch and the time-optimal figures are."""
+    from _cli_helpers import SCHEDULE, THESIS
+
+    rc, out, _ = run(capsys, "compile", *THESIS, SCHEDULE, "-o", str(tmp_path / "b"))
+    assert rc == exitcodes.OK
+    first = out.splitlines()[0]
+    assert re.search(r"duration 16\.414 s \(the schedule's makespan: its pace meets the limits; never shorter "
+                     r"without --fastest; every step scaled alike until \|v\| or \|a\| reaches its limit would "
+                     r"fly \d+\.\d{3} s; time-optimal along the same paths \(toppra, what --fastest aims at\): "
+                     r"\d+\.\d{3} s\)",
+                     first), first
