@@ -40,7 +40,7 @@ DEMO_LOCALISATION = "mocap"
 
 MISSIONS = (
     DemoMission("thesis", "aviary_4_1b.yaml", "aviary_4_1b.mapR", "thesis_4_1b.kruR", "thesis_4_1b.schedule"),
-    DemoMission("aviary_3d", "aviary_3d_margin.yaml", algorithm="prioritized"),
+    DemoMission("aviary_3d_margin", "aviary_3d_margin.yaml", algorithm="prioritized"),
 )
 
 
@@ -118,8 +118,10 @@ def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localis
     from formats.boox import write_schedule
 
     write_schedule(schedule, folder / "plan.schedule")
+    thesis = row.get("thesis_schedule")
     console.print(f"[bold]{m.name}[/bold]: planned {problem.n_agents} drones in {planned.seconds:.2f} s, "
-                  f"makespan {planned.makespan:.3f} s ({planned.guarantee})")
+                  f"makespan {planned.makespan:.3f} s ({planned.guarantee})"
+                  + (_versus_thesis(planned.makespan, float(thesis["makespan"])) if isinstance(thesis, dict) else ""))
     from compiler import InfeasibleError
     from compiler.pipeline import CompileOptions
 
@@ -142,7 +144,7 @@ def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localis
     row.update(ok=run.ok, stage=run.stage, reason=run.reason, drones=problem.n_agents,
                makespan=planned.makespan, duration=compiled.duration, start_skew_ms=run.start_skew_ms)
     if not run.ok:
-        console.print(f"[red]  flight {run.stage}: {run.reason}[/red]")
+        console.print(f"[red]  {_failure(m.name, run.stage, run.reason)}[/red]")
         return row
     from analysis.verdict import judge_run
 
@@ -162,6 +164,22 @@ def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localis
     return row
 
 
+def _versus_thesis(makespan: float | None, thesis: float) -> str:
+    """Why this plan's makespan differs from the thesis' boOX schedule's (printed just before it)."""
+    if makespan is None or abs(makespan - thesis) < 5e-4:
+        return ""
+    if makespan < thesis:
+        return (f"; {thesis - makespan:.3f} s shorter than the thesis' boOX schedule ({thesis:.3f} s): both pass "
+                "the same closed-form collision check, the thesis plan waits longer than it needs to")
+    return f"; {makespan - thesis:.3f} s longer than the thesis' boOX schedule ({thesis:.3f} s)"
+
+
+def _failure(mission: str, stage: str | None, reason: str | None) -> str:
+    """The line of a mission whose flight failed: which mission, at which stage, why."""
+    where = {"preflight": "before take-off (preflight)", "flight": "in the air", "interrupted": "(interrupted)"}
+    return f"{mission}: the flight failed {where.get(str(stage), f'at stage {stage}')}: {reason or 'no reason given'}"
+
+
 def _table(rows: list[dict[str, object]]) -> Table:
     """The summary: one row per mission (metres and seconds; separation 1.0 = bodies touching)."""
     from rich.table import Table
@@ -172,8 +190,9 @@ def _table(rows: list[dict[str, object]]) -> Table:
             "mean_error": "mean err m", "max_error": "max err m", "min_separation": "min sep (est.)",
             "truth_min_separation": "min sep (truth)", "safe": "safe", "start_skew_ms": "skew ms",
             "stage": "ended"}
-    for label in cols.values():
-        table.add_column(label, justify="right")
+    for key, label in cols.items():  # mission names whole: they are the output folders' names
+        table.add_column(label, justify="right", no_wrap=key == "mission", min_width=len("aviary_3d_margin")
+                         if key == "mission" else None)
     for r in rows:
         table.add_row(*(f"{v:.3f}" if isinstance(v, float) else str(v) for v in (r.get(c, "") for c in cols)))
     return table
