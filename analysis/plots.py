@@ -158,7 +158,8 @@ def flight_figure(scene: Scene | None, tracks: Sequence[Track], title: str, mark
         top.scatter(pts[:, 0], pts[:, 1], s=300, facecolor="none", edgecolor=mark.colour, lw=2.0, zorder=7,
                     label=mark.label)
     if marks:
-        top.legend(loc="lower right", fontsize=8, framealpha=0.85)
+        # below the top view, outside it: inside, it would hide the drones' start or goal rows
+        top.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), fontsize=8, framealpha=0.85)
     low.set_xlabel("flight time (s)")
     low.set_ylabel("tracking error (m)" if flown_any else "planned speed (m/s)")
     low.set_ylim(bottom=0)
@@ -181,6 +182,19 @@ def save_figure(fig: Figure, out_png: str | Path) -> Path:
     return out
 
 
+def swarm_figure(scene: Scene | None, tracks: Sequence[Track]) -> tuple[Figure, Axes3D, Axes]:
+    """The animation's empty frame: 3D and top views of the scene side by side, far enough apart that the 3D
+    view's z label (drawn outside its axes, where the layout does not see it) clears the top view's y label."""
+    fig = Figure(figsize=(12, 6), dpi=80, layout="constrained")
+    grid = fig.add_gridspec(1, 3, width_ratios=(1, 0.08, 1))  # the middle column: room for the z label
+    ax3: Axes3D = fig.add_subplot(grid[0, 0], projection="3d")
+    top = fig.add_subplot(grid[0, 2])
+    lo, hi = _bounds(scene, tracks)
+    _draw_scene_3d(ax3, scene, lo, hi)
+    _draw_scene_top(top, scene, lo, hi)
+    return fig, ax3, top
+
+
 def animate_tracks(
     scene: Scene | None, tracks: Sequence[Track], out_gif: str | Path, title: str, fps: int = 10,
     max_frames: int = 120, tail: float = 2.0,
@@ -195,12 +209,7 @@ def animate_tracks(
             return tr.flown.at(t)
         return np.stack([np.interp(t, tr.t, tr.planned[:, a]) for a in range(3)], axis=-1)
 
-    fig = Figure(figsize=(12, 6), dpi=80, layout="constrained")
-    ax3: Axes3D = fig.add_subplot(1, 2, 1, projection="3d")
-    top = fig.add_subplot(1, 2, 2)
-    lo, hi = _bounds(scene, tracks)
-    _draw_scene_3d(ax3, scene, lo, hi)
-    _draw_scene_top(top, scene, lo, hi)
+    fig, ax3, top = swarm_figure(scene, tracks)
     colours = drone_colours(len(tracks))
     for tr, c in zip(tracks, colours, strict=True):
         ax3.plot(*tr.path.T, color=c, lw=1.0, ls="--", alpha=0.45)

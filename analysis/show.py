@@ -70,9 +70,16 @@ def run_picture(run_dir: str | Path, reference: Reference | None = None
     mode = run.bundle.mode
     truth = "" if judged.truth is None else f" (truth {judged.truth.tracking.avg:.3f} m)"
     verdict = f"{'SAFE' if judged.verdict.safe else 'UNSAFE'} judged on the {judged.verdict.judged}"
-    title = (f"run {Path(run_dir).resolve().name} ({mode}): mean error {judged.estimate.tracking.avg:.3f} m vs "
+    title = (f"{folder_label('run', run_dir)} ({mode}): mean error {judged.estimate.tracking.avg:.3f} m vs "
              f"{ref}{truth}, {verdict}, outcome {run.meta.get('outcome', '?')}")
     return run.bundle.scene, tracks, title, marks
+
+
+def folder_label(kind: str, folder: str | Path) -> str:
+    """How a title names a run or bundle folder: "run fast", or "thesis/run" for a folder named for its kind
+    (the demo's out/thesis/run), never "run run"."""
+    path = Path(folder).resolve()
+    return f"{path.parent.name}/{path.name}" if path.name.startswith(kind) else f"{kind} {path.name}"
 
 
 def bundle_tracks(bundle_dir: str | Path) -> tuple[Scene | None, list[Track], str]:
@@ -80,7 +87,7 @@ def bundle_tracks(bundle_dir: str | Path) -> tuple[Scene | None, list[Track], st
     bundle = read_bundle(bundle_dir)
     tracks = _planned_tracks(bundle, {}, "trajectory")
     mode = bundle.mode
-    title = (f"bundle {Path(bundle_dir).resolve().name} ({mode}): {len(tracks)} drones, "
+    title = (f"{folder_label('bundle', bundle_dir)} ({mode}): {len(tracks)} drones, "
              f"{bundle.duration:.1f} s flight")
     return bundle.scene, tracks, title
 
