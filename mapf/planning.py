@@ -66,6 +66,14 @@ class PlanResult:
         return self.status == PlanStatus.SOLVED
 
     @property
+    def reason(self) -> str | None:
+        """Why no plan exists or none was found (unsolvable, timeout), in words; None when solved."""
+        why = self.stats.get("reason")
+        if why is None and self.status == PlanStatus.TIMEOUT:
+            why = f"no plan found within the timeout ({self.seconds:.1f} s)"
+        return None if self.solved else why
+
+    @property
     def gap(self) -> float | None:
         if self.makespan is None or self.lower_bound is None or not self.lower_bound > 0:
             return None
@@ -92,7 +100,7 @@ class PlanResult:
             "gap": None if gap is None else round(gap, 6),
             "sum_of_costs": None if self.sum_of_costs is None else round(self.sum_of_costs, 6),
             "seconds": round(self.seconds, 6), "status": self.status, "algorithm": self.algorithm,
-            "guarantee": self.guarantee, "interrupted": self.interrupted, "reason": self.stats.get("reason"),
+            "guarantee": self.guarantee, "interrupted": self.interrupted, "reason": self.reason,
         }
 
 

@@ -14,9 +14,11 @@ Each stage's own package has the full options; these wrappers pick the defaults 
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import functools
+import re
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ParamSpec, TypeVar
 
 from core.errors import InputError
 from core.model import Problem, Schedule
@@ -36,6 +38,34 @@ if TYPE_CHECKING:
 
 
 
+#: The CLI flags the stages' own errors name, as this API's arguments (`mapfly go --run-dir` is `run_dir=`).
+_ARGUMENTS = {"--run-dir": "run_dir=", "--uris": "uris=", "--only": "only=", "--mocap": "mocap=",
+              "--crazyflies": "params=", "--margin": "margin=", "--timeout": "timeout=", "--algorithm": "algorithm="}
+_FLAG = re.compile("|".join(re.escape(f) for f in sorted(_ARGUMENTS, key=len, reverse=True)) + r"\b")
+
+
+P = ParamSpec("P")
+R = TypeVar("R")
+
+
+def _api_words(call: Callable[P, R]) -> Callable[P, R]:
+    """`call`, its InputErrors naming this API's arguments where the stages below name the CLI's flags."""
+
+    @functools.wraps(call)
+    def wrapped(*args: P.args, **kwargs: P.kwargs) -> R:
+        try:
+            return call(*args, **kwargs)
+        except InputError as exc:
+            if not _FLAG.search(exc.reason):
+                raise
+            reason = _FLAG.sub(lambda m: _ARGUMENTS[m.group(0)], exc.reason)
+            same = type(exc).__init__ is InputError.__init__  # a subclass with its own arguments: plain InputError
+            raise (type(exc) if same else InputError)(reason, exc.file, exc.line) from None
+
+    return wrapped
+
+
+@_api_words
 def load(scene: str | Path | None = None, *, map_path: str | Path | None = None,
          agents_path: str | Path | None = None) -> Problem:
     """A problem from a YAML scene, or from a boOX `.mapR` + `.kruR` pair."""
@@ -50,6 +80,7 @@ def load(scene: str | Path | None = None, *, map_path: str | Path | None = None,
     raise InputError("expected either scene=, or both map_path= and agents_path=")
 
 
+@_api_words
 def load_bundle(path: str | Path) -> Bundle:
     """A bundle folder written by `mapfly compile` or `CompileResult.write`, checked as it is read."""
     from formats.bundle import read_bundle
@@ -57,6 +88,7 @@ def load_bundle(path: str | Path) -> Bundle:
     return read_bundle(path)
 
 
+@_api_words
 def validate(schedule: Schedule) -> Validation:
     """The exact collision check of a schedule (every pair of actions in closed form); `.valid`, `.collisions`."""
     from mapf.validate import validate as _validate
@@ -64,6 +96,7 @@ def validate(schedule: Schedule) -> Validation:
     return _validate(schedule)
 
 
+@_api_words
 def plan(problem: Problem, algorithm: str = "smtcbsr", timeout: float | None = None, margin: float | None = None,
          progress: SearchProgress | None = None) -> PlanResult:
     """Collision-free schedules (makespan-optimal with smtcbsr) keeping `margin` (default the problem's); `progress`
@@ -74,6 +107,7 @@ def plan(problem: Problem, algorithm: str = "smtcbsr", timeout: float | None = N
     return _plan(problem, algorithm=algorithm, timeout=timeout, progress=progress, margin=margin)
 
 
+@_api_words
 def compile(schedule: Schedule, options: CompileOptions | None = None, *,
             progress: CompileProgress | None = None) -> CompileResult:
     """Verified, memory-fitting trajectories for a schedule (`options`: mode, limits, fastest, margin, …);
@@ -89,6 +123,7 @@ def _bundle(bundle: Bundle | str | Path) -> Bundle:
     return bundle if isinstance(bundle, Bundle) else load_bundle(bundle)
 
 
+@_api_words
 def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | None = None, *, sim: bool = False,
         options: FlightOptions | None = None, run_dir: str | Path | None = None, observer: Observer | None = None,
         sim_noise: float | None = None, sim_localisation: str | None = None, only: Sequence[str] | None = None,
@@ -124,6 +159,7 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
         return result
 
 
+@_api_words
 def simulate(bundle: Bundle | str | Path, *, options: FlightOptions | None = None, run_dir: str | Path | None = None,
              localisation: str | None = None, noise: float | None = None, seed: int = 0) -> RunResult:
     """Fly a bundle in the fast-forward simulator (no UDP, many times faster than real time) on the timeline `fly`
@@ -147,6 +183,7 @@ def _run_dir(run: RunResult | str | Path) -> str | Path:
     return run.run_dir
 
 
+@_api_words
 def evaluate(run: RunResult | str | Path, reference: Reference | None = None) -> RunMetrics:
     """Tracking error, separation and clearance flown in a run (its RunResult or folder); see
     `analysis.evaluate_run` (`reference` "schedule" or "trajectory", default the bundle's mode)."""
@@ -155,6 +192,7 @@ def evaluate(run: RunResult | str | Path, reference: Reference | None = None) ->
     return evaluate_run(_run_dir(run), reference)
 
 
+@_api_words
 def plot(run: RunResult | str | Path, out_png: str | Path) -> Path:
     """A PNG of a run: 3D and top views, plan over flight, closest approaches, tracking error over time."""
     from analysis.show import plot_run

@@ -111,7 +111,7 @@ def test_fly_refuses_two_drone_sources_and_a_bundle_without_uris(tmp_path: Path)
 def test_fly_passes_the_uploaders_subset_through(compiled: CompileResult, tmp_path: Path) -> None:
     """`only` reaches uploader.fly, which refuses an unknown drone before anything connects (dead URIs)."""
     bundle = compiled.write(tmp_path / "bundle")
-    with pytest.raises(InputError, match="--only: no drone '9' in the bundle"):
+    with pytest.raises(InputError, match="only=: no drone '9' in the bundle"):  # the API's argument
         mapfly.fly(bundle, ["udp://127.0.0.1:9", "udp://127.0.0.1:10"], only=["9"], run_dir=tmp_path / "run")
     assert not (tmp_path / "run").exists()
 
