@@ -23,12 +23,17 @@ def test_the_readme_has_an_api_example() -> None:
 
 
 @pytest.mark.parametrize("block", readme_examples())
-def test_readme_example_runs(block: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_readme_example_runs_twice(block: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """As a user runs a script again: the second run writes new run folders, it is not refused."""
     (tmp_path / "maps").symlink_to(ROOT / "maps")
     monkeypatch.chdir(tmp_path)
-    namespace: dict[str, object] = {}
-    exec(compile(block, "README.md", "exec"), namespace)
-    assert (tmp_path / "out" / "api" / "run.png").is_file()
-    flown = namespace["flown"]
-    assert flown.ok, flown.reason  # type: ignore[attr-defined]
-    assert os.path.isdir(flown.run_dir)  # type: ignore[attr-defined]
+    runs = set()
+    for _ in range(2):
+        namespace: dict[str, object] = {}
+        exec(compile(block, "README.md", "exec"), namespace)
+        assert (tmp_path / "out" / "api" / "run.png").is_file()
+        flown = namespace["flown"]
+        assert flown.ok, flown.reason  # type: ignore[attr-defined]
+        assert os.path.isdir(flown.run_dir)  # type: ignore[attr-defined]
+        runs |= {str(namespace["run"].run_dir), str(flown.run_dir)}  # type: ignore[attr-defined]
+    assert len(runs) == 4
