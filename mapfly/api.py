@@ -9,7 +9,8 @@
     metrics = mapfly.evaluate(run)
 
 Each stage's own package has the full options; these wrappers pick the defaults a lab would. Every call raises a
-`core.errors.MapflyError` (InputError for a bad argument) and returns the object the next stage takes.
+`mapfly.MapflyError` (InputError for a bad argument, naming this API's arguments, not the CLI's flags) and returns
+the object the next stage takes.
 """
 
 from __future__ import annotations
