@@ -144,9 +144,9 @@ def _pace(result: CompileResult) -> str:
     elif result.duration < result.makespan - 5e-4:
         why = f"faster than the schedule's makespan {result.makespan:.3f} s (--fastest)"
     else:
-        why = "the schedule's makespan: its pace meets the limits; never shorter without --fastest"
+        why = "the schedule's makespan, flown at the plan's pace within the limits; never shorter without --fastest"
     if result.uniform_duration:
-        why += (f"; every step scaled alike until |v| or |a| reaches its limit would fly "
+        why += (f"; the first smoothing, at the schedule's times, slowed uniformly to the limits would take "
                 f"{result.uniform_duration:.3f} s")
     if result.optimal_duration:
         why += f"; time-optimal along the same paths (toppra, what --fastest aims at): {result.optimal_duration:.3f} s"

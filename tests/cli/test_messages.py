@@ -60,8 +60,9 @@ def test_compile_explains_its_durations(tmp_path: Path, capsys: pytest.CaptureFi
     rc, out, _ = run(capsys, "compile", *THESIS, SCHEDULE, "-o", str(tmp_path / "b"))
     assert rc == exitcodes.OK
     first = out.splitlines()[0]
-    assert re.search(r"duration 16\.414 s \(the schedule's makespan: its pace meets the limits; never shorter "
-                     r"without --fastest; every step scaled alike until \|v\| or \|a\| reaches its limit would "
-                     r"fly \d+\.\d{3} s; time-optimal along the same paths \(toppra, what --fastest aims at\): "
+    assert re.search(r"duration 16\.414 s \(the schedule's makespan, flown at the plan's pace within the limits; "
+                     r"never shorter without --fastest; the first smoothing, at the schedule's times, slowed "
+                     r"uniformly to the limits would take \d+\.\d{3} s; "
+                     r"time-optimal along the same paths \(toppra, what --fastest aims at\): "
                      r"\d+\.\d{3} s\)",
                      first), first
