@@ -11,6 +11,7 @@ import logging
 import selectors
 import socket
 import struct
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -46,7 +47,12 @@ _EXT_POSITION, _GENERIC, _EXT_POSITION_PACKED = 0, 1, 2
 _EXT_POSE, _EXT_POSE_PACKED = 8, 9
 _POSITION, _POSE = struct.Struct("<fff"), struct.Struct("<fffffff")
 _POSITION_ITEM, _POSE_ITEM = struct.Struct("<Bhhh"), struct.Struct("<BhhhI")  # id, mm, (compressed quaternion)
-_MAX_LAG = 0.25  # s behind wall-clock after which the simulation stops trying to catch up
+#: Linux's option for the kernel's receive time of each datagram (CLOCK_REALTIME, ns; Python names it only on some
+#: versions): a packet's instant however late the receiving thread reads it. Elsewhere the read time stands in.
+_SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35 if sys.platform.startswith("linux") else None)
+_STAMP = struct.Struct("qq")
+#: s behind wall time from which a tick counts as late (`Lag.behind`); a tick is never skipped, however late
+LATE = 0.02
 
 
 @dataclass(frozen=True)
@@ -57,6 +63,34 @@ class TruthLog:
     unix: np.ndarray
     pos: np.ndarray
     vel: np.ndarray
+
+
+@dataclass(frozen=True)
+class Lag:
+    """How far the simulation ran behind wall time since start: the worst lag (s), the simulated seconds whose
+    ticks ran more than `LATE` behind, and the simulated seconds in all. Late ticks are still computed at their
+    own instants, so a lagging simulation flies what an on-time one would; its log packets reach the client
+    late (latency), and the host's commands wait for the instant they were sent at."""
+
+    worst: float
+    behind: float
+    simulated: float
+
+    @property
+    def matters(self) -> bool:
+        """Whether any tick ran more than `LATE` behind wall time."""
+        return self.behind > 0
+
+    def describe(self) -> str:
+        """One line for a warning: the worst lag and how long the simulation ran late."""
+        return (f"the simulator ran up to {self.worst:.2f} s behind real time ({self.behind:.1f} s of "
+                f"{self.simulated:.1f} s more than {1e3 * LATE:.0f} ms behind): the drones' data reached the "
+                "host that late")
+
+    def to_json(self) -> dict[str, float]:
+        """For run.json: worst_s, behind_s, simulated_s."""
+        return {"worst_s": round(self.worst, 4), "behind_s": round(self.behind, 3),
+                "simulated_s": round(self.simulated, 3)}
 
 
 @dataclass(frozen=True)
@@ -150,6 +184,8 @@ class SimSwarm:
         self._started = 0.0
         self._unix_minus_monotonic = 0.0
         self._busy = 0.0
+        self._worst_lag = 0.0
+        self._late_ticks = 0
         self._truth: tuple[list[float], list[np.ndarray], list[np.ndarray]] = ([], [], [])
         #: per drone: external-position packets received, wall time of the first and last, largest gap (s)
         self._external: dict[int, tuple[int, float, float, float]] = {}
@@ -171,6 +207,8 @@ class SimSwarm:
                 self._drones.append(_Drone(self.swarm, i, sock))
                 sock.bind((self.host, self.base_port + i))
                 sock.setblocking(False)
+                if _SO_TIMESTAMPNS is not None:
+                    sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
         except OSError as exc:
             port = self.base_port + len(self._drones) - 1  # the drone whose bind failed (before the list is cleared)
             self._close_sockets()
@@ -198,9 +236,15 @@ class SimSwarm:
         return self._stop.wait(timeout)
 
     def clock(self) -> float:
-        """Simulation time now (s since start); received commands are stamped with it (or with the simulated
-        time, if the simulation lags behind)."""
+        """Wall time now on the simulation's clock (s since start): received commands are stamped with it and act
+        at that simulated instant (waiting for it while the simulation runs behind)."""
         return time.monotonic() - self._t0
+
+    def lag(self) -> Lag:
+        """How far the simulation has run behind wall time since start."""
+        with self._lock:
+            period = self.swarm.period
+            return Lag(self._worst_lag, self._late_ticks * period, self.swarm.t)
 
     def load(self) -> tuple[float, float, float]:
         """(simulated s, wall s, s spent stepping) since start: keeping up when the first two agree."""
@@ -252,34 +296,49 @@ class SimSwarm:
                 for key, _ in selector.select(timeout=0.05):
                     drone = key.data
                     try:
-                        datagram, address = drone.sock.recvfrom(64)
+                        datagram, ancillary, _, address = drone.sock.recvmsg(64, socket.CMSG_SPACE(_STAMP.size))
                     except (BlockingIOError, ConnectionError):
                         continue
-                    self._serve(drone, datagram, address)
+                    self._serve(drone, datagram, address, self._arrival(ancillary))
         except (OSError, ValueError):
             if not self._stop.is_set():
                 raise
         finally:
             selector.close()
 
-    def _serve(self, drone: _Drone, datagram: bytes, address: tuple[str, int]) -> None:
-        if self.faults.is_silent(drone.index, self.clock()) or self._dropped() or not datagram:
+    def _arrival(self, ancillary: list[tuple[int, int, bytes]]) -> float:
+        """Simulation time a datagram arrived: the kernel's stamp when there is one (the receiving thread may have
+        waited for the lock while a tick ran), else now."""
+        now = time.monotonic()
+        for level, kind, data in ancillary:
+            if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= _STAMP.size:
+                seconds, nanoseconds = _STAMP.unpack_from(data)
+                stamped = seconds + 1e-9 * nanoseconds - (time.time() - now)
+                if now - 1.0 < stamped <= now:  # a wall clock stepped meanwhile: the read time instead
+                    return stamped - self._t0
+        return now - self._t0
+
+    def _serve(self, drone: _Drone, datagram: bytes, address: tuple[str, int], received: float) -> None:
+        """Answer one datagram that arrived at simulation time `received`: its commands act then, however late
+        the simulation runs."""
+        if self.faults.is_silent(drone.index, received) or self._dropped() or not datagram:
             return
         packet = Packet.parse(datagram)
         with self._lock:
-            t = min(self.clock(), self.swarm.t)  # a lagging simulation has not reached wall-clock time yet
             if packet.port == Port.LOG:  # log blocks stream to whoever set them up: a second client that only
                 drone.client = address   # sends commands (mapfly land from another terminal) does not take them
             try:
-                reply = self._handle(drone, packet, t)
+                reply = self._handle(drone, packet, received)
             except (ValueError, IndexError, struct.error) as exc:  # a malformed packet must not stop the server
                 logger.warning("drone %d: ignored malformed packet %s: %s", drone.index, datagram.hex(), exc)
                 return
         if reply is not None and not self._dropped():
             drone.sock.sendto(reply.encode(), address)
 
-    def _handle(self, drone: _Drone, packet: Packet, t: float) -> Packet | None:
-        port = packet.port
+    def _handle(self, drone: _Drone, packet: Packet, received: float) -> Packet | None:
+        """Answer one packet received at simulation time `received`: commands act then (sim.swarm.Swarm.apply),
+        answers give the state the simulation has reached."""
+        port, t = packet.port, min(received, self.swarm.t)
         if port == Port.LINK:
             if packet.channel == _LINK_SOURCE:
                 return packet.reply(_MAGIC)
@@ -295,13 +354,13 @@ class SimSwarm:
         if port == Port.MEM:
             return drone.memory.handle(packet)
         if port == Port.SUPERVISOR:
-            return drone.supervisor.handle(packet, t)
+            return drone.supervisor.handle(packet, received)
         if port == Port.LOCALIZATION:
             self._localization(drone, packet)
             return None
         if port == Port.SETPOINT_HL and packet.channel == 0:
             try:
-                command = commands.decode(packet.data, t)
+                command = commands.decode(packet.data, received)
             except commands.CommandFormatError as exc:
                 logger.warning("drone %d: %s", drone.index, exc)
                 return None
@@ -311,7 +370,7 @@ class SimSwarm:
             return None
         if port == Port.COMMANDER and packet.channel == 0 and len(packet.data) >= _RPYT.size:
             if _RPYT.unpack_from(packet.data)[3] == 0:  # zero thrust: the firmware cuts the motors
-                self.swarm.apply(drone.index, commands.Stop(t))
+                self.swarm.apply(drone.index, commands.Stop(received))
             return None
         return None
 
@@ -362,6 +421,8 @@ class SimSwarm:
             return s.t, s.dynamics.pos.copy(), wxyz[:, [1, 2, 3, 0]].copy(), s.flight_time.copy()
 
     def _simulation_loop(self) -> None:
+        """Tick at wall-clock pace. A tick run late is computed at its own simulated instant with the fixed step
+        (the clock never skips ahead): behind wall time the loop ticks back to back until it has caught up."""
         while not self._stop.is_set():
             with self._lock:
                 due = self._t0 + self.swarm.t
@@ -369,11 +430,10 @@ class SimSwarm:
             if lag < 0:
                 self._stop.wait(-lag)
                 continue
-            if lag > _MAX_LAG:
-                logger.warning("simulation %.2f s behind real time; skipping ahead", lag)
-                self._t0 += lag
             with self._lock:
                 began = time.perf_counter()
+                self._worst_lag = max(self._worst_lag, lag)
+                self._late_ticks += lag > LATE
                 self.swarm.tick()
                 # the wall time this state stands for, as its log packets stamp it: a tick run late under load
                 # is still the state at its own simulated instant

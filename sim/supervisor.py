@@ -46,12 +46,14 @@ class SupervisorService:
         return sum(1 << bit for bit, on in bits.items() if on)
 
     def handle(self, packet: Packet, t: float) -> Packet | None:
-        """Reply to a supervisor packet received at time `t` (s)."""
+        """Reply to a supervisor packet received at time `t` (s): the state bits are those the simulation has
+        reached (it may run behind `t`), a disarm or emergency stop acts at `t`."""
         if not packet.data:
             return None
         cmd = packet.data[0]
         if packet.channel == _INFO and cmd == _GET_STATE_BITFIELD:
-            return packet.reply(bytes([cmd | _RESPONSE]) + self.bitfield(t).to_bytes(2, "little"))
+            bits = self.bitfield(min(t, self.swarm.t))
+            return packet.reply(bytes([cmd | _RESPONSE]) + bits.to_bytes(2, "little"))
         if packet.channel != _COMMAND:
             return None
         if cmd == _ARM and len(packet.data) >= 2:

@@ -21,6 +21,8 @@ from sim.memory import TRAJECTORY_MEMORY_SIZE
 from sim.params import CRAZYFLIE_21, GRAVITY, Vehicle
 from sim.planner import Planner, State
 
+_SAME_TICK = 1e-9  # s: a command this close after a tick's time runs at that tick
+
 
 class Swarm:
     """The state of n drones and the code that advances it; not thread-safe (the server holds a lock).
@@ -82,6 +84,7 @@ class Swarm:
         self.sp_yaw = np.zeros(self.n)
         self.motors_on = np.zeros(self.n, dtype=bool)
         self.flight_time = np.zeros(self.n)
+        self._pending: list[tuple[int, Command]] = []  # commands received before the simulation reached their time
         for i, planner in enumerate(self.planners):  # idle planners track the estimate from the start
             planner.remember(self.est_pos[i].copy(), self.est_vel[i].copy(), 0.0)
 
@@ -117,7 +120,12 @@ class Swarm:
         return volts
 
     def apply(self, drone: int, command: Command) -> bool:
-        """Give one drone a high-level command (executed at `command.t`); False if it is refused or ignored."""
+        """Give one drone a high-level command, executed at `command.t`; False if it is refused or ignored. A
+        command from later than the next tick (received while the simulation runs behind wall time) waits for
+        the tick that reaches its time and counts as accepted."""
+        if command.t > self.t + _SAME_TICK:
+            self._pending.append((drone, command))
+            return True
         return self.planners[drone].apply(command)
 
     def reset_estimation(self, drone: int) -> None:
@@ -142,6 +150,11 @@ class Swarm:
     def tick(self) -> None:
         """One planner period: new set-points at `t`, then the controller and physics sub-steps."""
         t = self.t
+        if self._pending:
+            due = [(i, c) for i, c in self._pending if c.t <= t + _SAME_TICK]
+            self._pending = [(i, c) for i, c in self._pending if c.t > t + _SAME_TICK]
+            for i, command in due:
+                self.planners[i].apply(command)
         yaw = self.yaw
         segments = [p.tick(t, self.est_pos[i], self.est_vel[i], float(yaw[i])) for i, p in enumerate(self.planners)]
         chosen = [(i, s) for i, s in enumerate(segments) if s is not None]

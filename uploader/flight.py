@@ -593,8 +593,9 @@ class Flight:
             return None
         return max(sent, self._t0()) + tau + deadline
 
-    def _start_problems(self, now: float) -> dict[str, str]:
-        """Confirm the starts that show now; the reason for every drone whose start is overdue."""
+    def _start_problems(self) -> dict[str, str]:
+        """Confirm the starts that show now; the reason for every drone whose start is overdue: whose data, stamped
+        by its own clock, go past its confirmation deadline without the start."""
         reasons = {}
         for d in self.drones:
             if d.started is not None or d.confirm_by is None or d.outcome is not None or d.sent_start is None:
@@ -609,7 +610,7 @@ class Flight:
                 start = np.asarray(d.plan.start[:3], float)
                 if t_sp > d.sent_start and np.linalg.norm(sp - start) >= LEAVE_M:
                     d.started, d.start_source = t_sp - _tau_of(d.plan, sp), SkewSource.SETPOINT
-            if d.started is None and now > d.confirm_by:
+            if d.started is None and _heard_until(link) > d.confirm_by:  # by the drone's clock: its data may lag
                 late = self.options.start_deadline
                 reasons[d.name] = (f"start lost: no trajectory start reported within {late:g} s of the start command"
                                    if link.reports_start else
@@ -825,12 +826,13 @@ class Flight:
             self._link(d).set_sink(_shifted(log, t0))
 
     def _watch(self, until: float, tracking: bool = False, done: Callable[[], bool] | None = None) -> None:
-        """Look at every drone until `until` (monotonic s) or `done()`; on a failure (including a start not
-        confirmed in time) abort the flight and raise FlightError."""
+        """Look at every drone until its own clock has reached `until` (monotonic s: until a sample it stamped
+        then has arrived, so data that reach the PC late are judged, not skipped) or `done()`; on a failure
+        (including a start not confirmed in time, or a drone silent) abort the flight and raise FlightError."""
         lim = self.options.limits
         duration = float(self.bundle.duration)
-        while (now := time.monotonic()) < until:
-            reasons: dict[str, str] = self._start_problems(now) if self.phase is Phase.FLYING else {}
+        while (now := time.monotonic()) < until or any(self._link(d).state[0] < until for d in self.drones):
+            reasons: dict[str, str] = self._start_problems() if self.phase is Phase.FLYING else {}
             for d in self.drones:
                 link = self._link(d)
                 if d.name in reasons:
@@ -856,7 +858,7 @@ class Flight:
                 raise FlightError(reasons)
             if done is not None and done():
                 return
-            time.sleep(min(_WATCH_PERIOD, max(0.0, until - now)))
+            time.sleep(min(_WATCH_PERIOD, until - now) if now < until else _WATCH_PERIOD)
 
     def _check_reached(self, targets: Sequence[np.ndarray], what: str) -> None:
         tol = self.options.limits.start_tolerance
@@ -932,6 +934,13 @@ def _xyz(p: np.ndarray) -> tuple[float, float, float] | None:
     """A position for run.json (mm), or None when unknown."""
     x, y, z = (round(float(v), 3) for v in p[:3])
     return (x, y, z) if np.all(np.isfinite([x, y, z])) else None
+
+
+def _heard_until(link: DroneLink) -> float:
+    """PC time of the drone's latest set-point sample (where the start instant comes), else of its latest state
+    sample: how far its own clock has been heard from."""
+    t_sp = link.setpoint[0]
+    return t_sp if np.isfinite(t_sp) else link.state[0]
 
 
 def _height(link: DroneLink) -> float:

@@ -197,3 +197,54 @@ def test_truth_keeps_the_simulated_clock_when_a_tick_runs_late(make_swarm) -> No
     truth = swarm.truth()
     assert calls[0] > 40 and len(truth.unix) > 40
     assert np.allclose(np.diff(truth.unix), swarm.swarm.period, atol=1e-6)
+
+
+def test_a_late_simulation_catches_up_and_its_clock_never_jumps(make_swarm, connect) -> None:
+    """Ticks held up far longer than a tick (the whole simulator descheduled on a loaded machine) make the drone's
+    data late, never its clock: the log timestamps stay one period apart, the simulation catches up with wall time
+    (it used to skip ahead, leaving the drones' clocks behind the PC's for good), the lag is reported, and a
+    command sent while the simulation is behind acts at the instant it was sent."""
+    swarm = make_swarm(1, noise=0.0)
+    cf = connect(swarm.uris[0]).cf
+    stalls: list[int] = []
+    tick = swarm.swarm.tick
+
+    def late_tick() -> None:
+        if stalls and swarm.swarm.ticks == stalls[0]:
+            stalls.pop(0)
+            time.sleep(0.4)  # past the 0.25 s after which the simulator used to skip ahead
+        tick()
+
+    samples: list[tuple[int, float]] = []
+    config = LogConfig("clock", period_in_ms=10)
+    config.add_variable("stateEstimate.z")
+    cf.log.add_config(config)
+    config.data_received_cb.add_callback(lambda ts, _d, _c: samples.append((ts, time.monotonic())))
+    config.start()
+    wait_for_samples = time.monotonic() + WAIT
+    while len(samples) < 20 and time.monotonic() < wait_for_samples:
+        time.sleep(0.01)
+    swarm.swarm.tick = late_tick
+    now = swarm.swarm.ticks
+    stalls.extend([now + 10, now + 60, now + 110])
+    while stalls and time.monotonic() < wait_for_samples + WAIT:
+        time.sleep(0.01)
+    time.sleep(0.1)
+    sent = swarm.clock()
+    cf.high_level_commander.takeoff(0.5, 1.0)  # sent while the simulation is still catching up
+    caught_up = time.monotonic() + WAIT
+    while (lag := swarm.load()[1] - swarm.load()[0]) > 0.05 and time.monotonic() < caught_up:
+        time.sleep(0.01)
+    time.sleep(0.2)
+    config.stop()
+
+    assert not stalls and lag <= 0.05, f"still {lag:.2f} s behind wall time"  # caught up, not skipped ahead
+    (t_begin,) = swarm.plan_starts()
+    assert t_begin is not None and abs(t_begin - sent) < 0.05  # the take-off acted when it was sent
+    stamps = np.array([ts for ts, _ in samples]) / 1000.0
+    assert np.allclose(np.diff(stamps), 0.01, atol=1e-6)  # the drone's clock ran on, tick by tick
+    arrival = np.array([a for _, a in samples])
+    offset = arrival - stamps  # PC - drone: the latency on top of a constant; the drone clock kept pace with the PC
+    assert np.median(offset[-10:]) - offset.min() < 0.2
+    lagged = swarm.lag()
+    assert lagged.matters and lagged.worst > 0.35 and lagged.behind > 0.3

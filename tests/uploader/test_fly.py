@@ -100,6 +100,36 @@ def test_fly_follows_the_bundle_and_starts_in_sync(name, bundles, tmp_path) -> N
     _check_ok_run(tmp_path / "run", bundles[name], len(bundle.drones))
 
 
+def test_a_simulator_running_late_neither_jumps_the_drones_clocks_nor_aborts(bundles, tmp_path) -> None:
+    """The simulator held up 0.35 s by the first tick after the trajectories start, then every second (a loaded machine;
+    it used to skip its clock ahead after 0.25 s): the drones' data arrive late but stamped at their own instants,
+    so their starts are confirmed by their clocks (past the 0.2 s deadline in wall time) and the flight is judged
+    against the plan at those instants; it flies to the end, the true states one tick apart, the logs unbroken."""
+    bundle = read_bundle(bundles["thesis4"])
+    with simulate(bundle, noise=0.0) as sim:
+        swarm, tick, held = sim.swarm.swarm, sim.swarm.swarm.tick, [-1]
+
+        def late_tick() -> None:
+            if held[0] < 0 and any(p.trajectory_started >= 0 for p in swarm.planners):
+                held[0] = swarm.ticks  # the first tick after the start arrived
+                time.sleep(0.35)
+            elif held[0] >= 0 and swarm.ticks > held[0] + 30 and swarm.ticks % 100 == 0:
+                time.sleep(0.35)
+            tick()
+
+        swarm.tick = late_tick  # type: ignore[method-assign]
+        result = fly(bundles["thesis4"], sim.uris, QUICK, run_dir=tmp_path / "run")
+        lag, truth = sim.swarm.lag(), sim.swarm.truth()
+    assert result.ok, result.reason
+    assert np.allclose(np.diff(truth.unix), swarm.period, atol=1e-6)  # the simulated clock never skipped
+    assert held[0] >= 0 and lag.worst > 0.3 and lag.behind > 1.0  # it did run late, repeatedly
+    assert result.start_skew_ms is not None and result.start_skew_ms < 10.0
+    for d in bundle.drones:
+        t = _log(tmp_path / "run" / f"{d.name}.csv")[:, 0]
+        assert np.max(np.diff(t)) < 0.03  # 50 Hz by the drone's clock
+    _check_ok_run(tmp_path / "run", bundles["thesis4"], len(bundle.drones))
+
+
 def test_a_drone_silenced_mid_flight_lands_the_others(bundles, tmp_path, capsys) -> None:
     """Drone 2 goes silent ~2 s into its trajectory: the others land, every log is intact, exit 7."""
     bundle = read_bundle(bundles["thesis4"])
