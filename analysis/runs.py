@@ -136,6 +136,17 @@ class Run:
         return {str(k): float(v) for k, v in line.items()}
 
     @property
+    def lag_note(self) -> str | None:
+        """The flag of a simulated run whose simulator ran behind wall time (run.json "sim_lag" lagged), or None."""
+        lag = self.meta.get("sim_lag")
+        if not isinstance(lag, dict) or not lag.get("lagged"):
+            return None
+        return (f"flagged: the simulator ran up to {float(lag['worst_s']):.2f} s behind real time "
+                f"({float(lag['behind_s']):.1f} s of {float(lag['simulated_s']):.1f} s more than 20 ms behind; a busy "
+                "machine): external positions reached its drones in bursts and the host saw their data late, so "
+                "these figures are the loaded simulator's, not what the drones would fly")
+
+    @property
     def flown_duration(self) -> float:
         """How much of the trajectory was flown: all of it, or up to the moment a failure or Ctrl-C cut it short."""
         cut = self.meta.get("aborted_at")

@@ -98,6 +98,7 @@ class Judged:
     estimate: RunMetrics
     truth: RunMetrics | None
     verdict: Verdict
+    lag_note: str | None = None  # a simulated run flown while its simulator ran behind wall time (`Run.lag_note`)
 
 
 def judge_run(run_dir: str | Path, reference: Reference | None = None,
@@ -106,4 +107,4 @@ def judge_run(run_dir: str | Path, reference: Reference | None = None,
     run = load_run(run_dir)
     estimate = run.evaluate(reference, uncertainty=uncertainty)
     truth = run.evaluate(reference, truth=True) if run.truth else None
-    return Judged(estimate, truth, judge(estimate, truth))
+    return Judged(estimate, truth, judge(estimate, truth), run.lag_note)

@@ -14,6 +14,7 @@ Each stage's own package has the full options; these wrappers pick the defaults 
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -33,6 +34,11 @@ if TYPE_CHECKING:
     from uploader.flight import FlightOptions, Observer, RunResult
     from uploader.mocap import MocapStream
     from uploader.pads import GivenPads
+
+
+class SimulatorLagWarning(UserWarning):
+    """A simulated real-time flight whose simulator ran behind wall time (a busy machine); run.json has the
+    figures ("sim_lag")."""
 
 
 
@@ -96,7 +102,8 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
         params: Mapping[str, Sequence[FirmwareParam]] | None = None) -> RunResult:
     """Upload and fly a bundle in real time on the drones at `uris` (bundle order, or a name → URI map), on a
     simulated swarm over UDP on the bundle's pads (`sim=True`), or else on the URIs the scene gave; the run folder
-    holds the logs (and, simulated, the true states in truth/). `observer` hears each drone's status and upload
+    holds the logs (and, simulated, the true states in truth/ and the simulator's lag in run.json, with a
+    SimulatorLagWarning when it ran 0.1 s or more behind wall time). `observer` hears each drone's status and upload
     progress; `sim_noise` and `sim_localisation` (a preset of sim.localisation) set the simulated positioning.
     `only`, `mocap`, `pads` and `params` are `uploader.fly`'s: fly a subset (the others must stay clear on their
     pads), stream motion capture, take off from given pads, set firmware parameters (crazyflies.yaml's)."""
@@ -113,15 +120,18 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
 
     if not sim:
         return go(map_by_bundle(read) if uris is None else uris)
-    from mapfly.truth import write_truth
+    from mapfly.truth import record_simulation
     from uploader.simlink import simulate as _simulate
 
     with _simulate(read, noise=sim_noise, localisation=sim_localisation) as drones:
         names = [d.name for d in read.drones]
         result = go(dict(zip(names, drones.uris, strict=True)))
+        lag = drones.swarm.lag()
         if result.run_dir is not None:
-            write_truth(result.run_dir, names, drones.swarm.truth(), result.started_at)
-        return result
+            lag = record_simulation(result.run_dir, names, drones.swarm, result.started_at)
+    if lag.matters:
+        warnings.warn(lag.describe(), SimulatorLagWarning, stacklevel=2)
+    return result
 
 
 def simulate(bundle: Bundle | str | Path, *, options: FlightOptions | None = None, run_dir: str | Path | None = None,

@@ -3,7 +3,7 @@
 RUN/truth/<log file> holds, for each drone that has a log, the true position and velocity at every simulator
 tick in the log's own format (header t,x,y,z,vx,vy,vz, t = seconds since the synchronised start), so
 `mapfly eval` can judge what the drones really did as well as what they believed. Written once, after the
-flight (the simulator keeps the states in memory), each file atomically.
+flight (the simulator keeps the states in memory), each file atomically; run.json gets the simulator's lag.
 """
 
 from __future__ import annotations
@@ -12,8 +12,19 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
-from sim.server import TruthLog
-from uploader.runlog import TRUTH_DIR, RunFolder
+from sim.server import Lag, SimSwarm, TruthLog
+from uploader.runlog import TRUTH_DIR, RunFolder, write_json_atomic
+
+
+def record_simulation(run_dir: str | Path, names: Sequence[str], swarm: SimSwarm, started_at: float | None) -> Lag:
+    """After a flight on `swarm`: its true states into truth/ (`write_truth`) and how far it ran behind wall time
+    into run.json ("sim_lag", `sim.server.Lag.to_json`); returns that lag."""
+    lag = swarm.lag()
+    write_truth(run_dir, names, swarm.truth(), started_at)
+    path = Path(run_dir) / "run.json"
+    meta = json.loads(path.read_text())
+    write_json_atomic(path, {**meta, "sim_lag": lag.to_json()})
+    return lag
 
 
 def write_truth(run_dir: str | Path, names: Sequence[str], truth: TruthLog, started_at: float | None) -> int:

@@ -53,6 +53,9 @@ _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35 if sys.platform.startswit
 _STAMP = struct.Struct("qq")
 #: s behind wall time from which a tick counts as late (`Lag.behind`); a tick is never skipped, however late
 LATE = 0.02
+#: s: a simulation that ran this far behind at worst is reported (its data reached the host that late, longer
+#: than a radio's latency, and external positions reached its estimators in bursts)
+WARN_LAG = 0.1
 
 
 @dataclass(frozen=True)
@@ -78,19 +81,19 @@ class Lag:
 
     @property
     def matters(self) -> bool:
-        """Whether any tick ran more than `LATE` behind wall time."""
-        return self.behind > 0
+        """Whether the simulation ran `WARN_LAG` or more behind wall time at worst: worth a warning."""
+        return self.worst >= WARN_LAG
 
     def describe(self) -> str:
         """One line for a warning: the worst lag and how long the simulation ran late."""
         return (f"the simulator ran up to {self.worst:.2f} s behind real time ({self.behind:.1f} s of "
-                f"{self.simulated:.1f} s more than {1e3 * LATE:.0f} ms behind): the drones' data reached the "
-                "host that late")
+                f"{self.simulated:.1f} s more than {1e3 * LATE:.0f} ms behind; a busy machine): the drones flew "
+                "on their own clocks, their data reached the host that late")
 
-    def to_json(self) -> dict[str, float]:
-        """For run.json: worst_s, behind_s, simulated_s."""
+    def to_json(self) -> dict[str, float | bool]:
+        """For run.json ("sim_lag"): worst_s, behind_s, simulated_s and lagged (`matters`)."""
         return {"worst_s": round(self.worst, 4), "behind_s": round(self.behind, 3),
-                "simulated_s": round(self.simulated, 3)}
+                "simulated_s": round(self.simulated, 3), "lagged": self.matters}
 
 
 @dataclass(frozen=True)

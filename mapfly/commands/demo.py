@@ -7,6 +7,7 @@ import argparse
 import json
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -138,9 +139,18 @@ def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localis
                   f"{margins.min_separation:.2f}, peak |a| {margins.max_accel:.2f} m/s²")
     console.print(f"  flying {problem.n_agents} simulated Crazyflies through cflib (real time)…")
     run_dir = folder / "run"
-    run = mapfly.fly(smooth, sim=True, run_dir=run_dir, sim_noise=noise, sim_localisation=localisation)
+    from mapfly.api import SimulatorLagWarning
+
+    with warnings.catch_warnings(record=True, action="always", category=SimulatorLagWarning) as caught:
+        run = mapfly.fly(smooth, sim=True, run_dir=run_dir, sim_noise=noise, sim_localisation=localisation)
+    for w in caught:  # the simulator's lag as one line of the demo's; any other warning as Python shows it
+        if issubclass(w.category, SimulatorLagWarning):
+            console.print(f"[yellow]  warning: {w.message}[/yellow]", highlight=False)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     row.update(ok=run.ok, stage=run.stage, reason=run.reason, drones=problem.n_agents,
-               makespan=planned.makespan, duration=compiled.duration, start_skew_ms=run.start_skew_ms)
+               makespan=planned.makespan, duration=compiled.duration, start_skew_ms=run.start_skew_ms,
+               sim_lag=json.loads((run_dir / "run.json").read_text()).get("sim_lag"))
     if not run.ok:
         console.print(f"[red]  flight {run.stage}: {run.reason}[/red]")
         return row
@@ -154,7 +164,7 @@ def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localis
                truth_mean_error=None if truth is None else truth.tracking.avg,
                truth_min_separation=None if truth is None else truth.min_separation,
                truth_min_clearance=None if truth is None else truth.min_clearance,
-               safe=judged.verdict.safe, verdict=judged.verdict.to_json())
+               safe=judged.verdict.safe, verdict=judged.verdict.to_json(), flagged=judged.lag_note)
     console.print(f"  flown: mean tracking error {metrics.tracking.avg * 100:.1f} cm (estimate), min separation "
                   f"{metrics.min_separation:.2f} (estimate)"
                   + ("" if truth is None else f", {truth.min_separation:.2f} (truth)")

@@ -43,7 +43,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "holds with every drone --uncertainty m further from the other (bodies and obstacle spheres shrunk by it),\n"
         "so estimate noise alone is not UNSAFE.\n"
         "An UNSAFE verdict names the pair or box, the moment and the stage of the flight, the distance in metres\n"
-        "and the source.",
+        "and the source. A simulated run whose simulator ran 0.1 s or more behind real time (run.json sim_lag)\n"
+        "is flagged: its figures are the loaded simulator's.",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -122,10 +123,10 @@ def _print_run(console: Console, label: str, m: RunMetrics, run: dict[str, objec
 
 
 def _summary(judged: Judged) -> list[str]:
-    """The truth's figures (simulated runs) and the verdict, one line each."""
+    """The flag of a lagged simulation, the truth's figures (simulated runs) and the verdict, one line each."""
     from rich.markup import escape
 
-    out = []
+    out = [] if judged.lag_note is None else [f"[yellow]{escape(judged.lag_note)}[/yellow]"]
     t = judged.truth
     if t is not None:
         out.append(f"truth: AVG {_fmt(t.tracking.avg)} m, max {_fmt(t.tracking.max)} m, min separation "
@@ -156,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         out = {
             "runs": [{"run": label, **j.estimate.to_json(), "truth": None if j.truth is None else j.truth.to_json(),
-                      "verdict": j.verdict.to_json()} for label, j in results],
+                      "verdict": j.verdict.to_json(), "flagged": j.lag_note} for label, j in results],
             "best_and_worst": {k: {"run": r.run, "drone": r.drone, **r.tracking.to_json()} for k, r in ranked.items()},
         }
         json.dump(out, sys.stdout, indent=2)

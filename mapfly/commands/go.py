@@ -194,12 +194,15 @@ def run(args: argparse.Namespace) -> int:
         board = _Board(progress, flown, [len(d.data) for d in bundle.drones if d.name in flown])
         result = fly(args.bundle, fleet.uris, options, run_dir=args.run_dir, observer=board, mocap=mocap,
                      pads=_fleet.given_pads(fleet, names), params=fleet.params, only=only)
-        if args.sim and result.run_dir is not None:
-            from mapfly.truth import write_truth
+        lag = drones.swarm.lag() if args.sim else None
+        if lag is not None and result.run_dir is not None:
+            from mapfly.truth import record_simulation
 
-            write_truth(result.run_dir, names, drones.swarm.truth(), result.started_at)
+            lag = record_simulation(result.run_dir, names, drones.swarm, result.started_at)
+    if lag is not None and lag.matters:
+        err.print(f"warning: {lag.describe()}", style="yellow", soft_wrap=True, highlight=False)
     if args.json:
-        json.dump(result.to_json(), sys.stdout, indent=2)
+        json.dump({**result.to_json(), **({} if lag is None else {"sim_lag": lag.to_json()})}, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
         _report(result, Console(soft_wrap=True))

@@ -204,11 +204,17 @@ def run(args: argparse.Namespace) -> int:
         else:
             for uri in swarm.uris:
                 print(uri, flush=True)
+        warned = False
         while not stop.wait(0.2):
-            pass
+            if not warned and (warned := swarm.lag().matters):  # once, as it happens: it may run for hours
+                print("mapfly sim: warning: running behind real time (a busy machine); the figures come at the "
+                      "end", file=sys.stderr, flush=True)
     finally:
         swarm.stop()
         for s, handler in previous.items():
             signal.signal(s, handler)
+    lag = swarm.lag()
     print(f"mapfly sim: stopped {len(swarm.uris)} drones", file=sys.stderr)
+    if lag.matters:
+        print(f"mapfly sim: warning: {lag.describe()}", file=sys.stderr)
     return exitcodes.OK

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,9 @@ import mapfly
 from analysis.runs import load_run
 from analysis.verdict import judge_run
 from compiler.pipeline import CompileOptions
+from mapfly.api import SimulatorLagWarning
 from mapfly.cli import main
+from sim.swarm import Swarm
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
 pytestmark = [pytest.mark.timeout(180), pytest.mark.realtime]
@@ -25,7 +28,20 @@ def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return compiled.write(tmp_path_factory.mktemp("b") / "bundle").path
 
 
-def test_simulated_run_writes_truth_and_eval_judges_it(tmp_path: Path, bundle: Path,
+@pytest.fixture
+def late_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The simulator held up 0.15 s once, a second in (before the take-off): a run that has to report its lag."""
+    tick = Swarm.tick
+
+    def late_tick(self: Swarm) -> None:
+        if self.ticks == 100:
+            time.sleep(0.15)
+        tick(self)
+
+    monkeypatch.setattr(Swarm, "tick", late_tick)
+
+
+def test_simulated_run_writes_truth_and_eval_judges_it(tmp_path: Path, bundle: Path, late_once: None,
                                                       capsys: pytest.CaptureFixture[str]) -> None:
     heard: list[tuple[str, str]] = []
 
@@ -38,8 +54,11 @@ def test_simulated_run_writes_truth_and_eval_judges_it(tmp_path: Path, bundle: P
         def upload(self, name: str, done: int, total: int) -> None:
             heard.append((name, f"upload {done}/{total}"))
 
-    result = mapfly.fly(bundle, sim=True, run_dir=tmp_path / "run", observer=Listener())  # the default Loco preset
+    with pytest.warns(SimulatorLagWarning, match="simulator ran up to"):  # the lag is said, and recorded
+        result = mapfly.fly(bundle, sim=True, run_dir=tmp_path / "run", observer=Listener())  # default Loco
     assert result.ok, result.reason
+    lag = json.loads((tmp_path / "run" / "run.json").read_text())["sim_lag"]
+    assert lag["lagged"] and lag["worst_s"] >= 0.14 and lag["simulated_s"] > 5
     assert {("1", "landed"), ("2", "landed")} <= set(heard) and any(t.startswith("upload") for _, t in heard)
     run = load_run(tmp_path / "run")
     assert sorted(p.name for p in (tmp_path / "run" / "truth").iterdir()) == ["1.csv", "2.csv"]
@@ -56,12 +75,19 @@ def test_simulated_run_writes_truth_and_eval_judges_it(tmp_path: Path, bundle: P
     assert main(["eval", str(tmp_path / "run"), "--json"]) == (0 if judged.verdict.safe else 1)
     out = json.loads(capsys.readouterr().out)["runs"][0]
     assert out["verdict"]["judged"] == "truth"
+    assert out["flagged"].startswith("flagged: the simulator ran up to")  # eval does not pass it off as the drone's
     assert out["truth"]["min_separation"] == pytest.approx(judged.truth.min_separation, abs=1e-6)
 
 
-def test_go_sim_writes_the_truth_too(tmp_path: Path, bundle: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_go_sim_writes_the_truth_too(tmp_path: Path, bundle: Path, late_once: None,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """… and reports the simulator's lag: one warning line, in its --json and in run.json."""
     assert main(["go", str(bundle), "--sim", "--sim-noise", "0", "--json", "--run-dir", str(tmp_path / "run")]) == 0
-    capsys.readouterr()
+    captured = capsys.readouterr()
+    warned = [ln for ln in captured.err.splitlines() if "warning" in ln]
+    assert len(warned) == 1 and warned[0].startswith("warning: the simulator ran up to")
+    assert json.loads(captured.out)["sim_lag"]["lagged"]
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["sim_lag"]["worst_s"] >= 0.14
     run = load_run(tmp_path / "run")
     assert [f.name for f in run.truth] == ["1", "2"]
     for est, truth in zip(run.flights, run.truth, strict=True):  # ideal drones: the estimate is the truth
