@@ -143,8 +143,9 @@ class Run:
             return None
         return (f"flagged: the simulator ran up to {float(lag['worst_s']):.2f} s behind real time "
                 f"({float(lag['behind_s']):.1f} s of {float(lag['simulated_s']):.1f} s more than 20 ms behind; a busy "
-                "machine): external positions reached its drones in bursts and the host saw their data late, so "
-                "these figures are the loaded simulator's, not what the drones would fly")
+                "machine): its drones flew on their own clocks, but the host saw their data that late and any "
+                "streamed external positions reached them in bursts; fly it again on a quieter machine before "
+                "taking these figures as the drones'")
 
     @property
     def flown_duration(self) -> float:

@@ -123,7 +123,7 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
     from mapfly.truth import record_simulation
     from uploader.simlink import simulate as _simulate
 
-    with _simulate(read, noise=sim_noise, localisation=sim_localisation) as drones:
+    with _simulate(read, noise=sim_noise, localisation=sim_localisation, process=True) as drones:
         names = [d.name for d in read.drones]
         result = go(dict(zip(names, drones.uris, strict=True)))
         lag = drones.swarm.lag()

@@ -12,11 +12,13 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+from sim.process import SimProcess
 from sim.server import Lag, SimSwarm, TruthLog
 from uploader.runlog import TRUTH_DIR, RunFolder, write_json_atomic
 
 
-def record_simulation(run_dir: str | Path, names: Sequence[str], swarm: SimSwarm, started_at: float | None) -> Lag:
+def record_simulation(run_dir: str | Path, names: Sequence[str], swarm: SimSwarm | SimProcess,
+                      started_at: float | None) -> Lag:
     """After a flight on `swarm`: its true states into truth/ (`write_truth`) and how far it ran behind wall time
     into run.json ("sim_lag", `sim.server.Lag.to_json`); returns that lag."""
     lag = swarm.lag()

@@ -11,16 +11,18 @@ import numpy as np
 
 from sim.faults import Faults
 from sim.localisation import box_anchors
+from sim.process import SimProcess
 from sim.server import SimSwarm, find_free_base_port
 from uploader.pads import bundle_pads
 
 
 @dataclass(frozen=True)
 class SimDrones:
-    """A running simulated swarm: one URI per bundle drone (bundle order) and the swarm itself."""
+    """A running simulated swarm: one URI per bundle drone (bundle order) and the swarm itself (in this process,
+    or in a child process of its own: `SimProcess`, which gives its truth and lag)."""
 
     uris: tuple[str, ...]
-    swarm: SimSwarm
+    swarm: SimSwarm | SimProcess
 
 
 def floor_positions(bundle: Any) -> np.ndarray:
@@ -29,16 +31,18 @@ def floor_positions(bundle: Any) -> np.ndarray:
 
 
 @contextmanager
-def simulate(bundle: Any, *, noise: float | None = None, seed: int = 0,
-             faults: Faults | None = None, localisation: str | None = None) -> Iterator[SimDrones]:
+def simulate(bundle: Any, *, noise: float | None = None, seed: int = 0, faults: Faults | None = None,
+             localisation: str | None = None, process: bool = False) -> Iterator[SimDrones]:
     """Start a simulated drone on each bundle drone's pad (with the simulator's default localisation system, or the
-    named preset; Loco anchors at the arena's corners); stop it on exit."""
+    named preset; Loco anchors at the arena's corners); stop it on exit. `process` runs the swarm in a child
+    process of its own (sim.process), so that it keeps real time beside cflib's threads on a busy machine."""
     positions = floor_positions(bundle)
     extra: dict[str, Any] = {} if noise is None else {"noise": noise}
     if localisation is not None:
         extra["localisation"] = localisation
     if getattr(bundle, "scene", None) is not None:  # Loco anchors in the corners of the flight space
         extra["anchors"] = box_anchors(bundle.scene.arena.lo, bundle.scene.arena.hi)
-    with SimSwarm(positions=positions, base_port=find_free_base_port(len(positions)), seed=seed, faults=faults,
-                  **extra) as swarm:
+    kind = SimProcess if process else SimSwarm
+    with kind(positions=positions, base_port=find_free_base_port(len(positions)), seed=seed, faults=faults,
+              **extra) as swarm:
         yield SimDrones(tuple(swarm.uris), swarm)

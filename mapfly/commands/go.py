@@ -179,7 +179,8 @@ def run(args: argparse.Namespace) -> int:
             from uploader.simlink import simulate
 
             localisation = args.sim_localisation or ("external" if mocap_spec is not None else None)
-            drones = stack.enter_context(simulate(bundle, noise=args.sim_noise, localisation=localisation))
+            drones = stack.enter_context(simulate(bundle, noise=args.sim_noise, localisation=localisation,
+                                                  process=mocap_spec is None))  # simulated mocap reads it here
             fleet = _fleet.Fleet(dict(zip(names, drones.uris, strict=True)))
         assert fleet is not None
         flown = [n for n in names if only is None or n in only]

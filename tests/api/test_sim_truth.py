@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
+import os
+import signal
+import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +20,6 @@ from analysis.verdict import judge_run
 from compiler.pipeline import CompileOptions
 from mapfly.api import SimulatorLagWarning
 from mapfly.cli import main
-from sim.swarm import Swarm
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
 pytestmark = [pytest.mark.timeout(180), pytest.mark.realtime]
@@ -29,16 +33,26 @@ def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture
-def late_once(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The simulator held up 0.15 s once, a second in (before the take-off): a run that has to report its lag."""
-    tick = Swarm.tick
+def late_once() -> Iterator[None]:
+    """The simulator's process stopped 0.15 s once, a second after it started (before the take-off): a busy
+    machine, and a run that has to report its lag."""
+    done = threading.Event()
 
-    def late_tick(self: Swarm) -> None:
-        if self.ticks == 100:
-            time.sleep(0.15)
-        tick(self)
+    def hold_up() -> None:
+        while not done.wait(0.01):
+            children = [p for p in multiprocessing.active_children() if p.name == "mapfly-sim" and p.pid]
+            if children:
+                time.sleep(1.0)
+                os.kill(children[0].pid, signal.SIGSTOP)
+                time.sleep(0.15)
+                os.kill(children[0].pid, signal.SIGCONT)
+                return
 
-    monkeypatch.setattr(Swarm, "tick", late_tick)
+    thread = threading.Thread(target=hold_up, daemon=True)
+    thread.start()
+    yield
+    done.set()
+    thread.join()
 
 
 def test_simulated_run_writes_truth_and_eval_judges_it(tmp_path: Path, bundle: Path, late_once: None,
