@@ -843,8 +843,9 @@ class Flight:
                 t_sample, state = link.state
                 health = link.health
                 battery = float(health[-1, 3]) if len(health) else float("nan")
-                if tracking and self.t0 is not None:
-                    tau = min(max(t_sample - self.t0, 0.0), duration)
+                if tracking and self.t0 is not None:  # the sample's drone instant into the drone's own trajectory
+                    began = self.t0 if d.started is None else d.started
+                    tau = min(max(t_sample - began, 0.0), duration)
                     planned = np.asarray(d.plan.trajectory.eval(tau))[..., :3].reshape(3)
                 else:
                     planned = state[:3]

@@ -190,6 +190,22 @@ def test_without_start_reports_the_skew_comes_from_the_set_points() -> None:
     assert flight.start_skew_ms == pytest.approx(actual, abs=1.0)
 
 
+def test_drones_that_start_late_are_judged_from_their_own_start() -> None:
+    """Drones whose trajectories begin 0.15 s after the planned start (within the deadline; a late host or link):
+    each sample is compared with the plan at its drone instant into the drone's own trajectory, so the fast
+    flight (1 m in 0.5 s, up to 4.4 m/s, 0.6 m behind the planned start's timeline) is not cut short."""
+    bundle = FakeBundle.line(2, move=1.0, duration=0.5)
+    swarm = FakeSwarm(bundle)
+    for d in swarm.drones:
+        d.start_delay = 0.15
+    with _flight(bundle, swarm) as flight:
+        for step in (flight.connect, flight.preflight, flight.upload, flight.takeoff, flight.move_to_start,
+                     flight.start, flight.wait, flight.land):
+            step()
+    assert [d.outcome for d in flight.result("done", None).drones] == [OK, OK]
+    assert flight.start_skew_ms is not None and flight.start_skew_ms < 5.0
+
+
 def test_steps_out_of_phase_are_refused() -> None:
     bundle = FakeBundle.line(1)
     swarm = FakeSwarm(bundle)
