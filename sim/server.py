@@ -317,7 +317,7 @@ class SimSwarm:
             if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= _STAMP.size:
                 seconds, nanoseconds = _STAMP.unpack_from(data)
                 stamped = seconds + 1e-9 * nanoseconds - (time.time() - now)
-                if now - 1.0 < stamped <= now:  # a wall clock stepped meanwhile: the read time instead
+                if now - 30.0 < stamped <= now:  # else the wall clock stepped meanwhile: the read time instead
                     return stamped - self._t0
         return now - self._t0
 

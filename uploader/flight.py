@@ -861,6 +861,14 @@ class Flight:
                 return
             time.sleep(min(_WATCH_PERIOD, until - now) if now < until else _WATCH_PERIOD)
 
+    def _await_data(self, drones: Sequence[_Drone], at: float) -> None:
+        """Wait until each drone still heard from has sent a sample its own clock stamped at `at` or later (data
+        that reach the PC late, from a loaded simulator, are waited for, not read stale)."""
+        silence = self.options.limits.silence
+        while any(d.link is not None and d.link.lost is None and d.link.silent_for < silence
+                  and d.link.state[0] < at for d in drones):
+            time.sleep(_WATCH_PERIOD)
+
     def _check_reached(self, targets: Sequence[np.ndarray], what: str) -> None:
         tol = self.options.limits.start_tolerance
         reasons = {}
@@ -880,6 +888,7 @@ class Flight:
         self._mark(LANDING)
         for _attempt in range(2):
             _pause(self._send_land(pending) + self.options.settle)
+            self._await_data(pending, time.monotonic())  # late data would show a landed drone still up
             pending = [d for d in pending if d.link is not None and not _height(d.link) < LANDED_Z]
             if not pending:
                 return {}
