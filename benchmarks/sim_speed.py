@@ -1,15 +1,20 @@
-"""How fast the simulator runs: sim seconds per wall second over UDP with real cflib clients, and fast-forward.
+"""How fast the simulator runs, and how much room it has: over UDP with real cflib clients, and fast-forward.
 
     .venv/bin/python benchmarks/sim_speed.py [--seconds 10]
 
-Over UDP the simulation is paced to wall-clock time, so "sim s / wall s" is 1.00 while it keeps up; "busy" is
-the fraction of wall time spent stepping the physics and building log packets (headroom = 1 - busy). Each
-drone has a cflib client connected in this process, streaming a 100 Hz log block, as the uploader would.
+Over UDP the swarm runs as `mapfly go --sim` runs it, in a process of its own (sim.process.SimProcess), paced to
+wall-clock time: "sim s / wall s" is 1.00 while it keeps up. Each drone has a cflib client in this process
+streaming the uploader's three log blocks (state and set-point at 50 Hz, health at 10 Hz). "CPU" is the
+simulation thread's CPU time per simulated second (stepping the physics and building the log packets), "per
+drone-s" that over the drones; "drones on one core" extrapolates the 8- and 20-drone figures linearly to the
+swarm that would use a whole core (headroom = 1 - CPU). The lag is the worst and the seconds more than 20 ms
+behind (SimSwarm.lag), which a loaded machine shows.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 
@@ -21,7 +26,9 @@ from cflib.crazyflie.log import LogConfig
 
 from sim.commands import GoTo, Land, Takeoff
 from sim.fastforward import fly
-from sim.server import SimSwarm, find_free_base_port
+from sim.process import SimProcess
+from sim.server import Lag, find_free_base_port
+from uploader.link import HEALTH_VARS, SETPOINT_VARS, START_VAR, STATE_VARS
 
 
 def _connect(uri: str, cache: str, timeout: float = 20.0) -> Crazyflie:
@@ -37,32 +44,35 @@ def _connect(uri: str, cache: str, timeout: float = 20.0) -> Crazyflie:
     return cf
 
 
-def udp(n: int, seconds: float) -> tuple[float, float, float]:
-    """(sim s per wall s, busy fraction, log packets per second received) for n drones over UDP."""
+def udp(n: int, seconds: float) -> tuple[float, float, float, Lag]:
+    """(sim s per wall s, simulation CPU s per sim s, log packets per second received, lag) for n drones."""
     cache = tempfile.mkdtemp()
     received = [0]
-    with SimSwarm(n, base_port=find_free_base_port(n)) as swarm:
+    with SimProcess(n=n, base_port=find_free_base_port(n), localisation="mocap") as swarm:
         links = [_connect(uri, cache) for uri in swarm.uris]
         for cf in links:
-            config = LogConfig("speed", period_in_ms=10)
-            for name in ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "pm.vbat"):
-                config.add_variable(name)
-            cf.log.add_config(config)
-            config.data_received_cb.add_callback(lambda *_: received.__setitem__(0, received[0] + 1))
-            config.start()
+            for name, variables, period in (("state", STATE_VARS, 20), ("health", HEALTH_VARS, 100),
+                                            ("setpoint", (*SETPOINT_VARS, START_VAR), 20)):
+                config = LogConfig(name, period_in_ms=period)
+                for var in variables:
+                    config.add_variable(var, "float")
+                cf.log.add_config(config)
+                config.data_received_cb.add_callback(lambda *_: received.__setitem__(0, received[0] + 1))
+                config.start()
             cf.high_level_commander.takeoff(1.0, 2.0)
-        sim0, wall0, busy0 = swarm.load()
+        sim0, wall0, cpu0 = swarm.load()
         count0 = received[0]
         time.sleep(seconds / 2)
         for cf in links:
             cf.high_level_commander.go_to(0.5, 0.5, 0.0, 0.0, 2.0, relative=True)
         time.sleep(seconds / 2)
-        sim1, wall1, busy1 = swarm.load()
+        sim1, wall1, cpu1 = swarm.load()
         count1 = received[0]
+        lag = swarm.lag()
         for cf in links:
             cf.close_link()
     wall = wall1 - wall0
-    return (sim1 - sim0) / wall, (busy1 - busy0) / wall, (count1 - count0) / wall
+    return (sim1 - sim0) / wall, (cpu1 - cpu0) / (sim1 - sim0), (count1 - count0) / wall, lag
 
 
 def fast_forward(n: int, seconds: float) -> tuple[float, float]:
@@ -82,11 +92,19 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="wall seconds per UDP measurement")
     args = parser.parse_args()
     cflib.crtp.init_drivers()
-    report.line("drones  UDP sim s/wall s  busy   log pkt/s   fast-forward (60 s flight): sim s/wall s  sim s/CPU s")
+    report.line(f"load average at start {os.getloadavg()[0]:.1f} (2 cores shared with other work)")
+    report.line("drones  UDP sim s/wall s   CPU   per drone-s  log pkt/s  worst lag  >20 ms   "
+                "fast-forward (60 s flight): sim s/wall s  sim s/CPU s")
+    cpu = {}
     for n in (1, 8, 20):
-        pace, busy, packets = udp(n, args.seconds)
+        pace, cpu[n], packets, lag = udp(n, args.seconds)
         per_wall, per_cpu = fast_forward(n, 60.0)
-        report.line(f"{n:6d}  {pace:16.2f}  {busy:5.0%}  {packets:10.0f}   {per_wall:38.1f}  {per_cpu:11.1f}")
+        report.line(f"{n:6d}  {pace:16.2f}  {cpu[n]:5.0%}  {1e3 * cpu[n] / n:8.1f} ms  {packets:9.0f}  "
+                    f"{lag.worst:7.2f} s  {lag.behind:5.1f} s   {per_wall:38.1f}  {per_cpu:11.1f}")
+    slope = (cpu[20] - cpu[8]) / 12
+    on_one_core = 8 + (1 - cpu[8]) / slope
+    report.line(f"drones kept in real time on one core (the 8 and 20 figures extrapolated): {on_one_core:.0f}; "
+                f"20 drones leave {1 - cpu[20]:.0%} of a core")
     report.save()
 
 

@@ -25,7 +25,7 @@ _START_TIMEOUT, _STOP_TIMEOUT = 60.0, 10.0
 
 
 def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
-    """The child process: run the swarm, answer "truth" and "lag" until "stop" or the pipe closes."""
+    """The child process: run the swarm, answer "truth", "lag" and "load" until "stop" or the pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the client lands the drones on Ctrl-C: they must fly on
     try:
         swarm = SimSwarm(**kwargs)
@@ -44,6 +44,8 @@ def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
                 conn.send(swarm.truth())
             elif what == "lag":
                 conn.send(swarm.lag())
+            elif what == "load":
+                conn.send(swarm.load())
             else:
                 break
     finally:
@@ -99,6 +101,11 @@ class SimProcess:
     def lag(self) -> Lag:
         """How far the simulation has run behind wall time (SimSwarm.lag)."""
         result: Lag = self._ask("lag")
+        return result
+
+    def load(self) -> tuple[float, float, float]:
+        """(simulated s, wall s, CPU s of the simulation thread) since start (SimSwarm.load)."""
+        result: tuple[float, float, float] = self._ask("load")
         return result
 
     def stop(self) -> None:

@@ -250,7 +250,8 @@ class SimSwarm:
             return Lag(self._worst_lag, self._late_ticks * period, self.swarm.t)
 
     def load(self) -> tuple[float, float, float]:
-        """(simulated s, wall s, s spent stepping) since start: keeping up when the first two agree."""
+        """(simulated s, wall s, CPU s the simulation thread spent stepping and building log packets) since start:
+        keeping up when the first two agree; the third over the first is its CPU per simulated second."""
         with self._lock:
             return self.swarm.t, time.monotonic() - self._started, self._busy
 
@@ -434,7 +435,7 @@ class SimSwarm:
                 self._stop.wait(-lag)
                 continue
             with self._lock:
-                began = time.perf_counter()
+                began = time.thread_time()
                 self._worst_lag = max(self._worst_lag, lag)
                 self._late_ticks += lag > LATE
                 self.swarm.tick()
@@ -444,7 +445,7 @@ class SimSwarm:
                 self._truth[1].append(self.swarm.dynamics.pos.copy())
                 self._truth[2].append(self.swarm.dynamics.vel.copy())
                 outgoing = self._log_packets()
-                self._busy += time.perf_counter() - began
+                self._busy += time.thread_time() - began
             for drone, packet in outgoing:
                 if drone.client is not None and not self._dropped():
                     try:
