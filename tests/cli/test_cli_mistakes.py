@@ -97,13 +97,16 @@ def test_a_long_sat_call_gives_way_to_ctrl_c() -> None:
     from mapf.smtcbsr import _Deadline
 
     ticks: list[float] = []
+
+    def tick() -> None:  # Ctrl-C once the solver has reported progress (a loaded machine is slow to get there)
+        if not ticks:
+            threading.Timer(0.1, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+        ticks.append(time.monotonic())
+
     with Solver(name="cadical195", bootstrap_with=PHP(10).clauses) as solver:
-        timer = threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
-        timer.start()
-        t0 = time.monotonic()
         with pytest.raises(KeyboardInterrupt):
-            _Deadline(None, lambda: ticks.append(time.monotonic())).solve(solver)
-        assert time.monotonic() - t0 < 5.0
+            _Deadline(None, tick).solve(solver)
+        assert time.monotonic() - ticks[0] < 5.0
     assert ticks  # progress was reported between the calls
 
 

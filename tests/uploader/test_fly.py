@@ -7,6 +7,7 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -135,8 +136,17 @@ def test_a_drone_silenced_mid_flight_lands_the_others(bundles, tmp_path, capsys)
     """Drone 2 goes silent ~2 s into its trajectory: the others land, every log is intact, exit 7."""
     bundle = read_bundle(bundles["thesis4"])
     run_dir = tmp_path / "run"
-    # Sim clock: ~1 s connect and preflight, then take-off (1.25 s), move to start (1 s), settles: start at ≈ 4.5 s.
-    with simulate(bundle, noise=0.0, faults=Faults(silence={1: 6.5})) as sim:
+    silence: dict[int, float] = {}  # drone 2 goes silent 2 s after its trajectory starts, however long the preflight
+    with simulate(bundle, noise=0.0, faults=Faults(silence=silence)) as sim:
+        planner = sim.swarm.swarm.planners[1]
+
+        def silence_after_start() -> None:
+            while planner.trajectory_started < 0 and not sim.swarm.wait(0.01):
+                pass
+            silence[1] = planner.trajectory_started + 2.0
+
+        watcher = threading.Thread(target=silence_after_start, daemon=True)
+        watcher.start()
         code = main(["go", str(bundles["thesis4"]), "--uris", *sim.uris, "--json", "--run-dir", str(run_dir)])
     out = json.loads(capsys.readouterr().out)
     assert code == exitcodes.FLIGHT_FAILED
