@@ -648,8 +648,9 @@ class Flight:
             return None
         return max(sent, self._t0()) + tau + deadline
 
-    def _start_problems(self, now: float) -> dict[str, str]:
-        """Confirm the starts that show now; the reason for every drone whose start is overdue."""
+    def _start_problems(self) -> dict[str, str]:
+        """Confirm the starts that show now; the reason for every drone whose start is overdue: whose data, stamped
+        by its own clock, go past its confirmation deadline without the start."""
         reasons = {}
         for d in self.drones:
             if d.started is not None or d.confirm_by is None or d.outcome is not None or d.sent_start is None:
@@ -664,7 +665,7 @@ class Flight:
                 start = np.asarray(d.plan.start[:3], float)
                 if t_sp > d.sent_start and np.linalg.norm(sp - start) >= LEAVE_M:
                     d.started, d.start_source = t_sp - _tau_of(d.plan, sp), SkewSource.SETPOINT
-            if d.started is None and now > d.confirm_by:
+            if d.started is None and _heard_until(link) > d.confirm_by:  # by the drone's clock: its data may lag
                 late = self.options.start_deadline
                 reasons[d.name] = (f"start lost: no trajectory start reported within {late:g} s of the start command"
                                    if link.reports_start else
@@ -936,12 +937,13 @@ class Flight:
             self._link(d).set_sink(_shifted(log, t0))
 
     def _watch(self, until: float, tracking: bool = False, done: Callable[[], bool] | None = None) -> None:
-        """Look at every drone until `until` (monotonic s) or `done()`; on a failure (including a start not
-        confirmed in time) abort the flight and raise FlightError."""
+        """Look at every drone until its own clock has reached `until` (monotonic s: until a sample it stamped
+        then has arrived, so data that reach the PC late are judged, not skipped) or `done()`; on a failure
+        (including a start not confirmed in time, or a drone silent) abort the flight and raise FlightError."""
         lim = self.options.limits
         duration = float(self.bundle.duration)
-        while (now := time.monotonic()) < until:
-            reasons: dict[str, str] = self._start_problems(now) if self.phase is Phase.FLYING else {}
+        while (now := time.monotonic()) < until or any(self._link(d).state[0] < until for d in self.drones):
+            reasons: dict[str, str] = self._start_problems() if self.phase is Phase.FLYING else {}
             for d in self.drones:
                 link = self._link(d)
                 if d.name in reasons:
@@ -952,8 +954,9 @@ class Flight:
                 t_sample, state = link.state
                 health = link.health
                 battery = float(health[-1, 3]) if len(health) else float("nan")
-                if tracking and self.t0 is not None:
-                    tau = min(max(t_sample - self.t0, 0.0), duration)
+                if tracking and self.t0 is not None:  # the sample's drone instant into the drone's own trajectory
+                    began = self.t0 if d.started is None else d.started
+                    tau = min(max(t_sample - began, 0.0), duration)
                     planned = np.asarray(d.plan.trajectory.eval(tau))[..., :3].reshape(3)
                 else:
                     planned = state[:3]
@@ -969,7 +972,15 @@ class Flight:
                 raise FlightError(reasons)
             if done is not None and done():
                 return
-            time.sleep(min(_WATCH_PERIOD, max(0.0, until - now)))
+            time.sleep(min(_WATCH_PERIOD, until - now) if now < until else _WATCH_PERIOD)
+
+    def _await_data(self, drones: Sequence[_Drone], at: float) -> None:
+        """Wait until each drone still heard from has sent a sample its own clock stamped at `at` or later (data
+        that reach the PC late, from a loaded simulator, are waited for, not read stale)."""
+        silence = self.options.limits.silence
+        while any(d.link is not None and d.link.lost is None and d.link.silent_for < silence
+                  and d.link.state[0] < at for d in drones):
+            time.sleep(_WATCH_PERIOD)
 
     def _check_reached(self, targets: Sequence[np.ndarray], what: str) -> None:
         tol = self.options.limits.start_tolerance
@@ -996,6 +1007,7 @@ class Flight:
         for attempt in itertools.count():
             t_land = self._send_land(pending)
             self._pause_fenced(t_land + self.options.settle if attempt < 2 else _RETRY_PERIOD)
+            self._await_data(pending, time.monotonic())  # late data would show a landed drone still up
             for d in pending:
                 if self._confirmed_down(d):
                     _stop(d)  # on the floor: the firmware idles after a landing; this makes sure
@@ -1128,6 +1140,13 @@ def _xyz(p: np.ndarray) -> tuple[float, float, float] | None:
     """A position for run.json (mm), or None when unknown."""
     x, y, z = (round(float(v), 3) for v in p[:3])
     return (x, y, z) if np.all(np.isfinite([x, y, z])) else None
+
+
+def _heard_until(link: DroneLink) -> float:
+    """PC time of the drone's latest set-point sample (where the start instant comes), else of its latest state
+    sample: how far its own clock has been heard from."""
+    t_sp = link.setpoint[0]
+    return t_sp if np.isfinite(t_sp) else link.state[0]
 
 
 def _height(link: DroneLink) -> float:

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -100,14 +102,53 @@ def test_fly_follows_the_bundle_and_starts_in_sync(name, bundles, tmp_path) -> N
     _check_ok_run(tmp_path / "run", bundles[name], len(bundle.drones))
 
 
+def test_a_simulator_running_late_neither_jumps_the_drones_clocks_nor_aborts(bundles, tmp_path) -> None:
+    """The simulator held up 0.35 s by the first tick after the trajectories start, then every second (a loaded
+    machine; it used to skip its clock ahead after 0.25 s): the drones' data arrive late but stamped at their own
+    instants, so their starts are confirmed by their clocks (past the 0.2 s deadline in wall time) and the flight
+    is judged against the plan at those instants; it flies to the end, the true states one tick apart, the logs
+    unbroken."""
+    bundle = read_bundle(bundles["thesis4"])
+    with simulate(bundle, noise=0.0) as sim:
+        swarm, tick, held = sim.swarm.swarm, sim.swarm.swarm.tick, [-1]
+
+        def late_tick() -> None:
+            if held[0] < 0 and any(p.trajectory_started >= 0 for p in swarm.planners):
+                held[0] = swarm.ticks  # the first tick after the start arrived
+                time.sleep(0.35)
+            elif held[0] >= 0 and swarm.ticks > held[0] + 30 and swarm.ticks % 100 == 0:
+                time.sleep(0.35)
+            tick()
+
+        swarm.tick = late_tick  # type: ignore[method-assign]
+        # a second's settle: the sequence's own waits absorb what lag this machine adds to the test's
+        result = fly(bundles["thesis4"], sim.uris, dataclasses.replace(QUICK, settle=1.0), run_dir=tmp_path / "run")
+        lag, truth = sim.swarm.lag(), sim.swarm.truth()
+    assert result.ok, result.reason
+    assert np.allclose(np.diff(truth.unix), swarm.period, atol=1e-6)  # the simulated clock never skipped
+    assert held[0] >= 0 and lag.worst > 0.3 and lag.behind > 1.0  # it did run late, repeatedly
+    assert result.start_skew_ms is not None and result.start_skew_ms < 10.0
+    for d in bundle.drones:  # (the sequence's waits for late data may start the trajectories late: no 5 cm check)
+        log = _log(tmp_path / "run" / f"{d.name}.csv")
+        assert np.max(np.diff(log[:, 0])) < 0.03 and log[-1, 3] < 0.1  # 50 Hz by the drone's clock; landed
+
+
 def test_a_drone_silenced_mid_flight_lands_the_others(bundles, tmp_path, capsys) -> None:
     """Drone 2 goes silent 2-3 s into its trajectory (and flies on): the others land, every log is intact; drone
     2 is not confirmed down (exit 8), with where and when it was last seen."""
     bundle = read_bundle(bundles["thesis4"])
     run_dir = tmp_path / "run"
-    # Sim clock: the CLI's checks, connect and preflight (1-3 s under load), take-off (1.25 s), move to start (1 s),
-    # settles: start at ≈ 4.5-6 s; the 6 s trajectory is cut 2-3.5 s in.
-    with simulate(bundle, noise=0.0, faults=Faults(silence={1: 8.0})) as sim:
+    silence: dict[int, float] = {}  # drone 2 goes silent 2 s after its trajectory starts, however long the preflight
+    with simulate(bundle, noise=0.0, faults=Faults(silence=silence)) as sim:
+        planner = sim.swarm.swarm.planners[1]
+
+        def silence_after_start() -> None:
+            while planner.trajectory_started < 0 and not sim.swarm.wait(0.01):
+                pass
+            silence[1] = planner.trajectory_started + 2.0
+
+        watcher = threading.Thread(target=silence_after_start, daemon=True)
+        watcher.start()
         code = main(["go", str(bundles["thesis4"]), "--uris", *sim.uris, "--json", "--run-dir", str(run_dir),
                      "--reach-time", "1"])
     out = json.loads(capsys.readouterr().out)
@@ -248,15 +289,20 @@ def test_a_signal_in_flight_lands_every_drone(sig, bundles, tmp_path) -> None:
     def background_job() -> None:  # what a non-interactive shell does for `cmd &`
         signal.signal(signal.SIGINT, signal.SIG_IGN)
 
+    # its own process group, as a shell's job: a closed terminal sends SIGHUP to the whole job (the simulator's
+    # process too, which must fly on while `go` lands the drones)
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                            preexec_fn=background_job if sig == signal.SIGINT else None)
+                            preexec_fn=background_job if sig == signal.SIGINT else None, process_group=0)
     try:
         deadline = time.monotonic() + 30
         while not (run_dir / "1.csv").exists():  # the logs open at take-off
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.05)
         time.sleep(1.0)
-        proc.send_signal(sig)
+        if sig == signal.SIGHUP:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
         out, _ = proc.communicate(timeout=30)
     finally:
         proc.kill()
