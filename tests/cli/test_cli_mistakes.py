@@ -78,14 +78,21 @@ def test_eval_into_a_closed_pipe_exits_quietly(run_dir: Path) -> None:
 
 
 def test_ctrl_c_during_plan_exits_130_in_one_line(tmp_path: Path) -> None:
-    proc = _mapfly("plan", "--scene", str(MAPS / "hall_3d.yaml"), "-o", str(tmp_path / "h.schedule"),
+    """Ctrl-C 4 s into planning the dense margin scene, which SMT-CBS^R does not prove optimal within a minute:
+    every stage gives way in one line with exit 130 — before a plan exists nothing is written; during the search
+    the prioritized incumbent is written with its proven lower bound (anytime)."""
+    out = tmp_path / "a.schedule"
+    proc = _mapfly("plan", "--scene", str(MAPS / "aviary_3d_8_margin.yaml"), "-o", str(out),
                    stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    time.sleep(4.0)  # loading, building diagrams or inside a SAT call: every stage must give way
+    time.sleep(4.0)  # loading, building diagrams or inside a SAT call (a busy machine may still be loading)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=20)
     assert proc.returncode == exitcodes.INTERRUPTED, err
-    one_line(err, "mapfly plan: interrupted")
-    assert not (tmp_path / "h.schedule").exists()
+    if out.exists():
+        one_line(err, "mapfly plan: solved in", "(interrupted)", "(proven), gap ")
+        assert "Makespan bounds" in out.read_text()
+    else:
+        one_line(err, "mapfly plan: interrupted")
 
 
 def test_a_long_sat_call_gives_way_to_ctrl_c() -> None:
