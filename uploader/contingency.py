@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -26,6 +25,8 @@ import numpy as np
 from core import hlcommander
 from formats.contingency import Contingency
 from sim.commands import Command, GoTo, Land, Stop
+from uploader import abortsteps
+from uploader.abortsteps import Move
 
 if TYPE_CHECKING:
     from uploader.flight import Flight, FlightOptions
@@ -33,50 +34,38 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 #: s from the abort to the earliest instant flown: time to send every drone its go_to.
-LEAD = 0.03
-#: s after the instant on a drone's own clock (its reported start instant) its brake is sent: never early, and
-#: well inside the lateness `compiler.contingency` verifies (JITTER).
-SEND_AFTER = 0.01
+LEAD = abortsteps.LEAD
+SEND_AFTER = abortsteps.SEND_AFTER
 _SLICE = 0.02  # s, sleeps are cut into slices this long (Ctrl-C is seen at once)
-
-
-@dataclass(frozen=True)
-class Move:
-    """A go_to for drone `drone` (bundle index) at `at` s since the synchronised start: to `target` (3,) in
-    `duration` s; `what` it is, for the operator."""
-
-    at: float
-    drone: int
-    target: np.ndarray
-    duration: float
-    what: str
 
 
 def instant(contingency: Contingency, tau: float, lost: bool) -> int:
     """The instant flown for an abort at trajectory time `tau` (s): the first at or after tau + LEAD, or the
-    last (the trajectories' end) when a drone is lost."""
-    return contingency.n_instants - 1 if lost else contingency.at(tau + LEAD)
+    last (the trajectories' end) when a drone is lost (`uploader.abortsteps.instant`)."""
+    return abortsteps.instant(contingency.times.tolist(), tau, lost)
 
 
 def moves(contingency: Contingency, k: int, hover: float = 0.0) -> list[Move]:
     """Instant k's go_to commands in time order: the brakes at its instant, then (`hover` s later than planned) the
-    moves above the spots."""
-    at = float(contingency.times[k])
-    out = [Move(at, i, contingency.hold[k, i], float(contingency.brake[k]), "braking")
-           for i in range(contingency.hold.shape[1])]
-    if contingency.move[k] > 0:
-        later = at + float(contingency.brake[k]) + contingency.settle + hover
-        out += [Move(later, i, np.array([s[0], s[1], h[2]]), float(contingency.move[k]),
-                     "moving above its landing spot")
-                for i, (h, s) in enumerate(zip(contingency.hold[k], contingency.spot[k], strict=True))]
-    return out
+    moves above the spots (`uploader.abortsteps.moves`, which the watchdog flies too)."""
+    c = contingency
+    return abortsteps.moves(float(c.times[k]), float(c.brake[k]), float(c.move[k]), c.settle, c.hold[k].tolist(),
+                            c.spot[k].tolist(), hover)
 
 
 def landing_at(contingency: Contingency, k: int, hover: float = 0.0) -> float:
     """When (s since the synchronised start) instant k's drones rest above their spots, ready to land (held
     `hover` s longer at the hold points)."""
     c = contingency
-    return float(c.times[k] + c.brake[k] + c.settle + hover + (c.move[k] + c.settle if c.move[k] > 0 else 0.0))
+    return abortsteps.landing_at(float(c.times[k]), float(c.brake[k]), float(c.move[k]), c.settle, hover)
+
+
+def table(contingency: Contingency) -> abortsteps.AbortTable:
+    """The contingency as plain data, for the watchdog process."""
+    c = contingency
+    return abortsteps.AbortTable(tuple(c.times.tolist()), tuple(c.brake.tolist()), tuple(c.move.tolist()),
+                                 tuple(c.land.tolist()), tuple(tuple(map(tuple, row)) for row in c.hold.tolist()),
+                                 tuple(tuple(map(tuple, row)) for row in c.spot.tolist()), c.settle, c.jitter)
 
 
 def covers(flight: Flight) -> bool:
@@ -106,6 +95,8 @@ def fly(flight: Flight, hover: float = 0.0) -> None:
     t0 = flight.t0
     lost = [d.name for d in flight.drones if d.link is None or d.link.lost is not None]
     k = instant(contingency, time.monotonic() - t0, bool(lost))
+    if flight.watchdog is not None:  # should this process die now, the watchdog flies the rest of instant k
+        flight.watchdog.aborting(k)
     if lost:
         logger.warning("drone(s) %s lost: the others fly on with them to the end of the trajectories, then land",
                        ", ".join(lost))
@@ -119,6 +110,12 @@ def fly(flight: Flight, hover: float = 0.0) -> None:
                            flight.drones[m.drone].name, late, contingency.jitter)
         _go_to(flight, m)
     _pause_until(max(base) + landing_at(contingency, k, hover))
+
+
+def watch_table(flight: Flight) -> abortsteps.AbortTable | None:
+    """The bundle's contingency for the drones flown as plain data, for the watchdog (None without one)."""
+    c = _contingency(flight)
+    return table(c) if c is not None else None
 
 
 def _contingency(flight: Flight) -> Contingency | None:

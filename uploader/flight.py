@@ -570,7 +570,8 @@ class Flight:
             spots = tuple((float(p[0]), float(p[1]), float(p[2])) for p in sat)
             self.watchdog.arm(WatchPlan(tuple(d.uri for d in self.drones), spots,
                                         tuple(float(d.plan.start[2]) for d in self.drones), t_move,
-                                        opts.land_time(max(float(d.plan.start[2]) for d in self.drones))),
+                                        opts.land_time(max(float(d.plan.start[2]) for d in self.drones)),
+                                        contingency=contingency.watch_table(self)),
                               tuple(self.locks.fds.values()))
         self.phase = Phase.AIRBORNE
         self._took_off = True
@@ -626,7 +627,7 @@ class Flight:
         times = send_start([self._link(d).hl for d in self.drones], self.t0, opts.start_mode, opts.trajectory_id,
                            opts.group)
         if self.watchdog is not None:
-            self.watchdog.flying()
+            self.watchdog.flying(self.t0)
         for d, t in zip(self.drones, times, strict=True):
             d.sent_start = t
             d.confirm_by = self._confirm_deadline(d, t)
@@ -651,6 +652,7 @@ class Flight:
     def _start_problems(self, now: float) -> dict[str, str]:
         """Confirm the starts that show now; the reason for every drone whose start is overdue."""
         reasons = {}
+        confirmed = False
         for d in self.drones:
             if d.started is not None or d.confirm_by is None or d.outcome is not None or d.sent_start is None:
                 continue
@@ -664,12 +666,15 @@ class Flight:
                 start = np.asarray(d.plan.start[:3], float)
                 if t_sp > d.sent_start and np.linalg.norm(sp - start) >= LEAVE_M:
                     d.started, d.start_source = t_sp - _tau_of(d.plan, sp), SkewSource.SETPOINT
+            confirmed = confirmed or d.started is not None
             if d.started is None and now > d.confirm_by:
                 late = self.options.start_deadline
                 reasons[d.name] = (f"start lost: no trajectory start reported within {late:g} s of the start command"
                                    if link.reports_start else
                                    f"start lost: its set-point still held the start {late:g} s after its "
                                    "trajectory leaves it")
+        if confirmed and self.watchdog is not None:  # its contingency runs on each drone's own clock
+            self.watchdog.started([d.started for d in self.drones])
         return reasons
 
     def _update_skew(self) -> None:
@@ -728,6 +733,9 @@ class Flight:
         for d, spot in moves:
             over[self.drones.index(d), :2] = spot[:2]
         self._phase_plan = geofence.PhasePlan(TO_LANDING_SPOTS, goals, over)
+        if self.watchdog is not None:  # should this process die now: straight down once above the spots
+            self.watchdog.landing(time.monotonic() + t_move + self.options.settle,
+                                  self.options.land_time(float(goals[:, 2].max())))
         for d, spot in moves:
             self._link(d).hl.go_to(float(spot[0]), float(spot[1]), float(d.plan.goal[2]), 0.0, t_move, group_mask=0)
             self.observer.status(d.name, "moving above its landing spot")
@@ -992,6 +1000,9 @@ class Flight:
         pending = [d for d in drones if d.link is not None and d.ending is None]
         above = np.array([_position(d.link) if d.link is not None else np.full(3, np.nan) for d in self.drones])
         self._phase_plan = geofence.PhasePlan(LANDING, above, np.column_stack([above[:, :2], np.zeros(len(above))]))
+        if self.watchdog is not None:
+            tops = above[np.isfinite(above[:, 2]), 2]
+            self.watchdog.landing(time.monotonic(), self.options.land_time(float(tops.max()) if len(tops) else 1.0))
         give_up = time.monotonic() + self.options.reach_time
         for attempt in itertools.count():
             t_land = self._send_land(pending)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import functools
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -90,3 +90,58 @@ def send_now(uris: Sequence[str], act: Callable[[HighLevelCommander], None], *, 
 
     with ThreadPoolExecutor(max_workers=max(1, len(uris)), thread_name_prefix="mapfly-land") as pool:
         return dict(zip(uris, pool.map(one, uris), strict=True))
+
+
+class Links:
+    """Bare link drivers kept open to some URIs, for a sequence of timed commands (the watchdog's contingency):
+    opening one per command would make each late by the SETTLE the check for a refused link costs."""
+
+    def __init__(self, uris: Sequence[str]) -> None:
+        init_drivers()
+        self._drivers: dict[str, Any] = {}
+        self._errors: dict[str, list[str]] = {uri: [] for uri in uris}
+        self.why: dict[str, str | None] = {}  # per URI None when open, else why not
+        for uri in uris:
+            self._open(uri)
+
+    def _open(self, uri: str) -> None:
+        try:
+            driver = get_link_driver(uri, lambda *_: None, self._errors[uri].append)
+        except Exception as exc:  # cflib raises bare Exceptions (no Crazyradio, bad URI)
+            self.why[uri] = " ".join(str(exc).split())[:160] or type(exc).__name__
+            return
+        if driver is None:
+            self.why[uri] = "no cflib driver for this URI"
+            return
+        self._drivers[uri] = driver
+        self.why[uri] = None
+
+    def send(self, acts: Mapping[str, Callable[[HighLevelCommander], None]], repeats: int = 1
+             ) -> dict[str, str | None]:
+        """Call each URI's `act` with its commander now (all drones first, then the repeats, GAP s apart); per
+        URI None when sent, else why not. A link that did not open is tried again (a Crazyradio is free only once
+        the process that held it exited)."""
+        for uri in acts:
+            if uri not in self._drivers and uri in self._errors:
+                self._open(uri)
+        result: dict[str, str | None] = {uri: self.why.get(uri, "not opened") for uri in acts}
+        for n in range(repeats):
+            if n:
+                time.sleep(GAP)
+            for uri, act in acts.items():
+                if uri not in self._drivers:
+                    continue
+                try:
+                    act(HighLevelCommander(_Driver(self._drivers[uri])))
+                except Exception as exc:
+                    result[uri] = " ".join(str(exc).split())[:160] or type(exc).__name__
+        for uri in acts:
+            if result[uri] is None and self._errors[uri]:
+                result[uri] = "link error: " + " ".join(self._errors[uri][0].split("\n")[0].split())[:160]
+        return result
+
+    def close(self) -> None:
+        """Close every driver (in the background: closing waits up to a second for each driver's reader)."""
+        for driver in self._drivers.values():
+            threading.Thread(target=driver.close, name="mapfly-land-close", daemon=True).start()
+        self._drivers = {}

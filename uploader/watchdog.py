@@ -5,7 +5,9 @@ The flight starts the watchdog process when it connects (its imports cost half a
 take-off must not share), in its own session (a closed terminal's SIGHUP
 does not reach it; `go` itself lands on SIGHUP), holding the flight's drone locks (`uploader.locks`) so no other
 flight takes the drones before they are down, and writes it one JSON line per change on a pipe:
-`{"arm": WatchPlan}` at take-off, `{"flying": true}` at the synchronised start, `{"done": true}` once the flight
+`{"arm": WatchPlan}` at take-off, `{"flying": true, "t0": …}` at the synchronised start, `{"started": […]}` once
+the drones' start instants are known, `{"instant": k}` when the flight's abort flies the contingency's instant k,
+`{"land_from": …, "land_time": …}` when its landing begins, `{"done": true}` once the flight
 has brought its drones down, or `{"down": [uris]}` for those it did bring down before it hands the others over
 (not confirmed down, or its landing ended by an error). The pipe ending without "done" means the flight process
 died or handed over: the watchdog flies `land_unattended` for the drones not known down and exits when they
@@ -27,13 +29,14 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import IO, Any
 
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 
-from uploader import landnow
+from uploader import abortsteps, landnow
+from uploader.abortsteps import AbortTable
 
 logger = logging.getLogger(__name__)
 
@@ -41,9 +44,10 @@ logger = logging.getLogger(__name__)
 RADIO_WAIT = 10.0
 _RETRY = 0.2  # s between two tries
 _SETTLE = 0.5  # s after a move before the landing starts
+_BATCH = 0.005  # s: go_to due this close together go out in one round
 _EXIT_WAIT = 2.0  # s the flight waits for the watchdog to exit after "done"
 #: The watchdog process: `uploader` as a bare package (its __init__ imports the whole uploader, half a second of
-#: CPU at connect that the flight must not share), so only this module and landnow load (cflib: 0.13 s).
+#: CPU at connect that the flight must not share), so only this module, abortsteps and landnow load (cflib: 0.13 s).
 _ENTRY = ("import sys, types; pkg = types.ModuleType('uploader'); pkg.__path__ = [{folder!r}]; "
           "sys.modules['uploader'] = pkg; from uploader.watchdog import main; sys.exit(main())")
 
@@ -51,7 +55,11 @@ _ENTRY = ("import sys, types; pkg = types.ModuleType('uploader'); pkg.__path__ =
 @dataclass(frozen=True)
 class WatchPlan:
     """What the watchdog needs to land a flight's drones unattended: each drone's URI, the pad it sat on
-    [x, y, z] and its start height (m), the move and landing durations (s), and whether the trajectories run."""
+    [x, y, z] and its start height (m), the move and landing durations (s), whether the trajectories run; the
+    bundle's abort contingency as plain data (None: flown with --unsafe-aborts); the synchronised start `t0` and
+    each drone's confirmed start instant (s on CLOCK_MONOTONIC, which `time.monotonic` reads in every process);
+    the instant the flight's own abort flies, if it began one; and from when the drones are above where they
+    land (the flight's landing began)."""
 
     uris: tuple[str, ...]
     pads: tuple[tuple[float, float, float], ...]
@@ -59,13 +67,41 @@ class WatchPlan:
     move_time: float
     land_time: float
     flying: bool = False
+    contingency: AbortTable | None = None
+    t0: float | None = None
+    started: tuple[float | None, ...] = ()
+    instant: int | None = None
+    land_from: float | None = None
+
+    @classmethod
+    def from_json(cls, raw: dict[str, Any]) -> WatchPlan:
+        """The plan from its `dataclasses.asdict` JSON object."""
+        table = raw.get("contingency")
+        return cls(tuple(raw["uris"]), tuple((float(p[0]), float(p[1]), float(p[2])) for p in raw["pads"]),
+                   tuple(raw["heights"]), raw["move_time"], raw["land_time"], raw.get("flying", False),
+                   AbortTable.from_json(table) if table is not None else None, raw.get("t0"),
+                   tuple(raw.get("started", ())), raw.get("instant"), raw.get("land_from"))
+
+    def only(self, keep: Sequence[int]) -> WatchPlan:
+        """The plan of some of its drones (indices)."""
+        return replace(self, uris=tuple(self.uris[i] for i in keep), pads=tuple(self.pads[i] for i in keep),
+                       heights=tuple(self.heights[i] for i in keep),
+                       contingency=self.contingency.only(keep) if self.contingency is not None else None,
+                       started=tuple(self.started[i] for i in keep) if self.started else ())
 
 
 def land_unattended(plan: WatchPlan) -> dict[str, str | None]:
-    """The one manoeuvre the watchdog flies when the flight process is gone (today the flight's abort manoeuvre;
-    the place to fly a verified contingency instead): before the trajectories, every drone back above its pad at
-    its start height (the checked move to start walked backwards), then every drone straight down. Returns per
-    URI None when the commands went out, else why not."""
+    """The manoeuvre the watchdog flies when the flight process is gone, the one `Flight.abort` flies: before the
+    trajectories every drone back above its pad at its start height (the checked move to start walked backwards);
+    during them the bundle's verified contingency of the first instant at or after now (`uploader.abortsteps`:
+    the brakes and the moves above the landing spots at their planned times on each drone's own clock), or the
+    rest of the instant the flight's abort was flying; after their end the last instant's; once the flight's
+    landing began, straight down when the drones are above their spots. Then every drone lands straight down (a
+    bundle without a contingency: straight down at once). Returns per URI None when the commands went out, else
+    why not."""
+    if plan.land_from is not None:
+        _sleep_until(plan.land_from)
+        return _land(plan, plan.land_time)
     if not plan.flying:
         def above_pad(hl: HighLevelCommander, i: int) -> None:
             x, y, _ = plan.pads[i]
@@ -74,10 +110,64 @@ def land_unattended(plan: WatchPlan) -> dict[str, str | None]:
         moved = _send(plan.uris, above_pad)
         logger.warning("moved back above the pads: %s", moved)
         time.sleep(plan.move_time + _SETTLE)
-    landed = _send(plan.uris, lambda hl, _i: hl.land(0.0, plan.land_time, group_mask=0, yaw=0.0))
+        return _land(plan, plan.land_time)
+    if plan.contingency is None or plan.t0 is None:
+        logger.warning("the bundle has no abort contingency: landing every drone where it is")
+        return _land(plan, plan.land_time)
+    return _fly_contingency(plan, plan.contingency, plan.t0)
+
+
+def _fly_contingency(plan: WatchPlan, table: AbortTable, t0: float) -> dict[str, str | None]:
+    """Fly `table`'s instant (the flight's, else the first at or after now), then land; as `uploader.contingency.fly`
+    and `Flight._bring_down` do."""
+    now = time.monotonic()
+    k = plan.instant if plan.instant is not None else abortsteps.instant(table.times, now - t0, lost=False)
+    started = plan.started or (None,) * len(plan.uris)
+    base = [(s if s is not None else t0) + abortsteps.SEND_AFTER for s in started]
+    pending = sorted(abortsteps.table_moves(table, k), key=lambda m: base[m.drone] + m.at)
+    if plan.instant is not None:  # the flight sent those already due before it died
+        pending = [m for m in pending if base[m.drone] + m.at >= now]
+    logger.warning("flying the contingency of instant %d (%.2f s into the trajectories): %d go_to to send", k,
+                   table.times[k], len(pending))
+    links = landnow.Links(plan.uris)
+    result = dict(links.why)
+    try:
+        while pending:
+            due = base[pending[0].drone] + pending[0].at
+            batch = [m for m in pending if base[m.drone] + m.at <= due + _BATCH]
+            pending = pending[len(batch):]
+            _sleep_until(due)
+            late = time.monotonic() - (due - abortsteps.SEND_AFTER)
+            if late > table.jitter:
+                logger.warning("abort go_to sent %.3f s late (verified up to %.3f s)", late, table.jitter)
+            sent = links.send({plan.uris[m.drone]: functools.partial(_go_to, m) for m in batch})
+            result.update({uri: why for uri, why in sent.items() if why is not None})
+        _sleep_until(max(base) + abortsteps.table_landing_at(table, k))
+        landed = links.send({uri: _land_in(table.land[k]) for uri in plan.uris}, repeats=landnow.REPEATS)
+    finally:
+        links.close()
     logger.warning("sent land: %s", landed)
-    time.sleep(plan.land_time + _SETTLE)
+    time.sleep(table.land[k] + _SETTLE)
+    return {uri: result.get(uri) or landed[uri] for uri in plan.uris}
+
+
+def _go_to(m: abortsteps.Move, hl: HighLevelCommander) -> None:
+    hl.go_to(*m.target, 0.0, m.duration, group_mask=0)
+
+
+def _land_in(duration: float) -> Callable[[HighLevelCommander], None]:
+    return lambda hl: hl.land(0.0, duration, group_mask=0, yaw=0.0)
+
+
+def _land(plan: WatchPlan, duration: float) -> dict[str, str | None]:
+    landed = _send(plan.uris, lambda hl, _i: hl.land(0.0, duration, group_mask=0, yaw=0.0))
+    logger.warning("sent land: %s", landed)
+    time.sleep(duration + _SETTLE)
     return landed
+
+
+def _sleep_until(deadline: float) -> None:
+    time.sleep(max(0.0, deadline - time.monotonic()))
 
 
 def _send(uris: Sequence[str], act: Callable[[HighLevelCommander, int], None]) -> dict[str, str | None]:
@@ -132,8 +222,22 @@ class Watchdog:
         self.start(keep_fds)
         self._tell({"arm": asdict(plan)})
 
-    def flying(self) -> None:
-        self._tell({"flying": True})
+    def flying(self, t0: float) -> None:
+        """The trajectories start at `t0` (s, time.monotonic): an abort from now on flies the contingency."""
+        self._tell({"flying": True, "t0": t0})
+
+    def started(self, instants: Sequence[float | None]) -> None:
+        """Each drone's confirmed start instant (s, time.monotonic; None if not confirmed): its trajectory clock."""
+        self._tell({"started": list(instants)})
+
+    def aborting(self, k: int) -> None:
+        """The flight's abort flies instant k of the contingency: the watchdog would fly the rest of it."""
+        self._tell({"instant": k})
+
+    def landing(self, at: float, land_time: float) -> None:
+        """The flight's landing began: from `at` (s, time.monotonic) the drones are above where they land, and
+        come down in `land_time` s."""
+        self._tell({"land_from": at, "land_time": land_time})
 
     def hand_over(self, down: Sequence[str]) -> None:
         """The flight ends without every drone confirmed down: the watchdog lands the drones not in `down` now."""
@@ -174,24 +278,24 @@ def main() -> int:
     """Read the flight's messages; land its drones if the pipe ends without "done"."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s watchdog: %(message)s")
     plan: WatchPlan | None = None
-    flying = False
     for line in sys.stdin:
         message = json.loads(line)
         if "done" in message:
             return 0
         if "arm" in message:
-            raw = message["arm"]
-            plan = WatchPlan(tuple(raw["uris"]), tuple(tuple(p) for p in raw["pads"]), tuple(raw["heights"]),
-                             raw["move_time"], raw["land_time"], raw["flying"])
-        flying = flying or bool(message.get("flying"))
-        if plan is not None and "down" in message:
-            keep = [i for i, uri in enumerate(plan.uris) if uri not in set(message["down"])]
-            plan = WatchPlan(tuple(plan.uris[i] for i in keep), tuple(plan.pads[i] for i in keep),
-                             tuple(plan.heights[i] for i in keep), plan.move_time, plan.land_time, plan.flying)
+            plan = WatchPlan.from_json(message["arm"])
+        if plan is None:
+            continue
+        if "down" in message:
+            plan = plan.only([i for i, uri in enumerate(plan.uris) if uri not in set(message["down"])])
+        if "started" in message:
+            plan = replace(plan, started=tuple(message["started"]))
+        plan = replace(plan, **{key: message[key] for key in ("flying", "t0", "instant", "land_from", "land_time")
+                                if key in message})
     if plan is None or not plan.uris:
         return 0
     logger.warning("the flight process is gone with its drones in the air: landing %s", ", ".join(plan.uris))
-    land_unattended(WatchPlan(plan.uris, plan.pads, plan.heights, plan.move_time, plan.land_time, flying))
+    land_unattended(plan)
     return 0
 
 

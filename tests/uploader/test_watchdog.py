@@ -12,7 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from analysis.metrics import min_separation
+from compiler import compile_schedule
 from formats.bundle import read_bundle
+from formats.scene import load_scene
+from mapf.planning import plan
 from mapfly import exitcodes
 from mapfly.cli import main
 from sim.server import SimSwarm, find_free_base_port
@@ -74,6 +78,43 @@ def test_a_go_killed_mid_flight_is_landed_by_its_watchdog_which_holds_the_locks_
             break
         time.sleep(0.1)
     assert not taken
+
+
+def test_a_go_killed_where_straight_down_is_unsafe_is_landed_on_the_verified_contingency(tmp_path) -> None:
+    """SIGKILL `go` 3.9 s into maps/aviary_3d_margin.yaml's trajectories, drone 2 right above drone 1 (issue 21:
+    straight down they end 0.1 m apart): in truth, from the kill to motors off, every pair stays apart (1.0 =
+    touching), no obstacle sphere enters a box, and every drone ends down with its motors off."""
+    scene = load_scene(ROOT / "maps" / "aviary_3d_margin.yaml")
+    result = plan(scene, algorithm="prioritized")
+    assert result.schedule is not None
+    path = compile_schedule(result.schedule).write(tmp_path / "bundle").path
+    bundle = read_bundle(path)
+    assert bundle.manifest.contingency is not None
+    with SimSwarm(positions=floor_positions(bundle), base_port=find_free_base_port(len(bundle.drones)),
+                  noise=0.0) as swarm:
+        proc = _go(path, list(swarm.uris), tmp_path / "run")
+        try:
+            _wait_trajectory(proc, tmp_path / "run" / "1.csv", 3.9)
+            proc.kill()
+            proc.wait(5)
+            killed = time.time()
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline and (any((snap := swarm.snapshot()).motors_on)
+                                                     or np.any(snap.pos[:, 2] > 0.05)):
+                time.sleep(0.1)
+            truth = swarm.truth()
+        finally:
+            proc.kill()
+    assert not any(snap.motors_on) and np.all(snap.pos[:, 2] < 0.05), snap.pos
+    after = truth.unix >= killed
+    pos = truth.pos[:, after]
+    separation = min_separation(truth.unix[after], pos, np.array([d.body_radii for d in bundle.drones]))
+    assert separation.value >= 1.0, separation
+    sc = scene.scene
+    inside = np.maximum(np.maximum(sc.obstacle_lo - pos[..., None, :], pos[..., None, :] - sc.obstacle_hi), 0.0)
+    gap = np.linalg.norm(inside, axis=-1).min() - max(d.obstacle_radius for d in bundle.drones)
+    assert gap >= 0.0, gap
+    assert "contingency of instant" in (tmp_path / "run" / "watchdog.log").read_text()
 
 
 def test_a_second_go_is_refused_the_drones_a_first_go_is_flying(bundles, tmp_path, capsys) -> None:
