@@ -15,8 +15,9 @@ Library API (the `mapfly go` command is a thin layer over it):
 - How flights end: one abort path (`Flight.abort`) for every failure and signal (`uploader.interrupts`: SIGINT,
   SIGTERM, SIGHUP; a second Ctrl-C within 2 s while landing is the emergency stop); motors cut only on the floor;
   each drone's `ending` (`uploader.endings`: landed, not confirmed down, stopped in the air); the geofence in every
-  phase (`uploader.geofence`); a lock per drone URI (`uploader.locks`); a watchdog process that lands the drones if
-  the flying process dies (`uploader.watchdog`, started by `fly`; `Flight(..., watchdog=Watchdog())` in a script).
+  phase (`uploader.geofence`); a lock per drone URI (`uploader.locks`); a watchdog process that lands the drones (on
+  the same contingency) if the flying process dies (`uploader.watchdog`, started by `fly`;
+  `Flight(..., watchdog=Watchdog())` in a script).
 
 A lab script, step by step (each step raises PreflightError before take-off, FlightError after):
 

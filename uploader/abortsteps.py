@@ -92,14 +92,14 @@ def landing_at(at: float, brake: float, move: float, settle: float, hover: float
     return at + brake + settle + hover + (move + settle if move > 0 else 0.0)
 
 
-def table_moves(table: AbortTable, k: int) -> list[Move]:
-    """Instant k's go_to commands of `table`."""
-    return moves(table.times[k], table.brake[k], table.move[k], table.settle, table.hold[k], table.spot[k])
+def table_moves(table: AbortTable, k: int, hover: float = 0.0) -> list[Move]:
+    """Instant k's go_to commands of `table` (held `hover` s at the hold points)."""
+    return moves(table.times[k], table.brake[k], table.move[k], table.settle, table.hold[k], table.spot[k], hover)
 
 
-def table_landing_at(table: AbortTable, k: int) -> float:
+def table_landing_at(table: AbortTable, k: int, hover: float = 0.0) -> float:
     """When instant k's drones of `table` are ready to land (s since the synchronised start)."""
-    return landing_at(table.times[k], table.brake[k], table.move[k], table.settle)
+    return landing_at(table.times[k], table.brake[k], table.move[k], table.settle, hover)
 
 
 def _point(p: Sequence[float]) -> Point:

@@ -11,7 +11,8 @@ the one verified to keep clear of a lost drone hovering at its goal (`Contingenc
 `--on-fault hover` holds at the hold points (a configuration of the verified plan) before moving on. Before the
 trajectories (take-off, move to start) every drone goes back above its pad (`Flight._move_above_pads`: the
 checked climb reversed); once the landing has begun it goes on. `moves` and `landing_at` are the same plan for
-the fast-forward simulator (`uploader.fastflight`).
+the fast-forward simulator (`uploader.fastflight`); their timing lives in `uploader.abortsteps`, which the watchdog
+(`uploader.watchdog`) flies too when the flight process dies, from the table `table` gives it.
 """
 
 from __future__ import annotations
@@ -96,7 +97,7 @@ def fly(flight: Flight, hover: float = 0.0) -> None:
     lost = [d.name for d in flight.drones if d.link is None or d.link.lost is not None]
     k = instant(contingency, time.monotonic() - t0, bool(lost))
     if flight.watchdog is not None:  # should this process die now, the watchdog flies the rest of instant k
-        flight.watchdog.aborting(k)
+        flight.watchdog.aborting(k, hover)
     if lost:
         logger.warning("drone(s) %s lost: the others fly on with them to the end of the trajectories, then land",
                        ", ".join(lost))

@@ -4,7 +4,8 @@ It opens only cflib's link driver for each URI (no TOC download, so it takes mil
 the high-level commander's land — to every group (mask 0) — `repeats` times, as Crazyswarm2 repeats its
 broadcasts against lost packets; `stop` cuts the motors instead (the emergency). The drones' own flight process,
 if any, sees its drones leave their trajectories and lands the rest itself. It imports nothing of mapfly (only
-cflib): the watchdog (`uploader.watchdog`) runs on it in a process of its own that must start fast."""
+cflib): the watchdog (`uploader.watchdog`) runs on it in a process of its own that must start fast, keeping the
+drivers open (`Links`) while it flies the timed commands of the abort contingency."""
 
 from __future__ import annotations
 

@@ -6,8 +6,8 @@ take-off must not share), in its own session (a closed terminal's SIGHUP
 does not reach it; `go` itself lands on SIGHUP), holding the flight's drone locks (`uploader.locks`) so no other
 flight takes the drones before they are down, and writes it one JSON line per change on a pipe:
 `{"arm": WatchPlan}` at take-off, `{"flying": true, "t0": …}` at the synchronised start, `{"started": […]}` once
-the drones' start instants are known, `{"instant": k}` when the flight's abort flies the contingency's instant k,
-`{"land_from": …, "land_time": …}` when its landing begins, `{"done": true}` once the flight
+the drones' start instants are known, `{"instant": k, "hover": s}` when the flight's abort flies the
+contingency's instant k, `{"land_from": …, "land_time": …}` when its landing begins, `{"done": true}` once the flight
 has brought its drones down, or `{"down": [uris]}` for those it did bring down before it hands the others over
 (not confirmed down, or its landing ended by an error). The pipe ending without "done" means the flight process
 died or handed over: the watchdog flies `land_unattended` for the drones not known down and exits when they
@@ -58,8 +58,8 @@ class WatchPlan:
     [x, y, z] and its start height (m), the move and landing durations (s), whether the trajectories run; the
     bundle's abort contingency as plain data (None: flown with --unsafe-aborts); the synchronised start `t0` and
     each drone's confirmed start instant (s on CLOCK_MONOTONIC, which `time.monotonic` reads in every process);
-    the instant the flight's own abort flies, if it began one; and from when the drones are above where they
-    land (the flight's landing began)."""
+    the instant the flight's own abort flies, if it began one (held `hover` s at the hold points); and from when
+    the drones are above where they land (the flight's landing began)."""
 
     uris: tuple[str, ...]
     pads: tuple[tuple[float, float, float], ...]
@@ -71,6 +71,7 @@ class WatchPlan:
     t0: float | None = None
     started: tuple[float | None, ...] = ()
     instant: int | None = None
+    hover: float = 0.0
     land_from: float | None = None
 
     @classmethod
@@ -80,7 +81,7 @@ class WatchPlan:
         return cls(tuple(raw["uris"]), tuple((float(p[0]), float(p[1]), float(p[2])) for p in raw["pads"]),
                    tuple(raw["heights"]), raw["move_time"], raw["land_time"], raw.get("flying", False),
                    AbortTable.from_json(table) if table is not None else None, raw.get("t0"),
-                   tuple(raw.get("started", ())), raw.get("instant"), raw.get("land_from"))
+                   tuple(raw.get("started", ())), raw.get("instant"), raw.get("hover", 0.0), raw.get("land_from"))
 
     def only(self, keep: Sequence[int]) -> WatchPlan:
         """The plan of some of its drones (indices)."""
@@ -117,37 +118,59 @@ def land_unattended(plan: WatchPlan) -> dict[str, str | None]:
     return _fly_contingency(plan, plan.contingency, plan.t0)
 
 
-def _fly_contingency(plan: WatchPlan, table: AbortTable, t0: float) -> dict[str, str | None]:
-    """Fly `table`'s instant (the flight's, else the first at or after now), then land; as `uploader.contingency.fly`
-    and `Flight._bring_down` do."""
-    now = time.monotonic()
+@dataclass(frozen=True)
+class Schedule:
+    """What the watchdog sends for an abort it notices: the contingency's instant k, each go_to with when it is
+    due (s, time.monotonic) in time order, and when the landing (in `land` s) goes out."""
+
+    k: int
+    due: tuple[tuple[float, abortsteps.Move], ...]
+    land_at: float
+    land: float
+
+
+def schedule(plan: WatchPlan, table: AbortTable, t0: float, now: float) -> Schedule:
+    """The contingency flown from `now` (s, time.monotonic): the rest of the instant the flight's abort was flying
+    (the go_to already due the flight sent before it died), else the first instant at or after now, each go_to on
+    its drone's own trajectory clock (its confirmed start instant, else t0), as `uploader.contingency.fly`."""
     k = plan.instant if plan.instant is not None else abortsteps.instant(table.times, now - t0, lost=False)
     started = plan.started or (None,) * len(plan.uris)
     base = [(s if s is not None else t0) + abortsteps.SEND_AFTER for s in started]
-    pending = sorted(abortsteps.table_moves(table, k), key=lambda m: base[m.drone] + m.at)
-    if plan.instant is not None:  # the flight sent those already due before it died
-        pending = [m for m in pending if base[m.drone] + m.at >= now]
-    logger.warning("flying the contingency of instant %d (%.2f s into the trajectories): %d go_to to send", k,
-                   table.times[k], len(pending))
+    due = sorted(((base[m.drone] + m.at, m) for m in abortsteps.table_moves(table, k, plan.hover)),
+                 key=lambda pair: pair[0])
+    if plan.instant is not None:
+        due = [(at, m) for at, m in due if at >= now]
+    return Schedule(k, tuple(due), max(base) + abortsteps.table_landing_at(table, k, plan.hover), table.land[k])
+
+
+def _fly_contingency(plan: WatchPlan, table: AbortTable, t0: float) -> dict[str, str | None]:
+    """Fly the contingency's `schedule` from now, then land (as `Flight._bring_down` does, open loop)."""
+    todo = schedule(plan, table, t0, time.monotonic())
+    logger.warning("flying the contingency of instant %d (%.2f s into the trajectories): %d go_to to send",
+                   todo.k, table.times[todo.k], len(todo.due))
+    pending = list(todo.due)
     links = landnow.Links(plan.uris)
     result = dict(links.why)
     try:
         while pending:
-            due = base[pending[0].drone] + pending[0].at
-            batch = [m for m in pending if base[m.drone] + m.at <= due + _BATCH]
+            first = pending[0][0]
+            batch = [m for at, m in pending if at <= first + _BATCH]  # a prefix: `due` is in time order
             pending = pending[len(batch):]
-            _sleep_until(due)
-            late = time.monotonic() - (due - abortsteps.SEND_AFTER)
+            _sleep_until(first)
+            late = time.monotonic() - (first - abortsteps.SEND_AFTER)
             if late > table.jitter:
                 logger.warning("abort go_to sent %.3f s late (verified up to %.3f s)", late, table.jitter)
             sent = links.send({plan.uris[m.drone]: functools.partial(_go_to, m) for m in batch})
             result.update({uri: why for uri, why in sent.items() if why is not None})
-        _sleep_until(max(base) + abortsteps.table_landing_at(table, k))
-        landed = links.send({uri: _land_in(table.land[k]) for uri in plan.uris}, repeats=landnow.REPEATS)
+        _sleep_until(todo.land_at)
+        landed = links.send({uri: _land_in(todo.land) for uri in plan.uris}, repeats=landnow.REPEATS)
     finally:
         links.close()
+    unreached = [uri for uri, why in landed.items() if why is not None]
+    if unreached:  # a radio not free yet: land those where they are, retried for RADIO_WAIT s
+        landed.update(_send(unreached, lambda hl, _i: hl.land(0.0, todo.land, group_mask=0, yaw=0.0)))
     logger.warning("sent land: %s", landed)
-    time.sleep(table.land[k] + _SETTLE)
+    time.sleep(todo.land + _SETTLE)
     return {uri: result.get(uri) or landed[uri] for uri in plan.uris}
 
 
@@ -230,9 +253,10 @@ class Watchdog:
         """Each drone's confirmed start instant (s, time.monotonic; None if not confirmed): its trajectory clock."""
         self._tell({"started": list(instants)})
 
-    def aborting(self, k: int) -> None:
-        """The flight's abort flies instant k of the contingency: the watchdog would fly the rest of it."""
-        self._tell({"instant": k})
+    def aborting(self, k: int, hover: float = 0.0) -> None:
+        """The flight's abort flies instant k of the contingency (held `hover` s at the hold points): the watchdog
+        would fly the rest of it."""
+        self._tell({"instant": k, "hover": hover})
 
     def landing(self, at: float, land_time: float) -> None:
         """The flight's landing began: from `at` (s, time.monotonic) the drones are above where they land, and
@@ -290,7 +314,8 @@ def main() -> int:
             plan = plan.only([i for i, uri in enumerate(plan.uris) if uri not in set(message["down"])])
         if "started" in message:
             plan = replace(plan, started=tuple(message["started"]))
-        plan = replace(plan, **{key: message[key] for key in ("flying", "t0", "instant", "land_from", "land_time")
+        plan = replace(plan, **{key: message[key] for key in ("flying", "t0", "instant", "hover", "land_from",
+                                                           "land_time")
                                 if key in message})
     if plan is None or not plan.uris:
         return 0

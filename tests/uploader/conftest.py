@@ -6,6 +6,8 @@
   re-encoded by the compiler in the firmware's compressed format, so one flight exercises that path too.
 - aviary8: the 3D mission maps/aviary_3d_8.yaml (eight drones) with its stored smtcbsr schedule (tests/uploader/data).
 - aviary4: maps/aviary_3d.yaml with its first four drones.
+- aviary_margin (its own fixture, a Bundle): maps/aviary_3d_margin.yaml, where drones pass one above the other
+  (the scene of issue 21: an abort straight down is unsafe there), with its verified abort contingency.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from compiler import compile_schedule
 from core.model import Problem
 from core.trajectory import Trajectory
 from formats.boox import read_schedule
-from formats.bundle import seal
+from formats.bundle import Bundle, seal
 from formats.scene import load_scene
 from mapf.planning import plan
 
@@ -70,3 +72,10 @@ def bundles(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         "aviary8": compile_schedule(read_schedule(DATA / "aviary_3d_8.schedule", aviary8), mode="linear").write(
             out / "aviary8").path,
     }
+
+
+@pytest.fixture(scope="session")
+def aviary_margin(tmp_path_factory: pytest.TempPathFactory) -> Bundle:
+    result = plan(load_scene(MAPS / "aviary_3d_margin.yaml"), algorithm="prioritized")
+    assert result.schedule is not None
+    return compile_schedule(result.schedule).write(tmp_path_factory.mktemp("aviary_margin") / "bundle")

@@ -27,11 +27,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
-def aviary(tmp_path_factory: pytest.TempPathFactory) -> Bundle:
+def aviary(aviary_margin: Bundle) -> Bundle:
     """maps/aviary_3d_margin.yaml, where drones pass one above the other (the scene of issue 21)."""
-    result = plan(load_scene(ROOT / "maps" / "aviary_3d_margin.yaml"), algorithm="prioritized")
-    assert result.schedule is not None
-    return compile_schedule(result.schedule).write(tmp_path_factory.mktemp("aviary") / "bundle")
+    return aviary_margin
 
 
 def _truth(run_dir: str | Path, aborted_at: float) -> tuple[float, float]:

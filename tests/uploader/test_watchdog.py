@@ -2,28 +2,29 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 import subprocess
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from analysis.metrics import min_separation
-from compiler import compile_schedule
 from formats.bundle import read_bundle
 from formats.scene import load_scene
-from mapf.planning import plan
 from mapfly import exitcodes
 from mapfly.cli import main
 from sim.server import SimSwarm, find_free_base_port
+from uploader import abortsteps, contingency
 from uploader.landnow import send_now
 from uploader.locks import UriLocks
 from uploader.simlink import floor_positions
-from uploader.watchdog import Watchdog, WatchPlan
+from uploader.watchdog import Watchdog, WatchPlan, schedule
 
 pytestmark = pytest.mark.realtime
 
@@ -80,14 +81,13 @@ def test_a_go_killed_mid_flight_is_landed_by_its_watchdog_which_holds_the_locks_
     assert not taken
 
 
-def test_a_go_killed_where_straight_down_is_unsafe_is_landed_on_the_verified_contingency(tmp_path) -> None:
+def test_a_go_killed_where_straight_down_is_unsafe_is_landed_on_the_verified_contingency(aviary_margin,
+                                                                                         tmp_path) -> None:
     """SIGKILL `go` 3.9 s into maps/aviary_3d_margin.yaml's trajectories, drone 2 right above drone 1 (issue 21:
     straight down they end 0.1 m apart): in truth, from the kill to motors off, every pair stays apart (1.0 =
     touching), no obstacle sphere enters a box, and every drone ends down with its motors off."""
     scene = load_scene(ROOT / "maps" / "aviary_3d_margin.yaml")
-    result = plan(scene, algorithm="prioritized")
-    assert result.schedule is not None
-    path = compile_schedule(result.schedule).write(tmp_path / "bundle").path
+    path = aviary_margin.path
     bundle = read_bundle(path)
     assert bundle.manifest.contingency is not None
     with SimSwarm(positions=floor_positions(bundle), base_port=find_free_base_port(len(bundle.drones)),
@@ -161,3 +161,42 @@ def test_a_flight_that_hands_over_gets_only_the_drones_not_known_down_landed(tmp
         snap = swarm.snapshot()
     assert np.all(snap.pos[1:, 2] < 0.05) and not any(snap.motors_on[1:])
     assert snap.pos[0, 2] > 0.7 and snap.motors_on[0]
+
+
+def test_the_watch_plan_crosses_the_pipe_whole_and_a_hand_over_keeps_each_drones_own_manoeuvre(aviary_margin) -> None:
+    """The plan the watchdog receives as JSON is the plan sent (the contingency table included), and the drones
+    left after a hand-over keep their own hold points and spots (the flight's abort flies the same:
+    `uploader.contingency.moves` and `uploader.abortsteps.table_moves` give the same go_to)."""
+    c = aviary_margin.manifest.contingency
+    assert c is not None
+    n = c.hold.shape[1]
+    sent = WatchPlan(tuple(f"udp://127.0.0.1:{9000 + i}" for i in range(n)), ((0.0, 0.0, 0.0),) * n, (1.0,) * n,
+                     1.0, 2.0, True, contingency.table(c), 123.5, (123.501,) * n, 7, 2.0, None)
+    got = WatchPlan.from_json(json.loads(json.dumps(asdict(sent))))
+    assert got == sent
+    k = 21
+    assert got.contingency is not None
+    assert abortsteps.table_moves(got.contingency, k, 2.0) == contingency.moves(c, k, 2.0)
+    kept = got.only([2, 0])
+    assert kept.uris == (sent.uris[2], sent.uris[0]) and kept.contingency is not None
+    assert abortsteps.table_moves(kept.contingency, k)[0].target == tuple(c.hold[k, 2])
+
+
+def test_a_go_killed_during_its_own_abort_has_the_rest_of_that_abort_flown(aviary_margin) -> None:
+    """Killed while its abort flies instant k (told to the watchdog), the watchdog sends only what is left of k:
+    not the instant of the moment it notices (its hold points are on trajectories the drones have left), and not
+    the go_to already sent (each would restart a verified polynomial late)."""
+    c = aviary_margin.manifest.contingency
+    assert c is not None
+    n = c.hold.shape[1]
+    t0, k = 100.0, int(np.flatnonzero(c.move[:-1] > 0)[0])  # an instant with a move above the spots
+    plan = WatchPlan(tuple(str(i) for i in range(n)), ((0.0, 0.0, 0.0),) * n, (1.0,) * n, 1.0, 2.0, True,
+                     contingency.table(c), t0, (t0 + 0.002,) * n)
+    noticed = t0 + float(c.times[k]) + 0.1  # braking: the moves above the spots still to come
+    fresh = schedule(plan, plan.contingency, t0, noticed)  # nothing told: the instant of the moment
+    assert fresh.k == k + 1 and len(fresh.due) == len(contingency.moves(c, k + 1))
+    rest = schedule(dataclasses.replace(plan, instant=k), plan.contingency, t0, noticed)
+    moves_k = contingency.moves(c, k)
+    assert rest.k == k and [m for _, m in rest.due] == [m for m in moves_k if m.what != "braking"] != []
+    assert rest.land_at == pytest.approx(t0 + 0.002 + contingency.SEND_AFTER + contingency.landing_at(c, k))
+    assert rest.land == c.land[k]
