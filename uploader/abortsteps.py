@@ -73,6 +73,16 @@ def instant(times: Sequence[float], tau: float, lost: bool) -> int:
     return last if lost else min(bisect.bisect_left(times, tau + LEAD - 1e-9), last)
 
 
+def clocks(started: Sequence[float | None], t0: float, at: float, now: float) -> list[float]:
+    """Each drone's trajectory clock for sending an instant at `at` s: its confirmed start instant (else the
+    synchronised start `t0`, s on time.monotonic) plus SEND_AFTER, all shifted later so the instant is not in the
+    past at `now` (only the last instant can be, after the trajectories' end: the drones rest at their goals, so
+    its manoeuvre flown later is the same)."""
+    base = [(s if s is not None else t0) + SEND_AFTER for s in started]
+    late = now - (min(base) + at)
+    return [b + late for b in base] if late > 0 else base
+
+
 def moves(at: float, brake: float, move: float, settle: float, hold: Sequence[Sequence[float]],
           spot: Sequence[Sequence[float]], hover: float = 0.0) -> list[Move]:
     """An instant's go_to commands in time order (the instant at `at` s, its `brake` and `move` durations, per drone

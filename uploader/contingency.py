@@ -96,13 +96,13 @@ def fly(flight: Flight, hover: float = 0.0) -> None:
     t0 = flight.t0
     lost = [d.name for d in flight.drones if d.link is None or d.link.lost is not None]
     k = instant(contingency, time.monotonic() - t0, bool(lost))
-    if flight.watchdog is not None:  # should this process die now, the watchdog flies the rest of instant k
-        flight.watchdog.aborting(k, hover)
     if lost:
         logger.warning("drone(s) %s lost: the others fly on with them to the end of the trajectories, then land",
                        ", ".join(lost))
     # each drone's own trajectory clock: its confirmed start instant (else the planned one), received a little late
-    base = [(d.started if d.started is not None else t0) + SEND_AFTER for d in flight.drones]
+    base = abortsteps.clocks([d.started for d in flight.drones], t0, float(contingency.times[k]), time.monotonic())
+    if flight.watchdog is not None:  # should this process die now, the watchdog flies the rest of instant k
+        flight.watchdog.aborting(k, hover, base)
     for m in sorted(moves(contingency, k, hover), key=lambda m: base[m.drone] + m.at):
         _pause_until(base[m.drone] + m.at)
         late = time.monotonic() - (base[m.drone] - SEND_AFTER + m.at)
@@ -156,10 +156,11 @@ def fast_forward(contingency: Contingency | None, options: FlightOptions, pads: 
     out: list[list[Command]] = [[] for _ in range(n)]
     if abort_at >= 0 and contingency is not None:
         k = instant(contingency, abort_at, lost=False)
+        late = max(0.0, abort_at - float(contingency.times[k]))  # after the trajectories' end: the last, from now
         for m in moves(contingency, k):
             x, y, z = (float(v) for v in m.target)
-            out[m.drone].append(GoTo(t0 + m.at, x, y, z, 0.0, m.duration))
-        down = t0 + landing_at(contingency, k)
+            out[m.drone].append(GoTo(t0 + m.at + late, x, y, z, 0.0, m.duration))
+        down = t0 + landing_at(contingency, k) + late
         top = float(contingency.hold[k, :, 2].max())
     elif abort_at < 0 and at >= up_end:  # moving to the starts (or resting there): back above the pads
         tops = np.column_stack([pads[:, :2], starts[:, 2]])

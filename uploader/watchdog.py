@@ -6,7 +6,7 @@ take-off must not share), in its own session (a closed terminal's SIGHUP
 does not reach it; `go` itself lands on SIGHUP), holding the flight's drone locks (`uploader.locks`) so no other
 flight takes the drones before they are down, and writes it one JSON line per change on a pipe:
 `{"arm": WatchPlan}` at take-off, `{"flying": true, "t0": …}` at the synchronised start, `{"started": […]}` once
-the drones' start instants are known, `{"instant": k, "hover": s}` when the flight's abort flies the
+the drones' start instants are known, `{"instant": k, "hover": s, "clocks": […]}` when the flight's abort flies the
 contingency's instant k, `{"land_from": …, "land_time": …}` when its landing begins, `{"done": true}` once the flight
 has brought its drones down, or `{"down": [uris]}` for those it did bring down before it hands the others over
 (not confirmed down, or its landing ended by an error). The pipe ending without "done" means the flight process
@@ -25,6 +25,7 @@ import contextlib
 import functools
 import json
 import logging
+import math
 import subprocess
 import sys
 import time
@@ -58,8 +59,9 @@ class WatchPlan:
     [x, y, z] and its start height (m), the move and landing durations (s), whether the trajectories run; the
     bundle's abort contingency as plain data (None: flown with --unsafe-aborts); the synchronised start `t0` and
     each drone's confirmed start instant (s on CLOCK_MONOTONIC, which `time.monotonic` reads in every process);
-    the instant the flight's own abort flies, if it began one (held `hover` s at the hold points); and from when
-    the drones are above where they land (the flight's landing began)."""
+    the instant the flight's own abort flies, if it began one (held `hover` s at the hold points, on the drones'
+    trajectory `clocks`: `abortsteps.clocks`); and from when the drones are above where they land (the flight's
+    landing began)."""
 
     uris: tuple[str, ...]
     pads: tuple[tuple[float, float, float], ...]
@@ -72,6 +74,7 @@ class WatchPlan:
     started: tuple[float | None, ...] = ()
     instant: int | None = None
     hover: float = 0.0
+    clocks: tuple[float, ...] = ()
     land_from: float | None = None
 
     @classmethod
@@ -81,14 +84,16 @@ class WatchPlan:
         return cls(tuple(raw["uris"]), tuple((float(p[0]), float(p[1]), float(p[2])) for p in raw["pads"]),
                    tuple(raw["heights"]), raw["move_time"], raw["land_time"], raw.get("flying", False),
                    AbortTable.from_json(table) if table is not None else None, raw.get("t0"),
-                   tuple(raw.get("started", ())), raw.get("instant"), raw.get("hover", 0.0), raw.get("land_from"))
+                   tuple(raw.get("started", ())), raw.get("instant"), raw.get("hover", 0.0),
+                   tuple(raw.get("clocks", ())), raw.get("land_from"))
 
     def only(self, keep: Sequence[int]) -> WatchPlan:
         """The plan of some of its drones (indices)."""
         return replace(self, uris=tuple(self.uris[i] for i in keep), pads=tuple(self.pads[i] for i in keep),
                        heights=tuple(self.heights[i] for i in keep),
                        contingency=self.contingency.only(keep) if self.contingency is not None else None,
-                       started=tuple(self.started[i] for i in keep) if self.started else ())
+                       started=tuple(self.started[i] for i in keep) if self.started else (),
+                       clocks=tuple(self.clocks[i] for i in keep) if self.clocks else ())
 
 
 def land_unattended(plan: WatchPlan) -> dict[str, str | None]:
@@ -131,11 +136,13 @@ class Schedule:
 
 def schedule(plan: WatchPlan, table: AbortTable, t0: float, now: float) -> Schedule:
     """The contingency flown from `now` (s, time.monotonic): the rest of the instant the flight's abort was flying
-    (the go_to already due the flight sent before it died), else the first instant at or after now, each go_to on
-    its drone's own trajectory clock (its confirmed start instant, else t0), as `uploader.contingency.fly`."""
+    (the go_to already due the flight sent before it died), else the first instant at or after now (after the
+    trajectories' end the last, from now), each go_to on its drone's own trajectory clock (its confirmed start
+    instant, else t0), as `uploader.contingency.fly`."""
     k = plan.instant if plan.instant is not None else abortsteps.instant(table.times, now - t0, lost=False)
     started = plan.started or (None,) * len(plan.uris)
-    base = [(s if s is not None else t0) + abortsteps.SEND_AFTER for s in started]
+    base = list(plan.clocks) or abortsteps.clocks(started, t0, table.times[k],
+                                                  now if plan.instant is None else -math.inf)
     due = sorted(((base[m.drone] + m.at, m) for m in abortsteps.table_moves(table, k, plan.hover)),
                  key=lambda pair: pair[0])
     if plan.instant is not None:
@@ -253,10 +260,10 @@ class Watchdog:
         """Each drone's confirmed start instant (s, time.monotonic; None if not confirmed): its trajectory clock."""
         self._tell({"started": list(instants)})
 
-    def aborting(self, k: int, hover: float = 0.0) -> None:
-        """The flight's abort flies instant k of the contingency (held `hover` s at the hold points): the watchdog
-        would fly the rest of it."""
-        self._tell({"instant": k, "hover": hover})
+    def aborting(self, k: int, hover: float, clocks: Sequence[float]) -> None:
+        """The flight's abort flies instant k of the contingency (held `hover` s at the hold points) on the drones'
+        trajectory `clocks` (`abortsteps.clocks`): the watchdog would fly the rest of it."""
+        self._tell({"instant": k, "hover": hover, "clocks": list(clocks)})
 
     def landing(self, at: float, land_time: float) -> None:
         """The flight's landing began: from `at` (s, time.monotonic) the drones are above where they land, and
@@ -314,6 +321,8 @@ def main() -> int:
             plan = plan.only([i for i, uri in enumerate(plan.uris) if uri not in set(message["down"])])
         if "started" in message:
             plan = replace(plan, started=tuple(message["started"]))
+        if "clocks" in message:
+            plan = replace(plan, clocks=tuple(message["clocks"]))
         plan = replace(plan, **{key: message[key] for key in ("flying", "t0", "instant", "hover", "land_from",
                                                            "land_time")
                                 if key in message})

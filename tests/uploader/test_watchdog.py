@@ -171,7 +171,7 @@ def test_the_watch_plan_crosses_the_pipe_whole_and_a_hand_over_keeps_each_drones
     assert c is not None
     n = c.hold.shape[1]
     sent = WatchPlan(tuple(f"udp://127.0.0.1:{9000 + i}" for i in range(n)), ((0.0, 0.0, 0.0),) * n, (1.0,) * n,
-                     1.0, 2.0, True, contingency.table(c), 123.5, (123.501,) * n, 7, 2.0, None)
+                     1.0, 2.0, True, contingency.table(c), 123.5, (123.501,) * n, 7, 2.0, (123.511,) * n, None)
     got = WatchPlan.from_json(json.loads(json.dumps(asdict(sent))))
     assert got == sent
     k = 21
@@ -200,3 +200,27 @@ def test_a_go_killed_during_its_own_abort_has_the_rest_of_that_abort_flown(aviar
     assert rest.k == k and [m for _, m in rest.due] == [m for m in moves_k if m.what != "braking"] != []
     assert rest.land_at == pytest.approx(t0 + 0.002 + contingency.SEND_AFTER + contingency.landing_at(c, k))
     assert rest.land == c.land[k]
+
+
+def test_a_go_killed_while_landing_has_its_drones_landed_where_they_are(aviary_margin, tmp_path) -> None:
+    """Told the flight's landing began (the drones above their spots), the watchdog lands them where they are,
+    not the contingency's last instant (which would fly them back up to its hold points)."""
+    c = aviary_margin.manifest.contingency
+    assert c is not None
+    with SimSwarm(2, base_port=find_free_base_port(2), noise=0.0) as swarm:
+        uris = list(swarm.uris)
+        assert all(why is None for why in send_now(uris, lambda hl: hl.takeoff(0.8, 1.0, group_mask=0)).values())
+        time.sleep(1.5)
+        above = swarm.snapshot().pos.copy()
+        pads = tuple((float(p[0]), float(p[1]), 0.0) for p in above)
+        watchdog = Watchdog(tmp_path / "watchdog.log")
+        watchdog.arm(WatchPlan(tuple(uris), pads, (0.8,) * 2, 1.0, 1.0, contingency=contingency.table(c.only([0, 1]))))
+        watchdog.flying(time.monotonic() - 60.0)  # the trajectories are over
+        watchdog.landing(time.monotonic(), 1.0)
+        watchdog.hand_over([])
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(swarm.snapshot().motors_on):
+            time.sleep(0.05)
+        snap = swarm.snapshot()
+    assert np.all(snap.pos[:, 2] < 0.05) and not any(snap.motors_on)
+    assert np.linalg.norm(snap.pos[:, :2] - above[:, :2], axis=1).max() < 0.05, (snap.pos, above)
