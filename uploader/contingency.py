@@ -11,14 +11,14 @@ the one verified to keep clear of a lost drone hovering at its goal (`Contingenc
 `--on-fault hover` holds at the hold points (a configuration of the verified plan) before moving on. Before the
 trajectories (take-off, move to start) every drone goes back above its pad (`Flight._move_above_pads`: the
 checked climb reversed); once the landing has begun it goes on. `moves` and `landing_at` are the same plan for
-the fast-forward simulator (`uploader.fastflight`).
+the fast-forward simulator (`uploader.fastflight`); their timing lives in `uploader.abortsteps`, which the watchdog
+(`uploader.watchdog`) flies too when the flight process dies, from the table `table` gives it.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -26,6 +26,8 @@ import numpy as np
 from core import hlcommander
 from formats.contingency import Contingency
 from sim.commands import Command, GoTo, Land, Stop
+from uploader import abortsteps
+from uploader.abortsteps import Move
 
 if TYPE_CHECKING:
     from uploader.flight import Flight, FlightOptions
@@ -33,50 +35,38 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 #: s from the abort to the earliest instant flown: time to send every drone its go_to.
-LEAD = 0.03
-#: s after the instant on a drone's own clock (its reported start instant) its brake is sent: never early, and
-#: well inside the lateness `compiler.contingency` verifies (JITTER).
-SEND_AFTER = 0.01
+LEAD = abortsteps.LEAD
+SEND_AFTER = abortsteps.SEND_AFTER
 _SLICE = 0.02  # s, sleeps are cut into slices this long (Ctrl-C is seen at once)
-
-
-@dataclass(frozen=True)
-class Move:
-    """A go_to for drone `drone` (bundle index) at `at` s since the synchronised start: to `target` (3,) in
-    `duration` s; `what` it is, for the operator."""
-
-    at: float
-    drone: int
-    target: np.ndarray
-    duration: float
-    what: str
 
 
 def instant(contingency: Contingency, tau: float, lost: bool) -> int:
     """The instant flown for an abort at trajectory time `tau` (s): the first at or after tau + LEAD, or the
-    last (the trajectories' end) when a drone is lost."""
-    return contingency.n_instants - 1 if lost else contingency.at(tau + LEAD)
+    last (the trajectories' end) when a drone is lost (`uploader.abortsteps.instant`)."""
+    return abortsteps.instant(contingency.times.tolist(), tau, lost)
 
 
 def moves(contingency: Contingency, k: int, hover: float = 0.0) -> list[Move]:
     """Instant k's go_to commands in time order: the brakes at its instant, then (`hover` s later than planned) the
-    moves above the spots."""
-    at = float(contingency.times[k])
-    out = [Move(at, i, contingency.hold[k, i], float(contingency.brake[k]), "braking")
-           for i in range(contingency.hold.shape[1])]
-    if contingency.move[k] > 0:
-        later = at + float(contingency.brake[k]) + contingency.settle + hover
-        out += [Move(later, i, np.array([s[0], s[1], h[2]]), float(contingency.move[k]),
-                     "moving above its landing spot")
-                for i, (h, s) in enumerate(zip(contingency.hold[k], contingency.spot[k], strict=True))]
-    return out
+    moves above the spots (`uploader.abortsteps.moves`, which the watchdog flies too)."""
+    c = contingency
+    return abortsteps.moves(float(c.times[k]), float(c.brake[k]), float(c.move[k]), c.settle, c.hold[k].tolist(),
+                            c.spot[k].tolist(), hover)
 
 
 def landing_at(contingency: Contingency, k: int, hover: float = 0.0) -> float:
     """When (s since the synchronised start) instant k's drones rest above their spots, ready to land (held
     `hover` s longer at the hold points)."""
     c = contingency
-    return float(c.times[k] + c.brake[k] + c.settle + hover + (c.move[k] + c.settle if c.move[k] > 0 else 0.0))
+    return abortsteps.landing_at(float(c.times[k]), float(c.brake[k]), float(c.move[k]), c.settle, hover)
+
+
+def table(contingency: Contingency) -> abortsteps.AbortTable:
+    """The contingency as plain data, for the watchdog process."""
+    c = contingency
+    return abortsteps.AbortTable(tuple(c.times.tolist()), tuple(c.brake.tolist()), tuple(c.move.tolist()),
+                                 tuple(c.land.tolist()), tuple(tuple(map(tuple, row)) for row in c.hold.tolist()),
+                                 tuple(tuple(map(tuple, row)) for row in c.spot.tolist()), c.settle, c.jitter)
 
 
 def covers(flight: Flight) -> bool:
@@ -110,7 +100,9 @@ def fly(flight: Flight, hover: float = 0.0) -> None:
         logger.warning("drone(s) %s lost: the others fly on with them to the end of the trajectories, then land",
                        ", ".join(lost))
     # each drone's own trajectory clock: its confirmed start instant (else the planned one), received a little late
-    base = [(d.started if d.started is not None else t0) + SEND_AFTER for d in flight.drones]
+    base = abortsteps.clocks([d.started for d in flight.drones], t0, float(contingency.times[k]), time.monotonic())
+    if flight.watchdog is not None:  # should this process die now, the watchdog flies the rest of instant k
+        flight.watchdog.aborting(k, hover, base)
     for m in sorted(moves(contingency, k, hover), key=lambda m: base[m.drone] + m.at):
         _pause_until(base[m.drone] + m.at)
         late = time.monotonic() - (base[m.drone] - SEND_AFTER + m.at)
@@ -119,6 +111,12 @@ def fly(flight: Flight, hover: float = 0.0) -> None:
                            flight.drones[m.drone].name, late, contingency.jitter)
         _go_to(flight, m)
     _pause_until(max(base) + landing_at(contingency, k, hover))
+
+
+def watch_table(flight: Flight) -> abortsteps.AbortTable | None:
+    """The bundle's contingency for the drones flown as plain data, for the watchdog (None without one)."""
+    c = _contingency(flight)
+    return table(c) if c is not None else None
 
 
 def _contingency(flight: Flight) -> Contingency | None:
@@ -158,10 +156,11 @@ def fast_forward(contingency: Contingency | None, options: FlightOptions, pads: 
     out: list[list[Command]] = [[] for _ in range(n)]
     if abort_at >= 0 and contingency is not None:
         k = instant(contingency, abort_at, lost=False)
+        late = max(0.0, abort_at - float(contingency.times[k]))  # after the trajectories' end: the last, from now
         for m in moves(contingency, k):
             x, y, z = (float(v) for v in m.target)
-            out[m.drone].append(GoTo(t0 + m.at, x, y, z, 0.0, m.duration))
-        down = t0 + landing_at(contingency, k)
+            out[m.drone].append(GoTo(t0 + m.at + late, x, y, z, 0.0, m.duration))
+        down = t0 + landing_at(contingency, k) + late
         top = float(contingency.hold[k, :, 2].max())
     elif abort_at < 0 and at >= up_end:  # moving to the starts (or resting there): back above the pads
         tops = np.column_stack([pads[:, :2], starts[:, 2]])
