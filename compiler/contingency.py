@@ -34,6 +34,7 @@ from compiler.verify import FAR, LIMIT_TOL, POS_TOL, SAMPLE_DT, SEP_TOL
 from core import hlcommander
 from core.bodies import separation_radii
 from core.model import Limits, Scene
+from core.spots import offsets as spot_offsets
 from core.trajectory import Trajectory, power_basis
 from formats.contingency import Contingency
 
@@ -53,8 +54,6 @@ PEAK_ACCEL = 7.52
 PEAK_SPEED = 2.1875
 #: m beyond the obstacle radius and margin within which a box is checked sample by sample.
 FAR_M = 0.1
-#: Landing-spot grid step (m) and the farthest (m) a spot may be from below the hold point.
-STEP, REACH = 0.3, 1.8
 
 
 @dataclass(frozen=True)
@@ -365,15 +364,6 @@ def _durations(hold: np.ndarray, spot: np.ndarray, limits: Limits) -> tuple[floa
     return round(float(move), 3), round(land, 3)
 
 
-def _offsets() -> np.ndarray:
-    """Candidate horizontal offsets (k, 2) of a landing spot, nearest first: (0, 0) first."""
-    r = round(REACH / STEP)
-    g = np.arange(-r, r + 1) * STEP
-    xy = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
-    xy = xy[np.linalg.norm(xy, axis=1) <= REACH + 1e-9]
-    return xy[np.lexsort((np.arctan2(xy[:, 1], xy[:, 0]), np.round(np.linalg.norm(xy, axis=1), 9)))]
-
-
 def _spots(hold: np.ndarray, fleet: Fleet) -> np.ndarray:
     """Landing spots (n, 3) on the floor for drones holding at `hold` (n, 3): lowest drone first, each the
     nearest of the grid around below it whose move and descent keep it clear of the boxes and walls and apart
@@ -383,7 +373,7 @@ def _spots(hold: np.ndarray, fleet: Fleet) -> np.ndarray:
     floor = 0.0 if fleet.scene is None else float(fleet.scene.arena.lo[2])
     spots = np.column_stack([hold[:, :2], np.full(n, floor)])
     placed: list[int] = []
-    offsets = _offsets()
+    offsets = spot_offsets()
     for i in np.argsort(hold[:, 2], kind="stable").tolist():
         cand = np.column_stack([hold[i, :2] + offsets, np.full(len(offsets), floor)])  # (K, 3)
         over = np.column_stack([cand[:, :2], np.full(len(cand), hold[i, 2])])

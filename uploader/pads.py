@@ -22,10 +22,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from core.model import Scene
+from core.spots import REACH
+from core.spots import offsets as spot_offsets
 from uploader.verticals import stage_separation
 
-#: Grid step (m) of the candidate spots and the farthest (m) a spot may be from below the start or goal.
-STEP, REACH = 0.3, 1.8
 #: Sampling step (m) of the clearance check of a climb, descent or move (the compiler samples at ≤ 1 cm too).
 SAMPLE = 0.01
 
@@ -71,15 +71,6 @@ def scene_pads(scene: Scene | None) -> GivenPads:
     return GivenPads(own, np.array(shared, float).reshape(-1, 3) if shared else None)
 
 
-def _offsets() -> np.ndarray:
-    """Candidate horizontal offsets (k, 2), nearest first (ties in a fixed order): (0, 0) first."""
-    r = round(REACH / STEP)
-    g = np.arange(-r, r + 1) * STEP
-    xy = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
-    xy = xy[np.linalg.norm(xy, axis=1) <= REACH + 1e-9]
-    return xy[np.lexsort((np.arctan2(xy[:, 1], xy[:, 0]), np.round(np.linalg.norm(xy, axis=1), 9)))]
-
-
 def _clear(points: list[np.ndarray], radius: float, scene: Scene | None) -> bool:
     """Whether straight paths through the points keep an obstacle sphere of `radius` off every box and the
     points' x, y inside the arena (the floor itself is where pads are)."""
@@ -107,7 +98,7 @@ def _candidates(top: np.ndarray, own: np.ndarray, shared: np.ndarray | None, fre
         rows = np.flatnonzero(free)
         rows = rows[np.argsort(np.linalg.norm(shared[rows, :2] - top[:2], axis=1), kind="stable")]
         return shared[rows], rows
-    off = _offsets()
+    off = spot_offsets()
     return np.column_stack([top[:2] + off, np.zeros(len(off))]), np.full(len(off), -1)
 
 
