@@ -35,14 +35,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uploader.landnow import land_now
-
     if not 0.5 <= args.duration <= 30:
         raise InputError(f"--duration: expected 0.5..30 s, got {args.duration}")
+    return send(args, args.duration, stop=args.stop)
+
+
+def send(args: argparse.Namespace, duration: float, stop: bool) -> int:
+    """Land (or stop) every drone `args` names now and report each (`mapfly land`, `mapfly stop`)."""
+    from uploader.landnow import land_now
+
     names, fleet, _ = _fleet.targets(args)
     uris = [fleet.uris[n] for n in names]
-    sent = land_now(uris, args.duration, stop=args.stop)
-    verb = "stop" if args.stop else "land"
+    sent = land_now(uris, duration, stop=stop)
+    verb = "stop" if stop else "land"
     rows = [{"name": n, "uri": u, "sent": sent[u] is None, "error": sent[u]} for n, u in zip(names, uris, strict=True)]
     if args.json:
         json.dump({"ok": all(r["sent"] for r in rows), "drones": rows}, sys.stdout, indent=2)

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 
 from mapfly import exitcodes
 from mapfly.commands import _fleet
@@ -31,16 +29,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from uploader.landnow import land_now
+    from mapfly.commands.land import send
 
-    names, fleet, _ = _fleet.targets(args)
-    uris = [fleet.uris[n] for n in names]
-    sent = land_now(uris, 1.0, stop=True)
-    rows = [{"name": n, "uri": u, "sent": sent[u] is None, "error": sent[u]} for n, u in zip(names, uris, strict=True)]
-    if args.json:
-        json.dump({"ok": all(r["sent"] for r in rows), "drones": rows}, sys.stdout, indent=2)
-        sys.stdout.write("\n")
-    else:
-        for r in rows:
-            print(f"drone {r['name']} ({r['uri']}): " + ("stop sent" if r["sent"] else f"FAILED: {r['error']}"))
-    return exitcodes.OK if all(r["sent"] for r in rows) else exitcodes.PREFLIGHT_FAILED
+    return send(args, 1.0, stop=True)
