@@ -21,10 +21,10 @@ import numpy as np
 from analysis.evaluate import GRID_DT, Approach, FlownTrack, RunMetrics, evaluate_flights
 from analysis.runs import DEFAULT_UNCERTAINTY, Run, default_reference, load_run, missions
 from analysis.verdict import judge
+from compiler.pads import bundle_pads
 from core.errors import InputError
 from core.model import Scene
 from formats.bundle import Bundle, read_bundle
-from uploader.pads import bundle_pads
 
 #: Samples per second of every drawn track (the page interpolates linearly in between).
 SAMPLE_RATE = 25.0

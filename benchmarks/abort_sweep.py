@@ -27,6 +27,7 @@ from _report import RESULTS
 
 from analysis.runs import load_run
 from compiler import compile_schedule
+from compiler.pads import bundle_pads
 from core.files import atomic_write_text
 from formats.bundle import Bundle
 from formats.scene import load_scene
@@ -34,7 +35,6 @@ from mapf.planning import plan
 from uploader import contingency
 from uploader.fastflight import fly_bundle, timeline
 from uploader.flight import FlightOptions, Stage
-from uploader.pads import bundle_pads
 
 SCENES = ("maps/aviary_3d_margin.yaml", "maps/aviary_3d_8_margin.yaml", "maps/hall_3d.yaml")
 ROOT = Path(__file__).resolve().parent.parent

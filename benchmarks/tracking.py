@@ -37,11 +37,11 @@ from analysis.metrics import peak_acceleration  # noqa: E402
 from analysis.plots import drone_colours, save_figure  # noqa: E402
 from analysis.reference import ScheduleIntent, TimeWarp  # noqa: E402
 from analysis.runs import missions  # noqa: E402
+from compiler.pads import bundle_pads  # noqa: E402
 from core.files import atomic_write_text  # noqa: E402
 from core.model import Problem, Scene, Schedule  # noqa: E402
 from uploader.fastflight import landing, takeoff  # noqa: E402
 from uploader.flight import FlightOptions  # noqa: E402
-from uploader.pads import bundle_pads  # noqa: E402
 
 METHODS = ("goto", "linear", "smooth")
 #: Every method takes off from the bundle's pads on `mapfly go`'s timeline (uploader.fastflight.takeoff) and lands as

@@ -23,9 +23,9 @@ covered, two lost drones flying the verified plan).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Protocol
+from typing import NoReturn, Protocol
 
 import numpy as np
 
@@ -81,6 +81,10 @@ class ContingencyCheck:
     longest: float
     unsafe: tuple[Unsafe, ...]
     lost_separation: float
+    #: what is checked, and the s subtracted from its instants when they are shown (the take-off's clock, since
+    #: motors on, is shown as s since the synchronised start: negative before it)
+    label: str = "abort contingency"
+    shift: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -89,14 +93,15 @@ class ContingencyCheck:
     def to_json(self, names: Sequence[str]) -> dict[str, object]:
         """The summary `mapfly verify --json` and `mapfly compile --json` print."""
         def item(u: Unsafe) -> dict[str, object]:
-            return {"instant": u.instant, "drone": names[u.a], "other": None if u.b is None else names[u.b],
-                    "what": u.what}
+            return {"instant": round(u.instant - self.shift, 4), "drone": names[u.a],
+                    "other": None if u.b is None else names[u.b], "what": u.what}
 
         def num(x: float | None) -> float | None:
             return None if x is None or not np.isfinite(x) else round(float(x), 4)
 
-        return {"ok": self.ok, "instants": self.instants, "min_separation": num(self.min_separation),
-                "min_clearance": num(self.min_clearance), "max_speed": num(self.max_speed),
+        return {"label": self.label, "ok": self.ok, "instants": self.instants,
+                "min_separation": num(self.min_separation), "min_clearance": num(self.min_clearance),
+                "max_speed": num(self.max_speed),
                 "max_accel": num(self.max_accel), "longest": num(self.longest),
                 "unsafe": [item(u) for u in self.unsafe[:20]], "unsafe_count": len(self.unsafe),
                 "lost_separation": num(self.lost_separation)}
@@ -106,12 +111,12 @@ class ContingencyCheck:
         if self.unsafe:
             u = self.unsafe[0]
             other = f" and drone {names[u.b]}" if u.b is not None else ""
-            return (f"abort contingency not safe at t = {u.instant:.2f} s: drone {names[u.a]}{other}: {u.what}"
+            return (f"{self.label} not safe at t = {u.instant - self.shift:.2f} s: drone {names[u.a]}{other}: {u.what}"
                     f" ({len(self.unsafe)} unsafe in all)")
         clear = "" if self.min_clearance is None else f", clearance {self.min_clearance:.3f} m"
-        return (f"abort contingency verified at {self.instants} instants: separation {self.min_separation:.2f}"
+        return (f"{self.label} verified at {self.instants} instants: separation {self.min_separation:.2f}"
                 f"{clear}, |v| {self.max_speed:.2f} m/s, |a| {self.max_accel:.2f} m/s², down within "
-                f"{self.longest:.1f} s; from a lost drone at its goal {self.lost_separation:.2f}")
+                f"{self.longest:.1f} s; from a lost drone {self.lost_separation:.2f}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,11 +146,13 @@ class Fleet:
         return np.stack([t.eval_orders(ts, (0,), axes=3)[0] for t in self.trajectories])
 
 
-def plan(fleet: Fleet, dt: float = GRID_DT) -> tuple[Contingency, tuple[Unsafe, ...], tuple[_Figures, ...]]:
+def plan(fleet: Fleet, dt: float = GRID_DT, spots: Callable[[np.ndarray], np.ndarray] | None = None,
+         lost: Sequence[Lost] | None = None) -> tuple[Contingency, tuple[Unsafe, ...], tuple[_Figures, ...]]:
     """A contingency for abort instants every `dt` s over the trajectories and at their end: per instant the
     shortest brake that verifies. Instants where none does are left out (an abort then flies on to the next one:
     the swarm stays on its verified plan meanwhile) and returned with why the shortest brake failed; and each
-    kept instant's figures, as `check` measures them."""
+    kept instant's figures, as `check` measures them. `spots` gives the landing spots (n, 3) of drones holding
+    at (n, 3) (default: the nearest free ones below), `lost` what a lost drone flies (as `check`'s)."""
     duration = fleet.duration
     times = np.unique(np.append(np.round(np.arange(0.0, duration, dt), 4), np.ceil(duration * 1e4) / 1e4))  # the end
     kept: list[tuple[float, float, np.ndarray, np.ndarray, float, float]] = []
@@ -156,9 +163,10 @@ def plan(fleet: Fleet, dt: float = GRID_DT) -> tuple[Contingency, tuple[Unsafe, 
         last = tau == times[-1]  # kept even if unsafe (`check` names it): an abort after the end needs one
         for brake in BRAKES:
             hold = np.round(fleet.state(min(tau + brake / 2, duration))[0], 4)
-            spot = np.round(_spots(hold, fleet), 4)
+            spot = np.round(spots(hold) if spots is not None else _spots(hold, fleet), 4)
             move, land = _durations(hold, spot, fleet.limits)
-            measured = _measure(fleet, tau, _Manoeuvre(brake, hold, spot, move, land, SETTLE), JITTER, lost=last)
+            measured = _measure(fleet, tau, _Manoeuvre(brake, hold, spot, move, land, SETTLE), JITTER,
+                                lost=lost if lost is not None else at_goal(fleet) if last else ())
             unsafe = measured.unsafe
             if not unsafe or (last and brake == BRAKES[-1]):
                 kept.append((tau, brake, hold, spot, move, land))
@@ -173,9 +181,17 @@ def plan(fleet: Fleet, dt: float = GRID_DT) -> tuple[Contingency, tuple[Unsafe, 
                        jitter=JITTER), tuple(rejected), tuple(figures)
 
 
-def check(fleet: Fleet, contingency: Contingency, measured: Sequence[_Figures] | None = None) -> ContingencyCheck:
+def at_goal(fleet: Fleet) -> tuple[Lost, ...]:
+    """A lost drone during the trajectories: it flies its trajectory on board, then hovers at its goal."""
+    return (Lost(fleet, "hovering at its goal"),)
+
+
+def check(fleet: Fleet, contingency: Contingency, measured: Sequence[_Figures] | None = None,
+          lost: Sequence[Lost] | None = None, shift: float = 0.0) -> ContingencyCheck:
     """Verify every instant of `contingency` against `fleet` (see the module docstring); `measured` are its
-    instants' figures when `plan` has just measured them."""
+    instants' figures when `plan` has just measured them; `lost`: what a lost drone flies, checked at every
+    instant (default: the trajectories' `at_goal`, at the last instant only); `shift`: s subtracted from the
+    instants when shown."""
     if contingency.hold.shape[1] != len(fleet.trajectories) or contingency.settle <= contingency.jitter:
         return ContingencyCheck(contingency.n_instants, np.nan, None, np.nan, np.nan, np.nan,
                                 (Unsafe(0.0, 0, None, "the contingency does not match the drones or its timing"),),
@@ -184,8 +200,8 @@ def check(fleet: Fleet, contingency: Contingency, measured: Sequence[_Figures] |
     sep, clear, speed, accel, lost_sep, longest = np.inf, np.inf, 0.0, 0.0, np.inf, 0.0
     edges = np.concatenate([[0.0], contingency.times])
     for k in np.flatnonzero(np.diff(edges) > MAX_WAIT + 1e-6).tolist():
-        unsafe.append(Unsafe(float(edges[k]), 0, None, f"no verified contingency from t = {edges[k]:.2f} to "
-                             f"{edges[k + 1]:.2f} s (an abort may wait at most {MAX_WAIT:g} s on the plan)"))
+        unsafe.append(Unsafe(float(edges[k]), 0, None, f"no verified contingency from t = {edges[k] - shift:.2f} to "
+                             f"{edges[k + 1] - shift:.2f} s (an abort may wait at most {MAX_WAIT:g} s on the plan)"))
     if contingency.times[-1] < fleet.duration - 1e-3:
         unsafe.append(Unsafe(float(contingency.times[-1]), 0, None, f"no verified contingency after t = "
                              f"{contingency.times[-1]:.2f} s (the trajectories end at {fleet.duration:.2f} s)"))
@@ -193,13 +209,23 @@ def check(fleet: Fleet, contingency: Contingency, measured: Sequence[_Figures] |
         row = _Manoeuvre(float(contingency.brake[k]), contingency.hold[k], contingency.spot[k],
                          float(contingency.move[k]), float(contingency.land[k]), contingency.settle)
         figures = measured[k] if measured is not None else _measure(
-            fleet, tau, row, contingency.jitter, lost=k == contingency.n_instants - 1)
+            fleet, tau, row, contingency.jitter,
+            lost=lost if lost is not None else at_goal(fleet) if k == contingency.n_instants - 1 else ())
         unsafe += figures.unsafe
         sep, speed, accel = min(sep, figures.separation), max(speed, figures.speed), max(accel, figures.accel)
         clear, lost_sep = min(clear, figures.clearance), min(lost_sep, figures.lost_separation)
         longest = max(longest, contingency.end(k) + tau - (contingency.times[k - 1] if k else 0.0))
     return ContingencyCheck(contingency.n_instants, sep, None if fleet.scene is None else clear, speed, accel,
-                            longest, tuple(unsafe), lost_sep)
+                            longest, tuple(unsafe), lost_sep, shift=shift)
+
+
+@dataclass(frozen=True, eq=False)
+class Lost:
+    """What a lost drone flies on board: its motion in `fleet` (positions held after the end), and what it does
+    (for the message)."""
+
+    fleet: Fleet
+    what: str
 
 
 @dataclass(frozen=True)
@@ -225,8 +251,9 @@ class _Manoeuvre:
     settle: float
 
 
-def _measure(fleet: Fleet, tau: float, man: _Manoeuvre, jitter: float, lost: bool = True) -> _Figures:
-    """Sample instant `tau`'s manoeuvre, received on time and `jitter` s late, and check it."""
+def _measure(fleet: Fleet, tau: float, man: _Manoeuvre, jitter: float, lost: Sequence[Lost] = ()) -> _Figures:
+    """Sample instant `tau`'s manoeuvre, received on time and `jitter` s late, and check it (and, received on
+    time, against each drone flying one of `lost` instead)."""
     n = len(fleet.trajectories)
     radii = np.asarray(fleet.radii, float)
     r_obs = np.asarray(fleet.obstacle_radius, float)
@@ -260,25 +287,37 @@ def _measure(fleet: Fleet, tau: float, man: _Manoeuvre, jitter: float, lost: boo
             for q in np.flatnonzero(dist < 1 - SEP_TOL).tolist():
                 unsafe.append(Unsafe(tau, int(ii[q]), int(jj[q]), f"separation {dist[q]:.3f} (envelope grown by the "
                                      f"{fleet.margin:g} m margin)"))
-            if lost and late == 0.0:
-                lost_sep, lost_found = _lost(fleet, tau, pos, ts, radii)
+            for other in lost if late == 0.0 else ():
+                worst, lost_found = _lost(other, tau, pos, ts, radii)
+                lost_sep = min(lost_sep, worst)
                 unsafe += lost_found
     return _Figures(tuple(unsafe), sep, clear, speed, accel, lost_sep)
 
 
-def _lost(fleet: Fleet, tau: float, pos: np.ndarray, ts: np.ndarray, radii: np.ndarray
+def _lost(lost: Lost, tau: float, pos: np.ndarray, ts: np.ndarray, radii: np.ndarray
           ) -> tuple[float, list[Unsafe]]:
-    """Drone a flying its contingency from `tau` (pos (n, T, 3) at `ts` s after it) against drone b flying its
-    nominal plan on from `tau` and hovering at its goal: the worst normalised separation with the margin, and
-    the ordered pairs below 1 (named at `tau`)."""
+    """Drone a flying its contingency from `tau` (pos (n, T, 3) at `ts` s after it) against drone b lost, flying
+    `lost.fleet` on from `tau`: the worst normalised separation with the margin, and the ordered pairs below 1
+    (named at `tau`)."""
     n = len(pos)
-    nominal = fleet.positions(tau + ts)  # (n, T, 3)
+    nominal = lost.fleet.positions(tau + ts)  # (n, T, 3)
     a, b = np.nonzero(~np.eye(n, dtype=bool))
-    dist = _pair_distance(pos, nominal, a, b, radii, fleet.margin)[0]
+    dist = _pair_distance(pos, nominal, a, b, radii, lost.fleet.margin)[0]
     bad = np.flatnonzero(dist < 1 - SEP_TOL)
     return float(dist.min()), [Unsafe(tau, int(a[q]), int(b[q]), f"separation {dist[q]:.3f} (envelope grown by the "
-                                      f"{fleet.margin:g} m margin) with the other drone "
-                                      "lost, hovering at its goal") for q in bad.tolist()]
+                                      f"{lost.fleet.margin:g} m margin) with the other drone "
+                                      f"lost, {lost.what}") for q in bad.tolist()]
+
+
+def check_landing(fleet: Fleet, spot: np.ndarray, move: float, land: float, lost: Sequence[Lost], label: str
+                  ) -> ContingencyCheck:
+    """Verify the nominal landing after the trajectories: every drone at rest at its goal moves at its goal height
+    to above its landing spot (n, 3) in `move` s (none when 0), rests, and lands onto it in `land` s; checked like
+    an instant's manoeuvre (one instant, at the trajectories' end), and against each drone flying `lost`."""
+    hold = fleet.state(fleet.duration)[0]
+    f = _measure(fleet, fleet.duration, _Manoeuvre(SETTLE, hold, spot, move, land, SETTLE), 0.0, lost)
+    return ContingencyCheck(1, f.separation, None if fleet.scene is None else f.clearance, f.speed, f.accel,
+                            move + SETTLE + land, f.unsafe, f.lost_separation, label)
 
 
 def _pair_distance(pa: np.ndarray, pb: np.ndarray, ia: np.ndarray, ib: np.ndarray, radii: np.ndarray,
@@ -436,11 +475,18 @@ def planned(fleet: Fleet, names: Sequence[str], allow_unsafe: bool = False) -> t
     contingency, rejected, measured = plan(fleet)
     result = check(fleet, contingency, measured)
     if not result.ok and not allow_unsafe:
-        why = result.describe(names)
-        gap = result.unsafe[0]
-        cause = next((u for u in rejected if u.instant >= gap.instant - 1e-9), None)
-        if cause is not None:
-            other = f" and drone {names[cause.b]}" if cause.b is not None else ""
-            why += f"; at t = {cause.instant:.2f} s the brake of drone {names[cause.a]}{other}: {cause.what}"
-        raise InfeasibleError(why + " (compile with --unsafe-aborts to write it anyway)", names[gap.a])
+        refuse(result, rejected, names)
     return contingency, result
+
+
+def refuse(result: ContingencyCheck, rejected: Sequence[Unsafe], names: Sequence[str]) -> NoReturn:
+    """InfeasibleError naming `result`'s first unsafe instant and pair and, for a gap, why the brake of its first
+    left-out instant (of `plan`'s `rejected`) failed."""
+    why = result.describe(names)
+    gap = result.unsafe[0]
+    cause = next((u for u in rejected if u.instant >= gap.instant - 1e-9), None)
+    if cause is not None:
+        other = f" and drone {names[cause.b]}" if cause.b is not None else ""
+        why += (f"; at t = {cause.instant - result.shift:.2f} s the brake of drone {names[cause.a]}{other}: "
+                f"{cause.what}")
+    raise InfeasibleError(why + " (compile with --unsafe-aborts to write it anyway)", names[gap.a])

@@ -11,7 +11,7 @@ from typing import NoReturn, TypedDict, Unpack
 
 import numpy as np
 
-from compiler import contingency, linear
+from compiler import contingency, linear, phases
 from compiler.budget import pack
 from compiler.contingency import ContingencyCheck
 from compiler.diagnostics import CompileProgress, Diagnostics, Recorder
@@ -19,6 +19,7 @@ from compiler.errors import InfeasibleError
 from compiler.flight import Swarm, Timed
 from compiler.grid import StepGrid, quantise_ms, step_grid
 from compiler.options import CompileOptions
+from compiler.pads import PadDrones, plan_pads, scene_pads
 from compiler.verify import Fleet, Tube, Verification, verify
 from core.errors import InputError
 from core.model import MAX_MARGIN, Limits, Scene, Schedule
@@ -61,6 +62,8 @@ class CompileResult:
     diagnostics: Diagnostics = field(default_factory=Diagnostics)
     contingency: Contingency | None = None  # what every drone does on an abort (compiler.contingency)
     contingency_check: ContingencyCheck | None = None
+    #: the take-off's contingency and the landing on the planned pads (`compiler.phases`; none: no safe pads)
+    phase_checks: tuple[ContingencyCheck, ...] = ()
 
     @property
     def margins(self) -> Margins:
@@ -123,6 +126,7 @@ class CompileResult:
             "diagnostics": dataclasses.asdict(self.diagnostics),
             "contingency": None if self.contingency_check is None else
             self.contingency_check.to_json([d.name for d in self.drones]),
+            "phases": [c.to_json([d.name for d in self.drones]) for c in self.phase_checks],
         }
 
 
@@ -184,7 +188,7 @@ def compile_schedule(
     rec.report("verify", 1.0)
     if not ver.ok:
         _refuse(ver, drones, grid, timed.flight)
-    abort_plan, abort_check = _abort_plan(drones, lim, pb.scene, margin_m, opts.unsafe_aborts, rec)
+    abort_plan, abort_check, ends = _abort_plan(drones, lim, pb.scene, margin_m, opts.unsafe_aborts, rec)
     return CompileResult(
         mode=mode, drones=tuple(drones), makespan=schedule.makespan,
         duration=float(max(d.trajectory.duration for d in drones)),
@@ -200,19 +204,33 @@ def compile_schedule(
         iterations=opts.iterations if mode is Mode.SMOOTH else 0,
         timings=rec.timings,
         diagnostics=rec.diagnostics,
-        contingency=abort_plan,
-        contingency_check=abort_check,
+        contingency=abort_plan, contingency_check=abort_check, phase_checks=ends,
     )
 
 
 def _abort_plan(drones: list[BundleDrone], lim: Limits, scene: Scene | None, margin_m: float, unsafe: bool,
-                rec: Recorder) -> tuple[Contingency | None, ContingencyCheck | None]:
-    """The abort contingency of the verified trajectories and its check (refused when unsafe, unless `unsafe`)."""
+                rec: Recorder) -> tuple[Contingency, ContingencyCheck, tuple[ContingencyCheck, ...]]:
+    """The abort contingency of the verified trajectories and its check, and the take-off's and landing's
+    (`_phase_checks`); refused when unsafe, unless `unsafe`."""
     t0 = time.perf_counter()
     fleet = contingency.for_bundle(drones, lim, scene, margin_m)
-    out = contingency.planned(fleet, [d.name for d in drones], unsafe)
+    plan, check = contingency.planned(fleet, [d.name for d in drones], unsafe)
     rec.timings["contingency"] = time.perf_counter() - t0
+    ends = _phase_checks(drones, lim, scene, margin_m, unsafe, rec)
     rec.report("contingency", 1.0)
+    return plan, check, ends
+
+
+def _phase_checks(drones: list[BundleDrone], lim: Limits, scene: Scene | None, margin_m: float, unsafe: bool,
+                  rec: Recorder) -> tuple[ContingencyCheck, ...]:
+    """The take-off's contingency and the landing on the pads `uploader` will plan (none when it finds none: `go`
+    refuses then), refused when unsafe unless `unsafe`."""
+    t0 = time.perf_counter()
+    pads = plan_pads(PadDrones.of(drones), scene, margin_m, scene_pads(scene))
+    out = () if pads.problem is not None else phases.checked(contingency.for_bundle(drones, lim, scene, margin_m),
+                                                             pads.pads, pads.landings, [d.name for d in drones],
+                                                             unsafe)
+    rec.timings["phases"] = time.perf_counter() - t0
     return out
 
 

@@ -5,8 +5,10 @@ trajectories decoded from the very bytes that will be uploaded (separation, clea
 end at the manifest's start and goal, the margin it was compiled with, joint continuity), and every trajectory
 must last the manifest's duration. Anything that does
 not hold raises InputError naming the file and what changed. The abort contingency, when the bundle has one, is
-verified again too (`compiler.contingency.check`); its result is data (`Recheck.contingency`): `mapfly verify`
-prints it and `mapfly go` refuses a bundle whose contingency is missing or not safe unless told otherwise.
+verified again too (`compiler.contingency.check`), and so are the take-off's contingency and the landing on the
+bundle's planned pads (`compiler.phases`); their results are data (`Recheck.contingency`, `Recheck.phases`):
+`mapfly verify` prints them and `mapfly go` refuses a bundle whose contingency is missing or not safe unless told
+otherwise.
 """
 
 from __future__ import annotations
@@ -16,8 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from compiler import contingency
+from compiler import contingency, phases
 from compiler.contingency import ContingencyCheck
+from compiler.pads import bundle_pads
 from compiler.verify import Fleet, Tube, Verification, verify
 from core.errors import InputError
 from core.trajectory import Mode
@@ -36,20 +39,23 @@ class Recheck:
     duration: float
     contingency: ContingencyCheck | None = None  # None: the bundle has no abort contingency (an older mapfly)
     names: tuple[str, ...] = ()
+    phases: tuple[ContingencyCheck, ...] = ()  # take-off and landing on the planned pads (none: no safe pads)
 
     def to_json(self) -> dict[str, object]:
         v = self.verification
         return {"ok": True, "duration": _num(self.duration), "min_separation": _num(v.min_separation),
                 "min_clearance": _num(v.min_clearance), "max_tube": _num(v.max_tube),
                 "max_speed": _num(v.max_speed), "max_accel": _num(v.max_accel),
-                "contingency": None if self.contingency is None else self.contingency.to_json(self.names)}
+                "contingency": None if self.contingency is None else self.contingency.to_json(self.names),
+                "phases": [c.to_json(self.names) for c in self.phases]}
 
     @property
     def contingency_problem(self) -> str | None:
         """Why the bundle cannot abort safely (no contingency, or one that fails its check), or None."""
         if self.contingency is None:
             return "the bundle has no abort contingency (compiled by an older mapfly): compile it again"
-        return None if self.contingency.ok else self.contingency.describe(self.names)
+        bad = next((c for c in (self.contingency, *self.phases) if not c.ok), None)
+        return None if bad is None else bad.describe(self.names)
 
 
 def _num(x: float | None) -> float | None:
@@ -87,10 +93,12 @@ def recheck(bundle: Bundle) -> Recheck:
                          f"{f.what}{more}", str(root / entry["bin"]))
     abort = bundle.manifest.contingency
     names = tuple(d.name for d in bundle.drones)
-    checked = None if abort is None else contingency.check(
-        contingency.for_bundle(bundle.drones, bundle.manifest.limits, bundle.scene, bundle.manifest.margins.margin),
-        abort)
-    return Recheck(v, longest, checked, names)
+    fleet = contingency.for_bundle(bundle.drones, bundle.manifest.limits, bundle.scene,
+                                   bundle.manifest.margins.margin)
+    checked = None if abort is None else contingency.check(fleet, abort)
+    pads = bundle_pads(bundle)
+    ends = () if pads.problem is not None else phases.checked(fleet, pads.pads, pads.landings, names, True)
+    return Recheck(v, longest, checked, names, ends)
 
 
 def _tube(bundle: Bundle) -> Tube | None:

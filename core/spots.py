@@ -1,5 +1,5 @@
 """Candidate landing spots: a horizontal grid around the point below a drone, nearest first. One grid for the
-uploader's pads and landing spots (uploader.pads) and the compiler's abort contingency (compiler.contingency)."""
+uploader's pads and landing spots (compiler.pads) and the compiler's abort contingency (compiler.contingency)."""
 
 from __future__ import annotations
 

@@ -18,7 +18,7 @@ teams: {formation: {goals: [g, ...]}}        # optional: members (agents with te
 agents_file: agents.kruR                     # instead of agents: boOX kruhobots on this roadmap
 pads: [[x, y], [x, y, z], ...]               # optional, with an arena: the pads drones take off from and land on
 ```
-Pads (`pad:` of an agent, the `pads:` list; `uploader.pads` flies from and to them) lie inside the arena's
+Pads (`pad:` of an agent, the `pads:` list; `compiler.pads` flies from and to them) lie inside the arena's
 footprint, below its top, outside every obstacle, and no two so close that two drones on them would touch (the
 widest agent's body, plus the margin): two drones never share a pad.
 Without defaults an agent is a Crazyflie (core.model.CRAZYFLIE_BODY) at DEFAULT_SPEED (0.5 m/s); its obstacle

@@ -28,6 +28,7 @@ from core.model import Problem, Schedule
 if TYPE_CHECKING:
     from analysis.evaluate import RunMetrics
     from analysis.runs import Reference
+    from compiler.pads import GivenPads
     from compiler.pipeline import CompileOptions, CompileProgress, CompileResult
     from formats.bundle import Bundle
     from mapf.planning import PlanResult
@@ -36,7 +37,6 @@ if TYPE_CHECKING:
     from uploader.crazyflies import FirmwareParam
     from uploader.flight import FlightOptions, Observer, RunResult
     from uploader.mocap import MocapStream
-    from uploader.pads import GivenPads
 
 
 class SimulatorLagWarning(UserWarning):

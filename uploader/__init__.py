@@ -6,7 +6,7 @@ Library API (the `mapfly go` command is a thin layer over it):
   move_to_start, start, wait, land, disconnect) for lab scripts; its `phase` says where it stands. Leaving
   `with Flight(...)` by any exception while airborne lands every drone before the links close.
 - `uploader.protocol.DroneLink`: what the flight needs of one drone (cflib's `CrazyflieLink`, or a fake).
-- `uploader.pads.bundle_pads(bundle, given=None)`: where each drone must stand before take-off and where it lands
+- `compiler.pads.bundle_pads(bundle, given=None)`: where each drone must stand before take-off and where it lands
   (the scene's pads, `given` ones from any other source as `GivenPads`, else below its start and goal unless
   another drone's column is there); the preflight checks the drones stand there and that take-off, move to start
   and landing keep every pair apart by the bundle's margin (`Flight(..., pads=given)` flies from given pads).

@@ -1,6 +1,6 @@
 """A bundle flown in the fast-forward simulator (no UDP, no cflib) on `Flight`'s timeline, recorded as a run folder.
 
-The drones sit on their pads (`uploader.pads`, as `mapfly go --sim` places them), climb, move to their starts,
+The drones sit on their pads (`compiler.pads`, as `mapfly go --sim` places them), climb, move to their starts,
 start together, fly the bundle, move above their landing spots and land, with every duration from the same
 `FlightOptions` methods `Flight` uses; the run folder has the same run.json, bundle copy, estimate logs (at the
 log rate) and truth/ that a simulated `fly` writes, so `analysis` judges both alike. Benchmarks fly it to compare
@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from compiler.pads import bundle_pads
 from core.trajectory import TrajectoryFormat
 from formats.bundle import Bundle
 from sim.commands import Command, DefineTrajectory, GoTo, Land, StartTrajectory, Stop, Takeoff, TrajectoryKind
@@ -39,7 +40,6 @@ from uploader.flight import (
     SkewSource,
     Stage,
 )
-from uploader.pads import bundle_pads
 from uploader.run import record
 from uploader.runlog import TRUTH_DIR, RunFolder
 

@@ -31,6 +31,8 @@ from typing import Any, Literal, Protocol
 import numpy as np
 from cflib.crazyflie.high_level_commander import HighLevelCommander
 
+from compiler.pads import GivenPads, Pads, bundle_margin, bundle_pads
+from compiler.verticals import Conflict, stage_separation
 from core.errors import InputError, UsageError
 from uploader import contingency, geofence, landnow, preflight
 from uploader.crazyflies import TRIGGERS, FirmwareParam
@@ -40,11 +42,9 @@ from uploader.interrupts import EmergencyStop, Interrupts
 from uploader.link import HEALTH_WINDOW, CrazyflieLink
 from uploader.locks import UriLocks
 from uploader.mocap import MocapStream
-from uploader.pads import GivenPads, Pads, bundle_margin, bundle_pads
 from uploader.protocol import Commander, DroneLink, LinkFactory, StateSink
 from uploader.runlog import RunFolder, StateLog
 from uploader.timing import sleep_until
-from uploader.verticals import Conflict, stage_separation
 from uploader.watchdog import Watchdog, WatchPlan
 
 logger = logging.getLogger(__name__)
@@ -316,7 +316,7 @@ class Flight:
     (or without landing) while airborne lands every drone, then the links close.
 
     `uris` maps each drone name of the bundle to a URI (or lists URIs in bundle order); `link_factory` makes
-    each drone's link (cflib by default); `pads` names pads beyond the scene's (`uploader.pads.GivenPads`).
+    each drone's link (cflib by default); `pads` names pads beyond the scene's (`compiler.pads.GivenPads`).
     Steps, in order: connect, preflight, upload, takeoff, move_to_start, start, wait, land, disconnect. A step
     raises PreflightError (before take-off: nothing was flown) or FlightError (the swarm was landed or held)."""
 
@@ -490,7 +490,7 @@ class Flight:
 
     def _plan_verticals(self) -> None:
         """Check take-off (straight up from where each drone sits), the move to start, the move to above the
-        landing spots and the landing (straight down to them) with the drones' ellipsoids (`uploader.verticals`);
+        landing spots and the landing (straight down to them) with the drones' ellipsoids (`compiler.verticals`);
         refuse (PreflightError naming the pair and the moment) what is not safe."""
         if self.pads.problem is not None:
             i, why = self.pads.problem

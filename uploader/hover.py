@@ -3,7 +3,7 @@ sits, hovers at one height, lands; the figure is each drone's hover error.
 
 It is a `Flight` of a plan whose trajectories hold each drone above where it sits (one constant poly4d piece), so
 every check and abort of a real flight applies: estimate, battery, the columns of any two drones kept apart
-(`uploader.verticals`), tracking, silence, motion capture. Where each drone sits is read first (`read_status`),
+(`compiler.verticals`), tracking, silence, motion capture. Where each drone sits is read first (`read_status`),
 unless the lab's crazyflies.yaml gives it.
 """
 
@@ -16,17 +16,17 @@ from pathlib import Path
 
 import numpy as np
 
+from compiler.pads import GivenPads
+from compiler.verticals import stage_separation
 from core.model import CRAZYFLIE_BODY
 from core.trajectory import Trajectory
 from uploader.crazyflies import FirmwareParam
 from uploader.errors import PreflightError
 from uploader.flight import Flight, FlightOptions, Observer, RunResult
 from uploader.mocap import MocapStream
-from uploader.pads import GivenPads
 from uploader.run import sequence
 from uploader.runlog import RunFolder
 from uploader.status import read_status
-from uploader.verticals import stage_separation
 
 
 @dataclass(frozen=True, eq=False)

@@ -8,6 +8,7 @@ import logging
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from compiler.pads import GivenPads
 from compiler.recheck import recheck
 from core.errors import InputError
 from formats.bundle import MANIFEST, Bundle, read_bundle
@@ -17,7 +18,6 @@ from uploader.errors import FlightError, PreflightError
 from uploader.flight import FAILED, INTERRUPTED, Flight, FlightOptions, Observer, RunResult, Stage
 from uploader.link import CrazyflieLink
 from uploader.mocap import MocapStream
-from uploader.pads import GivenPads
 from uploader.protocol import LinkFactory
 from uploader.runlog import RunFolder
 from uploader.watchdog import Watchdog
@@ -40,7 +40,7 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     jobs), so each lands every drone (`uploader.interrupts`: a second Ctrl-C within 2 s cuts the motors). A
     bundle that is not what was compiled (digests) or fails the compiler's checks on the bytes to upload raises
     InputError before anything connects. `pads` name pads beyond the scene's
-    (crazyflies.yaml's initial_position, as `uploader.pads.GivenPads`; the rest planned), `params` the firmware
+    (crazyflies.yaml's initial_position, as `compiler.pads.GivenPads`; the rest planned), `params` the firmware
     parameters set and read back per drone at the preflight; `only` flies those drones (uploader.subset: the
     others must stay clear on their pads, else PreflightError before anything connects). With `mocap` every
     drone's rigid body is streamed to it as external position from connect to disconnect, and checked

@@ -1,4 +1,4 @@
-"""A simulated swarm for a bundle (`mapfly go --sim`, tests): drones on their pads (`uploader.pads`)."""
+"""A simulated swarm for a bundle (`mapfly go --sim`, tests): drones on their pads (`compiler.pads`)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ from typing import Any
 
 import numpy as np
 
+from compiler.pads import bundle_pads
 from sim.faults import Faults
 from sim.localisation import box_anchors
 from sim.process import SimProcess
 from sim.server import SimSwarm, find_free_base_port
-from uploader.pads import bundle_pads
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@ flight — take-off from its pad, move to start, trajectory, move to its landing
 ellipsoid clear of each grounded drone's ellipsoid sitting on its pad, or the subset is refused.
 
 The flown drones keep the pads the whole bundle gives them (the grounded drones sit on the others), their landing
-spots are planned among themselves (`uploader.pads`), and the check samples every path at ≤ 1 cm.
+spots are planned among themselves (`compiler.pads`), and the check samples every path at ≤ 1 cm.
 """
 
 from __future__ import annotations
@@ -13,11 +13,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from compiler.pads import GivenPads, bundle_pads
 from core.bodies import separation_radii
 from core.errors import InputError
 from formats.bundle import Bundle
 from uploader.errors import PreflightError
-from uploader.pads import GivenPads, bundle_pads
 
 SAMPLE = 0.01  # m between two checked points of a straight stage; trajectories at 10 ms
 

@@ -59,9 +59,9 @@ def from_args(args: argparse.Namespace, bundle: Any, names: Sequence[str]) -> Fl
 def from_crazyflies(path: str, bundle: Any, names: Sequence[str]) -> Fleet:
     """The fleet from a crazyflies.yaml (uploader.crazyflies), its ignored keys logged as warnings."""
 
+    from compiler.pads import bundle_pads
     from uploader.crazyflies import load_config
     from uploader.mapping import map_robots
-    from uploader.pads import bundle_pads
 
     config = load_config(path)
     for line in config.ignored:
@@ -72,8 +72,8 @@ def from_crazyflies(path: str, bundle: Any, names: Sequence[str]) -> Fleet:
 
 
 def given_pads(fleet: Fleet | None, names: Sequence[str]) -> Any:
-    """The fleet's pads (where crazyflies.yaml says the robots sit) as `uploader.pads.GivenPads`, or None."""
-    from uploader.pads import GivenPads
+    """The fleet's pads (where crazyflies.yaml says the robots sit) as `compiler.pads.GivenPads`, or None."""
+    from compiler.pads import GivenPads
 
     return None if fleet is None or fleet.pads is None else GivenPads.at(names, fleet.pads)
 

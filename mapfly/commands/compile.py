@@ -141,6 +141,9 @@ def run(args: argparse.Namespace) -> int:
     if result.contingency_check is not None:
         line = result.contingency_check.describe([d.name for d in result.drones])
         out.print(line if result.contingency_check.ok else f"[red]{escape(line)}[/red]")
+    for check in result.phase_checks:
+        line = check.describe([d.name for d in result.drones])
+        out.print(line if check.ok else f"[red]{escape(line)}[/red]")
     return exitcodes.OK
 
 

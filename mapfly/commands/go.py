@@ -168,8 +168,8 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn
 
+    from compiler.pads import bundle_pads
     from uploader import FlightOptions, fly, read_bundle
-    from uploader.pads import bundle_pads
     from uploader.run import recheck_for_flight
 
     logging.getLogger("cflib").addHandler(logging.NullHandler())  # its tracebacks become our one-line reasons

@@ -105,8 +105,8 @@ def _positions(args: argparse.Namespace) -> tuple[np.ndarray, list[str]]:
     import numpy as np
 
     if args.bundle:
+        from compiler.pads import bundle_pads
         from formats.bundle import read_bundle
-        from uploader.pads import bundle_pads
 
         bundle = read_bundle(args.bundle)
         return bundle_pads(bundle).pads, [d.name for d in bundle.drones]  # where `mapfly go --sim` stands them

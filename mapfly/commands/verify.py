@@ -20,7 +20,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "does the same before anything connects. Also lists where each drone must stand before take-off\n"
         "(its pad: below its start unless another drone's column is there) and where it will land, and\n"
         "verifies the abort contingency again (what every drone does if the flight is aborted at any\n"
-        "instant of its trajectories: brake, move above a landing spot, land), naming an unsafe instant and pair.",
+        "instant from motors on: during the take-off and the move to start, brake and go back down onto its\n"
+        "pad; during the trajectories, brake, move above a landing spot, land; during the landing, land),\n"
+        "naming an unsafe instant (s since the trajectories' start, negative before) and pair.",
         epilog=exitcodes.epilog(exitcodes.OK, exitcodes.INVALID, exitcodes.BAD_INPUT, exitcodes.INTERRUPTED,
                                 c0="the bundle is as compiled and passes every check",
                                 c1="a drone has no safe pad or landing spot, or the abort contingency is missing or "
@@ -40,9 +42,9 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.markup import escape
 
+    from compiler.pads import bundle_pads
     from compiler.recheck import recheck
     from formats.bundle import read_bundle
-    from uploader.pads import bundle_pads
 
     with Console(stderr=True).status("verifying…"):  # shown on a terminal only; large bundles take a second
         bundle = read_bundle(args.bundle)
@@ -79,8 +81,9 @@ def run(args: argparse.Namespace) -> int:
                                           f"{pad[1]:.2f})")
         if not np.allclose(spot[:2], d.goal[:2]):
             Console(soft_wrap=True).print(f"drone {d.name}: lands beside its goal, at ({spot[0]:.2f}, {spot[1]:.2f})")
-    if checked.contingency is not None and checked.contingency.ok:
-        Console(soft_wrap=True).print(checked.contingency.describe([d.name for d in bundle.drones]))
+    for check in (checked.contingency, *checked.phases):
+        if check is not None and check.ok:
+            Console(soft_wrap=True).print(check.describe([d.name for d in bundle.drones]))
     if aborts is not None:
         Console(soft_wrap=True).print(f"[red]{escape(aborts)}[/red]")
     if pads.problem is not None:

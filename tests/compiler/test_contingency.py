@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compiler import InfeasibleError, compile_schedule
+from compiler import InfeasibleError, compile_schedule, phases
 from compiler import contingency as planner
 from compiler.pipeline import CompileResult
 from core.errors import InputError
@@ -114,7 +114,11 @@ def test_the_bundle_carries_it_and_a_flight_refuses_a_bundle_without_one(stacked
     assert np.array_equal(c.hold, stacked.contingency.hold) and np.array_equal(c.times, stacked.contingency.times)
     recheck_for_flight(bundle)
     assert main(["verify", str(bundle.path)]) == 0
-    assert "abort contingency verified at" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "abort contingency verified at" in out and "take-off and move-to-start abort contingency verified" in out
+    assert "landing after the trajectories verified" in out
+    assert [c.label for c in stacked.phase_checks] == [phases.ASCENT, phases.LANDING]
+    assert all(c.ok for c in stacked.phase_checks)
     # changed after compiling: refused when read
     data = json.loads((bundle.path / FILE).read_text())
     data["spot"][3][1] = [*data["hold"][3][1][:2], 0.0]

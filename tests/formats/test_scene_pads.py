@@ -1,5 +1,5 @@
 """Pads named in a scene file: an agent's `pad:` and the `pads:` list, read strictly, checked, carried into the
-bundle and flown from (`uploader.pads`)."""
+bundle and flown from (`compiler.pads`)."""
 
 from __future__ import annotations
 
@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from compiler.pads import bundle_pads
 from compiler.pipeline import compile_schedule
 from core.errors import InputError
 from formats.scene import format_scene, parse_scene
 from mapf.planning import plan
 from mapfly.cli import main
-from uploader.pads import bundle_pads
 
 SCENE = """\
 arena: {lo: [0, 0, 0], hi: [1.8, 1.8, 2.0]}

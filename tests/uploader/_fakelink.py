@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from compiler.pads import bundle_pads
 from core.model import Scene
 from core.trajectory import Trajectory
 from uploader.errors import LinkError
 from uploader.flight import FlightOptions
-from uploader.pads import bundle_pads
 
 #: Options that make a fake flight last well under a second.
 FAST = FlightOptions(min_motion=0.05, settle=0.05, reset_estimator=False, takeoff_speed=100.0, move_speed=100.0,
@@ -274,7 +274,7 @@ class FakeLink:
 
 
 class FakeSwarm:
-    """Fake drones on a bundle's pads (`uploader.pads`); `factory` makes their links, `uris` name them."""
+    """Fake drones on a bundle's pads (`compiler.pads`); `factory` makes their links, `uris` name them."""
 
     def __init__(self, bundle: FakeBundle) -> None:
         self.drones = [FakeDrone(pad.copy()) for pad in bundle_pads(bundle).pads]

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from compiler.pads import bundle_pads
 from core.errors import InputError
 from formats.bundle import read_bundle
 from mapfly import exitcodes
@@ -19,7 +20,6 @@ from mapfly.cli import main
 from uploader.crazyflies import load_config
 from uploader.link import CrazyflieLink
 from uploader.mapping import map_robots
-from uploader.pads import bundle_pads
 from uploader.simlink import simulate
 
 pytestmark = pytest.mark.realtime

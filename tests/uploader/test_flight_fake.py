@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 from _fakelink import FAST, FakeBundle, FakeSwarm
 
+from compiler.pads import PadDrones, plan_pads
 from core.bodies import separation_radii
 from core.errors import UsageError
 from core.model import Box, Scene
 from uploader import Flight, FlightError, Phase, PreflightError
 from uploader.flight import FAILED, INTERRUPTED, LANDED, NOT_DOWN, OK, STOPPED
 from uploader.interrupts import EMERGENCY_HINT
-from uploader.pads import plan_pads
 from uploader.run import sequence
 
 
@@ -305,7 +305,7 @@ def test_no_free_pad_is_refused_naming_the_drone() -> None:
     """Two starts stacked in an arena too narrow for a second pad: drone 2 named, before anything is uploaded."""
     scene = Scene(Box([0.0, 0.0, 0.0], [0.5, 0.5, 3.0]), ())
     starts = np.array([[0.25, 0.25, 0.9], [0.25, 0.25, 2.1]])
-    pads = plan_pads(starts, starts, np.full((2, 3), [0.12, 0.12, 0.3]), np.full(2, 0.15), scene)
+    pads = plan_pads(PadDrones(starts, starts, np.full((2, 3), [0.12, 0.12, 0.3]), np.full(2, 0.15)), scene)
     assert pads.problem is not None and pads.problem[0] == 1 and "no pad within" in pads.problem[1]
     bundle = FakeBundle.moves(starts, starts + np.array([0.0, 0.0, 0.1]), scene=scene)
     swarm = FakeSwarm(bundle)

@@ -1,4 +1,4 @@
-"""Pads and landing spots (`uploader.pads`): the compile's margin kept in take-off and landing, pads named by the
+"""Pads and landing spots (`compiler.pads`): the compile's margin kept in take-off and landing, pads named by the
 scene or another source, two drones never on one pad."""
 
 from __future__ import annotations
@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from _fakelink import FAST, FakeBundle, FakeSwarm
 
+from compiler.pads import GivenPads, PadDrones, bundle_pads, plan_pads
+from compiler.verticals import stage_separation
 from core.bodies import separation_radii
 from core.model import Box, Pad, Scene
 from uploader import Flight, PreflightError
-from uploader.pads import GivenPads, bundle_pads, plan_pads
-from uploader.verticals import stage_separation
 
 BODY = np.array([0.12, 0.12, 0.3])  # a Crazyflie: two side by side touch 0.24 m apart
 #: Drone 2 starts 0.25 m beside drone 1 and a metre higher: their columns are 1.04 apart, 0.93 with a 3 cm margin.
@@ -23,8 +23,8 @@ SIDE = np.array([[1.0, 1.0, 0.5], [1.25, 1.0, 1.5]])
 def _pads(starts: np.ndarray, margin: float, scene: Scene | None = None, given: GivenPads | None = None,
           goals: np.ndarray | None = None):
     n = len(starts)
-    return plan_pads(starts, starts if goals is None else goals, np.tile(BODY, (n, 1)), np.full(n, 0.15), scene,
-                     margin, given=given)
+    return plan_pads(PadDrones(starts, starts if goals is None else goals, np.tile(BODY, (n, 1)), np.full(n, 0.15)),
+                     scene, margin, given=given)
 
 
 def _climb_separation(pads: np.ndarray, starts: np.ndarray, margin: float) -> float:

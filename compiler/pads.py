@@ -7,7 +7,7 @@ its start height there and then moves straight to its start. Its landing spot is
 or listed, nearest below its goal first) when the scene lists pads, else the floor below its goal when that is
 safe, else the nearest free spot: it first moves straight to above it at its goal height, then descends. Drones
 with a named pad are placed first, then lowest start (goal) first, each where every stage — climb and move to
-start, or move and descent — keeps it apart from the drones placed so far (exactly, see `uploader.verticals`,
+start, or move and descent — keeps it apart from the drones placed so far (exactly, see `compiler.verticals`,
 every pair's envelope grown by the bundle's margin) and its obstacle sphere, plus the margin, clear of the
 scene's boxes and side walls; so two drones never share a pad, and a drone never lands onto another.
 Deterministic: the simulator places its drones on the same pads.
@@ -18,13 +18,14 @@ from __future__ import annotations
 import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from compiler.verticals import stage_separation
 from core.model import Scene
 from core.spots import REACH
 from core.spots import offsets as spot_offsets
-from uploader.verticals import stage_separation
 
 #: Sampling step (m) of the clearance check of a climb, descent or move (the compiler samples at ≤ 1 cm too).
 SAMPLE = 0.01
@@ -102,12 +103,41 @@ def _candidates(top: np.ndarray, own: np.ndarray, shared: np.ndarray | None, fre
     return np.column_stack([top[:2] + off, np.zeros(len(off))]), np.full(len(off), -1)
 
 
-def _place(tops: np.ndarray, radii: np.ndarray, obstacle_radius: np.ndarray, scene: Scene | None,
-           taking_off: bool, margin: float, own: np.ndarray, shared: np.ndarray | None
-           ) -> tuple[np.ndarray, int | None]:
+@dataclass(frozen=True, eq=False)
+class PadDrones:
+    """The drones pads are planned for (bundle order): starts and goals (n, 3), body radii (n, 3), obstacle
+    radii (n,) and names (default 1, 2, …)."""
+
+    starts: np.ndarray
+    goals: np.ndarray
+    radii: np.ndarray
+    obstacle_radius: np.ndarray
+    names: tuple[str, ...] = ()
+
+    @classmethod
+    def of(cls, records: Sequence[Any]) -> PadDrones:
+        """From drone records with start, goal, body_radii, obstacle_radius and name (formats.bundle.BundleDrone)."""
+        return cls(np.array([d.start for d in records], float).reshape(-1, 3),
+                   np.array([d.goal for d in records], float).reshape(-1, 3),
+                   np.array([d.body_radii for d in records], float).reshape(-1, 3),
+                   np.array([d.obstacle_radius for d in records], float), tuple(d.name for d in records))
+
+
+@dataclass(frozen=True)
+class _Keep:
+    """What every stage keeps clear of: the scene's boxes and walls (None: free space), `margin` m beyond every
+    envelope and obstacle radius."""
+
+    scene: Scene | None
+    margin: float
+
+
+def _place(tops: np.ndarray, drones: PadDrones, keep: _Keep, taking_off: bool, own: np.ndarray,
+           shared: np.ndarray | None) -> tuple[np.ndarray, int | None]:
     """Spots (n, 3) for drones whose flight begins (taking_off) or ends at `tops`, and the first drone (index)
     with no safe spot, or None. `own` (n, 3) is each drone's named pad (NaN: none); `shared` the pads anyone may
     take (None: the floor grid)."""
+    radii, obstacle_radius, scene, margin = drones.radii, drones.obstacle_radius, keep.scene, keep.margin
     n = len(tops)
     spots = np.zeros((n, 3))
     placed: list[int] = []
@@ -135,37 +165,34 @@ def _place(tops: np.ndarray, radii: np.ndarray, obstacle_radius: np.ndarray, sce
     return spots, None
 
 
-def plan_pads(starts: np.ndarray, goals: np.ndarray, radii: np.ndarray, obstacle_radius: np.ndarray,
-              scene: Scene | None, margin: float = 0.0, names: Sequence[str] | None = None,
-              given: GivenPads | None = None) -> Pads:
-    """Pads and landing spots for drones with these starts and goals (n, 3), body radii (n, 3), obstacle radii
-    (n,) and names, keeping `margin` m beyond every envelope and obstacle radius; `given` names pads (per drone
-    name, and shared)."""
-    starts, goals = np.asarray(starts, float), np.asarray(goals, float)
+def plan_pads(drones: PadDrones, scene: Scene | None, margin: float = 0.0, given: GivenPads | None = None) -> Pads:
+    """Pads and landing spots for `drones`, keeping `margin` m beyond every envelope and obstacle radius;
+    `given` names pads (per drone name, and shared)."""
+    starts, goals = np.asarray(drones.starts, float), np.asarray(drones.goals, float)
     n = len(starts)
     given = given or GivenPads()
-    names = list(names) if names is not None else [str(i + 1) for i in range(n)]
+    names = list(drones.names) or [str(i + 1) for i in range(n)]
     own = np.array([given.by_drone.get(name, np.full(3, np.nan)) for name in names], float).reshape(n, 3)
-    pads, bad_pad = _place(starts, radii, obstacle_radius, scene, True, margin, own, given.shared)
+    keep = _Keep(scene, margin)
+    pads, bad_pad = _place(starts, drones, keep, True, own, given.shared)
     landing_pads = None
     if given.shared is not None:  # a scene that lists its pads lands on them (on any drone's, each once)
         landing_pads = np.concatenate([given.shared, own[np.all(np.isfinite(own), axis=1)]])
-    landings, bad_landing = _place(goals, radii, obstacle_radius, scene, False, margin, np.full((n, 3), np.nan),
-                                   landing_pads)
+    landings, bad_landing = _place(goals, drones, keep, False, np.full((n, 3), np.nan), landing_pads)
     problem = None
-    keep = f"clear of the others and the obstacles (margin {margin:g} m)"
+    clear = f"clear of the others and the obstacles (margin {margin:g} m)"
     if bad_pad is not None:
         if np.all(np.isfinite(own[bad_pad])):
             at = ", ".join(f"{v:g}" for v in own[bad_pad])
-            problem = (bad_pad, f"its pad ({at}): cannot climb from it and move to its start {keep}")
+            problem = (bad_pad, f"its pad ({at}): cannot climb from it and move to its start {clear}")
         else:
             where = "no free pad of the scene's" if given.shared is not None else \
                 f"no pad within {REACH:g} m of below its start"
-            problem = (bad_pad, f"{where} from which it can climb and move to its start {keep}")
+            problem = (bad_pad, f"{where} from which it can climb and move to its start {clear}")
     elif bad_landing is not None:
         where = "no free pad of the scene's" if landing_pads is not None else \
             f"no landing spot within {REACH:g} m of below its goal"
-        problem = (bad_landing, f"{where} {keep}")
+        problem = (bad_landing, f"{where} {clear}")
     return Pads(pads, landings, problem)
 
 
@@ -181,10 +208,6 @@ def bundle_margin(bundle: object) -> float:
 def bundle_pads(bundle: object, given: GivenPads | None = None) -> Pads:
     """`plan_pads` for a bundle's drones (formats.bundle.Bundle or anything with the same drone records) with
     its margin and its scene's pads, and `given` pads from another source on top (they win per drone)."""
-    drones = bundle.drones  # type: ignore[attr-defined]
     scene = getattr(bundle, "scene", None)
-    return plan_pads(np.array([d.start for d in drones], float).reshape(-1, 3),
-                     np.array([d.goal for d in drones], float).reshape(-1, 3),
-                     np.array([d.body_radii for d in drones], float).reshape(-1, 3),
-                     np.array([d.obstacle_radius for d in drones], float),
-                     scene, bundle_margin(bundle), [d.name for d in drones], scene_pads(scene).merged(given))
+    return plan_pads(PadDrones.of(bundle.drones), scene, bundle_margin(bundle),  # type: ignore[attr-defined]
+                     scene_pads(scene).merged(given))
