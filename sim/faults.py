@@ -23,6 +23,7 @@ class Faults:
     vbat: drone → battery voltage (V) it reports, constant (a low battery).
     start_offset: drone → (dx, dy, dz) m added to its start position, away from where the plan expects it.
     lose_start: drones that never receive a start-trajectory packet (it is dropped on the way in).
+    lose_land: drones that never receive a land command (every one is dropped on the way in: they fly on, or hover).
     """
 
     silence: Mapping[int, float] = field(default_factory=dict)
@@ -30,6 +31,7 @@ class Faults:
     vbat: Mapping[int, float] = field(default_factory=dict)
     start_offset: Mapping[int, tuple[float, float, float]] = field(default_factory=dict)
     lose_start: frozenset[int] = frozenset()
+    lose_land: frozenset[int] = frozenset()
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.packet_loss < 1.0:
@@ -38,7 +40,7 @@ class Faults:
     def check(self, n: int) -> None:
         """Raise InputError if a fault names a drone outside 0..n-1."""
         for name, table in (("silence", self.silence), ("vbat", self.vbat), ("start_offset", self.start_offset),
-                            ("lose_start", self.lose_start)):
+                            ("lose_start", self.lose_start), ("lose_land", self.lose_land)):
             bad = [i for i in table if not 0 <= i < n]
             if bad:
                 raise InputError(f"{name} names drone(s) {bad}, the swarm has {n} (0..{n - 1})")

@@ -190,6 +190,8 @@ class SimSwarm:
         self._worst_lag = 0.0
         self._late_ticks = 0
         self._truth: tuple[list[float], list[np.ndarray], list[np.ndarray]] = ([], [], [])
+        #: per drone: when (s, the server's clock) each land command dropped by the `lose_land` fault arrived
+        self.lost_lands: list[list[float]] = [[] for _ in range(self.swarm.n)]
         #: per drone: external-position packets received, wall time of the first and last, largest gap (s)
         self._external: dict[int, tuple[int, float, float, float]] = {}
 
@@ -370,6 +372,9 @@ class SimSwarm:
                 return None
             if isinstance(command, commands.StartTrajectory) and drone.index in self.faults.lose_start:
                 return None  # the fault: this drone's start packets are lost
+            if isinstance(command, commands.Land) and drone.index in self.faults.lose_land:
+                self.lost_lands[drone.index].append(received)
+                return None  # the fault: this drone's land commands are lost
             self.swarm.apply(drone.index, command)
             return None
         if port == Port.COMMANDER and packet.channel == 0 and len(packet.data) >= _RPYT.size:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import threading
 import time
 from pathlib import Path
@@ -11,10 +12,13 @@ import pytest
 from test_fly import QUICK, _log
 
 from formats.bundle import read_bundle
+from mapfly import exitcodes
+from mapfly.cli import main
+from sim.faults import Faults
 from sim.server import SimSwarm, find_free_base_port
 from uploader import fly
 from uploader.endings import LANDED_Z
-from uploader.simlink import floor_positions
+from uploader.simlink import floor_positions, simulate
 
 pytestmark = pytest.mark.realtime
 
@@ -53,3 +57,31 @@ def test_a_simulator_killed_mid_flight_leaves_every_drone_not_confirmed_down(bun
         assert last[3] > LANDED_Z
         assert d.ending == f"not confirmed down (last seen at z = {last[3]:.2f} m, t = {last[0]:.2f} s)"
     assert result.aborted_at is not None and 0 < result.aborted_at < bundle.duration
+
+
+def test_a_drone_deaf_to_land_gets_land_again_keeps_its_motors_and_is_reported_up(bundles, tmp_path, capsys
+                                                                                  ) -> None:
+    """The simulator drops every land command to drone 2 (both of `go`'s are lost): `go` sends land again, never
+    cuts its motors at height, reports it `not confirmed down (last seen at z = …)` and exits 8; the others land."""
+    bundle = read_bundle(bundles["thesis4"])
+    run_dir = tmp_path / "run"
+    with simulate(bundle, noise=0.0, faults=Faults(lose_land=frozenset({1}))) as sim:
+        code = main(["go", str(bundles["thesis4"]), "--uris", *sim.uris, "--json", "--run-dir", str(run_dir),
+                     "--reach-time", "1"])
+        snap = sim.swarm.snapshot()
+        lost = [list(t) for t in sim.swarm.lost_lands]
+        started = sim.swarm.swarm.planners[1].trajectory_started  # the server's clock at the synchronised start
+    out = json.loads(capsys.readouterr().out)
+    assert code == exitcodes.NOT_DOWN
+    assert not lost[0] and not lost[2] and not lost[3]  # the fault hit drone 2 only
+    down = json.loads((run_dir / "run.json").read_text())["timeline"]["down"]  # s since the start: go gave up
+    assert sum(t - started <= down for t in lost[1]) >= 2  # go sent land again (the watchdog's come after)
+    assert snap.motors_on[1] and snap.pos[1, 2] > 0.3  # hovering, never cut in the air
+    assert not any(snap.motors_on[[0, 2, 3]]) and snap.pos[[0, 2, 3], 2].max() < LANDED_Z
+    assert out["ok"] is False and out["not_confirmed_down"] == ["2"]
+    ending = out["drones"][1]["ending"]
+    assert out["drones"][1]["outcome"] == "not confirmed down"
+    assert ending.startswith("not confirmed down (last seen at z = ")
+    assert abs(float(ending.split("z = ")[1].split(" m")[0]) - snap.pos[1, 2]) < 0.1  # the height it hovers at
+    assert all(out["drones"][i]["ending"].startswith("landed (z = ") for i in (0, 2, 3))
+    assert "not confirmed down" in out["reason"]
