@@ -4,12 +4,12 @@ landing spot (`formats.contingency`, planned and checked by `compiler.contingenc
 During the trajectories an abort at trajectory time τ flies the first instant k at or after τ + LEAD: the
 trajectories run on until times[k] (on each drone's own clock: its reported start instant), then every drone gets
 go_to(hold, brake), then (after `settle`) the move at its hold height to above its landing spot, and after
-another `settle` the flight lands them all straight down (`Flight._bring_down`), the descent
+another `settle` the flight lands them all straight down (`uploader.landing.Landing.bring_down`), the descent
 `compiler.contingency` verified. If a drone is lost (no link) it keeps
 flying its trajectory on board, so the others fly on with it to the end and take the last instant's manoeuvre:
 the one verified to keep clear of a lost drone hovering at its goal (`ContingencyCheck.lost_separation`).
 `--on-fault hover` holds at the hold points (a configuration of the verified plan) before moving on. Before the
-trajectories (take-off, move to start) every drone goes back above its pad (`Flight._move_above_pads`: the
+trajectories (take-off, move to start) every drone goes back above its pad (`Flight.move_above_pads`: the
 checked climb reversed); once the landing has begun it goes on. `moves` and `landing_at` are the same plan for
 the fast-forward simulator (`uploader.fastflight`); their timing lives in `uploader.abortsteps`, which the watchdog
 (`uploader.watchdog`) flies too when the flight process dies, from the table `table` gives it.
@@ -28,9 +28,11 @@ from formats.contingency import Contingency
 from sim.commands import Command, GoTo, Land, Stop
 from uploader import abortsteps
 from uploader.abortsteps import Move
+from uploader.options import FlightOptions
+from uploader.stages import LANDING, TO_LANDING_SPOTS
 
 if TYPE_CHECKING:
-    from uploader.flight import Flight, FlightOptions
+    from uploader.flight import Flight
 
 logger = logging.getLogger(__name__)
 
@@ -71,25 +73,25 @@ def table(contingency: Contingency) -> abortsteps.AbortTable:
 
 def covers(flight: Flight) -> bool:
     """Whether an abort now flies the bundle's contingency (during the trajectories, before the landing)."""
-    from uploader.flight import LANDING, TO_LANDING_SPOTS, Phase
+    from uploader.flight import Phase
 
+    began = flight.progress.began
     return (flight.phase is Phase.FLYING and flight.t0 is not None and _contingency(flight) is not None
-            and LANDING not in flight._timeline and TO_LANDING_SPOTS not in flight._timeline)
+            and LANDING not in began and TO_LANDING_SPOTS not in began)
 
 
 def fly(flight: Flight, hover: float = 0.0) -> None:
-    """Bring an aborted flight's drones to above where they land, for `Flight._bring_down` to land them; with
+    """Bring an aborted flight's drones to above where they land, for `Landing.bring_down` to land them; with
     `hover` (s, `--on-fault hover`) they hold that long at the contingency's verified hold points first."""
-    from uploader.flight import LANDING, TO_LANDING_SPOTS, Phase
+    from uploader.flight import Phase
 
     contingency = _contingency(flight)
+    began = flight.progress.began
     if not covers(flight) or contingency is None or flight.t0 is None:
         if flight.phase is not Phase.FLYING:
-            flight._move_above_pads()  # before the trajectories: the checked move to start, walked backwards
-        elif TO_LANDING_SPOTS in flight._timeline and LANDING not in flight._timeline:  # let those moves end
-            reach = max((float(np.linalg.norm(spot[:2] - np.asarray(d.plan.goal[:2], float)))
-                         for d, spot in zip(flight.drones, flight.pads.landings, strict=True)), default=0.0)
-            _pause_until(flight._timeline[TO_LANDING_SPOTS] + flight.options.move_time(reach) + flight.options.settle)
+            flight.move_above_pads()  # before the trajectories: the checked move to start, walked backwards
+        elif TO_LANDING_SPOTS in began and LANDING not in began:  # let those moves end
+            _pause_until(flight.landing.to_landing_spots_end(flight.pads.landings))
         elif contingency is None:
             logger.warning("the bundle has no abort contingency: landing every drone where it is")
         return
@@ -167,7 +169,7 @@ def fast_forward(contingency: Contingency | None, options: FlightOptions, pads: 
         now = np.array([_go_to_at(a, b, t_move, at - up_end) for a, b in zip(tops, starts, strict=True)])
         reach = float(np.linalg.norm(now[:, :2] - pads[:, :2], axis=1).max())
         down = at
-        if reach >= 0.01:  # uploader.flight.LEAVE_M
+        if reach >= 0.01:  # uploader.start.LEAVE_M
             move = options.move_time(reach)
             for own, p, z in zip(out, pads, now[:, 2], strict=True):
                 own.append(GoTo(at, float(p[0]), float(p[1]), float(z), 0.0, move))

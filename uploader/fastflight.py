@@ -22,26 +22,13 @@ from sim.fastforward import FlownStates
 from sim.fastforward import fly as fly_fast_forward
 from sim.localisation import box_anchors
 from uploader import contingency
-from uploader.flight import (
-    DOWN,
-    FAILED,
-    INTERRUPTED,
-    LANDED_Z,
-    LANDING,
-    MOVE_TO_START,
-    OK,
-    TAKE_OFF,
-    TO_LANDING_SPOTS,
-    TRAJECTORY,
-    DroneResult,
-    FlightOptions,
-    RunResult,
-    SkewSource,
-    Stage,
-)
+from uploader.endings import LANDED_Z
+from uploader.options import FlightOptions
 from uploader.pads import bundle_pads
+from uploader.results import FAILED, INTERRUPTED, OK, DroneResult, RunResult, SkewSource, Stage
 from uploader.run import record
 from uploader.runlog import TRUTH_DIR, RunFolder
+from uploader.stages import DOWN, LANDING, MOVE_TO_START, TAKE_OFF, TO_LANDING_SPOTS, TRAJECTORY
 
 #: The URI a fast-forward drone is recorded with in run.json.
 URI = "sim://fast-forward"

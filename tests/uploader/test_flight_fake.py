@@ -180,9 +180,9 @@ def test_a_lost_start_is_detected_within_the_deadline_and_everybody_lands(report
         assert set(info.value.reasons) == {"2"}
     sent = next(t for t, name, _ in swarm.drones[1].events if name == "start_trajectory")
     first_land = min(t for t, name, _ in swarm.drones[0].events if name == "land")
-    from uploader.flight import _leave_time
+    from uploader.start import leave_time
 
-    leave = 0.0 if reports else _leave_time(bundle.drones[1])
+    leave = 0.0 if reports else leave_time(bundle.drones[1])
     assert first_land - sent < leave + 0.2 + 0.1  # the deadline, a watch period and a loaded machine's slack
     outcomes = [d.outcome for d in flight.result("flight", None).drones]
     assert outcomes == [LANDED, FAILED, LANDED]
