@@ -1,15 +1,18 @@
 """Benchmark (not a test): aborts at 20 instants spread over whole flights, judged on the simulator's truth.
 
-For each scene: plan (prioritized), compile (which plans and verifies the abort contingency), then fly the bundle
-in the fast-forward simulator with motion-capture localisation (`uploader.fastflight.fly_bundle(abort_at=…)`:
-`Flight.abort`'s commands, as Ctrl-C sends them) aborted at 20 instants spread evenly from motors on to motors
-off (take-off, move to start, trajectory, landing). Each run is judged on the simulator's true states from motors
-on to motors off (`analysis`: separation normalised, 1 = touching, envelope not grown; clearance of the obstacle
-sphere, m): it passes with stage "interrupted" (exit code 130), separation ≥ 1.0, clearance ≥ 0 and every drone
-down with its motors off. `--baseline` also flies each instant with the manoeuvre replaced by the old straight-down
-landing where each drone is (what an abort did before the contingency). Writes benchmarks/results/abort_sweep.md.
+For each scene: plan (prioritized), compile (which plans and verifies the abort contingency), then fly the bundle in
+the fast-forward simulator with motion-capture localisation (`uploader.fastflight.fly_bundle(abort_at=…)`:
+`Flight.abort`'s commands, as Ctrl-C sends them) aborted at 20 instants spread evenly from motors on to motors off
+(take-off, move to start, trajectory, landing), and at `--ascent` more instants spread over the take-off and the move
+to start alone (the take-off's contingency, `compiler.phases`). Each run is judged on the simulator's true states from
+motors on to motors off (`analysis`: separation normalised, 1 = touching, envelope not grown; clearance of the
+obstacle sphere, m): it passes with stage "interrupted" (exit code 130), separation ≥ 1.0, clearance ≥ 0 and every
+drone down with its motors off. `--baseline` also flies each instant with the manoeuvre replaced by the old
+straight-down landing where each drone is (what an abort did before the contingency). Writes
+benchmarks/results/abort_sweep.md.
 Usage:
-    .venv/bin/python benchmarks/abort_sweep.py [--scenes maps/aviary_3d_margin.yaml …] [--instants 20] [--baseline]
+    .venv/bin/python benchmarks/abort_sweep.py [--scenes maps/aviary_3d_margin.yaml …] [--instants 20] [--ascent 8]
+        [--baseline]
 """
 
 from __future__ import annotations
@@ -79,6 +82,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenes", nargs="+", default=list(SCENES))
     parser.add_argument("--instants", type=int, default=20)
+    parser.add_argument("--ascent", type=int, default=8, help="more instants over the take-off and move to start")
     parser.add_argument("--baseline", action="store_true", help="also fly the old straight-down landing")
     args = parser.parse_args()
     lines = [f"# abort_sweep: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores "
@@ -103,7 +107,9 @@ def main() -> None:
                     f"(contingency {compiled.timings.get('contingency', 0):.1f} s)")
             print(head, flush=True)
             lines += [head, "", check.describe(names), ""]
-            instants = np.linspace(0.25, nominal.end - 1.0, args.instants) - nominal.t0
+            lines += [c.describe(names) for c in compiled.phase_checks] + [""]
+            instants = np.sort(np.concatenate([np.linspace(0.25, nominal.end - 1.0, args.instants),
+                                               np.linspace(0.1, nominal.t0 - 0.1, args.ascent)])) - nominal.t0
             kinds = [("contingency", contingency.moves, contingency.landing_at)]
             if args.baseline:
                 kinds.append(("straight down", lambda c, k: [], lambda c, k: float(c.times[k])))

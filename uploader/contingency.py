@@ -9,10 +9,13 @@ another `settle` the flight lands them all straight down (`uploader.landing.Land
 flying its trajectory on board, so the others fly on with it to the end and take the last instant's manoeuvre:
 the one verified to keep clear of a lost drone hovering at its goal (`ContingencyCheck.lost_separation`).
 `--on-fault hover` holds at the hold points (a configuration of the verified plan) before moving on. Before the
-trajectories (take-off, move to start) every drone goes back above its pad (`Flight.move_above_pads`: the
-checked climb reversed); once the landing has begun it goes on. `moves` and `landing_at` are the same plan for
-the fast-forward simulator (`uploader.fastflight`); their timing lives in `uploader.abortsteps`, which the watchdog
-(`uploader.watchdog`) flies too when the flight process dies, from the table `table` gives it.
+trajectories (take-off, move to start) the take-off's contingency, planned and verified at take-off
+(`uploader.ascent`, `compiler.phases`), is flown the same way on the clock since motors on: brake onto its own
+climb or move, back above its pad, straight down onto it; a drone lost then flies on as it was told, which every
+instant was verified against. Once the landing has begun it goes on (`compiler.phases` checked it). `moves` and
+`landing_at` are the same plan for the fast-forward simulator (`uploader.fastflight`); their timing lives in
+`uploader.abortsteps`, which the watchdog (`uploader.watchdog`) flies too when the flight process dies, from the
+table `table` gives it.
 """
 
 from __future__ import annotations
@@ -21,15 +24,12 @@ import logging
 import time
 from typing import TYPE_CHECKING
 
-import numpy as np
-
-from core import hlcommander
 from formats.contingency import Contingency
 from sim.commands import Command, GoTo, Land, Stop
 from uploader import abortsteps
 from uploader.abortsteps import Move
 from uploader.options import FlightOptions
-from uploader.stages import LANDING, TO_LANDING_SPOTS
+from uploader.stages import LANDING, TAKE_OFF, TO_LANDING_SPOTS
 
 if TYPE_CHECKING:
     from uploader.flight import Flight
@@ -88,8 +88,10 @@ def fly(flight: Flight, hover: float = 0.0) -> None:
     contingency = _contingency(flight)
     began = flight.progress.began
     if not covers(flight) or contingency is None or flight.t0 is None:
-        if flight.phase is not Phase.FLYING:
-            flight.move_above_pads()  # before the trajectories: the checked move to start, walked backwards
+        if flight.phase is not Phase.FLYING and flight.ascent is not None and TAKE_OFF in began:
+            _fly_ascent(flight, flight.ascent[0], began[TAKE_OFF])  # before the trajectories: verified too
+        elif flight.phase is not Phase.FLYING:
+            flight.move_above_pads()  # a bundle-like object without limits: the move to start walked backwards
         elif TO_LANDING_SPOTS in began and LANDING not in began:  # let those moves end
             _pause_until(flight.landing.to_landing_spots_end(flight.pads.landings))
         elif contingency is None:
@@ -113,6 +115,19 @@ def fly(flight: Flight, hover: float = 0.0) -> None:
                            flight.drones[m.drone].name, late, contingency.jitter)
         _go_to(flight, m)
     _pause_until(max(base) + landing_at(contingency, k, hover))
+
+
+def _fly_ascent(flight: Flight, plan: Contingency, motors_on: float) -> None:
+    """Before the trajectories: the take-off's verified instant at or after now (`plan`'s instants are s since
+    motors on, PC monotonic `motors_on`): brake onto its own climb or move, then back above its pad. A lost
+    drone flies on as it was told; every instant was verified against it."""
+    now = time.monotonic()
+    k = instant(plan, now - motors_on, lost=False)
+    base = abortsteps.clocks([None] * len(flight.drones), motors_on, float(plan.times[k]), now)
+    for m in sorted(moves(plan, k), key=lambda m: base[m.drone] + m.at):
+        _pause_until(base[m.drone] + m.at)
+        _go_to(flight, m)
+    _pause_until(max(base) + landing_at(plan, k))
 
 
 def watch_table(flight: Flight) -> abortsteps.AbortTable | None:
@@ -145,47 +160,27 @@ def _pause_until(deadline: float) -> None:
         time.sleep(min(_SLICE, left))
 
 
-def fast_forward(contingency: Contingency | None, options: FlightOptions, pads: np.ndarray, starts: np.ndarray,
-                 t0: float, t_move: float, abort_at: float) -> tuple[list[list[Command]], float, float]:
+def fast_forward(contingency: Contingency | None, ascent: Contingency, options: FlightOptions, t0: float,
+                 abort_at: float) -> tuple[list[list[Command]], float, float]:
     """What `Flight.abort` sends after an abort at `abort_at` s since the synchronised start, as timed commands
-    for the fast-forward simulator (s since motors on, the synchronised start at `t0`) for drones that took off
-    from `pads` (n, 3) to `starts` (n, 3) and moved there in `t_move` s: back above the pads before the
-    trajectories, the contingency's instant during them. Returns the commands, when the landing begins and when
-    every motor is off (s since motors on)."""
+    for the fast-forward simulator (s since motors on, the synchronised start at `t0`): before the trajectories
+    the take-off's contingency (`ascent`, its instants s since motors on: `uploader.ascent.plan`), during them
+    the bundle's (without one: land where they are). Returns the commands, when the landing begins and when every
+    motor is off (s since motors on)."""
     at = t0 + abort_at
-    up_end = t0 - t_move - options.settle  # the take-off's end, when the move to start begins
-    n = len(pads)
-    out: list[list[Command]] = [[] for _ in range(n)]
-    if abort_at >= 0 and contingency is not None:
-        k = instant(contingency, abort_at, lost=False)
-        late = max(0.0, abort_at - float(contingency.times[k]))  # after the trajectories' end: the last, from now
-        for m in moves(contingency, k):
+    out: list[list[Command]] = [[] for _ in range(ascent.hold.shape[1])]
+    if abort_at < 0 or contingency is not None:
+        plan, clock, tau = (ascent, 0.0, at) if abort_at < 0 or contingency is None else (contingency, t0, abort_at)
+        k = instant(plan, tau, lost=False)
+        late = max(0.0, tau - float(plan.times[k]))  # after the last instant (at rest): the last, from now
+        for m in moves(plan, k):
             x, y, z = (float(v) for v in m.target)
-            out[m.drone].append(GoTo(t0 + m.at + late, x, y, z, 0.0, m.duration))
-        down = t0 + landing_at(contingency, k) + late
-        top = float(contingency.hold[k, :, 2].max())
-    elif abort_at < 0 and at >= up_end:  # moving to the starts (or resting there): back above the pads
-        tops = np.column_stack([pads[:, :2], starts[:, 2]])
-        now = np.array([_go_to_at(a, b, t_move, at - up_end) for a, b in zip(tops, starts, strict=True)])
-        reach = float(np.linalg.norm(now[:, :2] - pads[:, :2], axis=1).max())
-        down = at
-        if reach >= 0.01:  # uploader.start.LEAVE_M
-            move = options.move_time(reach)
-            for own, p, z in zip(out, pads, now[:, 2], strict=True):
-                own.append(GoTo(at, float(p[0]), float(p[1]), float(z), 0.0, move))
-            down = at + move + options.settle
-        top = float(starts[:, 2].max())
-    else:  # taking off (or no contingency): land where it is
-        down, top = at, float(starts[:, 2].max())
+            out[m.drone].append(GoTo(clock + m.at + late, x, y, z, 0.0, m.duration))
+        down = clock + landing_at(plan, k) + late
+        top = float(plan.hold[k, :, 2].max())
+    else:  # no contingency: land where they are
+        down, top = at, float(ascent.hold[-1, :, 2].max())
     t_land = options.land_time(top)
     for own in out:
         own += [Land(down, 0.0, t_land), Stop(down + t_land + options.settle)]
     return out, down, down + t_land + options.settle
-
-
-def _go_to_at(frm: np.ndarray, to: np.ndarray, duration: float, t: float) -> np.ndarray:
-    """Where a rest-to-rest go_to from `frm` to `to` over `duration` s is `t` s after it began."""
-    zero = np.zeros(3)
-    coeffs = hlcommander.go_to(frm, zero, zero, 0.0, 0.0, to, 0.0, duration)
-    tau = float(np.clip(t, 0.0, duration))
-    return coeffs[:3] @ tau ** np.arange(8)

@@ -22,7 +22,7 @@ from sim.commands import Command, DefineTrajectory, GoTo, Land, StartTrajectory,
 from sim.fastforward import FlownStates
 from sim.fastforward import fly as fly_fast_forward
 from sim.localisation import box_anchors
-from uploader import contingency
+from uploader import ascent, contingency
 from uploader.endings import LANDED_Z
 from uploader.options import FlightOptions
 from uploader.results import FAILED, INTERRUPTED, OK, DroneResult, RunResult, SkewSource, Stage
@@ -86,7 +86,9 @@ def timeline(bundle: Bundle, options: FlightOptions, pads: np.ndarray, landings:
              abort_at: float | None = None) -> Timeline:
     """`Flight`'s whole sequence as timed commands: take-off and move to start (`takeoff`), the trajectories from
     t0, then `landing`; each stage followed by `options.settle` s of rest. With `abort_at` (s since t0) the flight
-    is aborted then, as `Flight.abort` does it (`uploader.contingency.fast_forward`), unless its landing began."""
+    is aborted then, as `Flight.abort` does it (`uploader.contingency.fast_forward`), unless its landing began.
+    The take-off and the moves keep within the bundle's limits, as `Flight` times them."""
+    options = ascent.with_bundle_limits(options, bundle)
     starts = np.array([d.start for d in bundle.drones], dtype=float)
     goals = np.array([d.goal for d in bundle.drones], dtype=float)
     commands, t0, started = takeoff(starts, pads, options)
@@ -97,8 +99,10 @@ def timeline(bundle: Bundle, options: FlightOptions, pads: np.ndarray, landings:
     flown = t0 + bundle.duration + options.settle
     if abort_at is not None and t0 + abort_at < flown:
         t_move = -started[MOVE_TO_START] - options.settle
-        after, down, end = contingency.fast_forward(bundle.manifest.contingency, options, pads, starts, t0, t_move,
-                                                    abort_at)
+        t_up = t0 - t_move - 2 * options.settle
+        climb = ascent.plan(bundle, pads, t_up, t_move, options.settle)
+        assert climb is not None  # a bundle has its limits
+        after, down, end = contingency.fast_forward(bundle.manifest.contingency, climb[0], options, t0, abort_at)
         commands = [[c for c in own if c.t < t0 + abort_at or isinstance(c, DefineTrajectory)] + extra
                     for own, extra in zip(commands, after, strict=True)]
         stages = {LANDING: down, DOWN: end - options.settle}
@@ -118,7 +122,7 @@ def fly_bundle(bundle: Bundle, options: FlightOptions | None = None, *, run_dir:
     result (a drone not down at the end failed), the simulator's states and the timeline flown. `abort_at` (s
     since the synchronised start) aborts the flight then, as Ctrl-C does (stage interrupted, drones down
     interrupted)."""
-    options = options or FlightOptions()
+    options = ascent.with_bundle_limits(options or FlightOptions(), bundle)
     pads = bundle_pads(bundle)
     plan = timeline(bundle, options, pads.pads, pads.landings, abort_at)
     aborted = abort_at is not None and plan.t0 + abort_at < plan.end  # before the motors are off

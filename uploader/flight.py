@@ -27,9 +27,11 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
+from compiler.contingency import ContingencyCheck
 from compiler.pads import GivenPads, Pads, bundle_margin, bundle_pads
 from core.errors import InputError, UsageError
-from uploader import contingency, faults, geofence, monitor, prechecks
+from formats.contingency import Contingency
+from uploader import ascent, contingency, faults, geofence, monitor, prechecks
 from uploader.bundlelike import BundleLike, DroneLike, TrajectoryLike
 from uploader.crazyflies import FirmwareParam
 from uploader.endings import Down, summary
@@ -120,7 +122,7 @@ class Flight:
         self.watchdog = watchdog  # started at connect, armed at take-off: lands the drones if we die
         self.params = dict(params or {})  # drone → firmware parameters set (and read back) at the preflight
         self.mocap = mocap  # motion capture streamed to the drones from connect to disconnect, and checked
-        self.options = options or FlightOptions()
+        self.options = ascent.with_bundle_limits(options or FlightOptions(), bundle)  # moves within its limits
         self.observer: Observer = observer or Quiet()
         self.run = run
         self._factory = link_factory
@@ -139,6 +141,8 @@ class Flight:
         self.skew_source: SkewSource | None = None
         self.phase = Phase.IDLE
         self._moves: tuple[float, float] | None = None  # (end of take-off, duration of the move to start)
+        #: the take-off's verified abort contingency (its instants s since motors on), planned at take-off
+        self.ascent: tuple[Contingency, ContingencyCheck] | None = None
         self.verticals_checked = False  # take-off, move to start and landing checked at the preflight
         self.margin = bundle_margin(bundle)  # m kept beyond every envelope in take-off and landing, as compiled
         self.pads: Pads = bundle_pads(bundle, pads)  # where each drone sits before take-off and lands
@@ -252,6 +256,7 @@ class Flight:
         reach = max(float(np.linalg.norm(np.asarray(d.plan.start[:2]) - s[:2]))
                     for d, s in zip(self.drones, states, strict=True))
         t_move = opts.move_time(reach)
+        self._plan_ascent(np.array([s[:3] for s in states]), t_up, t_move)
         if self.watchdog is not None:
             sat = self.sat_on if self.sat_on is not None else np.array([s[:3] for s in states])
             spots = tuple((float(p[0]), float(p[1]), float(p[2])) for p in sat)
@@ -279,6 +284,22 @@ class Flight:
         self._watch(up_end)
         self._check_reached([np.array([s[0], s[1], d.plan.start[2]]) for d, s in zip(self.drones, states, strict=True)],
                             "did not reach its take-off height")
+
+    def _plan_ascent(self, pads: np.ndarray, t_up: float, t_move: float) -> None:
+        """Plan and verify the take-off's abort contingency from where the drones sit (`pads`) and the durations
+        flown; refuse (PreflightError naming the instant and the pair) one not safe unless unsafe_aborts."""
+        self.ascent = ascent.plan(self.bundle, pads, t_up, t_move, self.options.settle)
+        if self.ascent is None or self.ascent[1].ok:
+            return
+        check, names = self.ascent[1], [d.name for d in self.drones]
+        why = check.describe(names)
+        if self.options.unsafe_aborts:
+            logger.warning("%s: taking off anyway (unsafe_aborts)", why)
+            return
+        u = check.unsafe[0]
+        named = [names[u.a]] + ([] if u.b is None else [names[u.b]])
+        self.swarm.refuse({n: f"{why}; nothing took off (fly with --unsafe-aborts to take off anyway)"
+                           for n in named}, PreflightError)
 
     def move_to_start(self) -> None:
         """Fly every drone to the first point of its trajectory and hold there until the synchronised start."""

@@ -6,7 +6,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from compiler.phases import motion_time
 from core.errors import InputError
+from core.model import Limits
 from uploader import preflight
 
 
@@ -37,6 +39,9 @@ class FlightOptions:
     group: int = 1  # group bit mask the swarm is put in and started with
     trajectory_id: int = 1
     unsafe_aborts: bool = False  # fly a bundle whose abort contingency is missing or not verified safe
+    #: the speed and acceleration the take-off and the moves keep within (`Flight` and the fast-forward flight
+    #: set the bundle's: what `compiler.phases` verifies); None: only the speeds above
+    motion_limits: Limits | None = None
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.log_rate <= 100.0:
@@ -56,11 +61,11 @@ class FlightOptions:
 
     def climb_time(self, climb: float) -> float:
         """Seconds of a take-off climbing `climb` m (the fast-forward flight uses the same timeline)."""
-        return max(self.min_motion, climb / self.takeoff_speed)
+        return motion_time(climb, self.takeoff_speed, self.min_motion, self.motion_limits)
 
     def move_time(self, reach: float) -> float:
         """Seconds of a horizontal move over `reach` m (to the start, above a landing spot or back above a pad)."""
-        return max(self.min_motion, reach / self.move_speed)
+        return motion_time(reach, self.move_speed, self.min_motion, self.motion_limits)
 
     def land_time(self, height: float) -> float:
         """Seconds of a landing from `height` m."""

@@ -1,0 +1,79 @@
+"""The take-off's abort contingency in the flight (`uploader.ascent`), against the in-memory fake swarm: planned
+and verified at take-off from where the drones sit, refused when not safe, flown by an abort before the
+trajectories."""
+
+from __future__ import annotations
+
+import dataclasses
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from _fakelink import FAST, FakeBundle, FakeSwarm
+
+from core.model import Box, Limits, Pad, Scene
+from uploader import Flight, PreflightError
+
+
+@dataclasses.dataclass(frozen=True)
+class _Compiled(FakeBundle):
+    """A fake bundle with the limits a compiled one carries in its manifest."""
+
+    manifest: object = dataclasses.field(default_factory=lambda: SimpleNamespace(limits=Limits()))
+
+
+def _bundle(starts: list[list[float]], pads: list[list[float]]) -> _Compiled:
+    """Drones hovering 0.3 s at their starts, taking off from the scene's shared `pads`."""
+    scene = Scene(Box(np.zeros(3), np.array([3.0, 3.0, 2.0])), (), pads=tuple(Pad(np.array(p, float)) for p in pads))
+    fake = FakeBundle.moves(np.array(starts, float), np.array(starts, float), scene=scene, margin=0.03)
+    return _Compiled(fake.drones, fake.duration, fake.scene, fake.margin)
+
+
+def _flight(bundle: FakeBundle, swarm: FakeSwarm, **options: object) -> Flight:
+    return Flight(bundle, swarm.uris, dataclasses.replace(FAST, **options), link_factory=swarm.factory)
+
+
+def test_a_take_off_whose_abort_is_not_safe_is_refused_before_any_motor_spins() -> None:
+    """Drone 2 moves to its start where drone 1 sits atop its climb: safe while both fly together (the checked
+    take-off), not if drone 1 were lost then and never moved on."""
+    bundle = _bundle([[2.5, 1.5, 1.0], [1.5, 1.5, 1.0]], [[1.5, 1.5, 0.0], [0.5, 1.5, 0.0]])
+    swarm = FakeSwarm(bundle)
+    with _flight(bundle, swarm) as flight:
+        flight.connect()
+        flight.preflight()
+        flight.upload()
+        with pytest.raises(PreflightError, match=r"take-off and move-to-start abort contingency not safe at t = -"):
+            flight.takeoff()
+    assert not any("takeoff" in swarm.commands(i) for i in range(2))
+    assert "--unsafe-aborts" in (flight.drones[0].reason or flight.drones[1].reason or "")
+
+
+def test_an_abort_during_the_move_to_start_brakes_on_its_path_and_lands_on_its_pad() -> None:
+    bundle = _bundle([[2.0, 1.5, 1.0], [1.0, 1.5, 1.0]], [[1.5, 1.5, 0.0], [0.5, 1.5, 0.0]])
+    swarm = FakeSwarm(bundle)
+    statuses: list[tuple[str, str]] = []
+    flight = _flight(bundle, swarm)
+
+    class Stop(Exception):
+        pass
+
+    def status(name: str, text: str) -> None:
+        statuses.append((name, text))
+        if text == "moving to start" and name == "2":
+            raise Stop
+
+    flight.observer = flight.swarm.observer = SimpleNamespace(status=status, upload=lambda *a: None)  # type: ignore[assignment]
+    with pytest.raises(Stop), flight:
+        flight.connect()
+        flight.preflight()
+        flight.upload()
+        flight.takeoff()
+        flight.move_to_start()
+    assert flight.ascent is not None and flight.ascent[1].ok
+    for i, pad in enumerate(np.array([[1.5, 1.5, 0.0], [0.5, 1.5, 0.0]])):
+        names = swarm.commands(i)
+        after = names[names.index("takeoff") + 1:]
+        assert after.count("go_to") == 3, names  # its move to start, its brake, back above its pad
+        assert (str(i + 1), "braking") in statuses
+        assert np.allclose(swarm.drones[i].at(0.0)[:2], pad[:2], atol=0.01)  # down on its pad
+        assert swarm.drones[i].height() < 0.1

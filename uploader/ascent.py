@@ -1,0 +1,45 @@
+"""The take-off's abort contingency (`compiler.phases`), planned and verified at take-off from where the drones
+sit and the durations flown, and what an abort before the trajectories flies from it."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from compiler import contingency as planner
+from compiler import phases
+from compiler.contingency import ContingencyCheck
+from compiler.pads import bundle_margin
+from core.model import Limits
+from formats.contingency import Contingency
+from uploader.options import FlightOptions
+
+
+def limits_of(bundle: object) -> Limits | None:
+    """The limits a bundle was compiled to (its manifest's; None for a bundle-like object without them)."""
+    limits = getattr(getattr(bundle, "manifest", None), "limits", None)
+    return limits if isinstance(limits, Limits) else None
+
+
+def with_bundle_limits(options: FlightOptions, bundle: object) -> FlightOptions:
+    """`options` with the take-off and the moves timed within the bundle's limits (as `compiler.phases` times
+    and verifies them)."""
+    limits = limits_of(bundle)
+    return options if limits is None or options.motion_limits is not None else replace(options, motion_limits=limits)
+
+
+def plan(bundle: object, pads: np.ndarray, t_up: float, t_move: float, settle: float
+         ) -> tuple[Contingency, ContingencyCheck] | None:
+    """The contingency of every abort instant (s since motors on) of a take-off from `pads` (n, 3) in `t_up` s
+    and a move to start in `t_move` s with `settle` s of rest after each, verified with the bundle's bodies,
+    limits, scene and margin (None: a bundle-like object without limits)."""
+    limits = limits_of(bundle)
+    if limits is None:
+        return None
+    drones = bundle.drones  # type: ignore[attr-defined]
+    fleet = planner.for_bundle(drones, limits, getattr(bundle, "scene", None), bundle_margin(bundle))
+    starts = np.array([np.asarray(d.start[:3], float) for d in drones])
+    out, check, _ = phases.ascent_contingency(fleet, phases.Ascent(np.asarray(pads, float), starts, t_up, t_move,
+                                                                  settle))
+    return out, check
