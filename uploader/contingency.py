@@ -28,8 +28,9 @@ from formats.contingency import Contingency
 from sim.commands import Command, GoTo, Land, Stop
 from uploader import abortsteps
 from uploader.abortsteps import Move
+from uploader.ascent import AscentPlan
 from uploader.options import FlightOptions
-from uploader.stages import LANDING, TAKE_OFF, TO_LANDING_SPOTS
+from uploader.stages import LANDING, MOVE_TO_START, TAKE_OFF, TO_LANDING_SPOTS
 
 if TYPE_CHECKING:
     from uploader.flight import Flight
@@ -89,7 +90,7 @@ def fly(flight: Flight, hover: float = 0.0) -> None:
     began = flight.progress.began
     if not covers(flight) or contingency is None or flight.t0 is None:
         if flight.phase is not Phase.FLYING and flight.ascent is not None and TAKE_OFF in began:
-            _fly_ascent(flight, flight.ascent[0], began[TAKE_OFF])  # before the trajectories: verified too
+            _fly_ascent(flight, flight.ascent)  # before the trajectories: verified too
         elif flight.phase is not Phase.FLYING:
             flight.move_above_pads()  # a bundle-like object without limits: the move to start walked backwards
         elif TO_LANDING_SPOTS in began and LANDING not in began:  # let those moves end
@@ -117,13 +118,15 @@ def fly(flight: Flight, hover: float = 0.0) -> None:
     _pause_until(max(base) + landing_at(contingency, k, hover))
 
 
-def _fly_ascent(flight: Flight, plan: Contingency, motors_on: float) -> None:
-    """Before the trajectories: the take-off's verified instant at or after now (`plan`'s instants are s since
-    motors on, PC monotonic `motors_on`): brake onto its own climb or move, then back above its pad. A lost
-    drone flies on as it was told; every instant was verified against it."""
-    now = time.monotonic()
-    k = instant(plan, now - motors_on, lost=False)
-    base = abortsteps.clocks([None] * len(flight.drones), motors_on, float(plan.times[k]), now)
+def _fly_ascent(flight: Flight, ascent: AscentPlan) -> None:
+    """Before the trajectories: the take-off's verified instant at or after now, on the plan's clock as the
+    take-off and the move to start were sent (`AscentPlan.instant`): brake onto its own climb or move, then back
+    above its pad. A lost drone flies on as it was told; every instant was verified against it."""
+    began, now = flight.progress.began, time.monotonic()
+    move = began.get(MOVE_TO_START)
+    k, origin = ascent.instant(now - began[TAKE_OFF], None if move is None else now - move, LEAD)
+    plan = ascent.contingency
+    base = abortsteps.clocks([None] * len(flight.drones), began[TAKE_OFF] + origin, float(plan.times[k]), now)
     for m in sorted(moves(plan, k), key=lambda m: base[m.drone] + m.at):
         _pause_until(base[m.drone] + m.at)
         _go_to(flight, m)

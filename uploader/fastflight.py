@@ -102,7 +102,8 @@ def timeline(bundle: Bundle, options: FlightOptions, pads: np.ndarray, landings:
         t_up = t0 - t_move - 2 * options.settle
         climb = ascent.plan(bundle, pads, t_up, t_move, options.settle)
         assert climb is not None  # a bundle has its limits
-        after, down, end = contingency.fast_forward(bundle.manifest.contingency, climb[0], options, t0, abort_at)
+        after, down, end = contingency.fast_forward(bundle.manifest.contingency, climb.contingency, options, t0,
+                                                    abort_at)
         commands = [[c for c in own if c.t < t0 + abort_at or isinstance(c, DefineTrajectory)] + extra
                     for own, extra in zip(commands, after, strict=True)]
         stages = {LANDING: down, DOWN: end - options.settle}

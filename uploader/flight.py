@@ -27,10 +27,8 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from compiler.contingency import ContingencyCheck
 from compiler.pads import GivenPads, Pads, bundle_margin, bundle_pads
 from core.errors import InputError, UsageError
-from formats.contingency import Contingency
 from uploader import ascent, contingency, faults, geofence, monitor, prechecks
 from uploader.bundlelike import BundleLike, DroneLike, TrajectoryLike
 from uploader.crazyflies import FirmwareParam
@@ -142,7 +140,7 @@ class Flight:
         self.phase = Phase.IDLE
         self._moves: tuple[float, float] | None = None  # (end of take-off, duration of the move to start)
         #: the take-off's verified abort contingency (its instants s since motors on), planned at take-off
-        self.ascent: tuple[Contingency, ContingencyCheck] | None = None
+        self.ascent: ascent.AscentPlan | None = None
         self.verticals_checked = False  # take-off, move to start and landing checked at the preflight
         self.margin = bundle_margin(bundle)  # m kept beyond every envelope in take-off and landing, as compiled
         self.pads: Pads = bundle_pads(bundle, pads)  # where each drone sits before take-off and lands
@@ -289,9 +287,9 @@ class Flight:
         """Plan and verify the take-off's abort contingency from where the drones sit (`pads`) and the durations
         flown; refuse (PreflightError naming the instant and the pair) one not safe unless unsafe_aborts."""
         self.ascent = ascent.plan(self.bundle, pads, t_up, t_move, self.options.settle)
-        if self.ascent is None or self.ascent[1].ok:
+        if self.ascent is None or self.ascent.check.ok:
             return
-        check, names = self.ascent[1], [d.name for d in self.drones]
+        check, names = self.ascent.check, [d.name for d in self.drones]
         why = check.describe(names)
         if self.options.unsafe_aborts:
             logger.warning("%s: taking off anyway (unsafe_aborts)", why)

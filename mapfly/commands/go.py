@@ -68,23 +68,26 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "go",
         help="upload a bundle to Crazyflies (or the simulator) and fly it, started in sync",
-        description="Check the bundle is what was compiled (digests) and re-run the compiler's checks on the\n"
-        "bytes to upload (as `mapfly verify`); connect every drone in parallel; preflight (position estimate\n"
+        description="Check the bundle is what was compiled (digests) and re-run the compiler's checks on the bytes to\n"
+        "upload (as `mapfly verify`); connect every drone in parallel; preflight (position estimate\n"
         "converged, battery, each drone within 0.25 m of its start unless --goto-start, trajectory fits the\n"
-        "memory); upload, read back and compare; define; take off; move to start; start all drones at one\n"
-        "planned moment (group mask) and confirm each drone started (a lost start lands everybody); wait;\n"
-        "land. Per drone a CSV log t,x,y,z,vx,vy,vz (t = s since the start) and run.json go to the run\n"
-        "folder. A drone that drops out or fails makes the others land (or hover with --on-fault hover);\n"
-        "any error, Ctrl-C, SIGTERM or SIGHUP (a closed terminal) in the air lands every drone; a second\n"
-        "Ctrl-C within 2 s of the previous one while landing is an emergency stop: every motor is cut and the\n"
-        "drones fall (`mapfly stop` does the same from another terminal). `go` never cuts a motor in the air\n"
-        "by itself: a drone that does not land is sent land again, then reported not confirmed down (exit 8).\n"
-        "If `go` itself dies (killed, crashed), a watchdog process it started lands its drones within seconds\n"
-        "(`mapfly land` remains for the rest). A drone another `go` is flying is refused (a lock per URI).\n"
-        "A log that cannot be written (full disk) is one warning; the flight goes on.\n"
-        "Drones map to the bundle's drones in bundle order (--uris), by name (--crazyflies: robot NAME or\n"
-        "cfNAME), or --sim starts simulated drones on the floor below the bundle's start positions; with\n"
-        "none of these, each drone flies on the URI its scene gave it (carried in the bundle).",
+        "memory); upload, read back and compare; define; plan the take-off's abort contingency from where\n"
+        "the drones sit and verify it (an abort during the take-off or the move to start brakes on the\n"
+        "drone's own path and lands it back on its pad; one not safe is refused, naming the instant and the\n"
+        "pair); take off; move to start; start all drones at one planned moment (group mask) and confirm\n"
+        "each drone started (a lost start lands everybody); wait; land. Per drone a CSV log\n"
+        "t,x,y,z,vx,vy,vz (t = s since the start) and run.json go to the run folder. A drone that drops out\n"
+        "or fails makes the others land (or hover with --on-fault hover); any error, Ctrl-C, SIGTERM or\n"
+        "SIGHUP (a closed terminal) in the air lands every drone; a second Ctrl-C within 2 s of the\n"
+        "previous one while landing is an emergency stop: every motor is cut and the drones fall (`mapfly\n"
+        "stop` does the same from another terminal). `go` never cuts a motor in the air by itself: a drone\n"
+        "that does not land is sent land again, then reported not confirmed down (exit 8). If `go` itself\n"
+        "dies (killed, crashed), a watchdog process it started lands its drones within seconds (`mapfly\n"
+        "land` remains for the rest). A drone another `go` is flying is refused (a lock per URI). A log\n"
+        "that cannot be written (full disk) is one warning; the flight goes on. Drones map to the bundle's\n"
+        "drones in bundle order (--uris), by name (--crazyflies: robot NAME or cfNAME), or --sim starts\n"
+        "simulated drones on the floor below the bundle's start positions; with none of these, each drone\n"
+        "flies on the URI its scene gave it (carried in the bundle).",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -110,7 +113,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--dry-run", action="store_true", help="everything but take off: connect, check, upload")
     parser.add_argument("--unsafe-aborts", action="store_true",
                         help="fly a bundle without a verified abort contingency: without one (an older mapfly's) "
-                        "an abort lands each drone where it is; one compiled with --unsafe-aborts is flown as it is")
+                        "an abort lands each drone where it is; one compiled with --unsafe-aborts, or a take-off whose "
+                        "abort contingency is not safe, is flown as it is")
     parser.add_argument("--run-dir", metavar="DIR", help="run folder (default runs/<UTC timestamp>/)")
     parser.add_argument("--sim-noise", type=float, default=None, metavar="M",
                         help="with --sim: the positioning system's measurement σ in m (default: the simulator's "

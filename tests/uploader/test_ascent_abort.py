@@ -12,7 +12,7 @@ import pytest
 from _fakelink import FAST, FakeBundle, FakeSwarm
 
 from core.model import Box, Limits, Pad, Scene
-from uploader import Flight, PreflightError
+from uploader import Flight, PreflightError, ascent
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,7 +69,7 @@ def test_an_abort_during_the_move_to_start_brakes_on_its_path_and_lands_on_its_p
         flight.upload()
         flight.takeoff()
         flight.move_to_start()
-    assert flight.ascent is not None and flight.ascent[1].ok
+    assert flight.ascent is not None and flight.ascent.check.ok
     for i, pad in enumerate(np.array([[1.5, 1.5, 0.0], [0.5, 1.5, 0.0]])):
         names = swarm.commands(i)
         after = names[names.index("takeoff") + 1:]
@@ -77,3 +77,18 @@ def test_an_abort_during_the_move_to_start_brakes_on_its_path_and_lands_on_its_p
         assert (str(i + 1), "braking") in statuses
         assert np.allclose(swarm.drones[i].at(0.0)[:2], pad[:2], atol=0.01)  # down on its pad
         assert swarm.drones[i].height() < 0.1
+
+
+def test_the_abort_instant_follows_the_take_off_as_sent_not_the_clock() -> None:
+    """An abort while the PC is late sending the move to start flies an instant at rest atop the climbs; once the
+    move went out (late), the plan's clock runs from it."""
+    bundle = _bundle([[2.0, 1.5, 1.0], [1.0, 1.5, 1.0]], [[1.5, 1.5, 0.0], [0.5, 1.5, 0.0]])
+    plan = ascent.plan(bundle, np.array([[1.5, 1.5, 0.0], [0.5, 1.5, 0.0]]), 2.0, 2.0, 0.5)
+    assert plan is not None and plan.check.ok and (plan.rest_from, plan.move_at) == (2.0, 2.5)
+    times = plan.contingency.times
+    k, origin = plan.instant(1.0, None, 0.03)  # climbing, on time
+    assert origin == 0.0 and times[k] == pytest.approx(1.2)
+    k, origin = plan.instant(4.0, None, 0.03)  # 1.5 s late sending the move: still atop the climbs
+    assert origin == 0.0 and 2.0 <= times[k] <= 2.5
+    k, origin = plan.instant(4.0, 0.5, 0.03)  # the move went out 1 s late, 0.5 s ago
+    assert origin == pytest.approx(1.0) and times[k] == pytest.approx(3.2)

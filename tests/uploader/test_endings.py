@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from test_fly import QUICK, _log
 
+from core.bodies import separation_radii
 from formats.bundle import read_bundle
 from mapfly import exitcodes
 from mapfly.cli import main
@@ -85,3 +88,35 @@ def test_a_drone_deaf_to_land_gets_land_again_keeps_its_motors_and_is_reported_u
     assert abs(float(ending.split("z = ")[1].split(" m")[0]) - snap.pos[1, 2]) < 0.1  # the height it hovers at
     assert all(out["drones"][i]["ending"].startswith("landed (z = ") for i in (0, 2, 3))
     assert "not confirmed down" in out["reason"]
+
+
+def test_a_drone_lost_during_take_off_flies_on_board_and_the_others_land_clear_of_it(bundles, tmp_path) -> None:
+    """Drone 2 goes silent 0.6 s into the take-off (and flies on as it was told): the others fly the take-off's
+    verified contingency down onto their pads, clear of it (the truth, bodies never closer than touching); `go`
+    keeps trying to land it and reports it not confirmed down, hovering on board."""
+    bundle = read_bundle(bundles["thesis4"])
+    silence: dict[int, float] = {}
+    with simulate(bundle, noise=0.0, faults=Faults(silence=silence)) as sim:
+
+        def silence_after_take_off() -> None:
+            while not sim.swarm.snapshot().motors_on.any() and not sim.swarm.wait(0.01):
+                pass
+            silence[1] = sim.swarm.snapshot().t + 0.6
+
+        threading.Thread(target=silence_after_take_off, daemon=True).start()
+        result = fly(bundles["thesis4"], sim.uris, QUICK, run_dir=tmp_path / "run")
+        snap, truth = sim.swarm.snapshot(), sim.swarm.truth()
+    assert not result.ok and result.not_down == ["2"]
+    lost = result.drones[1]
+    assert lost.outcome == "not confirmed down" and lost.ending is not None
+    assert lost.ending.startswith("not confirmed down (last seen at z = ")
+    assert "trajectory" not in result.timeline  # aborted before the trajectories (however late this machine runs)
+    assert snap.motors_on[1] and snap.pos[1, 2] > 0.3  # flying on board, never cut
+    for i in (0, 2, 3):
+        d = result.drones[i]
+        assert d.ending is not None and d.ending.startswith("landed (z = ") and d.pad is not None
+        assert not snap.motors_on[i] and np.linalg.norm(snap.pos[i, :2] - np.array(d.pad[:2])) < 0.05  # its pad
+    radii = np.array([d.body_radii for d in bundle.drones], float)
+    for a, b in itertools.combinations(range(len(radii)), 2):
+        gap = (truth.pos[a] - truth.pos[b]) / separation_radii(radii[a], radii[b])
+        assert np.linalg.norm(gap, axis=1).min() >= 1.0, (a, b)
