@@ -12,7 +12,7 @@ straight-down landing where each drone is (what an abort did before the continge
 benchmarks/results/abort_sweep.md.
 Usage:
     .venv/bin/python benchmarks/abort_sweep.py [--scenes maps/aviary_3d_margin.yaml …] [--instants 20] [--ascent 8]
-        [--baseline]
+        [--baseline] [--out abort_sweep.md]
 """
 
 from __future__ import annotations
@@ -83,6 +83,7 @@ def main() -> None:
     parser.add_argument("--scenes", nargs="+", default=list(SCENES))
     parser.add_argument("--instants", type=int, default=20)
     parser.add_argument("--ascent", type=int, default=8, help="more instants over the take-off and move to start")
+    parser.add_argument("--out", default="abort_sweep.md", help="file in benchmarks/results/ (written per scene)")
     parser.add_argument("--baseline", action="store_true", help="also fly the old straight-down landing")
     args = parser.parse_args()
     lines = [f"# abort_sweep: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores "
@@ -131,8 +132,8 @@ def main() -> None:
                           f"{'yes' if r.landed else 'NO'} | {'yes' if r.ok else 'NO'} |" for r in rows]
                 lines.append("")
             contingency.moves, contingency.landing_at = kinds[0][1], kinds[0][2]  # type: ignore[assignment]
-    atomic_write_text(RESULTS / "abort_sweep.md", "\n".join(lines) + "\n")
-    print(f"wrote {RESULTS / 'abort_sweep.md'}")
+            atomic_write_text(RESULTS / args.out, "\n".join(lines) + "\n")  # each scene as it is done
+    print(f"wrote {RESULTS / args.out}")
 
 
 if __name__ == "__main__":

@@ -298,7 +298,7 @@ def test_a_signal_in_flight_lands_every_drone(sig, bundles, tmp_path) -> None:
         while not (run_dir / "1.csv").exists():  # the logs open at take-off
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.05)
-        time.sleep(1.0)
+        time.sleep(2.0)  # 2 s into the take-off (its climb kept within the bundle's 0.5 m/s: 4.4 s to 1 m)
         if sig == signal.SIGHUP:
             os.killpg(proc.pid, sig)
         else:
