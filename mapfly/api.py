@@ -142,7 +142,12 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
     SimulatorLagWarning when it ran 0.1 s or more behind wall time). `observer` hears each drone's status and upload
     progress; `sim_noise` and `sim_localisation` (a preset of sim.localisation) set the simulated positioning.
     `only`, `mocap`, `pads` and `params` are `uploader.fly`'s: fly a subset (the others must stay clear on their
-    pads), stream motion capture, take off from given pads, set firmware parameters (crazyflies.yaml's)."""
+    pads), stream motion capture, take off from given pads, set firmware parameters (crazyflies.yaml's).
+
+    Every flight, refused or flown, is one RunResult: with no Crazyradio (or a drone that does not answer) `ok` is
+    False, `stage` is "preflight" and `reason` names the drones and why, once per reason ("refused before take-off:
+    drones cf1, cf2: connection failed: no Crazyradio found …"); cflib's tracebacks are not printed. A bad argument
+    or a changed bundle raises InputError before any link opens."""
     from uploader import fly as _fly
     from uploader import map_by_bundle
 

@@ -43,6 +43,9 @@ from uploader.preflight import PreflightLimits
 from uploader.run import fly, read_bundle, record
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
+# cflib logs a failed link with its traceback (20 lines per drone without a radio) through logging's last-resort
+# handler; the flight turns each into a one-line reason: they stay out of the terminal unless a script sets up logging.
+logging.getLogger("cflib").addHandler(logging.NullHandler())
 
 __all__ = [
     "CrazyflieLink",

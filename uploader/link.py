@@ -107,7 +107,7 @@ class CrazyflieLink:
 
     def _on_failed(self, _uri: str, message: str) -> None:
         first = str(message).strip().split("\n")[0]  # cflib appends a traceback
-        self._why = " ".join(first.split())[:160] or "link error"
+        self._why = _plain(" ".join(first.split())[:160] or "link error")
         self._lost.set()
 
     # parameters -----------------------------------------------------------------------------------------------
@@ -376,3 +376,14 @@ class CrazyflieLink:
             self._check_alive(step)
             if time.monotonic() > deadline:
                 raise LinkError(self.uri, f"no answer within {self.timeout:g} s while {step}")
+
+
+#: cflib's words for a missing radio, and what a user does about it.
+NO_RADIO = "Cannot find a Crazyradio Dongle"
+
+
+def _plain(why: str) -> str:
+    """cflib's first line of a failed link, said so that a user knows what to do (cflib's own words kept)."""
+    if NO_RADIO in why:
+        return f"no Crazyradio found (cflib: {NO_RADIO}): plug one in, or fly the simulator (--sim)"
+    return why

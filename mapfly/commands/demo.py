@@ -191,20 +191,21 @@ def _failure(mission: str, stage: str | None, reason: str | None) -> str:
 
 
 def _table(rows: list[dict[str, object]]) -> Table:
-    """The summary: one row per mission (metres and seconds; separation 1.0 = bodies touching)."""
+    """The summary: one row per measure, one column per mission (mission names whole, every label whole at 80
+    columns; metres and seconds, separation 1.0 = bodies touching)."""
     from rich.table import Table
 
-    table = Table(title="mapfly demo (flown on simulated Crazyflies; errors from the logged estimates, "
-                  "verdict on the true positions)")
-    cols = {"mission": "mission", "drones": "drones", "makespan": "makespan s", "duration": "flight s",
-            "mean_error": "mean err m", "max_error": "max err m", "min_separation": "min sep (est.)",
-            "truth_min_separation": "min sep (truth)", "safe": "safe", "start_skew_ms": "skew ms",
-            "stage": "ended"}
-    for key, label in cols.items():  # mission names whole: they are the output folders' names
-        table.add_column(label, justify="right", no_wrap=key == "mission", min_width=len("aviary_3d_margin")
-                         if key == "mission" else None)
+    table = Table(title="mapfly demo: flown on simulated Crazyflies; errors from the logged estimates, verdict on "
+                  "the true positions", title_justify="left")
+    labels = {"drones": "drones", "makespan": "plan makespan s", "duration": "flight s",
+              "mean_error": "mean error m", "max_error": "max error m",
+              "min_separation": "min separation (estimate)", "truth_min_separation": "min separation (truth)",
+              "safe": "safe (truth)", "start_skew_ms": "start skew ms", "stage": "ended"}
+    table.add_column("mission", no_wrap=True)
     for r in rows:
-        table.add_row(*(f"{v:.3f}" if isinstance(v, float) else str(v) for v in (r.get(c, "") for c in cols)))
+        table.add_column(str(r.get("mission", "")), justify="right", no_wrap=True)
+    for key, label in labels.items():
+        table.add_row(label, *(f"{v:.3f}" if isinstance(v, float) else str(v) for v in (r.get(key, "") for r in rows)))
     return table
 
 
@@ -227,7 +228,7 @@ def run(args: argparse.Namespace) -> int:
         json.dump(rows, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        console = Console(width=max(Console().width, 110))
+        console = Console()
         console.print(_table(rows))
         console.print(f"pictures, bundles, run logs: {out}/")
     return exitcodes.OK if all(r.get("ok") for r in rows) else exitcodes.FLIGHT_FAILED

@@ -136,6 +136,8 @@ class _Board:
         }
 
     def status(self, name: str, text: str) -> None:
+        if text.startswith("refused: "):  # the last line names every refused drone with its reason, once
+            text = "refused (why: the last line)"
         with contextlib.suppress(OSError):  # a closed terminal (SIGHUP) must not break the landing
             self._progress.update(self._tasks[name], status=text)
 
@@ -144,18 +146,32 @@ class _Board:
             self._progress.update(self._tasks[name], completed=done, total=total)
 
 
+def _rows(result: RunResult) -> list[tuple[list[str], str, str, str]]:
+    """The report's rows: drones with the same outcome, reason (after their own URI) and ending share one, so that
+    ten drones refused for one reason are one row naming the ten."""
+    groups: dict[tuple[str, str, str], list[str]] = {}
+    for d in result.drones:
+        reason = (d.reason or "").removeprefix(f"{d.uri}: ")
+        groups.setdefault((str(d.outcome), reason, d.ending or ""), []).append(d.name)
+    return [(names, *key) for key, names in groups.items()]
+
+
 def _report(result: RunResult, console: Console) -> None:
+    """The run folder, the drones' outcomes (a table, unless every drone has the same one and the last line says
+    it), the start skew and the last line."""
     from rich.markup import escape
     from rich.table import Table
 
-    table = Table(title_justify="left", title=f"run folder {result.run_dir}")
-    for col in ("drone", "uri", "outcome", "reason", "ending"):
-        table.add_column(col)
-    for d in result.drones:
-        style = "green" if d.outcome in ("ok", "dry-run") else "red"
-        table.add_row(escape(d.name), escape(d.uri), f"[{style}]{d.outcome}[/{style}]", escape(d.reason or ""),
-                      escape(d.ending or ""))
-    console.print(table)
+    rows = _rows(result)
+    console.print(f"run folder {escape(str(result.run_dir))}")
+    if len(rows) > 1 or result.ok or (rows and rows[0][3]):
+        table = Table(show_edge=False)
+        for col in ("drones", "outcome", "reason", "ending"):
+            table.add_column(col, overflow="fold")
+        for names, outcome, reason, ending in rows:
+            style = "green" if outcome in ("ok", "dry-run") else "red"
+            table.add_row(escape(", ".join(names)), f"[{style}]{outcome}[/{style}]", escape(reason), escape(ending))
+        console.print(table)
     if result.start_skew_ms is not None:
         how = {"drone": "the drones' own start instants",
                "setpoint": "the instants the drones' set-points left their starts"}.get(
@@ -167,12 +183,12 @@ def _report(result: RunResult, console: Console) -> None:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn
+    from rich.table import Column
 
     from uploader import FlightOptions, fly, read_bundle
     from uploader.pads import bundle_pads
     from uploader.run import recheck_for_flight
 
-    logging.getLogger("cflib").addHandler(logging.NullHandler())  # its tracebacks become our one-line reasons
     bundle = read_bundle(args.bundle)
     # before any drone connects or simulator starts (fly() checks again, for library callers)
     recheck_for_flight(bundle, args.unsafe_aborts)
@@ -214,8 +230,9 @@ def run(args: argparse.Namespace) -> int:
             mocap = _mocap.open_stream(mocap_spec, args, names, fleet.bodies, pads,
                                        drones.swarm if args.sim else None, fleet.untracked)
         progress = stack.enter_context(Progress(
-            TextColumn("drone {task.fields[name]:>4}"), BarColumn(bar_width=20), DownloadColumn(),
-            TextColumn("{task.fields[status]}"), console=err, transient=False))
+            TextColumn("drone {task.fields[name]:>4}", table_column=Column(no_wrap=True)), BarColumn(bar_width=20),
+            DownloadColumn(), TextColumn("{task.fields[status]}", table_column=Column(overflow="fold", ratio=1)),
+            console=err, transient=False))  # a long status folds onto the next line, never cut to "dro… refused"
         board = _Board(progress, flown, [len(d.data) for d in bundle.drones if d.name in flown])
         result = fly(args.bundle, fleet.uris, options, run_dir=args.run_dir, observer=board, mocap=mocap,
                      pads=_fleet.given_pads(fleet, names), params=fleet.params, only=only)

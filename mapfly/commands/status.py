@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import sys
 
 from mapfly import exitcodes
@@ -41,7 +40,6 @@ def run(args: argparse.Namespace) -> int:
     from uploader.preflight import PreflightLimits
     from uploader.status import read_status
 
-    logging.getLogger("cflib").addHandler(logging.NullHandler())
     names, fleet, bundle = _fleet.targets(args)
     used = [len(d.data) for d in bundle.drones] if bundle is not None else None
     err = Console(stderr=True)
