@@ -12,6 +12,7 @@ import datetime as dt
 import errno
 import json
 import logging
+import os
 import re
 import shutil
 import time
@@ -37,6 +38,10 @@ _RESERVE_NAME = ".reserve"
 logger = logging.getLogger(__name__)
 
 
+#: The link in runs/ to the newest default run folder.
+LATEST = "latest"
+
+
 def default_run_dir(root: str | Path = "runs") -> Path:
     """runs/<UTC timestamp>/, with a -2, -3… suffix if that folder exists already."""
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
@@ -46,6 +51,19 @@ def default_run_dir(root: str | Path = "runs") -> Path:
         k += 1
         path = base.with_name(f"{stamp}-{k}")
     return path
+
+
+def _point_latest(run: Path) -> None:
+    """runs/latest → the run folder just made (replaced atomically), so that `mapfly eval runs/latest` needs no
+    timestamp typed; where links cannot be made, the run goes on without it."""
+    latest = run.parent / LATEST
+    tmp = run.parent / f".{LATEST}.tmp-{os.getpid()}"
+    try:
+        tmp.unlink(missing_ok=True)
+        tmp.symlink_to(run.name, target_is_directory=True)
+        tmp.replace(latest)
+    except OSError as exc:
+        logger.debug("no %s link: %s", latest, exc)
 
 
 def write_json_atomic(path: Path, record: dict[str, Any]) -> None:
@@ -125,6 +143,8 @@ class RunFolder:
             (root / _RESERVE_NAME).write_bytes(bytes(RESERVE))
         except OSError as exc:
             raise InputError(f"cannot create the run folder: {exc.strerror}", str(root)) from None
+        if path is None:
+            _point_latest(root)
         return cls(root)
 
     def open_log(self, name: str) -> StateLog:

@@ -126,6 +126,20 @@ def test_run_folder_copies_the_bundle_and_refuses_a_used_folder(tmp_path) -> Non
         RunFolder.create(tmp_path / "run", bundle)
 
 
+def test_runs_latest_points_at_the_newest_default_run_folder(tmp_path, monkeypatch) -> None:
+    bundle = tmp_path / "b"
+    bundle.mkdir()
+    monkeypatch.chdir(tmp_path)
+    first = RunFolder.create(None, bundle)
+    assert (tmp_path / "runs" / "latest").resolve() == first.path.resolve()
+    second = RunFolder.create(None, bundle)
+    assert second.path != first.path and (tmp_path / "runs" / "latest").resolve() == second.path.resolve()
+    RunFolder.create(tmp_path / "chosen", bundle)  # a folder the user named is not "latest"
+    assert (tmp_path / "runs" / "latest").resolve() == second.path.resolve()
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == sorted([first.path.name, second.path.name,
+                                                                           "latest"])  # no temp link left
+
+
 def test_atomic_json_leaves_the_old_file_on_failure(tmp_path) -> None:
     path = tmp_path / "run.json"
     write_json_atomic(path, {"a": 1})
