@@ -8,9 +8,10 @@
     run = mapfly.simulate(bundle)                             # RunResult (fast-forward); or mapfly.fly(bundle, …)
     metrics = mapfly.evaluate(run)
 
-Each stage's own package has the full options; these wrappers pick the defaults a lab would. Every call raises a
-`mapfly.MapflyError` (InputError for a bad argument, naming this API's arguments, not the CLI's flags) and returns
-the object the next stage takes.
+Each stage's own package has the full options; these wrappers pick the defaults a lab would. A bad argument raises
+`mapfly.InputError` (a `MapflyError`, naming this API's arguments, not the CLI's flags) before any work; otherwise
+each call returns the object the next stage takes: a plan that failed is a PlanResult (`.reason`), a flight refused
+or failed is a RunResult (`.ok`, `.stage`, `.reason`).
 """
 
 from __future__ import annotations
@@ -160,6 +161,9 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
                     params=params)
 
     if not sim:
+        if uris is not None and not isinstance(uris, Mapping) and len(uris) != len(read.drones):
+            raise InputError(f"uris=: expected {len(read.drones)} URIs (one per drone of the bundle, in bundle "
+                             f"order), got {len(uris)}")
         return go(map_by_bundle(read) if uris is None else uris)
     from mapfly.truth import record_simulation
     from uploader.simlink import simulate as _simulate

@@ -52,3 +52,12 @@ def test_fly_without_a_radio_returns_one_refused_result(ten: Path, tmp_path: Pat
     assert flown.reason is not None and flown.reason.startswith(f"refused before take-off: {REASON}")
     assert [d.outcome for d in flown.drones] == ["refused"] * 10
     assert capfd.readouterr().err == ""
+
+
+def test_fly_with_a_uri_missing_is_refused_before_any_run_folder(ten: Path, tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(mapfly.InputError, match=r"^uris=: expected 10 URIs \(one per drone of the bundle, in bundle "
+                       r"order\), got 9$"):
+        mapfly.fly(ten, URIS[:9])
+    assert not (tmp_path / "runs").exists()
