@@ -2,7 +2,8 @@
 
 In each file, in order, in a fresh folder holding the repository's maps/ (docs/README.md says the same to writers):
 - ```python blocks run in one namespace per pass;
-- ```shell blocks run line by line through the `mapfly` command; a line ending in `# exit N` must exit N, else 0;
+- ```shell blocks run line by line through the `mapfly` command (its entry point, in this process); a line ending
+  in `# exit N` must exit N, else 0;
 - a ```text block right after a ```shell block is what those commands printed: each of its lines is found in their
   output, numbers aside (a line ending in "…" is a beginning);
 - a block opened as ```yaml file=NAME is written to NAME first (a scene, a crazyflies.yaml).
@@ -10,11 +11,10 @@ In each file, in order, in a fresh folder holding the repository's maps/ (docs/R
 
 from __future__ import annotations
 
-import os
+import contextlib
+import io
 import re
 import shlex
-import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,9 +63,11 @@ def _params() -> list[object]:
             for p in PAGES]
 
 
-def _run_shell(block: Block, page: Path, folder: Path) -> str:
-    """Each command of a ```shell block through `python -m mapfly`; what they printed (stdout and stderr)."""
-    env = {**os.environ, "COLUMNS": "100"}
+def _run_shell(block: Block, page: Path) -> str:
+    """Each command of a ```shell block through `mapfly`'s own entry point (in this process, in the page's folder:
+    the interpreter's start-up is not what a page shows); what they printed (stdout and stderr)."""
+    from mapfly.cli import main
+
     printed = []
     for k, raw in enumerate(block.text.splitlines()):
         words = shlex.split(raw, comments=True)
@@ -74,10 +76,14 @@ def _run_shell(block: Block, page: Path, folder: Path) -> str:
         where = f"{page.name}:{block.line + 1 + k}"
         assert words[0] == "mapfly", f"{where}: a shell block holds mapfly commands only: {raw}"
         code = int(m.group(1)) if (m := EXIT.search(raw)) else 0
-        done = subprocess.run([sys.executable, "-m", "mapfly", *words[1:]], cwd=folder, env=env, capture_output=True,
-                              text=True, timeout=600)
-        assert done.returncode == code, f"{where}: {raw}\nexit {done.returncode}\n{done.stdout}\n{done.stderr}"
-        printed += [done.stdout, done.stderr]
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                got = main(words[1:])
+            except SystemExit as done:  # --help, as argparse ends it
+                got = int(done.code or 0)
+        assert got == code, f"{where}: {raw}\nexit {got}\n{out.getvalue()}\n{err.getvalue()}"
+        printed += [out.getvalue(), err.getvalue()]
     return "\n".join(printed)
 
 
@@ -99,7 +105,7 @@ def run_page(page: Path, folder: Path) -> None:
         elif block.kind == "python":
             exec(compile("\n" * block.line + block.text, str(page), "exec"), namespace)
         elif block.kind == "shell":
-            printed = _run_shell(block, page, folder)
+            printed = _run_shell(block, page)
             continue
         elif block.kind == "text" and printed is not None:
             _check_printed(block, page, printed)
@@ -109,10 +115,13 @@ def run_page(page: Path, folder: Path) -> None:
 def test_the_pages_have_blocks_to_run() -> None:
     assert len(PAGES) >= 2
     for page in PAGES:
+        if page.name == "README.md" and page.parent.name == "docs":
+            continue  # the index and its rules
         assert any(b.kind in ("python", "shell") for b in blocks(page)), f"{page}: nothing runs"
 
 
 def test_a_text_block_that_was_not_printed_fails(tmp_path: Path) -> None:
+    """The check of shown output is not vacuous."""
     page = tmp_path / "page.md"
     page.write_text("```shell\nmapfly --help\n```\n```text\nusage: mapfly [-h] COMMAND ...\n```\n")
     run_page(page, tmp_path)
@@ -125,5 +134,6 @@ def test_a_text_block_that_was_not_printed_fails(tmp_path: Path) -> None:
 def test_page_runs_twice(page: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     (tmp_path / "maps").symlink_to(ROOT / "maps")
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("COLUMNS", "100")
     for _ in range(2):
         run_page(page, tmp_path)
