@@ -53,6 +53,9 @@ def run(args: argparse.Namespace) -> int:
                                                                                              strict=True)]},
                   sys.stdout, indent=2)
         sys.stdout.write("\n")
+    elif all(s.error for s in statuses) and len({s.error for s in statuses}) == 1:  # none answered, one reason
+        Console(soft_wrap=True).print(f"[red]drones {escape(', '.join(names))}: {escape(statuses[0].error or '')}"
+                                      "[/red]", highlight=False)
     else:
         table = Table(title_justify="left")
         for col in ("drone", "uri", "battery", "estimate", "settled", "firmware", "memory free", "problem"):

@@ -61,3 +61,13 @@ def test_fly_with_a_uri_missing_is_refused_before_any_run_folder(ten: Path, tmp_
                        r"order\), got 9$"):
         mapfly.fly(ten, URIS[:9])
     assert not (tmp_path / "runs").exists()
+
+
+def test_status_without_a_radio_is_one_line_naming_the_drones(tmp_path: Path) -> None:
+    done = subprocess.run([sys.executable, "-m", "mapfly", "status", "--uris", *URIS], cwd=tmp_path,
+                          env={**os.environ, "COLUMNS": "80"}, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 6, done
+    names = ", ".join(str(i) for i in range(1, 11))
+    assert done.stdout.splitlines() == [f"drones {names}: connection failed: no Crazyradio found (cflib: Cannot find "
+                                        "a Crazyradio Dongle): plug one in, or fly the simulator (--sim)"], done.stdout
+    assert "Traceback" not in done.stderr
