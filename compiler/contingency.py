@@ -85,6 +85,7 @@ class ContingencyCheck:
     #: motors on, is shown as s since the synchronised start: negative before it)
     label: str = "abort contingency"
     shift: float = 0.0
+    lost_where: str = "at its goal"  # where the lost drone the last figure is measured from flies
 
     @property
     def ok(self) -> bool:
@@ -114,9 +115,10 @@ class ContingencyCheck:
             return (f"{self.label} not safe at t = {u.instant - self.shift:.2f} s: drone {names[u.a]}{other}: {u.what}"
                     f" ({len(self.unsafe)} unsafe in all)")
         clear = "" if self.min_clearance is None else f", clearance {self.min_clearance:.3f} m"
-        return (f"{self.label} verified at {self.instants} instants: separation {self.min_separation:.2f}"
+        instants = f"{self.instants} instant{'s' if self.instants != 1 else ''}"
+        return (f"{self.label} verified at {instants}: separation {self.min_separation:.2f}"
                 f"{clear}, |v| {self.max_speed:.2f} m/s, |a| {self.max_accel:.2f} m/s², down within "
-                f"{self.longest:.1f} s; from a lost drone {self.lost_separation:.2f}")
+                f"{self.longest:.1f} s; from a lost drone {self.lost_where} {self.lost_separation:.2f}")
 
 
 @dataclass(frozen=True, eq=False)

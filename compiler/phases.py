@@ -110,7 +110,7 @@ def ascent_contingency(fleet: Fleet, ascent: Ascent) -> tuple[Contingency, Conti
     pads = np.asarray(ascent.pads, float)
     plan, rejected, measured = contingency.plan(pre, spots=lambda hold: pads, lost=lost)
     checked = contingency.check(pre, plan, measured, lost, shift=ascent.duration)
-    return plan, replace(checked, label=ASCENT), rejected
+    return plan, replace(checked, label=ASCENT, lost_where="climbing or moving on"), rejected
 
 
 def landing_check(fleet: Fleet, landings: np.ndarray) -> ContingencyCheck:
@@ -123,7 +123,8 @@ def landing_check(fleet: Fleet, landings: np.ndarray) -> ContingencyCheck:
     land = max(MIN_MOTION, float(goals[:, 2].max()) / LAND_SPEED)
     over = np.column_stack([landings[:, :2], goals[:, 2]])
     lost = (*contingency.at_goal(fleet), Lost(replace(fleet, trajectories=_still(over)), "hovering above its spot"))
-    return contingency.check_landing(fleet, landings, move, land, lost, LANDING)
+    return replace(contingency.check_landing(fleet, landings, move, land, lost, LANDING),
+                   lost_where="at its goal or above its spot")
 
 
 def checked(fleet: Fleet, pads: np.ndarray, landings: np.ndarray, names: Sequence[str], allow_unsafe: bool = False
