@@ -33,12 +33,13 @@ def with_bundle_limits(options: FlightOptions, bundle: object) -> FlightOptions:
 class AscentPlan:
     """The take-off's verified contingency (its instants s since motors on), its check, and when (s since motors
     on) the drones rest atop their climbs: from `rest_from` until the move to start is sent, planned at
-    `move_at`."""
+    `move_at`; planned for drones taking off from `pads` (n, 3)."""
 
     contingency: Contingency
     check: ContingencyCheck
     rest_from: float
     move_at: float
+    pads: np.ndarray
 
     def instant(self, since_motors_on: float, since_move: float | None, lead: float) -> tuple[int, float]:
         """The instant to fly (index) and its clock's origin (s since motors on) for an abort `since_motors_on`
@@ -67,4 +68,4 @@ def plan(bundle: object, pads: np.ndarray, t_up: float, t_move: float, settle: f
     starts = np.array([np.asarray(d.start[:3], float) for d in drones])
     out, check, _ = phases.ascent_contingency(fleet, phases.Ascent(np.asarray(pads, float), starts, t_up, t_move,
                                                                   settle))
-    return AscentPlan(out, check, t_up, t_up + settle)
+    return AscentPlan(out, check, t_up, t_up + settle, np.asarray(pads, float))

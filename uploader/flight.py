@@ -83,6 +83,10 @@ __all__ = ["BACK_ABOVE_PADS", "DOWN", "DRY_RUN", "FAILED", "INTERRUPTED", "LANDE
 
 logger = logging.getLogger(__name__)
 
+#: m a drone may sit beside the pad its take-off's contingency was verified for (farther: verified again from
+#: where it sits); the flight keeps the verified plan's timing, the estimate's few cm off it are within the geofence's
+PAD_TOL = 0.05
+
 
 class Phase(enum.Enum):
     """Where a flight stands; the steps only move it forward."""
@@ -191,6 +195,10 @@ class Flight:
             if why:
                 self.swarm.refuse(why, PreflightError)
 
+        # the take-off's contingency from the planned pads, before any link opens (planning it takes a while);
+        # the preflight plans it again if the drones sit elsewhere, and refuses one not safe
+        self.ascent = ascent.plan(self.bundle, self.pads.pads, *self._ascent_times(self.pads.pads),
+                                  self.options.settle)
         self.locks, taken = UriLocks.acquire([d.uri for d in self.drones])
         if taken:
             self.locks.release()
@@ -229,6 +237,9 @@ class Flight:
         sat = np.array([d.sits_at if d.sits_at is not None else self.swarm.link(d).state[1][:3] for d in self.drones])
         self.sat_on = sat
         prechecks.check_verticals(self.swarm, sat, self.pads.landings, self.margin)
+        if self.ascent is not None and np.abs(sat - self.ascent.pads)[:, :2].max() > PAD_TOL:  # elsewhere: again
+            self.ascent = ascent.plan(self.bundle, sat, *self._ascent_times(sat), self.options.settle)
+        self._refuse_unsafe_ascent()
         self.verticals_checked = True
         self.phase = Phase.CHECKED
 
@@ -249,12 +260,8 @@ class Flight:
             raise UsageError("take off only after the preflight and a verified upload")
         opts = self.options
         states = [self._link(d).state[1] for d in self.drones]
-        climb = max(float(d.plan.start[2] - s[2]) for d, s in zip(self.drones, states, strict=True))
-        t_up = opts.climb_time(climb)
-        reach = max(float(np.linalg.norm(np.asarray(d.plan.start[:2]) - s[:2]))
-                    for d, s in zip(self.drones, states, strict=True))
-        t_move = opts.move_time(reach)
-        self._plan_ascent(np.array([s[:3] for s in states]), t_up, t_move)
+        sat = self.sat_on if self.sat_on is not None else np.array([s[:3] for s in states])
+        t_up, t_move = self._ascent_times(self.ascent.pads if self.ascent is not None else sat)  # as verified
         if self.watchdog is not None:
             sat = self.sat_on if self.sat_on is not None else np.array([s[:3] for s in states])
             spots = tuple((float(p[0]), float(p[1]), float(p[2])) for p in sat)
@@ -283,19 +290,25 @@ class Flight:
         self._check_reached([np.array([s[0], s[1], d.plan.start[2]]) for d, s in zip(self.drones, states, strict=True)],
                             "did not reach its take-off height")
 
-    def _plan_ascent(self, pads: np.ndarray, t_up: float, t_move: float) -> None:
-        """Plan and verify the take-off's abort contingency from where the drones sit (`pads`) and the durations
-        flown; refuse (PreflightError naming the instant and the pair) one not safe unless unsafe_aborts."""
-        self.ascent = ascent.plan(self.bundle, pads, t_up, t_move, self.options.settle)
+    def _ascent_times(self, sat: np.ndarray) -> tuple[float, float]:
+        """The take-off's and the move to start's durations (s) for drones sitting at `sat` (n, 3)."""
+        starts = self._starts()
+        climb = float(np.max(starts[:, 2] - sat[:, 2]))
+        reach = float(np.max(np.linalg.norm(starts[:, :2] - sat[:, :2], axis=1)))
+        return self.options.climb_time(climb), self.options.move_time(reach)
+
+    def _refuse_unsafe_ascent(self) -> None:
+        """Refuse (PreflightError naming the instant and the pair) a take-off whose abort contingency, verified
+        from where the drones sit and the durations flown, is not safe, unless unsafe_aborts."""
         if self.ascent is None or self.ascent.check.ok:
             return
         check, names = self.ascent.check, [d.name for d in self.drones]
         why = check.describe(names)
-        if self.options.unsafe_aborts:
-            logger.warning("%s: taking off anyway (unsafe_aborts)", why)
+        pairs = [u for u in check.unsafe if u.b is not None]
+        if self.options.unsafe_aborts or not pairs:  # clearance or limits only: the compile checked them on its pads
+            logger.warning("%s: taking off anyway (%s)", why, "unsafe_aborts" if pairs else "no pair named")
             return
-        u = check.unsafe[0]
-        named = [names[u.a]] + ([] if u.b is None else [names[u.b]])
+        named = [names[pairs[0].a], names[int(pairs[0].b or 0)]]
         self.swarm.refuse({n: f"{why}; nothing took off (fly with --unsafe-aborts to take off anyway)"
                            for n in named}, PreflightError)
 

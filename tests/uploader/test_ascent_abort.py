@@ -33,18 +33,16 @@ def _flight(bundle: FakeBundle, swarm: FakeSwarm, **options: object) -> Flight:
     return Flight(bundle, swarm.uris, dataclasses.replace(FAST, **options), link_factory=swarm.factory)
 
 
-def test_a_take_off_whose_abort_is_not_safe_is_refused_before_any_motor_spins() -> None:
+def test_a_take_off_whose_abort_is_not_safe_is_refused_at_the_preflight() -> None:
     """Drone 2 moves to its start where drone 1 sits atop its climb: safe while both fly together (the checked
     take-off), not if drone 1 were lost then and never moved on."""
     bundle = _bundle([[2.5, 1.5, 1.0], [1.5, 1.5, 1.0]], [[1.5, 1.5, 0.0], [0.5, 1.5, 0.0]])
     swarm = FakeSwarm(bundle)
     with _flight(bundle, swarm) as flight:
         flight.connect()
-        flight.preflight()
-        flight.upload()
         with pytest.raises(PreflightError, match=r"take-off and move-to-start abort contingency not safe at t = -"):
-            flight.takeoff()
-    assert not any("takeoff" in swarm.commands(i) for i in range(2))
+            flight.preflight()  # where the drones sit is known: before anything is uploaded
+    assert not any({"takeoff", "write"} & set(swarm.commands(i)) for i in range(2))
     assert "--unsafe-aborts" in (flight.drones[0].reason or flight.drones[1].reason or "")
 
 
@@ -92,3 +90,18 @@ def test_the_abort_instant_follows_the_take_off_as_sent_not_the_clock() -> None:
     assert origin == 0.0 and 2.0 <= times[k] <= 2.5
     k, origin = plan.instant(4.0, 0.5, 0.03)  # the move went out 1 s late, 0.5 s ago
     assert origin == pytest.approx(1.0) and times[k] == pytest.approx(3.2)
+
+
+def test_drones_not_on_their_planned_pads_get_the_take_off_verified_again() -> None:
+    """The drones sit 0.3 m off the pads the contingency was planned for, where drone 2's move to start crosses
+    drone 1's climb: verified again from where they sit at the preflight, and refused."""
+    bundle = _bundle([[2.0, 1.5, 1.0], [1.0, 1.5, 1.0]], [[1.5, 1.5, 0.0], [0.5, 1.5, 0.0]])
+    swarm = FakeSwarm(bundle)
+    swarm.drones[1].position = np.array([0.2, 1.5, 0.0])
+    swarm.drones[0].position = np.array([1.2, 1.5, 0.0])
+    with _flight(bundle, swarm, limits=dataclasses.replace(FAST.limits, start_tolerance=0.5)) as flight:
+        flight.connect()
+        assert flight.ascent is not None and flight.ascent.check.ok  # on the pads planned
+        with pytest.raises(PreflightError, match=r"take-off and move-to-start abort contingency not safe"):
+            flight.preflight()
+    assert flight.ascent is not None and np.allclose(flight.ascent.pads[:, 0], [1.2, 0.2])
