@@ -36,6 +36,7 @@ from compiler.verify import POS_TOL as CLEARANCE_TOL
 from compiler.verify import SEP_TOL as SEPARATION_TOL
 from core.errors import ModelError
 from core.model import Scene
+from uploader.stages import FlightStage
 
 #: Common time grid step (s) for inter-drone separation: 100 Hz, the firmware planner's rate.
 GRID_DT = 0.01
@@ -43,8 +44,8 @@ GRID_DT = 0.01
 #: end (the uploader holds 0.5 s, then lands).
 SETTLE_RADIUS = 0.1
 ARRIVAL_HOLD = 0.5
-#: The timeline's stage from which the drones come down (uploader.flight.LANDING; runs record it in run.json).
-LANDING = "landing"
+#: The timeline's stage from which the drones come down (runs record when it began in run.json).
+LANDING = FlightStage.LANDING
 #: Horizontal reach (m) of the column above a pad in which the floor is not an obstacle: a landing may end a
 #: few cm off its spot (tracking error), well under a body's width.
 PAD_COLUMN = 0.15
@@ -205,12 +206,12 @@ def settle_time(flight: FlownTrack, goal: np.ndarray, until: float, radius: floa
     return float(t[last_far[-1] + 1]) if len(last_far) else float(t[0])
 
 
-def stage_at(t: float, timeline: Mapping[str, float] | None, duration: float) -> str:
-    """The stage of the flight at time t: the last one of the run's timeline (stage → s it began) begun by then,
-    or without a timeline, before, on or after the trajectory."""
+def stage_at(t: float, timeline: Mapping[FlightStage, float] | None, duration: float) -> str:
+    """The stage of the flight at time t (its name): the last one of the run's timeline (stage → s it began) begun
+    by then, or without a timeline, before, on or after the trajectory."""
     if timeline:
         begun = [(float(v), k) for k, v in timeline.items() if float(v) <= t + 1e-9]
-        return max(begun)[1] if begun else "before take-off"
+        return str(max(begun)[1]) if begun else "before take-off"
     if t < 0:
         return "before the start (take-off, move to start)"
     return "trajectory" if t <= duration else "after the trajectory (landing)"
@@ -237,7 +238,7 @@ def clearance_flown(scene: Scene, points: np.ndarray, radius: float, pads: np.nd
 
 def evaluate_flights(
     flights: Sequence[FlownTrack], missions: Sequence[Mission], scene: Scene | None, duration: float,
-    arrival_hold: float = ARRIVAL_HOLD, uncertainty: float = 0.0, timeline: Mapping[str, float] | None = None,
+    arrival_hold: float = ARRIVAL_HOLD, uncertainty: float = 0.0, timeline: Mapping[FlightStage, float] | None = None,
 ) -> RunMetrics:
     """Compare each flight with its mission: tracking over [0, duration], safety over the whole log (module
     docstring); flights and missions are matched by name. A drone's settle time counts if it stays at its goal

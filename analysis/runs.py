@@ -16,6 +16,7 @@ from core.errors import InputError
 from core.trajectory import Mode
 from formats.bundle import Bundle, read_bundle
 from uploader.runlog import LOG_HEADER, TRUTH_DIR
+from uploader.stages import FlightStage
 
 #: How far (m) a logged estimate may be from the truth by default, when a run has no truth to judge: about
 #: twice the Loco estimate's mean error in the simulator's calibrated hover (sim.localisation).
@@ -128,12 +129,13 @@ class Run:
         return out
 
     @property
-    def timeline(self) -> dict[str, float]:
-        """When each stage of the flight began (run.json "timeline", s since the synchronised start)."""
+    def timeline(self) -> dict[FlightStage, float]:
+        """When each stage of the flight began (run.json "timeline", s since the synchronised start), by stage."""
         line = self.meta.get("timeline") or {}
+        where = str(self.path / "run.json")
         if not isinstance(line, dict) or not all(isinstance(v, int | float) for v in line.values()):
-            raise InputError("timeline: expected {stage: seconds}", str(self.path / "run.json"))
-        return {str(k): float(v) for k, v in line.items()}
+            raise InputError("timeline: expected {stage: seconds}", where)
+        return {FlightStage.read(str(k), where): float(v) for k, v in line.items()}
 
     @property
     def lag_note(self) -> str | None:

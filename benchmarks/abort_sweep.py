@@ -20,11 +20,13 @@ import os
 import platform
 import tempfile
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 from _report import RESULTS
 
+from analysis.evaluate import stage_at
 from analysis.runs import load_run
 from compiler import compile_schedule
 from core.files import atomic_write_text
@@ -35,6 +37,7 @@ from uploader import contingency
 from uploader.fastflight import fly_bundle, timeline
 from uploader.flight import FlightOptions, Stage
 from uploader.pads import bundle_pads
+from uploader.stages import FlightStage
 
 SCENES = ("maps/aviary_3d_margin.yaml", "maps/aviary_3d_8_margin.yaml", "maps/hall_3d.yaml")
 ROOT = Path(__file__).resolve().parent.parent
@@ -58,12 +61,7 @@ class Outcome:
         return self.interrupted and self.separation >= 1.0 and self.clearance >= 0.0 and self.landed
 
 
-def _stage(abort_at: float, stages: dict[str, float]) -> str:
-    begun = [(v, k) for k, v in stages.items() if v <= abort_at + 1e-9]
-    return max(begun)[1] if begun else "take-off"
-
-
-def fly(bundle: Bundle, abort_at: float, run_dir: Path, stages: dict[str, float]) -> Outcome:
+def fly(bundle: Bundle, abort_at: float, run_dir: Path, stages: Mapping[FlightStage, float]) -> Outcome:
     t = time.perf_counter()
     result, states, _ = fly_bundle(bundle, run_dir=run_dir, localisation="mocap", abort_at=abort_at)
     seconds = time.perf_counter() - t
@@ -71,8 +69,8 @@ def fly(bundle: Bundle, abort_at: float, run_dir: Path, stages: dict[str, float]
     run = dataclasses.replace(run, meta={**run.meta, "aborted_at": max(abort_at, 1e-3)})  # judge it all
     truth = run.evaluate(truth=True)
     landed = bool(np.all(states.pos[:, -1, 2] < 0.1) and not states.motors_on[:, -1].any())
-    return Outcome(abort_at, _stage(abort_at, stages), result.stage is Stage.INTERRUPTED, truth.min_separation,
-                   "–".join(truth.separation_pair or ()), truth.min_clearance, landed, seconds)
+    return Outcome(abort_at, stage_at(abort_at, stages, bundle.duration), result.stage is Stage.INTERRUPTED,
+                   truth.min_separation, "–".join(truth.separation_pair or ()), truth.min_clearance, landed, seconds)
 
 
 def main() -> None:

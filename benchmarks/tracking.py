@@ -39,13 +39,14 @@ from analysis.reference import ScheduleIntent, TimeWarp  # noqa: E402
 from analysis.runs import missions  # noqa: E402
 from core.files import atomic_write_text  # noqa: E402
 from core.model import Problem, Scene, Schedule  # noqa: E402
-from uploader.fastflight import landing, takeoff  # noqa: E402
 from uploader.flight import FlightOptions  # noqa: E402
 from uploader.pads import bundle_pads  # noqa: E402
+from uploader.stages import FlightStage  # noqa: E402
+from uploader.timeline import plan_flight  # noqa: E402
 
 METHODS = ("goto", "linear", "smooth")
-#: Every method takes off from the bundle's pads on `mapfly go`'s timeline (uploader.fastflight.takeoff) and lands as
-#: `go` lands (uploader.fastflight.landing) SETTLE_AFTER s after the plan's end (at rest until then, to see where
+#: Every method takes off from the bundle's pads on `mapfly go`'s timeline (uploader.timeline.plan_flight) and lands as
+#: `go` lands (the same plan) SETTLE_AFTER s after the plan's end (at rest until then, to see where
 #: each drone comes to rest); separation and clearance are judged over all of it, motors on to motors off.
 TAKEOFF = FlightOptions()
 SETTLE_AFTER = 3.0
@@ -226,7 +227,7 @@ def _linear_steps(rows: np.ndarray, warp: TimeWarp, t0: float) -> list[object]:
 
 
 def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: str, **sim: Any
-               ) -> tuple[np.ndarray, Any, float, tuple[Mission, ...], np.ndarray, dict[str, float]]:
+               ) -> tuple[np.ndarray, Any, float, tuple[Mission, ...], np.ndarray, dict[FlightStage, float]]:
     """Fly every drone by `method` at `timing` ("equal": the smooth bundle's time warp for every method;
     "native": goto at schedule time, linear as its own bundle), pad to pad as `mapfly go` flies it. Returns
     flight times (since T0), the sim's states, the plan's end (s), the verified motion per drone (with its pads),
@@ -241,7 +242,6 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
     starts = np.array([d.start for d in drones], dtype=float)
     where = bundle_pads(bundle)
     pads = where.pads
-    cmds, t0, started = takeoff(starts, pads, TAKEOFF)
     step_starts = np.unique(np.concatenate([np.asarray(d.schedule)[:, 0] for d in drones]))
     if method == "goto" and timing == "native":
         end = float(bundle.makespan)
@@ -249,6 +249,11 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
     else:
         warp = TimeWarp(np.asarray(bundle.time_warp, dtype=float))
         end = float(bundle.duration)
+    goals = np.array([d.goal for d in drones], dtype=float)
+    # mapfly go's plan, the trajectories SETTLE_AFTER s long before the landing; each method flies its own middle
+    plan = plan_flight(pads, starts, goals, where.landings, end + SETTLE_AFTER - TAKEOFF.settle, TAKEOFF)
+    t0 = plan.t0
+    cmds = plan.commands((FlightStage.TAKE_OFF, FlightStage.MOVE_TO_START))
     for c, d in zip(cmds, drones, strict=True):
         rows = np.asarray(d.schedule, dtype=float)
         if method == "goto":
@@ -264,15 +269,13 @@ def fly_method(method: str, timing: str, bundles: dict[str, Any], localisation: 
         ms = tuple(Mission(m.name, ScheduleIntent(d.schedule, warp), m.path, m.goal, m.body_radii, m.obstacle_radius)
                    for m, d in zip(missions(bundle, "schedule"), drones, strict=True))
     ms = tuple(replace(m, pads=np.array([p, q])) for m, p, q in zip(ms, pads, where.landings, strict=True))
-    goals = np.array([d.goal for d in drones], dtype=float)
-    down, last, stages = landing(goals, where.landings, TAKEOFF, t0 + end + SETTLE_AFTER)
-    for c, own in zip(cmds, down, strict=True):
+    after = [s.stage for s in plan.steps if s.at >= plan.t0 and s.stage is not FlightStage.TRAJECTORY]
+    for c, own in zip(cmds, plan.commands(after), strict=True):
         c += own
     arena = bundle.scene.arena if bundle.scene is not None else None  # Loco anchors in the arena's corners
     anchors = None if arena is None else box_anchors(arena.lo, arena.hi)
-    states = fly(cmds, pads, localisation=localisation, seed=SEED, duration=last, anchors=anchors, **sim)
-    timeline = started | {k: v - t0 for k, v in stages.items()}
-    return states.t - t0, states, end, ms, warp.flight_time(step_starts), timeline
+    states = fly(cmds, pads, localisation=localisation, seed=SEED, duration=plan.end, anchors=anchors, **sim)
+    return states.t - t0, states, end, ms, warp.flight_time(step_starts), plan.stages()
 
 
 def evaluate_method(method: str, timing: str, scenario: str, bundles: dict[str, Any], localisation: str,

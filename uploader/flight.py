@@ -73,6 +73,7 @@ from uploader.stages import (
 )
 from uploader.start import LEAVE_M, confirm_deadline, send_start, skew, start_problems
 from uploader.swarm import WATCH_PERIOD, Drone, Swarm
+from uploader.timeline import FlightPlan, Step, plan_flight, send
 from uploader.upload import upload as upload_drone
 from uploader.watchdog import Watchdog, WatchPlan
 
@@ -138,7 +139,9 @@ class Flight:
         self.start_skew_ms: float | None = None
         self.skew_source: SkewSource | None = None
         self.phase = Phase.IDLE
-        self._moves: tuple[float, float] | None = None  # (end of take-off, duration of the move to start)
+        self.plan: FlightPlan | None = None  # the flight's timed commands (uploader.timeline), planned at take-off
+        self._motors_on: float | None = None  # PC monotonic s the take-off went out: the plan's time 0
+        self.contingency = contingency.of_bundle(bundle)  # the bundle's verified abort contingency, if any
         self.verticals_checked = False  # take-off, move to start and landing checked at the preflight
         self.margin = bundle_margin(bundle)  # m kept beyond every envelope in take-off and landing, as compiled
         self.pads: Pads = bundle_pads(bundle, pads)  # where each drone sits before take-off and lands
@@ -246,52 +249,45 @@ class Flight:
         if not self.verticals_checked:
             raise UsageError("take off only after the preflight and a verified upload")
         opts = self.options
-        states = [self._link(d).state[1] for d in self.drones]
-        climb = max(float(d.plan.start[2] - s[2]) for d, s in zip(self.drones, states, strict=True))
-        t_up = opts.climb_time(climb)
-        reach = max(float(np.linalg.norm(np.asarray(d.plan.start[:2]) - s[:2]))
-                    for d, s in zip(self.drones, states, strict=True))
-        t_move = opts.move_time(reach)
+        states = np.array([self._link(d).state[1][:3] for d in self.drones])
+        plan = plan_flight(states, self._starts(), self._goals(), self.pads.landings, float(self.bundle.duration),
+                           opts)
+        take_off, move = plan.step(TAKE_OFF), plan.step(MOVE_TO_START)
+        assert take_off is not None and move is not None  # every plan takes off and moves to its start
+        t_move = move.until - move.at - opts.settle
         if self.watchdog is not None:
-            sat = self.sat_on if self.sat_on is not None else np.array([s[:3] for s in states])
+            sat = self.sat_on if self.sat_on is not None else states
             spots = tuple((float(p[0]), float(p[1]), float(p[2])) for p in sat)
             self.watchdog.arm(WatchPlan(tuple(d.uri for d in self.drones), spots,
                                         tuple(float(d.plan.start[2]) for d in self.drones), t_move,
                                         opts.land_time(max(float(d.plan.start[2]) for d in self.drones)),
-                                        contingency=contingency.watch_table(self)),
+                                        contingency=contingency.watch_table(self.contingency)),
                               tuple(self.locks.fds.values()))
         self.phase = Phase.AIRBORNE
         self._took_off = True
-        for d in self.drones:
-            self._link(d).hl.takeoff(float(d.plan.start[2]), t_up, group_mask=0, yaw=0.0)
+        self._send(take_off)
         now = time.monotonic()  # the timeline runs from when the take-off went out
         self.progress.mark(TAKE_OFF, now)
-        up_end = now + t_up + opts.settle
-        move_end = up_end + t_move + opts.settle
-        self._moves = (up_end, t_move)
-        self.progress.t0 = move_end
-        self.started_at = time.time() + (move_end - now)
+        self.plan, self._motors_on = plan, now
+        self.progress.t0 = now + plan.t0
+        self.started_at = time.time() + plan.t0
         self._open_logs()
         for d in self.drones:
             self.observer.status(d.name, f"taking off to {d.plan.start[2]:.2f} m")
-        pads = np.array([s[:3] for s in states])
-        self.progress.enter(geofence.PhasePlan(TAKE_OFF, pads, self._tops(pads)))
-        self._watch(up_end)
+        self.progress.enter(geofence.PhasePlan(TAKE_OFF, states, self._tops(states)))
+        self._watch(now + take_off.until)
         self._check_reached([np.array([s[0], s[1], d.plan.start[2]]) for d, s in zip(self.drones, states, strict=True)],
                             "did not reach its take-off height")
 
     def move_to_start(self) -> None:
         """Fly every drone to the first point of its trajectory and hold there until the synchronised start."""
         self._require((Phase.AIRBORNE,), "take off first")
-        if self._moves is None or self.t0 is None:
+        move = None if self.plan is None else self.plan.step(MOVE_TO_START)
+        if move is None or self.t0 is None:
             raise UsageError("take off first")
-        _, t_move = self._moves
         sat = np.array([self._link(d).state[1][:3] for d in self.drones])
         self.progress.enter(geofence.PhasePlan(MOVE_TO_START, self._tops(sat), self._starts()))
-        for d in self.drones:
-            x, y, z = (float(v) for v in d.plan.start[:3])
-            self._link(d).hl.go_to(x, y, z, 0.0, t_move, group_mask=0)
-            self.observer.status(d.name, "moving to start")
+        self._send(move, "moving to start")
         self._watch(self.t0 - 0.05)
         self._check_reached([np.asarray(d.plan.start[:3], float) for d in self.drones], "did not reach its start")
 
@@ -343,7 +339,7 @@ class Flight:
         airborne, so leaving it (or `abort`) lands again."""
         self._require((Phase.AIRBORNE, Phase.FLYING), "land only when airborne")
         if self.phase is Phase.FLYING:
-            rest = self.landing.to_landing_spots(self.pads.landings)
+            rest = self.landing.to_landing_spots(None if self.plan is None else self.plan.step(TO_LANDING_SPOTS))
             if rest is not None:
                 self._watch(rest)
         self.move_above_pads()
@@ -386,7 +382,7 @@ class Flight:
             self.aborted_at = time.monotonic() - self.t0
         hover = faults.hover_time(self.options, outcome)
         try:
-            if hover and not contingency.covers(self):
+            if hover and not contingency.covers(self.contingency, self.progress, self.phase is Phase.FLYING):
                 faults.hold_others(self.swarm, reasons, hover)
                 hover = 0.0
         except KeyboardInterrupt:
@@ -394,9 +390,7 @@ class Flight:
         ctrl_c = outcome == INTERRUPTED and self.interrupts.signal in (None, signal.SIGINT)
         try:
             with self.interrupts.landing(ctrl_c):
-                # the bundle's verified brake (held `hover` s) and move above the landing spots, or back above
-                # the pads before the trajectories; then the landing, confirmed
-                contingency.fly(self, hover)
+                self._abort_moves(hover)
                 self.landing.bring_down([d for d in self.drones if d.link is not None])
         except EmergencyStop:
             self.landing.emergency_stop()
@@ -404,6 +398,21 @@ class Flight:
             self._down()
         faults.others(self.drones, outcome, cause)
         faults.settle(self.drones, self.observer)
+
+    def _abort_moves(self, hover: float) -> None:
+        """Bring an aborted flight's drones to above where they land, for the landing: during the trajectories the
+        bundle's verified contingency of the instant (held `hover` s at its hold points), before them back above
+        the pads (the checked move to start, walked backwards); moves to the landing spots under way end first."""
+        flying, began = self.phase is Phase.FLYING, self.progress.began
+        spots = None if self.plan is None else self.plan.step(TO_LANDING_SPOTS)
+        if contingency.covers(self.contingency, self.progress, flying) and self.contingency is not None:
+            contingency.fly(self.contingency, self.swarm, self._t0(), self.watchdog, hover)
+        elif not flying:
+            self.move_above_pads()
+        elif TO_LANDING_SPOTS in began and LANDING not in began and spots is not None:  # let those moves end
+            contingency.pause_until(self.landing.to_landing_spots_end(spots))
+        elif self.contingency is None:
+            logger.warning("the bundle has no abort contingency: landing every drone where it is")
 
     # results --------------------------------------------------------------------------------------------------------
     def result(self, stage: Stage, reason: str | None) -> RunResult:
@@ -505,6 +514,17 @@ class Flight:
 
     def _starts(self) -> np.ndarray:
         return np.array([np.asarray(d.plan.start[:3], float) for d in self.drones])
+
+    def _goals(self) -> np.ndarray:
+        return np.array([np.asarray(d.plan.goal[:3], float) for d in self.drones])
+
+    def _send(self, step: Step, status: str | None = None) -> None:
+        """Send every drone its commands of the plan's `step`, now (the checks between steps keep the timing)."""
+        for d, commands in zip(self.drones, step.commands, strict=True):
+            for command in commands:
+                send(self._link(d).hl, command)
+            if status is not None and commands:
+                self.observer.status(d.name, status)
 
     def _may_stop(self, d: Drone) -> bool:
         """Whether closing the drone's link may stop its motors: it never took off, or it is known down."""

@@ -11,12 +11,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from sim.commands import GoTo
 from uploader import geofence, landnow
 from uploader.endings import LANDED_Z, Down, Ending
 from uploader.options import FlightOptions
 from uploader.stages import BACK_ABOVE_PADS, LANDING, TO_LANDING_SPOTS, Progress
 from uploader.start import LEAVE_M
 from uploader.swarm import WATCH_PERIOD, Drone, Swarm, height, position, stop
+from uploader.timeline import Step, send
 from uploader.watchdog import Watchdog
 
 logger = logging.getLogger(__name__)
@@ -36,36 +38,35 @@ class Landing:
         self.fence = fence
         self.watchdog = watchdog
 
-    def to_landing_spots(self, landings: np.ndarray) -> float | None:
-        """After the trajectories, send the drones whose landing spot (n, 3) is not below their goal to above it,
-        at their goal height, all together (the stage the preflight checked); returns the PC time they rest there
-        (None: no drone moves)."""
+    def to_landing_spots(self, step: Step | None) -> float | None:
+        """After the trajectories, send the plan's moves above the landing spots (`step`: each drone whose spot is
+        not below its goal, at its goal height, all together; the stage the preflight checked) now to the drones
+        still without an outcome; returns the PC time they rest there (None: no drone moves)."""
+        if step is None:
+            return None
         drones = self.swarm.drones
-        moves = [(d, spot) for d, spot in zip(drones, landings, strict=True)
-                 if d.outcome is None and not np.allclose(spot[:2], np.asarray(d.plan.goal[:2], float))]
+        moves = [(d, own) for d, own in zip(drones, step.commands, strict=True) if own and d.outcome is None]
         if not moves:
             return None
-        reach = max(float(np.linalg.norm(spot[:2] - np.asarray(d.plan.goal[:2], float))) for d, spot in moves)
-        t_move = self.options.move_time(reach)
         goals = np.array([np.asarray(d.plan.goal[:3], float) for d in drones])
         over = goals.copy()
-        for d, spot in moves:
-            over[drones.index(d), :2] = spot[:2]
+        for d, own in moves:
+            go = next(c for c in own if isinstance(c, GoTo))
+            over[drones.index(d), :2] = go.x, go.y
         self.progress.enter(geofence.PhasePlan(TO_LANDING_SPOTS, goals, over))
+        t_move = step.until - step.at - self.options.settle
         if self.watchdog is not None:  # should this process die now: straight down once above the spots
             self.watchdog.landing(time.monotonic() + t_move + self.options.settle,
                                   self.options.land_time(float(goals[:, 2].max())))
-        for d, spot in moves:
-            self.swarm.link(d).hl.go_to(float(spot[0]), float(spot[1]), float(d.plan.goal[2]), 0.0, t_move,
-                                        group_mask=0)
+        for d, own in moves:
+            for command in own:
+                send(self.swarm.link(d).hl, command)
             self.swarm.observer.status(d.name, "moving above its landing spot")
         return time.monotonic() + t_move + self.options.settle
 
-    def to_landing_spots_end(self, landings: np.ndarray) -> float:
-        """PC time the moves to the landing spots end (with the settle after them), as begun in `progress`."""
-        reach = max((float(np.linalg.norm(spot[:2] - np.asarray(d.plan.goal[:2], float)))
-                     for d, spot in zip(self.swarm.drones, landings, strict=True)), default=0.0)
-        return self.progress.began[TO_LANDING_SPOTS] + self.options.move_time(reach) + self.options.settle
+    def to_landing_spots_end(self, step: Step) -> float:
+        """PC time the moves to the landing spots (the plan's `step`) end, with the settle after them, as begun."""
+        return self.progress.began[TO_LANDING_SPOTS] + step.until - step.at
 
     def above_pads(self, sat_on: np.ndarray | None) -> None:
         """Before the trajectories, fly every drone back above where it sat (`sat_on` (n, 3); None: unknown, stay),

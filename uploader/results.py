@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from uploader.stages import FlightStage
+
 
 class Outcome(StrEnum):
     """What happened to one drone, in RunResult and run.json (a str: serialised as its value)."""
@@ -76,7 +78,7 @@ class RunResult:
     run_dir: str | None = None
     aborted_at: float | None = None  # s since the planned synchronised start when a failure or Ctrl-C cut the flight
     #: when each stage of the flight began (take-off, move to start, trajectory, …, down), s since that start
-    timeline: Mapping[str, float] = field(default_factory=dict)
+    timeline: Mapping[FlightStage, float] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """The `mapfly go --json` record."""

@@ -151,7 +151,7 @@ def schedule(plan: WatchPlan, table: AbortTable, t0: float, now: float) -> Sched
 
 
 def _fly_contingency(plan: WatchPlan, table: AbortTable, t0: float) -> dict[str, str | None]:
-    """Fly the contingency's `schedule` from now, then land (as `Flight._bring_down` does, open loop)."""
+    """Fly the contingency's `schedule` from now, then land (as `Landing.bring_down` does, open loop)."""
     todo = schedule(plan, table, t0, time.monotonic())
     logger.warning("flying the contingency of instant %d (%.2f s into the trajectories): %d go_to to send",
                    todo.k, table.times[todo.k], len(todo.due))
