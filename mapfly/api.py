@@ -8,9 +8,10 @@
     run = mapfly.simulate(bundle)                             # RunResult (fast-forward); or mapfly.fly(bundle, …)
     metrics = mapfly.evaluate(run)
 
-Each stage's own package has the full options; these wrappers pick the defaults a lab would. Every call raises a
-`mapfly.MapflyError` (InputError for a bad argument, naming this API's arguments, not the CLI's flags) and returns
-the object the next stage takes.
+Each stage's own package has the full options; these wrappers pick the defaults a lab would. A bad argument raises
+`mapfly.InputError` (a `MapflyError`, naming this API's arguments, not the CLI's flags) before any work; otherwise
+each call returns the object the next stage takes: a plan that failed is a PlanResult (`.reason`), a flight refused
+or failed is a RunResult (`.ok`, `.stage`, `.reason`).
 """
 
 from __future__ import annotations
@@ -142,7 +143,12 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
     SimulatorLagWarning when it ran 0.1 s or more behind wall time). `observer` hears each drone's status and upload
     progress; `sim_noise` and `sim_localisation` (a preset of sim.localisation) set the simulated positioning.
     `only`, `mocap`, `pads` and `params` are `uploader.fly`'s: fly a subset (the others must stay clear on their
-    pads), stream motion capture, take off from given pads, set firmware parameters (crazyflies.yaml's)."""
+    pads), stream motion capture, take off from given pads, set firmware parameters (crazyflies.yaml's).
+
+    Every flight, refused or flown, is one RunResult: with no Crazyradio (or a drone that does not answer) `ok` is
+    False, `stage` is "preflight" and `reason` names the drones and why, once per reason ("refused before take-off:
+    drones cf1, cf2: connection failed: no Crazyradio found …"); cflib's tracebacks are not printed. A bad argument
+    or a changed bundle raises InputError before any link opens."""
     from uploader import fly as _fly
     from uploader import map_by_bundle
 
@@ -155,6 +161,9 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
                     params=params)
 
     if not sim:
+        if uris is not None and not isinstance(uris, Mapping) and len(uris) != len(read.drones):
+            raise InputError(f"uris=: expected {len(read.drones)} URIs (one per drone of the bundle, in bundle "
+                             f"order), got {len(uris)}")
         return go(map_by_bundle(read) if uris is None else uris)
     from mapfly.truth import record_simulation
     from uploader.simlink import simulate as _simulate
