@@ -26,10 +26,11 @@ SPREAD = 0.2  # jet widening per metre below
 RAMP = 0.05  # m below the rotors over which the jet forms
 
 
-def downwash_acceleration(pos: np.ndarray, thrust_ratio: np.ndarray) -> np.ndarray:
+def downwash_acceleration(pos: np.ndarray, thrust_ratio: np.ndarray, group: np.ndarray | None = None) -> np.ndarray:
     """Vertical acceleration (n, 3) m/s² (≤ 0, z only) each drone gets from the jets of the drones above it.
 
-    `pos` (n, 3) m; `thrust_ratio` (n,) each drone's total thrust over its weight (0 with motors off).
+    `pos` (n, 3) m; `thrust_ratio` (n,) each drone's total thrust over its weight (0 with motors off); with `group`
+    (n,) a drone feels only the drones of its own group (independent flights in one simulation, sim.batch).
     """
     dz = pos[None, :, 2] - pos[:, None, 2]  # [j, i]: how far drone i is above drone j
     d = pos[None, :, :2] - pos[:, None, :2]
@@ -37,6 +38,8 @@ def downwash_acceleration(pos: np.ndarray, thrust_ratio: np.ndarray) -> np.ndarr
     above = np.maximum(dz, 0.0)
     width = B0 + SPREAD * above
     share = np.exp(-r2 / (width * width)) * np.minimum(above / RAMP, 1.0) * np.exp(-above / DECAY)
+    if group is not None:
+        share *= group[None, :] == group[:, None]
     acc = np.zeros_like(pos)
     acc[:, 2] = -GRAVITY * F0 * (share * thrust_ratio[None, :]).sum(axis=1)
     return acc

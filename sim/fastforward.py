@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.errors import InputError
+from sim.batch import Batch
 from sim.commands import Command, GoTo, Land, Takeoff
 from sim.dynamics import yaw_of
 from sim.faults import Faults
@@ -69,20 +70,21 @@ def fly(
     downwash: bool = True,
     anchors: np.ndarray | None = None,
     exact_estimate: bool = False,
+    batch: Batch | None = None,
 ) -> FlownStates:
     """Fly `plan[i]` (commands with their times, s) on drone i starting at `initial_positions[i]` (m).
 
     Commands run at the first planner tick at or after their time `t`, planned from `t` exactly, as the server
     stamps a received packet. `duration` (s) defaults to the end of the last takeoff/land/go_to or the end of
     the last started trajectory, plus one second. `DefineTrajectory.data` is written to memory first.
-    `noise`, `localisation`, `downwash`, `anchors` and `exact_estimate` are the Swarm's (sim.swarm.Swarm):
+    `noise`, `localisation`, `downwash`, `anchors`, `exact_estimate` and `batch` are the Swarm's (sim.swarm.Swarm):
     noise 0 flies ideal drones.
     """
     positions = np.asarray(initial_positions, dtype=float)
     if len(plan) != len(positions):
         raise InputError(f"plan: {len(plan)} command lists for {len(positions)} drones")
     swarm = Swarm(positions, noise=noise, localisation=localisation, seed=seed, vehicle=vehicle, faults=faults,
-                  downwash=downwash, anchors=anchors, exact_estimate=exact_estimate)
+                  downwash=downwash, anchors=anchors, exact_estimate=exact_estimate, batch=batch)
     queues = [sorted(commands, key=lambda c: c.t) for commands in plan]
     cursors = [0] * swarm.n
     last_command = max((c.t for q in queues for c in q), default=0.0)

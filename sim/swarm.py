@@ -10,6 +10,7 @@ import numpy as np
 
 from core.errors import InputError
 from sim import pptraj
+from sim.batch import Batch
 from sim.commands import Command
 from sim.controller import Mellinger
 from sim.downwash import downwash_acceleration
@@ -33,7 +34,8 @@ class Swarm:
     airflow on each other (sim.downwash). `anchors` (k, 3) m places the Loco anchors (default: around the starts,
     `sim.localisation.anchors_around`; `box_anchors(arena)` when the flight space is known). `exact_estimate`
     gives the controller the true state (and rates) whatever the noise: an experiment's switch, to tell the
-    estimator's share of an error from the rest.
+    estimator's share of an error from the rest. `batch` flies independent copies side by side (sim.batch): per
+    drone its flight (downwash stays within it), thrust noise and downwash strength.
     """
 
     def __init__(
@@ -48,6 +50,7 @@ class Swarm:
         downwash: bool = True,
         anchors: np.ndarray | None = None,
         exact_estimate: bool = False,
+        batch: Batch | None = None,
     ) -> None:
         positions = np.asarray(positions, dtype=float)
         if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) == 0:
@@ -70,7 +73,12 @@ class Swarm:
         self.ideal = noise == 0
         self.exact = self.ideal or exact_estimate
         self.downwash = downwash
-        self.thrust_noise = 0.0 if self.ideal else vehicle.quad.thrust_noise
+        if batch is not None:
+            batch.check(self.n)
+        self.batch = batch
+        self.thrust_noise: float | np.ndarray = (
+            0.0 if self.ideal else vehicle.quad.thrust_noise if batch is None else
+            np.asarray(batch.thrust_noise, dtype=float)[:, None])
         self.estimator: ExactEstimator | KalmanEstimator = (
             ExactEstimator(self.n) if self.exact else
             KalmanEstimator(self.dynamics.pos.copy(), self.dynamics.quat, self.localisation,
@@ -203,13 +211,16 @@ class Swarm:
     def _disturb(self) -> None:
         """This tick's outside influences: the motors' thrust noise walks on, the downwash follows the drones."""
         dyn, quad = self.dynamics, self.vehicle.quad
-        if self.thrust_noise > 0:
+        if np.any(self.thrust_noise):
             decay = np.exp(-self.period / quad.thrust_noise_time)
             shock = self.rng.standard_normal(dyn.thrust_error.shape)
             dyn.thrust_error = decay * dyn.thrust_error + self.thrust_noise * np.sqrt(1.0 - decay**2) * shock
         if self.downwash and self.n > 1:
             ratio = dyn.motors.sum(axis=1) / (quad.mass * GRAVITY)
-            dyn.external = downwash_acceleration(dyn.pos, ratio)
+            if self.batch is None:
+                dyn.external = downwash_acceleration(dyn.pos, ratio)
+            else:
+                dyn.external = downwash_acceleration(dyn.pos, ratio * self.batch.downwash, self.batch.flight)
 
     def states(self) -> list[State]:
         """Planner state of every drone."""
