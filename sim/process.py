@@ -36,7 +36,7 @@ def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
     except (OSError, MapflyError) as exc:  # a port taken, or what SimSwarm refuses
         conn.send(("error", str(exc)))
         return
-    conn.send(("ready", swarm.uris))
+    conn.send(("ready", (swarm.uris, swarm.broadcast_uri)))
     try:
         while True:
             try:
@@ -57,12 +57,13 @@ def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
 
 
 class SimProcess:
-    """`SimSwarm(**kwargs)` run in a child process; a context manager like SimSwarm, with its `uris`, `truth()`
-    and `lag()`. `start()` raises OSError as SimSwarm's does (a port taken)."""
+    """`SimSwarm(**kwargs)` run in a child process; a context manager like SimSwarm, with its `uris`,
+    `broadcast_uri`, `truth()` and `lag()`. `start()` raises OSError as SimSwarm's does (a port taken)."""
 
     def __init__(self, **kwargs: Any) -> None:
         self._kwargs = kwargs
         self.uris: list[str] = []
+        self.broadcast_uri: str | None = None
         self._lock = threading.Lock()
         self._conn: Connection | None = None
         self._process: multiprocessing.process.BaseProcess | None = None
@@ -94,7 +95,8 @@ class SimProcess:
         if kind != "ready":
             self.stop()
             raise OSError(value)
-        self.uris = list(value)
+        uris, self.broadcast_uri = value
+        self.uris = list(uris)
 
     def truth(self) -> TruthLog:
         """The true states recorded so far (SimSwarm.truth)."""

@@ -2,7 +2,9 @@
 
 `SimSwarm` is a context manager; it runs two daemon threads, one receiving and answering datagrams for every
 drone (selectors), one stepping the simulation at wall-clock pace and streaming log blocks. Simulation time
-(log timestamps, fault times) is seconds since `start()`.
+(log timestamps, fault times) is seconds since `start()`. One more port, `broadcast_uri`, is the radio channel's
+broadcast address: a datagram sent there reaches every drone at once (each may lose it, as a radio packet) and
+is never answered, as a Crazyradio broadcast (no acknowledgement) is not.
 """
 
 from __future__ import annotations
@@ -178,6 +180,8 @@ class SimSwarm:
         self.host = host
         self.base_port = base_port
         self.uris = [f"udp://{host}:{base_port + i}" for i in range(self.swarm.n)]
+        self.broadcast_uri: str | None = None  # udp://host:port once started (a free port)
+        self._broadcast: socket.socket | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._loss_rng = np.random.default_rng(seed + 1)
@@ -216,6 +220,12 @@ class SimSwarm:
             port = self.base_port + len(self._drones) - 1  # the drone whose bind failed (before the list is cleared)
             self._close_sockets()
             raise OSError(f"cannot bind UDP port {port}: {exc.strerror or exc}") from exc
+        self._broadcast = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._broadcast.bind((self.host, 0))
+        self._broadcast.setblocking(False)
+        if _SO_TIMESTAMPNS is not None:
+            self._broadcast.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+        self.broadcast_uri = f"udp://{self.host}:{self._broadcast.getsockname()[1]}"
         self._t0 = self._started = time.monotonic()
         self._unix_minus_monotonic = time.time() - self._t0
         self._threads = [
@@ -287,6 +297,9 @@ class SimSwarm:
         for drone in self._drones:
             drone.sock.close()
         self._drones = []
+        if self._broadcast is not None:
+            self._broadcast.close()
+            self._broadcast = None
 
     def _dropped(self) -> bool:
         return self.faults.packet_loss > 0 and self._loss_rng.random() < self.faults.packet_loss
@@ -295,15 +308,21 @@ class SimSwarm:
         selector = selectors.DefaultSelector()
         for drone in self._drones:
             selector.register(drone.sock, selectors.EVENT_READ, drone)
+        if self._broadcast is not None:
+            selector.register(self._broadcast, selectors.EVENT_READ, None)
         try:
             while not self._stop.is_set():
                 for key, _ in selector.select(timeout=0.05):
-                    drone = key.data
+                    sock = key.fileobj
+                    assert isinstance(sock, socket.socket)
                     try:
-                        datagram, ancillary, _, address = drone.sock.recvmsg(64, socket.CMSG_SPACE(_STAMP.size))
+                        datagram, ancillary, _, address = sock.recvmsg(64, socket.CMSG_SPACE(_STAMP.size))
                     except (BlockingIOError, ConnectionError):
                         continue
-                    self._serve(drone, datagram, address, self._arrival(ancillary))
+                    if key.data is None:
+                        self._serve_broadcast(datagram, self._arrival(ancillary))
+                    else:
+                        self._serve(key.data, datagram, address, self._arrival(ancillary))
         except (OSError, ValueError):
             if not self._stop.is_set():
                 raise
@@ -338,6 +357,21 @@ class SimSwarm:
                 return
         if reply is not None and not self._dropped():
             drone.sock.sendto(reply.encode(), address)
+
+    def _serve_broadcast(self, datagram: bytes, received: float) -> None:
+        """One broadcast datagram, received by every drone that hears it at `received` (each may lose it, as a
+        radio packet; a silent drone is out of range); nothing is answered."""
+        if not datagram:
+            return
+        packet = Packet.parse(datagram)
+        hearing = [d for d in self._drones if not self.faults.is_silent(d.index, received) and not self._dropped()]
+        with self._lock:
+            for drone in hearing:
+                try:
+                    self._handle(drone, packet, received)
+                except (ValueError, IndexError, struct.error) as exc:
+                    logger.warning("broadcast: ignored malformed packet %s: %s", datagram.hex(), exc)
+                    return
 
     def _handle(self, drone: _Drone, packet: Packet, received: float) -> Packet | None:
         """Answer one packet received at simulation time `received`: commands act then (sim.swarm.Swarm.apply),

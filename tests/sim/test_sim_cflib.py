@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import socket
+import struct
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -151,6 +153,30 @@ def test_group_masks_select_drones(make_swarm, connect) -> None:
         scf.cf.high_level_commander.stop(group_mask=0b01)
     time.sleep(0.2)
     assert swarm.snapshot().motors_on.tolist() == [False, True, False]
+
+
+def test_one_broadcast_datagram_reaches_every_drone_at_once_unanswered(make_swarm, connect) -> None:
+    swarm = make_swarm(3, noise=0.0)
+    links = [connect(uri) for uri in swarm.uris]
+    for scf, mask in zip(links, (0b01, 0b10, 0b11), strict=True):
+        scf.cf.high_level_commander.set_group_mask(mask)
+    time.sleep(0.1)
+    assert swarm.broadcast_uri is not None and swarm.broadcast_uri not in swarm.uris
+    host, port = swarm.broadcast_uri.removeprefix("udp://").split(":")
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sender.settimeout(0.3)
+    try:
+        takeoff = struct.pack("<BBff?f", 7, 0b10, 0.5, 0.0, False, 1.0)  # takeoff_2 to group 0b10, port 8 channel 0
+        sender.sendto(bytes([0x8C]) + takeoff, (host, int(port)))
+        with pytest.raises(TimeoutError):
+            sender.recvfrom(64)  # a broadcast is never acknowledged
+    finally:
+        sender.close()
+    time.sleep(1.2)
+    starts = swarm.plan_starts()
+    assert starts[0] is None  # not in the group
+    assert starts[1] is not None and starts[1] == starts[2]  # one datagram, one instant
+    assert swarm.snapshot().pos[1:, 2] == pytest.approx([0.5, 0.5], abs=0.03)
 
 
 def test_zero_setpoint_on_close_cuts_motors(make_swarm, connect) -> None:
