@@ -1,8 +1,8 @@
 """Benchmark (not a test): a Monte-Carlo campaign that proves the margin, fanned out on Dask.
 
 For every shipped 3D scene with motion capture and Lighthouse, and the two foam-board scenes with each Loco mode:
-plan (prioritized), compile at the compiler's default margin (no `--margin`: whatever `mapfly compile` gives the
-scene), then fly seeded flights in the fast-forward simulator on `mapfly go --sim`'s timeline
+plan (prioritized), compile once per scene at the compiler's default margin (no `--margin`: what `mapfly compile`
+gives the scene), then fly seeded flights in the fast-forward simulator on `mapfly go --sim`'s timeline
 (`uploader.fastflight.timeline`: pads, take-off, move to start, synchronised start, trajectory, landing). Drawn per
 seed (`draw`): the simulator's noise streams, each drone's thrust noise (0.5–1.5 × the nominal 0.8 %), the strength
 of its downwash jet (0.7–1.3 ×) and its start delay (uniform in [0, S], S uniform in [0, --skew-ms]; the skew
@@ -67,7 +67,7 @@ SYSTEMS_3D = ("mocap", "lighthouse")
 LOCO = ("lps-twr", "lps-tdoa")
 PHASES = ("take-off", "move to start", "trajectory", "landing")
 BATCH = 10  # flights per simulated swarm (one Dask task)
-FLIGHTS, QUICK_FLIGHTS = 300, 20
+FLIGHTS, QUICK_FLIGHTS = 300, 10
 SKEW_MS = 25.0
 BINS = np.linspace(0.0, 0.5, 1001)  # m, error histogram edges (0.5 mm); larger errors count in the last bin
 CONFIDENCE = 0.95
@@ -83,9 +83,9 @@ class Config:
 
 @dataclasses.dataclass(frozen=True)
 class Prepared:
-    """A config's compiled bundle and `go --sim`'s timeline for it: pads, landing spots, commands."""
+    """A scene's compiled bundle and `go --sim`'s timeline for it: pads, landing spots, commands."""
 
-    config: Config
+    scene: str
     bundle: Bundle
     margin: float  # m, the margin the bundle was compiled with
     pads: np.ndarray  # (n, 3)
@@ -157,17 +157,17 @@ def configs(scenes: Sequence[str] | None = None) -> list[Config]:
     return [c for c in every if scenes is None or c.scene in scenes]
 
 
-def prepare(config: Config, problem: Problem) -> Prepared:
-    """Plan and compile a config's scene (`problem`, loaded where the files are) at the compiler's default margin;
-    the timeline `go --sim` flies."""
+def prepare(scene: str, problem: Problem) -> Prepared:
+    """Plan and compile a scene (`problem`, loaded where the files are) at the compiler's default margin; the
+    timeline `go --sim` flies."""
     schedule = plan(problem, algorithm="prioritized").schedule
     if schedule is None:
-        raise RuntimeError(f"{config.scene}: no plan")
+        raise RuntimeError(f"{scene}: no plan")
     compiled = compile_schedule(schedule)
     with tempfile.TemporaryDirectory(prefix="margin-mc-") as tmp:
         bundle = compiled.write(Path(tmp) / "bundle")
     pads = bundle_pads(bundle)
-    return Prepared(config, bundle, compiled.margins.margin, pads.pads, pads.landings,
+    return Prepared(scene, bundle, compiled.margins.margin, pads.pads, pads.landings,
                     timeline(bundle, FlightOptions(), pads.pads, pads.landings))
 
 
@@ -216,8 +216,9 @@ def _histogram(errors: np.ndarray, phase: np.ndarray, on: np.ndarray) -> tuple[n
     return hist, top
 
 
-def fly_batch(prep: Prepared, seeds: Sequence[int], skew_ms: float) -> Flights:
-    """Fly the seeds' flights as one simulated swarm of independent copies (sim.batch) and judge each in truth."""
+def fly_batch(prep: Prepared, system: str, seeds: Sequence[int], skew_ms: float) -> Flights:
+    """Fly the seeds' flights with localisation `system` as one simulated swarm of independent copies (sim.batch)
+    and judge each in truth."""
     bundle, plan_ = prep.bundle, prep.plan
     n, b = len(bundle.drones), len(seeds)
     draws = [draw(s, n, skew_ms) for s in seeds]
@@ -227,7 +228,7 @@ def fly_batch(prep: Prepared, seeds: Sequence[int], skew_ms: float) -> Flights:
                   np.concatenate([d.downwash for d in draws]))
     scene = bundle.scene
     anchors = None if scene is None else box_anchors(scene.arena.lo, scene.arena.hi)
-    states = fly(commands, np.tile(prep.pads, (b, 1)), localisation=prep.config.system, seed=int(seeds[0]),
+    states = fly(commands, np.tile(prep.pads, (b, 1)), localisation=system, seed=int(seeds[0]),
                  duration=plan_.end, anchors=anchors, batch=batch)
     t = states.t - plan_.t0
     phase = phase_of(t, plan_.stages)
@@ -267,26 +268,28 @@ def quantile(hist: np.ndarray, q: float) -> float:
 
 
 def campaign(client: object, chosen: Sequence[Config], flights: int, skew_ms: float,
-             progress: Callable[[int, int], None] = lambda done, total: None) -> list[tuple[Prepared, Flights]]:
-    """Fly `flights` seeded flights (seeds 0..flights-1, batches of BATCH) per config on a Dask client; the
-    results per config in the given order, flights in seed order (identical on 1 worker or many)."""
+             progress: Callable[[int, int], None] = lambda done, total: None
+             ) -> list[tuple[Config, Prepared, Flights]]:
+    """Fly `flights` seeded flights (seeds 0..flights-1, batches of BATCH) per config on a Dask client, each scene
+    compiled once; the results per config in the given order, flights in seed order (identical on 1 worker or
+    many)."""
     from distributed import as_completed
 
     submit = client.submit  # type: ignore[attr-defined]
-    prepared = {c: submit(prepare, c, load_scene(ROOT / c.scene), pure=False) for c in chosen}
+    prepared = {s: submit(prepare, s, load_scene(ROOT / s), pure=False) for s in dict.fromkeys(c.scene for c in chosen)}
     tasks = {}
     for c in chosen:
         for lo in range(0, flights, BATCH):
             seeds = list(range(lo, min(lo + BATCH, flights)))
-            tasks[submit(fly_batch, prepared[c], seeds, skew_ms, pure=False)] = c
+            tasks[submit(fly_batch, prepared[c.scene], c.system, seeds, skew_ms, pure=False)] = c
     parts: dict[Config, list[Flights]] = {c: [] for c in chosen}
     for done, future in enumerate(as_completed(list(tasks)), 1):
         parts[tasks[future]].append(future.result())
         progress(done, len(tasks))
-    return [(prepared[c].result(), Flights.join(parts[c])) for c in chosen]
+    return [(c, prepared[c.scene].result(), Flights.join(parts[c])) for c in chosen]
 
 
-def _table(results: Sequence[tuple[Prepared, Flights]], skew_ms: float, seconds: float, workers: str) -> str:
+def _table(results: Sequence[tuple[Config, Prepared, Flights]], skew_ms: float, seconds: float, workers: str) -> str:
     """The campaign's markdown report."""
     lines = [f"# margin_mc: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores "
              f"(shared), Python {platform.python_version()}, {workers}, {seconds:.0f} s", "",
@@ -297,19 +300,19 @@ def _table(results: Sequence[tuple[Prepared, Flights]], skew_ms: float, seconds:
              f"downwash 0.7–1.3 ×, start skew up to {skew_ms:g} ms.", "",
              "| scene | system | drones | margin m | flights | violations | ≤ rate (95 %) | intrusions | "
              "min separation (bodies / margin) | min clearance m |", "|---|---|---|---|---|---|---|---|---|---|"]
-    for prep, f in results:
+    for config, prep, f in results:
         v, m = f.violations().any(axis=1), f.intrusions(prep.margin).any(axis=1)
-        lines.append(f"| {prep.config.scene} | {prep.config.system} | {len(prep.bundle.drones)} | {prep.margin:g} | "
+        lines.append(f"| {config.scene} | {config.system} | {len(prep.bundle.drones)} | {prep.margin:g} | "
                      f"{len(f.seeds)} | {int(v.sum())} | {upper_bound(int(v.sum()), len(v)):.2%} | {int(m.sum())} | "
                      f"{f.separation.min():.3f} / {f.separation_margin.min():.3f} | {f.clearance.min():+.3f} |")
     lines += ["", "Per phase: flights with a violation / an intrusion (rate), minima, error percentiles (m; tracking = "
               "truth to set-point, estimate = estimate to truth).", "",
               "| scene | system | phase | violations | intrusions (rate) | min separation | min clearance m | "
               "tracking p50 / p99 / max | estimate p99 |", "|---|---|---|---|---|---|---|---|---|"]
-    for prep, f in results:
+    for config, prep, f in results:
         v, m = f.violations(), f.intrusions(prep.margin)
         for k, name in enumerate(PHASES):
-            lines.append(f"| {prep.config.scene} | {prep.config.system} | {name} | {int(v[:, k].sum())} | "
+            lines.append(f"| {config.scene} | {config.system} | {name} | {int(v[:, k].sum())} | "
                          f"{int(m[:, k].sum())} ({m[:, k].mean():.1%}) | {f.separation[:, k].min():.3f} | "
                          f"{f.clearance[:, k].min():+.3f} | {quantile(f.tracking[k], 0.5):.4f} / "
                          f"{quantile(f.tracking[k], 0.99):.4f} / {f.tracking_max[k]:.4f} | "
@@ -317,20 +320,20 @@ def _table(results: Sequence[tuple[Prepared, Flights]], skew_ms: float, seconds:
     return "\n".join(lines) + "\n"
 
 
-def _plot(results: Sequence[tuple[Prepared, Flights]], path: Path) -> None:
+def _plot(results: Sequence[tuple[Config, Prepared, Flights]], path: Path) -> None:
     """Per phase, the share of samples whose error exceeds x (log scale), one curve per system, scenes pooled."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    systems = sorted({p.config.system for p, _ in results}, key=(SYSTEMS_3D + LOCO).index)
+    systems = sorted({c.system for c, _, _ in results}, key=(SYSTEMS_3D + LOCO).index)
     fig, axes = plt.subplots(2, len(PHASES), figsize=(16, 7), sharex="row", sharey=True)
     for row, (name, what) in enumerate((("tracking", "truth to set-point"), ("estimate", "estimate to truth"))):
         for k, phase in enumerate(PHASES):
             ax = axes[row, k]
             for system in systems:
-                hist = np.sum([getattr(f, name)[k] for p, f in results if p.config.system == system], axis=0)
+                hist = np.sum([getattr(f, name)[k] for c, _, f in results if c.system == system], axis=0)
                 if hist.sum():
                     beyond = 1.0 - np.cumsum(hist) / hist.sum()
                     ax.semilogy(BINS[1:] * 100, np.maximum(beyond, 1e-7), label=system)

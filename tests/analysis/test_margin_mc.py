@@ -30,11 +30,11 @@ def test_one_worker_and_two_give_identical_counts(bench, monkeypatch) -> None:
     config = bench.Config("maps/foam_board_horizontal.yaml", "lps-twr")
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             Client(cluster) as client:
-        (p1, one), = bench.campaign(client, [config], 5, 25.0)
+        (_, p1, one), = bench.campaign(client, [config], 5, 25.0)
         cluster.scale(2)
         client.wait_for_workers(2)
         assert len(client.scheduler_info()["workers"]) == 2
-        (p2, two), = bench.campaign(client, [config], 5, 25.0)
+        (_, p2, two), = bench.campaign(client, [config], 5, 25.0)
     assert p1.margin == p2.margin
     assert list(one.seeds) == list(two.seeds) == [0, 1, 2, 3, 4]
     for name in ("separation", "separation_margin", "clearance", "tracking", "estimate", "tracking_max"):
