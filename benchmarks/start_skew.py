@@ -2,12 +2,16 @@
 and with datagram loss (what `mapfly sim --loss P` sets).
 
 Connects N simulated drones over cflib/UDP (retrying a connection that a lost reply hung), uploads and defines a
-one-piece trajectory, then sends the synchronised start R times per mode with `uploader.flight.send_start`
-(drones on the ground: start-trajectory has no state check). Each drone's start instant is the moment its
-simulator planner began the trajectory, which the drone logs (`sim.tStart`) in its own clock; the link maps it
-to the PC clock. Prints the spread of those instants (the skew), the spread of the PC send times beside it, and
-how many starts were not reported within 0.2 s (lost, or their reports were). Usage:
+one-piece trajectory, then sends the synchronised start R times per mode (drones on the ground: start-trajectory
+has no state check): one packet per link (`uploader.start.send_start`, "sequential" or "barrier"), or one
+broadcast to the simulated channel (`uploader.start.broadcast_start`, 3 copies 1 ms apart, as `mapfly go` starts).
+Each drone's start instant is the moment its simulator planner began the trajectory, which the drone logs
+(`sim.tStart`) in its own clock; the link maps it to the PC clock. Prints the spread of those instants (the skew
+as the uploader measures it, clock mapping included), the spread of the same instants on the simulation's clock
+(true: `SimSwarm.plan_starts`), the spread of the PC send times, and how many starts were not reported within
+0.2 s (lost, or their reports were). Usage:
     .venv/bin/python benchmarks/start_skew.py [--drones 8 20] [--loss 0 0.02] [--repeats 20]
+                                              [--modes sequential barrier broadcast] [--out start_skew]
 """
 
 from __future__ import annotations
@@ -23,8 +27,8 @@ from core.trajectory import Trajectory
 from sim.faults import Faults
 from sim.server import SimSwarm, find_free_base_port
 from uploader.errors import LinkError
-from uploader.flight import send_start
 from uploader.link import CrazyflieLink
+from uploader.start import broadcast_start, send_start
 
 DEADLINE = 0.2  # s after the send within which a start must be reported (uploader FlightOptions.start_deadline)
 
@@ -46,7 +50,7 @@ def _ready_link(uri: str, data: bytes, attempts: int = 15) -> CrazyflieLink:
     raise SystemExit(f"{uri}: could not connect in {attempts} attempts")
 
 
-def _measure(n: int, loss: float, repeats: int, report: Report) -> None:
+def _measure(n: int, loss: float, repeats: int, modes: list[str], report: Report) -> None:
     coeffs = np.zeros((1, 4, 8))
     coeffs[0, 2, 0] = 1.0  # hold (0, 0, 1) for a second
     data = Trajectory(coeffs, np.array([1.0])).poly4d_bytes()
@@ -55,11 +59,15 @@ def _measure(n: int, loss: float, repeats: int, report: Report) -> None:
         with ThreadPoolExecutor(n) as pool:
             links = list(pool.map(lambda uri: _ready_link(uri, data), swarm.uris))
         commanders = [link.hl for link in links]
-        for mode in ("sequential", "barrier"):
-            skew, sent, lost = [], [], 0
+        channel = [(uri, str(swarm.broadcast_uri)) for uri in swarm.uris]
+        for mode in modes:
+            skew, true, sent, lost = [], [], [], 0
             for _ in range(repeats):
                 before = [link.start_instant for link in links]
-                times = send_start(commanders, time.monotonic() + 0.02, mode, 1, 1)
+                if mode == "broadcast":
+                    times = broadcast_start(swarm.uris, commanders, time.monotonic() + 0.02, 1, 1, broadcasts=channel)
+                else:
+                    times = send_start(commanders, time.monotonic() + 0.02, mode, 1, 1)  # type: ignore[arg-type]
                 deadline = max(times) + DEADLINE
                 while True:
                     now = [link.start_instant for link in links]
@@ -69,11 +77,12 @@ def _measure(n: int, loss: float, repeats: int, report: Report) -> None:
                     time.sleep(0.002)
                 if all(fresh):
                     skew.append(1e3 * np.ptp([float(a) for a in now if a is not None]))
+                    true.append(1e3 * np.ptp([float(a) for a in swarm.plan_starts() if a is not None]))
                 else:
                     lost += len(fresh) - sum(fresh)
                 sent.append(1e3 * np.ptp(times))
                 time.sleep(0.25)  # late reports of this start arrive before the next one is sent
-            report.line(f"  {n:3d} drones  loss {loss:4.2f}  {mode:10s}  skew {_spread(skew)}   "
+            report.line(f"  {n:3d} drones  loss {loss:4.2f}  {mode:10s}  skew {_spread(skew)}   true {_spread(true)}   "
                         f"send {_spread(sent)}   unconfirmed {lost}/{n * repeats}")
         for link in links:
             link.close()
@@ -91,13 +100,17 @@ def main() -> None:
     parser.add_argument("--drones", type=int, nargs="+", default=[8, 20])
     parser.add_argument("--loss", type=float, nargs="+", default=[0.0, 0.02])
     parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--modes", nargs="+", default=["sequential", "barrier", "broadcast"],
+                        choices=["sequential", "barrier", "broadcast"])
+    parser.add_argument("--out", default="start_skew", help="results/<OUT>.txt")
     args = parser.parse_args()
-    report = Report("start_skew")
-    report.line(f"{args.repeats} starts per row; skew = spread of the drones' own start instants, send = spread "
-                "of the PC send times; ms, median / p90 / max")
+    report = Report(args.out)
+    report.line(f"{args.repeats} starts per row; skew = spread of the drones' own start instants as the uploader "
+                "maps them to its clock, true = their spread on the simulation's clock, send = spread of the PC "
+                "send times; ms, median / p90 / max")
     for n in args.drones:
         for loss in args.loss:
-            _measure(n, loss, args.repeats, report)
+            _measure(n, loss, args.repeats, args.modes, report)
     report.save()
 
 

@@ -15,6 +15,7 @@ the object the next stage takes.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import re
 import warnings
@@ -157,10 +158,12 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
     if not sim:
         return go(map_by_bundle(read) if uris is None else uris)
     from mapfly.truth import record_simulation
+    from uploader.options import FlightOptions as _FlightOptions
     from uploader.simlink import simulate as _simulate
 
     with _simulate(read, noise=sim_noise, localisation=sim_localisation, process=True) as drones:
         names = [d.name for d in read.drones]
+        options = dataclasses.replace(options or _FlightOptions(), broadcasts=drones.broadcasts)
         result = go(dict(zip(names, drones.uris, strict=True)))
         lag = drones.swarm.lag()
         if result.run_dir is not None:

@@ -71,7 +71,7 @@ from uploader.stages import (
     TRAJECTORY,
     Progress,
 )
-from uploader.start import LEAVE_M, confirm_deadline, send_start, skew, start_problems
+from uploader.start import LEAVE_M, broadcast_start, confirm_deadline, send_start, skew, start_problems
 from uploader.swarm import WATCH_PERIOD, Drone, Swarm
 from uploader.upload import upload as upload_drone
 from uploader.watchdog import Watchdog, WatchPlan
@@ -296,7 +296,8 @@ class Flight:
         self._check_reached([np.asarray(d.plan.start[:3], float) for d in self.drones], "did not reach its start")
 
     def start(self) -> None:
-        """At T0 send start-trajectory (with the group mask) to every link, then confirm each drone's start: by the
+        """At T0 send start-trajectory (with the group mask) as one broadcast per radio channel (start_mode
+        "broadcast"; the links none reaches one by one) or to every link, then confirm each drone's start: by the
         start instant it reports (within start_deadline), else by its logged set-point leaving the start (within
         start_deadline of when its trajectory leaves it, checked on through `wait`). A drone whose start is not
         confirmed in time counts as lost: every drone lands (FlightError names it). The skew is the spread of the
@@ -310,8 +311,13 @@ class Flight:
             d.instant_before = self._link(d).start_instant
         self.phase = Phase.FLYING
         self.progress.enter(geofence.PhasePlan(TRAJECTORY), t0)  # tracking follows the trajectory; arena watched
-        times = send_start([self._link(d).hl for d in self.drones], t0, opts.start_mode, opts.trajectory_id,
-                           opts.group)
+        commanders = [self._link(d).hl for d in self.drones]
+        if opts.start_mode == "broadcast":
+            times = broadcast_start([d.uri for d in self.drones], commanders, t0, opts.trajectory_id, opts.group,
+                                    broadcasts=opts.broadcasts, repeats=opts.broadcast_repeats,
+                                    spacing=opts.broadcast_spacing)
+        else:
+            times = send_start(commanders, t0, opts.start_mode, opts.trajectory_id, opts.group)
         if self.watchdog is not None:
             self.watchdog.flying(t0)
         for d, t in zip(self.drones, times, strict=True):

@@ -3,11 +3,16 @@ take-off, moves and landing that every timeline (`Flight`, the fast-forward flig
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
 from core.errors import InputError
-from uploader import preflight
+from uploader import broadcast, preflight
+
+#: s: the largest start skew measured with one start packet per link (benchmarks/results/start_skew.txt: 20
+#: simulated drones, 2 shared cores, at worst 24.3 ms), what a start that no broadcast reaches is budgeted
+UNICAST_SKEW = 0.025
 
 
 @dataclass(frozen=True)
@@ -32,8 +37,13 @@ class FlightOptions:
     start_deadline: float = 0.2  # s after which a drone whose trajectory start is not confirmed counts as lost
     close_timeout: float = 5.0  # s, the longest wait for the links to close
     reach_time: float = 10.0  # s the landing goes on sending land to a drone it no longer hears from
-    #: one thread back to back, or a thread per link; sequential measured less skew (tests/uploader/bench_start_skew.py)
-    start_mode: Literal["sequential", "barrier"] = "sequential"
+    #: one broadcast per radio channel (uploader.broadcast; links no broadcast reaches: sequential), or one packet
+    #: per link from one thread back to back, or from a thread per link (benchmarks/results/start_skew.txt)
+    start_mode: Literal["broadcast", "sequential", "barrier"] = "broadcast"
+    broadcast_repeats: int = 3  # copies of the broadcast start (nothing acknowledges it)
+    broadcast_spacing: float = 0.001  # s between two copies
+    #: (link URI, broadcast URI) of simulated drones whose swarm has a broadcast port (sim.server.SimSwarm)
+    broadcasts: tuple[tuple[str, str], ...] = ()
     group: int = 1  # group bit mask the swarm is put in and started with
     trajectory_id: int = 1
     unsafe_aborts: bool = False  # fly a bundle whose abort contingency is missing or not verified safe
@@ -43,8 +53,11 @@ class FlightOptions:
             raise InputError(f"log_rate: expected 1..100 Hz, got {self.log_rate:g}")
         if self.on_fault not in ("land", "hover"):
             raise InputError(f"on_fault: expected 'land' or 'hover', got {self.on_fault!r}")
-        if self.start_mode not in ("sequential", "barrier"):
-            raise InputError(f"start_mode: expected 'sequential' or 'barrier', got {self.start_mode!r}")
+        if self.start_mode not in ("broadcast", "sequential", "barrier"):
+            raise InputError(f"start_mode: expected 'broadcast', 'sequential' or 'barrier', got {self.start_mode!r}")
+        if not (1 <= self.broadcast_repeats <= 50 and 0 <= self.broadcast_spacing <= 0.1):
+            raise InputError(f"broadcast_repeats, broadcast_spacing: expected 1..50 copies 0..0.1 s apart, got "
+                             f"{self.broadcast_repeats} and {self.broadcast_spacing}")
         if not 1 <= self.group <= 255 or not 0 <= self.trajectory_id <= 30:
             raise InputError(f"group, trajectory_id: expected a mask 1..255 and an id 0..30, got {self.group} and "
                              f"{self.trajectory_id}")
@@ -65,6 +78,15 @@ class FlightOptions:
     def land_time(self, height: float) -> float:
         """Seconds of a landing from `height` m."""
         return max(self.min_motion, height / self.land_speed)
+
+    def start_skew_bound(self, uris: Sequence[str]) -> float:
+        """The start skew (s) to budget for drones on `uris`: a broadcast's (`broadcast.skew_bound`) when one
+        broadcast reaches them all, else the largest measured with one packet per link (UNICAST_SKEW)."""
+        if self.start_mode == "broadcast":
+            reach = broadcast.plan(uris, dict(self.broadcasts))
+            if not reach.unicast and len(reach.channels) <= 1:
+                return broadcast.skew_bound(self.broadcast_repeats, self.broadcast_spacing)
+        return UNICAST_SKEW
 
     @property
     def log_period_ms(self) -> int:

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -54,6 +55,8 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
             uris = dict(zip([d.name for d in bundle.drones], uris, strict=True))
         chosen = subset.only(bundle, only, pads)
         bundle, pads = chosen.bundle, chosen.pads
+        if options.start_mode == "broadcast":  # a grounded drone on the channel may still hold the group mask (an
+            options = dataclasses.replace(options, start_mode="sequential")  # earlier flight): it would start too
     run = RunFolder.create(run_dir, bundle_dir)
     watchdog = Watchdog(run.path / "watchdog.log") if link_factory is CrazyflieLink else None
     flight = Flight(bundle, uris, options, observer=observer, run=run, link_factory=link_factory, mocap=mocap,

@@ -24,6 +24,12 @@ class SimDrones:
     uris: tuple[str, ...]
     swarm: SimSwarm | SimProcess
 
+    @property
+    def broadcasts(self) -> tuple[tuple[str, str], ...]:
+        """(drone URI, the swarm's broadcast URI) for FlightOptions.broadcasts: one broadcast starts them all."""
+        uri = self.swarm.broadcast_uri
+        return () if uri is None else tuple((u, uri) for u in self.uris)
+
 
 def floor_positions(bundle: Any) -> np.ndarray:
     """(n, 3): each bundle drone's pad, where it stands before take-off (below its start where that is free)."""

@@ -1,5 +1,6 @@
-"""The synchronised start: start-trajectory sent to every link at T0 (`send_start`), each drone's start confirmed
-(by the start instant it reports, else by its logged set-point leaving the start), and the start skew.
+"""The synchronised start: start-trajectory sent at T0 as one broadcast per radio channel (`broadcast_start`,
+uploader.broadcast) or to every link (`send_start`), each drone's start confirmed (by the start instant it
+reports, else by its logged set-point leaving the start), and the start skew.
 
 The start packets race cflib's threads for the GIL; `send_start` cuts Python's switch interval while they go out.
 """
@@ -15,6 +16,7 @@ from typing import Literal
 
 import numpy as np
 
+from uploader import broadcast
 from uploader.bundlelike import DroneLike
 from uploader.protocol import Commander, DroneLink
 from uploader.results import SkewSource
@@ -41,6 +43,45 @@ def send_start(commanders: Sequence[Commander], t0: float, mode: Literal["sequen
         return _send_start(commanders, t0, mode, trajectory_id, group)
     finally:
         sys.setswitchinterval(interval)
+
+
+def broadcast_start(uris: Sequence[str], commanders: Sequence[Commander], t0: float, trajectory_id: int, group: int,
+                    *, broadcasts: Sequence[tuple[str, str]] = (), repeats: int = 3, spacing: float = 0.001
+                    ) -> list[float]:
+    """Start-trajectory to `group` at PC monotonic time `t0` as one broadcast per channel that reaches the links
+    (`uris`, `broadcasts` the simulated swarms' broadcast ports), `repeats` copies `spacing` s apart; the links no
+    broadcast reaches (or whose broadcast cannot be opened) get it one by one right after (`send_start`). Returns
+    each link's send time: its channel's last copy, or its own packet."""
+    reach = broadcast.plan(uris, dict(broadcasts))
+    senders: dict[str, broadcast.Sender] = {}
+    alone = list(reach.unicast)
+    for channel, links in reach.channels.items():
+        try:
+            senders[channel] = broadcast.open_sender(channel)
+        except OSError as exc:
+            logger.warning("%s; starting its %d drones one by one", exc, len(links))
+            alone += links
+    times = [0.0] * len(uris)
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(_START_SWITCH_INTERVAL)
+    try:
+        sleep_until(t0)
+        last = broadcast.send_repeated(list(senders.values()), broadcast.start_packet(trajectory_id, group),
+                                       repeats, spacing)
+        for channel, t in zip(senders, last, strict=True):
+            for i in reach.channels[channel]:
+                times[i] = t
+        alone.sort()
+        for i, t in zip(alone, _send_start([commanders[i] for i in alone], t0, "sequential", trajectory_id, group),
+                        strict=True):
+            times[i] = t
+    finally:
+        sys.setswitchinterval(interval)
+        for sender in senders.values():
+            sender.close()
+    logger.info("start broadcast on %s (%d copies), %d links one by one", ", ".join(senders) or "no channel",
+                repeats, len(alone))
+    return times
 
 
 def _send_start(commanders: Sequence[Commander], t0: float, mode: Literal["sequential", "barrier"],

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import logging
 import sys
@@ -206,6 +207,7 @@ def run(args: argparse.Namespace) -> int:
             drones = stack.enter_context(simulate(bundle, noise=args.sim_noise, localisation=localisation,
                                                   process=mocap_spec is None))  # simulated mocap reads it here
             fleet = _fleet.Fleet(dict(zip(names, drones.uris, strict=True)))
+            options = dataclasses.replace(options, broadcasts=drones.broadcasts)  # one broadcast starts them all
         assert fleet is not None
         flown = [n for n in names if only is None or n in only]
         mocap = None
