@@ -107,7 +107,7 @@ class Flights:
     """Flights judged in truth: per flight (f,) and phase (4,) the smallest separation (normalised, bodies), the
     smallest with the envelope grown by the margin, the smallest clearance (m); error histograms (4, bins) summed
     over the flights' drones and samples with motors on (tracking: truth to set-point; estimate: to truth) and
-    their largest values (4,), m."""
+    their largest values (4,), m; `seconds` the wall time their simulation and judgement took."""
 
     seeds: np.ndarray
     separation: np.ndarray
@@ -117,6 +117,7 @@ class Flights:
     estimate: np.ndarray
     tracking_max: np.ndarray
     estimate_max: np.ndarray
+    seconds: float = 0.0
 
     @staticmethod
     def join(parts: Sequence[Flights]) -> Flights:
@@ -129,7 +130,7 @@ class Flights:
         return Flights(stack("seeds"), stack("separation"), stack("separation_margin"), stack("clearance"),
                        np.sum([p.tracking for p in parts], axis=0), np.sum([p.estimate for p in parts], axis=0),
                        np.max([p.tracking_max for p in parts], axis=0),
-                       np.max([p.estimate_max for p in parts], axis=0))
+                       np.max([p.estimate_max for p in parts], axis=0), sum(p.seconds for p in parts))
 
     def violations(self) -> np.ndarray:
         """(f, 4) bool: the bodies' envelope crossed in that flight's phase (the margin removed)."""
@@ -219,6 +220,7 @@ def _histogram(errors: np.ndarray, phase: np.ndarray, on: np.ndarray) -> tuple[n
 def fly_batch(prep: Prepared, system: str, seeds: Sequence[int], skew_ms: float) -> Flights:
     """Fly the seeds' flights with localisation `system` as one simulated swarm of independent copies (sim.batch)
     and judge each in truth."""
+    began = time.perf_counter()
     bundle, plan_ = prep.bundle, prep.plan
     n, b = len(bundle.drones), len(seeds)
     draws = [draw(s, n, skew_ms) for s in seeds]
@@ -249,7 +251,8 @@ def fly_batch(prep: Prepared, system: str, seeds: Sequence[int], skew_ms: float)
     tracking = _histogram(np.linalg.norm(states.pos - states.sp_pos, axis=2), phase, on)
     estimate = _histogram(np.linalg.norm(states.est_pos - states.pos, axis=2), phase, on)
     sep, sep_m, clr = (np.array([m[q] for m in minima]) for q in range(3))
-    return Flights(np.asarray(seeds), sep, sep_m, clr, tracking[0], estimate[0], tracking[1], estimate[1])
+    return Flights(np.asarray(seeds), sep, sep_m, clr, tracking[0], estimate[0], tracking[1], estimate[1],
+                   time.perf_counter() - began)
 
 
 def upper_bound(k: int, n: int, confidence: float = CONFIDENCE) -> float:
@@ -299,12 +302,14 @@ def _table(results: Sequence[tuple[Config, Prepared, Flights]], skew_ms: float, 
              f"Clopper–Pearson {CONFIDENCE:.0%} of the violation rate. Drawn per seed: noise, thrust noise 0.5–1.5 ×, "
              f"downwash 0.7–1.3 ×, start skew up to {skew_ms:g} ms.", "",
              "| scene | system | drones | margin m | flights | violations | ≤ rate (95 %) | intrusions | "
-             "min separation (bodies / margin) | min clearance m |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "min separation (bodies / margin) | min clearance m | s per flight |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for config, prep, f in results:
         v, m = f.violations().any(axis=1), f.intrusions(prep.margin).any(axis=1)
         lines.append(f"| {config.scene} | {config.system} | {len(prep.bundle.drones)} | {prep.margin:g} | "
                      f"{len(f.seeds)} | {int(v.sum())} | {upper_bound(int(v.sum()), len(v)):.2%} | {int(m.sum())} | "
-                     f"{f.separation.min():.3f} / {f.separation_margin.min():.3f} | {f.clearance.min():+.3f} |")
+                     f"{f.separation.min():.3f} / {f.separation_margin.min():.3f} | {f.clearance.min():+.3f} | "
+                     f"{f.seconds / len(f.seeds):.2f} |")
     lines += ["", "Per phase: flights with a violation / an intrusion (rate), minima, error percentiles (m; tracking = "
               "truth to set-point, estimate = estimate to truth).", "",
               "| scene | system | phase | violations | intrusions (rate) | min separation | min clearance m | "
