@@ -5,8 +5,9 @@ plan (prioritized), compile once per scene at the compiler's default margin (no 
 gives the scene), then fly seeded flights in the fast-forward simulator on `mapfly go --sim`'s timeline
 (`uploader.fastflight.timeline`: pads, take-off, move to start, synchronised start, trajectory, landing). Drawn per
 seed (`draw`): the simulator's noise streams, each drone's thrust noise (0.5–1.5 × the nominal 0.8 %), the strength
-of its downwash jet (0.7–1.3 ×) and its start delay (uniform in [0, S], S uniform in [0, --skew-ms]; the skew
-measured with one start per drone was 0.7–25 ms). Each flight is judged in truth, from motors on to motors off,
+of its downwash jet (0.7–1.3 ×) and its start delay (uniform in [0, S], S uniform in [0, --skew-ms]; the default
+is the skew a broadcast start leaves, `uploader.broadcast.skew_bound`: 2 ms; one start packet per link measured up
+to 25 ms, `uploader.options.UNICAST_SKEW`). Each flight is judged in truth, from motors on to motors off,
 per phase (take-off, move to start, trajectory, landing — the move to the landing spots counts as landing):
 an *envelope violation* is a pair closer than its bodies' envelope (normalised separation < 1) or an obstacle
 sphere inside a box or wall (clearance < 0), the margin removed; a *margin intrusion* is a pair inside its
@@ -56,6 +57,7 @@ from sim.commands import StartTrajectory
 from sim.fastforward import fly
 from sim.localisation import box_anchors
 from sim.params import CRAZYFLIE_21
+from uploader.broadcast import skew_bound
 from uploader.fastflight import Timeline, timeline
 from uploader.flight import LANDING, MOVE_TO_START, TO_LANDING_SPOTS, FlightOptions
 from uploader.pads import bundle_pads
@@ -68,7 +70,7 @@ LOCO = ("lps-twr", "lps-tdoa")
 PHASES = ("take-off", "move to start", "trajectory", "landing")
 BATCH = 10  # flights per simulated swarm (one Dask task)
 FLIGHTS, QUICK_FLIGHTS = 300, 10
-SKEW_MS = 25.0
+SKEW_MS = 1e3 * skew_bound(FlightOptions().broadcast_repeats, FlightOptions().broadcast_spacing)  # as `go` starts
 BINS = np.linspace(0.0, 0.5, 1001)  # m, error histogram edges (0.5 mm); larger errors count in the last bin
 CONFIDENCE = 0.95
 
@@ -379,7 +381,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2, help="local cluster's worker processes (default 2)")
     parser.add_argument("--scheduler", help="a Dask scheduler's address (tcp://host:8786) instead of a local cluster")
     parser.add_argument("--scenes", nargs="+", help="only these scenes (paths as in maps/)")
-    parser.add_argument("--skew-ms", type=float, default=SKEW_MS, help=f"largest start skew drawn (default {SKEW_MS})")
+    parser.add_argument("--skew-ms", type=float, default=SKEW_MS,
+                        help=f"largest start skew drawn, ms (default {SKEW_MS:g}: a broadcast start's)")
     args = parser.parse_args()
     flights = args.flights or (QUICK_FLIGHTS if args.quick else FLIGHTS)
     chosen = configs(args.scenes)
