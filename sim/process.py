@@ -25,7 +25,8 @@ _START_TIMEOUT, _STOP_TIMEOUT = 60.0, 10.0
 
 
 def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
-    """The child process: run the swarm, answer "truth", "lag" and "load" until "stop" or the pipe closes."""
+    """The child process: run the swarm, answer "truth", "lag", "load" and "plan_starts" until "stop" or the pipe
+    closes."""
     # Ctrl-C, a closed terminal (SIGHUP to the whole job) or SIGTERM make the client land the drones: they must fly
     # on meanwhile; the child ends when told to or when the client's end of the pipe closes
     for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM):
@@ -49,6 +50,8 @@ def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
                 conn.send(swarm.lag())
             elif what == "load":
                 conn.send(swarm.load())
+            elif what == "plan_starts":
+                conn.send(swarm.plan_starts())
             else:
                 break
     finally:
@@ -111,6 +114,11 @@ class SimProcess:
     def load(self) -> tuple[float, float, float]:
         """(simulated s, wall s, CPU s of the simulation thread) since start (SimSwarm.load)."""
         result: tuple[float, float, float] = self._ask("load")
+        return result
+
+    def plan_starts(self) -> list[float | None]:
+        """Per drone, the simulation time its current plan began (SimSwarm.plan_starts)."""
+        result: list[float | None] = self._ask("plan_starts")
         return result
 
     def stop(self) -> None:

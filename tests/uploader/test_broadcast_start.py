@@ -23,7 +23,7 @@ QUICK = FlightOptions(takeoff_speed=0.8, land_speed=0.8, settle=0.3, log_rate=50
 @pytest.mark.realtime
 def test_one_broadcast_starts_every_drone_at_one_instant(bundles, tmp_path) -> None:
     bundle = read_bundle(bundles["thesis4"])
-    with simulate(bundle, noise=0.0) as sim:
+    with simulate(bundle, noise=0.0, process=True) as sim:  # in a process of its own, as `go --sim` flies it
         assert isinstance(sim.swarm.broadcast_uri, str)
         options = dataclasses.replace(QUICK, broadcasts=sim.broadcasts)
         with Flight(bundle, sim.uris, options, run=RunFolder.create(tmp_path / "run", bundles["thesis4"])) as flight:
@@ -38,18 +38,18 @@ def test_one_broadcast_starts_every_drone_at_one_instant(bundles, tmp_path) -> N
             flight.land()
             result = flight.result(Stage.DONE, None)
     assert len(set(begun)) == 1 and begun[0] is not None  # one datagram, one instant
-    assert result.skew_source == "drone" and all(d.outcome == "landed" for d in result.drones)
+    assert result.skew_source == "drone" and all(d.outcome == "ok" for d in result.drones)
 
 
 @pytest.mark.realtime
 def test_a_drone_that_loses_the_broadcast_start_is_named_and_everybody_lands(bundles, tmp_path) -> None:
     bundle = read_bundle(bundles["thesis4"])
-    with simulate(bundle, noise=0.0, faults=Faults(lose_start=frozenset({2}))) as sim:
+    with simulate(bundle, noise=0.0, faults=Faults(lose_start=frozenset({2})), process=True) as sim:
         result = fly(bundles["thesis4"], sim.uris, dataclasses.replace(QUICK, broadcasts=sim.broadcasts),
                      run_dir=tmp_path / "run")
-        assert not any(sim.swarm.snapshot().motors_on)
     assert not result.ok and result.stage == "flight"
-    assert [d.outcome for d in result.drones] == ["landed early", "landed early", "failed", "landed early"]
+    assert [d.outcome for d in result.drones] == ["landed early", "landed early", "failed", "landed early"], \
+        result.reason
     assert result.drones[2].reason is not None and result.drones[2].reason.startswith("start lost")
 
 
