@@ -64,6 +64,7 @@ def _measure(n: int, loss: float, repeats: int, modes: list[str], report: Report
             skew, true, sent, lost = [], [], [], 0
             for _ in range(repeats):
                 before = [link.start_instant for link in links]
+                began = swarm.plan_starts()
                 if mode == "broadcast":
                     times = broadcast_start(swarm.uris, commanders, time.monotonic() + 0.02, 1, 1, broadcasts=channel)
                 else:
@@ -75,9 +76,11 @@ def _measure(n: int, loss: float, repeats: int, modes: list[str], report: Report
                     if all(fresh) or time.monotonic() > deadline:
                         break
                     time.sleep(0.002)
+                applied = swarm.plan_starts()  # each copy of a broadcast restarts: the last one counts
+                if all(a is not None and a != b for a, b in zip(applied, began, strict=True)):
+                    true.append(1e3 * np.ptp([float(a) for a in applied if a is not None]))
                 if all(fresh):
                     skew.append(1e3 * np.ptp([float(a) for a in now if a is not None]))
-                    true.append(1e3 * np.ptp([float(a) for a in swarm.plan_starts() if a is not None]))
                 else:
                     lost += len(fresh) - sum(fresh)
                 sent.append(1e3 * np.ptp(times))
