@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from typing import Protocol
 from urllib.parse import urlparse
 
+from uploader.timing import sleep_until
+
 #: The broadcast address every Crazyflie listens on (crazyflie2-nrf-firmware), as cflib orders address bytes
 BROADCAST_ADDRESS = (0xFF, 0xE7, 0xE7, 0xE7, 0xE7)
 #: CRTP header of the high-level commander (port 8, channel 0), with the two bits cflib sets
@@ -127,12 +129,13 @@ def open_sender(channel: str) -> Sender:
 
 
 def send_repeated(senders: Sequence[Sender], packet: bytes, repeats: int, spacing: float) -> list[float]:
-    """Send `packet` on every sender `repeats` times, `spacing` s apart, from now; returns each sender's last send
-    time (PC monotonic s): the instant its drones start, when they hear the last copy."""
+    """Send `packet` on every sender `repeats` times, `spacing` s apart (a precise wait, as the start's), from now;
+    returns each sender's last send time (PC monotonic s): the instant its drones start, when they hear the last
+    copy."""
     last = [0.0] * len(senders)
+    first = time.monotonic()
     for k in range(repeats):
-        if k:
-            time.sleep(spacing)
+        sleep_until(first + k * spacing)
         for i, sender in enumerate(senders):
             sender.send(packet)
             last[i] = time.monotonic()
@@ -141,5 +144,6 @@ def send_repeated(senders: Sequence[Sender], packet: bytes, repeats: int, spacin
 
 def skew_bound(repeats: int, spacing: float) -> float:
     """Largest start skew (s) a broadcast start leaves: a drone that lost every copy but the first started
-    (repeats − 1) · spacing before one that heard the last; the copies themselves reach all drones at once."""
+    (repeats − 1) · spacing before one that heard the last; the copies themselves reach all drones at once. (The
+    copies going out late, this PC preempted between them, widens it: `broadcast_start` logs their spread.)"""
     return max(0, repeats - 1) * spacing

@@ -65,7 +65,7 @@ def broadcast_start(uris: Sequence[str], commanders: Sequence[Commander], t0: fl
     interval = sys.getswitchinterval()
     sys.setswitchinterval(_START_SWITCH_INTERVAL)
     try:
-        sleep_until(t0)
+        first = sleep_until(t0)
         last = broadcast.send_repeated(list(senders.values()), broadcast.start_packet(trajectory_id, group),
                                        repeats, spacing)
         for channel, t in zip(senders, last, strict=True):
@@ -79,8 +79,8 @@ def broadcast_start(uris: Sequence[str], commanders: Sequence[Commander], t0: fl
         sys.setswitchinterval(interval)
         for sender in senders.values():
             sender.close()
-    logger.info("start broadcast on %s (%d copies), %d links one by one", ", ".join(senders) or "no channel",
-                repeats, len(alone))
+    logger.info("start broadcast on %s (%d copies over %.1f ms), %d links one by one", ", ".join(senders) or
+                "no channel", repeats, 1e3 * (max(last, default=first) - first), len(alone))
     return times
 
 
