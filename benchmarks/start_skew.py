@@ -4,7 +4,8 @@ and with datagram loss (what `mapfly sim --loss P` sets).
 Connects N simulated drones over cflib/UDP (retrying a connection that a lost reply hung), uploads and defines a
 one-piece trajectory, then sends the synchronised start R times per mode (drones on the ground: start-trajectory
 has no state check): one packet per link (`uploader.start.send_start`, "sequential" or "barrier"), or one
-broadcast to the simulated channel (`uploader.start.broadcast_start`, 3 copies 1 ms apart, as `mapfly go` starts).
+broadcast to the simulated channel (`uploader.start.broadcast_start` with FlightOptions' copies and spacing, as
+`mapfly go` starts).
 Each drone's start instant is the moment its simulator planner began the trajectory, which the drone logs
 (`sim.tStart`) in its own clock; the link maps it to the PC clock. Prints the spread of those instants (the skew
 as the uploader measures it, clock mapping included), the spread of the same instants on the simulation's clock
@@ -28,9 +29,11 @@ from sim.faults import Faults
 from sim.server import SimSwarm, find_free_base_port
 from uploader.errors import LinkError
 from uploader.link import CrazyflieLink
+from uploader.options import FlightOptions
 from uploader.start import broadcast_start, send_start
 
-DEADLINE = 0.2  # s after the send within which a start must be reported (uploader FlightOptions.start_deadline)
+OPTIONS = FlightOptions()
+DEADLINE = OPTIONS.start_deadline  # s after the send within which a start must be reported
 
 
 def _ready_link(uri: str, data: bytes, attempts: int = 15) -> CrazyflieLink:
@@ -66,7 +69,8 @@ def _measure(n: int, loss: float, repeats: int, modes: list[str], report: Report
                 before = [link.start_instant for link in links]
                 began = swarm.plan_starts()
                 if mode == "broadcast":
-                    times = broadcast_start(swarm.uris, commanders, time.monotonic() + 0.02, 1, 1, broadcasts=channel)
+                    times = broadcast_start(swarm.uris, commanders, time.monotonic() + 0.02, 1, 1, broadcasts=channel,
+                                            repeats=OPTIONS.broadcast_repeats, spacing=OPTIONS.broadcast_spacing)
                 else:
                     times = send_start(commanders, time.monotonic() + 0.02, mode, 1, 1)  # type: ignore[arg-type]
                 deadline = max(times) + DEADLINE

@@ -3,7 +3,8 @@ to a radio channel's broadcast address and repeated, as Crazyswarm2 starts its s
 
 Every Crazyflie on a channel hears a packet sent to the broadcast address 0xFFE7E7E7E7 at the same instant, so the
 drones start together however many there are; nothing acknowledges it, so it is sent `repeats` times, `spacing`
-s apart (a drone restarts its trajectory at each copy it hears; at rest at its start, that moves it by nothing).
+s apart (default back to back: a drone restarts its trajectory at each copy it hears, so the copies' spread is
+skew for a drone that misses the last; a Crazyradio copy takes its USB round trip, COPY_S, of its own).
 cflib (0.1.34) has no broadcaster: the Crazyradio is reached through its radio driver's shared instance
 (`RadioManager`, which the links of the same dongle also use), tuned to the channel, data rate and broadcast
 address for each packet. A Crazyradio with its factory firmware retries each packet its automatic-retry count
@@ -31,6 +32,9 @@ _HL_HEADER = (8 << 4) | (3 << 2)
 #: start_trajectory_2 (crtp_commander_high_level.c): <BBBBBBf cmd, group, relative, relative yaw, reversed, id, scale
 _START_TRAJECTORY_2 = 13
 _RATES = {"250K": 0, "1M": 1, "2M": 2}  # cflib.drivers.crazyradio.Crazyradio.DR_*
+#: s one copy takes on a Crazyradio: a USB round trip and the radio's automatic retries (cflib sets 3; nothing
+#: acknowledges a broadcast), the 1 ms Crazyswarm2 spaces its broadcast copies by
+COPY_S = 0.001
 
 
 class Sender(Protocol):
@@ -144,6 +148,6 @@ def send_repeated(senders: Sequence[Sender], packet: bytes, repeats: int, spacin
 
 def skew_bound(repeats: int, spacing: float) -> float:
     """Largest start skew (s) a broadcast start leaves: a drone that lost every copy but the first started
-    (repeats − 1) · spacing before one that heard the last; the copies themselves reach all drones at once. (The
-    copies going out late, this PC preempted between them, widens it: `broadcast_start` logs their spread.)"""
-    return max(0, repeats - 1) * spacing
+    (repeats − 1) · max(spacing, COPY_S) before one that heard the last; each copy reaches all drones at once.
+    (This PC preempted between copies widens it: `broadcast_start` logs their spread.)"""
+    return max(0, repeats - 1) * max(spacing, COPY_S)

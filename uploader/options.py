@@ -41,7 +41,7 @@ class FlightOptions:
     #: per link from one thread back to back, or from a thread per link (benchmarks/results/start_skew.txt)
     start_mode: Literal["broadcast", "sequential", "barrier"] = "broadcast"
     broadcast_repeats: int = 3  # copies of the broadcast start (nothing acknowledges it)
-    broadcast_spacing: float = 0.001  # s between two copies
+    broadcast_spacing: float = 0.0  # s between two copies: back to back (a radio copy takes 1 ms of its own)
     #: (link URI, broadcast URI) of simulated drones whose swarm has a broadcast port (sim.server.SimSwarm)
     broadcasts: tuple[tuple[str, str], ...] = ()
     group: int = 1  # group bit mask the swarm is put in and started with

@@ -46,7 +46,7 @@ def send_start(commanders: Sequence[Commander], t0: float, mode: Literal["sequen
 
 
 def broadcast_start(uris: Sequence[str], commanders: Sequence[Commander], t0: float, trajectory_id: int, group: int,
-                    *, broadcasts: Sequence[tuple[str, str]] = (), repeats: int = 3, spacing: float = 0.001
+                    *, broadcasts: Sequence[tuple[str, str]] = (), repeats: int = 3, spacing: float = 0.0
                     ) -> list[float]:
     """Start-trajectory to `group` at PC monotonic time `t0` as one broadcast per channel that reaches the links
     (`uris`, `broadcasts` the simulated swarms' broadcast ports), `repeats` copies `spacing` s apart; the links no

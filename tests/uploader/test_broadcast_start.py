@@ -86,7 +86,8 @@ def test_which_links_one_broadcast_reaches() -> None:
 
 def test_the_skew_to_budget() -> None:
     one_channel = ["radio://0/80/2M/E7E7E7E701", "radio://0/80/2M/E7E7E7E702"]
-    assert QUICK.start_skew_bound(one_channel) == pytest.approx(0.002)  # 3 copies 1 ms apart
+    assert QUICK.start_skew_bound(one_channel) == pytest.approx(0.002)  # 3 copies, a radio's 1 ms each
+    assert dataclasses.replace(QUICK, broadcast_spacing=0.005).start_skew_bound(one_channel) == pytest.approx(0.01)
     assert dataclasses.replace(QUICK, broadcast_repeats=1).start_skew_bound(one_channel) == 0.0
     assert QUICK.start_skew_bound([*one_channel, "usb://0"]) == UNICAST_SKEW  # one started on its own
     assert dataclasses.replace(QUICK, start_mode="sequential").start_skew_bound(one_channel) == UNICAST_SKEW
