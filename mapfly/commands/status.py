@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import sys
 
 from mapfly import exitcodes
@@ -41,7 +40,6 @@ def run(args: argparse.Namespace) -> int:
     from uploader.preflight import PreflightLimits
     from uploader.status import read_status
 
-    logging.getLogger("cflib").addHandler(logging.NullHandler())
     names, fleet, bundle = _fleet.targets(args)
     used = [len(d.data) for d in bundle.drones] if bundle is not None else None
     err = Console(stderr=True)
@@ -55,6 +53,9 @@ def run(args: argparse.Namespace) -> int:
                                                                                              strict=True)]},
                   sys.stdout, indent=2)
         sys.stdout.write("\n")
+    elif all(s.error for s in statuses) and len({s.error for s in statuses}) == 1:  # none answered, one reason
+        Console(soft_wrap=True).print(f"[red]drones {escape(', '.join(names))}: {escape(statuses[0].error or '')}"
+                                      "[/red]", highlight=False)
     else:
         table = Table(title_justify="left")
         for col in ("drone", "uri", "battery", "estimate", "settled", "firmware", "memory free", "problem"):
