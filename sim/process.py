@@ -25,7 +25,8 @@ _START_TIMEOUT, _STOP_TIMEOUT = 60.0, 10.0
 
 
 def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
-    """The child process: run the swarm, answer "truth", "lag" and "load" until "stop" or the pipe closes."""
+    """The child process: run the swarm, answer "truth", "lag", "load" and "plan_starts" until "stop" or the pipe
+    closes."""
     # Ctrl-C, a closed terminal (SIGHUP to the whole job) or SIGTERM make the client land the drones: they must fly
     # on meanwhile; the child ends when told to or when the client's end of the pipe closes
     for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM):
@@ -36,7 +37,7 @@ def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
     except (OSError, MapflyError) as exc:  # a port taken, or what SimSwarm refuses
         conn.send(("error", str(exc)))
         return
-    conn.send(("ready", swarm.uris))
+    conn.send(("ready", (swarm.uris, swarm.broadcast_uri)))
     try:
         while True:
             try:
@@ -49,6 +50,8 @@ def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
                 conn.send(swarm.lag())
             elif what == "load":
                 conn.send(swarm.load())
+            elif what == "plan_starts":
+                conn.send(swarm.plan_starts())
             else:
                 break
     finally:
@@ -57,12 +60,13 @@ def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
 
 
 class SimProcess:
-    """`SimSwarm(**kwargs)` run in a child process; a context manager like SimSwarm, with its `uris`, `truth()`
-    and `lag()`. `start()` raises OSError as SimSwarm's does (a port taken)."""
+    """`SimSwarm(**kwargs)` run in a child process; a context manager like SimSwarm, with its `uris`,
+    `broadcast_uri`, `truth()` and `lag()`. `start()` raises OSError as SimSwarm's does (a port taken)."""
 
     def __init__(self, **kwargs: Any) -> None:
         self._kwargs = kwargs
         self.uris: list[str] = []
+        self.broadcast_uri: str | None = None
         self._lock = threading.Lock()
         self._conn: Connection | None = None
         self._process: multiprocessing.process.BaseProcess | None = None
@@ -94,7 +98,8 @@ class SimProcess:
         if kind != "ready":
             self.stop()
             raise OSError(value)
-        self.uris = list(value)
+        uris, self.broadcast_uri = value
+        self.uris = list(uris)
 
     def truth(self) -> TruthLog:
         """The true states recorded so far (SimSwarm.truth)."""
@@ -109,6 +114,11 @@ class SimProcess:
     def load(self) -> tuple[float, float, float]:
         """(simulated s, wall s, CPU s of the simulation thread) since start (SimSwarm.load)."""
         result: tuple[float, float, float] = self._ask("load")
+        return result
+
+    def plan_starts(self) -> list[float | None]:
+        """Per drone, the simulation time its current plan began (SimSwarm.plan_starts)."""
+        result: list[float | None] = self._ask("plan_starts")
         return result
 
     def stop(self) -> None:
