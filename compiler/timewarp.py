@@ -15,6 +15,7 @@ import numpy as np
 from toppra import algorithm, constraint
 from toppra.interpolator import AbstractGeometricPath
 
+from compiler.seidel import StageRows, Stages
 from core import bezier
 from core.model import Limits
 
@@ -93,19 +94,6 @@ def disc_rows(d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
     return np.stack([c * p1[..., None], c * r1[..., None] + s * r2[..., None]], axis=-1)
 
 
-class RowsConstraint(constraint.LinearConstraint):
-    """Given rows F (N + 1, k, 2) on v = (u, x) at every gridpoint: F_i v ≤ g (toppra's canonical linear form)."""
-
-    def __init__(self, F: np.ndarray, g: float) -> None:
-        super().__init__()
-        self.F, self.g = F, g
-
-    def compute_constraint_params(self, path: AbstractGeometricPath, gridpoints: np.ndarray, *args, **kwargs):
-        n = len(gridpoints)
-        eye = np.broadcast_to(np.eye(2), (n, 2, 2))
-        return eye[:, 0], eye[:, 1], np.zeros((n, 2)), self.F, np.full(self.F.shape[:2], self.g), None, None
-
-
 def toppra_durations(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> np.ndarray | None:
     """Time-optimal flight duration of every step for the stacked path under a relaxation of the limits, fast
     (None if toppra fails at every grid): the retiming seed of the default's time stages.
@@ -163,19 +151,19 @@ class Profile:
         return np.minimum(self.s[k] + self.sd[k] * dt + 0.5 * u * dt**2, self.s[k + 1])
 
 
-def _stage_rows(d1: np.ndarray, d2: np.ndarray, active: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """The |a| rows (N+1, width·2·SIDES, 2) of the `active` drones (N+1, drones) at both ends of every stage, from
-    the path's derivatives d1, d2 (N+1, drones, 3) at the gridpoints, Δ = delta apart."""
+def _stage_rows(d1: np.ndarray, d2: np.ndarray, active: np.ndarray, delta: np.ndarray) -> StageRows:
+    """The |a| rows of the `active` drones (N+1, drones) at both ends of every stage, gridpoint by gridpoint
+    (2·SIDES per drone, in drone order), from the path's derivatives d1, d2 (N+1, drones, 3) at the gridpoints,
+    Δ = delta apart; toppra's rectangle would pad every gridpoint to the widest."""
     n = len(d1)
     nxt = np.minimum(np.arange(n) + 1, n - 1)
     gi, di = np.nonzero(active)
     here = disc_rows(d1[gi, di], d2[gi, di])  # (r, S, 2) at s_i
     ahead = disc_rows(d1[nxt[gi], di], d2[nxt[gi], di])  # at s_{i+1}, in (u_i, x_i): x_{i+1} = x_i + 2Δ_i u_i
     ahead = np.stack([ahead[..., 0] + 2 * delta[gi, None] * ahead[..., 1], ahead[..., 1]], axis=-1)
-    width = max(int(active.sum(axis=1).max()), 1)
-    F = np.zeros((n, width, 2 * SIDES, 2))
-    F[gi, np.cumsum(active, axis=1)[gi, di] - 1] = np.concatenate([here, ahead], axis=1)
-    return F.reshape(n, -1, 2)
+    per = active.sum(axis=1)
+    rows = np.concatenate([here, ahead], axis=1).reshape(-1, 2)
+    return StageRows(rows, per * 2 * SIDES, max(int(per.max()), 1) * 2 * SIDES)
 
 
 def toppra_profile(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> Profile | None:
@@ -203,13 +191,15 @@ def toppra_profile(ctrl: np.ndarray, durations: np.ndarray, limits: Limits) -> P
         active = np.zeros(reach.shape, dtype=bool)
         active[np.arange(n)[:, None], np.argsort(-reach, axis=1)[:, :FIRST_DRONES]] = True
         active &= reach > 0
+        speed = SpeedNormConstraint(limits.vmax).compute_constraint_params(path, grid)[-1]
         sd = None
         for r in range(CUT_ROUNDS):
             if r == CUT_ROUNDS - 1:  # the last round: every drone's rows
                 active = reach > 0
-            instance = algorithm.TOPPRA(
-                [SpeedNormConstraint(limits.vmax), RowsConstraint(_stage_rows(d1, d2, active, delta), limits.amax)],
-                path, gridpoints=grid, solver_wrapper="seidel")
+            # toppra's algorithm on its own stage LPs over each gridpoint's rows (compiler.seidel: the same
+            # answers as its seidel wrapper on the padded rows, without copying the padding)
+            instance = algorithm.TOPPRA([], path, gridpoints=grid, solver_wrapper="seidel")
+            instance.solver_wrapper = Stages(grid, _stage_rows(d1, d2, active, delta), limits.amax, speed)
             sdd, sd, _ = instance.compute_parameterization(0.0, 0.0)
             if sd is None or np.any(~np.isfinite(sd)):
                 log.info("toppra: %s with %d grid points per step", instance.problem_data.return_code, per_step)
