@@ -13,7 +13,7 @@ class Diagnostics:
     """Counts and flags of one compile's smoothing (filled in as the stages run; `CompileResult.diagnostics`).
 
     refined_units: relative units whose rows the seed broke (each cut the layout once more); relaxed_drones /
-    fine_relaxed_drones: drones left one piece per action on the coarse / finer grid (Smoother.relax);
+    fine_relaxed_drones: drones left one piece per action on the coarse / finer grid (Smoother.relaxed);
     relax_failed / fine_relax_failed: a relaxed QP failed there and the timing ran again on the refined layout;
     reused_solves: solves answered from the cache; seed_fallbacks: QPs that failed numerically and flew their seed;
     cost: the flown solution's QP cost (None for a linear plan)."""

@@ -10,7 +10,7 @@ towards that profile (positions along the coarse path at toppra's times). Corner
 cannot follow a profile made for another path, so toppra then runs on the fine solution's own path and the QP
 tracks that (retrack rounds). The result is one more `--fastest` candidate, stretched like the others until it
 meets the limits; the shortest flight wins. Drones the relative refinement would make compressed keep their fine
-layout unrefined while the QP keeps every row (smoother.Smoother.relax; if a solve fails, the stages run again on
+layout unrefined while the QP keeps every row (smoother.Smoother.relaxed; if a solve fails, the stages run again on
 the refined layout). substeps, track_weight and retrack were chosen by a sweep over the small shipped scenes and
 the 2–20-drone lattice missions (2–4 substeps, weights 0.25–3000 in that sweep's cost unit, where 0.25 equals
 today's track_weight, 0–3 rounds).
@@ -257,15 +257,9 @@ def fine_timed(coarse: Smoother, start: Solved, limits: Limits, swarm: Swarm) ->
     sm = _fitting(problem, coarse, d0)
     rec.timings["fine_setup"] = time.perf_counter() - t0
 
-    def timed(relax: bool) -> Candidate:
-        if relax:
-            rec.diagnostics.fine_relaxed_drones = sm.relax()
-        return _fine_flight(sm, warped, fit, limits, d0)
-
-    def failed() -> None:
-        rec.diagnostics.fine_relax_failed = True
-
-    best = relaxed(sm, timed, failed)
+    out = relaxed(sm, d0, lambda s: _fine_flight(s, warped, fit, limits, d0))
+    rec.diagnostics.fine_relaxed_drones, rec.diagnostics.fine_relax_failed = out.drones, out.failed
+    best = out.value
     flight = np.concatenate([[0.0], np.cumsum(best.durations)])
     return Timed(trajectories(sm, best.sol, flight), flight[::knobs.KNOBS.substeps])
 

@@ -3,7 +3,7 @@ compiler.timing, and for `fastest` compiler.fastest).
 
 The schedule is refused before any QP when its own motion does not keep the margin. With a whole-swarm QP a drone
 that arrives early settles into its goal: its window runs on settle s into the hold. The timing runs on the
-relaxed layout (Smoother.relax), and again on the refined one should a relaxed solve fail.
+relaxed layout (Smoother.relaxed), and again on the refined one should a relaxed solve fail.
 """
 
 from __future__ import annotations
@@ -42,27 +42,26 @@ def smooth_trajectories(
     with qp.Pool(options.workers) as pool:
         solver = Solver(pool, rec)
         smoother = Smoother(problem, coarsest(grid), solver, swarm.names)
-        frs = smoother.frames(timing.steps(grid.durations, up=True))  # the refined layout: which drones may settle
+        frs = smoother.frames(timing.schedule_steps(grid))  # the refined layout: which drones may settle
         settled = _settle(grid, smoother) if max(fr.n_vars for fr in frs) > knobs.KNOBS.cheap_vars else grid
         if settled is not grid:
             problem, _, _ = grid_problem(settled, swarm, rec)
             layout = Layout(smoother.layout.cuts | coarsest(settled).cuts, settled.active)
             smoother = Smoother(problem, layout, solver, swarm.names)
 
-        def timed(relax: bool) -> Timed:
-            start = timing.base(smoother, limits, relax)
-            result = timing.timed(smoother, start, False, options.iterations, swarm)
+        def timed(sm: Smoother) -> Timed:
+            start = timing.base(sm, limits)
+            result = timing.timed(sm, start, False, options.iterations, swarm)
             if options.fastest:  # the fastest flight found, never slower than the default's (same schedule solve)
                 from compiler import fastest  # toppra (and what it imports) only where retiming is asked for
 
-                result = fastest.fastest(smoother, start, result, options.iterations, swarm)
+                result = fastest.fastest(sm, start, result, options.iterations, swarm)
             optimal = start.optimal_duration if result.optimal_duration is None else result.optimal_duration
             return dataclasses.replace(result, uniform_duration=start.uniform_duration, optimal_duration=optimal)
 
-        def failed() -> None:
-            rec.diagnostics.relax_failed = True
-
-        return relaxed(smoother, timed, failed)
+        out = relaxed(smoother, timing.schedule_steps(smoother.grid), timed)
+        rec.diagnostics.relaxed_drones, rec.diagnostics.relax_failed = out.drones, out.failed
+        return out.value
 
 
 def _settle(grid: StepGrid, sm: Smoother) -> StepGrid:

@@ -9,7 +9,7 @@ relative rows couple two drones, so drones are solved together per connected com
 piece rest-to-rest along its segment — breaks a relative row, so each QP has a feasible point by construction
 and no step is ever flown rest-to-rest on purpose. A drone that refinement would push out of poly4d (more pieces
 than its memory holds in that format) keeps one piece per action, as long as its QP keeps every row without the
-seed (`Smoother.relax`); should a solve there fail, the timing starts again on the refined layout (`relaxed`).
+seed (`Smoother.relaxed`); should a solve there fail, the timing starts again on the refined layout (`relaxed`).
 Cost: ∫‖a‖² + 5e-3 ∫‖snap‖² (Hönig et al. 2018).
 """
 
@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
-from typing import NamedTuple, Protocol, TypeVar
+from typing import Generic, NamedTuple, Protocol, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -43,16 +43,29 @@ _P = bezier.SIZE
 _T = TypeVar("_T")
 
 
-def relaxed(sm: Smoother, run: Callable[[bool], _T], failed: Callable[[], None]) -> _T:
-    """`run(True)`, which relaxes `sm`'s layout (Smoother.relax), or if a solve there fails (then `failed()`),
-    `run(False)` on the refined layout, where every QP has its seed."""
+@dataclass(frozen=True)
+class Relaxation(Generic[_T]):
+    """What `relaxed` ran: its value, how many drones were relaxed, and whether a relaxed solve failed (the value
+    then comes from the refined layout)."""
+
+    value: _T
+    drones: int
+    failed: bool
+
+
+def relaxed(sm: Smoother, durations: np.ndarray, run: Callable[[Smoother], _T]) -> Relaxation[_T]:
+    """`run` on the relaxed smoother of `sm`'s layout refined at `durations` (Smoother.relaxed), or if a solve
+    there fails, on `sm` itself, where every QP has its seed (so is `run` when no drone needs relaxing)."""
+    sm.frames(durations)  # refine first: whether a drone is compressed depends on it
+    loose = sm.relaxed()
+    if loose is None:
+        return Relaxation(run(sm), 0, False)
+    drones = int(loose.unrefined.sum())
     try:
-        return run(True)
+        return Relaxation(run(loose), drones, False)
     except RelaxFailed as exc:
         log.info("%s: timing again on the refined layout", exc)
-        failed()
-        sm.unrelax()
-        return run(False)
+        return Relaxation(run(sm), drones, True)
 
 
 def grid_problem(g: StepGrid, swarm: Swarm, rec: Recorder | None = None) -> tuple[Smoothing, Units, Units]:
@@ -93,7 +106,7 @@ class Solved:
 
 
 class RelaxFailed(Exception):
-    """A QP of the relaxed layout (Smoother.relax) failed: the seed is no fallback there."""
+    """A QP of the relaxed layout (Smoother.relaxed) failed: the seed is no fallback there."""
 
 
 class CostTerm(Protocol):
@@ -197,11 +210,12 @@ class Smoother:
     """Solves a smoothing problem at given step durations, refining its layout wherever the seed breaks a row (the
     layout and the problem change only through its methods)."""
 
-    def __init__(self, problem: Smoothing, layout: Layout, solver: Solver, names: list[str]) -> None:
+    def __init__(self, problem: Smoothing, layout: Layout, solver: Solver, names: list[str],
+                 unrefined: np.ndarray | None = None) -> None:
         self.problem, self.layout, self.solver, self.names = problem, layout, solver, names
-        #: drones whose relative refinement is withheld (relax), and the refined layout to go back to
-        self.unrefined = np.zeros(problem.grid.active.shape[0], dtype=bool)
-        self._refined: Layout | None = None
+        #: drones whose relative refinement is withheld (`relaxed`): their units' rows are kept without the seed
+        n = problem.grid.active.shape[0]
+        self.unrefined = np.zeros(n, dtype=bool) if unrefined is None else unrefined
 
     @property
     def grid(self) -> StepGrid:
@@ -224,31 +238,25 @@ class Smoother:
         first = int(np.argmax(self.grid.active[i]))
         return int(self.layout.n_pieces[i]) + (first > 0) > MAX_POLY4D_PIECES
 
-    def relax(self) -> int:
-        """Withhold the relative refinement from the drones it made compressed; how many. Their units' rows lose
-        the seed as a feasible point, but the QP has kept them anyway in every case measured (hall_3d: both its
-        compressed drones, 181 rows the seed breaks; 200 drones: 33). With one piece per action a drone often fits
-        poly4d again (exact joints), and otherwise has fewer of the short pieces whose min_step_compressed floor
-        slows the whole shared warp. A failed solve raises RelaxFailed (the caller times again after `unrelax`)."""
+    def relaxed(self) -> Smoother | None:
+        """A smoother of the same problem and solver with the relative refinement withheld from the drones it made
+        compressed (None: there are none); this one is unchanged. Their units' rows lose the seed as a feasible
+        point, but the QP has kept them anyway in every case measured (hall_3d: both its compressed drones, 181
+        rows the seed breaks; 200 drones: 33). With one piece per action a drone often fits poly4d again (exact
+        joints), and otherwise has fewer of the short pieces whose min_step_compressed floor slows the whole shared
+        warp. A failed solve there raises RelaxFailed (`relaxed` then runs on this smoother)."""
         drones = [i for i in range(self.grid.active.shape[0]) if self.grid.active[i].any() and self.compressed(i)]
         if not drones:
-            return 0
-        self._refined = self.layout
+            return None
         cuts = self.layout.cuts.copy()
         cuts[drones] = coarsest(self.grid).cuts[drones]
-        self.layout = Layout(cuts, self.layout.active)
-        self.unrefined[drones] = True
-        return len(drones)
-
-    def unrelax(self) -> None:
-        """Back to the refined layout, where every QP has its seed."""
-        if self._refined is not None:
-            self.layout, self._refined = self._refined, None
-        self.unrefined[:] = False
+        unrefined = self.unrefined.copy()
+        unrefined[drones] = True
+        return Smoother(self.problem, Layout(cuts, self.layout.active), self.solver, self.names, unrefined)
 
     def frames(self, durations: np.ndarray) -> list[Frame]:
         """Frames of every component at `durations`, the layout refined first (`refined`; the units of the drones
-        `relax` left unrefined kept as they are)."""
+        `relaxed` left unrefined kept as they are)."""
         t0 = time.perf_counter()
         units = self.relative.units
         self.layout, frs, count = refined(self.problem, self.layout, durations,

@@ -110,14 +110,11 @@ class Base:
         return replace(self, _fast=(fast,))
 
 
-def base(sm: Smoother, limits: Limits, relax: bool) -> Base:
-    """Solve at the schedule's own step durations (whole ms, the compressed drones' floor applied; with `relax`
-    on Smoother.relax's layout); retime it at once only when its QP is cheap (reported beside the flight), else
-    when a timing stage asks for it."""
-    sched_d = steps(sm.grid.durations, up=True)
-    sm.frames(sched_d)  # refine the layout first: whether a drone is compressed depends on it
-    if relax:
-        sm.rec.diagnostics.relaxed_drones = sm.relax()
+def base(sm: Smoother, limits: Limits) -> Base:
+    """Solve at the schedule's own step durations (whole ms, the compressed drones' floor applied), on `sm`'s layout
+    as refined at them (smoother.relaxed refines it first); retime it at once only when its QP is cheap (reported
+    beside the flight), else when a timing stage asks for it."""
+    sched_d = schedule_steps(sm.grid)
     sched_d = floored(sched_d, short_piece_floor(sm, sched_d))
     sol = sm.solve(sched_d, Stage.SCHEDULE.label())
     uniform = float(uniform_alpha(sm, sol, limits) * sched_d.sum())
@@ -125,6 +122,11 @@ def base(sm: Smoother, limits: Limits, relax: bool) -> Base:
     if largest(sol) <= knobs.KNOBS.cheap_vars:
         out.fast()
     return out
+
+
+def schedule_steps(grid: StepGrid) -> np.ndarray:
+    """The schedule's own step durations, their boundaries rounded up to whole ms."""
+    return steps(grid.durations, up=True)
 
 
 def largest(sol: Solved) -> int:

@@ -132,7 +132,7 @@ def _hall() -> Schedule:
 
 def test_hall_keeps_every_drone_poly4d_where_its_qp_needs_no_refinement() -> None:
     """hall_3d as the demo plans it: the relative refinement would cut two drones into 37 and 39 pieces (compressed:
-    int16 mm points, pieces of 0.3 s or more); left with one piece per action (Smoother.relax) their QP still keeps
+    int16 mm points, pieces of 0.3 s or more); left with one piece per action (Smoother.relaxed) their QP still keeps
     every row, so all twenty drones fly poly4d with exact joints at the plan's pace."""
     sch = _hall()
     r = compile_schedule(sch)
