@@ -88,6 +88,7 @@ def run(sizes: list[int], seed: int) -> list[dict]:
                 "compressed": sum(d.format == "compressed" for d in r.drones),
                 "solve_seconds": round(sum(t for k, t in r.timings.items() if k.endswith("_solve")), 3),
                 "verify_seconds": round(r.timings.get("verify", 0.0), 3),
+                "contingency_seconds": round(r.timings.get("contingency", 0.0), 3),
             }
         rows.append(row)
         print(_line(row), file=sys.stderr)
@@ -123,6 +124,7 @@ def scene_rows() -> list[dict]:
                 continue
             v = r.verification
             row[label] = {"seconds": round(r.seconds, 2), "duration": round(r.duration, 3),
+                          "contingency_seconds": round(r.timings.get("contingency", 0.0), 2),
                           "ratio": round(r.duration / res.schedule.makespan, 3),
                           "optimal_duration": None if r.optimal_duration is None else round(r.optimal_duration, 3),
                           "min_separation": round(v.min_separation, 3),
@@ -136,26 +138,27 @@ def scene_rows() -> list[dict]:
 
 def scenes_markdown(rows: list[dict]) -> str:
     head = ("| scene | drones | margin m | makespan s | default flight s (× makespan) | fastest s (× toppra optimum) | "
-            "compile s default / fastest | separation (gap m) | clearance m | joint jumps mm/s, m/s² |\n"
-            "|---|---|---|---|---|---|---|---|---|---|\n")
+            "compile s default / fastest | fastest ÷ default compile (without the contingency) | separation (gap m) | "
+            "clearance m | joint jumps mm/s, m/s² |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
         if "makespan" not in r:
-            lines.append(f"| {r['scene']} | {r['drones']} | {r['margin']} | planner: {r['plan_status']} | | | | | | |")
+            lines.append(f"| {r['scene']} | {r['drones']} | {r['margin']} | planner: {r['plan_status']} |" + " |" * 7)
             continue
         sm, fa = r["smooth"], r["fastest"]
         if "error" in sm or "error" in fa:
             lines.append(f"| {r['scene']} | {r['drones']} | {r['margin']} | {r['makespan']} | "
-                         f"{sm.get('error', sm.get('duration'))} | {fa.get('error', fa.get('duration'))} | | | | |")
+                         f"{sm.get('error', sm.get('duration'))} | {fa.get('error', fa.get('duration'))} | | | | | |")
             continue
         opt = fa["optimal_duration"]
         lines.append(
             f"| {r['scene']} | {r['drones']} | {r['margin']} | {r['makespan']} | {sm['duration']} ({sm['ratio']}) | "
-            f"{fa['duration']} ({fa['duration'] / opt:.2f}) | {sm['seconds']} / {fa['seconds']} | "
+            f"{fa['duration']} ({fa['duration'] / opt:.2f}) | {sm['seconds']} / {fa['seconds']} | {_ratios(sm, fa)} | "
             f"{sm['min_separation']} ({sm['separation_m']}) | {sm['min_clearance']} | "
             f"{sm['max_velocity_jump'] * 1000:.2f}, {sm['max_accel_jump']:.4f} |" if opt else
             f"| {r['scene']} | {r['drones']} | {r['margin']} | {r['makespan']} | {sm['duration']} | {fa['duration']} |"
-            " | | | | |")
+            " | | | | | |")
     return head + "\n".join(lines) + "\n"
 
 
@@ -203,6 +206,13 @@ def solver_comparison(n: int, seed: int, count: int = 12) -> dict:
     }
 
 
+def _ratios(sm: dict, fa: dict) -> str:
+    """`--fastest`'s compile seconds over the default's: whole, and without the abort contingency's planning."""
+    whole = fa["seconds"] / sm["seconds"]
+    own = (fa["seconds"] - fa["contingency_seconds"]) / max(sm["seconds"] - sm["contingency_seconds"], 1e-9)
+    return f"{whole:.1f} ({own:.1f})"
+
+
 def _line(row: dict) -> str:
     out = [f"{row['drones']:4d} drones  makespan {row['makespan']:7.2f} s"]
     for label in ("linear", "smooth", "fastest"):
@@ -218,8 +228,9 @@ def _line(row: dict) -> str:
 def markdown(rows: list[dict]) -> str:
     head = (
         "| drones | makespan s | linear: compile s / peak a | smooth: compile s / flight s / peak a / pieces / "
-        "bytes | fastest: compile s / flight s / toppra optimum s / ratio | uniform stretch s |\n"
-        "|---|---|---|---|---|---|\n"
+        "bytes | fastest: compile s / flight s / toppra optimum s / ratio | fastest ÷ default compile (without the "
+        "contingency) | uniform stretch s |\n"
+        "|---|---|---|---|---|---|---|\n"
     )
     lines = []
     for r in rows:
@@ -230,7 +241,7 @@ def markdown(rows: list[dict]) -> str:
                          f"{x['clarabel_native_ms']} ms, cvxpy + Clarabel {x['cvxpy_clarabel_ms']} ms.")
             continue
         if "linear" not in r:
-            lines.append(f"| {r['drones']} | planner: {r.get('plan_status')} | | | | |")
+            lines.append(f"| {r['drones']} | planner: {r.get('plan_status')} | | | | | |")
             continue
         lin, sm, fa = r["linear"], r["smooth"], r["fastest"]
 
@@ -244,6 +255,7 @@ def markdown(rows: list[dict]) -> str:
             f"| {r['drones']} | {r['makespan']} | {cell(lin, ('seconds', 'max_accel'))} | "
             f"{cell(sm, ('seconds', 'duration', 'max_accel', 'pieces_max', 'bytes_max'))} | "
             f"{cell(fa, ('seconds', 'duration', 'optimal_duration'))} / {ratio} | "
+            f"{'' if 'error' in sm or 'error' in fa else _ratios(sm, fa)} | "
             f"{'' if 'error' in sm else sm['uniform_duration']} |"
         )
     return head + "\n".join(lines) + "\n"
