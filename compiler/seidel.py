@@ -1,9 +1,10 @@
 """toppra's stage LPs (its seidel solver) on rows that differ in number per gridpoint.
 
 toppra's own seidel wrapper takes every gridpoint's rows as one rectangle, padded to the widest gridpoint, and
-copies them row by row in a Python-level loop: at 200 drones one gridpoint with 172 drones' |a| rows padded all
-4113 gridpoints to 5504 rows, 18 s of toppra's 24 s per profile. `Stages` holds each gridpoint's own rows and
-answers toppra's stage LPs with toppra's own 2-D LP, giving the same answers bit for bit: padding rows are
+copies them row by row in a Python-level loop: on a 200-drone path a few gridpoints where most drones bind pad
+every other gridpoint, which carries some four drones' rows, to all of theirs, and that copy was most of
+`--fastest`'s time in toppra (compiler/README.md). `Stages` holds each gridpoint's own rows and
+answers toppra's stage LPs with toppra's own 2-D and 1-D LPs, giving the same answers bit for bit: padding rows are
 always satisfied and never active, so only the order toppra's warm start gives the real rows has to be kept.
 """
 
