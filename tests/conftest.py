@@ -1,21 +1,66 @@
-"""Suite-wide test settings: the real-time flights share one pytest-xdist worker.
+"""Suite-wide test settings: the real-time flights share one pytest-xdist worker and keep the CPU.
 
 Tests marked `realtime` fly simulated drones over UDP against the wall clock; run side by side they would
-compete for the two cores and miss real time, so `--dist loadgroup` keeps them on one worker while the
-CPU-bound tests run on the others. Each test gets its own folder of drone locks (uploader.locks), so tests
-that reach the same URIs side by side do not refuse each other.
+compete for the two cores and miss real time, so `--dist loadgroup` keeps them on one worker (their group is
+the largest, so it is that worker's first unit) while the CPU-bound tests run on the other. Collected first,
+the real-time tests also run first without xdist. A process lowers its own priority (nice +10) before its first
+CPU-bound test, once no real-time test is left for it: the flights, and the simulator and `go` processes they
+start, keep the CPU they need when the compiles beside them (`slow`: tens of seconds each, collected before the
+other CPU-bound tests so none is the run's last) would take it. Each test gets its own folder of drone locks
+(uploader.locks), so tests that reach the same URIs side by side do not refuse each other.
 """
 
 from __future__ import annotations
 
+import os
+from typing import Any
+
 import pytest
 
+NICE = 10  # the CPU-bound tests' niceness: the scheduler gives a nice-0 flight ~10× their share of a core
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Put every real-time test into the one xdist group `realtime`."""
+
+def _rank(item: pytest.Item) -> int:
+    """Real-time tests first, then the slow compiles, then the rest (sorted stably: order kept within each)."""
+    return 0 if item.get_closest_marker("realtime") else 1 if item.get_closest_marker("slow") else 2
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Put every real-time test into the one xdist group `realtime`, and order the collection by `_rank`."""
     for item in items:
         if item.get_closest_marker("realtime"):
             item.add_marker(pytest.mark.xdist_group("realtime"))
+    items.sort(key=_rank)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node: Any) -> None:
+    """Tell each xdist worker whether the controller schedules by loadgroup (a worker's own options say "no")."""
+    node.workerinput[_LOADGROUP] = node.config.option.dist == "loadgroup"
+
+
+_LOADGROUP = "mapfly_loadgroup"
+
+
+def _realtime_first(config: pytest.Config) -> bool:
+    """True when this process runs its real-time tests before any other: one process (collection order), or an
+    xdist worker under `--dist loadgroup` (the real-time group is the largest unit, handed out first)."""
+    worker = getattr(config, "workerinput", None)
+    return worker is None or bool(worker.get(_LOADGROUP))
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """Lower this process's priority before its first CPU-bound test (irreversible without privileges, so only
+    where no real-time test can follow in this process)."""
+    if item.get_closest_marker("realtime") or item.config.stash.get(_niced, False):
+        return
+    if _realtime_first(item.config):
+        os.nice(NICE)
+    item.config.stash[_niced] = True
+
+
+_niced = pytest.StashKey[bool]()
 
 
 @pytest.fixture(autouse=True)

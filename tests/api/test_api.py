@@ -121,6 +121,7 @@ def test_evaluate_refuses_a_run_without_a_folder() -> None:
         mapfly.evaluate(RunResult(ok=False, stage="preflight", reason="refused", drones=()))
 
 
+@pytest.mark.slow
 def test_the_api_and_the_cli_fly_the_same_dense_plan(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """aviary_3d_8's SMT-CBS^R plan compiled in memory (exact times) and from its 1 ms-rounded schedule file through
     `mapfly compile` flies the same within 1 % (once 54.6 s against 29.8 s on a lab plan)."""

@@ -93,6 +93,7 @@ def _bernstein(u: np.ndarray) -> np.ndarray:
     return np.array([[comb(7, k) for k in j]]) * u[:, None] ** j * (1 - u[:, None]) ** (7 - j)
 
 
+@pytest.mark.slow
 def test_dense_mission_flies_at_the_plan_pace_with_its_margins() -> None:
     """aviary_3d_8 (8 Crazyflies, pillar and duct): no rest-to-rest steps, so the flight keeps the makespan; the
     separation rows are what keeps the drones apart (removing Relative from the QP fails here), C³ in flight time."""
@@ -111,6 +112,7 @@ def test_dense_mission_flies_at_the_plan_pace_with_its_margins() -> None:
         compile_schedule(sch, margin=0.02)
 
 
+@pytest.mark.slow
 def test_prioritized_mission_keeps_its_margin_at_the_plan_pace() -> None:
     """aviary_3d_8_margin as the demo plans it (prioritized, 3 cm margin): drones yield to each other in steps of
     1–240 ms, so its QP spans piece durations 0.015–1.3 s. Solved to its optimum it flies the plan's pace (solved
@@ -130,6 +132,7 @@ def _hall() -> Schedule:
     return read_schedule(ROOT / "tests" / "data" / "schedules" / "hall_3d.schedule", pb)
 
 
+@pytest.mark.slow
 def test_hall_keeps_every_drone_poly4d_where_its_qp_needs_no_refinement() -> None:
     """hall_3d as the demo plans it: the relative refinement would cut two drones into 37 and 39 pieces (compressed:
     int16 mm points, pieces of 0.3 s or more); left with one piece per action (Smoother.relax) their QP still keeps
@@ -143,6 +146,7 @@ def test_hall_keeps_every_drone_poly4d_where_its_qp_needs_no_refinement() -> Non
     assert r.duration <= 1.10 * sch.makespan and v.min_separation >= 1.0
 
 
+@pytest.mark.slow
 def test_hall_fastest_flies_within_a_tenth_of_its_time_optimum() -> None:
     """hall_3d's `--fastest`: the finer grid's drones relaxed like the coarse ones, so none is floored at 0.3 s
     pieces; the flight is within 1.10 × toppra's optimum along its own flown paths (1.16 from retiming alone)."""
@@ -154,6 +158,7 @@ def test_hall_fastest_flies_within_a_tenth_of_its_time_optimum() -> None:
     assert r.verification.min_separation >= 1.0 and r.verification.min_clearance >= 0.03 - 1e-3
 
 
+@pytest.mark.slow
 def test_a_failed_relaxed_solve_times_again_on_the_refined_layout(monkeypatch: pytest.MonkeyPatch) -> None:
     """Without its seed a relaxed QP has no fallback: when one fails, the compile starts its timing again on the
     refined layout, where the seed is feasible (here the first batch of solves is made to fail)."""
@@ -187,6 +192,7 @@ def _no_rows():
     return empty_rows()
 
 
+@pytest.mark.slow
 def test_reseparation_moves_planes_and_never_raises_the_cost() -> None:
     sch = _dense()
     grid, radii, units, cons, rel = _setup(sch)

@@ -17,6 +17,7 @@ from mapf.planning import plan
 from uploader.fastflight import fly_bundle
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
+pytestmark = pytest.mark.slow  # the hall planned, compiled and flown once for the module
 
 
 @pytest.fixture(scope="module")

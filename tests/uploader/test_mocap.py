@@ -15,7 +15,8 @@ from mapfly import exitcodes
 from mapfly.cli import main
 from sim.mocap import SimMocap
 from uploader import Flight, FlightOptions, PreflightError, fly
-from uploader.mocap import LibrarySource, MocapStream, match_bodies, mock_config
+from uploader.fastflight import fly_bundle
+from uploader.mocap import LOST_AFTER, LibrarySource, MocapStream, match_bodies, mock_config
 from uploader.simlink import simulate
 
 pytestmark = pytest.mark.realtime
@@ -34,24 +35,26 @@ def _truth_error(sim, bundle, started_at: float) -> np.ndarray:
 
 def test_mocap_flies_8_drones_closer_than_onboard_positioning(bundles, tmp_path) -> None:
     """8 drones through a bundle on the mocap path (extpos at 100 Hz through cflib) track their trajectories in
-    truth at least as well as on their own Loco positioning; the stream kept the mocap rate and stopped with
-    the motors."""
+    truth at least as well as on their own Loco positioning (flown on `Flight`'s timeline in fast-forward: that
+    side needs no link); the stream kept the mocap rate and stopped with the motors."""
     bundle = read_bundle(bundles["thesis8"])
-    errors, stats = {}, None
-    for how in ("mocap", "onboard"):
-        with simulate(bundle, localisation="external" if how == "mocap" else None, seed=5) as sim:
-            stream = MocapStream(SimMocap(sim.swarm, [d.name for d in bundle.drones])) if how == "mocap" else None
-            result = fly(bundles["thesis8"], sim.uris, QUICK, run_dir=tmp_path / how, mocap=stream)
-            assert result.ok, result.reason
-            errors[how] = _truth_error(sim, bundle, result.started_at)
-            if stream is not None:
-                stats = stream.stats()
-                time.sleep(0.1)
-                assert stream.stats() == stats  # nothing sent after the motors went off
-    assert errors["mocap"].max() < 0.03 and errors["mocap"].mean() <= errors["onboard"].mean(), errors
-    assert stats is not None and set(stats) == {d.name for d in bundle.drones}
+    with simulate(bundle, localisation="external", seed=5) as sim:
+        stream = MocapStream(SimMocap(sim.swarm, [d.name for d in bundle.drones]))
+        result = fly(bundles["thesis8"], sim.uris, QUICK, run_dir=tmp_path / "mocap", mocap=stream)
+        assert result.ok, result.reason
+        mocap = _truth_error(sim, bundle, result.started_at)
+        stats = stream.stats()
+        time.sleep(0.1)
+        assert stream.stats() == stats  # nothing sent after the motors went off
+    _, states, timeline = fly_bundle(bundle, QUICK, run_dir=tmp_path / "onboard", seed=5)
+    t = states.t - timeline.t0
+    during = (t >= 0) & (t <= bundle.duration)
+    onboard = np.array([np.linalg.norm(states.pos[i, during] - d.trajectory.eval(t[during])[:, :3], axis=1).mean()
+                        for i, d in enumerate(bundle.drones)])
+    assert mocap.max() < 0.03 and mocap.mean() <= onboard.mean(), (mocap, onboard)
+    assert set(stats) == {d.name for d in bundle.drones}
     for s in stats.values():
-        assert 90 < s["rate_hz"] < 110 and s["largest_gap_s"] < 0.1, stats
+        assert 90 < s["rate_hz"] < 110 and s["largest_gap_s"] < LOST_AFTER, stats  # no stall a flight counts as lost
 
 
 def test_lost_tracking_of_one_flying_drone_lands_all_and_names_it(bundles, tmp_path) -> None:
