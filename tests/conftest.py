@@ -20,9 +20,16 @@ import pytest
 NICE = 10  # the CPU-bound tests' niceness: the scheduler gives a nice-0 flight ~10× their share of a core
 
 
+#: tests/uploader/conftest.py's session bundles, built once for every process (its `_once`)
+SHARED_BUNDLES = frozenset({"bundles", "aviary_margin"})
+
+
 def _rank(item: pytest.Item) -> int:
-    """Real-time tests first, then the slow compiles, then the rest (sorted stably: order kept within each)."""
-    return 0 if item.get_closest_marker("realtime") else 1 if item.get_closest_marker("slow") else 2
+    """Real-time tests first, then the slow compiles and the CPU-bound tests that build the bundles the real-time
+    ones fly (so the other worker builds them early), then the rest (sorted stably: order kept within each)."""
+    if item.get_closest_marker("realtime"):
+        return 0
+    return 1 if item.get_closest_marker("slow") or SHARED_BUNDLES & set(getattr(item, "fixturenames", ())) else 2
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -1,4 +1,5 @@
-"""Bundles for the uploader's flights, planned and compiled by the real planner and compiler at session start.
+"""Bundles for the uploader's flights, planned and compiled by the real planner and compiler once per session
+(for every xdist worker, `_once`).
 
 - thesis4: the thesis' aviary (Fig. 4.1b, obstacle over vertices 3 and 4), four drones at the first four vertices
   of its path 0-1-2-5-8-7-6, each moving two vertices on (the map is a path, so order must be kept).
@@ -13,8 +14,12 @@
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import hashlib
 import json
+import os
+import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -23,7 +28,7 @@ from compiler import compile_schedule
 from core.model import Problem
 from core.trajectory import Trajectory
 from formats.boox import read_schedule
-from formats.bundle import Bundle, seal
+from formats.bundle import Bundle, read_bundle, seal
 from formats.scene import load_scene
 from mapf.planning import plan
 
@@ -58,24 +63,46 @@ def _shifted(problem: Problem, ring: list[int], n: int, step: int) -> Problem:
     return Problem(problem.roadmap, agents, problem.scene, problem.limits)
 
 
-@pytest.fixture(scope="session")
-def bundles(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    out = tmp_path_factory.mktemp("bundles")
+def _once(tmp_path_factory: pytest.TempPathFactory, name: str, build: Callable[[Path], object]) -> Path:
+    """The folder `build` fills, built once per test session for every process: the first xdist worker to ask builds
+    it under the session's shared temporary folder while holding a lock; the others wait on the lock and reuse it
+    (the real-time worker then seldom compiles, see tests/conftest.py)."""
+    base = tmp_path_factory.getbasetemp()
+    base = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    folder = base / f"shared-{name}"
+    with open(base / f"shared-{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (folder / ".built").exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir()
+            build(folder)
+            (folder / ".built").touch()
+    return folder
+
+
+def _bundles(out: Path) -> None:
     thesis_b = load_scene(MAPS / "aviary_4_1b.yaml")
     thesis_a = load_scene(MAPS / "aviary_4_1a.yaml")
     aviary = load_scene(MAPS / "aviary_3d.yaml")
     aviary8 = load_scene(MAPS / "aviary_3d_8.yaml")
-    return {
-        "thesis4": _compile(_shifted(thesis_b, [0, 1, 2, 5, 8, 7, 6], 4, 2), out / "thesis4"),
-        "thesis8": _compressed(_compile(_shifted(thesis_a, [0, 1, 2, 5, 8, 7, 6, 3], 8, 1), out / "thesis8")),
-        "aviary4": _compile(Problem(aviary.roadmap, aviary.agents[:4], aviary.scene, aviary.limits), out / "aviary4"),
-        "aviary8": compile_schedule(read_schedule(DATA / "aviary_3d_8.schedule", aviary8), mode="linear").write(
-            out / "aviary8").path,
-    }
+    _compile(_shifted(thesis_b, [0, 1, 2, 5, 8, 7, 6], 4, 2), out / "thesis4")
+    _compressed(_compile(_shifted(thesis_a, [0, 1, 2, 5, 8, 7, 6, 3], 8, 1), out / "thesis8"))
+    _compile(Problem(aviary.roadmap, aviary.agents[:4], aviary.scene, aviary.limits), out / "aviary4")
+    compile_schedule(read_schedule(DATA / "aviary_3d_8.schedule", aviary8), mode="linear").write(out / "aviary8")
+
+
+@pytest.fixture(scope="session")
+def bundles(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    out = _once(tmp_path_factory, "bundles", _bundles)
+    return {name: out / name for name in ("thesis4", "thesis8", "aviary4", "aviary8")}
+
+
+def _aviary_margin(out: Path) -> None:
+    result = plan(load_scene(MAPS / "aviary_3d_margin.yaml"), algorithm="prioritized")
+    assert result.schedule is not None
+    compile_schedule(result.schedule).write(out / "bundle")
 
 
 @pytest.fixture(scope="session")
 def aviary_margin(tmp_path_factory: pytest.TempPathFactory) -> Bundle:
-    result = plan(load_scene(MAPS / "aviary_3d_margin.yaml"), algorithm="prioritized")
-    assert result.schedule is not None
-    return compile_schedule(result.schedule).write(tmp_path_factory.mktemp("aviary_margin") / "bundle")
+    return read_bundle(_once(tmp_path_factory, "aviary_margin", _aviary_margin) / "bundle")
