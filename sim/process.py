@@ -22,6 +22,8 @@ from sim.server import Lag, SimSwarm, TruthLog
 
 #: s to wait for the child to import the simulator and bind its ports, and for it to stop
 _START_TIMEOUT, _STOP_TIMEOUT = 60.0, 10.0
+#: what the forkserver imports once, before forking each simulator
+_PRELOAD = ["sim.server"]
 
 
 def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
@@ -77,8 +79,13 @@ class SimProcess:
         self.stop()
 
     def start(self) -> None:
-        """Start the child (a fresh interpreter: no threads of this one are copied) and wait until it serves."""
-        context = multiprocessing.get_context("spawn")
+        """Start the child and wait until it serves. It is forked from a server process (multiprocessing's
+        forkserver, started by the first flight and kept for the next): a fresh interpreter that has imported
+        the simulator and runs no thread, so none of this one's is copied, and a flight after the first starts
+        its simulator in a fraction of a second instead of an interpreter's start and imports (~1 s, or many
+        more where this process's main script is heavy: spawn runs it again)."""
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload(_PRELOAD)
         mine, theirs = context.Pipe()
         self._process = context.Process(target=_child, args=(theirs, self._kwargs), name="mapfly-sim", daemon=True)
         self._process.start()

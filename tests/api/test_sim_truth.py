@@ -20,9 +20,11 @@ from analysis.verdict import judge_run
 from compiler.pipeline import CompileOptions
 from mapfly.api import SimulatorLagWarning
 from mapfly.cli import main
+from uploader import FlightOptions
 
 MAPS = Path(__file__).resolve().parents[2] / "maps"
 pytestmark = [pytest.mark.timeout(180), pytest.mark.realtime]
+QUICK = FlightOptions(takeoff_speed=0.8, land_speed=0.8, settle=0.3)  # the climb and descent twice as fast
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +71,7 @@ def test_simulated_run_writes_truth_and_eval_judges_it(tmp_path: Path, bundle: P
             heard.append((name, f"upload {done}/{total}"))
 
     with pytest.warns(SimulatorLagWarning, match="simulator ran up to"):  # the lag is said, and recorded
-        result = mapfly.fly(bundle, sim=True, run_dir=tmp_path / "run", observer=Listener())  # default Loco
+        result = mapfly.fly(bundle, sim=True, run_dir=tmp_path / "run", observer=Listener(), options=QUICK)  # Loco
     assert result.ok, result.reason
     lag = json.loads((tmp_path / "run" / "run.json").read_text())["sim_lag"]
     assert lag["lagged"] and lag["worst_s"] >= 0.14 and lag["simulated_s"] > 5
