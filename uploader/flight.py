@@ -14,7 +14,9 @@ motors). The flight talks to drones through `uploader.protocol` (`DroneLink`, ma
 
 Clock: every time here is PC `time.monotonic()`. The synchronised start is planned at take-off for a fixed
 moment T0 (after the take-off and the move to start); logs give t = sample time − T0, where the sample time is
-the drone's log timestamp mapped to the PC clock (`DroneClock`).
+the drone's log timestamp mapped to the PC clock (`DroneClock`). The drones' data may reach the PC late (a loaded
+simulator) while a command acts when it arrives: the take-off and the move are each checked on the data up to
+their motion's end, not the settle's, so the next command still goes out at its planned instant.
 """
 
 from __future__ import annotations
@@ -276,7 +278,7 @@ class Flight:
             self.observer.status(d.name, f"taking off to {d.plan.start[2]:.2f} m")
         pads = np.array([s[:3] for s in states])
         self.progress.enter(geofence.PhasePlan(TAKE_OFF, pads, self._tops(pads)))
-        self._watch(up_end)
+        self._watch(up_end, heard=now + t_up)  # on time at up_end when the drones' data lag less than the settle
         self._check_reached([np.array([s[0], s[1], d.plan.start[2]]) for d, s in zip(self.drones, states, strict=True)],
                             "did not reach its take-off height")
 
@@ -292,7 +294,7 @@ class Flight:
             x, y, z = (float(v) for v in d.plan.start[:3])
             self._link(d).hl.go_to(x, y, z, 0.0, t_move, group_mask=0)
             self.observer.status(d.name, "moving to start")
-        self._watch(self.t0 - 0.05)
+        self._watch(self.t0 - 0.05, heard=time.monotonic() + t_move)  # the move's end, as the drones' clocks run
         self._check_reached([np.asarray(d.plan.start[:3], float) for d in self.drones], "did not reach its start")
 
     def start(self) -> None:
@@ -455,11 +457,16 @@ class Flight:
             d.log = log
             self._link(d).set_sink(_shifted(log, t0))
 
-    def _watch(self, until: float, tracking: bool = False, done: Callable[[], bool] | None = None) -> None:
-        """Look at every drone until its own clock has reached `until` (monotonic s: until a sample it stamped
-        then has arrived, so data that reach the PC late are judged, not skipped) or `done()`; on a failure
-        (including a start not confirmed in time, or a drone silent) abort the flight and raise FlightError."""
-        while (now := time.monotonic()) < until or any(self._link(d).state[0] < until for d in self.drones):
+    def _watch(self, until: float, tracking: bool = False, done: Callable[[], bool] | None = None,
+               heard: float | None = None) -> None:
+        """Look at every drone until `until` (monotonic s) and until its own clock has reached `heard` (default
+        `until`: a sample it stamped then has arrived, so data that reach the PC late are judged, not skipped) or
+        `done()`; on a failure (including a start not confirmed in time, or a drone silent) abort the flight and
+        raise FlightError. A stage whose check needs the drones' data only up to the end of a motion (`heard`
+        before `until`, the settle between) sends its next command on time while their data lag by less than
+        the settle: a command acts at the instant it arrives, so the drones then fly the plan's timeline."""
+        heard = until if heard is None else heard
+        while (now := time.monotonic()) < until or any(self._link(d).state[0] < heard for d in self.drones):
             overdue: dict[str, str] = {}
             if self.phase is Phase.FLYING:
                 overdue, confirmed = start_problems(self.drones, self.options.start_deadline)

@@ -1,7 +1,7 @@
 """An in-memory swarm behind `uploader.protocol.DroneLink`, so the flight's sequencing and abort paths run in
 milliseconds: each fake drone flies its commands exactly (rest-to-rest straight moves, its uploaded trajectory),
 records every command with the time and its height, and can be told to lose its start, report no start
-instant, start late, or raise from a command."""
+instant, start late, deliver its data late, or raise from a command."""
 
 from __future__ import annotations
 
@@ -88,6 +88,7 @@ class FakeDrone:
     lose_start: bool = False
     reports_start: bool = True
     start_delay: float = 0.0  # s between receiving the start and starting
+    data_lag: float = 0.0  # s its data take to reach the PC (a loaded simulator's lag); commands act on arrival
     raise_on: dict[str, BaseException] = field(default_factory=dict)  # command name → exception it raises
     deaf_to: frozenset[str] = frozenset()  # commands it records but never executes (their packets lost)
     events: list[tuple[float, str, float]] = field(default_factory=list)
@@ -231,13 +232,13 @@ class FakeLink:
 
     @property
     def state(self) -> tuple[float, np.ndarray]:
-        now = time.monotonic()
-        return now, np.concatenate([self._d.at(now), np.zeros(3)])
+        seen = time.monotonic() - self._d.data_lag
+        return seen, np.concatenate([self._d.at(seen), np.zeros(3)])
 
     @property
     def setpoint(self) -> tuple[float, np.ndarray]:
-        now = time.monotonic()
-        return now, self._d.at(now)
+        seen = time.monotonic() - self._d.data_lag
+        return seen, self._d.at(seen)
 
     @property
     def reports_start(self) -> bool:

@@ -398,3 +398,25 @@ def test_a_second_ctrl_c_within_2_s_while_landing_is_the_emergency_stop(caplog: 
         assert d.ending == f"stopped in the air (emergency stop at z = {stops[0]:.2f} m)"
     assert result.reason is not None and "stopped in the air" in result.reason
     assert EMERGENCY_HINT in caplog.text
+
+
+@pytest.mark.parametrize("lag", [0.0, 0.3])
+def test_data_lagging_less_than_the_settle_leave_the_stages_on_the_plans_instants(lag: float) -> None:
+    """The drones' data reach the PC `lag` s late (a loaded simulator; commands still act when they arrive):
+    each stage is checked on the data up to its motion's end, so the move to start goes out when the take-off's
+    settle ends and the start at T0, as planned (waiting for the data of the settle's end sent both 0.3 s late,
+    and past a settle shorter than the lag a drone would still be moving at T0)."""
+    bundle = FakeBundle.line(2)
+    swarm = FakeSwarm(bundle)
+    for drone in swarm.drones:
+        drone.data_lag = lag
+    with _flight(bundle, swarm, settle=0.5, min_motion=0.3) as flight:
+        for step in (flight.connect, flight.preflight, flight.upload, flight.takeoff, flight.move_to_start,
+                     flight.start, flight.wait, flight.land):
+            step()
+        t0 = flight.t0
+    assert t0 is not None and flight.result("done", None).ok
+    for drone in swarm.drones:
+        sent = {name: t for t, name, _ in drone.events}
+        assert abs(t0 - sent["go_to"] - (0.3 + 0.5)) < 0.1  # the move: 0.3 s, then the settle, then T0
+        assert abs(sent["start_trajectory"] - t0) < 0.1
