@@ -486,9 +486,9 @@ class Flight:
         (at the sample's instant of its own clock), else where it is (only the arena and phase are judged)."""
         link = self._link(d)
         t_sample, state = link.state
-        if tracking and self.t0 is not None:
-            planned = monitor.planned_at(d.plan, t_sample, self.t0 if d.started is None else d.started,
-                                         float(self.bundle.duration))
+        if tracking and self.t0 is not None:  # a start not confirmed yet began no earlier than it was sent
+            began = d.started if d.started is not None else max(self.t0, d.sent_start or self.t0)
+            planned = monitor.planned_at(d.plan, t_sample, began, float(self.bundle.duration))
         else:
             planned = state[:3]
         return monitor.Look(d.name, link.lost, t_sample, state, monitor.battery(link.health), link.silent_for,

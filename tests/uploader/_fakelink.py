@@ -246,7 +246,10 @@ class FakeLink:
 
     @property
     def start_instant(self) -> float | None:
-        return self._d.started_at if self._d.reports_start else None
+        started, lag = self._d.started_at, self._d.data_lag
+        if not self._d.reports_start or (lag and started is not None and started > time.monotonic() - lag):
+            return None  # (a late report comes with its late data)
+        return started
 
     @property
     def health(self) -> np.ndarray:

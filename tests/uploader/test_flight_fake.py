@@ -420,3 +420,22 @@ def test_data_lagging_less_than_the_settle_leave_the_stages_on_the_plans_instant
         sent = {name: t for t, name, _ in drone.events}
         assert abs(t0 - sent["go_to"] - (0.3 + 0.5)) < 0.1  # the move: 0.3 s, then the settle, then T0
         assert abs(sent["start_trajectory"] - t0) < 0.1
+
+
+def test_data_lagging_past_the_settle_start_the_flight_late_and_judge_it_from_the_start_sent() -> None:
+    """Data 0.8 s late past a 0.3 s settle: each stage waits for the data of its motion's end, so the start goes
+    out late (about 1 s after T0) and, until a drone's start report arrives, its samples are judged against its
+    trajectory from when the start was sent, not from T0 (where 2 m in 2 s put it 1 m "off its trajectory")."""
+    bundle = FakeBundle.line(2, move=2.0, duration=2.0)
+    swarm = FakeSwarm(bundle)
+    for drone in swarm.drones:
+        drone.data_lag = 0.8
+    with _flight(bundle, swarm, settle=0.3, min_motion=0.3) as flight:
+        for step in (flight.connect, flight.preflight, flight.upload, flight.takeoff, flight.move_to_start,
+                     flight.start, flight.wait, flight.land):
+            step()
+        t0 = flight.t0
+    assert t0 is not None and flight.result("done", None).ok
+    for drone in swarm.drones:
+        started = next(t for t, name, _ in drone.events if name == "start_trajectory")
+        assert 0.7 < started - t0 < 1.5
