@@ -37,6 +37,7 @@ if TYPE_CHECKING:
     from uploader.flight import FlightOptions, Observer, RunResult
     from uploader.mocap import MocapStream
     from uploader.pads import GivenPads
+    from uploader.protocol import LinkFactory
 
 
 class SimulatorLagWarning(UserWarning):
@@ -150,9 +151,9 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
         raise InputError("expected uris or sim=True, not both")
     read = _bundle(bundle)
 
-    def go(to: Sequence[str] | Mapping[str, str]) -> RunResult:
+    def go(to: Sequence[str] | Mapping[str, str], **link: LinkFactory) -> RunResult:
         return _fly(read.path, to, options, run_dir=run_dir, observer=observer, only=only, mocap=mocap, pads=pads,
-                    params=params)
+                    params=params, **link)
 
     if not sim:
         return go(map_by_bundle(read) if uris is None else uris)
@@ -161,7 +162,7 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
 
     with _simulate(read, noise=sim_noise, localisation=sim_localisation, process=True) as drones:
         names = [d.name for d in read.drones]
-        result = go(dict(zip(names, drones.uris, strict=True)))
+        result = go(dict(zip(names, drones.uris, strict=True)), link_factory=drones.link_factory)
         lag = drones.swarm.lag()
         if result.run_dir is not None:
             lag = record_simulation(result.run_dir, names, drones.swarm, result.started_at)

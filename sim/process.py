@@ -38,7 +38,7 @@ def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
     except (OSError, MapflyError) as exc:  # a port taken, or what SimSwarm refuses
         conn.send(("error", str(exc)))
         return
-    conn.send(("ready", swarm.uris))
+    conn.send(("ready", (swarm.uris, swarm.epoch)))
     try:
         while True:
             try:
@@ -65,6 +65,7 @@ class SimProcess:
     def __init__(self, **kwargs: Any) -> None:
         self._kwargs = kwargs
         self.uris: list[str] = []
+        self.epoch = 0.0  # SimSwarm.epoch (the monotonic clock is this machine's, the same in both processes)
         self._lock = threading.Lock()
         self._conn: Connection | None = None
         self._process: multiprocessing.process.BaseProcess | None = None
@@ -101,7 +102,8 @@ class SimProcess:
         if kind != "ready":
             self.stop()
             raise OSError(value)
-        self.uris = list(value)
+        uris, self.epoch = value
+        self.uris = list(uris)
 
     def truth(self) -> TruthLog:
         """The true states recorded so far (SimSwarm.truth)."""

@@ -243,6 +243,12 @@ class SimSwarm:
         at that simulated instant (waiting for it while the simulation runs behind)."""
         return time.monotonic() - self._t0
 
+    @property
+    def epoch(self) -> float:
+        """This machine's monotonic time (s) of simulated t = 0, where every drone's clock (its log timestamps,
+        ms) starts: PC time = epoch + drone time, however late the data arrive."""
+        return self._t0
+
     def lag(self) -> Lag:
         """How far the simulation has run behind wall time since start."""
         with self._lock:

@@ -53,11 +53,12 @@ def default_cache_dir() -> Path:
 class CrazyflieLink:
     """A connection to one Crazyflie; `timeout` (s) bounds every single wait for an answer."""
 
-    def __init__(self, uri: str, timeout: float = 5.0, cache_dir: Path | None = None) -> None:
+    def __init__(self, uri: str, timeout: float = 5.0, cache_dir: Path | None = None,
+                 clock: DroneClock | None = None) -> None:
         init_drivers()
         self.uri = uri
         self.timeout = timeout
-        self.clock = DroneClock()
+        self.clock = clock or DroneClock()
         cache = cache_dir or default_cache_dir()
         cache.mkdir(parents=True, exist_ok=True)
         self._cf = Crazyflie(rw_cache=str(cache))

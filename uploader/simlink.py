@@ -13,7 +13,9 @@ from sim.faults import Faults
 from sim.localisation import box_anchors
 from sim.process import SimProcess
 from sim.server import SimSwarm, find_free_base_port
+from uploader.link import CrazyflieLink
 from uploader.pads import bundle_pads
+from uploader.timing import DroneClock
 
 
 @dataclass(frozen=True)
@@ -23,6 +25,11 @@ class SimDrones:
 
     uris: tuple[str, ...]
     swarm: SimSwarm | SimProcess
+
+    def link_factory(self, uri: str, timeout: float) -> CrazyflieLink:
+        """A cflib link to one of these drones whose clock maps their timestamps by the simulator's own epoch
+        (`DroneClock` offset known), so data late from a loaded simulator are placed at their instants."""
+        return CrazyflieLink(uri, timeout, clock=DroneClock(self.swarm.epoch))
 
 
 def floor_positions(bundle: Any) -> np.ndarray:

@@ -15,11 +15,14 @@ class DroneClock:
 
     The offset PC − drone is the smallest (arrival − timestamp) seen so far: the least-delayed packet bounds the
     true offset best, so link latency jitter does not show in the mapped times. Drift of the drone's crystal
-    (tens of ppm) is ignored: under 2 ms over a minute's flight."""
+    (tens of ppm) is ignored: under 2 ms over a minute's flight. A known `offset` (s; a simulator on this machine
+    knows its clock's) is where it starts, and stays (no sample arrives before its instant): data that all arrive
+    late, from a simulation behind wall time since its start, would otherwise set the offset late by that lag
+    and map every sample later than its instant."""
 
-    def __init__(self) -> None:
+    def __init__(self, offset: float | None = None) -> None:
         self._lock = Lock()
-        self._offset = math.inf
+        self._offset = math.inf if offset is None else offset
         self._last_raw: int | None = None
         self._wraps = 0
 

@@ -218,7 +218,8 @@ def run(args: argparse.Namespace) -> int:
             TextColumn("{task.fields[status]}"), console=err, transient=False))
         board = _Board(progress, flown, [len(d.data) for d in bundle.drones if d.name in flown])
         result = fly(args.bundle, fleet.uris, options, run_dir=args.run_dir, observer=board, mocap=mocap,
-                     pads=_fleet.given_pads(fleet, names), params=fleet.params, only=only)
+                     pads=_fleet.given_pads(fleet, names), params=fleet.params, only=only,
+                     **({"link_factory": drones.link_factory} if args.sim else {}))
         lag = drones.swarm.lag() if args.sim else None
         if lag is not None and result.run_dir is not None:
             from mapfly.truth import record_simulation

@@ -109,3 +109,16 @@ def test_go_sim_writes_the_truth_too(tmp_path: Path, bundle: Path, late_once: No
     for est, truth in zip(run.flights, run.truth, strict=True):  # ideal drones: the estimate is the truth
         flying = (est.t >= 0) & (est.t <= run.bundle.duration)
         assert np.abs(est.position[flying] - truth.at(est.t[flying])).max() < 0.02
+
+
+def test_the_simulators_links_map_its_data_by_its_own_epoch(bundle: Path) -> None:
+    """`go --sim` and `fly(sim=True)` fly on links whose drone clock is the simulator's (its epoch, from its child
+    process): PC time = epoch + drone time, not an offset estimated from arrivals that may all be late."""
+    from formats.bundle import read_bundle
+    from uploader.simlink import simulate
+
+    with simulate(read_bundle(bundle), process=True) as drones:
+        _, wall, _ = drones.swarm.load()
+        assert abs(drones.swarm.epoch + wall - time.monotonic()) < 0.5  # the child's t = 0, on this clock
+        link = drones.link_factory(drones.uris[0], 1.0)
+        assert link.clock.to_pc(1500, time.monotonic() + 9.0) == pytest.approx(drones.swarm.epoch + 1.5)

@@ -86,6 +86,17 @@ def test_drone_clock_takes_the_least_delayed_offset_and_unwraps() -> None:
     assert after_wrap == pytest.approx(100.0 + (TIMESTAMP_MODULUS + 5) / 1000)
 
 
+def test_a_drone_clock_with_a_known_offset_maps_late_data_to_their_instants() -> None:
+    """A simulator's epoch (offset 100 s) given: every packet 0.4 s late (a simulation behind since its start) maps
+    to its own instant; estimated from those arrivals the offset would be 0.4 s late."""
+    known, estimated = DroneClock(100.0), DroneClock()
+    for i in range(5):
+        arrival = 100.0 + 1.0 + 0.01 * i + 0.4
+        assert known.to_pc(1000 + 10 * i, arrival) == pytest.approx(101.0 + 0.01 * i)
+        assert estimated.to_pc(1000 + 10 * i, arrival) == pytest.approx(101.4 + 0.01 * i)
+    assert known.drone_to_pc(2.0) == pytest.approx(102.0)
+
+
 def test_sleep_until_is_precise() -> None:
     target = time.monotonic() + 0.05
     reached = sleep_until(target)
