@@ -16,6 +16,7 @@ or failed is a RunResult (`.ok`, `.stage`, `.reason`).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import re
 import warnings
@@ -38,6 +39,7 @@ if TYPE_CHECKING:
     from uploader.crazyflies import FirmwareParam
     from uploader.flight import FlightOptions, Observer, RunResult
     from uploader.mocap import MocapStream
+    from uploader.protocol import LinkFactory
 
 
 class SimulatorLagWarning(UserWarning):
@@ -156,9 +158,9 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
         raise InputError("expected uris or sim=True, not both")
     read = _bundle(bundle)
 
-    def go(to: Sequence[str] | Mapping[str, str]) -> RunResult:
+    def go(to: Sequence[str] | Mapping[str, str], **link: LinkFactory) -> RunResult:
         return _fly(read.path, to, options, run_dir=run_dir, observer=observer, only=only, mocap=mocap, pads=pads,
-                    params=params)
+                    params=params, **link)
 
     if not sim:
         if uris is not None and not isinstance(uris, Mapping) and len(uris) != len(read.drones):
@@ -166,11 +168,13 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
                              f"order), got {len(uris)}")
         return go(map_by_bundle(read) if uris is None else uris)
     from mapfly.truth import record_simulation
+    from uploader.options import FlightOptions as _FlightOptions
     from uploader.simlink import simulate as _simulate
 
     with _simulate(read, noise=sim_noise, localisation=sim_localisation, process=True) as drones:
         names = [d.name for d in read.drones]
-        result = go(dict(zip(names, drones.uris, strict=True)))
+        options = dataclasses.replace(options or _FlightOptions(), broadcasts=drones.broadcasts)
+        result = go(dict(zip(names, drones.uris, strict=True)), link_factory=drones.link_factory)
         lag = drones.swarm.lag()
         if result.run_dir is not None:
             lag = record_simulation(result.run_dir, names, drones.swarm, result.started_at)

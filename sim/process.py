@@ -22,10 +22,13 @@ from sim.server import Lag, SimSwarm, TruthLog
 
 #: s to wait for the child to import the simulator and bind its ports, and for it to stop
 _START_TIMEOUT, _STOP_TIMEOUT = 60.0, 10.0
+#: what the forkserver imports once, before forking each simulator
+_PRELOAD = ["sim.server"]
 
 
 def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
-    """The child process: run the swarm, answer "truth", "lag" and "load" until "stop" or the pipe closes."""
+    """The child process: run the swarm, answer "truth", "lag", "load" and "plan_starts" until "stop" or the pipe
+    closes."""
     # Ctrl-C, a closed terminal (SIGHUP to the whole job) or SIGTERM make the client land the drones: they must fly
     # on meanwhile; the child ends when told to or when the client's end of the pipe closes
     for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM):
@@ -36,7 +39,7 @@ def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
     except (OSError, MapflyError) as exc:  # a port taken, or what SimSwarm refuses
         conn.send(("error", str(exc)))
         return
-    conn.send(("ready", swarm.uris))
+    conn.send(("ready", (swarm.uris, swarm.broadcast_uri, swarm.epoch)))
     try:
         while True:
             try:
@@ -49,6 +52,8 @@ def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
                 conn.send(swarm.lag())
             elif what == "load":
                 conn.send(swarm.load())
+            elif what == "plan_starts":
+                conn.send(swarm.plan_starts())
             else:
                 break
     finally:
@@ -57,12 +62,14 @@ def _child(conn: Connection, kwargs: dict[str, Any]) -> None:
 
 
 class SimProcess:
-    """`SimSwarm(**kwargs)` run in a child process; a context manager like SimSwarm, with its `uris`, `truth()`
-    and `lag()`. `start()` raises OSError as SimSwarm's does (a port taken)."""
+    """`SimSwarm(**kwargs)` run in a child process; a context manager like SimSwarm, with its `uris`,
+    `broadcast_uri`, `truth()` and `lag()`. `start()` raises OSError as SimSwarm's does (a port taken)."""
 
     def __init__(self, **kwargs: Any) -> None:
         self._kwargs = kwargs
         self.uris: list[str] = []
+        self.broadcast_uri: str | None = None
+        self.epoch = 0.0  # SimSwarm.epoch (the monotonic clock is this machine's, the same in both processes)
         self._lock = threading.Lock()
         self._conn: Connection | None = None
         self._process: multiprocessing.process.BaseProcess | None = None
@@ -77,8 +84,13 @@ class SimProcess:
         self.stop()
 
     def start(self) -> None:
-        """Start the child (a fresh interpreter: no threads of this one are copied) and wait until it serves."""
-        context = multiprocessing.get_context("spawn")
+        """Start the child and wait until it serves. It is forked from a server process (multiprocessing's
+        forkserver, started by the first flight and kept for the next): a fresh interpreter that has imported
+        the simulator and runs no thread, so none of this one's is copied, and a flight after the first starts
+        its simulator in a fraction of a second instead of an interpreter's start and imports (~1 s, or many
+        more where this process's main script is heavy: spawn runs it again)."""
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload(_PRELOAD)
         mine, theirs = context.Pipe()
         self._process = context.Process(target=_child, args=(theirs, self._kwargs), name="mapfly-sim", daemon=True)
         self._process.start()
@@ -94,7 +106,8 @@ class SimProcess:
         if kind != "ready":
             self.stop()
             raise OSError(value)
-        self.uris = list(value)
+        uris, self.broadcast_uri, self.epoch = value
+        self.uris = list(uris)
 
     def truth(self) -> TruthLog:
         """The true states recorded so far (SimSwarm.truth)."""
@@ -109,6 +122,11 @@ class SimProcess:
     def load(self) -> tuple[float, float, float]:
         """(simulated s, wall s, CPU s of the simulation thread) since start (SimSwarm.load)."""
         result: tuple[float, float, float] = self._ask("load")
+        return result
+
+    def plan_starts(self) -> list[float | None]:
+        """Per drone, the simulation time its current plan began (SimSwarm.plan_starts)."""
+        result: list[float | None] = self._ask("plan_starts")
         return result
 
     def stop(self) -> None:

@@ -14,7 +14,9 @@ motors). The flight talks to drones through `uploader.protocol` (`DroneLink`, ma
 
 Clock: every time here is PC `time.monotonic()`. The synchronised start is planned at take-off for a fixed
 moment T0 (after the take-off and the move to start); logs give t = sample time − T0, where the sample time is
-the drone's log timestamp mapped to the PC clock (`DroneClock`).
+the drone's log timestamp mapped to the PC clock (`DroneClock`). The drones' data may reach the PC late (a loaded
+simulator) while a command acts when it arrives: the take-off and the move are each checked on the data up to
+their motion's end, not the settle's, so the next command still goes out at its planned instant.
 """
 
 from __future__ import annotations
@@ -71,8 +73,9 @@ from uploader.stages import (
     TRAJECTORY,
     Progress,
 )
-from uploader.start import LEAVE_M, confirm_deadline, send_start, skew, start_problems
+from uploader.start import LEAVE_M, broadcast_start, confirm_deadline, send_start, skew, start_problems
 from uploader.swarm import WATCH_PERIOD, Drone, Swarm
+from uploader.timeline import FlightPlan, Step, ascent_times, plan_flight, send
 from uploader.upload import upload as upload_drone
 from uploader.watchdog import Watchdog, WatchPlan
 
@@ -110,7 +113,7 @@ class Flight:
     (or without landing) while airborne lands every drone, then the links close.
 
     `uris` maps each drone name of the bundle to a URI (or lists URIs in bundle order); `link_factory` makes
-    each drone's link (cflib by default); `pads` names pads beyond the scene's (`compiler.pads.GivenPads`).
+    each drone's link (cflib by default); `pads` names pads beyond the scene's (`uploader.pads.GivenPads`).
     Steps, in order: connect, preflight, upload, takeoff, move_to_start, start, wait, land, disconnect. A step
     raises PreflightError (before take-off: nothing was flown) or FlightError (the swarm was landed or held)."""
 
@@ -142,8 +145,10 @@ class Flight:
         self.start_skew_ms: float | None = None
         self.skew_source: SkewSource | None = None
         self.phase = Phase.IDLE
-        self._moves: tuple[float, float] | None = None  # (end of take-off, duration of the move to start)
-        #: the take-off's verified abort contingency (its instants s since motors on), planned at take-off
+        self.plan: FlightPlan | None = None  # the flight's timed commands (uploader.timeline), planned at take-off
+        self._motors_on: float | None = None  # PC monotonic s the take-off went out: the plan's time 0
+        self.contingency = contingency.of_bundle(bundle)  # the bundle's verified abort contingency, if any
+        #: the take-off's verified abort contingency (its instants s since motors on), planned before take-off
         self.ascent: ascent.AscentPlan | None = None
         self.verticals_checked = False  # take-off, move to start and landing checked at the preflight
         self.margin = bundle_margin(bundle)  # m kept beyond every envelope in take-off and landing, as compiled
@@ -194,11 +199,9 @@ class Flight:
             why = self.mocap.match([d.name for d in self.drones], self.pads.pads, opts.limits.start_tolerance)
             if why:
                 self.swarm.refuse(why, PreflightError)
-
         # the take-off's contingency from the planned pads, before any link opens (planning it takes a while);
         # the preflight plans it again if the drones sit elsewhere, and refuses one not safe
-        self.ascent = ascent.plan(self.bundle, self.pads.pads, *self._ascent_times(self.pads.pads),
-                                  self.options.settle)
+        self.ascent = ascent.plan(self.bundle, self.pads.pads, *self._ascent_times(self.pads.pads), opts.settle)
         self.locks, taken = UriLocks.acquire([d.uri for d in self.drones])
         if taken:
             self.locks.release()
@@ -259,43 +262,41 @@ class Flight:
         if not self.verticals_checked:
             raise UsageError("take off only after the preflight and a verified upload")
         opts = self.options
-        states = [self._link(d).state[1] for d in self.drones]
-        sat = self.sat_on if self.sat_on is not None else np.array([s[:3] for s in states])
-        t_up, t_move = self._ascent_times(self.ascent.pads if self.ascent is not None else sat)  # as verified
+        states = np.array([self._link(d).state[1][:3] for d in self.drones])
+        times = self._ascent_times(self.ascent.pads if self.ascent is not None else states)  # as verified
+        plan = plan_flight(states, self._starts(), self._goals(), self.pads.landings, float(self.bundle.duration),
+                           opts, times)
+        take_off, move = plan.step(TAKE_OFF), plan.step(MOVE_TO_START)
+        assert take_off is not None and move is not None  # every plan takes off and moves to its start
+        t_move = move.until - move.at - opts.settle
         if self.watchdog is not None:
-            sat = self.sat_on if self.sat_on is not None else np.array([s[:3] for s in states])
+            sat = self.sat_on if self.sat_on is not None else states
             spots = tuple((float(p[0]), float(p[1]), float(p[2])) for p in sat)
             self.watchdog.arm(WatchPlan(tuple(d.uri for d in self.drones), spots,
                                         tuple(float(d.plan.start[2]) for d in self.drones), t_move,
                                         opts.land_time(max(float(d.plan.start[2]) for d in self.drones)),
-                                        contingency=contingency.watch_table(self)),
+                                        contingency=contingency.watch_table(self.contingency)),
                               tuple(self.locks.fds.values()))
         self.phase = Phase.AIRBORNE
         self._took_off = True
-        for d in self.drones:
-            self._link(d).hl.takeoff(float(d.plan.start[2]), t_up, group_mask=0, yaw=0.0)
+        self._send(take_off)
         now = time.monotonic()  # the timeline runs from when the take-off went out
         self.progress.mark(TAKE_OFF, now)
-        up_end = now + t_up + opts.settle
-        move_end = up_end + t_move + opts.settle
-        self._moves = (up_end, t_move)
-        self.progress.t0 = move_end
-        self.started_at = time.time() + (move_end - now)
+        self.plan, self._motors_on = plan, now
+        self.progress.t0 = now + plan.t0
+        self.started_at = time.time() + plan.t0
         self._open_logs()
         for d in self.drones:
             self.observer.status(d.name, f"taking off to {d.plan.start[2]:.2f} m")
-        pads = np.array([s[:3] for s in states])
-        self.progress.enter(geofence.PhasePlan(TAKE_OFF, pads, self._tops(pads)))
-        self._watch(up_end)
+        self.progress.enter(geofence.PhasePlan(TAKE_OFF, states, self._tops(states)))
+        # on time at the settle's end when the drones' data lag less than the settle
+        self._watch(now + take_off.until, heard=now + take_off.until - opts.settle)
         self._check_reached([np.array([s[0], s[1], d.plan.start[2]]) for d, s in zip(self.drones, states, strict=True)],
                             "did not reach its take-off height")
 
     def _ascent_times(self, sat: np.ndarray) -> tuple[float, float]:
         """The take-off's and the move to start's durations (s) for drones sitting at `sat` (n, 3)."""
-        starts = self._starts()
-        climb = float(np.max(starts[:, 2] - sat[:, 2]))
-        reach = float(np.max(np.linalg.norm(starts[:, :2] - sat[:, :2], axis=1)))
-        return self.options.climb_time(climb), self.options.move_time(reach)
+        return ascent_times(sat, self._starts(), self.options)
 
     def _refuse_unsafe_ascent(self) -> None:
         """Refuse (PreflightError naming the instant and the pair) a take-off whose abort contingency, verified
@@ -315,20 +316,19 @@ class Flight:
     def move_to_start(self) -> None:
         """Fly every drone to the first point of its trajectory and hold there until the synchronised start."""
         self._require((Phase.AIRBORNE,), "take off first")
-        if self._moves is None or self.t0 is None:
+        move = None if self.plan is None else self.plan.step(MOVE_TO_START)
+        if move is None or self.t0 is None:
             raise UsageError("take off first")
-        _, t_move = self._moves
         sat = np.array([self._link(d).state[1][:3] for d in self.drones])
         self.progress.enter(geofence.PhasePlan(MOVE_TO_START, self._tops(sat), self._starts()))
-        for d in self.drones:
-            x, y, z = (float(v) for v in d.plan.start[:3])
-            self._link(d).hl.go_to(x, y, z, 0.0, t_move, group_mask=0)
-            self.observer.status(d.name, "moving to start")
-        self._watch(self.t0 - 0.05)
+        self._send(move, "moving to start")
+        t_move = move.until - move.at - self.options.settle
+        self._watch(self.t0 - 0.05, heard=time.monotonic() + t_move)  # the move's end, as the drones' clocks run
         self._check_reached([np.asarray(d.plan.start[:3], float) for d in self.drones], "did not reach its start")
 
     def start(self) -> None:
-        """At T0 send start-trajectory (with the group mask) to every link, then confirm each drone's start: by the
+        """At T0 send start-trajectory (with the group mask) as one broadcast per radio channel (start_mode
+        "broadcast"; the links none reaches one by one) or to every link, then confirm each drone's start: by the
         start instant it reports (within start_deadline), else by its logged set-point leaving the start (within
         start_deadline of when its trajectory leaves it, checked on through `wait`). A drone whose start is not
         confirmed in time counts as lost: every drone lands (FlightError names it). The skew is the spread of the
@@ -342,8 +342,13 @@ class Flight:
             d.instant_before = self._link(d).start_instant
         self.phase = Phase.FLYING
         self.progress.enter(geofence.PhasePlan(TRAJECTORY), t0)  # tracking follows the trajectory; arena watched
-        times = send_start([self._link(d).hl for d in self.drones], t0, opts.start_mode, opts.trajectory_id,
-                           opts.group)
+        commanders = [self._link(d).hl for d in self.drones]
+        if opts.start_mode == "broadcast":
+            times = broadcast_start([d.uri for d in self.drones], commanders, t0, opts.trajectory_id, opts.group,
+                                    broadcasts=opts.broadcasts, repeats=opts.broadcast_repeats,
+                                    spacing=opts.broadcast_spacing)
+        else:
+            times = send_start(commanders, t0, opts.start_mode, opts.trajectory_id, opts.group)
         if self.watchdog is not None:
             self.watchdog.flying(t0)
         for d, t in zip(self.drones, times, strict=True):
@@ -375,7 +380,7 @@ class Flight:
         airborne, so leaving it (or `abort`) lands again."""
         self._require((Phase.AIRBORNE, Phase.FLYING), "land only when airborne")
         if self.phase is Phase.FLYING:
-            rest = self.landing.to_landing_spots(self.pads.landings)
+            rest = self.landing.to_landing_spots(None if self.plan is None else self.plan.step(TO_LANDING_SPOTS))
             if rest is not None:
                 self._watch(rest)
         self.move_above_pads()
@@ -418,7 +423,7 @@ class Flight:
             self.aborted_at = time.monotonic() - self.t0
         hover = faults.hover_time(self.options, outcome)
         try:
-            if hover and not contingency.covers(self):
+            if hover and not contingency.covers(self.contingency, self.progress, self.phase is Phase.FLYING):
                 faults.hold_others(self.swarm, reasons, hover)
                 hover = 0.0
         except KeyboardInterrupt:
@@ -426,9 +431,7 @@ class Flight:
         ctrl_c = outcome == INTERRUPTED and self.interrupts.signal in (None, signal.SIGINT)
         try:
             with self.interrupts.landing(ctrl_c):
-                # the bundle's verified brake (held `hover` s) and move above the landing spots, or back above
-                # the pads before the trajectories; then the landing, confirmed
-                contingency.fly(self, hover)
+                self._abort_moves(hover)
                 self.landing.bring_down([d for d in self.drones if d.link is not None])
         except EmergencyStop:
             self.landing.emergency_stop()
@@ -436,6 +439,23 @@ class Flight:
             self._down()
         faults.others(self.drones, outcome, cause)
         faults.settle(self.drones, self.observer)
+
+    def _abort_moves(self, hover: float) -> None:
+        """Bring an aborted flight's drones to above where they land, for the landing: during the trajectories the
+        bundle's verified contingency of the instant (held `hover` s at its hold points), before them the take-off's
+        (`contingency.fly_ascent`); moves to the landing spots under way end first."""
+        flying, began = self.phase is Phase.FLYING, self.progress.began
+        spots = None if self.plan is None else self.plan.step(TO_LANDING_SPOTS)
+        if contingency.covers(self.contingency, self.progress, flying) and self.contingency is not None:
+            contingency.fly(self.contingency, self.swarm, self._t0(), self.watchdog, hover)
+        elif not flying and self.ascent is not None and TAKE_OFF in began:  # before the trajectories: verified too
+            contingency.fly_ascent(self.ascent, self.swarm, self.progress)
+        elif not flying:  # a bundle-like object without limits: the move to start walked backwards
+            self.move_above_pads()
+        elif TO_LANDING_SPOTS in began and LANDING not in began and spots is not None:  # let those moves end
+            contingency.pause_until(self.landing.to_landing_spots_end(spots))
+        elif self.contingency is None:
+            logger.warning("the bundle has no abort contingency: landing every drone where it is")
 
     # results --------------------------------------------------------------------------------------------------------
     def result(self, stage: Stage, reason: str | None) -> RunResult:
@@ -487,11 +507,16 @@ class Flight:
             d.log = log
             self._link(d).set_sink(_shifted(log, t0))
 
-    def _watch(self, until: float, tracking: bool = False, done: Callable[[], bool] | None = None) -> None:
-        """Look at every drone until its own clock has reached `until` (monotonic s: until a sample it stamped
-        then has arrived, so data that reach the PC late are judged, not skipped) or `done()`; on a failure
-        (including a start not confirmed in time, or a drone silent) abort the flight and raise FlightError."""
-        while (now := time.monotonic()) < until or any(self._link(d).state[0] < until for d in self.drones):
+    def _watch(self, until: float, tracking: bool = False, done: Callable[[], bool] | None = None,
+               heard: float | None = None) -> None:
+        """Look at every drone until `until` (monotonic s) and until its own clock has reached `heard` (default
+        `until`: a sample it stamped then has arrived, so data that reach the PC late are judged, not skipped) or
+        `done()`; on a failure (including a start not confirmed in time, or a drone silent) abort the flight and
+        raise FlightError. A stage whose check needs the drones' data only up to the end of a motion (`heard`
+        before `until`, the settle between) sends its next command on time while their data lag by less than
+        the settle: a command acts at the instant it arrives, so the drones then fly the plan's timeline."""
+        heard = until if heard is None else heard
+        while (now := time.monotonic()) < until or any(self._link(d).state[0] < heard for d in self.drones):
             overdue: dict[str, str] = {}
             if self.phase is Phase.FLYING:
                 overdue, confirmed = start_problems(self.drones, self.options.start_deadline)
@@ -511,9 +536,9 @@ class Flight:
         (at the sample's instant of its own clock), else where it is (only the arena and phase are judged)."""
         link = self._link(d)
         t_sample, state = link.state
-        if tracking and self.t0 is not None:
-            planned = monitor.planned_at(d.plan, t_sample, self.t0 if d.started is None else d.started,
-                                         float(self.bundle.duration))
+        if tracking and self.t0 is not None:  # a start not confirmed yet began no earlier than it was sent
+            began = d.started if d.started is not None else max(self.t0, d.sent_start or self.t0)
+            planned = monitor.planned_at(d.plan, t_sample, began, float(self.bundle.duration))
         else:
             planned = state[:3]
         return monitor.Look(d.name, link.lost, t_sample, state, monitor.battery(link.health), link.silent_for,
@@ -537,6 +562,17 @@ class Flight:
 
     def _starts(self) -> np.ndarray:
         return np.array([np.asarray(d.plan.start[:3], float) for d in self.drones])
+
+    def _goals(self) -> np.ndarray:
+        return np.array([np.asarray(d.plan.goal[:3], float) for d in self.drones])
+
+    def _send(self, step: Step, status: str | None = None) -> None:
+        """Send every drone its commands of the plan's `step`, now (the checks between steps keep the timing)."""
+        for d, commands in zip(self.drones, step.commands, strict=True):
+            for command in commands:
+                send(self._link(d).hl, command)
+            if status is not None and commands:
+                self.observer.status(d.name, status)
 
     def _may_stop(self, d: Drone) -> bool:
         """Whether closing the drone's link may stop its motors: it never took off, or it is known down."""

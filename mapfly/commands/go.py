@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import logging
 import sys
@@ -226,6 +227,7 @@ def run(args: argparse.Namespace) -> int:
             drones = stack.enter_context(simulate(bundle, noise=args.sim_noise, localisation=localisation,
                                                   process=mocap_spec is None))  # simulated mocap reads it here
             fleet = _fleet.Fleet(dict(zip(names, drones.uris, strict=True)))
+            options = dataclasses.replace(options, broadcasts=drones.broadcasts)  # one broadcast starts them all
         assert fleet is not None
         flown = [n for n in names if only is None or n in only]
         mocap = None
@@ -239,7 +241,8 @@ def run(args: argparse.Namespace) -> int:
             console=err, transient=False))  # a long status folds onto the next line, never cut to "dro… refused"
         board = _Board(progress, flown, [len(d.data) for d in bundle.drones if d.name in flown])
         result = fly(args.bundle, fleet.uris, options, run_dir=args.run_dir, observer=board, mocap=mocap,
-                     pads=_fleet.given_pads(fleet, names), params=fleet.params, only=only)
+                     pads=_fleet.given_pads(fleet, names), params=fleet.params, only=only,
+                     **({"link_factory": drones.link_factory} if args.sim else {}))
         lag = drones.swarm.lag() if args.sim else None
         if lag is not None and result.run_dir is not None:
             from mapfly.truth import record_simulation
