@@ -16,6 +16,7 @@ from core.errors import InputError
 from formats.boox import write_schedule
 from formats.bundle import Bundle
 from mapfly.cli import main
+from uploader.ascent import with_bundle_limits
 from uploader.fastflight import fly_bundle
 from uploader.flight import FlightOptions, RunResult
 
@@ -59,11 +60,11 @@ def test_simulate_returns_a_run_that_evaluate_and_plot_take(compiled: CompileRes
 
 def test_the_fast_forward_flight_keeps_flights_timeline_and_lands(compiled: CompileResult, tmp_path: Path) -> None:
     bundle = compiled.write(tmp_path / "bundle")
-    options = FlightOptions()
+    options = with_bundle_limits(FlightOptions(), bundle)  # the take-off timed within the bundle's limits
     result, flown, plan = fly_bundle(bundle, options, run_dir=tmp_path / "run", noise=0.0)
     starts = np.array([d.start for d in bundle.drones])
     t_up = options.climb_time(float(starts[:, 2].max()))  # from the floor: the pads of this scene are below starts
-    assert plan.t0 == pytest.approx(t_up + options.settle + options.min_motion + options.settle)
+    assert plan.t0 == pytest.approx(t_up + options.settle + options.move_time(0.0) + options.settle)
     during = (flown.t >= plan.t0) & (flown.t <= plan.t0 + bundle.duration)
     for i, d in enumerate(bundle.drones):
         intended = d.trajectory.eval(flown.t[during] - plan.t0)[:, :3]
