@@ -44,6 +44,7 @@ import numpy as np
 
 from analysis.evaluate import clearance_flown
 from compiler import compile_schedule
+from compiler.pads import bundle_pads
 from compiler.verify import POS_TOL as CLEARANCE_TOL
 from compiler.verify import SEP_TOL
 from core.files import atomic_write_text
@@ -60,7 +61,6 @@ from sim.params import CRAZYFLIE_21
 from uploader.broadcast import skew_bound
 from uploader.fastflight import Timeline, timeline
 from uploader.flight import LANDING, MOVE_TO_START, TO_LANDING_SPOTS, FlightOptions
-from uploader.pads import bundle_pads
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"

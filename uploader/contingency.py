@@ -8,8 +8,12 @@ another `settle` the flight lands them all straight down (`uploader.landing.Land
 `compiler.contingency` verified. If a drone is lost (no link) it keeps
 flying its trajectory on board, so the others fly on with it to the end and take the last instant's manoeuvre:
 the one verified to keep clear of a lost drone hovering at its goal (`ContingencyCheck.lost_separation`).
-`--on-fault hover` holds at the hold points (a configuration of the verified plan) before moving on. `Flight.abort`
-chooses what an abort flies (`covers`: this, during the trajectories; before them the move back above the pads);
+`--on-fault hover` holds at the hold points (a configuration of the verified plan) before moving on. Before the
+trajectories (take-off, move to start) the take-off's contingency, planned and verified before take-off
+(`uploader.ascent`, `compiler.phases`), is flown the same way on the clock since motors on (`fly_ascent`): brake
+onto its own climb or move, back above its pad, straight down onto it; a drone lost then flies on as it was told,
+which every instant was verified against. Once the landing has begun it goes on (`compiler.phases` checked it).
+`Flight.abort` chooses what an abort flies (`covers`: this, during the trajectories);
 `moves` and `landing_at` are the same instant in the flight's plan (`uploader.timeline.abort_plan`, which the
 fast-forward simulator flies); their timing lives in `uploader.abortsteps`, which the watchdog (`uploader.watchdog`)
 flies too when the flight process dies, from the table `table` gives it.
@@ -23,7 +27,8 @@ import time
 from formats.contingency import Contingency
 from uploader import abortsteps
 from uploader.abortsteps import Move
-from uploader.stages import LANDING, TO_LANDING_SPOTS, Progress
+from uploader.ascent import AscentPlan
+from uploader.stages import LANDING, MOVE_TO_START, TAKE_OFF, TO_LANDING_SPOTS, Progress
 from uploader.swarm import Swarm
 from uploader.watchdog import Watchdog
 
@@ -95,6 +100,22 @@ def fly(contingency: Contingency, swarm: Swarm, t0: float, watchdog: Watchdog | 
                            drones[m.drone].name, late, contingency.jitter)
         _go_to(swarm, m)
     pause_until(max(base) + landing_at(contingency, k, hover))
+
+
+def fly_ascent(ascent: AscentPlan, swarm: Swarm, progress: Progress) -> None:
+    """Before the trajectories: the take-off's verified instant at or after now, on the plan's clock as the
+    take-off and the move to start were sent (`AscentPlan.instant`): brake onto its own climb or move, then back
+    above its pad; return once the drones rest there. A lost drone flies on as it was told; every instant was
+    verified against it."""
+    began, now = progress.began, time.monotonic()
+    move = began.get(MOVE_TO_START)
+    k, origin = ascent.instant(now - began[TAKE_OFF], None if move is None else now - move, LEAD)
+    plan = ascent.contingency
+    base = abortsteps.clocks([None] * len(swarm.drones), began[TAKE_OFF] + origin, float(plan.times[k]), now)
+    for m in sorted(moves(plan, k), key=lambda m: base[m.drone] + m.at):
+        pause_until(base[m.drone] + m.at)
+        _go_to(swarm, m)
+    pause_until(max(base) + landing_at(plan, k))
 
 
 def watch_table(contingency: Contingency | None) -> abortsteps.AbortTable | None:

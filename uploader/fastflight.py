@@ -1,6 +1,6 @@
 """A bundle flown in the fast-forward simulator (no UDP, no cflib) on `Flight`'s plan, recorded as a run folder.
 
-The drones sit on their pads (`uploader.pads`, as `mapfly go --sim` places them), climb, move to their starts,
+The drones sit on their pads (`compiler.pads`, as `mapfly go --sim` places them), climb, move to their starts,
 start together, fly the bundle, move above their landing spots and land: the commands of the plan `Flight` flies
 (`uploader.timeline`), built by the same function from the same `FlightOptions`; the run folder has the same
 run.json, bundle copy, estimate logs (at the log rate) and truth/ that a simulated `fly` writes, so `analysis`
@@ -15,20 +15,21 @@ from pathlib import Path
 
 import numpy as np
 
+from compiler.pads import bundle_pads
 from core.trajectory import TrajectoryFormat
 from formats.bundle import Bundle
 from sim.commands import Command, DefineTrajectory, TrajectoryKind
 from sim.fastforward import FlownStates
 from sim.fastforward import fly as fly_fast_forward
 from sim.localisation import box_anchors
+from uploader import ascent
 from uploader.endings import LANDED_Z
 from uploader.options import FlightOptions
-from uploader.pads import bundle_pads
 from uploader.results import FAILED, INTERRUPTED, OK, DroneResult, RunResult, SkewSource, Stage
 from uploader.run import record
 from uploader.runlog import TRUTH_DIR, RunFolder
 from uploader.stages import TAKE_OFF, TRAJECTORY, FlightStage
-from uploader.timeline import FlightPlan, abort_plan, plan_flight
+from uploader.timeline import FlightPlan, abort_plan, ascent_times, plan_flight
 
 #: The URI a fast-forward drone is recorded with in run.json.
 URI = "sim://fast-forward"
@@ -52,13 +53,18 @@ def timeline(bundle: Bundle, options: FlightOptions, pads: np.ndarray, landings:
              abort_at: float | None = None) -> Timeline:
     """`Flight`'s whole sequence (`uploader.timeline.plan_flight`) as timed commands, the trajectories defined at
     motors on. With `abort_at` (s since t0) the flight is aborted then, as `Flight.abort` does it
-    (`uploader.timeline.abort_plan`), unless its landing began."""
+    (`uploader.timeline.abort_plan`: before the trajectories the take-off's contingency, `uploader.ascent`),
+    unless its landing began. The take-off and the moves keep within the bundle's limits, as `Flight` times them."""
+    options = ascent.with_bundle_limits(options, bundle)
     starts = np.array([d.start for d in bundle.drones], dtype=float)
     goals = np.array([d.goal for d in bundle.drones], dtype=float)
-    plan = plan_flight(pads, starts, goals, landings, float(bundle.duration), options)
+    times = ascent_times(pads, starts, options)
+    plan = plan_flight(pads, starts, goals, landings, float(bundle.duration), options, times)
     trajectory = plan.step(TRAJECTORY)
     if abort_at is not None and trajectory is not None and plan.t0 + abort_at < trajectory.until:
-        plan = abort_plan(plan, bundle.manifest.contingency, abort_at, pads, starts, options)
+        climb = ascent.plan(bundle, pads, *times, options.settle) if abort_at < 0 else None
+        plan = abort_plan(plan, bundle.manifest.contingency, abort_at, pads, starts, options,
+                          None if climb is None else climb.contingency)
     commands = plan.commands()
     for i, (d, own) in enumerate(zip(bundle.drones, commands, strict=True)):
         kind = TrajectoryKind.COMPRESSED if d.format is TrajectoryFormat.COMPRESSED else TrajectoryKind.POLY4D
@@ -79,7 +85,7 @@ def fly_bundle(bundle: Bundle, options: FlightOptions | None = None, *, run_dir:
     result (a drone not down at the end failed), the simulator's states and the timeline flown. `abort_at` (s
     since the synchronised start) aborts the flight then, as Ctrl-C does (stage interrupted, drones down
     interrupted)."""
-    options = options or FlightOptions()
+    options = ascent.with_bundle_limits(options or FlightOptions(), bundle)
     pads = bundle_pads(bundle)
     plan = timeline(bundle, options, pads.pads, pads.landings, abort_at)
     aborted = abort_at is not None and plan.t0 + abort_at < plan.end  # before the motors are off

@@ -29,8 +29,9 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
+from compiler.pads import GivenPads, Pads, bundle_margin, bundle_pads
 from core.errors import InputError, UsageError
-from uploader import contingency, faults, geofence, monitor, prechecks
+from uploader import ascent, contingency, faults, geofence, monitor, prechecks
 from uploader.bundlelike import BundleLike, DroneLike, TrajectoryLike
 from uploader.crazyflies import FirmwareParam
 from uploader.endings import Down, summary
@@ -42,7 +43,6 @@ from uploader.locks import UriLocks
 from uploader.mocap import MocapStream
 from uploader.observer import Observer, Quiet
 from uploader.options import FlightOptions
-from uploader.pads import GivenPads, Pads, bundle_margin, bundle_pads
 from uploader.protocol import DroneLink, LinkFactory, StateSink
 from uploader.results import (
     DRY_RUN,
@@ -75,7 +75,7 @@ from uploader.stages import (
 )
 from uploader.start import LEAVE_M, broadcast_start, confirm_deadline, send_start, skew, start_problems
 from uploader.swarm import WATCH_PERIOD, Drone, Swarm
-from uploader.timeline import FlightPlan, Step, plan_flight, send
+from uploader.timeline import FlightPlan, Step, ascent_times, plan_flight, send
 from uploader.upload import upload as upload_drone
 from uploader.watchdog import Watchdog, WatchPlan
 
@@ -85,6 +85,10 @@ __all__ = ["BACK_ABOVE_PADS", "DOWN", "DRY_RUN", "FAILED", "INTERRUPTED", "LANDE
            "Phase", "Quiet", "RunResult", "SkewSource", "Stage", "TrajectoryLike", "send_start"]
 
 logger = logging.getLogger(__name__)
+
+#: m a drone may sit beside the pad its take-off's contingency was verified for (farther: verified again from
+#: where it sits); the flight keeps the verified plan's timing, the estimate's few cm off it are within the geofence's
+PAD_TOL = 0.05
 
 
 class Phase(enum.Enum):
@@ -123,7 +127,7 @@ class Flight:
         self.watchdog = watchdog  # started at connect, armed at take-off: lands the drones if we die
         self.params = dict(params or {})  # drone → firmware parameters set (and read back) at the preflight
         self.mocap = mocap  # motion capture streamed to the drones from connect to disconnect, and checked
-        self.options = options or FlightOptions()
+        self.options = ascent.with_bundle_limits(options or FlightOptions(), bundle)  # moves within its limits
         self.observer: Observer = observer or Quiet()
         self.run = run
         self._factory = link_factory
@@ -144,6 +148,8 @@ class Flight:
         self.plan: FlightPlan | None = None  # the flight's timed commands (uploader.timeline), planned at take-off
         self._motors_on: float | None = None  # PC monotonic s the take-off went out: the plan's time 0
         self.contingency = contingency.of_bundle(bundle)  # the bundle's verified abort contingency, if any
+        #: the take-off's verified abort contingency (its instants s since motors on), planned before take-off
+        self.ascent: ascent.AscentPlan | None = None
         self.verticals_checked = False  # take-off, move to start and landing checked at the preflight
         self.margin = bundle_margin(bundle)  # m kept beyond every envelope in take-off and landing, as compiled
         self.pads: Pads = bundle_pads(bundle, pads)  # where each drone sits before take-off and lands
@@ -193,7 +199,9 @@ class Flight:
             why = self.mocap.match([d.name for d in self.drones], self.pads.pads, opts.limits.start_tolerance)
             if why:
                 self.swarm.refuse(why, PreflightError)
-
+        # the take-off's contingency from the planned pads, before any link opens (planning it takes a while);
+        # the preflight plans it again if the drones sit elsewhere, and refuses one not safe
+        self.ascent = ascent.plan(self.bundle, self.pads.pads, *self._ascent_times(self.pads.pads), opts.settle)
         self.locks, taken = UriLocks.acquire([d.uri for d in self.drones])
         if taken:
             self.locks.release()
@@ -232,6 +240,9 @@ class Flight:
         sat = np.array([d.sits_at if d.sits_at is not None else self.swarm.link(d).state[1][:3] for d in self.drones])
         self.sat_on = sat
         prechecks.check_verticals(self.swarm, sat, self.pads.landings, self.margin)
+        if self.ascent is not None and np.abs(sat - self.ascent.pads)[:, :2].max() > PAD_TOL:  # elsewhere: again
+            self.ascent = ascent.plan(self.bundle, sat, *self._ascent_times(sat), self.options.settle)
+        self._refuse_unsafe_ascent()
         self.verticals_checked = True
         self.phase = Phase.CHECKED
 
@@ -252,8 +263,9 @@ class Flight:
             raise UsageError("take off only after the preflight and a verified upload")
         opts = self.options
         states = np.array([self._link(d).state[1][:3] for d in self.drones])
+        times = self._ascent_times(self.ascent.pads if self.ascent is not None else states)  # as verified
         plan = plan_flight(states, self._starts(), self._goals(), self.pads.landings, float(self.bundle.duration),
-                           opts)
+                           opts, times)
         take_off, move = plan.step(TAKE_OFF), plan.step(MOVE_TO_START)
         assert take_off is not None and move is not None  # every plan takes off and moves to its start
         t_move = move.until - move.at - opts.settle
@@ -281,6 +293,25 @@ class Flight:
         self._watch(now + take_off.until, heard=now + take_off.until - opts.settle)
         self._check_reached([np.array([s[0], s[1], d.plan.start[2]]) for d, s in zip(self.drones, states, strict=True)],
                             "did not reach its take-off height")
+
+    def _ascent_times(self, sat: np.ndarray) -> tuple[float, float]:
+        """The take-off's and the move to start's durations (s) for drones sitting at `sat` (n, 3)."""
+        return ascent_times(sat, self._starts(), self.options)
+
+    def _refuse_unsafe_ascent(self) -> None:
+        """Refuse (PreflightError naming the instant and the pair) a take-off whose abort contingency, verified
+        from where the drones sit and the durations flown, is not safe, unless unsafe_aborts."""
+        if self.ascent is None or self.ascent.check.ok:
+            return
+        check, names = self.ascent.check, [d.name for d in self.drones]
+        why = check.describe(names)
+        pairs = [u for u in check.unsafe if u.b is not None]
+        if self.options.unsafe_aborts or not pairs:  # clearance or limits only: the compile checked them on its pads
+            logger.warning("%s: taking off anyway (%s)", why, "unsafe_aborts" if pairs else "no pair named")
+            return
+        named = [names[pairs[0].a], names[int(pairs[0].b or 0)]]
+        self.swarm.refuse({n: f"{why}; nothing took off (fly with --unsafe-aborts to take off anyway)"
+                           for n in named}, PreflightError)
 
     def move_to_start(self) -> None:
         """Fly every drone to the first point of its trajectory and hold there until the synchronised start."""
@@ -411,13 +442,15 @@ class Flight:
 
     def _abort_moves(self, hover: float) -> None:
         """Bring an aborted flight's drones to above where they land, for the landing: during the trajectories the
-        bundle's verified contingency of the instant (held `hover` s at its hold points), before them back above
-        the pads (the checked move to start, walked backwards); moves to the landing spots under way end first."""
+        bundle's verified contingency of the instant (held `hover` s at its hold points), before them the take-off's
+        (`contingency.fly_ascent`); moves to the landing spots under way end first."""
         flying, began = self.phase is Phase.FLYING, self.progress.began
         spots = None if self.plan is None else self.plan.step(TO_LANDING_SPOTS)
         if contingency.covers(self.contingency, self.progress, flying) and self.contingency is not None:
             contingency.fly(self.contingency, self.swarm, self._t0(), self.watchdog, hover)
-        elif not flying:
+        elif not flying and self.ascent is not None and TAKE_OFF in began:  # before the trajectories: verified too
+            contingency.fly_ascent(self.ascent, self.swarm, self.progress)
+        elif not flying:  # a bundle-like object without limits: the move to start walked backwards
             self.move_above_pads()
         elif TO_LANDING_SPOTS in began and LANDING not in began and spots is not None:  # let those moves end
             contingency.pause_until(self.landing.to_landing_spots_end(spots))

@@ -1,7 +1,7 @@
 """The preflight of a connected swarm, step by step: firmware parameters checked against the drones' TOCs, then per
 drone (in parallel, `Swarm.each`) memory, motion capture, parameters set and read back, the estimate converged,
 battery, at its start or pad; then the take-off, move to start, moves to the landing spots and landing checked
-pairwise with the drones' ellipsoids. The checks themselves are pure (`uploader.preflight`, `uploader.verticals`)."""
+pairwise with the drones' ellipsoids. The checks themselves are pure (`uploader.preflight`, `compiler.verticals`)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from compiler.verticals import Conflict, stage_separation
 from core.errors import InputError
 from uploader import preflight
 from uploader.crazyflies import TRIGGERS, FirmwareParam
@@ -22,7 +23,6 @@ from uploader.protocol import DroneLink
 from uploader.results import REFUSED
 from uploader.swarm import Drone, Refused, Swarm, mean_position
 from uploader.upload import FORMATS
-from uploader.verticals import Conflict, stage_separation
 
 #: s of state samples averaged into where a drone sits (the estimate's white noise, cm per sample, averages out)
 PAD_AVERAGE = 0.5
@@ -98,7 +98,7 @@ def check_drone(d: Drone, link: DroneLink, pad: np.ndarray, options: FlightOptio
 def check_verticals(swarm: Swarm, sat: np.ndarray, landings: np.ndarray, margin: float) -> None:
     """Check take-off (straight up from where each drone sits, `sat` (n, 3)), the move to start, the move to above
     the landing spots (n, 3) and the landing (straight down to them) with the drones' ellipsoids grown by `margin`
-    (`uploader.verticals`); refuse (PreflightError naming the pair and the moment) what is not safe."""
+    (`compiler.verticals`); refuse (PreflightError naming the pair and the moment) what is not safe."""
     drones = swarm.drones
     starts = np.array([np.asarray(d.plan.start[:3], float) for d in drones])
     goals = np.array([np.asarray(d.plan.goal[:3], float) for d in drones])

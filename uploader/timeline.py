@@ -72,14 +72,21 @@ class FlightPlan:
         return [[c for s in steps for c in s.commands[i]] for i in range(n)]
 
 
+def ascent_times(pads: np.ndarray, starts: np.ndarray, options: FlightOptions) -> tuple[float, float]:
+    """The take-off's and the move to start's durations (s) for drones on `pads` (n, 3) bound for `starts`."""
+    return (options.climb_time(float(np.max(starts[:, 2] - pads[:, 2]))),
+            options.move_time(float(np.max(np.linalg.norm(starts[:, :2] - pads[:, :2], axis=1)))))
+
+
 def plan_flight(pads: np.ndarray, starts: np.ndarray, goals: np.ndarray, landings: np.ndarray, duration: float,
-                options: FlightOptions) -> FlightPlan:
+                options: FlightOptions, times: tuple[float, float] | None = None) -> FlightPlan:
     """The nominal flight of drones on `pads` (n, 3) flying trajectories of `duration` s from `starts` to `goals`
     (n, 3 each) and landing on `landings` (n, 3): climb above the pad to the start height, move to the start,
-    start together at T0, move above the landing spot (those not below their goal) at the goal height, land."""
+    start together at T0, move above the landing spot (those not below their goal) at the goal height, land.
+    `times` (take-off, move to start; default `ascent_times`) are the durations the take-off's contingency was
+    verified with."""
     settle = options.settle
-    t_up = options.climb_time(float(np.max(starts[:, 2] - pads[:, 2])))
-    t_move = options.move_time(float(np.max(np.linalg.norm(starts[:, :2] - pads[:, :2], axis=1))))
+    t_up, t_move = times if times is not None else ascent_times(pads, starts, options)
     up_end = t_up + settle
     t0 = up_end + t_move + settle
     steps = [Step(TAKE_OFF, 0.0, up_end, tuple((Takeoff(0.0, float(s[2]), t_up),) for s in starts)),
@@ -99,11 +106,12 @@ def plan_flight(pads: np.ndarray, starts: np.ndarray, goals: np.ndarray, landing
 
 
 def abort_plan(plan: FlightPlan, verified: Contingency | None, abort_at: float, pads: np.ndarray,
-               starts: np.ndarray, options: FlightOptions) -> FlightPlan:
+               starts: np.ndarray, options: FlightOptions, ascent: Contingency | None = None) -> FlightPlan:
     """`plan` aborted `abort_at` s after its T0 (before its landing), as `Flight.abort` flies it: the stages begun
-    are cut there; during the trajectories every drone flies `verified`'s instant (`uploader.contingency`), moving
-    to the start it goes back above its pad (`pads` (n, 3), at the height it has reached on its way to `starts`),
-    taking off it lands where it is; then all land."""
+    are cut there; during the trajectories every drone flies `verified`'s instant (`uploader.contingency`); before
+    them the take-off's verified contingency `ascent` (its instants s since motors on: `uploader.ascent`), or
+    without one, moving to the start it goes back above its pad (`pads` (n, 3), at the height it has reached on
+    its way to `starts`) and taking off it lands where it is; then all land."""
     at = plan.t0 + abort_at
     begun = [s for s in plan.steps if s.at <= at]
     cut = [Step(s.stage, s.at, min(s.until, at), tuple(tuple(c for c in own if c.t < at) for own in s.commands))
@@ -117,6 +125,12 @@ def abort_plan(plan: FlightPlan, verified: Contingency | None, abort_at: float, 
         for m in contingency.moves(verified, k):
             moves[m.drone].append(_go_to(plan.t0 + m.at + late, m.target, m.duration))
         down, top = plan.t0 + contingency.landing_at(verified, k) + late, float(verified.hold[k, :, 2].max())
+    elif abort_at < 0 and ascent is not None:  # before the trajectories: the take-off's instant, motors-on clock
+        k = contingency.instant(ascent, at, lost=False)
+        late = max(0.0, at - float(ascent.times[k]))
+        for m in contingency.moves(ascent, k):
+            moves[m.drone].append(_go_to(m.at + late, m.target, m.duration))
+        down, top = contingency.landing_at(ascent, k) + late, float(ascent.hold[k, :, 2].max())
     elif abort_at < 0 and move is not None and at >= move.at:  # moving to the starts (or resting there)
         tops = np.column_stack([pads[:, :2], starts[:, 2]])
         now = np.array([_go_to_at(a, b, plan.t0 - move.at - options.settle, at - move.at)
