@@ -20,6 +20,7 @@ from compiler.flight import Swarm, Timed
 from compiler.grid import StepGrid, quantise_ms, step_grid
 from compiler.options import CompileOptions
 from compiler.verify import Fleet, Tube, Verification, verify
+from core.errorbudget import DEFAULT_POSITIONING, Positioning
 from core.errors import InputError
 from core.model import MAX_MARGIN, Limits, Scene, Schedule
 from core.trajectory import Mode, Trajectory
@@ -61,6 +62,7 @@ class CompileResult:
     diagnostics: Diagnostics = field(default_factory=Diagnostics)
     contingency: Contingency | None = None  # what every drone does on an abort (compiler.contingency)
     contingency_check: ContingencyCheck | None = None
+    localisation: Positioning = DEFAULT_POSITIONING  # the problem's: what the margin is budgeted for
 
     @property
     def margins(self) -> Margins:
@@ -89,6 +91,7 @@ class CompileResult:
             drones=self.drones,
             timing=Timing(self.uniform_duration, self.optimal_duration, self.iterations),
             contingency=self.contingency,
+            localisation=self.localisation,
         )
 
     def write(self, path: str | Path) -> Bundle:
@@ -107,6 +110,8 @@ class CompileResult:
             "uniform_duration": _round(self.uniform_duration),
             "optimal_duration": _round(self.optimal_duration),
             "margin": round(v.margin, 6),
+            "localisation": str(self.localisation),
+            "budget": round(self.manifest().budget().total, 6),
             "min_separation": _round(v.min_separation),
             "separation_margin_m": _round(v.separation_m),
             "min_clearance": _round(v.min_clearance),
@@ -200,8 +205,7 @@ def compile_schedule(
         iterations=opts.iterations if mode is Mode.SMOOTH else 0,
         timings=rec.timings,
         diagnostics=rec.diagnostics,
-        contingency=abort_plan,
-        contingency_check=abort_check,
+        contingency=abort_plan, contingency_check=abort_check, localisation=pb.localisation,
     )
 
 

@@ -11,6 +11,7 @@ from functools import cached_property
 
 import numpy as np
 
+from core.errorbudget import DEFAULT_POSITIONING, Positioning
 from core.errors import ModelError
 
 #: boOX prints times with 3 decimals, so each printed instant is off by ≤ 0.5 ms and a duration by ≤ 1 ms.
@@ -250,13 +251,15 @@ class Problem:
 
     Without a scene (a bare `.mapR`), the free space is unknown: missing vertices and edges may stand for obstacles.
     `limits` is None unless the scene file sets them (the compiler then uses its defaults); `margin` (m) is what
-    the compiled flight keeps beyond the bodies' envelopes and the obstacle radii (0 for boOX files)."""
+    the compiled flight keeps beyond the bodies' envelopes and the obstacle radii (0 for boOX files);
+    `localisation` the positioning system the drones fly with (`core.errorbudget`: what the margin must cover)."""
 
     roadmap: Roadmap
     agents: tuple[Agent, ...]
     scene: Scene | None = None
     limits: Limits | None = None
     margin: float = 0.0
+    localisation: Positioning = DEFAULT_POSITIONING
 
     def __post_init__(self) -> None:
         agents = tuple(self.agents)

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from core.errorbudget import DEFAULT_POSITIONING, Budget, Positioning, budget
 from core.errors import InputError, MapflyError
 from core.files import atomic_folder
 from core.model import Box, Limits, Pad, Scene
@@ -97,6 +98,17 @@ class Manifest:
     drones: tuple[BundleDrone, ...]
     timing: Timing = Timing()
     contingency: Contingency | None = None
+    localisation: Positioning = DEFAULT_POSITIONING  # the positioning system its margin was budgeted for
+
+    def budget(self, system: Positioning | None = None) -> Budget:
+        """The error budget of this flight flown with `system` (default the one it was compiled for): two drones
+        head-on at its peak speed, accelerating at its peak (the limits where the verifier measured none, and for
+        the linear baseline, whose velocity steps the drone's own acceleration limit smooths)."""
+        m = self.margins
+        speed = m.max_speed if m.max_speed is not None else self.limits.vmax
+        smooth = self.mode is Mode.SMOOTH and m.max_accel is not None
+        accel = m.max_accel if smooth and m.max_accel is not None else self.limits.amax
+        return budget(system or self.localisation, 2 * speed, accel)
 
     def contingency_bytes(self) -> bytes | None:
         """contingency.json as written (compact JSON), or None without a contingency."""
@@ -143,6 +155,7 @@ class Manifest:
             "format_version": FORMAT_VERSION,
             "mode": str(self.mode),
             "schedule_sha256": self.schedule_sha256,
+            "localisation": str(self.localisation),
             "makespan": float(self.makespan),
             "duration": float(self.duration),
             "limits": {"vmax": self.limits.vmax, "amax": self.limits.amax},
@@ -291,6 +304,7 @@ def read_bundle(path: str | Path) -> Bundle:
         drones=drones,
         timing=_timing(man.get("timing"), where),
         contingency=_read_contingency(root, man.get("contingency"), len(drones), where, files),
+        localisation=_choice(Positioning, man.get("localisation", str(DEFAULT_POSITIONING)), where, "localisation"),
     )
     return Bundle(path=root, manifest=manifest, raw=man, sha256=bundle_sha256(raw, files))
 
@@ -365,7 +379,7 @@ def _read_contingency(root: Path, entry: object, n_drones: int, where: str, file
     return Contingency.from_json(obj, n_drones, str(path))
 
 
-def _choice(kind: type[Mode] | type[TrajectoryFormat], value: object, where: str, what: str) -> Any:
+def _choice(kind: type[Mode] | type[TrajectoryFormat] | type[Positioning], value: object, where: str, what: str) -> Any:
     if isinstance(value, str) and value in set(kind):
         return kind(value)
     expected = " or ".join(repr(str(k)) for k in kind)

@@ -2,6 +2,7 @@
 
 ```yaml
 name: demo                                   # optional
+localisation: mocap                          # optional: mocap | lighthouse | lps-twr | lps-tdoa (default mocap)
 arena: {lo: [0, 0, 0], hi: [1.8, 1.8, 2]}    # or {size: [1.8, 1.8, 2]} (lo = 0); optional without a lattice
 obstacles: [{lo: [..], hi: [..]}, {center: [..], size: [..]}]
 roadmap:                                     # exactly one of:
@@ -23,8 +24,11 @@ footprint, below its top, outside every obstacle, and no two so close that two d
 widest agent's body, plus the margin): two drones never share a pad.
 Without defaults an agent is a Crazyflie (core.model.CRAZYFLIE_BODY) at DEFAULT_SPEED (0.5 m/s); its obstacle
 radius is its own, else the defaults', else a sphere body's radius (CRAZYFLIE_OBSTACLE_RADIUS for an ellipsoid).
-`margin` (m, default DEFAULT_MARGIN) is kept beyond every pair's envelope and every obstacle radius by the plan
-and the compiled flight; with `agents_file` (boOX kruhobots: radius = envelope) it is 0.
+`localisation` names the positioning system the lab flies with (core.errorbudget.Positioning, default
+DEFAULT_POSITIONING): `mapfly go --sim` and `simulate` fly it, and its error budget is what the margin must cover.
+`margin` (m, default the budget of the scene's system at its limits, `core.errorbudget.default_margin`) is kept
+beyond every pair's envelope and every obstacle radius by the plan and the compiled flight; with `agents_file`
+(boOX kruhobots: radius = envelope) it is 0.
 A team has as many goals as members (each a vertex id, a position or {near: …}); the problem is then a
 `mapf.teams.TeamProblem` whose members hold the goals in listed order (the fixed-goal mission) until a planner
 assigns them. A start or goal given as a position snaps to the nearest vertex, which must lie within SNAP_TOL
@@ -56,6 +60,7 @@ from yaml.constructor import SafeConstructor
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
 from core.bodies import separation_radii
+from core.errorbudget import DEFAULT_POSITIONING, SYSTEMS, Positioning, default_margin
 from core.errors import InputError, ModelError
 from core.files import atomic_write_text, read_text
 from core.model import (
@@ -80,9 +85,6 @@ logger.addHandler(logging.NullHandler())
 
 #: Speed (m/s) of agents whose scene sets none: slow enough for a Crazyflie indoors.
 DEFAULT_SPEED = 0.5
-#: Margin (m) of a scene that names none: the smoothed flights' largest true deviation into the envelope in
-#: benchmarks/results/tracking.md (2.5 cm at the simulator's default localisation), rounded up.
-DEFAULT_MARGIN = 0.03
 #: Largest distance (m) from a start/goal position to the vertex it snaps to.
 SNAP_TOL = 0.01
 #: Largest magnitude of any number in a scene (m, m/s, …): beyond it a value is a typing mistake, and squares of it
@@ -227,17 +229,28 @@ class _AgentSpec:
     team: str | None = None
 
 
-def _margin(ctx: _Ctx, node: Node | None) -> float:
-    """The scene's margin (m): `defaults.margin`, else DEFAULT_MARGIN."""
+def _margin(ctx: _Ctx, node: Node | None, default: float) -> float:
+    """The scene's margin (m): `defaults.margin`, else `default` (its system's budget)."""
     if node is None:
-        return DEFAULT_MARGIN
+        return default
     m = _mapping(ctx, node, "defaults", {"speed", "body", "obstacle_radius", "margin"})
     if "margin" not in m:
-        return DEFAULT_MARGIN
+        return default
     margin = _number(ctx, m["margin"], "defaults margin")
     if not (np.isfinite(margin) and 0 <= margin <= MAX_MARGIN):
         raise ctx.error(m["margin"], f"defaults margin: expected metres in 0..{MAX_MARGIN:g}, got {margin}")
     return margin
+
+
+def _localisation(ctx: _Ctx, node: Node | None) -> Positioning:
+    """The scene's positioning system: `localisation`, else DEFAULT_POSITIONING."""
+    if node is None:
+        return DEFAULT_POSITIONING
+    name = _string(ctx, node, "localisation")
+    try:
+        return Positioning(name)
+    except ValueError:
+        raise ctx.error(node, f"localisation: expected one of {', '.join(SYSTEMS)}, got {name!r}") from None
 
 
 def _defaults(ctx: _Ctx, node: Node | None) -> tuple[float, Body, float | None]:
@@ -544,7 +557,8 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
                          mark.line + 1 if mark is not None else None) from None
     if root is None:
         raise InputError("empty scene file: expected a mapping with 'roadmap' and 'agents'", file, 1)
-    keys = {"name", "arena", "obstacles", "roadmap", "limits", "defaults", "agents", "agents_file", "pads", "teams"}
+    keys = {"name", "localisation", "arena", "obstacles", "roadmap", "limits", "defaults", "agents", "agents_file",
+            "pads", "teams"}
     m = _mapping(ctx, root, "scene", keys, {"roadmap"})
     name = _string(ctx, m["name"], "name") if "name" in m else Path(file).stem
     obstacles = tuple(_box(ctx, b, f"obstacle {k + 1}") for k, b in enumerate(_list(ctx, m["obstacles"], "obstacles"))
@@ -566,7 +580,10 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
     if "agents_file" in m and "defaults" in m:
         raise ctx.error(m["defaults"], "defaults: do not apply to 'agents_file' (a .kruR sets every agent)")
     radius = max((s.obstacle_radius for s in specs), default=0.0) if "agents" in m else None
-    margin = _margin(ctx, m.get("defaults")) if "agents" in m else 0.0
+    localisation = _localisation(ctx, m.get("localisation"))
+    within = limits or Limits()
+    budgeted = default_margin(localisation, within.vmax, within.amax)
+    margin = _margin(ctx, m.get("defaults"), budgeted) if "agents" in m else 0.0
     roadmap = _roadmap(ctx, m["roadmap"], scene, radius, margin)
     if "agents_file" in m:
         text, path = _read_named(ctx, m["agents_file"], "agents_file")
@@ -574,7 +591,8 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
         _check_clear(ctx, scene, roadmap, [(m["agents_file"], a) for a in agents], m["roadmap"])
         widest = np.max([a.body.radii for a in agents], axis=0) if agents else np.ones(3)
         pads = _pads(ctx, scene, m.get("pads"), [], widest, 0.0)
-        return Problem(roadmap, agents, scene and dataclasses.replace(scene, pads=pads), limits)
+        return Problem(roadmap, agents, scene and dataclasses.replace(scene, pads=pads), limits,
+                       localisation=localisation)
     built: list[tuple[Node, Agent]] = []
     taken = {"start": np.zeros(roadmap.n_vertices, bool), "goal": np.zeros(roadmap.n_vertices, bool)}
     linked = np.bincount(roadmap.edges.ravel(), minlength=roadmap.n_vertices) > 0
@@ -606,8 +624,9 @@ def parse_scene(text: str, file: str = "<string>", folder: str | os.PathLike[str
     agents = tuple(a for _, a in built)
     sc = scene and dataclasses.replace(scene, pads=pads)
     if teams:
-        return _model(ctx, m["teams"], lambda: TeamProblem(roadmap, agents, sc, limits, margin, teams))
-    return Problem(roadmap, agents, sc, limits, margin)
+        return _model(ctx, m["teams"], lambda: TeamProblem(roadmap, agents, sc, limits, margin, localisation,
+                                                           teams))
+    return Problem(roadmap, agents, sc, limits, margin, localisation)
 
 
 def load_scene(path: str | os.PathLike[str]) -> Problem:
@@ -626,9 +645,11 @@ def scene_dict(problem: Problem) -> dict[str, Any]:
     """Everything the problem holds as plain data in the scene layout (inline roadmap, explicit agents)."""
     out: dict[str, Any] = {}
     sc = problem.scene
+    if sc is not None and sc.name:
+        out["name"] = sc.name
+    if problem.localisation is not DEFAULT_POSITIONING:
+        out["localisation"] = str(problem.localisation)
     if sc is not None:
-        if sc.name:
-            out["name"] = sc.name
         out["arena"] = {"lo": [_num(c) for c in sc.arena.lo], "hi": [_num(c) for c in sc.arena.hi]}
         if sc.obstacles:
             out["obstacles"] = [{"lo": [_num(c) for c in b.lo], "hi": [_num(c) for c in b.hi]} for b in sc.obstacles]

@@ -135,12 +135,14 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
         options: FlightOptions | None = None, run_dir: str | Path | None = None, observer: Observer | None = None,
         sim_noise: float | None = None, sim_localisation: str | None = None, only: Sequence[str] | None = None,
         mocap: MocapStream | None = None, pads: GivenPads | None = None,
-        params: Mapping[str, Sequence[FirmwareParam]] | None = None) -> RunResult:
+        params: Mapping[str, Sequence[FirmwareParam]] | None = None, below_budget: bool = False) -> RunResult:
     """Upload and fly a bundle in real time on the drones at `uris` (bundle order, or a name → URI map), on a
     simulated swarm over UDP on the bundle's pads (`sim=True`), or else on the URIs the scene gave; the run folder
     holds the logs (and, simulated, the true states in truth/ and the simulator's lag in run.json, with a
     SimulatorLagWarning when it ran 0.1 s or more behind wall time). `observer` hears each drone's status and upload
-    progress; `sim_noise` and `sim_localisation` (a preset of sim.localisation) set the simulated positioning.
+    progress; `sim_noise` and `sim_localisation` (a preset of sim.localisation, default the system the bundle was
+    compiled for) set the simulated positioning, and the error budget its margin must cover (`below_budget` flies
+    it anyway, recorded in run.json).
     `only`, `mocap`, `pads` and `params` are `uploader.fly`'s: fly a subset (the others must stay clear on their
     pads), stream motion capture, take off from given pads, set firmware parameters (crazyflies.yaml's)."""
     from uploader import fly as _fly
@@ -149,10 +151,11 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
     if sim and uris is not None:
         raise InputError("expected uris or sim=True, not both")
     read = _bundle(bundle)
+    system = None if not sim or sim_localisation in (None, "external") else sim_localisation
 
     def go(to: Sequence[str] | Mapping[str, str]) -> RunResult:
         return _fly(read.path, to, options, run_dir=run_dir, observer=observer, only=only, mocap=mocap, pads=pads,
-                    params=params)
+                    params=params, localisation=system, below_budget=below_budget)
 
     if not sim:
         return go(map_by_bundle(read) if uris is None else uris)
@@ -177,8 +180,9 @@ def simulate(bundle: Bundle | str | Path, *, options: FlightOptions | None = Non
     """Fly a bundle in the fast-forward simulator (no UDP, many times faster than real time) on the timeline `fly`
     flies: from the pads, take-off, move to the starts, the trajectories, landing. Writes the same run folder as
     `fly(…, sim=True)` (logs, truth/) and returns the same RunResult. `localisation` is a preset of
-    sim.localisation, `noise` its measurement σ in m (0: ideal drones); `abort_at` (s since the synchronised
-    start, negative before it) aborts the flight then as Ctrl-C does (the bundle's contingency)."""
+    sim.localisation (default the system the bundle was compiled for), `noise` its measurement σ in m (0: ideal
+    drones); `abort_at` (s since the synchronised start, negative before it) aborts the flight then as Ctrl-C does
+    (the bundle's contingency)."""
     from uploader.fastflight import fly_bundle
 
     result, _, _ = fly_bundle(_bundle(bundle), options, run_dir=run_dir, localisation=localisation, noise=noise,

@@ -2,6 +2,7 @@
 # and end one row short of the far side): same pillar and duct, same 0.3 m 26-connected lattice, no margin.
 # The tracking benchmark flies aviary_3d_8_margin.yaml, the same mission keeping 3 cm.
 name: aviary_3d_8
+localisation: mocap
 arena: {lo: [0, 0, 0], hi: [1.8, 1.8, 2.0]}
 obstacles:
   - {center: [0.9, 0.9, 0.6], size: [0.4, 0.4, 1.2]}

@@ -2,6 +2,7 @@
 # does not prove a plan optimal on it within a minute: with `--timeout` it returns the prioritized plan (8.028 s)
 # with its proven bound (optimum >= 7.098 s, gap 13.1 %). The tracking benchmark flies it.
 name: aviary_3d_8_margin
+localisation: mocap
 arena: {lo: [0, 0, 0], hi: [1.8, 1.8, 2.0]}
 obstacles:
   - {center: [0.9, 0.9, 0.6], size: [0.4, 0.4, 1.2]}

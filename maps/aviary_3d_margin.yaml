@@ -7,6 +7,7 @@
 # Obstacles: a 0.4 x 0.4 x 1.2 m pillar in the middle and a duct hanging from the ceiling. Roadmap: a 3D lattice,
 # spacing 0.3 m, 26-connectivity, centred in the arena (layers z = 0.25 ... 1.75 m).
 name: aviary_3d_margin
+localisation: mocap
 arena: {lo: [0, 0, 0], hi: [1.8, 1.8, 2.0]}
 obstacles:
   - {center: [0.9, 0.9, 0.6], size: [0.4, 0.4, 1.2]}

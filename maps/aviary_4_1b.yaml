@@ -5,6 +5,7 @@
 # sphere from walls and boxes (the thesis' 0.2 m spheres are what they keep from each other); margin 0: the thesis
 # plan passes 2.4 cm outside the spheres, so a larger margin would refuse it.
 name: aviary_4_1b
+localisation: mocap
 arena: {lo: [0, 0, 0], hi: [1.8, 1.8, 2.0]}
 obstacles:
   - {lo: [0.75, 0.0, 0.0], hi: [1.25, 1.3, 2.0]}

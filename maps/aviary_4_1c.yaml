@@ -1,6 +1,7 @@
 # Another obstacle layout on the thesis' grid (our Fig. "4.1c"): a 0.5 x 0.5 m pillar in the middle of the aviary,
 # so the centre vertex 4 has no edges and the drones fly the ring of the other eight.
 name: aviary_4_1c
+localisation: mocap
 arena: {lo: [0, 0, 0], hi: [1.8, 1.8, 2.0]}
 obstacles:
   - {center: [1.0, 1.0, 1.0], size: [0.5, 0.5, 2.0]}

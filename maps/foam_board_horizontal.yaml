@@ -4,6 +4,7 @@
 # 18-connectivity (in one layer: the 8 horizontal neighbours), kept >= 0.15 m (Crazyflie obstacle radius) from the
 # board and the walls. Two Crazyflies swap corners across the board.
 name: foam_board_horizontal
+localisation: lps-twr
 arena: {lo: [0, 0, 0], hi: [1.8, 1.8, 2.0]}
 obstacles:
   - {center: [0.9, 0.9, 0.5], size: [1.0, 0.1, 1.0]}

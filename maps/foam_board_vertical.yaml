@@ -3,6 +3,7 @@
 # 0.1 m thick at y = 0.9 m. The only ways to the other side are under it (z < 0.5) or over it (z > 1.5): a 3D
 # lattice, spacing 0.3 m, 18-connectivity, clearance 0.15 m (layers at z = 0.25 ... 1.75 m).
 name: foam_board_vertical
+localisation: lps-twr
 arena: {lo: [0, 0, 0], hi: [1.8, 1.8, 2.0]}
 obstacles:
   - {lo: [0.0, 0.85, 0.5], hi: [1.8, 0.95, 1.5]}

@@ -2,7 +2,10 @@
 # Crazyflies (downwash ellipsoid, obstacle radius 0.15 m) crossing from the x < 1.5 m side to the far side, each to
 # the point mirrored through the hall's centre. Roadmap: 3D lattice, spacing 0.6 m, 26-connectivity, centred
 # (x, y = 0.2 ... 9.8 m; z = 0.3 ... 2.7 m).
+# Flown with motion capture; the 3 cm margin is below its error budget (`mapfly verify` itemises it: 4.7 cm at
+# take-off), so `mapfly go` refuses it without --below-budget.
 name: hall_3d
+localisation: mocap
 arena: {lo: [0, 0, 0], hi: [10, 10, 3]}
 obstacles:
   - {lo: [4.0, 2.0, 0.0], hi: [5.0, 3.0, 3.0]}
@@ -12,7 +15,7 @@ obstacles:
 roadmap:
   lattice: {spacing: 0.6, connectivity: 26}
 limits: {vmax: 1.0, amax: 2.0}
-defaults: {speed: 0.5, body: crazyflie, obstacle_radius: 0.15}
+defaults: {speed: 0.5, body: crazyflie, obstacle_radius: 0.15, margin: 0.03}
 agents:
   - {name: "1", start: [0.8, 2, 0.9], goal: [9.2, 8, 2.1]}
   - {name: "2", start: [0.8, 3.2, 0.9], goal: [9.2, 6.8, 2.1]}

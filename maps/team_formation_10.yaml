@@ -6,6 +6,7 @@
 # longer than letting the front row take the lower layer.
 # Roadmap: a 3D lattice, spacing 0.4 m, 26-connectivity, lines at 0.4 ... 2.8 m (z 0.4 ... 2.0 m).
 name: team_formation_10
+localisation: mocap
 arena: {lo: [0, 0, 0], hi: [3.2, 3.2, 2.4]}
 roadmap:
   lattice: {spacing: 0.4, connectivity: 26, inset: 0.4}

@@ -128,14 +128,15 @@ def fly_bundle(bundle: Bundle, options: FlightOptions | None = None, *, run_dir:
                localisation: str | None = None, noise: float | None = None, seed: int = 0,
                abort_at: float | None = None) -> tuple[RunResult, FlownStates, Timeline]:
     """Fly `bundle` in fast-forward and write its run folder (default runs/<UTC timestamp>/); returns the run's
-    result (a drone not down at the end failed), the simulator's states and the timeline flown. `abort_at` (s
+    result (a drone not down at the end failed), the simulator's states and the timeline flown; `localisation`
+    defaults to the system the bundle was compiled for. `abort_at` (s
     since the synchronised start) aborts the flight then, as Ctrl-C does (stage interrupted, drones down
     interrupted)."""
     options = options or FlightOptions()
     pads = bundle_pads(bundle)
     plan = timeline(bundle, options, pads.pads, pads.landings, abort_at)
     aborted = abort_at is not None and plan.t0 + abort_at < plan.end  # before the motors are off
-    extra: dict[str, object] = {} if localisation is None else {"localisation": localisation}
+    extra: dict[str, object] = {"localisation": localisation or str(bundle.manifest.localisation)}
     if bundle.scene is not None:  # Loco anchors in the corners of the flight space, as `mapfly go --sim` has them
         extra["anchors"] = box_anchors(bundle.scene.arena.lo, bundle.scene.arena.hi)
     states = fly_fast_forward(plan.commands, pads.pads, noise=noise, seed=seed, duration=plan.end, **extra)  # type: ignore[arg-type]

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.errorbudget import Budget
 from core.errors import InputError
 from core.trajectory import POLY4D_BYTES
 
@@ -69,6 +70,18 @@ def start_problem(position: np.ndarray, start: np.ndarray, limits: PreflightLimi
         return (f"{off:.2f} m from its {what} ({at}) vs ({want}, ·), tolerance {limits.start_tolerance:g} m; "
                 "place it there or pass --goto-start")
     return None
+
+
+def budget_problem(margin: float, need: Budget) -> str | None:
+    """Why a bundle compiled with `margin` (m) must not fly with the system of budget `need`: its margin does not
+    cover that system's error budget (the phase that sets it named)."""
+    if margin >= need.total - 1e-9:
+        return None
+    worst = need.worst
+    return (f"margin {margin * 100:.1f} cm is below the {need.label} error budget {need.total * 100:.1f} cm "
+            f"({worst}: {need.phases[worst] * 100:.1f} cm; `mapfly verify` itemises it): plan and compile with a "
+            f"margin of {need.total:g} m (a scene saying `localisation: {need.system}` without defaults.margin has "
+            f"it by default), or pass --below-budget")
 
 
 def memory_problem(n_bytes: int, n_pieces: int, fmt: str, memory_size: int) -> str | None:

@@ -9,12 +9,13 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from compiler.recheck import recheck
+from core.errorbudget import Positioning
 from core.errors import InputError
 from formats.bundle import MANIFEST, Bundle, read_bundle
-from uploader import subset
+from uploader import preflight, subset
 from uploader.crazyflies import FirmwareParam
 from uploader.errors import FlightError, PreflightError
-from uploader.flight import FAILED, INTERRUPTED, Flight, FlightOptions, Observer, RunResult, Stage
+from uploader.flight import FAILED, INTERRUPTED, REFUSED, Flight, FlightOptions, Observer, RunResult, Stage
 from uploader.link import CrazyflieLink
 from uploader.mocap import MocapStream
 from uploader.pads import GivenPads
@@ -31,7 +32,8 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
         run_dir: str | Path | None = None, observer: Observer | None = None,
         link_factory: LinkFactory = CrazyflieLink, mocap: MocapStream | None = None,
         pads: GivenPads | None = None, params: Mapping[str, Sequence[FirmwareParam]] | None = None,
-        only: Sequence[str] | None = None) -> RunResult:
+        only: Sequence[str] | None = None, localisation: Positioning | str | None = None,
+        below_budget: bool = False) -> RunResult:
     """Fly the bundle at `bundle_dir` with the Crazyflies at `uris` and record the run folder.
 
     Never raises for a refused or failed flight: the RunResult says what happened (stage preflight, flight or
@@ -45,28 +47,44 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     others must stay clear on their pads, else PreflightError before anything connects). With `mocap` every
     drone's rigid body is streamed to it as external position from connect to disconnect, and checked
     (uploader.mocap). A bundle without a verified abort contingency is refused (InputError) unless
-    `options.unsafe_aborts`."""
+    `options.unsafe_aborts`. A bundle whose margin is below the error budget of the positioning system it flies with
+    (`localisation`, default the bundle's) is refused at the preflight unless `below_budget` (run.json records
+    the system, the budget and the override)."""
     options = options or FlightOptions()
     bundle = read_bundle(bundle_dir)
     recheck_for_flight(bundle, options.unsafe_aborts)
+    need = bundle.manifest.budget(Positioning(localisation) if localisation is not None else None)
+    short = preflight.budget_problem(bundle.manifest.margins.margin, need)
+    judged = {"localisation": str(need.system), "margin_m": bundle.manifest.margins.margin,
+              "budget_m": need.total, "budget_phase": need.worst, "below_budget": short is not None,
+              "override": below_budget and short is not None}
     if only is not None:  # the others stay on their pads, checked clear of every flown drone's whole flight
         if not isinstance(uris, Mapping):
             uris = dict(zip([d.name for d in bundle.drones], uris, strict=True))
         chosen = subset.only(bundle, only, pads)
         bundle, pads = chosen.bundle, chosen.pads
     run = RunFolder.create(run_dir, bundle_dir)
+    if short is not None and not below_budget:  # nothing connects
+        refused = Flight(bundle, uris, options, run=run, link_factory=link_factory, pads=pads)
+        for d in refused.drones:
+            d.outcome, d.reason = REFUSED, short
+        result = refused.result(Stage.PREFLIGHT, f"refused before take-off: {short}")
+        record(run, bundle, result, budget=judged)
+        return result
+    if short is not None:
+        logger.warning("flying below the error budget (--below-budget): %s", short)
     watchdog = Watchdog(run.path / "watchdog.log") if link_factory is CrazyflieLink else None
     flight = Flight(bundle, uris, options, observer=observer, run=run, link_factory=link_factory, mocap=mocap,
                     pads=pads, params=params, watchdog=watchdog)
-    record(run, bundle, flight.result(Stage.RUNNING, "the run did not finish"), final=False)
+    record(run, bundle, flight.result(Stage.RUNNING, "the run did not finish"), final=False, budget=judged)
     try:
         result = sequence(flight)
     except InputError as exc:  # a mistake in the lab's files found on the drones (a parameter they lack)
-        record(run, bundle, flight.result(Stage.PREFLIGHT, f"refused before take-off: {exc}"))
+        record(run, bundle, flight.result(Stage.PREFLIGHT, f"refused before take-off: {exc}"), budget=judged)
         raise
     except KeyboardInterrupt:  # after the steps (their own Ctrl-C lands every drone), while the links closed
         result = flight.result(Stage.INTERRUPTED, "interrupted while disconnecting")
-    record(run, bundle, result)
+    record(run, bundle, result, budget=judged)
     return result
 
 
@@ -116,8 +134,10 @@ def sequence(flight: Flight) -> RunResult:
         return flight.result(Stage.DONE, None)
 
 
-def record(run: RunFolder, bundle: Bundle, result: RunResult, final: bool = True) -> None:
-    """Write run.json (ARCHITECTURE.md) for the result as it stands (`final` False: while the run goes on)."""
+def record(run: RunFolder, bundle: Bundle, result: RunResult, final: bool = True,
+           budget: dict[str, object] | None = None) -> None:
+    """Write run.json (ARCHITECTURE.md) for the result as it stands (`final` False: while the run goes on); `budget`
+    is how the margin was judged against the error budget (system, metres, whether --below-budget overrode it)."""
     run.write_run({
         "bundle_sha256": bundle.sha256,
         "mode": str(bundle.mode),
@@ -134,6 +154,7 @@ def record(run: RunFolder, bundle: Bundle, result: RunResult, final: bool = True
         "aborted_at": result.aborted_at,
         "timeline": dict(result.timeline),
         "log_time": "drone log timestamp mapped to the PC monotonic clock; t = 0 at the planned synchronised start",
+        **({} if budget is None else {"budget": budget}),
     }, final)
 
 

@@ -33,13 +33,14 @@ def floor_positions(bundle: Any) -> np.ndarray:
 @contextmanager
 def simulate(bundle: Any, *, noise: float | None = None, seed: int = 0, faults: Faults | None = None,
              localisation: str | None = None, process: bool = False) -> Iterator[SimDrones]:
-    """Start a simulated drone on each bundle drone's pad (with the simulator's default localisation system, or the
-    named preset; Loco anchors at the arena's corners); stop it on exit. `process` runs the swarm in a child
+    """Start a simulated drone on each bundle drone's pad (with the positioning system the bundle was compiled for,
+    or the named preset; Loco anchors at the arena's corners); stop it on exit. `process` runs the swarm in a child
     process of its own (sim.process), so that it keeps real time beside cflib's threads on a busy machine."""
     positions = floor_positions(bundle)
     extra: dict[str, Any] = {} if noise is None else {"noise": noise}
-    if localisation is not None:
-        extra["localisation"] = localisation
+    named = localisation or getattr(getattr(bundle, "manifest", None), "localisation", None)
+    if named is not None:
+        extra["localisation"] = str(named)
     if getattr(bundle, "scene", None) is not None:  # Loco anchors in the corners of the flight space
         extra["anchors"] = box_anchors(bundle.scene.arena.lo, bundle.scene.arena.hi)
     kind = SimProcess if process else SimSwarm

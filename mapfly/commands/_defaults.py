@@ -6,6 +6,8 @@ from __future__ import annotations
 #: sim.localisation.PRESETS and DEFAULT_LOCALISATION: the simulated positioning systems.
 SIM_LOCALISATIONS = ("mocap", "lighthouse", "lps-twr", "lps-tdoa", "external")
 SIM_LOCALISATION = "lps-twr"
+#: core.errorbudget.DEFAULT_POSITIONING: the positioning system of a scene whose `localisation:` names none.
+POSITIONING = "mocap"
 #: sim.server.DEFAULT_BASE_PORT: UDP port of simulated drone 0.
 SIM_BASE_PORT = 19850
 #: compiler.pipeline.DEFAULT_TUBE: tube radius around scheduled segments without a scene, m.

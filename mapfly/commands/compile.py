@@ -14,7 +14,7 @@ from core.errors import InputError
 from core.rounding import rounded
 from mapfly import exitcodes
 from mapfly.commands._defaults import COMPILE_TUBE as DEFAULT_TUBE
-from mapfly.commands._defaults import MAX_MARGIN
+from mapfly.commands._defaults import MAX_MARGIN, POSITIONING
 from mapfly.commands._problem import add_problem_args, load_problem_from_args
 
 if TYPE_CHECKING:
@@ -51,7 +51,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="refinement rounds: re-separate the smoothed pieces and re-solve (default 0)")
     parser.add_argument("--margin", type=float, metavar="M",
                         help="metres kept beyond every envelope and obstacle radius (default: the scene's "
-                        "defaults.margin, 0 for boOX files); a schedule that does not keep it is refused (exit 5)")
+                        "defaults.margin, else the error budget of the scene's localisation: at its limits, "
+                        f"{POSITIONING} when it names none; 0 for boOX files); a schedule that does not keep it is "
+                        "refused (exit 5); `mapfly go` refuses a margin below the budget of the system it flies with")
     parser.add_argument("--vmax", type=float, metavar="M/S", help="speed limit (default: the scene's, else 1.0)")
     parser.add_argument("--amax", type=float, metavar="M/S2", help="acceleration limit (default: scene's, else 2.0)")
     parser.add_argument("--workers", type=int, metavar="N", help="QP processes (default: automatic, at most 2)")
@@ -131,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
               f"clearance {clearance} beyond the obstacle radius, "
               f"|v| {v.max_speed:.3f} / {result.limits.vmax:g} m/s, |a| {v.max_accel:.3f} / {result.limits.amax:g} m/s²"
               + (" (unsmoothed: velocity steps)" if result.mode == "linear" else ""))
+    out.print(_budget_line(result, problem.limits))
     if result.mode == "smooth":
         out.print(f"joints: velocity jumps ≤ {v.max_jump * 1000:.2f} mm/s, acceleration ≤ {v.max_accel_jump:.4f} m/s²")
     pieces = [d.n_pieces for d in result.drones]
@@ -142,6 +145,25 @@ def run(args: argparse.Namespace) -> int:
         line = result.contingency_check.describe([d.name for d in result.drones])
         out.print(line if result.contingency_check.ok else f"[red]{escape(line)}[/red]")
     return exitcodes.OK
+
+
+def _budget_line(result: CompileResult, scene_limits: Limits | None) -> str:
+    """What the margin is: the default (the budget at the limits) or given, and whether it covers this flight's
+    error budget with the system it was compiled for."""
+    from core.errorbudget import LABELS, default_margin
+    from core.model import Limits
+
+    need = result.manifest().budget()
+    margin = result.verification.margin
+    within = scene_limits or Limits()
+    how = (f" = the {LABELS[need.system]} budget at the limits |v| ≤ {within.vmax:g} m/s, |a| ≤ {within.amax:g} m/s² "
+           f"(the default)" if abs(margin - default_margin(need.system, within.vmax, within.amax)) < 1e-9 else "")
+    head = (f"error budget ({LABELS[need.system]}, localisation {need.system}): {need.total * 100:.1f} cm at this "
+            f"flight's {need.speed:.2f} m/s relative and {need.accel:.2f} m/s² ({need.worst} sets it); margin "
+            f"{margin * 100:.1f} cm{how}")
+    if margin >= need.total - 1e-9:
+        return f"{head}: covered"
+    return f"[red]{head}: NOT covered: `mapfly go` refuses it without --below-budget[/red]"
 
 
 def _pace(result: CompileResult) -> str:

@@ -36,9 +36,6 @@ class DemoMission:
     algorithm: str = "smtcbsr"
 
 
-#: The demo's positioning system: motion capture, as most swarm labs fly.
-DEMO_LOCALISATION = "mocap"
-
 MISSIONS = (
     DemoMission("thesis", "aviary_4_1b.yaml", "aviary_4_1b.mapR", "thesis_4_1b.kruR", "thesis_4_1b.schedule"),
     DemoMission("aviary_3d_margin", "aviary_3d_margin.yaml", algorithm="prioritized"),
@@ -61,9 +58,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default %(default)s)")
     parser.add_argument("--maps", default=str(MAPS), metavar="DIR", help="folder with the demo's maps")
-    parser.add_argument("--localisation", choices=SIM_LOCALISATIONS, default=DEMO_LOCALISATION,
-                        help="positioning system of the simulated drones (default %(default)s: what swarm labs fly "
-                        "with; the Loco presets' 5-10 cm errors need margins the missions do not have)")
+    parser.add_argument("--localisation", choices=SIM_LOCALISATIONS, default=None,
+                        help="positioning system of the simulated drones (default: each scene's localisation:, "
+                        "motion capture for both missions); the missions keep the thesis' margins (0 and 3 cm), "
+                        "below the error budget, and are flown anyway (--below-budget), saying by how much")
     parser.add_argument("--noise", type=float, default=None, metavar="M",
                         help="the positioning system's measurement σ in m (default: the preset's calibrated value)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
@@ -97,7 +95,7 @@ def _clear_previous_run(run: Path) -> None:
         raise InputError("exists and is not a demo run folder; move it away or choose another --out", str(run))
 
 
-def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localisation: str,
+def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localisation: str | None,
              console: Console) -> dict[str, object]:
     """Plan, compile, fly, evaluate and plot one mission; returns its summary row."""
     import mapfly
@@ -125,6 +123,7 @@ def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localis
                   + (_versus_thesis(planned.makespan, float(thesis["makespan"])) if isinstance(thesis, dict) else ""))
     from compiler import InfeasibleError
     from compiler.pipeline import CompileOptions
+    from core.errorbudget import Positioning
 
     with console.status(f"{m.name}: compiling smooth and linear bundles"):
         t0 = time.perf_counter()
@@ -139,12 +138,18 @@ def _mission(m: DemoMission, maps: Path, out: Path, noise: float | None, localis
     margins = compiled.margins
     console.print(f"  compiled in {compile_s:.2f} s: flight {compiled.duration:.2f} s, min separation "
                   f"{margins.min_separation:.2f}, peak |a| {margins.max_accel:.2f} m/s²")
+    need = smooth.manifest.budget(None if localisation in (None, "external") else Positioning(localisation))
+    if margins.margin < need.total:
+        console.print(f"  [yellow]margin {margins.margin * 100:.1f} cm is below the {need.label} error budget "
+                      f"{need.total * 100:.1f} cm ({need.worst}): flown anyway, as `mapfly go --below-budget` does "
+                      "(run.json records it)[/yellow]", highlight=False)
     console.print(f"  flying {problem.n_agents} simulated Crazyflies through cflib (real time)…")
     run_dir = folder / "run"
     from mapfly.api import SimulatorLagWarning
 
     with warnings.catch_warnings(record=True, action="always", category=SimulatorLagWarning) as caught:
-        run = mapfly.fly(smooth, sim=True, run_dir=run_dir, sim_noise=noise, sim_localisation=localisation)
+        run = mapfly.fly(smooth, sim=True, run_dir=run_dir, sim_noise=noise, sim_localisation=localisation,
+                         below_budget=True)
     for w in caught:  # the simulator's lag as one line of the demo's; any other warning as Python shows it
         if issubclass(w.category, SimulatorLagWarning):
             console.print(f"[yellow]  warning: {w.message}[/yellow]", highlight=False)

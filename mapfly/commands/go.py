@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 from core.errors import InputError
 from mapfly import exitcodes
 from mapfly.commands import _fleet, _mocap
-from mapfly.commands._defaults import SIM_LOCALISATION, SIM_LOCALISATIONS
+from mapfly.commands._defaults import POSITIONING, SIM_LOCALISATIONS
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -116,8 +116,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="with --sim: the positioning system's measurement σ in m (default: the simulator's "
                         "calibrated preset)")
     parser.add_argument("--sim-localisation", choices=SIM_LOCALISATIONS, default=None,
-                        help=f"with --sim: the positioning system the simulated drones fuse (default: the "
-                        f"simulator's, {SIM_LOCALISATION})")
+                        help="with --sim: the positioning system the simulated drones fuse (default: the one the "
+                        f"bundle was compiled for, its scene's localisation:, {POSITIONING} when it names none); "
+                        "the margin must cover its error budget")
+    parser.add_argument("--below-budget", action="store_true",
+                        help="fly a bundle whose margin is below the error budget of the positioning system it "
+                        "flies with (`mapfly verify` itemises the budget); run.json records the override")
     _mocap.add_arguments(parser)
     parser.add_argument("--json", action="store_true",
                         help='print {"ok", "run_dir", "start_skew_ms", "skew_source", "reason", '
@@ -202,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
         if args.sim:
             from uploader.simlink import simulate
 
-            localisation = args.sim_localisation or ("external" if mocap_spec is not None else None)
+            localisation = args.sim_localisation or ("external" if mocap_spec is not None else None)  # or the bundle's
             drones = stack.enter_context(simulate(bundle, noise=args.sim_noise, localisation=localisation,
                                                   process=mocap_spec is None))  # simulated mocap reads it here
             fleet = _fleet.Fleet(dict(zip(names, drones.uris, strict=True)))
@@ -218,7 +222,9 @@ def run(args: argparse.Namespace) -> int:
             TextColumn("{task.fields[status]}"), console=err, transient=False))
         board = _Board(progress, flown, [len(d.data) for d in bundle.drones if d.name in flown])
         result = fly(args.bundle, fleet.uris, options, run_dir=args.run_dir, observer=board, mocap=mocap,
-                     pads=_fleet.given_pads(fleet, names), params=fleet.params, only=only)
+                     pads=_fleet.given_pads(fleet, names), params=fleet.params, only=only,
+                     localisation=None if args.sim_localisation in (None, "external") else args.sim_localisation,
+                     below_budget=args.below_budget)
         lag = drones.swarm.lag() if args.sim else None
         if lag is not None and result.run_dir is not None:
             from mapfly.truth import record_simulation

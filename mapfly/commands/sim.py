@@ -13,9 +13,9 @@ from typing import TYPE_CHECKING
 
 from core.errors import InputError
 from mapfly import exitcodes
+from mapfly.commands._defaults import POSITIONING, SIM_LOCALISATIONS
 from mapfly.commands._defaults import SIM_BASE_PORT as DEFAULT_BASE_PORT
 from mapfly.commands._defaults import SIM_LOCALISATION as DEFAULT_LOCALISATION
-from mapfly.commands._defaults import SIM_LOCALISATIONS
 
 if TYPE_CHECKING:
     import numpy as np
@@ -53,8 +53,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     where.add_argument("--positions", metavar="FILE", help="start positions: one 'x y z' or 'x,y,z' line per drone, m")
     where.add_argument("--scene", metavar="S.yaml", help="one drone below each start of a mapfly scene's agents")
     where.add_argument("--bundle", metavar="BUNDLE", help="one drone on each pad of a compiled bundle's drones")
-    parser.add_argument("--localisation", choices=SIM_LOCALISATIONS, default=DEFAULT_LOCALISATION,
-                        help="positioning system the drones' Kalman filter fuses (default %(default)s)")
+    parser.add_argument("--localisation", choices=SIM_LOCALISATIONS, default=None,
+                        help="positioning system the drones' Kalman filter fuses (default: the bundle's or the "
+                        f"scene's localisation:, {POSITIONING} when it names none; {DEFAULT_LOCALISATION} with "
+                        "--positions or neither)")
     parser.add_argument("--noise", type=float, default=None, metavar="M",
                         help="the positioning system's measurement σ in m (positions, or ranges for lps-*), "
                              "0 = ideal drones with an exact estimate (default: the preset's calibrated value)")
@@ -100,21 +102,24 @@ def _floor(starts: np.ndarray) -> np.ndarray:
     return np.column_stack([starts[:, :2], np.zeros(len(starts))])
 
 
-def _positions(args: argparse.Namespace) -> tuple[np.ndarray, list[str]]:
-    """Start positions (n, 3) m and the drones' names."""
+def _positions(args: argparse.Namespace) -> tuple[np.ndarray, list[str], str]:
+    """Start positions (n, 3) m, the drones' names and the positioning system: --localisation, else the bundle's or
+    the scene's, else the simulator's default."""
     import numpy as np
 
     if args.bundle:
         from formats.bundle import read_bundle
         from uploader.pads import bundle_pads
 
-        bundle = read_bundle(args.bundle)
-        return bundle_pads(bundle).pads, [d.name for d in bundle.drones]  # where `mapfly go --sim` stands them
+        bundle = read_bundle(args.bundle)  # its drones where `mapfly go --sim` stands them
+        return (bundle_pads(bundle).pads, [d.name for d in bundle.drones],
+                args.localisation or str(bundle.manifest.localisation))
     if args.scene:
         from formats.scene import load_scene
 
         problem = load_scene(args.scene)
-        return _floor(problem.start_positions()), [a.name for a in problem.agents]
+        return (_floor(problem.start_positions()), [a.name for a in problem.agents],
+                args.localisation or str(problem.localisation))
     if args.positions:
         from core.files import read_text
 
@@ -135,11 +140,12 @@ def _positions(args: argparse.Namespace) -> tuple[np.ndarray, list[str]]:
             rows.append(row)
         if not rows:
             raise InputError("expected one 'x y z' line per drone, found none", args.positions)
-        return np.array(rows), [str(i + 1) for i in range(len(rows))]
+        return np.array(rows), [str(i + 1) for i in range(len(rows))], args.localisation or DEFAULT_LOCALISATION
     if args.drones is None:
         raise InputError("give --drones N, --positions FILE, --scene S.yaml or --bundle BUNDLE")
     n = args.drones
-    return np.column_stack([0.5 * np.arange(n), np.zeros(n), np.zeros(n)]), [str(i + 1) for i in range(n)]
+    return (np.column_stack([0.5 * np.arange(n), np.zeros(n), np.zeros(n)]), [str(i + 1) for i in range(n)],
+            args.localisation or DEFAULT_LOCALISATION)
 
 
 def _faults(args: argparse.Namespace, names: list[str]) -> Faults:
@@ -175,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--loss: expected a probability in [0, 1), got {args.loss}")
     if not 0 <= args.seed < 2**32:
         raise InputError(f"--seed: expected 0..{2**32 - 1}, got {args.seed}")
-    positions, names = _positions(args)
+    positions, names, localisation = _positions(args)
     if args.drones is not None:
         if args.drones > len(positions):
             raise InputError(f"--drones {args.drones} but only {len(positions)} start positions")
@@ -188,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         faults.check(len(positions))
         swarm = SimSwarm(positions=positions, base_port=args.port, host=args.host, noise=args.noise,
-                         localisation=args.localisation, seed=args.seed, faults=faults)
+                         localisation=localisation, seed=args.seed, faults=faults)
         swarm.start()
     except (OSError, OverflowError) as exc:  # the Faults and the swarm raise InputError themselves
         raise InputError(f"{exc}; choose another --port" if isinstance(exc, OSError) else str(exc)) from None

@@ -20,18 +20,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "does the same before anything connects. Also lists where each drone must stand before take-off\n"
         "(its pad: below its start unless another drone's column is there) and where it will land, and\n"
         "verifies the abort contingency again (what every drone does if the flight is aborted at any\n"
-        "instant of its trajectories: brake, move above a landing spot, land), naming an unsafe instant and pair.",
+        "instant of its trajectories: brake, move above a landing spot, land), naming an unsafe instant and pair.\n"
+        "Prints the error budget of the positioning system the bundle was compiled for (its scene's\n"
+        "localisation:), line by line with each figure's source, and whether the margin covers it.",
         epilog=exitcodes.epilog(exitcodes.OK, exitcodes.INVALID, exitcodes.BAD_INPUT, exitcodes.INTERRUPTED,
                                 c0="the bundle is as compiled and passes every check",
-                                c1="a drone has no safe pad or landing spot, or the abort contingency is missing or "
-                                "not safe (named): `mapfly go` would refuse it",
+                                c1="a drone has no safe pad or landing spot, the abort contingency is missing or "
+                                "not safe (named), or the margin is below the error budget: `mapfly go` would "
+                                "refuse it",
                                 c2="unreadable, changed since it was compiled, or failing a check (file named)"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("bundle", metavar="BUNDLE", help="bundle folder written by `mapfly compile`")
     parser.add_argument("--json", action="store_true",
                         help='print {"ok", "duration", "min_separation", "min_clearance", "max_tube", "max_speed", '
-                        '"max_accel", "contingency", "pads", "landing_spots"} on stdout')
+                        '"max_accel", "contingency", "pads", "landing_spots", "budget"} on stdout')
     parser.set_defaults(run=run)
 
 
@@ -41,8 +44,10 @@ def run(args: argparse.Namespace) -> int:
     from rich.markup import escape
 
     from compiler.recheck import recheck
+    from core.errorbudget import SKEW
     from formats.bundle import read_bundle
     from uploader.pads import bundle_pads
+    from uploader.preflight import budget_problem
 
     with Console(stderr=True).status("verifying…"):  # shown on a terminal only; large bundles take a second
         bundle = read_bundle(args.bundle)
@@ -50,7 +55,10 @@ def run(args: argparse.Namespace) -> int:
         figures = checked.to_json()
         pads = bundle_pads(bundle)
     aborts = checked.contingency_problem
-    ok = pads.problem is None and aborts is None
+    need = bundle.manifest.budget()
+    margin = bundle.manifest.margins.margin
+    short = budget_problem(margin, need)
+    ok = pads.problem is None and aborts is None and short is None
     if args.json:
         json.dump({"bundle": args.bundle, "drones": len(bundle.drones), **figures, "ok": ok,
                    "contingency_problem": aborts,
@@ -59,7 +67,11 @@ def run(args: argparse.Namespace) -> int:
                    "landing_spots": {d.name: [round(float(v), 3) for v in p]
                                      for d, p in zip(bundle.drones, pads.landings, strict=True)},
                    "pad_problem": None if pads.problem is None else
-                   f"drone {bundle.drones[pads.problem[0]].name}: {pads.problem[1]}"},
+                   f"drone {bundle.drones[pads.problem[0]].name}: {pads.problem[1]}",
+                   "budget": {"localisation": str(need.system), "margin": margin, "total": need.total,
+                              "phase": need.worst, "covered": short is None, "phases": need.phases,
+                              "lines": [{"phase": ln.phase, "what": ln.what, "m": round(ln.metres, 6),
+                                         "source": ln.source} for ln in need.lines]}},
                   sys.stdout, indent=2)
         sys.stdout.write("\n")
         return exitcodes.OK if ok else exitcodes.INVALID
@@ -79,6 +91,18 @@ def run(args: argparse.Namespace) -> int:
                                           f"{pad[1]:.2f})")
         if not np.allclose(spot[:2], d.goal[:2]):
             Console(soft_wrap=True).print(f"drone {d.name}: lands beside its goal, at ({spot[0]:.2f}, {spot[1]:.2f})")
+    Console(soft_wrap=True, highlight=False).print(
+        f"error budget of {need.label} (localisation {need.system}) at this flight's {need.speed:.2f} m/s relative "
+        f"and {need.accel:.2f} m/s²:")
+    for line in need.describe():
+        Console(soft_wrap=True, highlight=False).print(f"  {escape(line)}")
+    if short is None:
+        Console(soft_wrap=True).print(
+            f"margin {margin * 100:.1f} cm covers it: a pair's p99 positioning error in every phase, a start skew up "
+            f"to {SKEW.value * 1000:g} ms and the controller lag at {need.accel:.2f} m/s² ({need.worst}, the "
+            f"largest, with {(margin - need.total) * 100:.1f} cm to spare)")
+    else:
+        Console(soft_wrap=True).print(f"[red]{escape(short)}[/red]")
     if checked.contingency is not None and checked.contingency.ok:
         Console(soft_wrap=True).print(checked.contingency.describe([d.name for d in bundle.drones]))
     if aborts is not None:

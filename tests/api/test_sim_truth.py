@@ -69,7 +69,8 @@ def test_simulated_run_writes_truth_and_eval_judges_it(tmp_path: Path, bundle: P
             heard.append((name, f"upload {done}/{total}"))
 
     with pytest.warns(SimulatorLagWarning, match="simulator ran up to"):  # the lag is said, and recorded
-        result = mapfly.fly(bundle, sim=True, run_dir=tmp_path / "run", observer=Listener())  # default Loco
+        result = mapfly.fly(bundle, sim=True, run_dir=tmp_path / "run", observer=Listener(),  # the scene's Loco TWR
+                            below_budget=True)  # its 3 cm margin is below Loco's budget: flown anyway
     assert result.ok, result.reason
     lag = json.loads((tmp_path / "run" / "run.json").read_text())["sim_lag"]
     assert lag["lagged"] and lag["worst_s"] >= 0.14 and lag["simulated_s"] > 5
@@ -96,7 +97,8 @@ def test_simulated_run_writes_truth_and_eval_judges_it(tmp_path: Path, bundle: P
 def test_go_sim_writes_the_truth_too(tmp_path: Path, bundle: Path, late_once: None,
                                     capsys: pytest.CaptureFixture[str]) -> None:
     """… and reports the simulator's lag: one warning line, in its --json and in run.json."""
-    assert main(["go", str(bundle), "--sim", "--sim-noise", "0", "--json", "--run-dir", str(tmp_path / "run")]) == 0
+    assert main(["go", str(bundle), "--sim", "--sim-noise", "0", "--json", "--run-dir", str(tmp_path / "run"),
+                 "--below-budget"]) == 0
     captured = capsys.readouterr()
     warned = [ln for ln in captured.err.splitlines() if "warning" in ln]
     assert len(warned) == 1 and warned[0].startswith("warning: the simulator ran up to")

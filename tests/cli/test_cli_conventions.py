@@ -221,7 +221,8 @@ def test_go_interrupted_while_disconnecting_records_the_run(capsys: pytest.Captu
         raise KeyboardInterrupt
 
     monkeypatch.setattr(Flight, "disconnect", interrupted)
-    rc, out, _ = _run(capsys, "go", str(bundle), "--sim", "--dry-run", "--run-dir", str(tmp_path / "run"), "--json")
+    rc, out, _ = _run(capsys, "go", str(bundle), "--sim", "--dry-run", "--run-dir", str(tmp_path / "run"), "--json",
+                      "--below-budget")  # the thesis schedule keeps no margin
     assert rc == exitcodes.INTERRUPTED
     meta = json.loads((tmp_path / "run" / "run.json").read_text())
     assert meta["stage"] == "interrupted" and json.loads(out)["ok"] is False

@@ -252,10 +252,11 @@ def test_sim_bundle_positions_are_the_floor_below_the_starts(bundle: Path) -> No
     from formats.bundle import read_bundle
     from mapfly.commands.sim import _positions
 
-    args = argparse.Namespace(bundle=str(bundle), scene=None, positions=None, drones=None)
-    positions, names = _positions(args)
+    args = argparse.Namespace(bundle=str(bundle), scene=None, positions=None, drones=None, localisation=None)
+    positions, names, localisation = _positions(args)
     starts = [d.start for d in read_bundle(bundle).drones]
     assert names == ["1", "2"]
+    assert localisation == read_bundle(bundle).manifest.localisation  # the system the bundle was compiled for
     assert positions.tolist() == [[s[0], s[1], 0.0] for s in starts]
 
 
@@ -305,6 +306,9 @@ def test_help_quotes_agree_with_their_sources() -> None:
     assert quoted == (tuple(PRESETS), DEFAULT_LOCALISATION, DEFAULT_BASE_PORT, DEFAULT_TUBE)
     assert validate.DIST_TOL == DIST_TOL and _defaults.EVAL_UNCERTAINTY == DEFAULT_UNCERTAINTY
     assert _defaults.MAX_MARGIN == MAX_MARGIN
+    from core.errorbudget import DEFAULT_POSITIONING
+
+    assert _defaults.POSITIONING == DEFAULT_POSITIONING
 
 
 def test_help_imports_no_heavy_package() -> None:

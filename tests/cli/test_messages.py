@@ -20,7 +20,8 @@ def _scene(tmp_path: Path, text: str) -> Path:
 def test_goals_too_close_name_distance_requirement_and_margin(tmp_path: Path,
                                                                capsys: pytest.CaptureFixture[str]) -> None:
     """Two Crazyflies 0.6 m apart vertically touch only with the 3 cm margin (envelope 0.6 m + 0.04 m)."""
-    scene = _scene(tmp_path, "arena: {size: [3, 3, 2]}\nroadmap:\n  lattice: {spacing: 0.3}\nagents:\n"
+    scene = _scene(tmp_path, "arena: {size: [3, 3, 2]}\nroadmap:\n  lattice: {spacing: 0.3}\n"
+                   "defaults: {margin: 0.03}\nagents:\n"
                    "  - {name: a, start: {near: [0.3, 0.3, 0.5]}, goal: [2.4, 2.4, 0.55]}\n"
                    "  - {name: b, start: {near: [0.9, 0.3, 0.5]}, goal: [2.4, 2.4, 1.15]}\n")
     rc, _, err = run(capsys, "plan", "--scene", str(scene), "-o", str(tmp_path / "p.schedule"))
@@ -32,11 +33,12 @@ def test_goals_too_close_name_distance_requirement_and_margin(tmp_path: Path,
 
 def test_start_near_a_wall_says_where_lattice_vertices_go(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A start 0.15 m from a wall: the grid lines, the 0.18 m (radius + margin) a vertex keeps, the inset fix."""
-    scene = _scene(tmp_path, "arena: {size: [3, 3, 2]}\nroadmap:\n  lattice: {spacing: 0.5}\nagents:\n"
+    scene = _scene(tmp_path, "arena: {size: [3, 3, 2]}\nroadmap:\n  lattice: {spacing: 0.5}\n"
+                   "defaults: {margin: 0.03}\nagents:\n"
                    "  - {name: a, start: [0.15, 0.5, 0.5], goal: {near: [2.5, 2.5, 1.0]}}\n")
     rc, _, err = run(capsys, "plan", "--scene", str(scene), "-o", str(tmp_path / "p.schedule"))
     assert rc == exitcodes.BAD_INPUT
-    one_line(err, f"{scene}:5: agent a start", "nearest 0 at [0.25, 0.25, 0.25], 0.367 m away",
+    one_line(err, f"{scene}:6: agent a start", "nearest 0 at [0.25, 0.25, 0.25], 0.367 m away",
              "without 'inset' centred in the arena, at least 0.18 m (obstacle radius + margin) from each wall",
              "x = 0.25, 0.75 … 2.75", "z = 0.25, 0.75 … 1.75", "is 0.15 m from the nearest wall or box",
              "set the lattice's inset", "{near: [x, y, z]}")

@@ -28,7 +28,7 @@ arena: {lo: [0, 0, 0], hi: [1.8, 1.8, 2.0]}
 roadmap:
   lattice: {spacing: 0.3, connectivity: 26}
 limits: {vmax: 1.0, amax: 2.0}
-defaults: {speed: 0.4, body: crazyflie, obstacle_radius: 0.15, margin: 0.03}
+defaults: {speed: 0.4, body: crazyflie, obstacle_radius: 0.15, margin: 0.05}
 agents:
   - {name: "1", start: [0.6, 0.6, 0.55], goal: [1.2, 1.2, 0.55]}
   - {name: "2", start: [0.6, 0.6, 1.45], goal: [1.2, 1.2, 1.45]}
@@ -59,7 +59,7 @@ def test_every_instant_is_verified_and_the_upper_drone_moves_aside(stacked) -> N
     assert c.times[0] == 0.0 and c.times[-1] >= stacked.duration and np.diff(c.times).max() <= planner.GRID_DT + 1e-9
     assert check.min_separation >= 1.0 and check.lost_separation >= 1.0
     apart = np.linalg.norm(c.spot[:, 0, :2] - c.spot[:, 1, :2], axis=1)
-    assert np.all(apart >= 0.27 - 1e-6)  # the envelope's 0.24 m plus the margin on the floor
+    assert np.all(apart >= 0.29 - 1e-6)  # the envelope's 0.24 m plus the margin on the floor
     assert np.all(c.move > 0)
     again = planner.check(_fleet(stacked), c)  # the check is deterministic: what compile said
     assert again.ok and again.min_separation == check.min_separation

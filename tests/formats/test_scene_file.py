@@ -10,6 +10,7 @@ from _mapf_strategies import bodies, roadmaps
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from core.errorbudget import DEFAULT_POSITIONING, budget, default_margin
 from core.errors import InputError
 from core.model import CRAZYFLIE_BODY, CRAZYFLIE_OBSTACLE_RADIUS, Agent, Box, Limits, Problem, Roadmap, Scene
 from formats.scene import DEFAULT_SPEED, dump_scene, format_scene, load_scene, parse_scene
@@ -78,6 +79,32 @@ agents:
     assert p.roadmap.n_vertices == 12  # 4 × 4 minus the 4 around the pillar
 
 
+SCENE = """\
+arena: {size: [2, 2, 1.5]}
+roadmap: {lattice: {spacing: 0.5, connectivity: 6, heights: [0.75]}}
+limits: {vmax: 0.5, amax: 1.0}
+agents:
+  - {start: {near: [0.5, 0.5, 0.75]}, goal: {near: [1.5, 1.5, 0.75]}}
+"""
+
+
+@pytest.mark.parametrize("system", ["mocap", "lighthouse", "lps-twr", "lps-tdoa"])
+def test_a_scene_names_its_positioning_system_and_its_margin_defaults_to_that_budget(system: str) -> None:
+    p = parse_scene(f"localisation: {system}\n" + SCENE)
+    assert p.localisation == system
+    assert p.margin == default_margin(system, 0.5, 1.0) == budget(system, 1.0, 1.0).total  # at the scene's limits
+    assert parse_scene(format_scene(p)).localisation == system  # written back
+    assert parse_scene(f"localisation: {system}\n" + SCENE.replace("agents:", "defaults: {margin: 0.01}\nagents:")
+                       ).margin == 0.01  # a margin the scene states is its own
+
+
+def test_a_scene_without_localisation_flies_the_default_and_a_wrong_one_names_the_line() -> None:
+    assert parse_scene(SCENE).localisation == DEFAULT_POSITIONING == "mocap"
+    with pytest.raises(InputError, match=r"<string>:2: localisation: expected one of mocap, lighthouse, lps-twr, "
+                                         r"lps-tdoa, got 'vicon'"):
+        parse_scene("name: s\nlocalisation: vicon\n" + SCENE)
+
+
 def test_a_scene_margin_keeps_the_lattice_and_the_ends_clear_by_it() -> None:
     text = """\
 arena: {size: [2, 2, 1]}
@@ -90,7 +117,7 @@ agents:
     assert p.margin == 0.05
     assert np.all(p.scene.clearance(p.roadmap.positions) >= 0.25 - 1e-9)
     assert parse_scene(text.replace("defaults: {obstacle_radius: 0.2, margin: 0.05}",
-                                    "defaults: {obstacle_radius: 0.2}")).margin == 0.03  # DEFAULT_MARGIN
+                                    "defaults: {obstacle_radius: 0.2}")).margin == default_margin("mocap", 1.0, 2.0)
     for bad in ("-0.1", ".nan"):
         with pytest.raises(InputError, match=r"<string>:3: defaults margin"):
             parse_scene(text.replace("margin: 0.05", f"margin: {bad}"))

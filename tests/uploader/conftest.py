@@ -4,10 +4,12 @@
   of its path 0-1-2-5-8-7-6, each moving two vertices on (the map is a path, so order must be kept).
 - thesis8: the full 3 x 3 grid of Fig. 4.1a, eight drones on its ring, each moving one vertex on; its trajectories
   re-encoded by the compiler in the firmware's compressed format, so one flight exercises that path too.
+  Both keep motion capture's error budget (`core.errorbudget`), so `mapfly go` flies them without an override.
 - aviary8: the 3D mission maps/aviary_3d_8.yaml (eight drones) with its stored smtcbsr schedule (tests/uploader/data).
 - aviary4: maps/aviary_3d.yaml with its first four drones.
 - aviary_margin (its own fixture, a Bundle): maps/aviary_3d_margin.yaml, where drones pass one above the other
   (the scene of issue 21: an abort straight down is unsafe there), with its verified abort contingency.
+  These three keep the scenes' margins (0, 0, 3 cm), below the budget: their flights pass --below-budget.
 """
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ from pathlib import Path
 import pytest
 
 from compiler import compile_schedule
-from core.model import Problem
+from core.errorbudget import default_margin
+from core.model import Limits, Problem
 from core.trajectory import Trajectory
 from formats.boox import read_schedule
 from formats.bundle import Bundle, seal
@@ -51,11 +54,13 @@ def _compressed(bundle: Path) -> Path:
 
 
 def _shifted(problem: Problem, ring: list[int], n: int, step: int) -> Problem:
-    """n drones at ring[0..n-1], each going `step` vertices further along `ring` (wrapping)."""
+    """n drones at ring[0..n-1], each going `step` vertices further along `ring` (wrapping), keeping the margin
+    motion capture's error budget asks at the scene's limits (what `mapfly go` requires)."""
     a0 = problem.agents[0]
     agents = tuple(dataclasses.replace(a0, name=str(i + 1), start=ring[i], goal=ring[(i + step) % len(ring)], uri=None)
                    for i in range(n))
-    return Problem(problem.roadmap, agents, problem.scene, problem.limits)
+    lim = problem.limits or Limits()
+    return Problem(problem.roadmap, agents, problem.scene, problem.limits, default_margin("mocap", lim.vmax, lim.amax))
 
 
 @pytest.fixture(scope="session")

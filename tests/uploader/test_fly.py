@@ -96,7 +96,7 @@ def test_fly_follows_the_bundle_and_starts_in_sync(name, bundles, tmp_path) -> N
     if name == "aviary4":
         faults, options = Faults(start_offset={0: (-0.3, 0.0, 0.0)}), dataclasses.replace(QUICK, goto_start=True)
     with simulate(bundle, noise=0.0, faults=faults) as sim:
-        result = fly(bundles[name], sim.uris, options, run_dir=tmp_path / "run")
+        result = fly(bundles[name], sim.uris, options, run_dir=tmp_path / "run", below_budget=name != "thesis8")
     assert result.ok, result.reason
     assert result.skew_source == "drone" and result.start_skew_ms is not None and result.start_skew_ms < 10.0
     _check_ok_run(tmp_path / "run", bundles[name], len(bundle.drones))
@@ -253,7 +253,8 @@ def test_crazyflies_yaml_maps_by_name_in_a_dry_run(bundles, tmp_path, capsys) ->
 def test_dry_run_uploads_and_verifies_without_taking_off(bundles, tmp_path) -> None:
     bundle = read_bundle(bundles["aviary4"])
     with simulate(bundle, noise=0.02) as sim:
-        result = fly(bundles["aviary4"], sim.uris, dataclasses.replace(QUICK, dry_run=True), run_dir=tmp_path / "r")
+        result = fly(bundles["aviary4"], sim.uris, dataclasses.replace(QUICK, dry_run=True), run_dir=tmp_path / "r",
+                     below_budget=True)
         assert not any(sim.swarm.snapshot().motors_on)
         for i, d in enumerate(bundle.drones):
             assert bytes(sim.swarm.swarm.memories[i][: len(d.data)]) == d.data
@@ -411,7 +412,7 @@ def test_a_two_layer_formation_flies_apart_from_motors_on_to_off(tmp_path) -> No
     assert bundle.manifest.margins.margin == 0.03
     with simulate(bundle, noise=0.0) as sim:
         pads = sim.swarm.snapshot().pos
-        flown = fly(folder, sim.uris, QUICK, run_dir=tmp_path / "run")
+        flown = fly(folder, sim.uris, QUICK, run_dir=tmp_path / "run", below_budget=True)  # 3 cm: below budget
         truth = sim.swarm.truth()
     assert flown.ok, flown.reason
     write_truth(tmp_path / "run", [d.name for d in bundle.drones], truth, flown.started_at)
@@ -438,7 +439,7 @@ def test_drones_placed_on_one_spot_are_refused_before_any_motor_spins(tmp_path, 
     folder = _stacked_bundle(tmp_path)
     with SimSwarm(positions=np.array([[0.45, 0.45, 0.0]] * 2), base_port=find_free_base_port(2), noise=0.0) as sim:
         code = main(["go", str(folder), "--uris", *sim.uris, "--goto-start", "--json", "--run-dir",
-                     str(tmp_path / "run")])
+                     str(tmp_path / "run"), "--below-budget"])  # margin 0: the pads' check is what is tested
         assert not any(sim.snapshot().motors_on)
         assert not any(any(m) for m in sim.swarm.memories)
     out = json.loads(capsys.readouterr().out)

@@ -32,7 +32,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _go(bundle: Path, uris: list[str], run_dir: Path) -> subprocess.Popen[str]:
-    cmd = [sys.executable, "-m", "mapfly", "go", str(bundle), "--uris", *uris, "--json", "--run-dir", str(run_dir)]
+    cmd = [sys.executable, "-m", "mapfly", "go", str(bundle), "--uris", *uris, "--json", "--run-dir", str(run_dir),
+           "--below-budget"]  # aviary_margin keeps its scene's 3 cm, below motion capture's budget
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
 
 
