@@ -104,6 +104,10 @@ class Budget:
     def label(self) -> str:
         return LABELS[self.system]
 
+    def pair(self, phase: str) -> float:
+        """A pair's positioning error (m) in `phase`: √2 × one drone's p99, without the trajectory's skew and lag."""
+        return math.sqrt(2) * ERROR[self.system][phase].value
+
     def describe(self) -> list[str]:
         """The budget line by line, each with its source, then the phases' totals."""
         out = [f"{ln.phase:<14} {ln.what:<58} {ln.metres * 100:5.2f} cm   ({ln.source})" for ln in self.lines]

@@ -15,6 +15,7 @@ the object the next stage takes.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import re
 import warnings
@@ -145,8 +146,8 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
     it anyway, recorded in run.json).
     `only`, `mocap`, `pads` and `params` are `uploader.fly`'s: fly a subset (the others must stay clear on their
     pads), stream motion capture, take off from given pads, set firmware parameters (crazyflies.yaml's)."""
+    from uploader import FlightOptions, map_by_bundle
     from uploader import fly as _fly
-    from uploader import map_by_bundle
 
     if sim and uris is not None:
         raise InputError("expected uris or sim=True, not both")
@@ -154,8 +155,11 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
     system = None if not sim or sim_localisation in (None, "external") else sim_localisation
 
     def go(to: Sequence[str] | Mapping[str, str]) -> RunResult:
-        return _fly(read.path, to, options, run_dir=run_dir, observer=observer, only=only, mocap=mocap, pads=pads,
-                    params=params, localisation=system, below_budget=below_budget)
+        base = options or FlightOptions()
+        flying = dataclasses.replace(base, localisation=system or base.localisation,
+                                     below_budget=below_budget or base.below_budget)
+        return _fly(read.path, to, flying, run_dir=run_dir, observer=observer, only=only, mocap=mocap, pads=pads,
+                    params=params)
 
     if not sim:
         return go(map_by_bundle(read) if uris is None else uris)

@@ -27,7 +27,9 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
+from core.errorbudget import Positioning
 from core.errors import InputError, UsageError
+from formats.bundle import Manifest
 from uploader import contingency, faults, geofence, monitor, prechecks
 from uploader.bundlelike import BundleLike, DroneLike, TrajectoryLike
 from uploader.crazyflies import FirmwareParam
@@ -74,6 +76,7 @@ from uploader.stages import (
 from uploader.start import LEAVE_M, confirm_deadline, send_start, skew, start_problems
 from uploader.swarm import WATCH_PERIOD, Drone, Swarm
 from uploader.upload import upload as upload_drone
+from uploader.verticals import Uncertainty
 from uploader.watchdog import Watchdog, WatchPlan
 
 __all__ = ["BACK_ABOVE_PADS", "DOWN", "DRY_RUN", "FAILED", "INTERRUPTED", "LANDED", "LANDING", "LEAVE_M",
@@ -141,6 +144,7 @@ class Flight:
         self._moves: tuple[float, float] | None = None  # (end of take-off, duration of the move to start)
         self.verticals_checked = False  # take-off, move to start and landing checked at the preflight
         self.margin = bundle_margin(bundle)  # m kept beyond every envelope in take-off and landing, as compiled
+        self.uncertainty = _uncertainty(bundle, self.options, self.margin)  # what take-off and landing allow for
         self.pads: Pads = bundle_pads(bundle, pads)  # where each drone sits before take-off and lands
         self.sat_on: np.ndarray | None = None  # (n, 3) where the drones sat at the preflight
         self.interrupts = Interrupts()  # which signal cut the flight; a second Ctrl-C while landing stops the motors
@@ -226,7 +230,7 @@ class Flight:
             raise PreflightError({self.drones[i].name: why})
         sat = np.array([d.sits_at if d.sits_at is not None else self.swarm.link(d).state[1][:3] for d in self.drones])
         self.sat_on = sat
-        prechecks.check_verticals(self.swarm, sat, self.pads.landings, self.margin)
+        prechecks.check_verticals(self.swarm, self.pads.pads, sat, self.pads.landings, self.uncertainty)
         self.verticals_checked = True
         self.phase = Phase.CHECKED
 
@@ -535,3 +539,14 @@ class Flight:
 def _shifted(log: StateLog, t0: float) -> StateSink:
     """A state sink writing each sample to `log` at its time since `t0` (the planned synchronised start)."""
     return lambda t, state: log.write(t - t0, state)
+
+
+def _uncertainty(bundle: BundleLike, options: FlightOptions, margin: float) -> Uncertainty:
+    """What the take-off and landing checks allow for: the error of the positioning system flown (the options', else
+    the bundle's) phase by phase, at least the margin, also below its budget; the margin alone for a plan with no
+    manifest (a hover's)."""
+    manifest = getattr(bundle, "manifest", None)
+    if not isinstance(manifest, Manifest):
+        return Uncertainty.of_margin(margin)
+    system = Positioning(options.localisation) if options.localisation else None
+    return Uncertainty.of_budget(manifest.budget(system), margin)

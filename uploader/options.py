@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from core.errorbudget import SYSTEMS
 from core.errors import InputError
 from uploader import preflight
 
@@ -37,6 +38,10 @@ class FlightOptions:
     group: int = 1  # group bit mask the swarm is put in and started with
     trajectory_id: int = 1
     unsafe_aborts: bool = False  # fly a bundle whose abort contingency is missing or not verified safe
+    #: the positioning system flown with (core.errorbudget.Positioning), None: the one the bundle was compiled for
+    localisation: str | None = None
+    #: fly a bundle whose margin is below that system's error budget (recorded in run.json)
+    below_budget: bool = False
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.log_rate <= 100.0:
@@ -53,6 +58,8 @@ class FlightOptions:
                              f"{self.min_motion}, {self.start_deadline}, {self.close_timeout}")
         if not 0 <= self.reach_time <= 600:
             raise InputError(f"reach_time: expected 0..600 s, got {self.reach_time}")
+        if self.localisation is not None and self.localisation not in SYSTEMS:
+            raise InputError(f"localisation: expected one of {', '.join(SYSTEMS)} or None, got {self.localisation!r}")
 
     def climb_time(self, climb: float) -> float:
         """Seconds of a take-off climbing `climb` m (the fast-forward flight uses the same timeline)."""

@@ -22,7 +22,7 @@ from uploader.protocol import DroneLink
 from uploader.results import REFUSED
 from uploader.swarm import Drone, Refused, Swarm, mean_position
 from uploader.upload import FORMATS
-from uploader.verticals import Conflict, stage_separation
+from uploader.verticals import Uncertainty, judge_verticals
 
 #: s of state samples averaged into where a drone sits (the estimate's white noise, cm per sample, averages out)
 PAD_AVERAGE = 0.5
@@ -95,33 +95,21 @@ def check_drone(d: Drone, link: DroneLink, pad: np.ndarray, options: FlightOptio
     observer.status(d.name, "preflight passed")
 
 
-def check_verticals(swarm: Swarm, sat: np.ndarray, landings: np.ndarray, margin: float) -> None:
-    """Check take-off (straight up from where each drone sits, `sat` (n, 3)), the move to start, the move to above
-    the landing spots (n, 3) and the landing (straight down to them) with the drones' ellipsoids grown by `margin`
-    (`uploader.verticals`); refuse (PreflightError naming the pair and the moment) what is not safe."""
+def check_verticals(swarm: Swarm, pads: np.ndarray, sat: np.ndarray, landings: np.ndarray, need: Uncertainty
+                    ) -> None:
+    """Judge take-off, the move to start, the move to above the landing spots and the landing with the planned pads
+    and landing spots (n, 3), the estimates of where the drones sit (`sat`, n × 3) and the uncertainty `need`
+    together (`uploader.verticals.judge_verticals`); refuse (PreflightError saying which of them refused, the
+    pair and the figures) what is not safe."""
     drones = swarm.drones
     starts = np.array([np.asarray(d.plan.start[:3], float) for d in drones])
     goals = np.array([np.asarray(d.plan.goal[:3], float) for d in drones])
     radii = np.array([np.asarray(d.plan.body_radii, float) for d in drones])
-    tops = np.column_stack([sat[:, :2], starts[:, 2]])
-    over = np.column_stack([landings[:, :2], goals[:, 2]])
-    for when, how, frm, to in (
-        ("take-off", "climbing straight up from where it sits", sat, tops),
-        ("the move to start", "moving from above where it sits to its start", tops, starts),
-        ("the move to the landing spots", "moving from its goal to above its landing spot", goals, over),
-        ("landing", "descending straight down to its landing spot", over, landings),
-    ):
-        _, conflict = stage_separation(frm[None], to[None], radii, margin)
-        if conflict is not None:
-            _refuse_pair(swarm, conflict, margin, when, how)
-
-
-def _refuse_pair(swarm: Swarm, c: Conflict, margin: float, when: str, how: str) -> None:
-    a, b = swarm.drones[c.a], swarm.drones[c.b]
-    grown = f", envelope grown by the {margin:g} m margin" if margin else ""
-    why = (f"{when} not safe: separation {c.separation:.2f} (1 = touching{grown}) between drones {a.name} and "
-           f"{b.name} {c.fraction:.0%} through it, each {how}; two drones cannot share a pad or a column")
-    for d in (a, b):
-        d.outcome, d.reason = REFUSED, why
-        swarm.observer.status(d.name, f"refused: {why}")
-    raise PreflightError({a.name: why, b.name: why})
+    refusal = judge_verticals(pads, sat, starts, goals, landings, radii, need)
+    if refusal is not None:
+        a, b = swarm.drones[refusal.a], swarm.drones[refusal.b]
+        why = refusal.describe(a.name, b.name)
+        for d in (a, b):
+            d.outcome, d.reason = REFUSED, why
+            swarm.observer.status(d.name, f"refused: {why}")
+        raise PreflightError({a.name: why, b.name: why})

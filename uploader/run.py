@@ -32,8 +32,7 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
         run_dir: str | Path | None = None, observer: Observer | None = None,
         link_factory: LinkFactory = CrazyflieLink, mocap: MocapStream | None = None,
         pads: GivenPads | None = None, params: Mapping[str, Sequence[FirmwareParam]] | None = None,
-        only: Sequence[str] | None = None, localisation: Positioning | str | None = None,
-        below_budget: bool = False) -> RunResult:
+        only: Sequence[str] | None = None) -> RunResult:
     """Fly the bundle at `bundle_dir` with the Crazyflies at `uris` and record the run folder.
 
     Never raises for a refused or failed flight: the RunResult says what happened (stage preflight, flight or
@@ -48,12 +47,13 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     drone's rigid body is streamed to it as external position from connect to disconnect, and checked
     (uploader.mocap). A bundle without a verified abort contingency is refused (InputError) unless
     `options.unsafe_aborts`. A bundle whose margin is below the error budget of the positioning system it flies with
-    (`localisation`, default the bundle's) is refused at the preflight unless `below_budget` (run.json records
-    the system, the budget and the override)."""
+    (`options.localisation`, default the bundle's) is refused at the preflight unless `options.below_budget`
+    (run.json records the system, the budget and the override)."""
     options = options or FlightOptions()
     bundle = read_bundle(bundle_dir)
     recheck_for_flight(bundle, options.unsafe_aborts)
-    need = bundle.manifest.budget(Positioning(localisation) if localisation is not None else None)
+    below_budget = options.below_budget
+    need = bundle.manifest.budget(Positioning(options.localisation) if options.localisation else None)
     short = preflight.budget_problem(bundle.manifest.margins.margin, need)
     judged = {"localisation": str(need.system), "margin_m": bundle.manifest.margins.margin,
               "budget_m": need.total, "budget_phase": need.worst, "below_budget": short is not None,

@@ -199,7 +199,8 @@ def run(args: argparse.Namespace) -> int:
         check_only(bundle, only, _fleet.given_pads(fleet, names))  # refused before anything connects
     options = FlightOptions(on_fault=args.on_fault, log_rate=args.log_rate, goto_start=args.goto_start,
                             dry_run=args.dry_run, hover_time=args.hover_time, reach_time=args.reach_time,
-                            unsafe_aborts=args.unsafe_aborts,
+                            unsafe_aborts=args.unsafe_aborts, below_budget=args.below_budget,
+                            localisation=None if args.sim_localisation in (None, "external") else args.sim_localisation,
                             limits=_fleet.limits(fleet) if fleet is not None else _fleet.limits(_fleet.Fleet({})))
     err = Console(stderr=True)
     with contextlib.ExitStack() as stack:
@@ -222,9 +223,7 @@ def run(args: argparse.Namespace) -> int:
             TextColumn("{task.fields[status]}"), console=err, transient=False))
         board = _Board(progress, flown, [len(d.data) for d in bundle.drones if d.name in flown])
         result = fly(args.bundle, fleet.uris, options, run_dir=args.run_dir, observer=board, mocap=mocap,
-                     pads=_fleet.given_pads(fleet, names), params=fleet.params, only=only,
-                     localisation=None if args.sim_localisation in (None, "external") else args.sim_localisation,
-                     below_budget=args.below_budget)
+                     pads=_fleet.given_pads(fleet, names), params=fleet.params, only=only)
         lag = drones.swarm.lag() if args.sim else None
         if lag is not None and result.run_dir is not None:
             from mapfly.truth import record_simulation

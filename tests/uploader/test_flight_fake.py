@@ -290,7 +290,7 @@ def test_drones_placed_on_one_spot_are_refused_before_take_off() -> None:
     starts = np.array([[0.8, 2.0, 0.9], [0.8, 2.0, 2.1]])
     bundle = FakeBundle.moves(starts, starts + np.array([1.0, 0.0, 0.0]))
     for goto_start, match in ((False, r"drone 2: 0\.30 m from its pad"),
-                              (True, r"take-off not safe: separation 0\.00 \(1 = touching\) between drones 1 and 2")):
+                              (True, r"take-off not safe by the estimates: they put drones 1 and 2 0\.00 m apart")):
         swarm = FakeSwarm(bundle)
         swarm.drones[1].position = swarm.drones[0].position.copy()
         with _flight(bundle, swarm, goto_start=goto_start) as flight:
@@ -325,7 +325,7 @@ def test_a_crossing_move_to_start_is_refused_before_take_off() -> None:
     swarm.drones[0].position, swarm.drones[1].position = np.array([1.0, 0, 0]), np.array([0.0, 0, 0])
     with _flight(bundle, swarm, goto_start=True) as flight:
         flight.connect()
-        with pytest.raises(PreflightError, match=r"the move to start not safe: separation 0\.00"):
+        with pytest.raises(PreflightError, match=r"the move to start not safe by the estimates: separation 0\.00"):
             flight.preflight()
 
 

@@ -96,7 +96,8 @@ def test_fly_follows_the_bundle_and_starts_in_sync(name, bundles, tmp_path) -> N
     if name == "aviary4":
         faults, options = Faults(start_offset={0: (-0.3, 0.0, 0.0)}), dataclasses.replace(QUICK, goto_start=True)
     with simulate(bundle, noise=0.0, faults=faults) as sim:
-        result = fly(bundles[name], sim.uris, options, run_dir=tmp_path / "run", below_budget=name != "thesis8")
+        result = fly(bundles[name], sim.uris, dataclasses.replace(options, below_budget=name != "thesis8"),
+                     run_dir=tmp_path / "run")  # aviary8 and aviary4 keep no margin
     assert result.ok, result.reason
     assert result.skew_source == "drone" and result.start_skew_ms is not None and result.start_skew_ms < 10.0
     _check_ok_run(tmp_path / "run", bundles[name], len(bundle.drones))
@@ -253,8 +254,8 @@ def test_crazyflies_yaml_maps_by_name_in_a_dry_run(bundles, tmp_path, capsys) ->
 def test_dry_run_uploads_and_verifies_without_taking_off(bundles, tmp_path) -> None:
     bundle = read_bundle(bundles["aviary4"])
     with simulate(bundle, noise=0.02) as sim:
-        result = fly(bundles["aviary4"], sim.uris, dataclasses.replace(QUICK, dry_run=True), run_dir=tmp_path / "r",
-                     below_budget=True)
+        result = fly(bundles["aviary4"], sim.uris, dataclasses.replace(QUICK, dry_run=True, below_budget=True),
+                     run_dir=tmp_path / "r")
         assert not any(sim.swarm.snapshot().motors_on)
         for i, d in enumerate(bundle.drones):
             assert bytes(sim.swarm.swarm.memories[i][: len(d.data)]) == d.data
@@ -412,7 +413,7 @@ def test_a_two_layer_formation_flies_apart_from_motors_on_to_off(tmp_path) -> No
     assert bundle.manifest.margins.margin == 0.03
     with simulate(bundle, noise=0.0) as sim:
         pads = sim.swarm.snapshot().pos
-        flown = fly(folder, sim.uris, QUICK, run_dir=tmp_path / "run", below_budget=True)  # 3 cm: below budget
+        flown = fly(folder, sim.uris, dataclasses.replace(QUICK, below_budget=True), run_dir=tmp_path / "run")
         truth = sim.swarm.truth()
     assert flown.ok, flown.reason
     write_truth(tmp_path / "run", [d.name for d in bundle.drones], truth, flown.started_at)
@@ -444,5 +445,5 @@ def test_drones_placed_on_one_spot_are_refused_before_any_motor_spins(tmp_path, 
         assert not any(any(m) for m in sim.swarm.memories)
     out = json.loads(capsys.readouterr().out)
     assert code == exitcodes.PREFLIGHT_FAILED
-    assert "take-off not safe" in out["reason"] and "between drones 1 and 2" in out["reason"]
+    assert "take-off not safe by the estimates: they put drones 1 and 2" in out["reason"]
     assert [d["outcome"] for d in out["drones"]] == ["refused", "refused"]

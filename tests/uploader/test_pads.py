@@ -66,8 +66,9 @@ def test_the_flight_refuses_a_take_off_inside_the_margin() -> None:
                     link_factory=swarm.factory) as flight:
             flight.connect()
             if refused:
-                with pytest.raises(PreflightError, match=r"take-off not safe: separation 0\.9\d \(1 = touching, "
-                                   r"envelope grown by the 0\.03 m margin\) between drones 1 and 2"):
+                with pytest.raises(PreflightError, match=r"take-off not safe by the estimates: they put drones 1 and "
+                                   r"2 0\.25 m apart, under the 0\.27 m they need \(envelopes 0\.24 m \+ the 0\.03 m "
+                                   r"margin − the 0\.00 m"):
                     flight.preflight()
             else:
                 flight.preflight()
