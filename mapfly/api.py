@@ -140,12 +140,14 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
     """Upload and fly a bundle in real time on the drones at `uris` (bundle order, or a name → URI map), on a
     simulated swarm over UDP on the bundle's pads (`sim=True`), or else on the URIs the scene gave; the run folder
     holds the logs (and, simulated, the true states in truth/ and the simulator's lag in run.json, with a
-    SimulatorLagWarning when it ran 0.1 s or more behind wall time). `observer` hears each drone's status and upload
+    SimulatorLagWarning when it ran 0.1 s or more behind wall time); a run that flew is judged as `mapfly eval`
+    judges it (`mapfly.judged`): an UNSAFE verdict makes it not ok. `observer` hears each drone's status and upload
     progress; `sim_noise` and `sim_localisation` (a preset of sim.localisation, default the system the bundle was
     compiled for) set the simulated positioning, and the error budget its margin must cover (`below_budget` flies
     it anyway, recorded in run.json).
     `only`, `mocap`, `pads` and `params` are `uploader.fly`'s: fly a subset (the others must stay clear on their
     pads), stream motion capture, take off from given pads, set firmware parameters (crazyflies.yaml's)."""
+    from mapfly.judged import judge
     from uploader import FlightOptions, map_by_bundle
     from uploader import fly as _fly
 
@@ -162,7 +164,7 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
                     params=params)
 
     if not sim:
-        return go(map_by_bundle(read) if uris is None else uris)
+        return judge(go(map_by_bundle(read) if uris is None else uris))[0]
     from mapfly.truth import record_simulation
     from uploader.simlink import simulate as _simulate
 
@@ -174,7 +176,7 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
             lag = record_simulation(result.run_dir, names, drones.swarm, result.started_at)
     if lag.matters:
         warnings.warn(lag.describe(), SimulatorLagWarning, stacklevel=2)
-    return result
+    return judge(result)[0]
 
 
 @_api_words
@@ -187,11 +189,12 @@ def simulate(bundle: Bundle | str | Path, *, options: FlightOptions | None = Non
     sim.localisation (default the system the bundle was compiled for), `noise` its measurement σ in m (0: ideal
     drones); `abort_at` (s since the synchronised start, negative before it) aborts the flight then as Ctrl-C does
     (the bundle's contingency)."""
+    from mapfly.judged import judge
     from uploader.fastflight import fly_bundle
 
     result, _, _ = fly_bundle(_bundle(bundle), options, run_dir=run_dir, localisation=localisation, noise=noise,
                               seed=seed, abort_at=abort_at)
-    return result
+    return judge(result)[0]
 
 
 def _run_dir(run: RunResult | str | Path) -> str | Path:

@@ -11,6 +11,7 @@ INFEASIBLE = 5  #: `compile`: no verified trajectory (the drone and step are nam
 PREFLIGHT_FAILED = 6  #: `go`: refused before take-off (unreachable drone, preflight check, upload); nothing flew
 FLIGHT_FAILED = 7  #: `go`: a drone failed in flight; the others were landed
 NOT_DOWN = 8  #: `go`: a drone that took off is not confirmed down (it may still fly): look before entering
+UNSAFE = 9  #: `go`: flown and landed, but the verdict is UNSAFE (as `mapfly eval` judges it: truth when simulated)
 INTERRUPTED = 130  #: stopped by Ctrl-C or SIGTERM (drones in the air were told to land)
 PIPE_CLOSED = 141  #: the reader of stdout went away (`mapfly eval --json | head`); 128 + SIGPIPE, as Unix filters
 
@@ -25,6 +26,7 @@ MEANING = {
     PREFLIGHT_FAILED: "go: refused before take-off",
     FLIGHT_FAILED: "go: a drone failed in flight",
     NOT_DOWN: "go: a drone is not confirmed down (it may still be flying)",
+    UNSAFE: "go: flown and landed, but UNSAFE (the verdict `mapfly eval` gives: on the truth when simulated)",
     INTERRUPTED: "interrupted",
     PIPE_CLOSED: "stdout was closed by its reader (e.g. | head)",
 }

@@ -23,13 +23,16 @@ if TYPE_CHECKING:
 
 EPILOG = exitcodes.epilog(
     exitcodes.OK, exitcodes.BAD_INPUT, exitcodes.PREFLIGHT_FAILED, exitcodes.FLIGHT_FAILED, exitcodes.NOT_DOWN,
-    exitcodes.INTERRUPTED,
-    c0="every drone flew its whole trajectory and landed (dry run: every check and upload passed)",
+    exitcodes.UNSAFE, exitcodes.INTERRUPTED,
+    c0="every drone flew its whole trajectory and landed, and the verdict is SAFE (dry run: every check and upload "
+       "passed)",
     c2="bad input, or a bundle changed since it was compiled or failing the compiler's checks (file named)",
-    c6="refused before take-off (drone unreachable or flown by another `go`, check failed, upload mismatch): "
-       "none flew",
+    c6="refused before take-off (drone unreachable or flown by another `go`, check failed, upload mismatch, a "
+       "margin below the positioning system's error budget without --below-budget): none flew",
     c7="a drone failed or dropped out in flight: the others were landed (or held, then landed)",
     c8="a drone that took off is NOT confirmed down (last height and time named): it may still be flying",
+    c9="flown and landed, but UNSAFE: the verdict `mapfly eval` gives the run folder (on the simulator's truth "
+       "with --sim), the crossing named",
     c130="interrupted (Ctrl-C, SIGTERM or SIGHUP): every drone was landed (the last line names any stopped in "
          "the air by a second Ctrl-C)")
 _EXIT = {"preflight": exitcodes.PREFLIGHT_FAILED, "flight": exitcodes.FLIGHT_FAILED,
@@ -84,7 +87,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "A log that cannot be written (full disk) is one warning; the flight goes on.\n"
         "Drones map to the bundle's drones in bundle order (--uris), by name (--crazyflies: robot NAME or\n"
         "cfNAME), or --sim starts simulated drones on the floor below the bundle's start positions; with\n"
-        "none of these, each drone flies on the URI its scene gave it (carried in the bundle).",
+        "none of these, each drone flies on the URI its scene gave it (carried in the bundle). A bundle whose\n"
+        "margin is below the error budget of the positioning system it flies with (the scene's localisation:,\n"
+        "or --sim-localisation) is refused unless --below-budget; take-off and landing are checked with the\n"
+        "planned pads, the estimates and that system's error together. `go` ends with the flight's duration,\n"
+        "closest pair, clearance and the verdict, judged as `mapfly eval` judges it (the truth with --sim).",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -234,11 +241,20 @@ def run(args: argparse.Namespace) -> int:
                 logging.getLogger("uploader").warning("truth logs not written: %s", exc.strerror or exc)
     if lag is not None and lag.matters:
         err.print(f"warning: {lag.describe()}", style="yellow", soft_wrap=True, highlight=False)
+    from mapfly.judged import judge, summary
+
+    verdicted, judged = judge(result)  # as `mapfly eval` judges the run folder: on the truth when simulated
     if args.json:
-        json.dump({**result.to_json(), **({} if lag is None else {"sim_lag": lag.to_json()})}, sys.stdout, indent=2)
+        json.dump({**verdicted.to_json(), **({} if lag is None else {"sim_lag": lag.to_json()}),
+                   "verdict": None if judged is None else judged.verdict.to_json()}, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        _report(result, Console(soft_wrap=True))
+        _report(verdicted, Console(soft_wrap=True))
+        if judged is not None:
+            for line in summary(verdicted, judged):
+                Console(soft_wrap=True, highlight=False).print(line)
     if result.not_down:
         return exitcodes.NOT_DOWN
-    return exitcodes.OK if result.ok else _EXIT.get(result.stage, exitcodes.FLIGHT_FAILED)
+    if not result.ok:
+        return _EXIT.get(result.stage, exitcodes.FLIGHT_FAILED)
+    return exitcodes.UNSAFE if judged is not None and not judged.verdict.safe else exitcodes.OK

@@ -84,6 +84,10 @@ def test_cli_flies_the_thesis_scenario_with_4_drones(bundles, tmp_path, capsys) 
     assert 0 <= out["start_skew_ms"] < 10
     meta = _check_ok_run(run_dir, bundles["thesis4"], 4)
     assert meta["skew_source"] == out["skew_source"] == "drone" and meta["start_skew_ms"] == out["start_skew_ms"]
+    # one verdict: go's is the one `mapfly eval` gives the run folder (on the truth), and run.json keeps it
+    assert out["verdict"]["safe"] and out["verdict"]["judged"] == "truth"
+    assert main(["eval", str(run_dir), "--json"]) == exitcodes.OK
+    assert json.loads(capsys.readouterr().out)["runs"][0]["verdict"] == out["verdict"] == meta["verdict"]
 
 
 @pytest.mark.parametrize("name", ["thesis8", "aviary8", "aviary4"])
