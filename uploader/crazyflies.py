@@ -58,6 +58,7 @@ class RobotType:
     dynamics: str | None = None
     voltage_warning: float | None = None
     voltage_critical: float | None = None
+    mocap_stated: bool = False  # the file says motion_capture.enabled (else `mocap` is the default)
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,7 @@ class Crazyflies:
     robots: dict[str, Robot]
     types: dict[str, RobotType]
     ignored: tuple[str, ...] = field(default=())
+    lighthouse: bool = False  # a top-level `lighthouse:` section (Crazyswarm2's base stations)
 
 
 def check_uri(uri: str, file: str | None = None, line: int | None = None) -> str:
@@ -188,7 +190,8 @@ def load_config(path: str | Path) -> Crazyflies:
             mocap=r.boolean(mocap["enabled"], f"{where}.motion_capture.enabled") if "enabled" in mocap else True,
             marker=r.text(mocap["marker"], f"{where}.motion_capture.marker") if "marker" in mocap else None,
             dynamics=r.text(mocap["dynamics"], f"{where}.motion_capture.dynamics") if "dynamics" in mocap else None,
-            voltage_warning=volts.get("voltage_warning"), voltage_critical=volts.get("voltage_critical"))
+            voltage_warning=volts.get("voltage_warning"), voltage_critical=volts.get("voltage_critical"),
+            mocap_stated="enabled" in mocap)
         type_params[name] = r.params(fields.get("firmware_params"), f"{where}.firmware_params")
     robots: dict[str, Robot] = {}
     uris: dict[str, str] = {}
@@ -224,7 +227,27 @@ def load_config(path: str | Path) -> Crazyflies:
         merged = {**everyone, **(type_params.get(kind.name, {}) if kind else {}),
                   **r.params(fields.get("firmware_params"), f"{where}.firmware_params")}
         robots[name] = Robot(name, uri, enabled, line, position, kind, tuple(merged.values()))
-    return Crazyflies(file, robots, types, tuple(r.ignored))
+    lighthouse = any(k == "lighthouse" for k, _, _ in r.mapping(root, ""))
+    return Crazyflies(file, robots, types, tuple(r.ignored), lighthouse)
+
+
+#: The firmware's loco.mode values (lpsTwrTag / lpsTdoa2Tag / lpsTdoa3Tag): which Loco mode a robot flies.
+LOCO_MODES = {1.0: "lps-twr", 2.0: "lps-tdoa", 3.0: "lps-tdoa"}
+
+
+def positioning(config: Crazyflies, robots: list[Robot]) -> str | None:
+    """The positioning system (core.errorbudget.Positioning) the file says `robots` fly with, or None where it does
+    not say: Loco when every robot sets loco.mode (1 TWR, 2 or 3 TDoA), Lighthouse with a `lighthouse:` section,
+    motion capture when every robot's type states motion_capture enabled."""
+    modes = {LOCO_MODES.get(p.value) for r in robots for p in r.params if p.name == "loco.mode"}
+    if robots and len(modes) == 1 and None not in modes and all(
+            any(p.name == "loco.mode" for p in r.params) for r in robots):
+        return modes.pop()
+    if config.lighthouse:
+        return "lighthouse"
+    if robots and all(r.type is not None and r.type.mocap_stated and r.type.mocap for r in robots):
+        return "mocap"
+    return None
 
 
 def _value(node: yaml.MappingNode, key: str) -> yaml.Node | None:

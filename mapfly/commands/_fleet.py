@@ -39,6 +39,7 @@ class Fleet:
     untracked: list[str] = field(default_factory=list)
     min_battery: float | None = None
     flight_battery: float | None = None
+    localisation: str | None = None  # the positioning system crazyflies.yaml says they fly with, if it says
 
 
 def from_args(args: argparse.Namespace, bundle: Any, names: Sequence[str]) -> Fleet:
@@ -59,7 +60,7 @@ def from_args(args: argparse.Namespace, bundle: Any, names: Sequence[str]) -> Fl
 def from_crazyflies(path: str, bundle: Any, names: Sequence[str]) -> Fleet:
     """The fleet from a crazyflies.yaml (uploader.crazyflies), its ignored keys logged as warnings."""
 
-    from uploader.crazyflies import load_config
+    from uploader.crazyflies import load_config, positioning
     from uploader.mapping import map_robots
     from uploader.pads import bundle_pads
 
@@ -68,7 +69,9 @@ def from_crazyflies(path: str, bundle: Any, names: Sequence[str]) -> Fleet:
         logger.warning(line)
     planned = bundle_pads(bundle).pads
     robots = map_robots(names, config, planned)
-    return _robots_fleet([robots[n] for n in names], names, planned)
+    fleet = _robots_fleet([robots[n] for n in names], names, planned)
+    fleet.localisation = positioning(config, [robots[n] for n in names])
+    return fleet
 
 
 def given_pads(fleet: Fleet | None, names: Sequence[str]) -> Any:

@@ -57,6 +57,14 @@ def _check_run_dir(run_dir: str | None) -> None:
     check_output_file(root / "run.json")
 
 
+def _flown_with(args: argparse.Namespace, fleet: _fleet.Fleet | None) -> str | None:
+    """The positioning system the flight flies with: --sim-localisation, else crazyflies.yaml's where it says, else
+    None (the bundle's: its scene's localisation:)."""
+    if args.sim_localisation not in (None, "external"):
+        return str(args.sim_localisation)
+    return fleet.localisation if fleet is not None else None
+
+
 def _log_rate(text: str) -> float:
     try:
         rate = float(text)
@@ -89,6 +97,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "cfNAME), or --sim starts simulated drones on the floor below the bundle's start positions; with\n"
         "none of these, each drone flies on the URI its scene gave it (carried in the bundle). A bundle whose\n"
         "margin is below the error budget of the positioning system it flies with (the scene's localisation:,\n"
+        "crazyflies.yaml's where it says: every robot's loco.mode, a lighthouse: section, or motion_capture\n"
+        "enabled in every robot's type),\n"
         "or --sim-localisation) is refused unless --below-budget; take-off and landing are checked with the\n"
         "planned pads, the estimates and that system's error together. `go` ends with the flight's duration,\n"
         "closest pair, clearance and the verdict, judged as `mapfly eval` judges it (the truth with --sim).",
@@ -207,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
     options = FlightOptions(on_fault=args.on_fault, log_rate=args.log_rate, goto_start=args.goto_start,
                             dry_run=args.dry_run, hover_time=args.hover_time, reach_time=args.reach_time,
                             unsafe_aborts=args.unsafe_aborts, below_budget=args.below_budget,
-                            localisation=None if args.sim_localisation in (None, "external") else args.sim_localisation,
+                            localisation=_flown_with(args, fleet),
                             limits=_fleet.limits(fleet) if fleet is not None else _fleet.limits(_fleet.Fleet({})))
     err = Console(stderr=True)
     with contextlib.ExitStack() as stack:
