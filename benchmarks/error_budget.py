@@ -52,6 +52,15 @@ PUBLISHED = {
 }
 
 
+#: Published figures checked against the measured means, cm: (system, phase, figure, "error" or "track", lo, hi).
+CHECKS = (
+    ("mocap", "trajectory", "track", 0.0, 2.0, "Crazyswarm figure-8 mean error < 2 cm"),
+    ("mocap", "move to start", "track", 0.29, 1.16, "Crazyswarm hover 0.58 cm (within a factor of two)"),
+    ("lps-twr", "pad", "error", 3.1 / 2, 4.1 * 2, "the seed's Loco hover AVG 3.1–4.1 cm (within a factor of two)"),
+    ("lps-tdoa", "trajectory", "error", 5.0, 20.0, "UWB TDoA at the 10 cm level (5–20 cm)"),
+)
+
+
 def _bundle(scene: str, folder: Path) -> Bundle:
     """The scene planned (prioritized: seconds, not minutes) and compiled, as the bundle read back."""
     problem = mapfly.load(ROOT / "maps" / f"{scene}.yaml")
@@ -110,6 +119,7 @@ def main() -> None:
                 f"measured); cm: mean / p{PERCENTILE:g} / max of every drone's 100 Hz samples pooled")
     tmp = tempfile.TemporaryDirectory()
     bundles = {s: _bundle(s, Path(tmp.name)) for s in scenes}
+    means: dict[tuple[str, str, str], float] = {}
     with Progress(transient=True) as progress:
         task = progress.add_task("flying", total=len(SYSTEMS) * len(scenes) * seeds)
         for system in SYSTEMS:
@@ -125,6 +135,7 @@ def main() -> None:
                 cells = []
                 for key in ("error", "track"):
                     v = np.concatenate(pooled[phase][key]) * 100
+                    means[(system, phase, key)] = float(v.mean())
                     cells.append(f"{key} {v.mean():6.2f} / {np.percentile(v, PERCENTILE):6.2f} / {v.max():6.2f}")
                 report.line(f"  {phase:<14} " + "   ".join(cells))
             lag, acc = (np.concatenate(pooled["trajectory"][k]) for k in ("lag", "acc"))
@@ -136,6 +147,10 @@ def main() -> None:
                         f"at |a| < {LAG_FLOOR_ACC:g}, per m/s² where |a| ≥ {LAG_MIN_ACC:g} ({big.sum()} samples, "
                         f"|a| up to {acc.max():.2f}): median {np.median(ratio):.4f}, "
                         f"p{PERCENTILE:g} {np.percentile(ratio, PERCENTILE):.4f} m per m/s²")
+    for system, phase, key, lo, hi, what in CHECKS:
+        mean = means[(system, phase, key)]
+        verdict = "consistent" if lo <= mean <= hi else "NOT consistent"
+        report.line(f"check {system} {phase} mean {key} {mean:.2f} cm against {what}: {verdict}")
     report.save()
 
 

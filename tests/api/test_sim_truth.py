@@ -100,7 +100,7 @@ def test_go_sim_writes_the_truth_too(tmp_path: Path, bundle: Path, late_once: No
     assert main(["go", str(bundle), "--sim", "--sim-noise", "0", "--json", "--run-dir", str(tmp_path / "run"),
                  "--below-budget"]) == 0
     captured = capsys.readouterr()
-    warned = [ln for ln in captured.err.splitlines() if "warning" in ln]
+    warned = [ln for ln in captured.err.splitlines() if "warning" in ln and "error budget" not in ln]
     assert len(warned) == 1 and warned[0].startswith("warning: the simulator ran up to")
     assert json.loads(captured.out)["sim_lag"]["lagged"]
     assert json.loads((tmp_path / "run" / "run.json").read_text())["sim_lag"]["worst_s"] >= 0.14

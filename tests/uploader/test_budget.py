@@ -57,21 +57,29 @@ def test_the_budget_adds_skew_and_lag_to_the_trajectory_and_refuses_a_margin_bel
 @pytest.mark.realtime
 def test_go_refuses_a_margin_below_the_budget_of_the_system_it_flies_and_records_an_override(bundles, tmp_path,
                                                                                             capsys) -> None:
-    """thesis4 keeps motion capture's budget: flown with Loco TWR it is refused before anything connects (exit
-    6, the budget named); --below-budget flies it (a dry run), and run.json says so."""
+    """thesis4 keeps motion capture's budget: flown with Lighthouse it is refused before anything connects (exit
+    6, the budget named); --below-budget flies it (a dry run: its pads and moves pass with Lighthouse's error),
+    and run.json says so."""
     path = bundles["thesis4"]
     assert read_bundle(path).manifest.localisation == "mocap"
-    code = main(["go", str(path), "--sim", "--sim-localisation", "lps-twr", "--dry-run", "--json",
+    code = main(["go", str(path), "--sim", "--sim-localisation", "lighthouse", "--dry-run", "--json",
                  "--run-dir", str(tmp_path / "refused")])
     out = json.loads(capsys.readouterr().out)
     assert code == exitcodes.PREFLIGHT_FAILED
-    assert "below the Loco TWR error budget" in out["reason"]
-    assert all(d["outcome"] == "refused" and "Loco TWR" in d["reason"] for d in out["drones"])
+    assert "below the Lighthouse error budget" in out["reason"]
+    assert all(d["outcome"] == "refused" and "Lighthouse" in d["reason"] for d in out["drones"])
     meta = json.loads((tmp_path / "refused" / "run.json").read_text())
-    assert meta["budget"]["localisation"] == "lps-twr" and meta["budget"]["below_budget"]
+    assert meta["budget"]["localisation"] == "lighthouse" and meta["budget"]["below_budget"]
     assert not meta["budget"]["override"] and meta["budget"]["budget_m"] > meta["budget"]["margin_m"]
-    code = main(["go", str(path), "--sim", "--sim-localisation", "lps-twr", "--dry-run", "--below-budget",
+    code = main(["go", str(path), "--sim", "--sim-localisation", "lighthouse", "--dry-run", "--below-budget",
                  "--json", "--run-dir", str(tmp_path / "override")])
     assert code == exitcodes.OK, capsys.readouterr()
+    capsys.readouterr()
     meta = json.loads((tmp_path / "override" / "run.json").read_text())
     assert meta["budget"]["override"] and meta["budget"]["below_budget"]
+    # Loco TWR's error is too much for thesis4's pads and moves even when flown below its budget: named as such
+    code = main(["go", str(path), "--sim", "--sim-localisation", "lps-twr", "--dry-run", "--below-budget",
+                 "--json", "--run-dir", str(tmp_path / "loco")])
+    out = json.loads(capsys.readouterr().out)
+    assert code == exitcodes.PREFLIGHT_FAILED
+    assert "not safe for the planned" in out["reason"] and "Loco TWR's error" in out["reason"]
