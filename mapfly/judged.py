@@ -10,10 +10,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from core.errors import MapflyError
 from uploader.runlog import write_json_atomic
+
+logger = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from analysis.verdict import Judged
@@ -21,12 +25,17 @@ if TYPE_CHECKING:
 
 
 def judge(result: RunResult) -> tuple[RunResult, Judged | None]:
-    """The run and its verdict (None for a run that never took off: refused, or a dry run)."""
+    """The run and its verdict (None for a run that never took off: refused, or a dry run; or whose logs cannot
+    be judged, said as a warning: the flight's own record stands)."""
     from analysis.verdict import judge_run
 
     if result.run_dir is None or result.started_at is None or "take-off" not in result.timeline:
         return result, None
-    judged = judge_run(result.run_dir)
+    try:
+        judged = judge_run(result.run_dir)
+    except MapflyError as exc:
+        logger.warning("the run could not be judged (`mapfly eval` will say the same): %s", exc)
+        return result, None
     path = Path(result.run_dir) / "run.json"
     meta = json.loads(path.read_text())
     meta["verdict"] = judged.verdict.to_json()
