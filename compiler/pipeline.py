@@ -21,6 +21,7 @@ from compiler.grid import StepGrid, quantise_ms, step_grid
 from compiler.options import CompileOptions
 from compiler.pads import PadDrones, plan_pads, scene_pads
 from compiler.verify import Fleet, Tube, Verification, verify
+from core.errorbudget import DEFAULT_POSITIONING, Positioning
 from core.errors import InputError
 from core.model import MAX_MARGIN, Limits, Scene, Schedule
 from core.trajectory import Mode, Trajectory
@@ -64,6 +65,7 @@ class CompileResult:
     contingency_check: ContingencyCheck | None = None
     #: the take-off's contingency and the landing on the planned pads (`compiler.phases`; none: no safe pads)
     phase_checks: tuple[ContingencyCheck, ...] = ()
+    localisation: Positioning = DEFAULT_POSITIONING  # the problem's: what the margin is budgeted for
 
     @property
     def margins(self) -> Margins:
@@ -92,6 +94,7 @@ class CompileResult:
             drones=self.drones,
             timing=Timing(self.uniform_duration, self.optimal_duration, self.iterations),
             contingency=self.contingency,
+            localisation=self.localisation,
         )
 
     def write(self, path: str | Path) -> Bundle:
@@ -110,6 +113,8 @@ class CompileResult:
             "uniform_duration": _round(self.uniform_duration),
             "optimal_duration": _round(self.optimal_duration),
             "margin": round(v.margin, 6),
+            "localisation": str(self.localisation),
+            "budget": round(self.manifest().budget().total, 6),
             "min_separation": _round(v.min_separation),
             "separation_margin_m": _round(v.separation_m),
             "min_clearance": _round(v.min_clearance),
@@ -204,7 +209,7 @@ def compile_schedule(
         iterations=opts.iterations if mode is Mode.SMOOTH else 0,
         timings=rec.timings,
         diagnostics=rec.diagnostics,
-        contingency=abort_plan, contingency_check=abort_check, phase_checks=ends,
+        contingency=abort_plan, contingency_check=abort_check, phase_checks=ends, localisation=pb.localisation,
     )
 
 

@@ -138,12 +138,15 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
         options: FlightOptions | None = None, run_dir: str | Path | None = None, observer: Observer | None = None,
         sim_noise: float | None = None, sim_localisation: str | None = None, only: Sequence[str] | None = None,
         mocap: MocapStream | None = None, pads: GivenPads | None = None,
-        params: Mapping[str, Sequence[FirmwareParam]] | None = None) -> RunResult:
+        params: Mapping[str, Sequence[FirmwareParam]] | None = None, below_budget: bool = False) -> RunResult:
     """Upload and fly a bundle in real time on the drones at `uris` (bundle order, or a name → URI map), on a
     simulated swarm over UDP on the bundle's pads (`sim=True`), or else on the URIs the scene gave; the run folder
     holds the logs (and, simulated, the true states in truth/ and the simulator's lag in run.json, with a
-    SimulatorLagWarning when it ran 0.1 s or more behind wall time). `observer` hears each drone's status and upload
-    progress; `sim_noise` and `sim_localisation` (a preset of sim.localisation) set the simulated positioning.
+    SimulatorLagWarning when it ran 0.1 s or more behind wall time); a run that flew is judged as `mapfly eval`
+    judges it (`mapfly.judged`): an UNSAFE verdict makes it not ok. `observer` hears each drone's status and upload
+    progress; `sim_noise` and `sim_localisation` (a preset of sim.localisation, default the system the bundle was
+    compiled for) set the simulated positioning, and the error budget its margin must cover (`below_budget` flies
+    it anyway, recorded in run.json).
     `only`, `mocap`, `pads` and `params` are `uploader.fly`'s: fly a subset (the others must stay clear on their
     pads), stream motion capture, take off from given pads, set firmware parameters (crazyflies.yaml's).
 
@@ -151,22 +154,27 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
     False, `stage` is "preflight" and `reason` names the drones and why, once per reason ("refused before take-off:
     drones cf1, cf2: connection failed: no Crazyradio found …"); cflib's tracebacks are not printed. A bad argument
     or a changed bundle raises InputError before any link opens."""
+    from mapfly.judged import judge
+    from uploader import FlightOptions, map_by_bundle
     from uploader import fly as _fly
-    from uploader import map_by_bundle
 
     if sim and uris is not None:
         raise InputError("expected uris or sim=True, not both")
     read = _bundle(bundle)
+    system = None if not sim or sim_localisation in (None, "external") else sim_localisation
 
     def go(to: Sequence[str] | Mapping[str, str], **link: LinkFactory) -> RunResult:
-        return _fly(read.path, to, options, run_dir=run_dir, observer=observer, only=only, mocap=mocap, pads=pads,
+        base = options or FlightOptions()
+        flying = dataclasses.replace(base, localisation=system or base.localisation,
+                                     below_budget=below_budget or base.below_budget)
+        return _fly(read.path, to, flying, run_dir=run_dir, observer=observer, only=only, mocap=mocap, pads=pads,
                     params=params, **link)
 
     if not sim:
         if uris is not None and not isinstance(uris, Mapping) and len(uris) != len(read.drones):
             raise InputError(f"uris=: expected {len(read.drones)} URIs (one per drone of the bundle, in bundle "
                              f"order), got {len(uris)}")
-        return go(map_by_bundle(read) if uris is None else uris)
+        return judge(go(map_by_bundle(read) if uris is None else uris))[0]
     from mapfly.truth import record_simulation
     from uploader.options import FlightOptions as _FlightOptions
     from uploader.simlink import simulate as _simulate
@@ -180,7 +188,7 @@ def fly(bundle: Bundle | str | Path, uris: Sequence[str] | Mapping[str, str] | N
             lag = record_simulation(result.run_dir, names, drones.swarm, result.started_at)
     if lag.matters:
         warnings.warn(lag.describe(), SimulatorLagWarning, stacklevel=2)
-    return result
+    return judge(result)[0]
 
 
 @_api_words
@@ -190,13 +198,15 @@ def simulate(bundle: Bundle | str | Path, *, options: FlightOptions | None = Non
     """Fly a bundle in the fast-forward simulator (no UDP, many times faster than real time) on the timeline `fly`
     flies: from the pads, take-off, move to the starts, the trajectories, landing. Writes the same run folder as
     `fly(…, sim=True)` (logs, truth/) and returns the same RunResult. `localisation` is a preset of
-    sim.localisation, `noise` its measurement σ in m (0: ideal drones); `abort_at` (s since the synchronised
-    start, negative before it) aborts the flight then as Ctrl-C does (the bundle's contingency)."""
+    sim.localisation (default the system the bundle was compiled for), `noise` its measurement σ in m (0: ideal
+    drones); `abort_at` (s since the synchronised start, negative before it) aborts the flight then as Ctrl-C does
+    (the bundle's contingency)."""
+    from mapfly.judged import judge
     from uploader.fastflight import fly_bundle
 
     result, _, _ = fly_bundle(_bundle(bundle), options, run_dir=run_dir, localisation=localisation, noise=noise,
                               seed=seed, abort_at=abort_at)
-    return result
+    return judge(result)[0]
 
 
 def _run_dir(run: RunResult | str | Path) -> str | Path:

@@ -30,7 +30,10 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from compiler.pads import GivenPads, Pads, bundle_margin, bundle_pads
+from compiler.verticals import Uncertainty
+from core.errorbudget import Positioning
 from core.errors import InputError, UsageError
+from formats.bundle import Manifest
 from uploader import ascent, contingency, faults, geofence, monitor, prechecks
 from uploader.bundlelike import BundleLike, DroneLike, TrajectoryLike
 from uploader.crazyflies import FirmwareParam
@@ -113,7 +116,7 @@ class Flight:
     (or without landing) while airborne lands every drone, then the links close.
 
     `uris` maps each drone name of the bundle to a URI (or lists URIs in bundle order); `link_factory` makes
-    each drone's link (cflib by default); `pads` names pads beyond the scene's (`uploader.pads.GivenPads`).
+    each drone's link (cflib by default); `pads` names pads beyond the scene's (`compiler.pads.GivenPads`).
     Steps, in order: connect, preflight, upload, takeoff, move_to_start, start, wait, land, disconnect. A step
     raises PreflightError (before take-off: nothing was flown) or FlightError (the swarm was landed or held)."""
 
@@ -152,6 +155,7 @@ class Flight:
         self.ascent: ascent.AscentPlan | None = None
         self.verticals_checked = False  # take-off, move to start and landing checked at the preflight
         self.margin = bundle_margin(bundle)  # m kept beyond every envelope in take-off and landing, as compiled
+        self.uncertainty = _uncertainty(bundle, self.options, self.margin)  # what take-off and landing allow for
         self.pads: Pads = bundle_pads(bundle, pads)  # where each drone sits before take-off and lands
         self.sat_on: np.ndarray | None = None  # (n, 3) where the drones sat at the preflight
         self.interrupts = Interrupts()  # which signal cut the flight; a second Ctrl-C while landing stops the motors
@@ -239,7 +243,7 @@ class Flight:
             raise PreflightError({self.drones[i].name: why})
         sat = np.array([d.sits_at if d.sits_at is not None else self.swarm.link(d).state[1][:3] for d in self.drones])
         self.sat_on = sat
-        prechecks.check_verticals(self.swarm, sat, self.pads.landings, self.margin)
+        prechecks.check_verticals(self.swarm, self.pads.pads, sat, self.pads.landings, self.uncertainty)
         if self.ascent is not None and np.abs(sat - self.ascent.pads)[:, :2].max() > PAD_TOL:  # elsewhere: again
             self.ascent = ascent.plan(self.bundle, sat, *self._ascent_times(sat), self.options.settle)
         self._refuse_unsafe_ascent()
@@ -603,3 +607,14 @@ class Flight:
 def _shifted(log: StateLog, t0: float) -> StateSink:
     """A state sink writing each sample to `log` at its time since `t0` (the planned synchronised start)."""
     return lambda t, state: log.write(t - t0, state)
+
+
+def _uncertainty(bundle: BundleLike, options: FlightOptions, margin: float) -> Uncertainty:
+    """What the take-off and landing checks allow for: the error of the positioning system flown (the options', else
+    the bundle's) phase by phase, at least the margin, also below its budget; the margin alone for a plan with no
+    manifest (a hover's)."""
+    manifest = getattr(bundle, "manifest", None)
+    if not isinstance(manifest, Manifest):
+        return Uncertainty.of_margin(margin)
+    system = Positioning(options.localisation) if options.localisation else None
+    return Uncertainty.of_budget(manifest.budget(system), margin)

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from compiler.phases import motion_time
+from core.errorbudget import SYSTEMS
 from core.errors import InputError
 from core.model import Limits
 from uploader import broadcast, preflight
@@ -52,6 +53,10 @@ class FlightOptions:
     #: the speed and acceleration the take-off and the moves keep within (`Flight` and the fast-forward flight
     #: set the bundle's: what `compiler.phases` verifies); None: only the speeds above
     motion_limits: Limits | None = None
+    #: the positioning system flown with (core.errorbudget.Positioning), None: the one the bundle was compiled for
+    localisation: str | None = None
+    #: fly a bundle whose margin is below that system's error budget (recorded in run.json)
+    below_budget: bool = False
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.log_rate <= 100.0:
@@ -71,6 +76,8 @@ class FlightOptions:
                              f"{self.min_motion}, {self.start_deadline}, {self.close_timeout}")
         if not 0 <= self.reach_time <= 600:
             raise InputError(f"reach_time: expected 0..600 s, got {self.reach_time}")
+        if self.localisation is not None and self.localisation not in SYSTEMS:
+            raise InputError(f"localisation: expected one of {', '.join(SYSTEMS)} or None, got {self.localisation!r}")
 
     def climb_time(self, climb: float) -> float:
         """Seconds of a take-off climbing `climb` m (the fast-forward flight uses the same timeline)."""

@@ -11,12 +11,13 @@ from pathlib import Path
 
 from compiler.pads import GivenPads
 from compiler.recheck import recheck
+from core.errorbudget import Positioning
 from core.errors import InputError
 from formats.bundle import MANIFEST, Bundle, read_bundle
-from uploader import subset
+from uploader import preflight, subset
 from uploader.crazyflies import FirmwareParam
 from uploader.errors import FlightError, PreflightError
-from uploader.flight import FAILED, INTERRUPTED, Flight, FlightOptions, Observer, RunResult, Stage
+from uploader.flight import FAILED, INTERRUPTED, REFUSED, Flight, FlightOptions, Observer, RunResult, Stage
 from uploader.link import CrazyflieLink
 from uploader.mocap import MocapStream
 from uploader.protocol import LinkFactory
@@ -46,10 +47,18 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
     others must stay clear on their pads, else PreflightError before anything connects). With `mocap` every
     drone's rigid body is streamed to it as external position from connect to disconnect, and checked
     (uploader.mocap). A bundle without a verified abort contingency is refused (InputError) unless
-    `options.unsafe_aborts`."""
+    `options.unsafe_aborts`. A bundle whose margin is below the error budget of the positioning system it flies with
+    (`options.localisation`, default the bundle's) is refused at the preflight unless `options.below_budget`
+    (run.json records the system, the budget and the override)."""
     options = options or FlightOptions()
     bundle = read_bundle(bundle_dir)
     recheck_for_flight(bundle, options.unsafe_aborts)
+    below_budget = options.below_budget
+    need = bundle.manifest.budget(Positioning(options.localisation) if options.localisation else None)
+    short = preflight.budget_problem(bundle.manifest.margins.margin, need)
+    judged = {"localisation": str(need.system), "margin_m": bundle.manifest.margins.margin,
+              "budget_m": need.total, "budget_phase": need.worst, "below_budget": short is not None,
+              "override": below_budget and short is not None}
     if only is not None:  # the others stay on their pads, checked clear of every flown drone's whole flight
         if not isinstance(uris, Mapping):
             uris = dict(zip([d.name for d in bundle.drones], uris, strict=True))
@@ -58,18 +67,27 @@ def fly(bundle_dir: str | Path, uris: Mapping[str, str] | Sequence[str], options
         if options.start_mode == "broadcast":  # a grounded drone on the channel may still hold the group mask (an
             options = dataclasses.replace(options, start_mode="sequential")  # earlier flight): it would start too
     run = RunFolder.create(run_dir, bundle_dir)
+    if short is not None and not below_budget:  # nothing connects
+        refused = Flight(bundle, uris, options, run=run, link_factory=link_factory, pads=pads)
+        for d in refused.drones:
+            d.outcome, d.reason = REFUSED, short
+        result = refused.result(Stage.PREFLIGHT, f"refused before take-off: {short}")
+        record(run, bundle, result, budget=judged)
+        return result
+    if short is not None:
+        logger.warning("flying below the error budget (--below-budget): %s", short)
     watchdog = Watchdog(run.path / "watchdog.log") if link_factory is CrazyflieLink else None
     flight = Flight(bundle, uris, options, observer=observer, run=run, link_factory=link_factory, mocap=mocap,
                     pads=pads, params=params, watchdog=watchdog)
-    record(run, bundle, flight.result(Stage.RUNNING, "the run did not finish"), final=False)
+    record(run, bundle, flight.result(Stage.RUNNING, "the run did not finish"), final=False, budget=judged)
     try:
         result = sequence(flight)
     except InputError as exc:  # a mistake in the lab's files found on the drones (a parameter they lack)
-        record(run, bundle, flight.result(Stage.PREFLIGHT, f"refused before take-off: {exc}"))
+        record(run, bundle, flight.result(Stage.PREFLIGHT, f"refused before take-off: {exc}"), budget=judged)
         raise
     except KeyboardInterrupt:  # after the steps (their own Ctrl-C lands every drone), while the links closed
         result = flight.result(Stage.INTERRUPTED, "interrupted while disconnecting")
-    record(run, bundle, result)
+    record(run, bundle, result, budget=judged)
     return result
 
 
@@ -119,8 +137,10 @@ def sequence(flight: Flight) -> RunResult:
         return flight.result(Stage.DONE, None)
 
 
-def record(run: RunFolder, bundle: Bundle, result: RunResult, final: bool = True) -> None:
-    """Write run.json (ARCHITECTURE.md) for the result as it stands (`final` False: while the run goes on)."""
+def record(run: RunFolder, bundle: Bundle, result: RunResult, final: bool = True,
+           budget: dict[str, object] | None = None) -> None:
+    """Write run.json (ARCHITECTURE.md) for the result as it stands (`final` False: while the run goes on); `budget`
+    is how the margin was judged against the error budget (system, metres, whether --below-budget overrode it)."""
     run.write_run({
         "bundle_sha256": bundle.sha256,
         "mode": str(bundle.mode),
@@ -137,6 +157,7 @@ def record(run: RunFolder, bundle: Bundle, result: RunResult, final: bool = True
         "aborted_at": result.aborted_at,
         "timeline": dict(result.timeline),
         "log_time": "drone log timestamp mapped to the PC monotonic clock; t = 0 at the planned synchronised start",
+        **({} if budget is None else {"budget": budget}),
     }, final)
 
 

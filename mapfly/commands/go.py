@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 from core.errors import InputError
 from mapfly import exitcodes
 from mapfly.commands import _fleet, _mocap
-from mapfly.commands._defaults import SIM_LOCALISATION, SIM_LOCALISATIONS
+from mapfly.commands._defaults import POSITIONING, SIM_LOCALISATIONS
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -24,13 +24,16 @@ if TYPE_CHECKING:
 
 EPILOG = exitcodes.epilog(
     exitcodes.OK, exitcodes.BAD_INPUT, exitcodes.PREFLIGHT_FAILED, exitcodes.FLIGHT_FAILED, exitcodes.NOT_DOWN,
-    exitcodes.INTERRUPTED,
-    c0="every drone flew its whole trajectory and landed (dry run: every check and upload passed)",
+    exitcodes.UNSAFE, exitcodes.INTERRUPTED,
+    c0="every drone flew its whole trajectory and landed, and the verdict is SAFE (dry run: every check and upload "
+       "passed)",
     c2="bad input, or a bundle changed since it was compiled or failing the compiler's checks (file named)",
-    c6="refused before take-off (drone unreachable or flown by another `go`, check failed, upload mismatch): "
-       "none flew",
+    c6="refused before take-off (drone unreachable or flown by another `go`, check failed, upload mismatch, a "
+       "margin below the positioning system's error budget without --below-budget): none flew",
     c7="a drone failed or dropped out in flight: the others were landed (or held, then landed)",
     c8="a drone that took off is NOT confirmed down (last height and time named): it may still be flying",
+    c9="flown and landed, but UNSAFE: the verdict `mapfly eval` gives the run folder (on the simulator's truth "
+       "with --sim), the crossing named",
     c130="interrupted (Ctrl-C, SIGTERM or SIGHUP): every drone was landed (the last line names any stopped in "
          "the air by a second Ctrl-C)")
 _EXIT = {"preflight": exitcodes.PREFLIGHT_FAILED, "flight": exitcodes.FLIGHT_FAILED,
@@ -53,6 +56,14 @@ def _check_run_dir(run_dir: str | None) -> None:
     if root.is_dir() and any(root.iterdir()):
         raise InputError("run folder exists and is not empty; choose another --run-dir", run_dir)
     check_output_file(root / "run.json")
+
+
+def _flown_with(args: argparse.Namespace, fleet: _fleet.Fleet | None) -> str | None:
+    """The positioning system the flight flies with: --sim-localisation, else crazyflies.yaml's where it says, else
+    None (the bundle's: its scene's localisation:)."""
+    if args.sim_localisation not in (None, "external"):
+        return str(args.sim_localisation)
+    return fleet.localisation if fleet is not None else None
 
 
 def _log_rate(text: str) -> float:
@@ -88,7 +99,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "that cannot be written (full disk) is one warning; the flight goes on. Drones map to the bundle's\n"
         "drones in bundle order (--uris), by name (--crazyflies: robot NAME or cfNAME), or --sim starts\n"
         "simulated drones on the floor below the bundle's start positions; with none of these, each drone\n"
-        "flies on the URI its scene gave it (carried in the bundle).",
+        "flies on the URI its scene gave it (carried in the bundle). A bundle whose margin is below the error\n"
+        "budget of the positioning system it flies with (the scene's localisation:, crazyflies.yaml's where it\n"
+        "says: every robot's loco.mode, a lighthouse: section, or motion_capture enabled in every robot's type;\n"
+        "or --sim-localisation) is refused unless --below-budget; take-off and landing are checked with the\n"
+        "planned pads, the estimates and that system's error together. `go` ends with the flight's duration,\n"
+        "closest pair, clearance and the verdict, judged as `mapfly eval` judges it (the truth with --sim).",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -121,8 +137,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="with --sim: the positioning system's measurement σ in m (default: the simulator's "
                         "calibrated preset)")
     parser.add_argument("--sim-localisation", choices=SIM_LOCALISATIONS, default=None,
-                        help=f"with --sim: the positioning system the simulated drones fuse (default: the "
-                        f"simulator's, {SIM_LOCALISATION})")
+                        help="with --sim: the positioning system the simulated drones fuse (default: the one the "
+                        f"bundle was compiled for, its scene's localisation:, {POSITIONING} when it names none); "
+                        "the margin must cover its error budget")
+    parser.add_argument("--below-budget", action="store_true",
+                        help="fly a bundle whose margin is below the error budget of the positioning system it "
+                        "flies with (`mapfly verify` itemises the budget); run.json records the override")
     _mocap.add_arguments(parser)
     parser.add_argument("--json", action="store_true",
                         help='print {"ok", "run_dir", "start_skew_ms", "skew_source", "reason", '
@@ -216,14 +236,15 @@ def run(args: argparse.Namespace) -> int:
         check_only(bundle, only, _fleet.given_pads(fleet, names))  # refused before anything connects
     options = FlightOptions(on_fault=args.on_fault, log_rate=args.log_rate, goto_start=args.goto_start,
                             dry_run=args.dry_run, hover_time=args.hover_time, reach_time=args.reach_time,
-                            unsafe_aborts=args.unsafe_aborts,
+                            unsafe_aborts=args.unsafe_aborts, below_budget=args.below_budget,
+                            localisation=_flown_with(args, fleet),
                             limits=_fleet.limits(fleet) if fleet is not None else _fleet.limits(_fleet.Fleet({})))
     err = Console(stderr=True)
     with contextlib.ExitStack() as stack:
         if args.sim:
             from uploader.simlink import simulate
 
-            localisation = args.sim_localisation or ("external" if mocap_spec is not None else None)
+            localisation = args.sim_localisation or ("external" if mocap_spec is not None else None)  # or the bundle's
             drones = stack.enter_context(simulate(bundle, noise=args.sim_noise, localisation=localisation,
                                                   process=mocap_spec is None))  # simulated mocap reads it here
             fleet = _fleet.Fleet(dict(zip(names, drones.uris, strict=True)))
@@ -253,11 +274,20 @@ def run(args: argparse.Namespace) -> int:
                 logging.getLogger("uploader").warning("truth logs not written: %s", exc.strerror or exc)
     if lag is not None and lag.matters:
         err.print(f"warning: {lag.describe()}", style="yellow", soft_wrap=True, highlight=False)
+    from mapfly.judged import judge, summary
+
+    verdicted, judged = judge(result)  # as `mapfly eval` judges the run folder: on the truth when simulated
     if args.json:
-        json.dump({**result.to_json(), **({} if lag is None else {"sim_lag": lag.to_json()})}, sys.stdout, indent=2)
+        json.dump({**verdicted.to_json(), **({} if lag is None else {"sim_lag": lag.to_json()}),
+                   "verdict": None if judged is None else judged.verdict.to_json()}, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        _report(result, Console(soft_wrap=True))
+        _report(verdicted, Console(soft_wrap=True))
+        if judged is not None:
+            for line in summary(verdicted, judged):
+                Console(soft_wrap=True, highlight=False).print(line)
     if result.not_down:
         return exitcodes.NOT_DOWN
-    return exitcodes.OK if result.ok else _EXIT.get(result.stage, exitcodes.FLIGHT_FAILED)
+    if not result.ok:
+        return _EXIT.get(result.stage, exitcodes.FLIGHT_FAILED)
+    return exitcodes.UNSAFE if judged is not None and not judged.verdict.safe else exitcodes.OK

@@ -23,7 +23,7 @@ pytestmark = pytest.mark.realtime
     ("validate", (0, 1, 2, 130), (3, 5, 6)),
     ("plan", (0, 2, 3, 4, 130), (1, 5, 6)),
     ("compile", (0, 2, 5, 130), (1, 3, 6)),
-    ("go", (0, 2, 6, 7, 130), (1, 3, 5)),
+    ("go", (0, 2, 6, 7, 9, 130), (1, 3, 5)),
     ("sim", (0, 2), (1, 3, 130)),
     ("eval", (0, 1, 2, 130), (3, 5, 6)),
     ("plot", (0, 2, 130), (1, 3, 5)),
@@ -221,7 +221,8 @@ def test_go_interrupted_while_disconnecting_records_the_run(capsys: pytest.Captu
         raise KeyboardInterrupt
 
     monkeypatch.setattr(Flight, "disconnect", interrupted)
-    rc, out, _ = _run(capsys, "go", str(bundle), "--sim", "--dry-run", "--run-dir", str(tmp_path / "run"), "--json")
+    rc, out, _ = _run(capsys, "go", str(bundle), "--sim", "--dry-run", "--run-dir", str(tmp_path / "run"), "--json",
+                      "--below-budget")  # the thesis schedule keeps no margin
     assert rc == exitcodes.INTERRUPTED
     meta = json.loads((tmp_path / "run" / "run.json").read_text())
     assert meta["stage"] == "interrupted" and json.loads(out)["ok"] is False
