@@ -131,32 +131,47 @@ class Refusal:
                 f"{self.conflict.fraction:.0%} through it, each {_HOW[self.stage]}")
 
 
-def judge_verticals(pads: np.ndarray, sat: np.ndarray, starts: np.ndarray, goals: np.ndarray, landings: np.ndarray,
-                    radii: np.ndarray, unc: Uncertainty) -> Refusal | None:
-    """The first refusal of the flight's vertical stages, or None: the planned motion (from the planned `pads` up,
-    to the starts, from the goals to above the `landings` and down, all (n, 3)) with every pair's envelope grown
-    by the uncertainty of its phase, then the take-off and the move to start from the estimated positions `sat`
-    (where the drones climb from) with the envelopes grown by the margin less the estimates' pad uncertainty (a
-    conflict that noise alone cannot explain). `radii` (n, 3)."""
+@dataclass(frozen=True, eq=False)
+class Planned:
+    """The flight's vertical stages as planned: where the drones sit (`pads`), start, end (`goals`) and land, all
+    (n, 3), and their bodies' `radii` (n, 3)."""
+
+    pads: np.ndarray
+    starts: np.ndarray
+    goals: np.ndarray
+    landings: np.ndarray
+    radii: np.ndarray
+
+
+def judge_verticals(planned: Planned, sat: np.ndarray, unc: Uncertainty) -> Refusal | None:
+    """The first refusal of the flight's vertical stages, or None: the `planned` motion (from the pads up, to the
+    starts, from the goals to above the landing spots and down) with every pair's envelope grown by the
+    uncertainty of its phase, then the take-off and the move to start from the estimated positions `sat` (n, 3:
+    where the drones climb from) with the envelopes grown by the margin less the estimates' pad uncertainty (a
+    conflict that noise alone cannot explain)."""
+    pads, starts, goals, landings, radii = planned.pads, planned.starts, planned.goals, planned.landings, planned.radii
     tops = np.column_stack([pads[:, :2], starts[:, 2]])
     over = np.column_stack([landings[:, :2], goals[:, 2]])
     legs = {TAKE_OFF: (pads, tops), MOVE: (tops, starts), TO_SPOTS: (goals, over), LAND: (over, landings)}
     for stage, (frm, to) in legs.items():
         _, c = stage_separation(frm[None], to[None], radii, unc.grow[stage])
         if c is not None:
-            return _refusal(c, "plan", stage, frm, radii, unc.grow[stage], unc)
+            return _refusal(c, ("plan", stage), frm, radii, unc.grow[stage], unc)
     c_min = float(np.min(radii[:, :2])) * 2
     shrink = unc.margin - min(unc.pad, 0.5 * c_min)  # the margin, less the estimates' error (never to nothing)
     above = np.column_stack([sat[:, :2], starts[:, 2]])
     for stage, (frm, to) in {TAKE_OFF: (sat, above), MOVE: (above, starts)}.items():  # flown from where they sit
         _, c = stage_separation(frm[None], to[None], radii, shrink)
         if c is not None:
-            return _refusal(c, "estimates", stage, frm, radii, shrink, unc)
+            return _refusal(c, ("estimates", stage), frm, radii, shrink, unc)
     return None
 
 
-def _refusal(c: Conflict, by: str, stage: str, at: np.ndarray, radii: np.ndarray, grow: float, unc: Uncertainty
+def _refusal(c: Conflict, what: tuple[str, str], at: np.ndarray, radii: np.ndarray, grow: float, unc: Uncertainty
              ) -> Refusal:
+    """The refusal of conflict `c`: `what` is (who refused: "plan" or "estimates", the stage), `at` where the pair
+    stands (n, 3), `grow` m the envelopes were grown by."""
+    by, stage = what
     apart = float(np.linalg.norm(at[c.a, :2] - at[c.b, :2]))
     envelope = float(separation_radii(radii[c.a], radii[c.b])[0])
     return Refusal(c.a, c.b, by, stage, c, apart, envelope + grow, grow, unc)

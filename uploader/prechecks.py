@@ -10,7 +10,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from compiler.verticals import Uncertainty, judge_verticals
+from compiler.verticals import Planned, Uncertainty, judge_verticals
 from core.errors import InputError
 from uploader import preflight
 from uploader.crazyflies import TRIGGERS, FirmwareParam
@@ -105,7 +105,7 @@ def check_verticals(swarm: Swarm, pads: np.ndarray, sat: np.ndarray, landings: n
     starts = np.array([np.asarray(d.plan.start[:3], float) for d in drones])
     goals = np.array([np.asarray(d.plan.goal[:3], float) for d in drones])
     radii = np.array([np.asarray(d.plan.body_radii, float) for d in drones])
-    refusal = judge_verticals(pads, sat, starts, goals, landings, radii, need)
+    refusal = judge_verticals(Planned(pads, starts, goals, landings, radii), sat, need)
     if refusal is not None:
         a, b = swarm.drones[refusal.a], swarm.drones[refusal.b]
         why = refusal.describe(a.name, b.name)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from compiler.verticals import Uncertainty, judge_verticals, stage_separation
+from compiler.verticals import Planned, Uncertainty, judge_verticals, stage_separation
 from core.errorbudget import budget
 from core.model import CRAZYFLIE_BODY
 
@@ -19,7 +19,7 @@ def _judge(pads: np.ndarray, sat: np.ndarray, system: str | None):
     goals = starts + np.array([1.5, 0.0, 0.0])
     landings = np.column_stack([goals[:, :2], [0.0, 0.0]])
     unc = Uncertainty.of_margin(MARGIN) if system is None else Uncertainty.of_budget(budget(system, 1, 1), MARGIN)
-    return judge_verticals(pads, sat, starts, goals, landings, RADII, unc)
+    return judge_verticals(Planned(pads, starts, goals, landings, RADII), sat, unc)
 
 
 def _pads(apart: float) -> np.ndarray:
