@@ -49,7 +49,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "lower bound and gap (Ctrl-C does the same); exit 3 only when there is no plan at all")
     parser.add_argument("--margin", type=float, metavar="M",
                         help="metres to keep beyond every pair's envelope, for the compiler to keep in flight "
-                        "(default: the scene's defaults.margin, 0 for boOX files); the bodies are grown by "
+                        "(default: the scene's defaults.margin, else the error budget of the scene's localisation: "
+                        "at its limits, mocap when it names none; 0 for boOX files); the bodies are grown by "
                         "M/2 plus a few mm of room")
     parser.add_argument("--json", action="store_true",
                         help='print {"solved", "optimal", "makespan", "lower_bound", "gap", "sum_of_costs", '
