@@ -23,7 +23,8 @@ REASON = f"drones {', '.join(NAMES)}: connection failed: no Crazyradio found"
 
 @pytest.fixture(scope="module")
 def ten(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The ten drones of maps/team_formation_10.yaml, compiled linear (the fastest bundle of ten)."""
+    """The ten drones of maps/team_formation_10.yaml, compiled linear (the fastest bundle of ten); its 3 cm margin
+    is below motion capture's error budget, so the flights below pass --below-budget: only the radio refuses."""
     planned = plan(load_scene(ROOT / "maps" / "team_formation_10.yaml"), algorithm="prioritized")
     assert planned.schedule is not None
     return compile_schedule(planned.schedule, mode="linear").write(tmp_path_factory.mktemp("ten") / "bundle").path
@@ -31,13 +32,13 @@ def ten(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_go_without_a_radio_says_it_once_and_cuts_no_line(ten: Path, tmp_path: Path) -> None:
     env = {**os.environ, "COLUMNS": "80"}
-    done = subprocess.run([sys.executable, "-m", "mapfly", "go", str(ten), "--uris", *URIS], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120)
+    done = subprocess.run([sys.executable, "-m", "mapfly", "go", str(ten), "--below-budget", "--uris", *URIS],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 6, done
     out = done.stdout.splitlines()
     assert out[0].startswith("run folder ") and len(out) == 2, done.stdout  # no table repeating one reason
     assert out[1].startswith(f"refused before take-off: {REASON}"), out[1]
-    err = done.stderr.splitlines()
+    err = [line for line in done.stderr.splitlines() if not line.startswith("mapfly go: warning: flying below")]
     assert "Traceback" not in done.stderr and "…" not in done.stderr, done.stderr
     assert len(err) == 10 and all(len(line) <= 80 for line in err), done.stderr
     assert all(line.startswith(f"drone {n:>4}") and line.rstrip().endswith("refused (why: the last line)")
@@ -47,7 +48,7 @@ def test_go_without_a_radio_says_it_once_and_cuts_no_line(ten: Path, tmp_path: P
 def test_fly_without_a_radio_returns_one_refused_result(ten: Path, tmp_path: Path,
                                                         capfd: pytest.CaptureFixture[str]) -> None:
     """As its docstring and docs/api.md say: a RunResult, not an exception; cflib's tracebacks not printed."""
-    flown = mapfly.fly(ten, URIS, run_dir=tmp_path / "run")
+    flown = mapfly.fly(ten, URIS, run_dir=tmp_path / "run", below_budget=True)
     assert not flown.ok and flown.stage == "preflight"
     assert flown.reason is not None and flown.reason.startswith(f"refused before take-off: {REASON}")
     assert [d.outcome for d in flown.drones] == ["refused"] * 10
