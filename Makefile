@@ -28,12 +28,12 @@ browser:
 	    echo "make browser: could not install chromium with apt-get; the browser tests will skip"; \
 	fi
 
-# CI runs this (.ci/run): lint, type check, then the tests on two pytest workers: the real-time cflib flights
-# (most of the wall time, little CPU) on one, the CPU-bound tests beside them (tests/conftest.py).
+# CI runs this (.ci/run): lint, type check, then the tests on three pytest workers: the real-time cflib flights
+# (most of the wall time, little CPU) in two groups on two, the CPU-bound tests beside them (tests/conftest.py).
 test: $(STAMP) browser
 	$(BIN)/ruff check .
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -n 2 --dist loadgroup
+	$(BIN)/python -m pytest -n 3 --dist loadgroup
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

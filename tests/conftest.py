@@ -1,8 +1,9 @@
-"""Suite-wide test settings: the real-time flights share one pytest-xdist worker and keep the CPU.
+"""Suite-wide test settings: the real-time flights share two pytest-xdist workers and keep the CPU.
 
-Tests marked `realtime` fly simulated drones over UDP against the wall clock; run side by side they would
-compete for the two cores and miss real time, so `--dist loadgroup` keeps them on one worker (their group is
-the largest, so it is that worker's first unit) while the CPU-bound tests run on the other. Collected first,
+Tests marked `realtime` fly simulated drones over UDP against the wall clock, mostly waiting (a few drones'
+simulator takes a tenth of a core); `--dist loadgroup` keeps them in two groups of whole modules, one worker each
+(a group is larger than any other unit and collected first, so it is that worker's first unit), while the
+CPU-bound tests run on a third (`make test`: -n 3). Collected first,
 the real-time tests also run first without xdist. A process lowers its own priority (nice +10) before its first
 CPU-bound test, once no real-time test is left for it: the flights, and the simulator and `go` processes they
 start, keep the CPU they need when the compiles beside them (`slow`: tens of seconds each, collected before the
@@ -32,11 +33,24 @@ def _rank(item: pytest.Item) -> int:
     return 1 if item.get_closest_marker("slow") or SHARED_BUNDLES & set(getattr(item, "fixturenames", ())) else 2
 
 
+#: xdist groups the real-time tests are shared among (one worker each; `make test` runs one more for the CPU-bound)
+REALTIME_GROUPS = 2
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Put every real-time test into the one xdist group `realtime`, and order the collection by `_rank`."""
+    """Put the real-time tests into REALTIME_GROUPS xdist groups, whole modules each (their module fixtures are
+    built once), balanced by test count, and order the collection by `_rank`."""
+    modules: dict[str, int] = {}
     for item in items:
         if item.get_closest_marker("realtime"):
-            item.add_marker(pytest.mark.xdist_group("realtime"))
+            modules[item.nodeid.split("::")[0]] = modules.get(item.nodeid.split("::")[0], 0) + 1
+    load, group = [0] * REALTIME_GROUPS, {}
+    for module, n in sorted(modules.items(), key=lambda kv: (-kv[1], kv[0])):
+        g = load.index(min(load))
+        group[module], load[g] = g, load[g] + n
+    for item in items:
+        if item.get_closest_marker("realtime"):
+            item.add_marker(pytest.mark.xdist_group(f"realtime{group[item.nodeid.split('::')[0]]}"))
     items.sort(key=_rank)
 
 
