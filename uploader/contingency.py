@@ -92,14 +92,7 @@ def fly(contingency: Contingency, swarm: Swarm, t0: float, watchdog: Watchdog | 
     base = abortsteps.clocks([d.started for d in drones], t0, float(contingency.times[k]), time.monotonic())
     if watchdog is not None:  # should this process die now, the watchdog flies the rest of instant k
         watchdog.aborting(k, hover, base)
-    for m in sorted(moves(contingency, k, hover), key=lambda m: base[m.drone] + m.at):
-        pause_until(base[m.drone] + m.at)
-        late = time.monotonic() - (base[m.drone] - SEND_AFTER + m.at)
-        if late > contingency.jitter:
-            logger.warning("drone %s: abort go_to sent %.3f s late (verified up to %.3f s)",
-                           drones[m.drone].name, late, contingency.jitter)
-        _go_to(swarm, m)
-    pause_until(max(base) + landing_at(contingency, k, hover))
+    _fly_instant(contingency, k, base, swarm, hover)
 
 
 def fly_ascent(ascent: AscentPlan, swarm: Swarm, progress: Progress) -> None:
@@ -112,10 +105,21 @@ def fly_ascent(ascent: AscentPlan, swarm: Swarm, progress: Progress) -> None:
     k, origin = ascent.instant(now - began[TAKE_OFF], None if move is None else now - move, LEAD)
     plan = ascent.contingency
     base = abortsteps.clocks([None] * len(swarm.drones), began[TAKE_OFF] + origin, float(plan.times[k]), now)
-    for m in sorted(moves(plan, k), key=lambda m: base[m.drone] + m.at):
+    _fly_instant(plan, k, base, swarm)
+
+
+def _fly_instant(contingency: Contingency, k: int, base: list[float], swarm: Swarm, hover: float = 0.0) -> None:
+    """Send instant k's go_to commands, each at its time on its drone's clock (`base`: PC monotonic s of each
+    drone's clock origin), warning of one sent later than verified; return once the drones rest above their
+    spots (held `hover` s longer at the hold points)."""
+    for m in sorted(moves(contingency, k, hover), key=lambda m: base[m.drone] + m.at):
         pause_until(base[m.drone] + m.at)
+        late = time.monotonic() - (base[m.drone] - SEND_AFTER + m.at)
+        if late > contingency.jitter:
+            logger.warning("drone %s: abort go_to sent %.3f s late (verified up to %.3f s)",
+                           swarm.drones[m.drone].name, late, contingency.jitter)
         _go_to(swarm, m)
-    pause_until(max(base) + landing_at(plan, k))
+    pause_until(max(base) + landing_at(contingency, k, hover))
 
 
 def watch_table(contingency: Contingency | None) -> abortsteps.AbortTable | None:
