@@ -12,7 +12,10 @@ import pytest
 from _fakelink import FAST, FakeBundle, FakeSwarm
 
 from core.model import Box, Limits, Pad, Scene
-from uploader import Flight, PreflightError, ascent
+from sim.commands import GoTo
+from uploader import Flight, PreflightError, ascent, contingency
+from uploader.stages import BACK_ABOVE_PADS, MOVE_TO_START
+from uploader.timeline import abort_plan, ascent_times, plan_flight
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,3 +108,29 @@ def test_drones_not_on_their_planned_pads_get_the_take_off_verified_again() -> N
         with pytest.raises(PreflightError, match=r"take-off and move-to-start abort contingency not safe"):
             flight.preflight()
     assert flight.ascent is not None and np.allclose(flight.ascent.pads[:, 0], [1.2, 0.2])
+
+
+def test_the_fast_forward_abort_before_the_trajectories_flies_the_take_offs_contingency() -> None:
+    """The plan the fast-forward flight flies (`uploader.timeline.abort_plan`), aborted during the move to start,
+    sends the take-off contingency's instant (brake onto its own move, back above its pad), as `Flight.abort`
+    flies it, not the unchecked move back above the pads."""
+    bundle = _bundle([[2.0, 1.5, 1.0], [1.0, 1.5, 1.0]], [[1.5, 1.5, 0.0], [0.5, 1.5, 0.0]])
+    pads = np.array([[1.5, 1.5, 0.0], [0.5, 1.5, 0.0]])
+    starts = np.array([d.start for d in bundle.drones], float)
+    options = ascent.with_bundle_limits(FAST, bundle)
+    times = ascent_times(pads, starts, options)
+    climb = ascent.plan(bundle, pads, *times, options.settle)
+    assert climb is not None and climb.check.ok
+    plan = plan_flight(pads, starts, starts, pads, bundle.duration, options, times)
+    move = plan.step(MOVE_TO_START)
+    assert move is not None
+    at = move.at + 0.4  # s since motors on, during the move
+    aborted = abort_plan(plan, None, at - plan.t0, pads, starts, options, climb.contingency)
+    k = contingency.instant(climb.contingency, at, lost=False)
+    expected: list[list[GoTo]] = [[], []]
+    for m in contingency.moves(climb.contingency, k):
+        x, y, z = (float(v) for v in m.target)
+        expected[m.drone].append(GoTo(m.at, x, y, z, 0.0, m.duration))
+    sent = [[c for c in own if isinstance(c, GoTo) and c.t >= at] for own in aborted.commands()]
+    assert sent == expected and all(sent)
+    assert aborted.step(BACK_ABOVE_PADS) is None
