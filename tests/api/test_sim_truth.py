@@ -71,8 +71,10 @@ def test_simulated_run_writes_truth_and_eval_judges_it(tmp_path: Path, bundle: P
             heard.append((name, f"upload {done}/{total}"))
 
     with pytest.warns(SimulatorLagWarning, match="simulator ran up to"):  # the lag is said, and recorded
+        # motion capture: the scene's Loco TWR error (28.8 cm budget) crosses its 3 cm margin in truth at times,
+        # which the one verdict now calls UNSAFE; the margin is below mocap's budget too, so flown anyway
         result = mapfly.fly(bundle, sim=True, run_dir=tmp_path / "run", observer=Listener(), options=QUICK,
-                            below_budget=True)  # the scene's Loco TWR: its 3 cm margin is below that budget
+                            sim_localisation="mocap", below_budget=True)
     assert result.ok, result.reason
     lag = json.loads((tmp_path / "run" / "run.json").read_text())["sim_lag"]
     assert lag["lagged"] and lag["worst_s"] >= 0.14 and lag["simulated_s"] > 5
